@@ -1,0 +1,46 @@
+# EITS head-posture toolkit. `make help` lists the targets.
+SHELL := /bin/bash
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+KERNEL := eits
+PATIENT ?= demo
+
+.DEFAULT_GOAL := help
+.PHONY: help setup test lint lab clean lock bench demo-data
+
+help: ## List the targets
+	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | \
+	  awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
+
+$(STAMP): requirements.lock pyproject.toml
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "eits needs Python >= 3.11"'
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.lock
+	$(PY) -m pip install --quiet --no-deps -e .
+	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (eits)" >/dev/null
+	touch $(STAMP)
+
+setup: $(STAMP) ## Create .venv from the lock file and register the Jupyter kernel "eits"
+
+test: $(STAMP) ## Run the test suite
+	$(PY) -m pytest -q
+
+lint: $(STAMP) ## Lint with ruff
+	$(VENV)/bin/ruff check eits tests benchmarks notebooks
+
+lab: $(STAMP) ## Jupyter Lab on the eits kernel
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+
+lock: $(STAMP) ## Re-pin requirements.lock from the current environment
+	{ echo '# Exact pins for the eits environment (pip freeze of a working .venv, Python 3.11).'; \
+	  echo '# Regenerate: make lock'; $(PY) -m pip freeze --exclude-editable | grep -v '^eits'; } > requirements.lock
+
+bench: $(STAMP) ## Benchmarks: print speed and accuracy figures
+	$(PY) benchmarks/bench_read.py
+
+clean: ## Remove the environment, caches and generated reports (never data/raw)
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis reports benchmarks/out
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,66 @@
+"""Reader throughput on a 24 h, 200 Hz AX6 recording (17.28 M samples, ~221 MB).
+
+Prints MB/s and ns per sample for a cold read (first in the process, numba cache
+loaded) and the best of three warm reads, and the memory the samples take.
+Usage: python benchmarks/bench_read.py [--hours 24] [--file existing.cwa]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import numpy as np
+import pandas as pd
+
+from eits.io import DeviceInfo, Recording, read_cwa, write_cwa
+
+
+def synthetic(path: str, hours: float) -> None:
+    n = int(hours * 3600 * 200)
+    rng = np.random.default_rng(1)
+    t = 1.7e9 + np.arange(n) / 197.2
+    acc = rng.normal(0, 0.05, (n, 3)).astype(np.float32)
+    acc[:, 2] += 1
+    gyr = rng.normal(0, 2, (n, 3)).astype(np.float32)
+    dev = DeviceInfo(1, 1, 0x64, "AX6", 56, 200.0, 8.0, 1000.0)
+    nb = -(-n // 40)
+    blocks = pd.DataFrame({"sample_start": np.arange(nb) * 40, "sample_count": 40,
+                           "temp_c": np.full(nb, 30.0)})
+    write_cwa(Recording(t, acc, gyr, blocks, pd.DataFrame(), dev), path)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--hours", type=float, default=24.0)
+    ap.add_argument("--file")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = args.file or os.path.join(tmp, "bench.cwa")
+        if not args.file:
+            synthetic(path, args.hours)
+        size_mb = os.path.getsize(path) / 1e6
+        t0 = time.perf_counter()
+        rec = read_cwa(path)
+        cold = time.perf_counter() - t0
+        warm = []
+        for _ in range(3):
+            del rec
+            t0 = time.perf_counter()
+            rec = read_cwa(path)
+            warm.append(time.perf_counter() - t0)
+        best = min(warm)
+        n = rec.n_samples
+        samples_mb = (rec.acc_g.nbytes + rec.gyr_dps.nbytes) / 1e6
+        print(f"read_cwa: {size_mb:.1f} MB, {n:,} samples")
+        print(f"  cold  {cold:6.3f} s  {size_mb / cold:7.1f} MB/s  {cold / n * 1e9:6.1f} ns/sample")
+        print(f"  warm  {best:6.3f} s  {size_mb / best:7.1f} MB/s  {best / n * 1e9:6.1f} ns/sample"
+              f"  (best of {len(warm)})")
+        print(f"  samples held as float32: {samples_mb:.0f} MB; times float64: "
+              f"{rec.t_s.nbytes / 1e6:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()

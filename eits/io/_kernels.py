@@ -1,0 +1,77 @@
+"""Compiled sample decoders for the .cwa reader (numba, cached on disk).
+
+One pass over the accepted blocks writes float32 samples and counts full-scale
+values; numpy alone needs several passes and temporaries for the same work.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def decode_int16(
+    words, block, start, count, bps_words, acc_slot, gyr_slot, acc_scale, gyr_scale,
+    acc_full, n_swap, out_acc, out_gyr, clip_acc, clip_gyr,
+):  # pragma: no cover - compiled
+    """Decode int16 samples (packings 0x32, 0x62, 0x92).
+
+    ``words`` is the data region as uint16-aligned int16; block ``b`` starts at word
+    ``256 * b`` and its samples at word ``256 * b + 15``. ``acc_slot`` / ``gyr_slot``
+    are the word offsets of the accelerometer / gyroscope triple inside a sample
+    (``gyr_slot < 0``: no gyroscope). The first ``n_swap[k]`` samples of block ``k``
+    are stored with the two triples exchanged (AX6 firmware quirk) and are put back.
+    """
+    for k in range(block.shape[0]):
+        base = 256 * block[k] + 15
+        o = start[k]
+        sa = acc_scale[k]
+        sg = gyr_scale[k]
+        fa = acc_full[k] - 1
+        for i in range(count[k]):
+            p = base + i * bps_words
+            a0 = acc_slot
+            g0 = gyr_slot
+            if i < n_swap[k]:
+                a0 = gyr_slot
+                g0 = acc_slot
+            for ax in range(3):
+                va = words[p + a0 + ax]
+                out_acc[o + i, ax] = va * sa
+                if va >= fa or va <= -fa:
+                    clip_acc[ax] += 1
+                if g0 >= 0:
+                    vg = words[p + g0 + ax]
+                    out_gyr[o + i, ax] = vg * sg
+                    if vg >= 32767 or vg <= -32767:
+                        clip_gyr[ax] += 1
+
+
+@njit(cache=True, nogil=True)
+def decode_packed(words, block, start, count, acc_scale, acc_full, out_acc, clip_acc):
+    """Decode DWORD-packed 3-axis samples (0x30): 10-bit x, y, z and a 2-bit exponent.
+
+    ``words`` is the data region as uint16; each packed sample is two words, low first.
+    """  # pragma: no cover - compiled
+    for k in range(block.shape[0]):
+        base = 256 * block[k] + 15
+        o = start[k]
+        sa = acc_scale[k]
+        fa = acc_full[k] - 1
+        for i in range(count[k]):
+            w = np.int64(words[base + 2 * i]) | (np.int64(words[base + 2 * i + 1]) << 16)
+            e = (w >> 30) & 3
+            for ax in range(3):
+                v = (w >> (10 * ax)) & 0x3FF
+                if v >= 512:
+                    v -= 1024
+                v = v << e
+                out_acc[o + i, ax] = v * sa
+                if v >= fa or v <= -fa:
+                    clip_acc[ax] += 1
+
+
+def empty_counts() -> np.ndarray:
+    """A per-axis counter array for the kernels."""
+    return np.zeros(3, dtype=np.int64)

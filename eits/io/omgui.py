@@ -1,0 +1,79 @@
+"""Reader for OmGui's "Export Raw CSV" (time, ax, ay, az[, gx, gy, gz])."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+
+from eits.io.cwa import CwaFormatError
+from eits.io.recording import DeviceInfo, Recording, segments_from_time
+
+
+def read_omgui_csv(
+    path: str | os.PathLike, *, fs_nominal_hz: float | None = None, device_id: int = 0
+) -> Recording:
+    """Read an OmGui raw CSV export.
+
+    Parameters
+    ----------
+    path : path-like
+        CSV with columns time (Unix seconds or ``YYYY-MM-DD hh:mm:ss.fff``), ax, ay,
+        az in g and optionally gx, gy, gz in deg/s. A header row is allowed.
+    fs_nominal_hz : float, optional
+        Nominal rate; by default the median sample rate rounded to a .cwa rate.
+    device_id : int
+        The export does not carry the device id; give it to find the calibration.
+
+    Returns
+    -------
+    Recording
+        No per-block temperature (NaN) and no block QC: the export holds neither.
+    """
+    path = os.fspath(path)
+    try:
+        df = pd.read_csv(path, header=None, comment="#")
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise CwaFormatError(path, None, f"not a readable OmGui CSV export: {exc}") from exc
+    if df.shape[0] and not _is_number(df.iloc[0, 1]):
+        df = df.iloc[1:].reset_index(drop=True)
+    if df.shape[1] not in (4, 7) or df.shape[0] < 2:
+        raise CwaFormatError(
+            path, None,
+            f"expected 4 (time, ax, ay, az) or 7 (+ gx, gy, gz) columns and >= 2 rows, found "
+            f"{df.shape[1]} columns and {df.shape[0]} rows",
+        )
+    first = df.iloc[:, 0]
+    if _is_number(first.iloc[0]):
+        t_s = pd.to_numeric(first).to_numpy(np.float64)
+    else:
+        t_s = (pd.to_datetime(first) - pd.Timestamp("1970-01-01")).dt.total_seconds().to_numpy()
+    values = df.iloc[:, 1:].apply(pd.to_numeric, errors="coerce").to_numpy(np.float32)
+    bad = ~np.isfinite(values).all(axis=1)
+    if bad.any():
+        raise CwaFormatError(path, None, f"row {int(np.flatnonzero(bad)[0]) + 1} is not numeric")
+    if fs_nominal_hz is None:
+        fs_med = 1.0 / float(np.median(np.diff(t_s)))
+        fs_nominal_hz = float(3200.0 / 2 ** np.round(np.log2(3200.0 / fs_med)))
+    segments, gaps = segments_from_time(t_s, fs_nominal_hz)
+    gyr = values[:, 3:6].copy() if values.shape[1] == 6 else None
+    device = DeviceInfo(
+        device_id=device_id, session_id=0, hardware_type=0x64 if gyr is not None else 0,
+        hardware="AX6" if gyr is not None else "AX3", firmware=0, fs_nominal_hz=fs_nominal_hz,
+        acc_range_g=float("nan"), gyr_range_dps=None if gyr is None else float("nan"),
+    )
+    blocks = pd.DataFrame(
+        {"sample_start": [0], "sample_count": [t_s.size], "t_s": [t_s[0]], "temp_c": [np.nan]}
+    )
+    qc = {"gaps": gaps, "n_blocks_skipped": 0, "warnings": []}
+    return Recording(t_s, np.ascontiguousarray(values[:, :3]), gyr, blocks, segments, device,
+                     qc, source=path)
+
+
+def _is_number(x) -> bool:
+    try:
+        float(x)
+    except (TypeError, ValueError):
+        return False
+    return True

@@ -1,0 +1,153 @@
+"""The one in-memory type every step of the pipeline works on."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """What the .cwa header says about the device and its configuration.
+
+    Attributes
+    ----------
+    device_id : int
+        Full 32-bit device id (lower 16 bits | upperDeviceId << 16).
+    session_id : int
+        Session id from the header.
+    hardware_type : int
+        Header hardwareType byte (0x64 = AX6; 0x00, 0xFF, 0x17 = AX3).
+    hardware : str
+        ``"AX6"`` or ``"AX3"``.
+    firmware : int
+        Firmware revision.
+    fs_nominal_hz : float
+        Configured sample rate.
+    acc_range_g : float
+        Configured accelerometer range (+- g).
+    gyr_range_dps : float or None
+        Configured gyroscope range (+- deg/s); None when the gyroscope is off.
+    logging_start : str, logging_end : str
+        Configured logging window (device clock, ISO text; "always"/"never").
+    annotations : dict
+        Decoded header annotation (``name=value`` pairs).
+    """
+
+    device_id: int
+    session_id: int
+    hardware_type: int
+    hardware: str
+    firmware: int
+    fs_nominal_hz: float
+    acc_range_g: float
+    gyr_range_dps: float | None
+    logging_start: str = "always"
+    logging_end: str = "never"
+    annotations: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """An IMU recording: samples, their true times, per-block metadata and QC.
+
+    Attributes
+    ----------
+    t_s : ndarray, float64, shape (N,)
+        Time of each sample, seconds since 1970-01-01 on the device clock read as
+        UTC (the device clock carries no time zone).
+    acc_g : ndarray, float32, shape (N, 3)
+        Accelerometer, g, sensor frame.
+    gyr_dps : ndarray, float32, shape (N, 3) or None
+        Gyroscope, deg/s, sensor frame; None for an accelerometer-only device.
+    blocks : DataFrame
+        One row per accepted data block: ``file_block`` (index in the file),
+        ``offset_bytes``, ``sequence_id``, ``sample_start``, ``sample_count``,
+        ``t_s`` (time of its first sample), ``temp_c``, ``battery_v``, ``light``,
+        ``events``, ``segment``.
+    segments : DataFrame
+        Continuous stretches of samples: ``start`` and ``stop`` sample index
+        (stop exclusive), ``t_start_s``, ``t_end_s``, ``n_samples``, ``fs_hz``
+        (effective rate from the block timestamps).
+    device : DeviceInfo
+        Header information.
+    qc : dict
+        Data-quality information (see :func:`eits.io.read_cwa`): skipped blocks,
+        gaps, corrections applied, clipping counts, dropped bytes.
+    source : str
+        Path of the file the recording came from ("" if made in memory).
+    history : tuple of str
+        Processing steps applied since reading (e.g. ``"calibrated"``).
+    """
+
+    t_s: np.ndarray
+    acc_g: np.ndarray
+    gyr_dps: np.ndarray | None
+    blocks: pd.DataFrame
+    segments: pd.DataFrame
+    device: DeviceInfo
+    qc: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+    history: tuple[str, ...] = ()
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples."""
+        return int(self.t_s.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last sample, s (gaps included)."""
+        return float(self.t_s[-1] - self.t_s[0]) if self.n_samples else 0.0
+
+    @property
+    def fs_hz(self) -> float:
+        """Effective sample rate over all segments (samples per second of recorded time)."""
+        seg = self.segments
+        span = float((seg["n_samples"] / seg["fs_hz"]).sum()) if len(seg) else 0.0
+        return float(seg["n_samples"].sum() / span) if span > 0 else self.device.fs_nominal_hz
+
+    def temp_c(self) -> np.ndarray:
+        """Temperature per sample, deg C, interpolated linearly between block times (float32)."""
+        b = self.blocks
+        mid = b["sample_start"].to_numpy() + 0.5 * b["sample_count"].to_numpy()
+        return np.interp(np.arange(self.n_samples), mid, b["temp_c"].to_numpy()).astype(np.float32)
+
+    def replace(self, **changes) -> Recording:
+        """A new recording with some fields replaced (the original is untouched)."""
+        return replace(self, **changes)
+
+
+def segments_from_time(t_s: np.ndarray, fs_nominal_hz: float, gap_factor: float = 2.0) -> tuple:
+    """Split samples into continuous segments where the time step exceeds ``gap_factor`` periods.
+
+    Returns
+    -------
+    segments : DataFrame
+        As :attr:`Recording.segments`.
+    gaps : DataFrame
+        ``t_start_s``, ``duration_s``, ``after_sample``, ``reason`` for each break.
+    """
+    t_s = np.asarray(t_s, dtype=np.float64)
+    n = t_s.size
+    dt = np.diff(t_s)
+    brk = np.flatnonzero((dt > gap_factor / fs_nominal_hz) | (dt <= 0)) + 1
+    starts = np.concatenate([[0], brk]).astype(np.int64)
+    stops = np.concatenate([brk, [n]]).astype(np.int64)
+    rows = []
+    for s0, s1 in zip(starts, stops, strict=False):
+        span = t_s[s1 - 1] - t_s[s0]
+        fs = (s1 - s0 - 1) / span if s1 - s0 > 1 and span > 0 else fs_nominal_hz
+        rows.append((int(s0), int(s1), t_s[s0], t_s[s1 - 1], int(s1 - s0), float(fs)))
+    segments = pd.DataFrame(rows, columns=["start", "stop", "t_start_s", "t_end_s", "n_samples",
+                                           "fs_hz"])
+    gap_rows = [
+        (t_s[s - 1] + 1.0 / fs_nominal_hz, t_s[s] - t_s[s - 1] - 1.0 / fs_nominal_hz, int(s),
+         "time jump")
+        for s in brk
+    ]
+    gaps = pd.DataFrame(gap_rows, columns=["t_start_s", "duration_s", "after_sample", "reason"])
+    return segments, gaps
