@@ -40,6 +40,14 @@ lock: $(STAMP) ## Re-pin requirements.lock from the current environment
 
 bench: $(STAMP) ## Benchmarks: print speed and accuracy figures
 	$(PY) benchmarks/bench_read.py
+	$(PY) benchmarks/bench_simulate.py
+
+DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa
+
+demo-data: $(DEMO_FILES) ## Simulate the demo sensor's cube and bench recordings and the demo patient
+
+$(DEMO_FILES) &: $(STAMP) eits/simulate.py
+	$(VENV)/bin/eits demo --raw-dir data/raw
 
 clean: ## Remove the environment, caches and generated reports (never data/raw)
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis reports benchmarks/out

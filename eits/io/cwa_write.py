@@ -128,8 +128,14 @@ def write_cwa(
     rec["session"] = dev.session_id & 0xFFFFFFFF
     rec["sequence"] = np.arange(nb, dtype=np.uint32)
     rec["timestamp"] = pack_timestamps(t_int)
-    temp = recording.temp_c()[start] if len(recording.blocks) else np.full(nb, 25.0)
-    light = (recording.blocks["light"].to_numpy()[0] if "light" in recording.blocks else 0) & 0x3FF
+    b = recording.blocks
+    if len(b) == nb and np.array_equal(b["sample_start"].to_numpy(), start):
+        temp = b["temp_c"].to_numpy(np.float64)  # already one value per 40-sample block
+    elif len(b):
+        temp = recording.temp_c()[np.minimum(start + SAMPLES_PER_BLOCK // 2, n - 1)]
+    else:
+        temp = np.full(nb, 25.0)
+    light = int(b["light"].to_numpy()[0]) & 0x3FF if "light" in b and len(b) else 0
     rec["light_scale"] = (_ACC_CODE[acc_range] << 13) | (_GYR_CODE[gyr_range] << 10) | light
     rec["temperature"] = np.clip(np.round((temp + 50.0) * 256.0 / 75.0), 0, 1023)
     rec["events"] = 0
