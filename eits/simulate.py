@@ -737,7 +737,8 @@ def _flat_scene(tr: Trajectory, kind: str, dur: float, fs: float, start: str, de
         fidget_bouts=_merge(fidget), nod=None, walk_bouts=[],
         temp_target=(np.array([0.0]), np.array([temp.skin_c])), temp_model=temp,
         posture_times=(np.array([0.0]), np.array([0])),
-        events=pd.DataFrame(events, columns=["t0_s", "t1_s", "kind", "axis", "angle_deg"]),
+        events=pd.DataFrame(events, columns=["t0_s", "t1_s", "kind", "axis", "angle_deg",
+                                             "hand_angle_deg"]),
         kind=kind, device_id=device_id, params=params,
     )
 
@@ -761,8 +762,10 @@ def simulate_cube(
 
     Starting position: sensor z up. Each of :data:`CUBE_ROTATIONS` is a turn about
     the sensor axis (so 360 about z, then back; 90 about y and back; 90 about x and
-    back), of uneven rate, lasting 3-8 s, its angle off by ``N(0, angle_error_deg)``
-    and the pose corrected by hand in the following pause (5-10 s still). With
+    back), of uneven rate, lasting 3-8 s (16 s for 360), turned by hand: the turn
+    overshoots or undershoots by ``N(0, angle_error_deg)`` (``hand_angle_deg`` in the
+    events) and the hand then sets the cube down on its face or its mark, so the net
+    rotation between the still pauses (5-10 s) is the nominal ``angle_deg``. With
     ``six_faces`` the cube then rests 10 s on each face, so the accelerometer sees
     +-1 g on every axis (an extension of the thesis protocol that lets the
     accelerometer be calibrated from the same recording). The events table holds the
@@ -773,19 +776,20 @@ def simulate_cube(
     tr = Trajectory()
     events = []
     tr.hold(rng.uniform(15, 20))
+    nominal = np.array([1.0, 0.0, 0.0, 0.0])
     for axis, angle in CUBE_ROTATIONS:
-        true_angle = angle + rng.normal(0, angle_error_deg)
+        hand_angle = angle + rng.normal(0, angle_error_deg)
         d = np.zeros(3)
-        d["xyz".index(axis)] = true_angle * DEG
+        d["xyz".index(axis)] = hand_angle * DEG
         length = rng.uniform(3, 8) * (2 if abs(angle) > 180 else 1)
         events.append({"t0_s": tr.t, "t1_s": tr.t + length, "kind": "rotation", "axis": axis,
-                       "angle_deg": float(true_angle)})
+                       "angle_deg": float(angle), "hand_angle_deg": float(hand_angle)})
         tr.move(d, length, wobble=rng.uniform(-0.08, 0.08))
+        # the hand over- or undershoots, then sets the cube down on its face / its mark
+        nominal = qmul(nominal, _rot(axis, angle))
+        tr.hold(rng.uniform(0.2, 3.0))
+        tr.move_to(nominal, rng.uniform(0.8, 1.5))
         tr.hold(rng.uniform(5, 10))
-        # put back on its mark: undo the angle error slowly before the next turn
-        if axis == CUBE_ROTATIONS[-1][0] or angle < 0:
-            tr.move_to([1.0, 0.0, 0.0, 0.0], 1.5)
-            tr.hold(rng.uniform(5, 8))
     if six_faces:
         faces = [("x", 90), ("x", -90), ("y", 90), ("y", -90), ("x", 180)]
         for axis, angle in faces:

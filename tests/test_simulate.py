@@ -182,12 +182,19 @@ def test_cube_protocol():
     ev = sim.truth.events
     rot = ev[ev.kind == "rotation"]
     assert list(rot.axis) == ["z", "z", "y", "y", "x", "x"]
-    assert np.allclose(rot.angle_deg, [360, -360, 90, -90, 90, -90], atol=8)
-    # the integrated true rate over each turn equals its true angle
+    assert np.allclose(rot.angle_deg, [360, -360, 90, -90, 90, -90])
+    assert np.allclose(rot.hand_angle_deg, rot.angle_deg, atol=8)
+    assert not np.allclose(rot.hand_angle_deg, rot.angle_deg, atol=0.1)
+    # the integrated true rate over each turn equals the hand's angle; with the hand's
+    # correction before the next pause, the nominal angle
     t = sim.recording.t_s - sim.recording.t_s[0]
-    for r in rot.itertuples():
-        sl = (t >= r.t0_s - 0.5) & (t <= r.t1_s + 0.5)
+    ends = list(rot.t0_s.iloc[1:]) + [ev[ev.kind == "face"].t0_s.iloc[0] - 2.6]
+    for r, nxt in zip(rot.itertuples(), ends, strict=True):
         ax = "xyz".index(r.axis)
+        sl = (t >= r.t0_s - 0.5) & (t <= r.t1_s + 0.01)
+        angle = np.sum(sim.gyr_true_dps[sl][:-1, ax] * np.diff(sim.recording.t_s[sl]))
+        assert angle == pytest.approx(r.hand_angle_deg, abs=0.05)
+        sl = (t >= r.t0_s - 0.5) & (t <= nxt - 0.5)
         angle = np.sum(sim.gyr_true_dps[sl][:-1, ax] * np.diff(sim.recording.t_s[sl]))
         assert angle == pytest.approx(r.angle_deg, abs=0.05)
     # six faces: each axis sees +1 g and -1 g

@@ -116,6 +116,27 @@ class Recording:
         mid = b["sample_start"].to_numpy() + 0.5 * b["sample_count"].to_numpy()
         return np.interp(np.arange(self.n_samples), mid, b["temp_c"].to_numpy()).astype(np.float32)
 
+    def select(self, start: int, stop: int) -> Recording:
+        """Samples ``start:stop`` as a new recording (blocks and segments clipped to them)."""
+        start, stop = max(0, int(start)), min(self.n_samples, int(stop))
+        b = self.blocks
+        end = b["sample_start"] + b["sample_count"]
+        keep = (end > start) & (b["sample_start"] < stop)
+        blocks = b[keep].copy()
+        blocks["sample_start"] = np.maximum(blocks["sample_start"] - start, 0)
+        seg = self.segments
+        if len(seg):
+            seg = seg[(seg["stop"] > start) & (seg["start"] < stop)].copy()
+            seg["start"] = np.maximum(seg["start"] - start, 0)
+            seg["stop"] = np.minimum(seg["stop"] - start, stop - start)
+            seg["n_samples"] = seg["stop"] - seg["start"]
+        return replace(
+            self, t_s=self.t_s[start:stop], acc_g=self.acc_g[start:stop],
+            gyr_dps=None if self.gyr_dps is None else self.gyr_dps[start:stop],
+            blocks=blocks.reset_index(drop=True), segments=seg.reset_index(drop=True),
+            history=self.history + (f"samples {start}:{stop}",),
+        )
+
     def replace(self, **changes) -> Recording:
         """A new recording with some fields replaced (the original is untouched)."""
         return replace(self, **changes)

@@ -1,0 +1,164 @@
+"""Still (stationary) periods: automatic detection and reviewed CSV files.
+
+The detector works on non-overlapping windows (``window_s``): a window is still when
+the gyroscope's standard deviation on every axis, the accelerometer's standard
+deviation (norm of the per-axis values) and the gyroscope's mean on every axis stay
+under their thresholds; runs of still windows lasting ``min_duration_s`` or more are
+the periods. It follows the structure of VQF's rest detection (deviation from a
+short-term mean, an absolute gyro limit, a minimum duration; Laidig & Seel 2023) with
+windowed statistics instead of a Butterworth low-pass, so it is vectorised and exactly
+reproducible. The absolute gyro limit sits above any plausible zero bias (the bias is
+what the still periods are used to measure).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+
+import numpy as np
+import pandas as pd
+
+from eits.io import Recording
+
+PERIOD_COLUMNS = [
+    "start", "stop", "t_start_s", "t_end_s", "duration_s", "gyr_x_dps", "gyr_y_dps", "gyr_z_dps",
+    "temp_c", "grav_x", "grav_y", "grav_z",
+]
+
+
+@dataclass(frozen=True)
+class StationaryParams:
+    """Parameters of :func:`detect`.
+
+    Attributes
+    ----------
+    window_s : float, default 0.5
+        Window length, s (VQF low-pass time constant: 0.5 s).
+    gyr_std_threshold_dps : float, default 0.3
+        Largest per-axis gyro standard deviation in a still window, deg/s (3x the
+        AX6 noise of 0.1 deg/s at 200 Hz).
+    acc_std_threshold_g : float, default 0.01
+        Largest accelerometer standard deviation (norm over axes) in a still window, g.
+    gyr_abs_threshold_dps : float, default 2.0
+        Largest per-axis absolute mean gyro in a still window, deg/s (VQF restThGyr).
+    min_duration_s : float, default 1.5
+        Shortest still period, s (VQF restMinT).
+    """
+
+    window_s: float = 0.5
+    gyr_std_threshold_dps: float = 0.3
+    acc_std_threshold_g: float = 0.01
+    gyr_abs_threshold_dps: float = 2.0
+    min_duration_s: float = 1.5
+
+    @classmethod
+    def from_dict(cls, d: dict) -> StationaryParams:
+        """Build from a mapping; an unknown key raises KeyError naming it."""
+        names = {f.name for f in fields(cls)}
+        bad = set(d) - names
+        if bad:
+            raise KeyError(f"StationaryParams: unknown key(s) {sorted(bad)}; known {sorted(names)}")
+        return cls(**d)
+
+
+def _window_stats(x: np.ndarray, w: int):
+    """Mean and standard deviation of non-overlapping windows of ``w`` rows (float64)."""
+    n = (x.shape[0] // w) * w
+    v = x[:n].reshape(-1, w, x.shape[1]).astype(np.float64)
+    m = v.mean(axis=1)
+    s = np.sqrt(np.maximum((v * v).mean(axis=1) - m * m, 0.0))
+    return m, s
+
+
+def detect(recording: Recording, params: StationaryParams | None = None) -> pd.DataFrame:
+    """Find still periods.
+
+    Returns
+    -------
+    DataFrame
+        One row per period, columns :data:`PERIOD_COLUMNS`: sample range
+        (``start``, ``stop`` exclusive), times, duration, mean gyro per axis (deg/s),
+        mean temperature (deg C), mean gravity direction in the sensor frame (unit).
+    """
+    p = params or StationaryParams()
+    if recording.gyr_dps is None:
+        raise ValueError(f"{recording.source or 'recording'}: still detection needs a gyroscope")
+    fs = recording.fs_hz
+    w = max(2, int(round(p.window_s * fs)))
+    gm, gs = _window_stats(recording.gyr_dps, w)
+    am, as_ = _window_stats(recording.acc_g, w)
+    still = (
+        (gs.max(axis=1) < p.gyr_std_threshold_dps)
+        & (np.linalg.norm(as_, axis=1) < p.acc_std_threshold_g)
+        & (np.abs(gm).max(axis=1) < p.gyr_abs_threshold_dps)
+    )
+    # windows that straddle a gap are not still
+    for g in recording.qc.get("gaps", pd.DataFrame()).itertuples():
+        k = int(g.after_sample) // w
+        still[max(0, k - 1) : k + 1] = False
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], still.view(np.int8), [0]])))
+    w0, w1 = edges[::2], edges[1::2]
+    keep = (w1 - w0) * w / fs >= p.min_duration_s
+    w0, w1 = w0[keep], w1[keep]
+    return _periods_table(recording, w0 * w, w1 * w)
+
+
+def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) -> pd.DataFrame:
+    """Statistics of sample ranges, as a periods table (vectorised with cumulative sums)."""
+    start = np.asarray(start, dtype=np.int64)
+    stop = np.asarray(stop, dtype=np.int64)
+    t = recording.t_s
+    n = stop - start
+
+    def range_mean(x):
+        c = np.zeros((x.shape[0] + 1, x.shape[1]))
+        np.cumsum(x, axis=0, dtype=np.float64, out=c[1:])
+        return (c[stop] - c[start]) / np.maximum(n, 1)[:, None]
+
+    if len(start):
+        g = range_mean(recording.gyr_dps)
+        a = range_mean(recording.acc_g)
+        temp = range_mean(recording.temp_c()[:, None])[:, 0]
+    else:
+        g = a = np.zeros((0, 3))
+        temp = np.zeros(0)
+    a = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
+    return pd.DataFrame(
+        {
+            "start": start, "stop": stop, "t_start_s": t[start] if len(start) else [],
+            "t_end_s": t[stop - 1] if len(start) else [],
+            "duration_s": (t[stop - 1] - t[start]) if len(start) else [],
+            "gyr_x_dps": g[:, 0], "gyr_y_dps": g[:, 1], "gyr_z_dps": g[:, 2], "temp_c": temp,
+            "grav_x": a[:, 0], "grav_y": a[:, 1], "grav_z": a[:, 2],
+        },
+        columns=PERIOD_COLUMNS,
+    )
+
+
+def write_periods(periods: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Write a reviewed selection as CSV (times in s since the epoch, device clock)."""
+    periods[PERIOD_COLUMNS].to_csv(path, index=False, float_format="%.6f")
+
+
+def read_periods(path: str | os.PathLike, recording: Recording) -> pd.DataFrame:
+    """Read periods from a CSV with at least ``t_start_s`` and ``t_end_s``.
+
+    Sample ranges and statistics are recomputed from the recording, so a hand-edited
+    file (times only) is enough. Raises ValueError naming the file and the row of a
+    period that is empty or outside the recording.
+    """
+    df = pd.read_csv(path)
+    missing = {"t_start_s", "t_end_s"} - set(df.columns)
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
+    t = recording.t_s
+    tol = 0.25 / recording.fs_hz  # the CSV keeps microseconds: match the nearest sample
+    start = np.searchsorted(t, df["t_start_s"].to_numpy() - tol, side="left")
+    stop = np.searchsorted(t, df["t_end_s"].to_numpy() + tol, side="right")
+    bad = np.flatnonzero((stop - start < 2) | (df["t_end_s"].to_numpy() < t[0])
+                         | (df["t_start_s"].to_numpy() > t[-1]))
+    if bad.size:
+        raise ValueError(f"{path}: row {int(bad[0]) + 2} is empty or outside the recording "
+                         f"({t[0]:.3f} .. {t[-1]:.3f} s)")
+    return _periods_table(recording, start, stop)

@@ -1,0 +1,89 @@
+"""Still-period detection against the simulated truth; reviewed CSV round trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from eits.io import DeviceInfo, Recording
+from eits.simulate import PatientParams, simulate_patient
+from eits.stationary import StationaryParams, detect, read_periods, write_periods
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return simulate_patient(PatientParams(duration_h=0.75, checkup_h=0.3), seed=8)
+
+
+def test_detected_periods_are_truly_still(sim):
+    rec, truth = sim.recording, sim.truth
+    periods = detect(rec)
+    assert len(periods) >= 3
+    still = np.zeros(rec.n_samples, dtype=bool)
+    for r in truth.still.itertuples():
+        still[r.start : r.stop] = True
+    det = np.zeros(rec.n_samples, dtype=bool)
+    for r in periods.itertuples():
+        det[r.start : r.stop] = True
+    precision = (det & still).sum() / det.sum()
+    recall = (det & still).sum() / still.sum()
+    assert precision > 0.97 and recall > 0.9
+    # mean gyro of a period is the bias there
+    p = periods.iloc[np.argmax(periods.duration_s)]
+    sl = slice(int(p.start), int(p.stop))
+    bias = truth.bias_at(rec.t_s[sl]).mean(axis=0)
+    np.testing.assert_allclose(p[["gyr_x_dps", "gyr_y_dps", "gyr_z_dps"]].astype(float), bias,
+                               atol=0.02)
+    assert np.isclose(np.linalg.norm(p[["grav_x", "grav_y", "grav_z"]].astype(float)), 1)
+
+
+def test_short_pauses_found_as_well_as_long_ones():
+    fs = 200.0
+    rng = np.random.default_rng(0)
+    pattern = [("move", 5), ("still", 2.0), ("move", 3), ("still", 5.0), ("move", 4),
+               ("still", 60.0), ("move", 2), ("still", 1.0), ("move", 2)]
+    gyr, truth = [], []
+    for kind, dur in pattern:
+        n = int(dur * fs)
+        g = rng.normal(0, 0.1, (n, 3)) + [0.4, -0.3, 0.2]  # noise + zero bias
+        if kind == "move":
+            g += 20 * np.sin(np.arange(n) / fs * 2 * np.pi)[:, None]
+        gyr.append(g)
+        truth.append((kind, dur))
+    gyr = np.vstack(gyr).astype(np.float32)
+    n = len(gyr)
+    acc = np.tile(np.float32([0, 0, 1]), (n, 1)) + rng.normal(0, 0.002, (n, 3)).astype(np.float32)
+    dev = DeviceInfo(1, 1, 0x64, "AX6", 56, fs, 8.0, 1000.0)
+    blocks = pd.DataFrame({"sample_start": [0], "sample_count": [n], "temp_c": [30.0]})
+    segs = pd.DataFrame({"start": [0], "stop": [n], "t_start_s": [0.0], "t_end_s": [n / fs],
+                         "n_samples": [n], "fs_hz": [fs]})
+    rec = Recording(np.arange(n) / fs, acc, gyr, blocks, segs, dev)
+    periods = detect(rec, StationaryParams(min_duration_s=1.5))
+    assert len(periods) == 3  # the 2 s, 5 s and 60 s pauses; not the 1 s one
+    np.testing.assert_allclose(periods.duration_s, [2.0, 5.0, 60.0], atol=1.0)
+    np.testing.assert_allclose(periods[["gyr_x_dps", "gyr_y_dps", "gyr_z_dps"]].iloc[2],
+                               [0.4, -0.3, 0.2], atol=0.01)
+
+
+def test_deterministic_and_csv_round_trip(sim, tmp_path):
+    a = detect(sim.recording)
+    b = detect(sim.recording)
+    assert a.equals(b)
+    path = tmp_path / "periods.csv"
+    write_periods(a, path)
+    back = read_periods(path, sim.recording)
+    np.testing.assert_array_equal(back.start, a.start)
+    np.testing.assert_array_equal(back.stop, a.stop)
+    # a hand-edited file with times only works too
+    path.write_text("t_start_s,t_end_s\n"
+                    f"{a.t_start_s.iloc[0]},{a.t_end_s.iloc[0]}\n")
+    assert len(read_periods(path, sim.recording)) == 1
+    path.write_text("t_start_s,t_end_s\n1.0,2.0\n")
+    with pytest.raises(ValueError, match="row 2 is empty or outside"):
+        read_periods(path, sim.recording)
+
+
+def test_unknown_parameter_is_named():
+    with pytest.raises(KeyError, match="gyro_threshold"):
+        StationaryParams.from_dict({"gyro_threshold": 1})
