@@ -8,7 +8,7 @@ KERNEL := eits
 PATIENT ?= demo
 
 .DEFAULT_GOAL := help
-.PHONY: help setup test lint lab clean lock bench demo-data
+.PHONY: help setup test lint lab clean lock bench demo-data calibration
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | \
@@ -41,6 +41,13 @@ lock: $(STAMP) ## Re-pin requirements.lock from the current environment
 bench: $(STAMP) ## Benchmarks: print speed and accuracy figures
 	$(PY) benchmarks/bench_read.py
 	$(PY) benchmarks/bench_simulate.py
+
+SENSOR ?= 5963777
+
+calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibration SENSOR=<device id or .cwa>
+	@if [ "$(SENSOR)" = "5963777" ]; then $(MAKE) --no-print-directory demo-data; fi
+	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=$(SENSOR) \
+	  --out reports/sensors/$(notdir $(basename $(SENSOR))).html
 
 DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa
 

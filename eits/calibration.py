@@ -499,3 +499,61 @@ def sphere_fit(acc_g: np.ndarray, weights: np.ndarray | None = None, *, iteratio
         if done:
             break
     return offset, gain, se_o, se_g
+
+
+# =========================================================================== one call
+def calibrate_sensor(sensor: str | int, *, registry=None, sensors_dir: str | os.PathLike =
+                     SENSORS_DIR, params: CubeParams | None = None, save: bool = True):
+    """Estimate (and store) a sensor's calibration from its cube recording.
+
+    Parameters
+    ----------
+    sensor : device id or path
+        A device id registered with a ``cube_recording`` in the registry, or the path of
+        a cube ``.cwa`` file.
+    registry : Registry, optional
+        Default: :func:`eits.config.load_registry`.
+    save : bool
+        Write ``<sensors_dir>/<device_id>.toml``.
+
+    Returns
+    -------
+    recording : Recording
+        The raw cube recording.
+    result : CubeResult
+    path : Path or None
+        The calibration file written.
+    """
+    from eits.config import ConfigError, load_registry
+    from eits.io import read_cwa
+
+    text = str(sensor)
+    if text.isdigit() and not Path(text).exists():
+        reg = registry or load_registry(check_files=False)
+        entry = reg.sensor(int(text))
+        if entry.cube_recording is None:
+            raise ConfigError(f"{reg.path}: sensor {text} has no cube_recording")
+        cube = entry.cube_recording
+    else:
+        cube = Path(text)
+    if not Path(cube).exists():
+        hint = "run `make demo-data`" if "demo" in Path(cube).name else "check the path"
+        raise CalibrationError(f"cube recording {cube} does not exist; {hint}")
+    rec = read_cwa(cube)
+    result = estimate_from_cube(rec, params)
+    path = result.calibration.save(sensors_dir) if save else None
+    return rec, result, path
+
+
+def summary_table(cal: SensorCalibration) -> pd.DataFrame:
+    """Values with their spreads, one row per quantity and axis, units in the column."""
+    rows = []
+    for name, val, sd, unit in (
+        ("gyroscope bias", cal.gyr_bias_dps, cal.gyr_bias_spread_dps, "deg/s"),
+        ("gyroscope gain", cal.gyr_gain, cal.gyr_gain_spread, "1"),
+        ("accelerometer offset", cal.acc_offset_g, cal.acc_offset_spread_g, "g"),
+        ("accelerometer gain", cal.acc_gain, cal.acc_gain_spread, "1"),
+    ):
+        for i, ax in enumerate("xyz"):
+            rows.append((name, ax, unit, float(val[i]), float(sd[i])))
+    return pd.DataFrame(rows, columns=["quantity", "axis", "unit", "value", "spread"])

@@ -91,8 +91,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("out")
     s.add_argument("--format", choices=["parquet", "csv"], help="default: from the suffix")
     s.set_defaults(func=cmd_convert)
+    s = sub.add_parser("notebook", help="run a notebook with papermill into an HTML report")
+    s.add_argument("name", help="notebook name in notebooks/, without .py")
+    s.add_argument("--out", required=True, help="HTML file to write")
+    s.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE")
+    s.set_defaults(func=cmd_notebook)
     _add_simulate(sub)
     return p
+
+
+def cmd_notebook(args) -> int:
+    from eits.reporting import run_notebook
+
+    params = {}
+    for item in args.param:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--param {item}: expected KEY=VALUE")
+        params[key] = value
+    seconds = run_notebook(args.name, params, args.out)
+    print(f"wrote {args.out} ({seconds:.1f} s)")
+    return 0
 
 
 def _add_simulate(sub) -> None:
@@ -107,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CwaFormatError, FileNotFoundError, ValueError, KeyError) as exc:
+    except (CwaFormatError, FileNotFoundError, ValueError, KeyError, RuntimeError) as exc:
         msg = str(exc) if not isinstance(exc, KeyError) else exc.args[0]
         print(f"eits {args.command}: error: {msg}", file=sys.stderr)
         return 2
