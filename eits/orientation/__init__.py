@@ -1,5 +1,8 @@
-"""Orientation: quaternion helpers (scalar-first, body -> reference); filters follow."""
+"""Orientation: quaternion helpers (scalar-first, body -> reference), the compiled Madgwick
+filter, Euler angles, and VQF/Fusion adapters (:mod:`eits.orientation.adapters`)."""
 
+from eits.orientation.euler import euler, wrap_deg
+from eits.orientation.madgwick import acc_to_q, madgwick, madgwick_recording
 from eits.orientation.quaternion import (
     from_rotvec,
     from_scipy,
@@ -12,5 +15,5 @@ from eits.orientation.quaternion import (
     to_scipy,
 )
 
-__all__ = ["from_rotvec", "from_scipy", "qconj", "qmul", "qnormalize", "rotate", "rotvec",
-           "slerp", "to_scipy"]
+__all__ = ["acc_to_q", "euler", "from_rotvec", "from_scipy", "madgwick", "madgwick_recording",
+           "qconj", "qmul", "qnormalize", "rotate", "rotvec", "slerp", "to_scipy", "wrap_deg"]
