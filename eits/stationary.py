@@ -19,6 +19,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
+from eits._numeric import segment_means, window_stats
 from eits.io import Recording
 
 PERIOD_COLUMNS = [
@@ -62,15 +63,6 @@ class StationaryParams:
         return cls(**d)
 
 
-def _window_stats(x: np.ndarray, w: int):
-    """Mean and standard deviation of non-overlapping windows of ``w`` rows (float64)."""
-    n = (x.shape[0] // w) * w
-    v = x[:n].reshape(-1, w, x.shape[1]).astype(np.float64)
-    m = v.mean(axis=1)
-    s = np.sqrt(np.maximum((v * v).mean(axis=1) - m * m, 0.0))
-    return m, s
-
-
 def detect(recording: Recording, params: StationaryParams | None = None) -> pd.DataFrame:
     """Find still periods.
 
@@ -86,8 +78,8 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
         raise ValueError(f"{recording.source or 'recording'}: still detection needs a gyroscope")
     fs = recording.fs_hz
     w = max(2, int(round(p.window_s * fs)))
-    gm, gs = _window_stats(recording.gyr_dps, w)
-    am, as_ = _window_stats(recording.acc_g, w)
+    gm, gs = window_stats(recording.gyr_dps, w)
+    am, as_ = window_stats(recording.acc_g, w)
     still = (
         (gs.max(axis=1) < p.gyr_std_threshold_dps)
         & (np.linalg.norm(as_, axis=1) < p.acc_std_threshold_g)
@@ -111,15 +103,10 @@ def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) ->
     t = recording.t_s
     n = stop - start
 
-    def range_mean(x):
-        c = np.zeros((x.shape[0] + 1, x.shape[1]))
-        np.cumsum(x, axis=0, dtype=np.float64, out=c[1:])
-        return (c[stop] - c[start]) / np.maximum(n, 1)[:, None]
-
     if len(start):
-        g = range_mean(recording.gyr_dps)
-        a = range_mean(recording.acc_g)
-        temp = range_mean(recording.temp_c()[:, None])[:, 0]
+        g = segment_means(recording.gyr_dps, start, stop)
+        a = segment_means(recording.acc_g, start, stop)
+        temp = block_mean_temp(recording, start, stop)
     else:
         g = a = np.zeros((0, 3))
         temp = np.zeros(0)
@@ -134,6 +121,20 @@ def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) ->
         },
         columns=PERIOD_COLUMNS,
     )
+
+
+def block_mean_temp(recording: Recording, start, stop, smooth_s: float = 0.0) -> np.ndarray:
+    """Mean temperature over sample ranges, from the blocks whose middle lies in each range
+    (the nearest block for a range shorter than a block), deg C."""
+    mid = recording.block_mid()
+    temp = recording.block_temp_c(smooth_s)
+    c = np.concatenate([[0.0], np.cumsum(temp)])
+    i0 = np.searchsorted(mid, start)
+    i1 = np.searchsorted(mid, stop)
+    near = np.clip(np.searchsorted(mid, 0.5 * (np.asarray(start) + np.asarray(stop))), 0,
+                   len(temp) - 1)
+    n = i1 - i0
+    return np.where(n > 0, (c[i1] - c[i0]) / np.maximum(n, 1), temp[near])
 
 
 def write_periods(periods: pd.DataFrame, path: str | os.PathLike) -> None:

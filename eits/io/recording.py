@@ -110,11 +110,37 @@ class Recording:
         span = float((seg["n_samples"] / seg["fs_hz"]).sum()) if len(seg) else 0.0
         return float(seg["n_samples"].sum() / span) if span > 0 else self.device.fs_nominal_hz
 
-    def temp_c(self) -> np.ndarray:
-        """Temperature per sample, deg C, interpolated linearly between block times (float32)."""
+    def block_temp_c(self, smooth_s: float = 0.0) -> np.ndarray:
+        """Temperature per block, deg C, optionally smoothed.
+
+        Parameters
+        ----------
+        smooth_s : float
+            Width of a centred moving average over the blocks, s. The AX6 stores
+            temperature in steps of 75/256 = 0.29 deg C; smoothing over a minute or two
+            turns the staircase of a slow change into a ramp.
+        """
         b = self.blocks
-        mid = b["sample_start"].to_numpy() + 0.5 * b["sample_count"].to_numpy()
-        return np.interp(np.arange(self.n_samples), mid, b["temp_c"].to_numpy()).astype(np.float32)
+        temp = b["temp_c"].to_numpy(np.float64)
+        if smooth_s > 0 and len(temp) > 2:
+            per_block = float(np.median(b["sample_count"])) / max(self.fs_hz, 1e-9)
+            k = int(round(smooth_s / per_block)) | 1
+            if k > 1:
+                pad = np.pad(temp, k // 2, mode="edge")
+                c = np.cumsum(np.concatenate([[0.0], pad]))
+                temp = (c[k:] - c[:-k]) / k
+        return temp
+
+    def block_mid(self) -> np.ndarray:
+        """Sample index (fractional) of the middle of each block."""
+        b = self.blocks
+        return b["sample_start"].to_numpy() + 0.5 * b["sample_count"].to_numpy()
+
+    def temp_c(self, smooth_s: float = 0.0) -> np.ndarray:
+        """Temperature per sample, deg C (float32), interpolated between block middles
+        (see :meth:`block_temp_c` for ``smooth_s``)."""
+        return np.interp(np.arange(self.n_samples), self.block_mid(),
+                         self.block_temp_c(smooth_s)).astype(np.float32)
 
     def select(self, start: int, stop: int) -> Recording:
         """Samples ``start:stop`` as a new recording (blocks and segments clipped to them)."""

@@ -1,0 +1,314 @@
+"""Gyroscope zero-bias (drift) models fitted on still periods.
+
+After calibration the remaining drift of the orientation comes from the gyroscope zero
+bias, which changes with temperature and wanders slowly. Each model is fitted on the
+still periods of the recording itself (:func:`eits.stationary.detect`) and gives a bias
+series per sample; the corrected rate is ``gyr - bias``. Models (``MODELS``):
+
+``none``
+    No correction (calibrated only).
+``linear_regression``
+    The thesis (section 3.2, eqs. 2-4; O-larnnithipong & Barreto 2016): per still period
+    and axis ``b = alpha + beta * t`` by least squares; inside a period the fit is
+    subtracted; between two periods the mean of the two periods' biases (thesis fig. 8);
+    before the first and after the last period that period's bias.
+``linear_interp``
+    The same fits, with the bias interpolated linearly in time from the end of one period
+    to the start of the next (instead of a constant mean).
+``nmni``
+    No motion, no integration (Hoang & Pietrosanto 2021): the rate is integrated as zero
+    inside still periods; in motion a constant bias, re-estimated at each period (the
+    mean of the latest one), is subtracted. Causal.
+``temperature``
+    ``b(T) = c0 + c1 (T - T0)`` per axis from all still periods (mean temperature and
+    mean rate of each), applied with the per-block temperature; with ``nmni=True`` also
+    zero inside still periods. The slope comes from the differences between consecutive
+    periods weighted by the inverse time between them (least squares for a random-walk
+    residual), so the bias's slow wander is not mistaken for a temperature effect.
+``temperature_interp``
+    The temperature model plus its residual at the still periods interpolated in time
+    (follows the slow random walk that temperature does not explain), with NMNI zeroing.
+
+Fallbacks (never silent; each adds a warning to ``model.warnings`` and issues a
+:class:`DriftWarning`): no still period at all -> no correction; no still period in the
+first hour -> the bias before the first period is extrapolated from it; less than
+``temp_min_span_c`` of temperature range -> the temperature models use a constant bias.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from eits._numeric import segment_lines
+from eits.io import Recording
+from eits.stationary import block_mean_temp
+
+MODELS = ("none", "linear_regression", "linear_interp", "nmni", "temperature",
+          "temperature_interp")
+GYR_COLS = ["gyr_x_dps", "gyr_y_dps", "gyr_z_dps"]
+
+
+class DriftWarning(UserWarning):
+    """A drift model fell back to a simpler one; reports show it."""
+
+
+@dataclass(frozen=True)
+class DriftParams:
+    """Parameters of :func:`fit`.
+
+    Attributes
+    ----------
+    min_period_s : float, default 3.0
+        Still periods shorter than this are not used to fit a bias, s.
+    temp_weight_cap_s : float, default 300
+        A period's weight in the temperature fit is its duration, capped here, s.
+    temp_min_span_c : float, default 1.0
+        Smallest temperature range over the periods for a temperature slope, deg C.
+    first_hour_s : float, default 3600
+        A first still period later than this triggers a warning, s.
+    temp_smooth_s : float, default 120
+        Moving average of the recorded temperature before use, s (it is stored in
+        0.29 deg C steps).
+    outlier_dps : float, default 0.03
+        A period whose mean rate differs from the median of its neighbours (after the
+        temperature effect) by more than this and by more than 4 robust standard
+        deviations is not still: a slow, smooth turn (the bed being turned, say) can pass
+        the still test because its rate is below the absolute threshold. Such periods are
+        dropped from the fit and from NMNI zeroing, deg/s.
+    outlier_neighbours : int, default 4
+        Periods on each side forming the neighbourhood of that test.
+    """
+
+    min_period_s: float = 3.0
+    temp_smooth_s: float = 120.0
+    outlier_dps: float = 0.03
+    outlier_neighbours: int = 4
+    temp_weight_cap_s: float = 300.0
+    temp_min_span_c: float = 1.0
+    first_hour_s: float = 3600.0
+
+
+@dataclass
+class DriftModel:
+    """A fitted bias model. ``table`` holds one row per used period (thesis tables 1-2)."""
+
+    name: str
+    periods: pd.DataFrame
+    table: pd.DataFrame
+    coef: dict = field(default_factory=dict)
+    zero_in_periods: bool = False
+    warnings: list = field(default_factory=list)
+
+    def alpha_beta(self) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """alpha (deg/s) and beta (deg/s per s) per period and axis, like thesis tables 1-2."""
+        a = self.table[["alpha_x", "alpha_y", "alpha_z"]]
+        b = self.table[["beta_x", "beta_y", "beta_z"]]
+        return a, b
+
+
+def _warn(model_warnings: list, msg: str) -> None:
+    model_warnings.append(msg)
+    warnings.warn(msg, DriftWarning, stacklevel=3)
+
+
+def _period_fits(rec: Recording, periods: pd.DataFrame, smooth_s: float) -> pd.DataFrame:
+    """Least-squares line per period and axis (thesis eqs. 2-4), t in s from recording start."""
+    start = periods["start"].to_numpy(np.int64)
+    stop = periods["stop"].to_numpy(np.int64)
+    t = rec.t_s - rec.t_s[0]
+    alpha, beta, mean = segment_lines(t, rec.gyr_dps, start, stop)
+    temp = block_mean_temp(rec, start, stop, smooth_s)
+    cols = {"start": start, "stop": stop, "t_start_s": t[start], "t_end_s": t[stop - 1]}
+    for i, ax in enumerate("xyz"):
+        cols[f"alpha_{ax}"] = alpha[:, i]
+    for i, ax in enumerate("xyz"):
+        cols[f"beta_{ax}"] = beta[:, i]
+    for i, ax in enumerate("xyz"):
+        cols[f"bias_{ax}"] = mean[:, i]
+    cols["temp_c"] = temp
+    cols["duration_s"] = t[stop - 1] - t[start]
+    return pd.DataFrame(cols)
+
+
+def _slope_gls(table: pd.DataFrame) -> np.ndarray:
+    """Temperature slope per axis from consecutive-period differences, weights 1 / dt."""
+    temp = table["temp_c"].to_numpy()
+    bias = table[["bias_x", "bias_y", "bias_z"]].to_numpy()
+    mid = 0.5 * (table["t_start_s"].to_numpy() + table["t_end_s"].to_numpy())
+    d_t = np.maximum(np.diff(mid), 1.0)
+    d_temp = np.diff(temp)
+    return (d_temp / d_t) @ np.diff(bias, axis=0) / max(float((d_temp**2 / d_t).sum()), 1e-12)
+
+
+def _consistent(table: pd.DataFrame, p: DriftParams) -> np.ndarray:
+    """Periods whose bias agrees with their neighbours' (after the temperature effect)."""
+    keep = np.ones(len(table), dtype=bool)
+    bias = table[["bias_x", "bias_y", "bias_z"]].to_numpy()
+    temp = table["temp_c"].to_numpy()
+    k = p.outlier_neighbours
+    for _ in range(3):  # re-fit the slope without the outliers found so far
+        c1 = _slope_gls(table[keep]) if keep.sum() > 2 else np.zeros(3)
+        r = bias - np.outer(temp, c1)
+        idx = np.flatnonzero(keep)
+        # median of the k kept periods on each side (the period itself excluded)
+        pos = np.searchsorted(idx, np.arange(len(table)))
+        dev = np.zeros((len(table), 3))
+        for i in range(len(table)):  # a loop over periods, not samples
+            lo, hi = max(0, pos[i] - k), min(len(idx), pos[i] + k + 1)
+            nb = idx[lo:hi]
+            nb = nb[nb != i]
+            if nb.size:
+                dev[i] = r[i] - np.median(r[nb], axis=0)
+        mad = 1.4826 * np.median(np.abs(dev[keep]), axis=0)
+        thr = np.maximum(p.outlier_dps, 4 * mad)
+        new = (np.abs(dev) <= thr).all(axis=1)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    return keep
+
+
+def fit(name: str, recording: Recording, periods: pd.DataFrame,
+        params: DriftParams | None = None, *, nmni: bool = False) -> DriftModel:
+    """Fit the bias model ``name`` (one of :data:`MODELS`) on the still ``periods``."""
+    if name not in MODELS:
+        raise KeyError(f"unknown drift model '{name}'; choose one of {', '.join(MODELS)}")
+    p = params or DriftParams()
+    use = periods[periods["duration_s"] >= p.min_period_s] if len(periods) else periods
+    table = _period_fits(recording, use, p.temp_smooth_s) if len(use) else pd.DataFrame()
+    rejected = 0
+    if len(table) > 2 * p.outlier_neighbours:
+        keep = _consistent(table, p)
+        rejected = int((~keep).sum())
+        table = table[keep].reset_index(drop=True)
+        use = use[keep.to_numpy() if hasattr(keep, "to_numpy") else keep]
+    m = DriftModel(name=name, periods=use, table=table,
+                   zero_in_periods=name in ("nmni", "temperature_interp") or
+                   (name == "temperature" and nmni))
+    m.coef["periods_rejected"] = rejected
+    if name == "none":
+        return m
+    src = recording.source or "recording"
+    if table.empty:
+        _warn(m.warnings, f"{src}: {name}: no still period of >= {p.min_period_s:g} s; "
+                          "falling back to no drift correction")
+        m.name = f"{name} (fallback: none)"
+        m.coef["fallback_none"] = True
+        return m
+    if table["t_start_s"].iloc[0] > p.first_hour_s:
+        _warn(m.warnings, f"{src}: {name}: no still period in the first "
+                          f"{p.first_hour_s / 3600:g} h (first at "
+                          f"{table['t_start_s'].iloc[0] / 60:.0f} min); the bias before it is "
+                          "taken from that first period")
+    if name.startswith("temperature"):
+        temp = table["temp_c"].to_numpy()
+        bias = table[["bias_x", "bias_y", "bias_z"]].to_numpy()
+        w = np.minimum(table["duration_s"].to_numpy(), p.temp_weight_cap_s)
+        t0c = float(np.average(temp, weights=w))
+        if np.ptp(temp) < p.temp_min_span_c or len(table) < 3:
+            _warn(m.warnings, f"{src}: {name}: the still periods span only {np.ptp(temp):.2f} "
+                              f"deg C (< {p.temp_min_span_c:g}); constant bias, no slope")
+            c = np.vstack([np.average(bias, axis=0, weights=w), np.zeros(3)])
+        else:
+            # b_i = c0 + c1 T_i + r_i with r a random walk: regress the differences between
+            # consecutive periods, weighted by 1 / (time between them) (generalised least
+            # squares for random-walk residuals), so the slow wander is not taken for a
+            # temperature effect
+            c1 = _slope_gls(table)
+            c0 = np.average(bias - np.outer(temp - t0c, c1), axis=0, weights=w)
+            c = np.vstack([c0, c1])
+        m.coef.update(t0_c=t0c, c0_dps=c[0], c1_dps_per_c=c[1], temp_smooth_s=p.temp_smooth_s)
+    return m
+
+
+def _piecewise_constant(n: int, edges: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per-sample values (float32, (n, 3)): ``values[j]`` on samples ``edges[j]:edges[j+1]``."""
+    e = np.clip(np.concatenate([[0], edges, [n]]).astype(np.int64), 0, n)
+    lengths = np.diff(e)
+    return np.repeat(values.astype(np.float32), lengths, axis=0)
+
+
+def _interp_into(out: np.ndarray, t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
+                 add: bool = False) -> None:
+    """``out[:, i] (+)= interp(t, knots_t, values[:, i])``: linear, constant beyond the ends."""
+    for i in range(values.shape[1]):
+        v = np.interp(t, knots_t, values[:, i])
+        if add:
+            out[:, i] += v
+        else:
+            out[:, i] = v
+
+
+def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
+    """The model's bias per sample (deg/s, float32, shape (N, 3))."""
+    n = recording.n_samples
+    tab = model.table
+    name = model.name
+    if name.startswith("none") or model.coef.get("fallback_none") or tab.empty:
+        return np.zeros((n, 3), dtype=np.float32)
+    t = recording.t_s - recording.t_s[0]
+    start, stop = tab["start"].to_numpy(np.int64), tab["stop"].to_numpy(np.int64)
+    means = tab[["bias_x", "bias_y", "bias_z"]].to_numpy()
+    alpha = tab[["alpha_x", "alpha_y", "alpha_z"]].to_numpy()
+    beta = tab[["beta_x", "beta_y", "beta_z"]].to_numpy()
+    if name == "linear_regression":
+        # between periods the mean of the two neighbours' biases (fig. 8), nearest at the ends
+        between = np.vstack([means[:1], 0.5 * (means[:-1] + means[1:]), means[-1:]])
+        vals = np.empty((2 * len(tab) + 1, 3))
+        vals[0::2] = between
+        vals[1::2] = means  # replaced by each period's line below
+        out = _piecewise_constant(n, np.column_stack([start, stop]).ravel(), vals)
+    elif name == "linear_interp":
+        # knots at both ends of every period: start_0, end_0, start_1, end_1, ...
+        out = np.empty((n, 3), dtype=np.float32)
+        kt = np.column_stack([tab["t_start_s"], tab["t_end_s"]]).ravel()
+        kv = np.stack([alpha + beta * tab[["t_start_s"]].to_numpy(),
+                       alpha + beta * tab[["t_end_s"]].to_numpy()], axis=1).reshape(-1, 3)
+        _interp_into(out, t, kt, kv)
+    elif name == "nmni":
+        # causal: after each period, that period's mean; before the first, the first's
+        vals = np.vstack([means[:1], means])
+        out = _piecewise_constant(n, stop, vals)
+    else:  # temperature models
+        out = np.empty((n, 3), dtype=np.float32)
+        temp = recording.temp_c(model.coef.get("temp_smooth_s", 0.0))
+        c0, c1 = np.asarray(model.coef["c0_dps"]), np.asarray(model.coef["c1_dps_per_c"])
+        dtemp = temp - np.float32(model.coef["t0_c"])
+        for i in range(3):
+            out[:, i] = np.float32(c0[i]) + np.float32(c1[i]) * dtemp
+        if name == "temperature_interp":
+            resid = means - (c0 + np.outer(tab["temp_c"].to_numpy() - model.coef["t0_c"], c1))
+            mid = 0.5 * (tab["t_start_s"].to_numpy() + tab["t_end_s"].to_numpy())
+            _interp_into(out, t, mid, resid, add=True)
+    if name in ("linear_regression", "linear_interp"):
+        for i in range(len(tab)):  # inside each period: its own line (eq. 2)
+            sl = slice(int(start[i]), int(stop[i]))
+            out[sl] = alpha[i] + beta[i] * t[sl, None]
+    return out
+
+
+def apply(recording: Recording, model: DriftModel) -> tuple[np.ndarray, np.ndarray]:
+    """Corrected rate and the bias series.
+
+    Returns
+    -------
+    gyr_dps : ndarray float32 (N, 3)
+        ``gyr - bias``; exactly zero inside the still periods for NMNI models.
+    bias_dps : ndarray float32 (N, 3)
+    """
+    bias = bias_series(recording, model)
+    gyr = recording.gyr_dps - bias
+    if model.zero_in_periods and not model.table.empty:
+        for s0, s1 in zip(model.table["start"], model.table["stop"], strict=True):
+            gyr[int(s0) : int(s1)] = 0.0  # no motion, no integration
+    return gyr.astype(np.float32, copy=False), bias
+
+
+def correct(recording: Recording, model: DriftModel) -> Recording:
+    """The recording with its gyroscope drift-corrected (history records the model)."""
+    gyr, _ = apply(recording, model)
+    return recording.replace(gyr_dps=gyr, history=recording.history + (f"drift: {model.name}",))
