@@ -97,12 +97,10 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
 
 
 def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) -> pd.DataFrame:
-    """Statistics of sample ranges, as a periods table (vectorised with cumulative sums)."""
+    """Statistics of sample ranges, as a periods table (compiled one-pass means)."""
     start = np.asarray(start, dtype=np.int64)
     stop = np.asarray(stop, dtype=np.int64)
     t = recording.t_s
-    n = stop - start
-
     if len(start):
         g = segment_means(recording.gyr_dps, start, stop)
         a = segment_means(recording.acc_g, start, stop)
