@@ -88,3 +88,101 @@ def segment_lines(t, x, start, stop):  # pragma: no cover - compiled
             alpha[i, j] = xm - b * (tm + t0)
             mean[i, j] = xm
     return alpha, beta, mean
+
+
+@njit(cache=True, nogil=True)
+def epoch_posture(q, gyr, epoch, n_ep):  # pragma: no cover - compiled
+    """Per-epoch sums for posture: upward direction in head coordinates (third row of R),
+    head z axis in the reference frame (third column of R), angular speed, and counts.
+
+    ``q`` (n, 4) head-to-reference quaternions, ``gyr`` (n, 3) deg/s, ``epoch`` (n,) int.
+    """
+    up = np.zeros((n_ep, 3))
+    zr = np.zeros((n_ep, 3))
+    speed = np.zeros(n_ep)
+    count = np.zeros(n_ep, dtype=np.int64)
+    for i in range(q.shape[0]):
+        e = epoch[i]
+        w = np.float64(q[i, 0])
+        x = np.float64(q[i, 1])
+        y = np.float64(q[i, 2])
+        z = np.float64(q[i, 3])
+        r22 = 1.0 - 2.0 * (x * x + y * y)
+        up[e, 0] += 2.0 * (x * z - w * y)
+        up[e, 1] += 2.0 * (y * z + w * x)
+        up[e, 2] += r22
+        zr[e, 0] += 2.0 * (x * z + w * y)
+        zr[e, 1] += 2.0 * (y * z - w * x)
+        zr[e, 2] += r22
+        g0 = np.float64(gyr[i, 0])
+        g1 = np.float64(gyr[i, 1])
+        g2 = np.float64(gyr[i, 2])
+        speed[e] += np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        count[e] += 1
+    return up, zr, speed, count
+
+
+@njit(cache=True, nogil=True)
+def interp_sorted(x, xp, fp, out, add):  # pragma: no cover - compiled
+    """``out[i] (+)= interp(x[i], xp, fp)`` for non-decreasing ``x``: linear, constant beyond
+    the ends, one pass without temporaries (``out`` may be float32)."""
+    m = xp.shape[0]
+    j = 0
+    for i in range(x.shape[0]):
+        xi = x[i]
+        if xi <= xp[0]:
+            v = fp[0]
+        elif xi >= xp[m - 1]:
+            v = fp[m - 1]
+        else:
+            while xp[j + 1] < xi:
+                j += 1
+            f = (xi - xp[j]) / (xp[j + 1] - xp[j])
+            v = fp[j] + f * (fp[j + 1] - fp[j])
+        if add:
+            out[i] += v
+        else:
+            out[i] = v
+
+
+@njit(cache=True, nogil=True)
+def epoch_index(t, epoch_s):  # pragma: no cover - compiled
+    """Epoch number of each sample, ``floor((t - t[0]) / epoch_s)``, clipped to be monotonic."""
+    out = np.empty(t.shape[0], dtype=np.int64)
+    last = 0
+    for i in range(t.shape[0]):
+        e = np.int64((t[i] - t[0]) // epoch_s)
+        if e < last:
+            e = last
+        out[i] = e
+        last = e
+    return out
+
+
+@njit(cache=True, nogil=True)
+def linear_temp_bias(out, temp, t, c0, c1, t0c, knots_t, resid):  # pragma: no cover
+    """``out[i, j] = c0[j] + c1[j] (temp[i] - t0c) + interp(t[i], knots_t, resid[:, j])``.
+
+    ``t`` non-decreasing; ``knots_t`` may be empty (no residual term).
+    """
+    m = knots_t.shape[0]
+    k = 0
+    for i in range(out.shape[0]):
+        dtemp = np.float64(temp[i]) - t0c
+        ti = t[i]
+        for j in range(3):
+            out[i, j] = c0[j] + c1[j] * dtemp
+        if m == 0:
+            continue
+        if ti <= knots_t[0]:
+            for j in range(3):
+                out[i, j] += resid[0, j]
+        elif ti >= knots_t[m - 1]:
+            for j in range(3):
+                out[i, j] += resid[m - 1, j]
+        else:
+            while knots_t[k + 1] < ti:
+                k += 1
+            f = (ti - knots_t[k]) / (knots_t[k + 1] - knots_t[k])
+            for j in range(3):
+                out[i, j] += resid[k, j] + f * (resid[k + 1, j] - resid[k, j])

@@ -223,21 +223,27 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 
 # =========================================================================== apply
-def apply(recording: Recording, calibration: SensorCalibration) -> Recording:
-    """A new, calibrated recording (the raw one is untouched).
+def apply(recording: Recording, calibration: SensorCalibration, *,
+          inplace: bool = False) -> Recording:
+    """A calibrated recording: ``gyr = (gyr_raw - bias) / gain``, ``acc = (acc_raw - offset) /
+    gain``, per axis.
 
-    ``gyr = (gyr_raw - bias) / gain`` and ``acc = (acc_raw - offset) / gain``, per axis.
+    By default the raw recording is untouched and new arrays are returned; with
+    ``inplace`` the sample arrays are overwritten (the pipeline does this to hold one copy
+    of 24 h in memory).
     """
     if calibration.device_id != recording.device.device_id and recording.device.device_id:
         warnings.warn(
             f"{recording.source}: calibration of device {calibration.device_id} applied to a "
             f"recording of device {recording.device.device_id}", UncalibratedWarning, stacklevel=2)
-    acc = ((recording.acc_g - np.asarray(calibration.acc_offset_g, np.float32))
-           / np.asarray(calibration.acc_gain, np.float32)).astype(np.float32)
+    acc = recording.acc_g if inplace else recording.acc_g.copy()
+    acc -= np.asarray(calibration.acc_offset_g, np.float32)
+    acc /= np.asarray(calibration.acc_gain, np.float32)
     gyr = None
     if recording.gyr_dps is not None:
-        gyr = ((recording.gyr_dps - np.asarray(calibration.gyr_bias_dps, np.float32))
-               / np.asarray(calibration.gyr_gain, np.float32)).astype(np.float32)
+        gyr = recording.gyr_dps if inplace else recording.gyr_dps.copy()
+        gyr -= np.asarray(calibration.gyr_bias_dps, np.float32)
+        gyr /= np.asarray(calibration.gyr_gain, np.float32)
     label = "uncalibrated" if calibration.is_identity else "calibrated"
     return recording.replace(acc_g=acc, gyr_dps=gyr, history=recording.history + (label,))
 

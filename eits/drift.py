@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from eits._numeric import segment_lines
+from eits._numeric import interp_sorted, linear_temp_bias, segment_lines
 from eits.io import Recording
 from eits.stationary import block_mean_temp
 
@@ -235,12 +235,13 @@ def _piecewise_constant(n: int, edges: np.ndarray, values: np.ndarray) -> np.nda
 def _interp_into(out: np.ndarray, t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
                  add: bool = False) -> None:
     """``out[:, i] (+)= interp(t, knots_t, values[:, i])``: linear, constant beyond the ends."""
+    col = np.empty(len(t), dtype=np.float32)
     for i in range(values.shape[1]):
-        v = np.interp(t, knots_t, values[:, i])
         if add:
-            out[:, i] += v
-        else:
-            out[:, i] = v
+            col[:] = out[:, i]
+        interp_sorted(t, np.asarray(knots_t, np.float64), np.asarray(values[:, i], np.float64),
+                      col, add)
+        out[:, i] = col
 
 
 def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
@@ -250,7 +251,8 @@ def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
     name = model.name
     if name.startswith("none") or model.coef.get("fallback_none") or tab.empty:
         return np.zeros((n, 3), dtype=np.float32)
-    t = recording.t_s - recording.t_s[0]
+    t = recording.t_s  # knot times are shifted to it (no 24 h copy of relative times)
+    t0 = float(t[0])
     start, stop = tab["start"].to_numpy(np.int64), tab["stop"].to_numpy(np.int64)
     means = tab[["bias_x", "bias_y", "bias_z"]].to_numpy()
     alpha = tab[["alpha_x", "alpha_y", "alpha_z"]].to_numpy()
@@ -265,7 +267,7 @@ def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
     elif name == "linear_interp":
         # knots at both ends of every period: start_0, end_0, start_1, end_1, ...
         out = np.empty((n, 3), dtype=np.float32)
-        kt = np.column_stack([tab["t_start_s"], tab["t_end_s"]]).ravel()
+        kt = np.column_stack([tab["t_start_s"], tab["t_end_s"]]).ravel() + t0
         kv = np.stack([alpha + beta * tab[["t_start_s"]].to_numpy(),
                        alpha + beta * tab[["t_end_s"]].to_numpy()], axis=1).reshape(-1, 3)
         _interp_into(out, t, kt, kv)
@@ -273,21 +275,20 @@ def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
         # causal: after each period, that period's mean; before the first, the first's
         vals = np.vstack([means[:1], means])
         out = _piecewise_constant(n, stop, vals)
-    else:  # temperature models
+    else:  # temperature models: c0 + c1 (T - T0) [+ residual interpolated between periods]
         out = np.empty((n, 3), dtype=np.float32)
         temp = recording.temp_c(model.coef.get("temp_smooth_s", 0.0))
         c0, c1 = np.asarray(model.coef["c0_dps"]), np.asarray(model.coef["c1_dps_per_c"])
-        dtemp = temp - np.float32(model.coef["t0_c"])
-        for i in range(3):
-            out[:, i] = np.float32(c0[i]) + np.float32(c1[i]) * dtemp
+        t0c = float(model.coef["t0_c"])
+        knots, resid = np.zeros(0), np.zeros((0, 3))
         if name == "temperature_interp":
-            resid = means - (c0 + np.outer(tab["temp_c"].to_numpy() - model.coef["t0_c"], c1))
-            mid = 0.5 * (tab["t_start_s"].to_numpy() + tab["t_end_s"].to_numpy())
-            _interp_into(out, t, mid, resid, add=True)
+            resid = means - (c0 + np.outer(tab["temp_c"].to_numpy() - t0c, c1))
+            knots = 0.5 * (tab["t_start_s"].to_numpy() + tab["t_end_s"].to_numpy()) + t0
+        linear_temp_bias(out, temp, t, c0, c1, t0c, knots, resid)
     if name in ("linear_regression", "linear_interp"):
         for i in range(len(tab)):  # inside each period: its own line (eq. 2)
             sl = slice(int(start[i]), int(stop[i]))
-            out[sl] = alpha[i] + beta[i] * t[sl, None]
+            out[sl] = alpha[i] + beta[i] * (t[sl, None] - t0)
     return out
 
 
@@ -302,13 +303,26 @@ def apply(recording: Recording, model: DriftModel) -> tuple[np.ndarray, np.ndarr
     """
     bias = bias_series(recording, model)
     gyr = recording.gyr_dps - bias
-    if model.zero_in_periods and not model.table.empty:
-        for s0, s1 in zip(model.table["start"], model.table["stop"], strict=True):
-            gyr[int(s0) : int(s1)] = 0.0  # no motion, no integration
+    _zero_periods(gyr, model)
     return gyr.astype(np.float32, copy=False), bias
 
 
-def correct(recording: Recording, model: DriftModel) -> Recording:
-    """The recording with its gyroscope drift-corrected (history records the model)."""
-    gyr, _ = apply(recording, model)
+def _zero_periods(gyr: np.ndarray, model: DriftModel) -> None:
+    """NMNI: the rate is zero inside the still periods (no motion, no integration)."""
+    if model.zero_in_periods and not model.table.empty:
+        for s0, s1 in zip(model.table["start"], model.table["stop"], strict=True):
+            gyr[int(s0) : int(s1)] = 0.0
+
+
+def correct(recording: Recording, model: DriftModel, *, inplace: bool = False) -> Recording:
+    """The recording with its gyroscope drift-corrected (history records the model).
+
+    With ``inplace`` the gyroscope array is overwritten (one copy of 24 h in memory).
+    """
+    if not inplace:
+        gyr, _ = apply(recording, model)
+    else:
+        gyr = recording.gyr_dps
+        gyr -= bias_series(recording, model)
+        _zero_periods(gyr, model)
     return recording.replace(gyr_dps=gyr, history=recording.history + (f"drift: {model.name}",))

@@ -178,14 +178,23 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     return q_mount, info
 
 
-def to_head_frame(recording: Recording, q_mount: np.ndarray) -> Recording:
-    """The recording with accelerometer and gyroscope expressed in head coordinates."""
+def to_head_frame(recording: Recording, q_mount: np.ndarray, *,
+                  inplace: bool = False) -> Recording:
+    """The recording with accelerometer and gyroscope expressed in head coordinates
+    (``v_head = R(q_mount) v_sensor``); ``inplace`` overwrites the sample arrays."""
     r = Rotation.from_quat(q_mount, scalar_first=True).as_matrix().astype(np.float32)
-    acc = recording.acc_g @ r.T
-    gyr = None if recording.gyr_dps is None else recording.gyr_dps @ r.T
-    return recording.replace(acc_g=acc.astype(np.float32, copy=False),
-                             gyr_dps=None if gyr is None else gyr.astype(np.float32, copy=False),
-                             history=recording.history + ("head frame",))
+    out = {}
+    step = 1 << 20
+    for name in ("acc_g", "gyr_dps"):
+        x = getattr(recording, name)
+        if x is None:
+            out[name] = None
+            continue
+        y = x if inplace else np.empty_like(x)
+        for c0 in range(0, x.shape[0], step):  # chunks: no full-size temporary
+            y[c0 : c0 + step] = x[c0 : c0 + step] @ r.T
+        out[name] = y
+    return recording.replace(**out, history=recording.history + ("head frame",))
 
 
 def head_gravity(recording_head: Recording) -> np.ndarray:

@@ -75,3 +75,29 @@ def decode_packed(words, block, start, count, acc_scale, acc_full, out_acc, clip
 def empty_counts() -> np.ndarray:
     """A per-axis counter array for the kernels."""
     return np.zeros(3, dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def fill_times(t_out, s0, s1, a_idx, a_t, fs_lo, fs_hi):  # pragma: no cover - compiled
+    """Sample times ``t_out[s0:s1]`` by linear interpolation between anchors.
+
+    ``a_idx`` (strictly increasing sample indices, float64) and ``a_t`` (their times);
+    before the first and after the last anchor the rates ``fs_lo`` / ``fs_hi`` are used.
+    One pass, no temporaries.
+    """
+    m = a_idx.shape[0]
+    j = 0
+    for i in range(s0, s1):
+        x = np.float64(i)
+        if x < a_idx[0]:
+            t_out[i] = a_t[0] + (x - a_idx[0]) / fs_lo
+        elif x > a_idx[m - 1]:
+            t_out[i] = a_t[m - 1] + (x - a_idx[m - 1]) / fs_hi
+        else:
+            while j < m - 2 and a_idx[j + 1] < x:
+                j += 1
+            if m == 1:
+                t_out[i] = a_t[0]
+            else:
+                f = (x - a_idx[j]) / (a_idx[j + 1] - a_idx[j])
+                t_out[i] = a_t[j] + f * (a_t[j + 1] - a_t[j])

@@ -14,7 +14,7 @@ from urllib.parse import unquote_plus
 import numpy as np
 import pandas as pd
 
-from eits.io._kernels import decode_int16, decode_packed, empty_counts
+from eits.io._kernels import decode_int16, decode_packed, empty_counts, fill_times
 from eits.io.recording import DeviceInfo, Recording
 
 HEADER_MD = 0x444D
@@ -340,7 +340,12 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
     gyr_scale = gyr_range_block / 32768.0  # dps per count, §7
     has_gyro = np.isin(packing, [0x62, 0x92])
     acc = np.empty((n_total, 3), dtype=np.float32)
-    gyr = np.full((n_total, 3), np.nan, dtype=np.float32) if has_gyro.any() else None
+    if has_gyro.all():
+        gyr = np.empty((n_total, 3), dtype=np.float32)  # every sample is written below
+    elif has_gyro.any():
+        gyr = np.full((n_total, 3), np.nan, dtype=np.float32)
+    else:
+        gyr = None
     clipped_acc, clipped_gyr = empty_counts(), empty_counts()
     swap_n = ax6_swap_samples(device.firmware) if device.hardware_type == AX6_HARDWARE else 0
     if not correct_ax6_swap:
@@ -416,8 +421,6 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
             fs_eff = float((a_i[-1] - a_i[0]) / (a_t[-1] - a_t[0]))
         else:
             fs_eff = fallback_fs or float(fs_block[k0])
-        n_idx = np.arange(s0, s1, dtype=np.float64)
-        ts = np.interp(n_idx, a_i, a_t)
         # beyond the first/last anchor: the local rate over >= 1 s of anchors (the rate drifts)
         fs_lo, fs_hi = fs_eff, fs_eff
         if a_i.size >= 2:
@@ -425,13 +428,10 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
             fs_lo = (a_i[m] - a_i[0]) / (a_t[m] - a_t[0])
             m = max(int(np.searchsorted(a_t, a_t[-1] - 1.0, side="right")) - 1, 0)
             fs_hi = (a_i[-1] - a_i[m]) / (a_t[-1] - a_t[m]) if m < a_i.size - 1 else fs_eff
-        lo, hi = n_idx < a_i[0], n_idx > a_i[-1]
-        ts[lo] = a_t[0] + (n_idx[lo] - a_i[0]) / fs_lo
-        ts[hi] = a_t[-1] + (n_idx[hi] - a_i[-1]) / fs_hi
-        t[s0:s1] = ts
+        fill_times(t, s0, s1, a_i, a_t, float(fs_lo), float(fs_hi))
         if a_i.size >= 2 and fallback_fs is None:
             fallback_fs = fs_eff
-        seg_rows.append((s0, s1, ts[0], ts[-1], s1 - s0, fs_eff))
+        seg_rows.append((s0, s1, t[s0], t[s1 - 1], s1 - s0, fs_eff))
     segments = pd.DataFrame(
         seg_rows, columns=["start", "stop", "t_start_s", "t_end_s", "n_samples", "fs_hz"]
     )

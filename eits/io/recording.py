@@ -139,8 +139,12 @@ class Recording:
     def temp_c(self, smooth_s: float = 0.0) -> np.ndarray:
         """Temperature per sample, deg C (float32), interpolated between block middles
         (see :meth:`block_temp_c` for ``smooth_s``)."""
-        return np.interp(np.arange(self.n_samples), self.block_mid(),
-                         self.block_temp_c(smooth_s)).astype(np.float32)
+        from eits._numeric import interp_sorted
+
+        out = np.empty(self.n_samples, dtype=np.float32)
+        interp_sorted(np.arange(self.n_samples, dtype=np.float64), self.block_mid(),
+                      self.block_temp_c(smooth_s), out, False)
+        return out
 
     def select(self, start: int, stop: int) -> Recording:
         """Samples ``start:stop`` as a new recording (blocks and segments clipped to them)."""
