@@ -71,3 +71,85 @@ def rms(x) -> float:
     """Root mean square, ignoring NaN."""
     x = np.asarray(x, dtype=np.float64)
     return float(np.sqrt(np.nanmean(x * x)))
+
+
+def reference_table(recording, periods_min, margin_s: float = 10.0) -> pd.DataFrame:
+    """Reference still periods (minutes from the start, as in the registry) as sample ranges,
+    shrunk by ``margin_s`` at both ends (the sensor is put down and let go at the edges)."""
+    t = recording.t_s - recording.t_s[0]
+    rows = []
+    for a, b in periods_min:
+        s0 = int(np.searchsorted(t, a * 60 + margin_s))
+        s1 = int(np.searchsorted(t, b * 60 - margin_s))
+        if s1 - s0 > 10:
+            rows.append((s0, s1, float(t[s0])))
+    return pd.DataFrame(rows, columns=["start", "stop", "t_start_s"])
+
+
+def _overlaps(periods: pd.DataFrame, s0: int, s1: int) -> np.ndarray:
+    return (periods["stop"].to_numpy() > s0) & (periods["start"].to_numpy() < s1)
+
+
+def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, models=None, *,
+                 beta: float = 0.033, raw=None, out_of_sample: bool = True) -> pd.DataFrame:
+    """Thesis eq. 6 for each bias model, in sample and leave-one-period-out.
+
+    Parameters
+    ----------
+    recording : Recording
+        Calibrated recording (sensor frame = bench frame).
+    periods : DataFrame
+        Detected still periods (the models are fitted on these).
+    reference : DataFrame
+        Reference still periods in the known starting position (``start``, ``stop``).
+    raw : Recording, optional
+        The uncalibrated recording, scored as ``raw``.
+    out_of_sample : bool
+        Also score each reference period with a model fitted without the still periods
+        that overlap it (so the model has not seen it, and NMNI does not zero it).
+
+    Returns
+    -------
+    DataFrame
+        Rows: model, ``scoring`` ("in-sample" or "out-of-sample"), ``period`` (index or
+        "all"), ``t_start_s``, ``roll_deg``, ``pitch_deg``, ``yaw_deg``, ``sum_deg``.
+    """
+    from eits import drift
+    from eits.orientation.madgwick import madgwick_recording
+
+    models = list(models or drift.MODELS)
+    out = []
+
+    def run(rec, gyr):
+        return madgwick_recording(rec.acc_g, gyr, rec.t_s, rec.segments, beta,
+                                  out_dtype=np.float32)
+
+    if raw is not None:
+        r = rmse_eq6(run(raw, raw.gyr_dps), reference)
+        out.append(r.assign(model="raw", scoring="in-sample"))
+    for name in models:
+        m = drift.fit(name, recording, periods)
+        gyr, _ = drift.apply(recording, m)
+        r = rmse_eq6(run(recording, gyr), reference)
+        label = "calibrated" if name == "none" else name
+        out.append(r.assign(model=label, scoring="in-sample"))
+        if not out_of_sample or name == "none":
+            if name == "none":
+                out.append(r.assign(model=label, scoring="out-of-sample"))
+            continue
+        rows = []
+        for k, ref in enumerate(reference.itertuples()):
+            keep = ~_overlaps(periods, int(ref.start), int(ref.stop))
+            mk = drift.fit(name, recording, periods[keep])
+            gk, _ = drift.apply(recording, mk)
+            rk = rmse_eq6(run(recording, gk), reference.iloc[[k]]).iloc[[0]]
+            rk.index = [k]
+            rows.append(rk)
+        oos = pd.concat(rows)
+        # pooled over all periods: sqrt of the mean square across periods (equal length)
+        pooled = np.sqrt((oos[["roll_deg", "pitch_deg", "yaw_deg"]] ** 2).mean())
+        oos.loc["all"] = [np.nan, *pooled, pooled.sum()]
+        out.append(oos.assign(model=label, scoring="out-of-sample"))
+    res = pd.concat(out).rename_axis("period").reset_index()
+    return res[["model", "scoring", "period", "t_start_s", "roll_deg", "pitch_deg", "yaw_deg",
+                "sum_deg"]]

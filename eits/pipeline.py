@@ -109,6 +109,7 @@ class Processed:
     inputs: dict = field(default_factory=dict)
     params: dict = field(default_factory=dict)
     from_cache: bool = False
+    gyr_uncorrected: np.ndarray | None = None  # head frame, calibrated (keep_arrays only)
 
 
 def _quick_id(path: Path) -> str:
@@ -201,6 +202,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         done("detect")
         step("drift")
         model = drift_mod.fit(p.drift_model, rec, periods, p.drift)
+        gyr_uncorrected = rec.gyr_dps.copy() if keep_arrays else None
         rec = drift_mod.correct(rec, model, inplace=True)
         done("drift")
         step("orientation")
@@ -222,7 +224,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         epochs=epochs, periods=periods, model_table=model.table, calibration=cal,
         alignment=align, qc=_plain_qc(rec.qc), gaps=rec.qc["gaps"],
         skipped_blocks=rec.qc["skipped_blocks"], warnings=msgs, timings_s=timings,
-        inputs=inputs, params=p.to_dict(),
+        inputs=inputs, params=p.to_dict(), gyr_uncorrected=gyr_uncorrected,
     )
     res.qc.update(n_samples=rec.n_samples, fs_hz=rec.fs_hz, duration_s=rec.duration_s,
                   device_id=rec.device.device_id, firmware=rec.device.firmware,
@@ -274,3 +276,63 @@ def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
         warnings=meta["warnings"], timings_s=meta["timings_s"], inputs=meta["inputs"],
         params=meta["params"], from_cache=True,
     )
+
+
+# --------------------------------------------------------------------------- model comparison
+def compare_models(processed: Processed, models=None, *, vqf: str | None = "batch",
+                   fusion: bool = False, truth=None) -> tuple[pd.DataFrame, dict]:
+    """Every bias model (and VQF / Fusion) on a processed patient's recording.
+
+    ``processed`` must come from ``process(..., keep_arrays=True)``, which keeps the
+    calibrated head-frame rate before drift correction.
+
+    Returns
+    -------
+    table : DataFrame
+        Per method: ``heading_rms_deg`` and ``tilt_rms_deg`` against the truth (simulated
+        patients only, else NaN), ``yaw_span_deg`` (range of the unwrapped yaw over the
+        recording: a drift indicator that needs no truth), ``seconds``.
+    series : dict
+        Method -> DataFrame of errors over time (truth available) for the figures.
+    """
+    from eits.evaluation import errors_against_truth, rms
+    from eits.orientation.adapters import fusion_orientation, vqf_orientation
+
+    rec = processed.recording
+    if rec is None:
+        raise ValueError("compare_models needs process(..., keep_arrays=True)")
+    p = PipelineParams(**{k: v for k, v in processed.params.items()
+                          if k in ("drift_model", "beta", "epoch_s", "allow_uncalibrated")})
+    models = list(models or drift_mod.MODELS)
+    base = rec.replace(gyr_dps=processed.gyr_uncorrected)
+    rows, series = [], {}
+
+    def score(name, q, seconds):
+        yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
+        row = {"method": name, "yaw_span_deg": float(np.degrees(np.ptp(yaw))),
+               "seconds": seconds, "heading_rms_deg": np.nan, "tilt_rms_deg": np.nan}
+        if truth is not None:
+            e = errors_against_truth(q, rec.t_s, truth)
+            row.update(heading_rms_deg=rms(e.heading_err_deg), tilt_rms_deg=rms(e.tilt_err_deg))
+            series[name] = e
+        rows.append(row)
+
+    for name in models:
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", drift_mod.DriftWarning)
+            m = drift_mod.fit(name, base, processed.periods, drift_mod.DriftParams())
+        gyr, _ = drift_mod.apply(base, m)
+        q = madgwick_recording(base.acc_g, gyr, base.t_s, base.segments, p.beta,
+                               out_dtype=np.float32)
+        del gyr
+        score("calibrated only" if name == "none" else name, q, time.perf_counter() - t0)
+    if vqf:
+        t0 = time.perf_counter()
+        q = vqf_orientation(base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline")
+        score(f"VQF ({vqf})", q, time.perf_counter() - t0)
+    if fusion:
+        t0 = time.perf_counter()
+        q = fusion_orientation(base.acc_g, base.gyr_dps, base.t_s)
+        score("Fusion", q, time.perf_counter() - t0)
+    return pd.DataFrame(rows), series

@@ -465,8 +465,12 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
                         hardware_type=0x64, hardware="AX6", firmware=56, fs_nominal_hz=fs,
                         acc_range_g=8.0, gyr_range_dps=1000.0,
                         annotations={"_c": "EITS simulation", "_sn": scene.kind})
-    rec = Recording(t_abs, acc, gyr, blocks, pd.DataFrame(), device,
-                    qc={"simulated": True}, source="")
+    segments = pd.DataFrame({"start": [0], "stop": [n], "t_start_s": [t_abs[0]],
+                             "t_end_s": [t_abs[-1]], "n_samples": [n],
+                             "fs_hz": [(n - 1) / (t_abs[-1] - t_abs[0])]})
+    qc = {"simulated": True, "gaps": pd.DataFrame(columns=["t_start_s", "duration_s",
+                                                           "after_sample", "reason"])}
+    rec = Recording(t_abs, acc, gyr, blocks, segments, device, qc=qc, source="")
     edges = np.flatnonzero(np.diff(np.concatenate([[0], still.view(np.int8), [0]])))
     s_start, s_stop = edges[::2], edges[1::2]
     still_df = pd.DataFrame({"start": s_start, "stop": s_stop, "t_start_s": t_abs[s_start],

@@ -1,0 +1,157 @@
+"""Bias models: the thesis rules, NMNI, temperature, fallbacks; eq. 6 and errors vs truth."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from eits import drift
+from eits.evaluation import errors_against_truth, reference_table, rms, rmse_eq6, score_models
+from eits.io import DeviceInfo, Recording
+from eits.orientation import from_rotvec
+from eits.simulate import simulate_bench
+from eits.stationary import detect
+
+
+def synthetic(bias_per_segment, still, fs=50.0, seg_s=60.0, temp=None):
+    """Gyro = bias (per segment) + motion in the moving segments."""
+    rng = np.random.default_rng(0)
+    n_seg = len(bias_per_segment)
+    m = int(seg_s * fs)
+    gyr = np.vstack([np.tile(b, (m, 1)) for b in bias_per_segment]).astype(np.float32)
+    gyr += rng.normal(0, 0.02, gyr.shape).astype(np.float32)
+    for k, s in enumerate(still):
+        if not s:
+            gyr[k * m : (k + 1) * m] += (30 * np.sin(np.arange(m) / fs * 3))[:, None]
+    n = n_seg * m
+    acc = np.tile(np.float32([0, 0, 1]), (n, 1))
+    t = 1.7e9 + np.arange(n) / fs
+    nb = n // 40
+    temps = np.full(nb, 30.0) if temp is None else np.interp(np.arange(nb), [0, nb], temp)
+    blocks = pd.DataFrame({"sample_start": np.arange(nb) * 40, "sample_count": 40,
+                           "temp_c": temps})
+    segs = pd.DataFrame({"start": [0], "stop": [n], "t_start_s": [t[0]], "t_end_s": [t[-1]],
+                         "n_samples": [n], "fs_hz": [fs]})
+    dev = DeviceInfo(1, 1, 0x64, "AX6", 56, fs, 8.0, 1000.0)
+    rec = Recording(t, acc, gyr, blocks, segs, dev)
+    periods = pd.DataFrame({"start": [k * m for k, s in enumerate(still) if s],
+                            "stop": [(k + 1) * m for k, s in enumerate(still) if s]})
+    periods = detect_like(rec, periods)
+    return rec, periods, m
+
+
+def detect_like(rec, periods):
+    from eits.stationary import _periods_table
+
+    return _periods_table(rec, periods["start"].to_numpy(), periods["stop"].to_numpy())
+
+
+B = [[0.1, 0.0, -0.2], [0.5, 0.0, 0.0], [0.3, 0.2, 0.1], [0.0, 0.0, 0.0], [0.7, -0.1, 0.2]]
+STILL = [True, False, True, False, True]
+
+
+def test_thesis_rule_between_periods_is_mean_of_neighbours():
+    rec, periods, m = synthetic(B, STILL)
+    model = drift.fit("linear_regression", rec, periods)
+    b = drift.bias_series(rec, model)
+    mid = slice(m + m // 2, m + m // 2 + 1)  # inside the first moving segment
+    np.testing.assert_allclose(b[mid][0], 0.5 * (np.array(B[0]) + np.array(B[2])), atol=0.005)
+    np.testing.assert_allclose(b[m // 2], B[0], atol=0.005)  # inside: the period's line
+    alpha, beta = model.alpha_beta()
+    assert alpha.shape == (3, 3) and beta.shape == (3, 3)
+    assert np.abs(beta.to_numpy()).max() < 1e-3  # constant biases: no slope
+
+
+def test_interpolated_and_nmni():
+    rec, periods, m = synthetic(B, STILL)
+    interp = drift.bias_series(rec, drift.fit("linear_interp", rec, periods))
+    k = m + m // 2  # halfway between the end of period 0 and the start of period 2
+    np.testing.assert_allclose(interp[k], 0.5 * (np.array(B[0]) + np.array(B[2])), atol=0.01)
+    k = m + m // 4
+    np.testing.assert_allclose(interp[k], 0.75 * np.array(B[0]) + 0.25 * np.array(B[2]),
+                               atol=0.01)
+    nm = drift.fit("nmni", rec, periods)
+    b = drift.bias_series(rec, nm)
+    np.testing.assert_allclose(b[m + 10], B[0], atol=0.005)  # causal: the last period's bias
+    gyr, _ = drift.apply(rec, nm)
+    assert np.all(gyr[: m] == 0) and np.all(gyr[2 * m : 3 * m] == 0)  # no motion, no integration
+    assert np.abs(gyr[m : 2 * m]).max() > 1
+
+
+def test_temperature_model_recovers_slope():
+    slope = np.array([0.03, -0.02, 0.05])
+    temps = np.linspace(22, 34, 9)
+    bias = [0.1 + slope * (tc - 22) for tc in temps]
+    still = [k % 2 == 0 for k in range(9)]
+    rec, periods, m = synthetic(bias, still, temp=[22 - 0.7, 34 + 0.7])
+    model = drift.fit("temperature", rec, periods)
+    np.testing.assert_allclose(model.coef["c1_dps_per_c"], slope, atol=0.003)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a well-posed fit warns about nothing
+        drift.fit("temperature_interp", rec, periods)
+
+
+def test_fallbacks_warn_and_are_recorded():
+    rec, periods, m = synthetic(B, STILL)
+    with pytest.warns(drift.DriftWarning, match="falling back to no drift correction"):
+        model = drift.fit("nmni", rec, periods.iloc[0:0])
+    assert model.warnings and np.all(drift.bias_series(rec, model) == 0)
+    late = detect_like(rec, pd.DataFrame({"start": [4 * m], "stop": [5 * m]}))
+    with pytest.warns(drift.DriftWarning, match=r"no still period in the first 0.03+ h"):
+        drift.fit("nmni", rec, late, drift.DriftParams(first_hour_s=120))
+    with pytest.warns(drift.DriftWarning, match="constant bias, no slope"):
+        drift.fit("temperature", rec, periods)
+    with pytest.raises(KeyError, match="unknown drift model 'kalman'"):
+        drift.fit("kalman", rec, periods)
+
+
+def test_slow_turn_periods_are_rejected():
+    bias = [[0.1, 0.1, 0.1]] * 11
+    still = [True] * 11
+    bias[5] = [0.1, 0.1, 1.5]  # a slow smooth turn that passed the still test
+    rec, periods, m = synthetic(bias, still)
+    model = drift.fit("linear_interp", rec, periods)
+    assert model.coef["periods_rejected"] == 1 and len(model.table) == 10
+
+
+def test_rmse_eq6_known_answer():
+    q = np.tile(from_rotvec(np.radians([10.0, 0, 0])), (100, 1))
+    ref = pd.DataFrame({"start": [0, 50], "stop": [50, 100], "t_start_s": [0.0, 1.0]})
+    r = rmse_eq6(q, ref)
+    np.testing.assert_allclose(r.loc["all", ["roll_deg", "pitch_deg", "yaw_deg"]].astype(float),
+                               [10, 0, 0], atol=1e-9)
+    assert r.loc["all", "sum_deg"] == pytest.approx(10)
+
+
+def test_errors_against_truth_heading_and_tilt():
+    class T:
+        t_s = np.arange(0, 100.0, 0.1)
+        q_head = np.tile([1.0, 0, 0, 0], (1000, 1))
+
+    yaw = np.radians(np.linspace(0, 20, 1000))  # heading drifts to 20 deg
+    q = np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)])
+    e = errors_against_truth(q, T.t_s, T, align_s=1.0)
+    assert e.heading_err_deg.iloc[-1] == pytest.approx(20, abs=0.1)
+    assert rms(e.tilt_err_deg) < 1e-6
+    tilt = from_rotvec(np.radians([[5.0, 0, 0]] * 1000))
+    assert errors_against_truth(tilt, T.t_s, T).tilt_err_deg.mean() == pytest.approx(5)
+
+
+def test_models_beat_calibrated_only_out_of_sample():
+    sim = simulate_bench(hours=2, seed=3)
+    from eits.calibration import SensorCalibration, apply
+
+    e = sim.truth.errors
+    cal = SensorCalibration.known(sim.recording.device.device_id, gyr_gain=e.gyr_scale, acc_offset_g=e.acc_offset_g,
+                                  acc_gain=e.acc_scale, gyr_bias_dps=e.gyr_bias_dps)
+    rec = apply(sim.recording, cal)
+    periods = detect(rec)
+    ref = reference_table(rec, [[0, 5], [60, 65], [120, 125]])
+    s = score_models(rec, periods, ref, models=["none", "linear_regression", "nmni"])
+    pooled = s[s.period == "all"].set_index(["model", "scoring"])["sum_deg"]
+    assert pooled[("linear_regression", "out-of-sample")] < 0.5 * pooled[("calibrated",
+                                                                           "out-of-sample")]
+    assert set(s.scoring) == {"in-sample", "out-of-sample"}
