@@ -55,9 +55,10 @@ def patient(pid: str = "demo") -> None:
     best = models["heading_rms_deg"].idxmin()
     h = models.loc[best, "heading_rms_deg"]
     v = t.loc["VQF (offline)", "heading_rms_deg"]
+    thesis = t.loc["linear_regression", "heading_rms_deg"]
     print(f"  best: {best} {h:.2f} deg = 1/{base / h:.0f} of calibrated-only ({base:.1f}; "
           f"target <= 1/10): {'ok' if h <= base / 10 else 'FAIL'}; VQF offline {v:.2f}: "
-          f"{'ok' if h <= v else 'FAIL'}; thesis model {t.loc['linear_regression', 'heading_rms_deg']:.2f}")
+          f"{'ok' if h <= v else 'FAIL'}; thesis model {thesis:.2f}")
 
 
 def main() -> None:

@@ -141,8 +141,9 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
         for k, ref in enumerate(reference.itertuples()):
             keep = ~_overlaps(periods, int(ref.start), int(ref.stop))
             mk = drift.fit(name, recording, periods[keep])
-            gk, _ = drift.apply(recording, mk)
-            rk = rmse_eq6(run(recording, gk), reference.iloc[[k]]).iloc[[0]]
+            head = recording.select(0, int(ref.stop))  # orientation up to this period only
+            gk, _ = drift.apply(head, mk)
+            rk = rmse_eq6(run(head, gk), reference.iloc[[k]]).iloc[[0]]
             rk.index = [k]
             rows.append(rk)
         oos = pd.concat(rows)

@@ -144,7 +144,7 @@ def _plain_qc(qc: dict) -> dict:
 
 def process(patient_id: str, *, registry=None, params: PipelineParams | None = None,
             sensors_dir: str | os.PathLike = SENSORS_DIR, cache: bool = True,
-            keep_arrays: bool = False, progress: bool = True) -> Processed:
+            keep_arrays: bool = False, progress: bool | None = None) -> Processed:
     """Run the pipeline for one registered patient (see the module docstring).
 
     Parameters
@@ -152,7 +152,11 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
     keep_arrays : bool
         Also return the head-frame recording and the full-rate orientation (and skip the
         cache, which holds neither).
+    progress : bool, optional
+        tqdm progress bar; by default only on an interactive terminal (not in reports).
     """
+    import sys
+
     from tqdm.auto import tqdm
 
     reg = registry or load_registry()
@@ -173,6 +177,8 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
     timings: dict[str, float] = {}
     msgs: list[str] = []
     steps = ["read", "calibrate", "align", "detect", "drift", "orientation", "epochs"]
+    if progress is None:
+        progress = sys.stderr.isatty()
     bar = tqdm(total=len(steps), desc=f"{patient_id}", disable=not progress, leave=False)
 
     def step(name):
@@ -336,3 +342,33 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
         q = fusion_orientation(base.acc_g, base.gyr_dps, base.t_s)
         score("Fusion", q, time.perf_counter() - t0)
     return pd.DataFrame(rows), series
+
+
+def bench_scores(bench_id: str, *, registry=None, sensors_dir: str | os.PathLike = SENSORS_DIR,
+                 cache: bool = True) -> pd.DataFrame:
+    """Thesis eq. 6 scores of every bias model on a registered bench recording (see
+    :func:`eits.evaluation.score_models`), cached like :func:`process`."""
+    from eits.evaluation import reference_table, score_models
+
+    reg = registry or load_registry()
+    if bench_id not in reg.bench:
+        raise KeyError(f"{reg.path}: no bench recording '{bench_id}'; registered: "
+                       f"{sorted(reg.bench)}")
+    b = reg.bench[bench_id]
+    cal_path = Path(sensors_dir) / f"{b.sensor}.toml"
+    key = hashlib.sha256(json.dumps({
+        "input": _quick_id(b.recording), "version": __version__,
+        "calibration": cal_path.read_text() if cal_path.exists() else "none",
+        "reference": b.reference_periods_min}, sort_keys=True).encode()).hexdigest()[:16]
+    path = INTERIM / bench_id / f"{key}.scores.parquet"
+    if cache and path.exists():
+        return pd.read_parquet(path)
+    raw = read_cwa(b.recording)
+    rec = apply(raw, load_calibration(b.sensor, sensors_dir))
+    ref = reference_table(rec, b.reference_periods_min)
+    scores = score_models(rec, detect(rec), ref, raw=raw)
+    scores["period"] = scores["period"].astype(str)
+    if cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        scores.to_parquet(path)
+    return scores

@@ -64,3 +64,71 @@ def rotation_angles(rotations: pd.DataFrame) -> plt.Figure:
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def _hours(rec_t0: float, t_s) -> np.ndarray:
+    return (np.asarray(t_s) - rec_t0) / 3600.0
+
+
+def period_durations(periods: pd.DataFrame) -> plt.Figure:
+    """Histogram of still-period durations (log bins)."""
+    fig, ax = plt.subplots(figsize=(7, 3))
+    d = periods["duration_s"].to_numpy()
+    if len(d):
+        bins = np.logspace(np.log10(max(d.min(), 0.5)), np.log10(d.max() * 1.01), 30)
+        ax.hist(d, bins=bins, color="tab:blue")
+        ax.set_xscale("log")
+    ax.set_xlabel("still period duration (s)")
+    ax.set_ylabel("periods")
+    fig.tight_layout()
+    return fig
+
+
+def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2000,
+                truth: tuple | None = None) -> plt.Figure:
+    """Bias series of several models per axis over the recording (deg/s against hours)."""
+    fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
+    h = _hours(t_s[0], t_s[::step])
+    for name, b in biases.items():
+        for i, ax in enumerate(axes):
+            ax.plot(h, b[::step, i], lw=0.8, label=name)
+    if truth is not None:
+        th, tb = truth
+        for i, ax in enumerate(axes):
+            ax.plot(th, tb[:, i], "k--", lw=0.8, label="truth")
+    for i, ax in enumerate(axes):
+        ax.set_ylabel(f"bias {'xyz'[i]} (deg/s)")
+    axes[0].legend(fontsize=7, ncols=4)
+    axes[-1].set_xlabel("hours from start")
+    fig.tight_layout()
+    return fig
+
+
+def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_deg",
+                    step: int = 10) -> plt.Figure:
+    """Error against truth over time for several methods (deg against hours)."""
+    fig, ax = plt.subplots(figsize=(11, 3.5))
+    for name, e in series.items():
+        ax.plot(_hours(e.t_s.iloc[0], e.t_s.to_numpy()[::step]), e[column].to_numpy()[::step],
+                lw=0.7, label=name)
+    ax.set_xlabel("hours from start")
+    ax.set_ylabel(column.replace("_err_deg", " error (deg)"))
+    ax.legend(fontsize=7, ncols=4)
+    fig.tight_layout()
+    return fig
+
+
+def rmse_vs_time(scores: pd.DataFrame) -> plt.Figure:
+    """Summed eq. 6 RMSE per reference period against elapsed time (thesis fig. 13)."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+    per = scores[scores.period.astype(str) != "all"]
+    for ax, scoring in zip(axes, ("in-sample", "out-of-sample"), strict=True):
+        for name, g in per[per.scoring == scoring].groupby("model", sort=False):
+            ax.plot(g.t_start_s / 3600, g.sum_deg, "o-", ms=3, label=name)
+        ax.set_yscale("log")
+        ax.set_title(f"{scoring}")
+        ax.set_xlabel("elapsed time (h)")
+    axes[0].set_ylabel("RMSE roll + pitch + yaw (deg)")
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -121,6 +121,20 @@ def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) ->
     )
 
 
+def summary(periods: pd.DataFrame, duration_s: float) -> pd.DataFrame:
+    """Count, total and share of still time, and the duration distribution, as a table."""
+    d = periods["duration_s"]
+    rows = [
+        ("still periods", f"{len(periods)}"),
+        ("still time (h)", f"{d.sum() / 3600:.2f}"),
+        ("share of the recording (%)", f"{100 * d.sum() / max(duration_s, 1e-9):.1f}"),
+        ("periods shorter than 10 s", f"{int((d < 10).sum())}"),
+        ("median duration (s)", f"{d.median():.1f}" if len(d) else "-"),
+        ("longest (min)", f"{d.max() / 60:.1f}" if len(d) else "-"),
+    ]
+    return pd.DataFrame(rows, columns=["quantity", "value"]).set_index("quantity")
+
+
 def block_mean_temp(recording: Recording, start, stop, smooth_s: float = 0.0) -> np.ndarray:
     """Mean temperature over sample ranges, from the blocks whose middle lies in each range
     (the nearest block for a range shorter than a block), deg C."""
@@ -137,6 +151,9 @@ def block_mean_temp(recording: Recording, start, stop, smooth_s: float = 0.0) ->
 
 def write_periods(periods: pd.DataFrame, path: str | os.PathLike) -> None:
     """Write a reviewed selection as CSV (times in s since the epoch, device clock)."""
+    from pathlib import Path
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     periods[PERIOD_COLUMNS].to_csv(path, index=False, float_format="%.6f")
 
 

@@ -1,0 +1,109 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     display_name: Python (eits)
+#     language: python
+#     name: eits
+# ---
+
+# %% [markdown]
+# # Gyroscope drift correction
+#
+# After sensor calibration, what still turns the estimated head slowly is the gyroscope's zero
+# bias, which changes with temperature and wanders. Each model below estimates it from the still
+# periods of this recording: the thesis's linear regression (section 3.2, the mean of the
+# neighbouring periods in between, fig. 8), the same fits interpolated in time, NMNI (no motion,
+# no integration), a temperature model, and the temperature model with its residual interpolated
+# between periods. VQF, with its own bias estimation, runs beside them.
+
+# %% tags=["parameters"]
+patient = "demo"
+bench = "demo-bench"  # a bench recording of the same sensor for thesis eq. 6 ("" to skip)
+
+# %%
+import warnings
+
+import pandas as pd
+from IPython.display import Markdown, display
+
+from eits import drift, pipeline, plots, reporting
+from eits.simulate import Truth
+
+res = pipeline.process(patient, keep_arrays=True)
+truth = Truth.load(res.patient.truth) if res.patient.truth else None
+display(reporting.provenance({"patient": patient, "bench": bench,
+                              "drift_model": res.params["drift_model"]}, res.inputs))
+
+# %% [markdown]
+# ## The models side by side on this recording
+
+# %%
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    table, series = pipeline.compare_models(res, vqf="batch", truth=truth)
+display(table.round(3).set_index("method"))
+display(Markdown(
+    "Heading and tilt error are measured against the simulated truth; `yaw_span_deg` needs no "
+    "truth: the range the yaw angle covers over the recording, which heading drift inflates."
+    if truth is not None else
+    "No ground truth for this patient: `yaw_span_deg` (the range of the yaw angle over the "
+    "recording) is the drift indicator; heading drift inflates it."))
+
+# %%
+shown = {k: v for k, v in series.items()
+         if table.set_index("method").loc[k, "heading_rms_deg"] < 30}
+if shown:
+    fig = plots.error_over_time(shown)
+    display(Markdown("Methods with a heading error RMS over 30 deg are left out of the figure "
+                     "(their error wraps around +-180 deg); the table has them all."))
+
+# %% [markdown]
+# ## Bias estimated by each model
+
+# %%
+base = res.recording.replace(gyr_dps=res.gyr_uncorrected)
+biases = {}
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore", drift.DriftWarning)
+    for name in drift.MODELS[1:]:
+        biases[name] = drift.bias_series(base, drift.fit(name, base, res.periods))
+fig = plots.bias_models(base.t_s, biases)
+
+# %% [markdown]
+# ## Thesis tables 1 and 2: alpha and beta of the linear regression per still period
+# The first 12 of the periods (alpha in deg/s, beta in deg/s per second); t in s from the start.
+
+# %%
+lr = drift.fit("linear_regression", base, res.periods)
+alpha, beta = lr.alpha_beta()
+display(pd.concat([alpha, beta], axis=1).head(12).style.format("{:.3g}"))
+
+# %% [markdown]
+# ## Thesis eq. 6 on the bench recording (known starting position every hour)
+# Each reference period is scored twice: in sample, as the thesis did (the model was fitted on
+# all still periods, including that one), and out of sample (fitted without the still periods
+# overlapping it, so the model has not seen it and NMNI does not zero it). Figure: RMSE against
+# elapsed time (thesis fig. 13).
+
+# %%
+if bench:
+    scores = pipeline.bench_scores(bench)
+    pooled = scores[scores.period == "all"].pivot(index="model", columns="scoring",
+                                                  values="sum_deg")
+    display(pooled.round(3))
+    fig = plots.rmse_vs_time(scores)
+
+# %% [markdown]
+# ## The model this report uses
+# `temperature_interp` (set in `eits.pipeline.PipelineParams.drift_model`): on the simulated
+# bench and patients it has the smallest heading error. The bias follows the recorded
+# temperature between still periods (the sensor warms on the forehead, cools when the patient
+# sits up) and the slow wander that temperature does not explain is interpolated from the
+# periods on either side; inside still periods the rate is integrated as zero (NMNI).
+
+# %%
+display(Markdown("\n".join(f"- **warning:** {w}" for w in [*res.warnings,
+                                                          *map(str, (c.message for c in caught))])
+                 or "No warnings."))
