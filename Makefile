@@ -8,7 +8,7 @@ KERNEL := eits
 PATIENT ?= demo
 
 .DEFAULT_GOAL := help
-.PHONY: help setup test lint lab clean lock bench demo-data calibration
+.PHONY: help setup test lint lab clean lock bench demo-data calibration report reports
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | \
@@ -48,6 +48,21 @@ calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibr
 	@if [ "$(SENSOR)" = "5963777" ]; then $(MAKE) --no-print-directory demo-data; fi
 	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=$(SENSOR) \
 	  --out reports/sensors/$(notdir $(basename $(SENSOR))).html
+
+report: $(STAMP) ## Patient report: make report PATIENT=<id> writes reports/<id>/index.html
+	@if [ "$(PATIENT)" = "demo" ]; then $(MAKE) --no-print-directory demo-data \
+	  data/sensors/5963777.toml; fi
+	@start=$$(date +%s); $(VENV)/bin/eits report $(PATIENT) && \
+	  echo "make report PATIENT=$(PATIENT): $$(( $$(date +%s) - start )) s"
+
+data/sensors/5963777.toml: data/raw/demo_cube.cwa
+	$(MAKE) --no-print-directory calibration SENSOR=5963777
+
+reports: $(STAMP) ## Reports of every registered patient (parallel with make -j)
+	$(MAKE) $(addprefix report-,$(shell $(VENV)/bin/eits patients 2>/dev/null))
+
+report-%: $(STAMP)
+	$(MAKE) --no-print-directory report PATIENT=$*
 
 DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa
 

@@ -46,7 +46,7 @@ def patient(pid: str = "demo") -> None:
         warnings.simplefilter("ignore")
         res = process(pid, keep_arrays=True, cache=False, progress=False)
         truth = Truth.load(res.patient.truth)
-        table, _ = compare_models(res, vqf="offline", truth=truth)
+        table, _, _ = compare_models(res, vqf="offline", truth=truth)
     print(f"\npatient {pid}: 24 h heading and tilt error against the simulated truth (deg)")
     print(table.round(3).to_string(index=False))
     t = table.set_index("method")

@@ -96,8 +96,32 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="HTML file to write")
     s.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE")
     s.set_defaults(func=cmd_notebook)
+    s = sub.add_parser("report", help="write reports/<patient>/ (notebooks 02-04 and an index)")
+    s.add_argument("patient")
+    s.add_argument("--out", default=None, help="reports folder (default: reports/)")
+    s.set_defaults(func=cmd_report)
+    s = sub.add_parser("patients", help="list the registered patient ids")
+    s.set_defaults(func=cmd_patients)
     _add_simulate(sub)
     return p
+
+
+def cmd_report(args) -> int:
+    import time
+
+    from eits.reporting import REPO_ROOT, build_patient_report
+
+    t0 = time.perf_counter()
+    out = build_patient_report(args.patient, args.out or REPO_ROOT / "reports")
+    print(f"wrote {out}/index.html in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_patients(args) -> int:
+    from eits.config import load_registry
+
+    print(" ".join(load_registry(check_files=False).patients))
+    return 0
 
 
 def cmd_notebook(args) -> int:

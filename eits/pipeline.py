@@ -157,7 +157,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
     """
     import sys
 
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     reg = registry or load_registry()
     entry = reg.patient(patient_id)
@@ -286,7 +286,8 @@ def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
 
 # --------------------------------------------------------------------------- model comparison
 def compare_models(processed: Processed, models=None, *, vqf: str | None = "batch",
-                   fusion: bool = False, truth=None) -> tuple[pd.DataFrame, dict]:
+                   fusion: bool = False, truth=None, bias_step: int = 2000
+                   ) -> tuple[pd.DataFrame, dict, dict]:
     """Every bias model (and VQF / Fusion) on a processed patient's recording.
 
     ``processed`` must come from ``process(..., keep_arrays=True)``, which keeps the
@@ -300,6 +301,8 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
         recording: a drift indicator that needs no truth), ``seconds``.
     series : dict
         Method -> DataFrame of errors over time (truth available) for the figures.
+    biases : dict
+        Model -> its bias series, every ``bias_step``-th sample (deg/s), for the figures.
     """
     from eits.evaluation import errors_against_truth, rms
     from eits.orientation.adapters import fusion_orientation, vqf_orientation
@@ -311,7 +314,7 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
                           if k in ("drift_model", "beta", "epoch_s", "allow_uncalibrated")})
     models = list(models or drift_mod.MODELS)
     base = rec.replace(gyr_dps=processed.gyr_uncorrected)
-    rows, series = [], {}
+    rows, series, biases = [], {}, {}
 
     def score(name, q, seconds):
         yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
@@ -328,7 +331,10 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", drift_mod.DriftWarning)
             m = drift_mod.fit(name, base, processed.periods, drift_mod.DriftParams())
-        gyr, _ = drift_mod.apply(base, m)
+        gyr, bias = drift_mod.apply(base, m)
+        if name != "none":
+            biases[name] = bias[::bias_step].copy()
+        del bias
         q = madgwick_recording(base.acc_g, gyr, base.t_s, base.segments, p.beta,
                                out_dtype=np.float32)
         del gyr
@@ -341,7 +347,7 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
         t0 = time.perf_counter()
         q = fusion_orientation(base.acc_g, base.gyr_dps, base.t_s)
         score("Fusion", q, time.perf_counter() - t0)
-    return pd.DataFrame(rows), series
+    return pd.DataFrame(rows), series, biases
 
 
 def bench_scores(bench_id: str, *, registry=None, sensors_dir: str | os.PathLike = SENSORS_DIR,

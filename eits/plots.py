@@ -132,3 +132,137 @@ def rmse_vs_time(scores: pd.DataFrame) -> plt.Figure:
     axes[1].legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+# =========================================================================== posture figures
+GRAVITY_LABELS = {0: "left ear down", 90: "chin up", 180: "right ear down", 270: "chin down"}
+THESIS_LABELS = {0: "X-axis", 90: "Y-axis", 180: "-X", 270: "-Y"}
+
+
+def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int = 12,
+                rings_deg=(30.0, 60.0, 90.0), absolute: bool = False, ax=None,
+                title: str = "") -> plt.Figure:
+    """Polar sector plot (thesis 3.4): rings by tilt from supine, sectors by direction.
+
+    Counts are normalised to the largest cell (thesis), with a colour scale; with
+    ``absolute`` the cells show the % of time instead. ``form`` picks the labels:
+    "gravity" (anatomical: chin up/down, left/right ear down) or "thesis" ('X-axis',
+    'Y-axis'). Sectors are centred on the axes.
+    """
+    from eits.posture import sector_histogram
+
+    h = sector_histogram(direction_deg, tilt_deg, sectors, rings_deg)
+    total = max(h.sum(), 1)
+    val = 100 * h / total if absolute else h / max(h.max(), 1)
+    if ax is None:
+        fig = plt.figure(figsize=(4.6, 4.6))
+        ax = fig.add_subplot(projection="polar")
+    else:
+        fig = ax.figure
+    width = 2 * np.pi / sectors
+    theta = np.arange(sectors) * width
+    radii = np.arange(len(rings_deg) + 2)
+    cmap = plt.get_cmap("viridis")
+    vmax = val.max() if val.max() > 0 else 1
+    for r in range(len(rings_deg) + 1):
+        ax.bar(theta, np.ones(sectors), width=width, bottom=radii[r],
+               color=cmap(val[r] / vmax), edgecolor="white", linewidth=0.5, align="center")
+        if absolute:
+            for k in range(sectors):
+                if val[r, k] >= 0.5:
+                    ax.text(theta[k], radii[r] + 0.5, f"{val[r, k]:.0f}", ha="center",
+                            va="center", fontsize=6, color="w" if val[r, k] < 0.6 * vmax
+                            else "k")
+    labels = GRAVITY_LABELS if form == "gravity" else THESIS_LABELS
+    ax.set_xticks(np.radians(list(labels)), list(labels.values()), fontsize=7)
+    ax.set_yticks(radii[1:-1], [f"{r:g}" for r in rings_deg], fontsize=6)
+    ax.set_ylim(0, radii[-1])
+    ax.grid(False)
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, vmax))
+    fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.12,
+                 label="% of time" if absolute else "relative to the largest sector")
+    ax.set_title(title, fontsize=9)
+    return fig
+
+
+def sector_pair(ep_df: pd.DataFrame, title: str = "", absolute: bool = False) -> plt.Figure:
+    """The thesis form and the gravity form side by side for the same epochs."""
+    fig = plt.figure(figsize=(10, 4.6))
+    a1 = fig.add_subplot(1, 2, 1, projection="polar")
+    a2 = fig.add_subplot(1, 2, 2, projection="polar")
+    sector_plot(ep_df["thesis_direction_deg"], ep_df["tilt_deg"], form="thesis", ax=a1,
+                title="thesis form (head z on the reference xy plane)", absolute=absolute)
+    sector_plot(ep_df["direction_deg"], ep_df["tilt_deg"], form="gravity", ax=a2,
+                title="gravity form (tilt relative to gravity)", absolute=absolute)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int = 6
+                     ) -> plt.Figure:
+    """Small multiples of sector plots, one per window (e.g. each hour)."""
+    n = len(windows)
+    nrows = -(-n // ncols)
+    fig = plt.figure(figsize=(2.6 * ncols, 2.7 * nrows))
+    col = "direction_deg" if form == "gravity" else "thesis_direction_deg"
+    for i, w in enumerate(windows):
+        ax = fig.add_subplot(nrows, ncols, i + 1, projection="polar")
+        d = ep.window(w)
+        from eits.posture import sector_histogram
+
+        h = sector_histogram(d[col], d["tilt_deg"], ep.params.sectors, ep.params.rings_deg)
+        val = h / max(h.max(), 1)
+        width = 2 * np.pi / ep.params.sectors
+        theta = np.arange(ep.params.sectors) * width
+        for r in range(h.shape[0]):
+            ax.bar(theta, np.ones(len(theta)), width=width, bottom=r, align="center",
+                   color=plt.get_cmap("viridis")(val[r]), edgecolor="white", linewidth=0.3)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(w, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
+    """Tilt from supine over the recording (1 s epochs) with threshold bands, night shaded,
+    upright epochs marked."""
+    d = ep.df
+    fig, ax = plt.subplots(figsize=(12, 3.6))
+    h = d["hours_since_surgery"].to_numpy()
+    night = d["night"].to_numpy()
+    s = np.flatnonzero(np.diff(np.concatenate([[0], night.astype(int), [0]])))
+    for a, b in zip(s[::2], s[1::2], strict=True):
+        ax.axvspan(h[a], h[b - 1], color="0.88", lw=0, label="night" if a == s[0] else None)
+    colors = plt.get_cmap("RdYlGn_r")(np.linspace(0.1, 0.9, len(thresholds)))
+    lo = 0
+    for t, c in zip(thresholds, colors, strict=True):
+        ax.axhspan(lo, t, color=c, alpha=0.12, lw=0)
+        ax.axhline(t, color=c, lw=0.6)
+        lo = t
+    ax.plot(h, d["tilt_deg"], lw=0.4, color="k")
+    up = d["category"].to_numpy() == 4
+    ax.plot(h[up], np.full(up.sum(), 178.0), "|", color="tab:red", ms=4, label="upright")
+    ax.set_ylim(0, 180)
+    ax.set_xlim(h[0], h[-1])
+    ax.set_xlabel("hours since the end of surgery")
+    ax.set_ylabel("tilt from supine (deg)")
+    ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:
+    """The hourly table as a heatmap: % within each threshold, minutes upright."""
+    import seaborn as sns
+
+    cols = [c for c in hourly.columns if c.startswith("within")] + ["minutes upright"]
+    data = hourly.set_index("hour")[cols].T
+    fig, ax = plt.subplots(figsize=(12, 2.8))
+    sns.heatmap(data, ax=ax, cmap="viridis", annot=True, fmt=".0f", annot_kws={"fontsize": 6},
+                cbar=False)
+    ax.set_xlabel("hour since the end of surgery")
+    ax.set_ylabel("")
+    fig.tight_layout()
+    return fig

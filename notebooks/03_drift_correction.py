@@ -42,7 +42,7 @@ display(reporting.provenance({"patient": patient, "bench": bench,
 # %%
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    table, series = pipeline.compare_models(res, vqf="batch", truth=truth)
+    table, series, biases = pipeline.compare_models(res, vqf="batch", truth=truth)
 display(table.round(3).set_index("method"))
 display(Markdown(
     "Heading and tilt error are measured against the simulated truth; `yaw_span_deg` needs no "
@@ -64,12 +64,7 @@ if shown:
 
 # %%
 base = res.recording.replace(gyr_dps=res.gyr_uncorrected)
-biases = {}
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", drift.DriftWarning)
-    for name in drift.MODELS[1:]:
-        biases[name] = drift.bias_series(base, drift.fit(name, base, res.periods))
-fig = plots.bias_models(base.t_s, biases)
+fig = plots.bias_models(base.t_s[::2000], biases, step=1)
 
 # %% [markdown]
 # ## Thesis tables 1 and 2: alpha and beta of the linear regression per still period
