@@ -185,7 +185,8 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float) -> str:
     return f"""<!DOCTYPE html><html><head><meta charset="utf-8">
 <title>EITS report {html.escape(res.patient.id)}</title><style>{_CSS}</style></head><body>
 <h1>EITS head-posture report: {html.escape(res.patient.id)}</h1>
-<p class="big">{s['compliance_all_pct']:.1f} % of 24 h within {s['headline_deg']:g} deg of supine</p>
+<p class="big">{s['compliance_all_pct']:.1f} % of {s['hours_recorded']:.1f} h within
+{s['headline_deg']:g} deg of supine</p>
 {warn}<h2>Headline figures</h2>{_table(head)}
 <h2>Tilt over 24 hours</h2><img alt="tilt timeline" src="data:image/png;base64,{img}" width="100%">
 <h2>Data quality</h2>{_table(quality)}<h2>Reports</h2>{link_html}
