@@ -37,7 +37,10 @@ from eits.stationary import StationaryParams, detect
 #: The first of each pair may be turned either way; the second turns back.
 CUBE_PROTOCOL = (("z", 360.0), ("z", -360.0), ("y", 90.0), ("y", -90.0), ("x", 90.0),
                  ("x", -90.0))
-SENSORS_DIR = Path(__file__).resolve().parent.parent / "data" / "sensors"
+#: Sensor calibration files, ``data/sensors`` beside the registry (see eits.config).
+SENSORS_DIR = Path(os.environ.get(
+    "EITS_REGISTRY", Path(__file__).resolve().parent.parent / "data" / "patients.toml")
+).resolve().parent / "sensors"
 
 
 class CalibrationError(ValueError):

@@ -8,6 +8,7 @@ above ``data/``).
 
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -15,7 +16,9 @@ from pathlib import Path
 import pandas as pd
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_REGISTRY = REPO_ROOT / "data" / "patients.toml"
+#: The registry; ``EITS_REGISTRY`` points elsewhere (tests, a study folder). Data, sensor
+#: files and the cache live beside it: ``<root>/data/raw``, ``/sensors``, ``/interim``.
+DEFAULT_REGISTRY = Path(os.environ.get("EITS_REGISTRY", REPO_ROOT / "data" / "patients.toml"))
 
 
 class ConfigError(ValueError):
@@ -79,6 +82,19 @@ class Registry:
     sensors: dict[int, SensorEntry] = field(default_factory=dict)
     patients: dict[str, PatientEntry] = field(default_factory=dict)
     bench: dict[str, BenchEntry] = field(default_factory=dict)
+
+    @property
+    def root(self) -> Path:
+        """The folder that holds ``data/`` (paths in the registry are relative to it)."""
+        return self.path.resolve().parent.parent
+
+    @property
+    def sensors_dir(self) -> Path:
+        return self.root / "data" / "sensors"
+
+    @property
+    def interim_dir(self) -> Path:
+        return self.root / "data" / "interim"
 
     def patient(self, pid: str) -> PatientEntry:
         """The patient ``pid``; a ConfigError lists the registered ids if it is unknown."""
@@ -164,7 +180,7 @@ def _device(where: str, value) -> int:
 
 def load_registry(path: str | Path | None = None, *, check_files: bool = True) -> Registry:
     """Read and validate a registry file (default ``data/patients.toml``)."""
-    path = Path(path) if path else DEFAULT_REGISTRY
+    path = Path(path) if path else Path(os.environ.get("EITS_REGISTRY", DEFAULT_REGISTRY))
     if not path.exists():
         raise ConfigError(f"registry {path} does not exist; copy the demo data/patients.toml")
     try:

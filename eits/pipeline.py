@@ -27,14 +27,12 @@ import pandas as pd
 from eits import __version__
 from eits import drift as drift_mod
 from eits._numeric import epoch_index, epoch_posture
-from eits.calibration import SENSORS_DIR, SensorCalibration, apply, file_sha256, load_calibration
-from eits.config import REPO_ROOT, PatientEntry, load_registry
+from eits.calibration import SensorCalibration, apply, file_sha256, load_calibration
+from eits.config import PatientEntry, load_registry
 from eits.frames import FrameParams, bed_alignment, to_head_frame
 from eits.io import Recording, read_cwa
 from eits.orientation.madgwick import madgwick_recording
 from eits.stationary import StationaryParams, detect
-
-INTERIM = REPO_ROOT / "data" / "interim"
 
 
 @dataclass(frozen=True)
@@ -110,6 +108,7 @@ class Processed:
     params: dict = field(default_factory=dict)
     from_cache: bool = False
     gyr_uncorrected: np.ndarray | None = None  # head frame, calibrated (keep_arrays only)
+    interim_dir: Path | None = None  # where the cache and review files of this patient go
 
 
 def _quick_id(path: Path) -> str:
@@ -143,7 +142,7 @@ def _plain_qc(qc: dict) -> dict:
 
 
 def process(patient_id: str, *, registry=None, params: PipelineParams | None = None,
-            sensors_dir: str | os.PathLike = SENSORS_DIR, cache: bool = True,
+            sensors_dir: str | os.PathLike | None = None, cache: bool = True,
             keep_arrays: bool = False, progress: bool | None = None) -> Processed:
     """Run the pipeline for one registered patient (see the module docstring).
 
@@ -161,6 +160,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
 
     reg = registry or load_registry()
     entry = reg.patient(patient_id)
+    sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
     p = params or PipelineParams()
     if p.drift_model not in drift_mod.MODELS:
         raise KeyError(f"drift_model '{p.drift_model}': choose one of {drift_mod.MODELS}")
@@ -170,9 +170,11 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         "calibration": cal_path.read_text() if cal_path.exists() else "none",
         "params": p.to_dict(), "version": __version__,
     }, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    folder = INTERIM / patient_id
+    folder = reg.interim_dir / patient_id
     if cache and not keep_arrays and (folder / f"{key}.json").exists():
-        return _load(folder, key, entry)
+        out = _load(folder, key, entry)
+        out.interim_dir = folder
+        return out
 
     timings: dict[str, float] = {}
     msgs: list[str] = []
@@ -231,6 +233,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         alignment=align, qc=_plain_qc(rec.qc), gaps=rec.qc["gaps"],
         skipped_blocks=rec.qc["skipped_blocks"], warnings=msgs, timings_s=timings,
         inputs=inputs, params=p.to_dict(), gyr_uncorrected=gyr_uncorrected,
+        interim_dir=folder,
     )
     res.qc.update(n_samples=rec.n_samples, fs_hz=rec.fs_hz, duration_s=rec.duration_s,
                   device_id=rec.device.device_id, firmware=rec.device.firmware,
@@ -350,7 +353,14 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
     return pd.DataFrame(rows), series, biases
 
 
-def bench_scores(bench_id: str, *, registry=None, sensors_dir: str | os.PathLike = SENSORS_DIR,
+def bench_for(patient: PatientEntry, registry=None) -> str:
+    """The id of a registered bench recording made with the patient's sensor, or ""."""
+    reg = registry or load_registry(check_files=False)
+    ids = [b.id for b in reg.bench.values() if b.sensor == patient.sensor]
+    return ids[0] if ids else ""
+
+
+def bench_scores(bench_id: str, *, registry=None, sensors_dir: str | os.PathLike | None = None,
                  cache: bool = True) -> pd.DataFrame:
     """Thesis eq. 6 scores of every bias model on a registered bench recording (see
     :func:`eits.evaluation.score_models`), cached like :func:`process`."""
@@ -361,12 +371,13 @@ def bench_scores(bench_id: str, *, registry=None, sensors_dir: str | os.PathLike
         raise KeyError(f"{reg.path}: no bench recording '{bench_id}'; registered: "
                        f"{sorted(reg.bench)}")
     b = reg.bench[bench_id]
+    sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
     cal_path = Path(sensors_dir) / f"{b.sensor}.toml"
     key = hashlib.sha256(json.dumps({
         "input": _quick_id(b.recording), "version": __version__,
         "calibration": cal_path.read_text() if cal_path.exists() else "none",
         "reference": b.reference_periods_min}, sort_keys=True).encode()).hexdigest()[:16]
-    path = INTERIM / bench_id / f"{key}.scores.parquet"
+    path = reg.interim_dir / bench_id / f"{key}.scores.parquet"
     if cache and path.exists():
         return pd.read_parquet(path)
     raw = read_cwa(b.recording)

@@ -34,9 +34,9 @@ display(reporting.provenance({"patient": patient, **res.params["stationary"]}, r
 # %%
 summary = stationary.summary(periods, rec.duration_s)
 display(summary)
-csv = pipeline.INTERIM / patient / "periods.csv"
+csv = res.interim_dir / "periods.csv"
 stationary.write_periods(periods, csv)
-display(Markdown(f"The periods are written to `{csv.relative_to(pipeline.REPO_ROOT)}` for review; "
+display(Markdown(f"The periods are written to `data/interim/{patient}/periods.csv` for review; "
                  "`eits.stationary.read_periods` reads an edited copy back."))
 
 # %% [markdown]

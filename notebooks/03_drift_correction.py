@@ -20,7 +20,7 @@
 
 # %% tags=["parameters"]
 patient = "demo"
-bench = "demo-bench"  # a bench recording of the same sensor for thesis eq. 6 ("" to skip)
+bench = "auto"  # bench recording for thesis eq. 6: "auto" = one of the same sensor, "" = none
 
 # %%
 import warnings
@@ -32,6 +32,7 @@ from eits import drift, pipeline, plots, reporting
 from eits.simulate import Truth
 
 res = pipeline.process(patient, keep_arrays=True)
+bench = pipeline.bench_for(res.patient) if bench == "auto" else bench
 truth = Truth.load(res.patient.truth) if res.patient.truth else None
 display(reporting.provenance({"patient": patient, "bench": bench,
                               "drift_model": res.params["drift_model"]}, res.inputs))
@@ -83,7 +84,9 @@ display(pd.concat([alpha, beta], axis=1).head(12).style.format("{:.3g}"))
 # elapsed time (thesis fig. 13).
 
 # %%
-if bench:
+if not bench:
+    display(Markdown("No bench recording of this sensor is registered."))
+else:
     scores = pipeline.bench_scores(bench)
     pooled = scores[scores.period == "all"].pivot(index="model", columns="scoring",
                                                   values="sum_deg")
