@@ -8,7 +8,7 @@ KERNEL := eits
 PATIENT ?= demo
 
 .DEFAULT_GOAL := help
-.PHONY: help setup test lint lab clean lock bench demo-data calibration report reports
+.PHONY: help setup test lint lab clean lock bench bench-parts demo-data calibration report reports
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | \
@@ -38,9 +38,14 @@ lock: $(STAMP) ## Re-pin requirements.lock from the current environment
 	{ echo '# Exact pins for the eits environment (pip freeze of a working .venv, Python 3.11).'; \
 	  echo '# Regenerate: make lock'; $(PY) -m pip freeze --exclude-editable | grep -v '^eits'; } > requirements.lock
 
-bench: $(STAMP) ## Benchmarks: print speed and accuracy figures
+bench: $(STAMP) ## Speed and accuracy side by side: writes benchmarks/results.json and RESULTS.md
+	$(PY) benchmarks/bench.py
+
+bench-parts: $(STAMP) demo-data ## The single benchmarks: reader, simulator, cube calibration, drift
 	$(PY) benchmarks/bench_read.py
 	$(PY) benchmarks/bench_simulate.py
+	$(PY) benchmarks/bench_calibration.py
+	$(PY) benchmarks/bench_drift.py
 
 SENSOR ?= 5963777
 

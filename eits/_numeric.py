@@ -91,18 +91,25 @@ def segment_lines(t, x, start, stop):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def epoch_posture(q, gyr, epoch, n_ep):  # pragma: no cover - compiled
+def epoch_posture(q, gyr, t, epoch_s, n_ep):  # pragma: no cover - compiled
     """Per-epoch sums for posture: upward direction in head coordinates (third row of R),
     head z axis in the reference frame (third column of R), angular speed, and counts.
 
-    ``q`` (n, 4) head-to-reference quaternions, ``gyr`` (n, 3) deg/s, ``epoch`` (n,) int.
+    ``q`` (n, 4) head-to-reference quaternions, ``gyr`` (n, 3) deg/s, ``t`` (n,) s; epoch
+    ``floor((t - t[0]) / epoch_s)``, kept non-decreasing and below ``n_ep``.
     """
     up = np.zeros((n_ep, 3))
     zr = np.zeros((n_ep, 3))
     speed = np.zeros(n_ep)
     count = np.zeros(n_ep, dtype=np.int64)
+    last = 0
     for i in range(q.shape[0]):
-        e = epoch[i]
+        e = np.int64((t[i] - t[0]) // epoch_s)
+        if e < last:
+            e = last
+        if e > n_ep - 1:
+            e = n_ep - 1
+        last = e
         w = np.float64(q[i, 0])
         x = np.float64(q[i, 1])
         y = np.float64(q[i, 2])
@@ -143,20 +150,6 @@ def interp_sorted(x, xp, fp, out, add):  # pragma: no cover - compiled
             out[i] += v
         else:
             out[i] = v
-
-
-@njit(cache=True, nogil=True)
-def epoch_index(t, epoch_s):  # pragma: no cover - compiled
-    """Epoch number of each sample, ``floor((t - t[0]) / epoch_s)``, clipped to be monotonic."""
-    out = np.empty(t.shape[0], dtype=np.int64)
-    last = 0
-    for i in range(t.shape[0]):
-        e = np.int64((t[i] - t[0]) // epoch_s)
-        if e < last:
-            e = last
-        out[i] = e
-        last = e
-    return out
 
 
 @njit(cache=True, nogil=True)

@@ -83,7 +83,10 @@ class SensorCalibration:
     """One sensor's calibration; values per axis (x, y, z), with spreads and residuals.
 
     ``gyr_gain`` and ``acc_gain`` are dimensionless (measured = gain * true);
-    biases and offsets are in deg/s and g. Correction: see the module docstring.
+    biases and offsets are in deg/s and g. ``gyr_matrix`` (optional, 3 x 3) is the full
+    sensitivity ``G`` (measured = G @ true + bias): its diagonal is the gain, the rest the
+    cross-axis sensitivity (axis misalignment); when given, :func:`apply` uses ``G^-1``.
+    Correction: see the module docstring.
     """
 
     device_id: int
@@ -91,6 +94,7 @@ class SensorCalibration:
     gyr_bias_spread_dps: tuple = (0.0, 0.0, 0.0)
     gyr_gain: tuple = (1.0, 1.0, 1.0)
     gyr_gain_spread: tuple = (0.0, 0.0, 0.0)
+    gyr_matrix: tuple | None = None
     acc_offset_g: tuple = (0.0, 0.0, 0.0)
     acc_offset_spread_g: tuple = (0.0, 0.0, 0.0)
     acc_gain: tuple = (1.0, 1.0, 1.0)
@@ -119,6 +123,9 @@ class SensorCalibration:
                 "bias_spread_dps": [float(v) for v in self.gyr_bias_spread_dps],
                 "gain": [float(v) for v in self.gyr_gain],
                 "gain_spread": [float(v) for v in self.gyr_gain_spread],
+                **({"matrix": [[float(v) for v in row] for row in self.gyr_matrix],
+                    "matrix_correction": "gyr_dps = inverse(matrix) @ (gyr_raw_dps - bias_dps)"}
+                   if self.gyr_matrix is not None else {}),
             },
             "accelerometer": {
                 "method": self.acc_method,
@@ -172,6 +179,7 @@ class SensorCalibration:
             gyr_bias_spread_dps=vec(g, "bias_spread_dps", [0, 0, 0], "gyroscope"),
             gyr_gain=vec(g, "gain", [1, 1, 1], "gyroscope"),
             gyr_gain_spread=vec(g, "gain_spread", [0, 0, 0], "gyroscope"),
+            gyr_matrix=_matrix(g.get("matrix"), where),
             acc_offset_g=vec(a, "offset_g", [0, 0, 0], "accelerometer"),
             acc_offset_spread_g=vec(a, "offset_spread_g", [0, 0, 0], "accelerometer"),
             acc_gain=vec(a, "gain", [1, 1, 1], "accelerometer"),
@@ -200,6 +208,19 @@ class SensorCalibration:
     def is_identity(self) -> bool:
         return (np.allclose(self.gyr_bias_dps, 0) and np.allclose(self.gyr_gain, 1)
                 and np.allclose(self.acc_offset_g, 0) and np.allclose(self.acc_gain, 1))
+
+
+def _matrix(m, where: str):
+    if m is None:
+        return None
+    try:
+        a = np.asarray(m, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"{where}: [gyroscope].matrix must be 3 x 3 numbers") from exc
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or abs(np.linalg.det(a)) < 0.5:
+        raise CalibrationError(f"{where}: [gyroscope].matrix must be an invertible 3 x 3 "
+                               "matrix near the identity")
+    return tuple(tuple(float(v) for v in row) for row in a)
 
 
 def _plain(x):
@@ -246,7 +267,12 @@ def apply(recording: Recording, calibration: SensorCalibration, *,
     if recording.gyr_dps is not None:
         gyr = recording.gyr_dps if inplace else recording.gyr_dps.copy()
         gyr -= np.asarray(calibration.gyr_bias_dps, np.float32)
-        gyr /= np.asarray(calibration.gyr_gain, np.float32)
+        if calibration.gyr_matrix is None:
+            gyr /= np.asarray(calibration.gyr_gain, np.float32)
+        else:  # gyr = G^-1 (gyr_raw - bias), in chunks (no full-size temporary)
+            inv_t = np.linalg.inv(np.asarray(calibration.gyr_matrix)).T.astype(np.float32)
+            for c0 in range(0, gyr.shape[0], 1 << 20):
+                gyr[c0 : c0 + (1 << 20)] = gyr[c0 : c0 + (1 << 20)] @ inv_t
     label = "uncalibrated" if calibration.is_identity else "calibrated"
     return recording.replace(acc_g=acc, gyr_dps=gyr, history=recording.history + (label,))
 
@@ -385,7 +411,8 @@ def estimate_from_cube(
                 f"the nominal {actual:+.0f} deg (tolerance {100 * p.angle_tolerance:.0f} %); was "
                 "the turn complete, and is the gyro range right?")
         rows.append({
-            "rotation": r + 1, "axis": axis, "nominal_deg": actual, "t_start_s":
+            "rotation": r + 1, "axis": axis, "nominal_deg": actual, "pause_before": int(k),
+            "pause_after": int(nxt), "t_start_s":
             recording.t_s[i0], "t_end_s": recording.t_s[i1], "phi_dps_s": phi,
             "integrated_deg": phi[ax], "integrated_raw_deg": phi_raw[ax],
             "off_axis_deg": float(np.linalg.norm(np.delete(phi, ax))),
@@ -423,6 +450,7 @@ def estimate_from_cube(
             f"poses, the sphere fit needs {p.min_acc_poses} (rest the cube on each of its six "
             "faces, or give known values)")
         warnings.warn(f"{src}: {notes[-1]}", UncalibratedWarning, stacklevel=2)
+    gyr_matrix, axes_acc = _sensitivity(recording, rot, periods, offset, a_gain)
     raw_norm = np.linalg.norm(poses[["ax", "ay", "az"]].to_numpy(), axis=1)
     cal_norm = np.linalg.norm((poses[["ax", "ay", "az"]].to_numpy() - offset) / a_gain, axis=1)
     residuals = {
@@ -431,21 +459,59 @@ def estimate_from_cube(
         "gyr_angle_error_deg_before": rot["error_before_deg"].round(4).tolist(),
         "gyr_angle_error_deg_after": rot["error_after_deg"].round(4).tolist(),
         "gyr_off_axis_deg": rot["off_axis_deg"].round(4).tolist(),
+        "rotation_axes_in_accelerometer_frame": np.round(axes_acc, 6).tolist(),
     }
     sha = file_sha256(recording.source) if recording.source and os.path.exists(
         recording.source) else ""
     cal = SensorCalibration(
         device_id=recording.device.device_id,
         gyr_bias_dps=tuple(bias), gyr_bias_spread_dps=tuple(bias_spread),
-        gyr_gain=tuple(gain), gyr_gain_spread=tuple(gain_spread),
-        acc_offset_g=tuple(offset), acc_offset_spread_g=tuple(off_sd),
+        gyr_gain=tuple(np.diag(gyr_matrix)), gyr_gain_spread=tuple(gain_spread),
+        gyr_matrix=tuple(map(tuple, gyr_matrix)), acc_offset_g=tuple(offset),
+        acc_offset_spread_g=tuple(off_sd),
         acc_gain=tuple(a_gain), acc_gain_spread=tuple(gain_sd),
         gyr_method=f"cube: bias from {len(periods)} still pauses; gain = phi_sensor / "
-                   "phi_actual (thesis eq. 1), both directions",
+                   "phi_actual (thesis eq. 1), both directions; full sensitivity matrix from "
+                   "the turns' axes seen by the accelerometer",
         acc_method=acc_method, date=_now(), source_file=recording.source, source_sha256=sha,
         residuals=residuals, notes="; ".join(notes),
     )
     return CubeResult(cal, periods, rot, poses, notes)
+
+
+def _sensitivity(rec: Recording, rot: pd.DataFrame, periods: pd.DataFrame, offset, gain):
+    """Gyroscope sensitivity matrix G (measured = G @ true) from the six turns.
+
+    Each turn's axis is taken in the accelerometer frame: for the x and y turns (about a
+    horizontal axis) gravity rotates by the turn, so the axis is -(g_before x g_after)
+    normalised (times the turn's sign); for the z turns (about the vertical) it is the
+    gravity direction. With A = [n_x n_y n_z] and Phi = [phi_x/theta_x ...] (the integrated
+    bias-free rate per unit turn, mean of both directions), G = Phi A^-1. A sensor taped a
+    little askew on the cube thus changes A, not the gyroscope-to-accelerometer alignment.
+    """
+    from eits._numeric import segment_means
+
+    acc = segment_means(rec.acc_g, periods["start"].to_numpy(np.int64),
+                        periods["stop"].to_numpy(np.int64))
+    acc = (acc - np.asarray(offset)) / np.asarray(gain)  # calibrated gravity of each pause
+    cols_phi, cols_n = [], []
+    for axis in "xyz":
+        phis, ns = [], []
+        for r in rot[rot.axis == axis].itertuples():
+            phis.append(np.asarray(r.phi_dps_s) / r.nominal_deg)
+            gb, ga = acc[r.pause_before], acc[r.pause_after]
+            if axis == "z":
+                n = gb + ga
+                n = n / np.linalg.norm(n) * (np.sign(n[2]) if abs(n[2]) > 1e-6 else 1.0)
+            else:
+                c = np.cross(gb, ga)
+                n = -c / np.linalg.norm(c) * np.sign(r.nominal_deg)
+            ns.append(n)
+        cols_phi.append(np.mean(phis, axis=0))
+        n = np.mean(ns, axis=0)
+        cols_n.append(n / np.linalg.norm(n))
+    a = np.column_stack(cols_n)
+    return np.column_stack(cols_phi) @ np.linalg.inv(a), a
 
 
 def _still_poses(rec: Recording, periods: pd.DataFrame, window_s: float = 1.0) -> pd.DataFrame:

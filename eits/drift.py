@@ -45,7 +45,7 @@ import pandas as pd
 
 from eits._numeric import interp_sorted, linear_temp_bias, segment_lines
 from eits.io import Recording
-from eits.stationary import block_mean_temp
+from eits.stationary import block_mean_temp, refine
 
 MODELS = ("none", "linear_regression", "linear_interp", "nmni", "temperature",
           "temperature_interp")
@@ -81,12 +81,17 @@ class DriftParams:
         dropped from the fit and from NMNI zeroing, deg/s.
     outlier_neighbours : int, default 4
         Periods on each side forming the neighbourhood of that test.
+    refine_dps : float, default 0.1
+        0.5 s windows of a period whose mean rate is further than this from the period's
+        median are cut out (:func:`eits.stationary.refine`): the slow ends of a smooth turn
+        must not be integrated as zero (10 times the noise of a window mean at 200 Hz).
     """
 
     min_period_s: float = 3.0
     temp_smooth_s: float = 120.0
     outlier_dps: float = 0.03
     outlier_neighbours: int = 4
+    refine_dps: float = 0.1
     temp_weight_cap_s: float = 300.0
     temp_min_span_c: float = 1.0
     first_hour_s: float = 3600.0
@@ -185,7 +190,10 @@ def fit(name: str, recording: Recording, periods: pd.DataFrame,
         keep = _consistent(table, p)
         rejected = int((~keep).sum())
         table = table[keep].reset_index(drop=True)
-        use = use[keep.to_numpy() if hasattr(keep, "to_numpy") else keep]
+        use = use[keep]
+    if name != "none" and len(table) and p.refine_dps > 0:
+        use = refine(recording, use, p.refine_dps, min_duration_s=p.min_period_s)
+        table = _period_fits(recording, use, p.temp_smooth_s) if len(use) else pd.DataFrame()
     m = DriftModel(name=name, periods=use, table=table,
                    zero_in_periods=name in ("nmni", "temperature_interp") or
                    (name == "temperature" and nmni))

@@ -154,3 +154,55 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
     res = pd.concat(out).rename_axis("period").reset_index()
     return res[["model", "scoring", "period", "t_start_s", "roll_deg", "pitch_deg", "yaw_deg",
                 "sum_deg"]]
+
+
+def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.DataFrame:
+    """Per-epoch upward direction in head coordinates and head z in the reference frame
+    from the simulated truth (columns as :func:`eits.pipeline.epoch_table`)."""
+    q = np.asarray(truth.q_head, np.float64)
+    e = np.floor((truth.t_s - t0_s) / epoch_s).astype(np.int64)
+    ok = (e >= 0) & (e < n_epochs)
+    e, q = e[ok], q[ok]
+    up = rotate(qconj(q), np.array([0.0, 0.0, 1.0]))
+    zr = rotate(q, np.array([0.0, 0.0, 1.0]))
+    cols = {}
+    for name, v in (("up", up), ("zref", zr)):
+        s = np.stack([np.bincount(e, v[:, i], minlength=n_epochs) for i in range(3)], axis=1)
+        s /= np.maximum(np.linalg.norm(s, axis=1, keepdims=True), 1e-12)
+        for i, ax in enumerate("xyz"):
+            cols[f"{name}_{ax}"] = s[:, i]
+    cols["valid"] = np.bincount(e, minlength=n_epochs) > 0
+    return pd.DataFrame(cols)
+
+
+def sector_differences(est: pd.DataFrame, truth_ep: pd.DataFrame, windows: dict | None = None,
+                       sectors: int = 12, rings_deg=(30.0, 60.0, 90.0)) -> dict:
+    """Sector-histogram difference from the truth (% of time, half the L1 distance of the
+    normalised histograms) for the gravity and the thesis forms, per window.
+
+    ``windows`` maps a name to a boolean epoch mask (default: all epochs).
+    """
+    from eits.posture import (
+        direction_deg,
+        histogram_difference,
+        sector_histogram,
+        thesis_direction_deg,
+        tilt_deg,
+    )
+
+    n = min(len(est), len(truth_ep))
+    est, tru = est.iloc[:n], truth_ep.iloc[:n]
+    ok = est["valid"].to_numpy() & tru["valid"].to_numpy()
+    windows = windows or {"all": np.ones(n, dtype=bool)}
+    out = {}
+    for wname, mask in windows.items():
+        m = ok & np.asarray(mask)[:n]
+        for form in ("gravity", "thesis"):
+            hs = []
+            for df in (est[m], tru[m]):
+                up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+                zr = df[["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
+                d = direction_deg(up) if form == "gravity" else thesis_direction_deg(zr)
+                hs.append(sector_histogram(d, tilt_deg(up), sectors, rings_deg))
+            out[(wname, form)] = 100 * histogram_difference(*hs)
+    return out

@@ -26,7 +26,7 @@ import pandas as pd
 
 from eits import __version__
 from eits import drift as drift_mod
-from eits._numeric import epoch_index, epoch_posture
+from eits._numeric import epoch_posture
 from eits.calibration import SensorCalibration, apply, file_sha256, load_calibration
 from eits.config import PatientEntry, load_registry
 from eits.frames import FrameParams, bed_alignment, to_head_frame
@@ -119,9 +119,8 @@ def _quick_id(path: Path) -> str:
 def epoch_table(rec: Recording, q_head: np.ndarray, epoch_s: float = 1.0) -> pd.DataFrame:
     """Per-epoch posture inputs from the head orientation (see :class:`Processed`)."""
     t = rec.t_s
-    e = epoch_index(t, float(epoch_s))
-    n_ep = int(e[-1]) + 1
-    up, zr, speed, counts = epoch_posture(q_head, rec.gyr_dps, e, n_ep)
+    n_ep = int((t[-1] - t[0]) // epoch_s) + 1
+    up, zr, speed, counts = epoch_posture(q_head, rec.gyr_dps, t, float(epoch_s), n_ep)
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
     zr /= np.maximum(np.linalg.norm(zr, axis=1, keepdims=True), 1e-12)
     cols = {"t_s": t[0] + np.arange(n_ep) * epoch_s}
@@ -131,7 +130,7 @@ def epoch_table(rec: Recording, q_head: np.ndarray, epoch_s: float = 1.0) -> pd.
         cols[f"zref_{ax}"] = zr[:, i].astype(np.float32)
     cols["speed_dps"] = (speed / np.maximum(counts, 1)).astype(np.float32)
     cols["valid"] = counts >= 0.5 * epoch_s * rec.fs_hz
-    first = np.searchsorted(e, np.arange(n_ep))  # first sample of each epoch
+    first = np.searchsorted(t, t[0] + np.arange(n_ep) * epoch_s)  # first sample per epoch
     cols["temp_c"] = np.interp(first, rec.block_mid(), rec.blocks["temp_c"].to_numpy()
                                ).astype(np.float32)
     return pd.DataFrame(cols)
@@ -307,7 +306,7 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
     biases : dict
         Model -> its bias series, every ``bias_step``-th sample (deg/s), for the figures.
     """
-    from eits.evaluation import errors_against_truth, rms
+    from eits.evaluation import errors_against_truth, rms, sector_differences, truth_epochs
     from eits.orientation.adapters import fusion_orientation, vqf_orientation
 
     rec = processed.recording
@@ -318,6 +317,12 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
     models = list(models or drift_mod.MODELS)
     base = rec.replace(gyr_dps=processed.gyr_uncorrected)
     rows, series, biases = [], {}, {}
+    n_ep = len(processed.epochs)
+    if truth is not None:
+        tru_ep = truth_epochs(truth, rec.t_s[0], n_ep, p.epoch_s)
+        hours = (processed.epochs["t_s"].to_numpy() - rec.t_s[0]) / 3600
+        windows = {"all": np.ones(n_ep, dtype=bool), "first 3 h": hours < 3,
+                   "hours 3-24": (hours >= 3) & (hours < 24)}
 
     def score(name, q, seconds):
         yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
@@ -327,6 +332,9 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
             e = errors_against_truth(q, rec.t_s, truth)
             row.update(heading_rms_deg=rms(e.heading_err_deg), tilt_rms_deg=rms(e.tilt_err_deg))
             series[name] = e
+            diffs = sector_differences(epoch_table(rec, q, p.epoch_s), tru_ep, windows)
+            for (w, form), v in diffs.items():
+                row[f"sector_diff_{form}_{w}_pct"] = v
         rows.append(row)
 
     for name in models:

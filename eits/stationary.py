@@ -96,6 +96,39 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
     return _periods_table(recording, w0 * w, w1 * w)
 
 
+def refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float = 0.1,
+           window_s: float = 0.5, min_duration_s: float = 1.5) -> pd.DataFrame:
+    """Trim and split still periods where the mean rate departs from the period's bias.
+
+    The absolute limit of :func:`detect` has to sit above any zero bias, so the slow start
+    and end of a smooth turn (being wheeled, turning over slowly) can pass as still. Inside
+    each period the 0.5 s windows whose mean rate differs from the period's median window
+    mean by more than ``max_dev_dps`` on any axis are cut out; what remains in runs of at
+    least ``min_duration_s`` is kept.
+    """
+    if not len(periods):
+        return periods
+    fs = recording.fs_hz
+    w = max(2, int(round(window_s * fs)))
+    gm, _ = window_stats(recording.gyr_dps, w)
+    nw = gm.shape[0]
+    w0 = np.minimum(-(-periods["start"].to_numpy(np.int64) // w), nw)
+    w1 = np.minimum(periods["stop"].to_numpy(np.int64) // w, nw)
+    starts, stops = [], []
+    for a, b in zip(w0, w1, strict=True):  # a loop over periods, not samples
+        if b <= a:
+            continue
+        ref = np.median(gm[a:b], axis=0)
+        keep = (np.abs(gm[a:b] - ref) <= max_dev_dps).all(axis=1)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.view(np.int8), [0]])))
+        starts.append(a + edges[::2])
+        stops.append(a + edges[1::2])
+    r0 = np.concatenate(starts) if starts else np.zeros(0, np.int64)
+    r1 = np.concatenate(stops) if stops else np.zeros(0, np.int64)
+    long = (r1 - r0) * w / fs >= min_duration_s
+    return _periods_table(recording, r0[long] * w, np.minimum(r1[long] * w, recording.n_samples))
+
+
 def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) -> pd.DataFrame:
     """Statistics of sample ranges, as a periods table (compiled one-pass means)."""
     start = np.asarray(start, dtype=np.int64)

@@ -241,7 +241,9 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
     """
     path = os.fspath(path)
     try:
-        raw = np.fromfile(path, dtype=np.uint8)
+        size = os.path.getsize(path)
+        # a read-only memory map of the page cache: no copy of the file into fresh memory
+        raw = np.memmap(path, dtype=np.uint8, mode="r") if size else np.zeros(0, np.uint8)
     except OSError as exc:
         raise CwaFormatError(path, None, f"cannot open the file: {exc.strerror}") from exc
     device, data_start = _parse_header(path, raw)
@@ -258,7 +260,7 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
             path, data_start, "header only: the file holds no data blocks (was the device "
             "downloaded before it recorded?)"
         )
-    buf = raw[data_start : data_start + n_blocks * BLOCK_BYTES]
+    buf = np.asarray(raw[data_start : data_start + n_blocks * BLOCK_BYTES])  # plain view
     blk = buf.view(BLOCK_DTYPE)
     words = buf.view("<u2").reshape(n_blocks, BLOCK_BYTES // 2)
     offsets = data_start + BLOCK_BYTES * np.arange(n_blocks, dtype=np.int64)

@@ -1,0 +1,43 @@
+"""The benchmark scripts run on tiny inputs (no timing is asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).parent.parent / "benchmarks"
+
+
+def run(*args, timeout=300):
+    out = subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True,
+                         timeout=timeout)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout
+
+
+def test_bench_quick_writes_table_and_json(tmp_path):
+    out = run(BENCH / "bench.py", "--quick", "--out", tmp_path)
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res["quick"] is True
+    assert {"read", "calibrate", "detect", "drift", "orientation", "posture"} <= set(
+        res["speed"]["stages_s"])
+    assert "VQF offlineVQF" in res["speed"]["filters_s"] and res["speed"]["peak_rss_mb"] > 0
+    methods = {r["method"] for r in res["accuracy_patients_mean"]}
+    assert {"calibrated only", "linear_regression", "nmni", "temperature", "VQF (offline)",
+            "Fusion"} <= methods
+    md = (tmp_path / "RESULTS.md").read_text()
+    assert "| stage | s | ns/sample |" in md and "heading RMS" in md
+    assert "ns/sample" in out
+
+
+@pytest.mark.parametrize("script, args, text", [
+    ("bench_read.py", ["--hours", "0.02"], "MB/s"),
+    ("bench_simulate.py", ["--hours", "0.05"], "generate"),
+    ("bench_calibration.py", ["--n", "1"], "gyr gain %"),
+])
+def test_single_benchmarks_run(script, args, text):
+    assert text in run(BENCH / script, *args)
