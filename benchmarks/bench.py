@@ -82,7 +82,10 @@ def make_project(root: Path, seeds: list[int], hours: float, bench_hours: int) -
 def speed(reg_path: Path, pid: str, ahrs_n: int) -> dict:
     """Stage timings, filter comparison and peak memory on one patient."""
     reg = load_registry(reg_path)
-    # peak RSS of the whole pipeline, in a fresh child process
+    with warnings.catch_warnings():  # also compiles and caches every numba kernel first
+        warnings.simplefilter("ignore")
+        res = process(pid, registry=reg, keep_arrays=True, cache=False, progress=False)
+    # peak RSS of the whole pipeline, in a fresh child process (kernels loaded from the cache)
     code = ("import os,resource,warnings,json;warnings.simplefilter('ignore');"
             "from eits.config import load_registry;from eits.pipeline import process;"
             f"r=process('{pid}',registry=load_registry(r'{reg_path}'),cache=False,"
@@ -92,9 +95,6 @@ def speed(reg_path: Path, pid: str, ahrs_n: int) -> dict:
                          check=True).stdout.strip().splitlines()[-1]
     child = json.loads(out)
     n = child["n"]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = process(pid, registry=reg, keep_arrays=True, cache=False, progress=False)
     t0 = time.perf_counter()
     ep = posture.Epochs.from_table(res.epochs, res.patient.surgery_end, eye="right")
     posture.summary(ep, res.qc)
