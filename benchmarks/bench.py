@@ -89,8 +89,11 @@ def speed(reg_path: Path, pid: str, ahrs_n: int) -> dict:
     code = ("import os,resource,warnings,json;warnings.simplefilter('ignore');"
             "from eits.config import load_registry;from eits.pipeline import process;"
             f"r=process('{pid}',registry=load_registry(r'{reg_path}'),cache=False,"
-            "progress=False);print(json.dumps({'t':r.timings_s,'n':r.qc['n_samples'],"
-            "'rss':resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))")
+            "progress=False);hwm=[l for l in open('/proc/self/status') if l.startswith('VmHWM')]"
+            ";print(json.dumps({'t':r.timings_s,'n':r.qc['n_samples'],"
+            "'rss':int(hwm[0].split()[1])}))")
+    # VmHWM: the peak of this process's own memory (ru_maxrss of a child started from a large
+    # parent reports the parent's size at the fork)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip().splitlines()[-1]
     child = json.loads(out)
