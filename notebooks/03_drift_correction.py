@@ -20,7 +20,7 @@
 
 # %% tags=["parameters"]
 patient = "demo"
-bench = "auto"  # bench recording for thesis eq. 6: "auto" = one of the same sensor, "" = none
+bench = "auto"  # bench recording for eq. 6 ("auto": one of the same sensor; empty: none)
 
 # %%
 import warnings
