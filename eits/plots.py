@@ -105,10 +105,19 @@ def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2
 
 
 def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_deg",
-                    step: int = 10) -> plt.Figure:
-    """Error against truth over time for several methods (deg against hours)."""
+                    step: int = 10, max_rms_deg: float = 30.0) -> plt.Figure:
+    """Error against truth over time for several methods (deg against hours).
+
+    Methods whose RMS error exceeds ``max_rms_deg`` are left out (their error wraps around
+    +-180 deg and hides the others); the title says which.
+    """
     fig, ax = plt.subplots(figsize=(11, 3.5))
+    left_out = [k for k, e in series.items() if np.sqrt(np.nanmean(e[column] ** 2)) > max_rms_deg]
+    if left_out:
+        ax.set_title(f"left out (RMS > {max_rms_deg:g} deg): {', '.join(left_out)}", fontsize=8)
     for name, e in series.items():
+        if name in left_out:
+            continue
         ax.plot(_hours(e.t_s.iloc[0], e.t_s.to_numpy()[::step]), e[column].to_numpy()[::step],
                 lw=0.7, label=name)
     ax.set_xlabel("hours from start")

@@ -53,12 +53,8 @@ display(Markdown(
     "recording) is the drift indicator; heading drift inflates it."))
 
 # %%
-shown = {k: v for k, v in series.items()
-         if table.set_index("method").loc[k, "heading_rms_deg"] < 30}
-if shown:
-    fig = plots.error_over_time(shown)
-    display(Markdown("Methods with a heading error RMS over 30 deg are left out of the figure "
-                     "(their error wraps around +-180 deg); the table has them all."))
+if series:
+    fig = plots.error_over_time(series)
 
 # %% [markdown]
 # ## Bias estimated by each model
