@@ -216,10 +216,16 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike = REPO_ROO
     try:
         res = pipeline.process(patient_id)  # fills the cache the notebooks read
         t_proc = time.perf_counter() - t0
+        bench = pipeline.bench_for(res.patient)
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            futures = {nb: pool.submit(run_notebook, nb, {"patient": patient_id},
-                                       partial / f"{nb}.html") for nb in PATIENT_NOTEBOOKS}
-            for f in futures.values():
+            # the longest notebook first; the bench scores it shows are computed (and cached)
+            # beside it, before the two short notebooks
+            order = ["03_drift_correction", "bench", "02_stationary_periods", "04_head_posture"]
+            futures = [pool.submit(pipeline.bench_scores, bench) if nb == "bench" else
+                       pool.submit(run_notebook, nb, {"patient": patient_id},
+                                   partial / f"{nb}.html")
+                       for nb in order if nb != "bench" or bench]
+            for f in futures:
                 f.result()
         ep = posture.Epochs.from_table(res.epochs, res.patient.surgery_end,
                                        eye=res.patient.operated_eye)
