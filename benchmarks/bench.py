@@ -147,7 +147,8 @@ def accuracy(reg_path: Path, seeds: list[int], fusion: bool) -> tuple[pd.DataFra
             warnings.simplefilter("ignore")
             res = process(f"p{s}", registry=reg, keep_arrays=True, cache=False, progress=False)
             truth = Truth.load(res.patient.truth)
-            table, _, _ = compare_models(res, vqf="offline", fusion=fusion, truth=truth)
+            table, _, _ = compare_models(res, vqf="offline", fusion=fusion, truth=truth,
+                                         workers=1)
             rows.append(table.assign(seed=s))
             del res
             sc = bench_scores(f"b{s}", registry=reg, cache=False)

@@ -288,8 +288,8 @@ def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
 
 # --------------------------------------------------------------------------- model comparison
 def compare_models(processed: Processed, models=None, *, vqf: str | None = "batch",
-                   fusion: bool = False, truth=None, bias_step: int = 2000
-                   ) -> tuple[pd.DataFrame, dict, dict]:
+                   fusion: bool = False, truth=None, bias_step: int = 2000,
+                   workers: int = 2) -> tuple[pd.DataFrame, dict, dict]:
     """Every bias model (and VQF / Fusion) on a processed patient's recording.
 
     ``processed`` must come from ``process(..., keep_arrays=True)``, which keeps the
@@ -328,36 +328,53 @@ def compare_models(processed: Processed, models=None, *, vqf: str | None = "batc
         yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
         row = {"method": name, "yaw_span_deg": float(np.degrees(np.ptp(yaw))),
                "seconds": seconds, "heading_rms_deg": np.nan, "tilt_rms_deg": np.nan}
+        err = None
         if truth is not None:
-            e = errors_against_truth(q, rec.t_s, truth)
-            row.update(heading_rms_deg=rms(e.heading_err_deg), tilt_rms_deg=rms(e.tilt_err_deg))
-            series[name] = e
+            err = errors_against_truth(q, rec.t_s, truth)
+            row.update(heading_rms_deg=rms(err.heading_err_deg),
+                       tilt_rms_deg=rms(err.tilt_err_deg))
             diffs = sector_differences(epoch_table(rec, q, p.epoch_s), tru_ep, windows)
             for (w, form), v in diffs.items():
                 row[f"sector_diff_{form}_{w}_pct"] = v
-        rows.append(row)
+        return name, row, err
 
-    for name in models:
+    def model_job(name):
         t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", drift_mod.DriftWarning)
-            m = drift_mod.fit(name, base, processed.periods, drift_mod.DriftParams())
+        m = drift_mod.fit(name, base, processed.periods, drift_mod.DriftParams())
         gyr, bias = drift_mod.apply(base, m)
-        if name != "none":
-            biases[name] = bias[::bias_step].copy()
+        dec = bias[::bias_step].copy()
         del bias
         q = madgwick_recording(base.acc_g, gyr, base.t_s, base.segments, p.beta,
                                out_dtype=np.float32)
         del gyr
-        score("calibrated only" if name == "none" else name, q, time.perf_counter() - t0)
+        label = "calibrated only" if name == "none" else name
+        return (*score(label, q, time.perf_counter() - t0), name, dec)
+
+    def filter_job(label, fn):
+        t0 = time.perf_counter()
+        q = fn()
+        return (*score(label, q, time.perf_counter() - t0), None, None)
+
+    jobs = [(model_job, (name,)) for name in models]
     if vqf:
-        t0 = time.perf_counter()
-        q = vqf_orientation(base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline")
-        score(f"VQF ({vqf})", q, time.perf_counter() - t0)
+        jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
+            base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))
     if fusion:
-        t0 = time.perf_counter()
-        q = fusion_orientation(base.acc_g, base.gyr_dps, base.t_s)
-        score("Fusion", q, time.perf_counter() - t0)
+        jobs.append((filter_job, ("Fusion", lambda: fusion_orientation(
+            base.acc_g, base.gyr_dps, base.t_s))))
+    from concurrent.futures import ThreadPoolExecutor
+
+    # two at a time: the compiled kernels and numpy release the GIL (rows keep their order;
+    # the "seconds" of each are then wall-clock under that sharing)
+    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
+        warnings.simplefilter("ignore", drift_mod.DriftWarning)
+        results = [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
+    for label, row, err, name, dec in results:
+        rows.append(row)
+        if err is not None:
+            series[label] = err
+        if name not in (None, "none"):
+            biases[name] = dec
     return pd.DataFrame(rows), series, biases
 
 
