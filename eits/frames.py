@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eits.io import Recording
-from eits.orientation.quaternion import from_scipy, rotate
+from eits.orientation.quaternion import from_scipy
 from eits.stationary import StationaryParams, detect
 
 
@@ -195,13 +195,3 @@ def to_head_frame(recording: Recording, q_mount: np.ndarray, *,
             y[c0 : c0 + step] = x[c0 : c0 + step] @ r.T
         out[name] = y
     return recording.replace(**out, history=recording.history + ("head frame",))
-
-
-def head_gravity(recording_head: Recording) -> np.ndarray:
-    """Unit upward direction in head coordinates per sample (float32), from the accelerometer."""
-    a = recording_head.acc_g
-    return (a / np.linalg.norm(a, axis=1, keepdims=True)).astype(np.float32)
-
-
-__all__ = ["AlignmentError", "FrameParams", "bed_alignment", "head_gravity", "rotate",
-           "to_head_frame"]

@@ -27,8 +27,6 @@ PACKINGS = {0x30: (3, 4, 120), 0x32: (3, 6, 80), 0x62: (6, 12, 40), 0x92: (9, 18
 
 AX6_HARDWARE = 0x64
 
-#: Samples stored accelerometer-first at the start of a recording by AX6 firmware
-#: <= 55 (§10): firmware <= 53 -> 128 samples, 54-55 -> 1024 samples.
 def ax6_swap_samples(firmware: int) -> int:
     """Number of initial 6-axis samples stored in (A, G) order by this AX6 firmware (§10)."""
     if firmware <= 53:
