@@ -102,7 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_report)
     s = sub.add_parser("patients", help="list the registered patient ids")
     s.set_defaults(func=cmd_patients)
-    _add_simulate(sub)
+    from eits.simulate import add_cli
+
+    add_cli(sub)
     return p
 
 
@@ -136,14 +138,6 @@ def cmd_notebook(args) -> int:
     seconds = run_notebook(args.name, params, args.out)
     print(f"wrote {args.out} ({seconds:.1f} s)")
     return 0
-
-
-def _add_simulate(sub) -> None:
-    try:
-        from eits.simulate import add_cli
-    except ImportError:  # pragma: no cover - simulate is part of the package
-        return
-    add_cli(sub)
 
 
 def main(argv: list[str] | None = None) -> int:

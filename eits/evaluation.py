@@ -133,9 +133,10 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
         r = rmse_eq6(run(recording, gyr), reference)
         label = "calibrated" if name == "none" else name
         out.append(r.assign(model=label, scoring="in-sample"))
-        if not out_of_sample or name == "none":
-            if name == "none":
-                out.append(r.assign(model=label, scoring="out-of-sample"))
+        if name == "none":  # nothing is fitted: in and out of sample are the same
+            out.append(r.assign(model=label, scoring="out-of-sample"))
+            continue
+        if not out_of_sample:
             continue
         rows = []
         for k, ref in enumerate(reference.itertuples()):

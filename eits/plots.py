@@ -275,3 +275,13 @@ def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:
     ax.set_ylabel("")
     fig.tight_layout()
     return fig
+
+
+def episode_durations(episodes: pd.DataFrame) -> plt.Figure:
+    """Histogram of deviation-episode durations (min)."""
+    fig, ax = plt.subplots(figsize=(6, 2.5))
+    ax.hist(episodes["duration_min"], bins=20, color="tab:blue")
+    ax.set_xlabel("episode duration (min)")
+    ax.set_ylabel("episodes")
+    fig.tight_layout()
+    return fig

@@ -68,9 +68,7 @@ eps = posture.episodes(ep)
 display(Markdown(f"{s['episodes']} episodes, {s['episodes_total_min']:.0f} min in total, the "
                  f"longest {s['episodes_longest_min']:.1f} min."))
 display(eps.assign(start=eps["start"].dt.strftime("%Y-%m-%d %H:%M:%S")).round(1))
-if len(eps):
-    ax = eps["duration_min"].plot.hist(bins=20, figsize=(6, 2.5))
-    ax.set_xlabel("episode duration (min)")
+fig = plots.episode_durations(eps)
 
 # %% [markdown]
 # ## Posture categories and movement
