@@ -102,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_report)
     s = sub.add_parser("patients", help="list the registered patient ids")
     s.set_defaults(func=cmd_patients)
-    from eits.simulate import add_cli
+    from eits.cli_simulate import add_cli
 
     add_cli(sub)
     return p

@@ -1,0 +1,317 @@
+"""Trajectories, scenes and the renderer that samples a scene into a recording.
+
+A :class:`_Scene` holds everything that defines a simulated recording before sampling
+(the piecewise :class:`Trajectory`, small-movement bouts, the nod, walking, temperature
+targets, the mount); :func:`_render` samples it at the sensor's true (slightly off
+nominal) rate, applies the sensor errors (:mod:`eits.simulate.errors`) and returns the
+:class:`~eits.simulate.truth.Simulation`. Everything is vectorised, in chunks of samples;
+the Python loops run over schedule events, never over samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy.signal import lfilter
+
+from eits.io import DeviceInfo, Recording
+from eits.orientation.quaternion import from_rotvec, qconj, qmul, rotate, rotvec
+from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
+from eits.simulate.truth import Simulation, Truth
+
+_CHUNK = 1 << 20
+
+
+class Trajectory:
+    """Piecewise rotation: on [t0, t1) ``q(t) = q0 * exp(delta * s(u))``, u = (t - t0)/(t1 - t0).
+
+    ``delta`` is a body-frame rotation vector (rad), so a turn larger than 180 deg (the
+    cube's 360) is one segment; ``s`` is the minimum-jerk profile plus a hand wobble.
+    Segments are appended in time order and cover the whole recording.
+    """
+
+    def __init__(self, q_start=(1.0, 0.0, 0.0, 0.0)):
+        self.t0: list[float] = []
+        self.t1: list[float] = []
+        self.q0: list[np.ndarray] = []
+        self.delta: list[np.ndarray] = []
+        self.wobble: list[float] = []
+        self.q = np.asarray(q_start, dtype=float)
+        self.t = 0.0
+
+    def hold(self, duration_s: float) -> None:
+        self.move(np.zeros(3), duration_s)
+
+    def move(self, delta_body_rad, duration_s: float, wobble: float = 0.0) -> None:
+        """Rotate by a body-frame rotation vector over ``duration_s``."""
+        d = np.asarray(delta_body_rad, dtype=float)
+        self.t0.append(self.t)
+        self.t1.append(self.t + duration_s)
+        self.q0.append(self.q.copy())
+        self.delta.append(d)
+        self.wobble.append(wobble)
+        self.q = qmul(self.q, from_rotvec(d))
+        self.t += duration_s
+
+    def move_to(self, q_target, duration_s: float) -> None:
+        """Rotate along the shortest path to ``q_target``."""
+        self.move(rotvec(qmul(qconj(self.q), np.asarray(q_target, float))), duration_s)
+
+    def arrays(self):
+        return (np.array(self.t0), np.array(self.t1), np.array(self.q0), np.array(self.delta),
+                np.array(self.wobble))
+
+    @staticmethod
+    def evaluate(arrays, t_rel: np.ndarray) -> np.ndarray:
+        t0, t1, q0, delta, wob = arrays
+        k = np.clip(np.searchsorted(t0, t_rel, side="right") - 1, 0, t0.size - 1)
+        u = np.clip((t_rel - t0[k]) / (t1[k] - t0[k]), 0.0, 1.0)
+        s = u**3 * (10 - 15 * u + 6 * u**2)  # minimum jerk
+        s = s + wob[k] * np.sin(np.pi * u) ** 2 * np.sin(3 * np.pi * u)  # uneven hand rate
+        return qmul(q0[k], from_rotvec(delta[k] * s[:, None]))
+
+
+def _rot(axis: str, deg: float) -> np.ndarray:
+    v = np.zeros(3)
+    v["xyz".index(axis)] = deg * DEG
+    return from_rotvec(v)
+
+
+def _catmull_rom(knots: np.ndarray, spacing_s: float, t_rel: np.ndarray) -> np.ndarray:
+    """Smooth (C1) interpolation of knot values (n, d) spaced ``spacing_s`` apart."""
+    x = t_rel / spacing_s
+    i = np.clip(np.floor(x).astype(np.int64), 1, knots.shape[0] - 3)
+    u = (x - i)[:, None]
+    p0, p1, p2, p3 = knots[i - 1], knots[i], knots[i + 1], knots[i + 2]
+    return 0.5 * (2 * p1 + (-p0 + p2) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2
+                  + (-p0 + 3 * p1 - 3 * p2 + p3) * u**3)
+
+
+def _merge(bouts: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Union of intervals, as sorted non-overlapping (start, end) pairs."""
+    out: list[list[float]] = []
+    for a, b in sorted(bouts):
+        if out and a <= out[-1][1] + 2.0:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+def _envelope(bouts: list[tuple[float, float]], ramp_s: float, t_rel: np.ndarray) -> np.ndarray:
+    """0/1 envelope of bouts with smooth ramps."""
+    if not bouts:
+        return np.zeros_like(t_rel)
+    xp, fp = [], []
+    for a, b in sorted(bouts):
+        r = min(ramp_s, 0.5 * (b - a))
+        if xp and a <= xp[-1]:
+            continue
+        xp += [a, a + r, b - r, b]
+        fp += [0.0, 1.0, 1.0, 0.0]
+    e = np.interp(t_rel, xp, fp)
+    return e * e * (3 - 2 * e)
+
+
+# =========================================================================== the engine
+@dataclass
+class _Scene:
+    """Everything that defines a simulated recording, before sampling."""
+
+    traj: tuple
+    duration_s: float
+    fs_hz: float
+    t0_epoch: float
+    q_mount: np.ndarray
+    micro_knots: np.ndarray  # (n, 3) standard normal knots
+    micro_spacing_s: float
+    micro_amp_rad: tuple  # (times, amplitudes) piecewise constant
+    fidget_bouts: list
+    nod: tuple | None  # (t_start, amplitude_rad, period_s, cycles)
+    walk_bouts: list
+    temp_target: tuple  # (times, targets) piecewise constant
+    temp_model: TemperatureModel
+    posture_times: tuple  # (times, codes) piecewise constant
+    events: pd.DataFrame
+    kind: str
+    device_id: int
+    params: dict
+
+
+def _step_lookup(times, values, t):
+    k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
+    return np.asarray(values)[k]
+
+
+def _sample_times(n: int, fs: float, err: SensorErrors, t0: float) -> np.ndarray:
+    k = np.arange(n, dtype=np.float64)
+    fe = fs * (1 + err.fs_rel_error)
+    a = err.fs_drift_rel * err.fs_drift_period_s / (2 * np.pi)
+    return t0 + k / fe + a * (1 - np.cos(2 * np.pi * k / (fe * err.fs_drift_period_s)))
+
+
+def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_full: bool,
+            truth_fs_hz: float) -> Simulation:
+    fs = scene.fs_hz
+    n = int(round(scene.duration_s * fs * (1 + err.fs_rel_error)))
+    t_abs = _sample_times(n, fs, err, scene.t0_epoch)
+    t_rel_all = t_abs - scene.t0_epoch
+
+    # temperature and bias on a 1 s grid
+    grid = np.arange(0.0, t_rel_all[-1] + 2.0, 1.0)
+    target = _step_lookup(*scene.temp_target, grid)
+    a = np.exp(-1.0 / scene.temp_model.tau_s)
+    temp = lfilter([1 - a], [1, -a], target, zi=[a * scene.temp_model.room_c])[0]
+    rw = np.cumsum(rng.normal(0, err.gyr_bias_rw_dps_per_sqrt_s, (grid.size, 3)), axis=0)
+    bias = (np.asarray(err.gyr_bias_dps) + np.outer(temp - err.temp_ref_c,
+                                                   err.gyr_temp_coeff_dps_per_c) + rw)
+
+    acc = np.empty((n, 3), dtype=np.float32)
+    gyr = np.empty((n, 3), dtype=np.float32)
+    full_q = np.empty((n, 4)) if keep_full else None
+    full_w = np.empty((n, 3), dtype=np.float64) if keep_full else None
+    full_f = np.empty((n, 3), dtype=np.float64) if keep_full else None
+    still = np.empty(n, dtype=bool)
+    g_mat = err.gyr_matrix()
+    sd_g = err.gyr_noise_dps_per_sqrt_hz * np.sqrt(fs)
+    stride = max(1, int(round(fs / truth_fs_hz)))
+    truth_idx = np.arange(0, n, stride)
+    q_truth = np.empty((truth_idx.size, 4), dtype=np.float32)
+    # static poses: one quaternion and one gravity vector per trajectory segment
+    t0s, q0s = scene.traj[0], scene.traj[2]
+    qs_static = qmul(q0s, scene.q_mount)
+    fs_static = rotate(qconj(qs_static), np.array([0.0, 0.0, 1.0]))
+    up = np.array([0.0, 0.0, 1.0])
+    for c0 in range(0, n, _CHUNK):  # chunks of samples, for memory
+        c1 = min(n, c0 + _CHUNK)
+        m = c1 - c0
+        tr = t_rel_all[c0 : min(n, c1 + 1)]
+        seg = np.clip(np.searchsorted(t0s, tr, side="right") - 1, 0, t0s.size - 1)
+        dyn = _dynamic(scene, tr, seg)
+        q_s = qs_static[seg]
+        q_head_dyn, _ = _head_orientation(scene, tr[dyn])
+        q_s[dyn] = qmul(q_head_dyn, scene.q_mount)
+        w = np.zeros((m, 3))
+        nxt = min(tr.size - 1, m)
+        need = np.zeros(m, dtype=bool)
+        need[:nxt] = dyn[:nxt] | dyn[1 : nxt + 1] | (seg[:nxt] != seg[1 : nxt + 1])
+        if need.any():
+            i = np.flatnonzero(need)
+            w[i] = rotvec(qmul(qconj(q_s[i]), q_s[i + 1])) / (tr[i + 1] - tr[i])[:, None]
+        if nxt < m:  # last sample of the recording
+            w[m - 1] = w[m - 2]
+        q_s = q_s[:m]
+        dyn = dyn[:m]
+        f_s = fs_static[seg[:m]]
+        lin = _linear_acc(scene, tr[:m][dyn])
+        f_s[dyn] = rotate(qconj(q_s[dyn]), up + lin)
+        w_dps = w / DEG
+        tm = tr[:m]
+        b = np.stack([np.interp(tm, grid, bias[:, i]) for i in range(3)], axis=1)
+        gyr[c0:c1] = w_dps @ g_mat.T + b + rng.normal(0, sd_g, (m, 3))
+        acc[c0:c1] = (f_s * np.asarray(err.acc_scale) + np.asarray(err.acc_offset_g)
+                      + rng.normal(0, err.acc_noise_g, (m, 3)))
+        still[c0:c1] = ~dyn & ~need
+        sel = truth_idx[(truth_idx >= c0) & (truth_idx < c1)]
+        q_truth[np.searchsorted(truth_idx, sel)] = qmul(q_s[sel - c0], qconj(scene.q_mount))
+        if keep_full:
+            full_q[c0:c1], full_w[c0:c1], full_f[c0:c1] = q_s, w_dps, f_s
+
+    nb = -(-n // 40)
+    starts = np.arange(nb) * 40
+    blocks = pd.DataFrame({"sample_start": starts, "sample_count": np.minimum(40, n - starts),
+                           "temp_c": np.interp(t_rel_all[starts], grid, temp).astype(np.float32),
+                           "light": 0})
+    device = DeviceInfo(device_id=scene.device_id, session_id=int(rng.integers(1, 2**31)),
+                        hardware_type=0x64, hardware="AX6", firmware=56, fs_nominal_hz=fs,
+                        acc_range_g=8.0, gyr_range_dps=1000.0,
+                        annotations={"_c": "EITS simulation", "_sn": scene.kind})
+    segments = pd.DataFrame({"start": [0], "stop": [n], "t_start_s": [t_abs[0]],
+                             "t_end_s": [t_abs[-1]], "n_samples": [n],
+                             "fs_hz": [(n - 1) / (t_abs[-1] - t_abs[0])]})
+    qc = {"simulated": True, "gaps": pd.DataFrame(columns=["t_start_s", "duration_s",
+                                                           "after_sample", "reason"])}
+    rec = Recording(t_abs, acc, gyr, blocks, segments, device, qc=qc, source="")
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], still.view(np.int8), [0]])))
+    s_start, s_stop = edges[::2], edges[1::2]
+    still_df = pd.DataFrame({"start": s_start, "stop": s_stop, "t_start_s": t_abs[s_start],
+                             "t_end_s": t_abs[s_stop - 1]})
+    posture = _step_lookup(*scene.posture_times, grid).astype(np.int8)
+    truth = Truth(
+        t_s=t_abs[truth_idx], q_head=q_truth, q_mount=scene.q_mount, bias_t_s=grid + scene.t0_epoch,
+        bias_dps=bias, temp_c=temp, still=still_df, posture=posture, events=scene.events,
+        errors=err, params=scene.params, kind=scene.kind,
+    )
+    return Simulation(rec, truth, full_w, full_f, full_q)
+
+
+def _dynamic(scene: _Scene, t_rel: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """Samples where the head moves: a turn, a bout of small movements, the nod or walking."""
+    t0, t1, _, delta, _ = scene.traj
+    dyn = (np.abs(delta).sum(axis=1)[seg] > 0) & (t_rel < t1[seg])
+    for bouts in (scene.fidget_bouts, scene.walk_bouts):
+        if bouts:
+            b = np.asarray(sorted(bouts))
+            k = np.searchsorted(b[:, 0], t_rel, side="right") - 1
+            dyn |= (k >= 0) & (t_rel < b[np.clip(k, 0, None), 1])
+    if scene.nod is not None:
+        ts, _, period, cycles = scene.nod
+        dyn |= (t_rel > ts) & (t_rel < ts + period * cycles)
+    return dyn
+
+
+def _head_orientation(scene: _Scene, t_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Head-to-reference quaternion at the given times (trajectory, small movements, nod)."""
+    q = Trajectory.evaluate(scene.traj, t_rel)
+    r = np.zeros((t_rel.size, 3))
+    env = _envelope(scene.fidget_bouts, 1.0, t_rel)
+    active = env > 0
+    if active.any():
+        amp = _step_lookup(*scene.micro_amp_rad, t_rel[active])
+        r[active] = (env[active] * amp)[:, None] * _catmull_rom(
+            scene.micro_knots, scene.micro_spacing_s, t_rel[active])
+    if scene.nod is not None:
+        ts, amp, period, cycles = scene.nod
+        u = (t_rel - ts) / (period * cycles)
+        on = (u > 0) & (u < 1)
+        r[on, 0] += amp * np.sin(2 * np.pi * u[on] * cycles) * np.sin(np.pi * u[on]) ** 2
+    if scene.walk_bouts:
+        env_w = _envelope(scene.walk_bouts, 2.0, t_rel)
+        on = env_w > 0
+        # head bob while walking: small pitch/roll at the step frequency
+        ph = 2 * np.pi * 1.8 * t_rel[on]
+        r[on, 0] += env_w[on] * 2.0 * DEG * np.sin(ph)
+        r[on, 2] += env_w[on] * 1.5 * DEG * np.sin(0.5 * ph)
+    return qmul(q, from_rotvec(r)), active
+
+
+def _linear_acc(scene: _Scene, t_rel: np.ndarray) -> np.ndarray:
+    """Linear acceleration of the head in the reference frame (g): walking steps."""
+    lin = np.zeros((t_rel.size, 3))
+    if scene.walk_bouts:
+        env = _envelope(scene.walk_bouts, 2.0, t_rel)
+        ph = 2 * np.pi * 1.8 * t_rel
+        lin[:, 2] = env * 0.15 * np.sin(ph)
+        lin[:, 0] = env * 0.05 * np.sin(0.5 * ph)
+    return lin
+
+def _flat_scene(tr: Trajectory, kind: str, dur: float, fs: float, start: str, device_id: int,
+                fidget: list, events: list, temp: TemperatureModel, params: dict) -> _Scene:
+    t0_epoch = (pd.Timestamp(start) - pd.Timestamp("1970-01-01")).total_seconds()
+    if tr.t < dur + 10:
+        tr.hold(dur + 10 - tr.t)
+    return _Scene(
+        traj=tr.arrays(), duration_s=dur, fs_hz=fs, t0_epoch=t0_epoch,
+        q_mount=np.array([1.0, 0.0, 0.0, 0.0]),
+        micro_knots=np.random.default_rng(params.get("seed", 0) + 99).normal(
+            size=(int(dur / 0.5) + 8, 3)),
+        micro_spacing_s=0.5, micro_amp_rad=(np.array([0.0]), np.array([1.0 * DEG])),
+        fidget_bouts=_merge(fidget), nod=None, walk_bouts=[],
+        temp_target=(np.array([0.0]), np.array([temp.skin_c])), temp_model=temp,
+        posture_times=(np.array([0.0]), np.array([0])),
+        events=pd.DataFrame(events, columns=["t0_s", "t1_s", "kind", "axis", "angle_deg",
+                                             "hand_angle_deg"]),
+        kind=kind, device_id=device_id, params=params,
+    )
