@@ -1,4 +1,6 @@
-"""The cube calibration recording of the thesis (section 3.1), simulated.
+"""Owned by the calibration engineer from here on.
+
+The cube calibration recording of the thesis (section 3.1), simulated.
 
 The cube is turned by hand following :data:`eits.calibration.CUBE_PROTOCOL` (360 deg
 about z and back, 90 deg about y and back, 90 deg about x and back) with still pauses;
