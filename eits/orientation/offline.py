@@ -1,0 +1,370 @@
+r"""Offline orientation: gyroscope integration with the tilt taken from the accelerometer
+low-passed forward and backward in the gyroscope's inertial frame (zero phase).
+
+The whole recording is available, so the estimator need not be causal. It follows the
+structure of VQF's offline mode (Laidig & Seel 2023, sec. 3 and the ``offlineVQF`` of the
+``vqf`` package) with a cheaper filter and no second pass of the real-time filter: one
+compiled pass forward, one backward, and a last in-place turn about the vertical.
+
+Method
+------
+1. **Gyroscope strapdown** (forward). With ``w_k`` the drift-corrected rate (rad/s) and
+   ``dt_k = t_k - t_{k-1}`` the sample's own time step,
+
+   .. math:: q^g_k = q^g_{k-1} \otimes \exp\!\left(\tfrac12 w_k\,dt_k\right),
+      \qquad \exp(\tfrac12\theta) = \left(\cos\tfrac{|\theta|}{2},
+      \tfrac{\theta}{|\theta|}\sin\tfrac{|\theta|}{2}\right)                        (1)
+
+   (exact rotation of each step; the Taylor series to 4th order below 0.01 rad).
+   ``q^g`` rotates head to an *almost inertial* frame: it differs from the true
+   reference only by the slowly growing effect of the residual gyro bias.
+
+2. **Specific force in that frame.** ``a^I_k = q^g_k a_k (q^g_k)^*`` (g, not normalised).
+   In an inertial frame ``a^I = g_up + \dot v / g``: the linear acceleration is the
+   derivative of the velocity, so any average over an interval whose end velocities are
+   equal (rest to rest, or a to-and-fro movement) is exactly gravity. A zero-phase
+   low-pass of ``a^I`` therefore removes linear acceleration in proportion to
+   ``|\Delta v|/(g\,\tau)``, while it follows the slow drift of the gyro frame
+   (a symmetric filter reproduces a linear trend exactly).
+
+3. **Zero-phase low-pass** (forward pass, then backward pass). Two first-order stages
+   per direction, each with the per-sample gain
+
+   .. math:: y_k = y_{k-1} + \kappa_k (x_k - y_{k-1}),\qquad
+      \kappa_k = \omega_k\,(1 - e^{-dt_k/\tau_{acc}})                              (2)
+
+   i.e. a critically damped second-order low-pass (time constant ``tau_acc_s`` per
+   stage) run forward over ``a^I`` and then backward over its output: the composite
+   impulse response is symmetric, positive, with a -3 dB cut-off of
+   ``0.41/(2\pi\tau)`` per direction. ``\omega_k \in [0, 1]`` is the acceleration gate
+   (below) and is 0 for samples with a NaN or zero accelerometer, so they are held over.
+
+4. **Inclination correction** (backward pass). With ``s_k`` the smoothed ``a^I`` and
+   ``c`` the correction (a rotation of the gyro frame), each sample turns ``c`` by the
+   shortest rotation that puts ``c s_k c^*`` on the reference z axis:
+
+   .. math:: v = \frac{c_{k+1} s_k c_{k+1}^*}{|\cdot|},\quad
+      \sigma(v) = \left(\sqrt{\tfrac{1+v_z}{2}},\ \frac{v_y}{2\sigma_w},
+      -\frac{v_x}{2\sigma_w}, 0\right),\quad c_k = \sigma(v)\,c_{k+1},\quad
+      q_k = c_k\,q^g_k                                                             (3)
+
+   (VQF's ``accCorrection``, here run backwards). ``c`` stays continuous however far
+   the gyro frame drifts over 24 h, and its z component (the heading it picks up along
+   the way) is removed at the end by one constant turn about the reference z axis,
+
+   .. math:: q_k \leftarrow R_z(-\psi_0)\,q_k,\qquad
+      \psi_0 = 2\,\mathrm{atan2}(c_{0,z}, c_{0,w})                                 (4)
+
+   so the first sample of each segment keeps the heading it started with: the heading
+   comes from the gyroscope integration alone, the inclination from gravity alone.
+
+Acceleration gating
+-------------------
+``\omega_k = 1/(1 + ((|a_k| - 1)/g_{gate})^2)`` with ``gate_g > 0``; off by default.
+Gating (Madgwick's and Fusion's acceleration rejection) suits a causal filter, where a
+transient acceleration would otherwise pull the estimate at once. Here it defeats
+step 2: it removes the samples of the strongest acceleration and keeps their
+decelerating counterparts of smaller norm, so the linear acceleration no longer averages
+out. On the four BROAD trials gating raised the inclination RMSE (``gate_g`` = 0.05 g:
+0.52 deg; 0.5 g: 0.30 deg; off: 0.26 deg). It helps only against *unbalanced*
+accelerations (a held acceleration, an impact), which is what the option is for.
+
+Segments and bad samples
+------------------------
+Each segment of the recording (gaps) restarts the gyro frame from the tilt of the mean
+accelerometer over its first ``still_s`` and the heading of the previous segment's last
+sample (as :func:`eits.orientation.madgwick.madgwick_recording`); the low-pass states
+start from the first valid sample. A sample with a NaN gyroscope or a non-increasing
+time is not integrated; a sample with a NaN or zero accelerometer has weight 0.
+
+Memory: the output (N, 4) (holding ``q^g`` between the passes) and one float32 (N, 3)
+buffer (the forward-filtered ``a^I``). Time: about 2 x Madgwick (see
+``benchmarks/bench_orientation.py``).
+
+References
+----------
+D. Laidig, T. Seel, "VQF: Highly accurate IMU orientation estimation with bias estimation
+and magnetic disturbance rejection", Information Fusion 91:187-204, 2023,
+doi:10.1016/j.inffus.2022.10.014 (inertial-frame accelerometer low-pass, offline mode).
+F. Gustafsson, *Statistical Sensor Fusion*, Studentlitteratur 2010, ch. 7-8
+(forward-backward smoothing; strapdown integration).
+D. Laidig et al., "BROAD - A Benchmark for Robust Inertial Orientation Estimation",
+Data 6(7):72, 2021, doi:10.3390/data6070072 (the trials it is scored on).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numba import njit
+
+from eits.orientation.madgwick import acc_to_q, heading_of
+from eits.orientation.quaternion import qmul
+
+
+@dataclass(frozen=True)
+class OfflineParams:
+    """Parameters of :func:`offline_orientation` (a misspelt name raises TypeError in the
+    constructor and KeyError in :meth:`from_dict`).
+
+    Attributes
+    ----------
+    tau_acc_s : float, default 2.0
+        Time constant of each of the two first-order stages of the accelerometer low-pass
+        in the inertial frame, per direction (eq. 2), s. Longer averages linear
+        acceleration out better (tilt error ~ ``|dv| / (g tau)``), shorter follows the
+        gyro frame's errors (scale factor, bias) faster. 2 s per stage is about VQF's
+        tauAcc = 3 s for its second-order Butterworth (same -3 dB frequency of the
+        forward filter: 0.41/(2 pi 2 s) = 0.033 Hz vs 0.075/ (...) see the benchmark for
+        the measured sensitivity, flat from 1.5 to 4 s).
+    gate_g : float, default 0.0
+        Acceleration gate scale, g: weight ``1/(1 + ((|a| - 1)/gate_g)^2)``; 0 turns
+        gating off (see the module docstring for why off is the default).
+    still_s : float, default 0.5
+        Length of the start of each segment whose mean accelerometer gives its initial
+        tilt, s (as :func:`eits.orientation.madgwick.madgwick_recording`).
+    """
+
+    tau_acc_s: float = 2.0
+    gate_g: float = 0.0
+    still_s: float = 0.5
+
+    def __post_init__(self):
+        if not self.tau_acc_s > 0:
+            raise ValueError(f"OfflineParams.tau_acc_s = {self.tau_acc_s}: must be > 0 s")
+        if not self.gate_g >= 0:
+            raise ValueError(f"OfflineParams.gate_g = {self.gate_g}: must be >= 0 g (0: off)")
+        if not self.still_s > 0:
+            raise ValueError(f"OfflineParams.still_s = {self.still_s}: must be > 0 s")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> OfflineParams:
+        """Build from a mapping; an unknown key raises KeyError naming it."""
+        names = {f.name for f in fields(cls)}
+        bad = set(d) - names
+        if bad:
+            raise KeyError(f"OfflineParams: unknown key(s) {sorted(bad)}; known {sorted(names)}")
+        return cls(**d)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _gain(dt, tau):  # pragma: no cover - compiled
+    """1 - exp(-dt/tau), by its series when small (eq. 2)."""
+    x = dt / tau
+    if x < 0.01:
+        return x * (1.0 - 0.5 * x * (1.0 - x / 3.0))
+    return 1.0 - np.exp(-x)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _weight(ax, ay, az, gate_g):  # pragma: no cover - compiled
+    """Acceleration gate: 0 for a NaN or zero sample, else 1/(1 + ((|a| - 1)/gate)^2)."""
+    an = np.sqrt(ax * ax + ay * ay + az * az)
+    if not (an > 0.0):  # also NaN
+        return 0.0
+    if gate_g <= 0.0:
+        return 1.0
+    d = (an - 1.0) / gate_g
+    return 1.0 / (1.0 + d * d)
+
+
+@njit(cache=True, nogil=True)
+def _forward(acc, gyr, t, q0, tau_acc, gate_g, out, buf):  # pragma: no cover - compiled
+    """Eq. 1 into ``out``; the forward low-pass (eq. 2) of ``q a q*`` into ``buf``."""
+    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    d2r = np.pi / 180.0
+    n = t.shape[0]
+    started = False
+    y1x = y1y = y1z = y2x = y2y = 0.0
+    y1z = y2z = 1.0
+    for k in range(n):
+        dt = t[k] - t[k - 1] if k > 0 else 0.0
+        if not (dt > 0.0):
+            dt = 0.0
+        gx = gyr[k, 0] * d2r
+        gy = gyr[k, 1] * d2r
+        gz = gyr[k, 2] * d2r
+        if dt > 0.0 and not np.isnan(gx + gy + gz):
+            hx, hy, hz = 0.5 * gx * dt, 0.5 * gy * dt, 0.5 * gz * dt
+            h2 = hx * hx + hy * hy + hz * hz
+            if h2 < 1e-4:  # |h| < 0.01 rad: 4th-order series of cos and sin(h)/h
+                c = 1.0 - 0.5 * h2 + h2 * h2 / 24.0
+                s = 1.0 - h2 / 6.0 + h2 * h2 / 120.0
+            else:
+                h = np.sqrt(h2)
+                c = np.cos(h)
+                s = np.sin(h) / h
+            hx *= s
+            hy *= s
+            hz *= s
+            nw = qw * c - qx * hx - qy * hy - qz * hz
+            nx = qw * hx + qx * c + qy * hz - qz * hy
+            ny = qw * hy - qx * hz + qy * c + qz * hx
+            nz = qw * hz + qx * hy - qy * hx + qz * c
+            nq = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            qw, qx, qy, qz = nw / nq, nx / nq, ny / nq, nz / nq
+        ax = np.float64(acc[k, 0])
+        ay = np.float64(acc[k, 1])
+        az = np.float64(acc[k, 2])
+        w = _weight(ax, ay, az, gate_g)
+        if w > 0.0:
+            # a in the inertial frame: a + qw t + u x t, t = 2 u x a, u = (qx, qy, qz)
+            tx = 2.0 * (qy * az - qz * ay)
+            ty = 2.0 * (qz * ax - qx * az)
+            tz = 2.0 * (qx * ay - qy * ax)
+            rx = ax + qw * tx + (qy * tz - qz * ty)
+            ry = ay + qw * ty + (qz * tx - qx * tz)
+            rz = az + qw * tz + (qx * ty - qy * tx)
+            if not started:  # the filter starts in steady state on the first valid sample
+                y1x = y2x = rx
+                y1y = y2y = ry
+                y1z = y2z = rz
+                started = True
+            elif dt > 0.0:
+                ka = w * _gain(dt, tau_acc)
+                y1x += ka * (rx - y1x)
+                y1y += ka * (ry - y1y)
+                y1z += ka * (rz - y1z)
+                y2x += ka * (y1x - y2x)
+                y2y += ka * (y1y - y2y)
+                y2z += ka * (y1z - y2z)
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = qw, qx, qy, qz
+        buf[k, 0], buf[k, 1], buf[k, 2] = y2x, y2y, y2z
+
+
+@njit(cache=True, nogil=True)
+def _backward(acc, t, tau_acc, gate_g, out, buf):  # pragma: no cover - compiled
+    """Backward low-pass of ``buf`` (eq. 2) and the inclination correction (eq. 3) of
+    ``out`` in place; returns the w and z components of the correction at sample 0."""
+    n = t.shape[0]
+    z1x = z2x = np.float64(buf[n - 1, 0])
+    z1y = z2y = np.float64(buf[n - 1, 1])
+    z1z = z2z = np.float64(buf[n - 1, 2])
+    cw, cx, cy, cz = 1.0, 0.0, 0.0, 0.0
+    for k in range(n - 1, -1, -1):
+        dt = t[k + 1] - t[k] if k < n - 1 else 0.0
+        w = _weight(np.float64(acc[k, 0]), np.float64(acc[k, 1]), np.float64(acc[k, 2]),
+                    gate_g)
+        if w > 0.0 and dt > 0.0:
+            kb = w * _gain(dt, tau_acc)
+            z1x += kb * (buf[k, 0] - z1x)
+            z1y += kb * (buf[k, 1] - z1y)
+            z1z += kb * (buf[k, 2] - z1z)
+            z2x += kb * (z1x - z2x)
+            z2y += kb * (z1y - z2y)
+            z2z += kb * (z1z - z2z)
+        # v = c s c*: the smoothed gravity direction after the correction so far
+        tx = 2.0 * (cy * z2z - cz * z2y)
+        ty = 2.0 * (cz * z2x - cx * z2z)
+        tz = 2.0 * (cx * z2y - cy * z2x)
+        vx = z2x + cw * tx + (cy * tz - cz * ty)
+        vy = z2y + cw * ty + (cz * tx - cx * tz)
+        vz = z2z + cw * tz + (cx * ty - cy * tx)
+        nv = np.sqrt(vx * vx + vy * vy + vz * vz)
+        if nv > 0.0:
+            vx /= nv
+            vy /= nv
+            vz /= nv
+            # c <- sigma(v) c, sigma the shortest rotation taking v onto z (eq. 3)
+            sw = np.sqrt(0.5 * (vz + 1.0))
+            if sw > 1e-6:
+                sx = 0.5 * vy / sw
+                sy = -0.5 * vx / sw
+            else:  # v within 1e-4 deg of -z: half a turn about x
+                sw, sx, sy = 0.0, 1.0, 0.0
+            nw = sw * cw - sx * cx - sy * cy
+            nx = sw * cx + sx * cw + sy * cz
+            ny = sw * cy - sx * cz + sy * cw
+            nz = sw * cz + sx * cy - sy * cx
+            nc = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            cw, cx, cy, cz = nw / nc, nx / nc, ny / nc, nz / nc
+        qw, qx, qy, qz = out[k, 0], out[k, 1], out[k, 2], out[k, 3]
+        out[k, 0] = cw * qw - cx * qx - cy * qy - cz * qz
+        out[k, 1] = cw * qx + cx * qw + cy * qz - cz * qy
+        out[k, 2] = cw * qy - cx * qz + cy * qw + cz * qx
+        out[k, 3] = cw * qz + cx * qy - cy * qx + cz * qw
+    return cw, cz
+
+
+@njit(cache=True, nogil=True)
+def _turn_heading(out, cw, sw):  # pragma: no cover - compiled
+    """``out <- (cw, 0, 0, sw) * out``, renormalised (eq. 4)."""
+    for k in range(out.shape[0]):
+        qw, qx, qy, qz = out[k, 0], out[k, 1], out[k, 2], out[k, 3]
+        nw = cw * qw - sw * qz
+        nx = cw * qx - sw * qy
+        ny = cw * qy + sw * qx
+        nz = cw * qz + sw * qw
+        nq = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = nw / nq, nx / nq, ny / nq, nz / nq
+
+
+def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParams | None = None,
+                        out_dtype=np.float32, *, q0: np.ndarray | None = None) -> np.ndarray:
+    """Head (or sensor) orientation from the whole recording, forward and backward.
+
+    Parameters
+    ----------
+    acc_g : ndarray (N, 3)
+        Calibrated accelerometer, g (its magnitude matters for the gate only).
+    gyr_dps : ndarray (N, 3)
+        Gyroscope, deg/s, drift-corrected (the estimator removes no bias itself).
+    t_s : ndarray (N,)
+        Sample times, s; each sample uses its own time step.
+    segments : DataFrame, optional
+        ``start``, ``stop`` sample indices of the continuous segments
+        (:attr:`eits.io.Recording.segments`); default one segment.
+    params : OfflineParams, optional
+    out_dtype : dtype, default float32
+    q0 : ndarray (4,), optional
+        Initial orientation of the first segment (default: the tilt of its first
+        ``still_s`` of accelerometer, zero heading).
+
+    Returns
+    -------
+    ndarray (N, 4)
+        Scalar-first quaternions, head to reference (reference z up), the convention of
+        :func:`eits.orientation.madgwick.madgwick_recording`.
+    """
+    p = params or OfflineParams()
+    if not isinstance(p, OfflineParams):
+        raise TypeError(f"params must be OfflineParams, not {type(p).__name__}")
+    acc = np.ascontiguousarray(acc_g)
+    gyr = np.ascontiguousarray(gyr_dps)
+    t = np.ascontiguousarray(t_s, dtype=np.float64)
+    n = t.shape[0]
+    if acc.shape != (n, 3) or gyr.shape != (n, 3):
+        raise ValueError(f"acc {acc.shape}, gyr {gyr.shape} and t ({n},) do not match")
+    out = np.empty((n, 4), dtype=out_dtype)
+    if n == 0:
+        return out
+    buf = np.empty((n, 3), dtype=np.float32)
+    if segments is None:
+        starts, stops = [0], [n]
+    else:
+        starts, stops = segments["start"], segments["stop"]
+    fs = 1.0 / np.median(np.diff(t[: min(n, 2000)])) if n > 1 else 1.0
+    m = max(1, int(round(p.still_s * fs)))
+    prev = None
+    for s0, s1 in zip(starts, stops, strict=True):
+        s0, s1 = int(s0), int(s1)
+        if not 0 <= s0 < s1 <= n:
+            raise ValueError(f"segment [{s0}, {s1}) is empty or outside the {n} samples")
+        a0 = np.nanmean(np.asarray(acc[s0: min(s1, s0 + m)], np.float64), axis=0)
+        tilt = acc_to_q(a0) if np.all(np.isfinite(a0)) and np.linalg.norm(a0) > 0 else \
+            np.array([1.0, 0.0, 0.0, 0.0])
+        if prev is None:
+            start = tilt if q0 is None else np.asarray(q0, np.float64) / np.linalg.norm(q0)
+        else:
+            yaw = heading_of(prev.astype(np.float64))
+            start = qmul(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), tilt)
+        o, b = out[s0:s1], buf[s0:s1]
+        _forward(acc[s0:s1], gyr[s0:s1], t[s0:s1], start, float(p.tau_acc_s), float(p.gate_g),
+                 o, b)
+        c0w, c0z = _backward(acc[s0:s1], t[s0:s1], float(p.tau_acc_s), float(p.gate_g), o, b)
+        # eq. 4: remove the heading the correction picked up, so sample s0 keeps its heading
+        half = -np.arctan2(c0z, c0w)
+        _turn_heading(o, np.cos(half), np.sin(half))
+        prev = out[s1 - 1]
+    return out
