@@ -83,7 +83,7 @@ def test_toml_round_trip_and_hand_written(tmp_path, cube):
     h = load_calibration(42, tmp_path)
     assert h.acc_gain == (1.0, 1.01, 0.99) and h.gyr_gain == (1.0, 1.0, 1.0)
     hand.write_text('device_id = 42\n[accelerometer]\ngain = [1.0, 1.01]\n')
-    with pytest.raises(CalibrationError, match=r"42.toml: \[accelerometer\].gain must be 3"):
+    with pytest.raises(CalibrationError, match=r"42.toml: \[accelerometer\].gain = \[1.0, 1.01\] must be 3"):
         load_calibration(42, tmp_path)
     hand.write_text('device_id = 42\ngyro = 1\n')
     with pytest.raises(CalibrationError, match=r"unknown key\(s\) \['gyro'\]"):
@@ -114,14 +114,14 @@ def test_missing_rotation_is_named(cube):
     ev = sim.truth.events
     t_cut = rec.t_s[0] + ev[ev.kind == "rotation"].t0_s.iloc[4] - 1.0  # before the x turns
     short = rec.select(0, int(np.searchsorted(rec.t_s, t_cut)))
-    with pytest.raises(CalibrationError, match=r"rotation 5 \(90 deg about x\) not found"):
+    with pytest.raises(CalibrationError, match=r"turn 5 \(x, declared \+90 deg\) not found: there is no big rotation"):
         estimate_from_cube(short)
 
 
 def test_angle_off_beyond_tolerance_is_named(cube):
     rec = cube[0]
     fast = rec.replace(gyr_dps=rec.gyr_dps * np.float32(1.25))
-    with pytest.raises(CalibrationError, match=r"rotation 1 \(360 deg about z\).*% off"):
+    with pytest.raises(CalibrationError, match=r"turn 1 \(z, declared \+360 deg\): measured [+-]4\d\d\.\d deg, \+2\d\.\d % .*off the declared"):
         estimate_from_cube(fast)
 
 
