@@ -30,6 +30,8 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
+from eits.epochs import STATUSES, WearParams, epoch_length, wear_status
+
 CATEGORIES = ("supine", "left side", "right side", "prone", "upright", "head down")
 QUADRANTS = ("superior", "nasal", "inferior", "temporal")
 
@@ -42,7 +44,8 @@ class PostureParams:
     ----------
     thresholds_deg : tilt limits reported, deg (15/30/45/60/90; DOMAIN.md).
     headline_deg : the headline limit, deg (30, the thesis's inner ring).
-    night : (start, end) clock times of the night, "HH:MM" (23:00-07:00).
+    night : (start, end) clock times of the night, "HH:MM" (23:00-07:00); the default
+        only: a patient entry's ``night`` wins (:meth:`Epochs.from_table`).
     first_hours : the in-hospital window after surgery, h (3).
     episode_min_s : shortest deviation episode counted, s (60).
     episode_merge_s : episodes separated by less than this are one, s (5).
@@ -53,12 +56,11 @@ class PostureParams:
     immobility_deg, immobility_min_s : no angle change over this for at least that long is
         an immobility bout (5 deg, 5 min; GGIR sustained inactivity).
     shift_deg : a change of head direction larger than this is a position shift (20 deg).
-    off_head_temp_c, off_head_min_s, off_head_slope_c_per_min : a sensor lying still below
-        this temperature, not warming, for at least this long is off the head.
     graft_min_tilt_deg : tilts below this leave the whole graft supported (15 deg).
     sectors : number of angular sectors of the sector plot (12, of 30 deg, centred on the
         head axes).
     rings_deg : ring edges of the sector plot, deg ((30, 60, 90)).
+    wear : the worn-window rule and its thresholds (:class:`eits.epochs.WearParams`).
     """
 
     thresholds_deg: tuple = (15.0, 30.0, 45.0, 60.0, 90.0)
@@ -72,12 +74,21 @@ class PostureParams:
     immobility_deg: float = 5.0
     immobility_min_s: float = 300.0
     shift_deg: float = 20.0
-    off_head_temp_c: float = 28.0
-    off_head_min_s: float = 600.0
-    off_head_slope_c_per_min: float = 0.05
     graft_min_tilt_deg: float = 15.0
     sectors: int = 12
     rings_deg: tuple = (30.0, 60.0, 90.0)
+    wear: WearParams = WearParams()
+
+    # read-only aliases of the former off-head parameters (now in ``wear``)
+    @property
+    def off_head_temp_c(self) -> float:
+        """Alias of ``wear.cold_c`` (degC)."""
+        return self.wear.cold_c
+
+    @property
+    def off_head_min_s(self) -> float:
+        """Alias of ``wear.min_still_s`` (s)."""
+        return self.wear.min_still_s
 
 
 # =========================================================================== per epoch
@@ -153,19 +164,109 @@ def _greedy_bouts(up, limit_cos):  # pragma: no cover - compiled
     return starts[:nb]
 
 
+def _clock_hours(where: str, hhmm: str) -> float:
+    try:
+        h, m = (int(x) for x in str(hhmm).split(":"))
+    except ValueError as exc:
+        raise ValueError(f"{where}: expected a clock time \"HH:MM\", found {hhmm!r}") from exc
+    if not (0 <= h < 24 and 0 <= m < 60):
+        raise ValueError(f"{where}: expected a clock time \"HH:MM\", found {hhmm!r}")
+    return h + m / 60
+
+
+def _night_mask(clock: pd.Series, night: tuple[str, str]) -> np.ndarray:
+    """Epochs whose clock time is inside the night window (which may span midnight)."""
+    if len(night) != 2:
+        raise ValueError(f"night: expected (start, end) clock times, found {night!r}")
+    n0, n1 = (_clock_hours("night", x) for x in night)
+    h = (clock.dt.hour + clock.dt.minute / 60 + clock.dt.second / 3600).to_numpy()
+    return (h >= n0) | (h < n1) if n0 > n1 else (h >= n0) & (h < n1)
+
+
 @dataclass
 class Epochs:
-    """Epoch table with the derived columns and the clock, for any time window."""
+    """Epoch table with the derived columns, the clock and the worn window.
+
+    Attributes
+    ----------
+    df : DataFrame
+        The epoch table plus ``tilt_deg``, ``direction_deg``, ``thesis_direction_deg``,
+        ``category``, ``graft_quadrant`` (operated eye known), ``clock``,
+        ``hours_since_surgery``, ``night`` (clock time inside the night window),
+        ``status`` (:data:`eits.epochs.STATUSES`) and ``included`` (status "worn":
+        counted in the figures).
+    surgery_end : Timestamp
+    params : PostureParams
+    epoch_s : epoch length, s (every count of epochs becomes time through it).
+    removal : Timestamp of the removal of the sensor (end of the worn window).
+    removal_source : "registry", "detected" or "default" (surgery end + 24 h).
+    spells : off-head spells (``start``, ``end``, ``duration_min``, ``source``, ``reason``).
+    mount_changes : detected changes of the mount (``start``, ``end``, ``jump_deg``,
+        ``rotation_deg``).
+    night : the (start, end) clock times used.
+    warnings : assumptions the worn window rests on (also issued as warnings).
+    """
 
     df: pd.DataFrame
     surgery_end: pd.Timestamp
     params: PostureParams = field(default_factory=PostureParams)
+    epoch_s: float = 1.0
+    removal: pd.Timestamp | None = None
+    removal_source: str = "default"
+    spells: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(
+        columns=["start", "end", "duration_min", "source", "reason"]))
+    mount_changes: pd.DataFrame = field(default_factory=pd.DataFrame)
+    night: tuple = ("23:00", "07:00")
+    warnings: list = field(default_factory=list)
 
     @classmethod
-    def from_table(cls, epochs: pd.DataFrame, surgery_end, params: PostureParams | None = None,
-                   eye: str | None = None) -> Epochs:
+    def from_table(cls, epochs: pd.DataFrame, surgery_end=None,
+                   params: PostureParams | None = None, eye: str | None = None, *,
+                   entry=None, epoch_s: float | None = None, removed=None,
+                   off_head=None) -> Epochs:
+        """Derive posture, clock and worn-window columns from an epoch table.
+
+        Parameters
+        ----------
+        epochs : DataFrame
+            :func:`eits.epochs.epoch_table` (or :func:`eits.epochs.truth_epochs`).
+        surgery_end : Timestamp or PatientEntry
+            End of surgery; a patient entry here is taken as ``entry``.
+        params : PostureParams
+        eye : "left" or "right", optional (default: the entry's ``operated_eye``).
+        entry : PatientEntry, optional
+            Gives ``surgery_end``, ``operated_eye``, ``night`` (which wins over
+            ``params.night``), ``sensor_removed`` and the ``off_head`` windows.
+        epoch_s : float, optional
+            Epoch length, s; default ``epochs.attrs["epoch_s"]`` or the spacing of ``t_s``.
+        removed : Timestamp, optional
+            Removal time (default: the entry's ``sensor_removed`` / ``removed``).
+        off_head : sequence of (start, end), optional
+            Known off-head windows (default: the entry's ``off_head``).
+        """
+        if entry is None and hasattr(surgery_end, "surgery_end"):
+            entry, surgery_end = surgery_end, None
         p = params or PostureParams()
+        night = tuple(p.night)
+        if entry is not None:
+            surgery_end = entry.surgery_end if surgery_end is None else surgery_end
+            eye = eye or getattr(entry, "operated_eye", None)
+            night = tuple(getattr(entry, "night", night) or night)
+            if removed is None:
+                removed = getattr(entry, "removed", None) or getattr(entry, "sensor_removed",
+                                                                     None)
+            if off_head is None:
+                off_head = getattr(entry, "off_head", ()) or ()
+        if surgery_end is None:
+            raise ValueError("Epochs.from_table: give surgery_end or a patient entry")
+        missing = {"t_s", "up_x", "up_y", "up_z", "zref_x", "zref_y", "zref_z", "speed_dps",
+                   "valid"} - set(epochs.columns)
+        if missing:
+            raise KeyError(f"epoch table lacks column(s) {sorted(missing)}; build it with "
+                           "eits.epochs.epoch_table")
+        ep_s = epoch_length(epochs, epoch_s)
         df = epochs.copy()
+        df.attrs["epoch_s"] = ep_s
         up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
         zr = df[["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
         df["tilt_deg"] = tilt_deg(up)
@@ -176,70 +277,111 @@ class Epochs:
             df["graft_quadrant"] = graft_quadrant(up, eye)
         clock = pd.to_datetime(df["t_s"], unit="s")
         df["clock"] = clock
-        df["hours_since_surgery"] = (clock - pd.Timestamp(surgery_end)).dt.total_seconds() / 3600
-        h = clock.dt.hour + clock.dt.minute / 60
-        n0, n1 = (int(x.split(":")[0]) + int(x.split(":")[1]) / 60 for x in p.night)
-        df["night"] = (h >= n0) | (h < n1) if n0 > n1 else (h >= n0) & (h < n1)
-        return cls(df, pd.Timestamp(surgery_end), p)
+        t0 = pd.Timestamp(surgery_end)
+        df["hours_since_surgery"] = (clock - t0).dt.total_seconds() / 3600
+        df["night"] = _night_mask(clock, night)
+        wr = wear_status(df, t0, removed=removed, off_head=off_head, params=p.wear,
+                         epoch_s=ep_s, clock=clock)
+        df["status"] = pd.Categorical(wr.status, categories=list(STATUSES))
+        df["included"] = wr.status == "worn"
+        return cls(df, t0, p, epoch_s=ep_s, removal=wr.removal,
+                   removal_source=wr.removal_source, spells=wr.spells,
+                   mount_changes=wr.mount_changes, night=night, warnings=list(wr.warnings))
+
+    def hours(self, n_epochs) -> float:
+        """Hours covered by ``n_epochs`` epochs."""
+        return float(n_epochs) * self.epoch_s / 3600.0
 
     def window(self, name: str) -> pd.DataFrame:
-        """Epochs of a named window: "all", "first 3 h", "hours 3-24", "day", "night",
-        or "hour k" (k from 0, hours since the end of surgery)."""
-        d, fh = self.df, self.params.first_hours
-        h = d["hours_since_surgery"]
-        if name == "all":
-            sel = np.ones(len(d), dtype=bool)
-        elif name == f"first {fh:g} h":
-            sel = h < fh
-        elif name == f"hours {fh:g}-24":
-            sel = (h >= fh) & (h < 24)
-        elif name == "day":
-            sel = ~d["night"]
-        elif name == "night":
-            sel = d["night"]
-        elif name.startswith("hour "):
-            k = int(name.split()[1])
-            sel = (h >= k) & (h < k + 1)
+        """Included epochs of a named window (see :func:`windows`): "all", "first 3 h",
+        "hours 3-24", "day", "night", or "hour k" (k from 0, hours since the end of
+        surgery)."""
+        if name.startswith("hour ") and name[5:].isdigit():
+            mask = _hour_mask(self, int(name[5:]))
         else:
-            raise KeyError(f"unknown window '{name}'")
-        return d[sel & d["valid"]]
+            w = windows(self)
+            if name not in w:
+                raise KeyError(f"unknown window '{name}'; choose one of {list(w)} or 'hour k'")
+            mask = w[name]
+        return self.df[mask]
 
     @property
     def windows(self) -> list[str]:
+        """Names of the main windows (the keys of :func:`windows`)."""
         fh = self.params.first_hours
         return ["all", f"first {fh:g} h", f"hours {fh:g}-24", "day", "night"]
 
 
+# =========================================================================== the windows
+def _hour_mask(ep: Epochs, k: int) -> np.ndarray:
+    h = ep.df["hours_since_surgery"].to_numpy()
+    return ep.df["included"].to_numpy(bool) & (h >= k) & (h < k + 1)
+
+
+def windows(ep: Epochs, hours: bool = False) -> dict[str, np.ndarray]:
+    """The clinical windows as boolean masks over ``ep.df`` (the one definition).
+
+    All windows count from the end of surgery and hold only ``included`` epochs (worn and
+    valid): "all" = the worn window; "first 3 h" = [surgery end, + ``first_hours``);
+    "hours 3-24" = [+ ``first_hours``, removal); "day" / "night" by clock time
+    (the entry's night) inside the worn window; with ``hours``, also "hour k" =
+    [surgery end + k h, + (k + 1) h) for every hour up to the removal.
+    """
+    d = ep.df
+    fh = ep.params.first_hours
+    inc = d["included"].to_numpy(bool)
+    h = d["hours_since_surgery"].to_numpy()
+    rem_h = (ep.removal - ep.surgery_end).total_seconds() / 3600 if ep.removal is not None \
+        else np.inf
+    night = d["night"].to_numpy(bool)
+    out = {"all": inc.copy(), f"first {fh:g} h": inc & (h >= 0) & (h < fh),
+           f"hours {fh:g}-24": inc & (h >= fh) & (h < rem_h),
+           "day": inc & ~night, "night": inc & night}
+    if hours and len(h):
+        last = min(rem_h, float(np.nanmax(h)) + 1e-9)
+        for k in range(int(np.ceil(max(last, 0)))):
+            out[f"hour {k}"] = _hour_mask(ep, k)
+    return out
+
+
 # =========================================================================== figures as tables
+def _pct(x: np.ndarray) -> float:
+    return 100 * float(np.mean(x)) if len(x) else np.nan
+
+
 def compliance(ep: Epochs) -> pd.DataFrame:
-    """% of time within each threshold of supine, per window (rows) and threshold (columns)."""
+    """% of included time within each threshold of supine, per window (rows) and
+    threshold (columns), and the included hours of each window."""
     rows = {}
-    for w in ep.windows:
-        d = ep.window(w)
-        rows[w] = {f"within {t:g} deg (%)": 100 * float((d.tilt_deg < t).mean()) if len(d)
-                   else np.nan for t in ep.params.thresholds_deg}
-        rows[w]["hours"] = len(d) / 3600
+    tilt = ep.df["tilt_deg"].to_numpy()
+    for w, mask in windows(ep).items():
+        t = tilt[mask]
+        rows[w] = {f"within {th:g} deg (%)": _pct(t < th) for th in ep.params.thresholds_deg}
+        rows[w]["hours"] = ep.hours(mask.sum())
     return pd.DataFrame(rows).T
 
 
 def hourly(ep: Epochs) -> pd.DataFrame:
-    """Per hour since surgery: % within each threshold, minutes out of the headline
-    tolerance, minutes upright (flagged above ``upright_flag_min``), posture shifts."""
-    d = ep.df[ep.df["valid"]]
+    """Per hour since surgery (included epochs): % within each threshold, minutes out of
+    the headline tolerance, minutes upright (flagged above ``upright_flag_min``), posture
+    shifts, and whether most of the hour was night."""
+    d = ep.df[ep.df["included"]]
     hour = np.floor(d["hours_since_surgery"]).astype(int)
     p = ep.params
     rows = []
     shifts = position_shifts(ep)
+    min_per_epoch = ep.epoch_s / 60.0
     for k, g in d.groupby(hour):
         if k < 0:
             continue
         row = {"hour": int(k), "clock": g["clock"].iloc[0].strftime("%H:%M"),
-               "minutes": len(g) / 60}
+               "minutes": len(g) * min_per_epoch}
         for t in p.thresholds_deg:
             row[f"within {t:g} deg (%)"] = 100 * float((g.tilt_deg < t).mean())
-        row["minutes out of tolerance"] = float((g.tilt_deg >= p.headline_deg).sum() / 60)
-        row["minutes upright"] = float((g.category == 4).sum() / 60)
-        row["flag upright"] = row["minutes upright"] > p.upright_flag_min
+        row["minutes out of tolerance"] = float((g.tilt_deg >= p.headline_deg).sum()
+                                                * min_per_epoch)
+        row["minutes upright"] = float((g.category == 4).sum() * min_per_epoch)
+        row["flag upright"] = bool(row["minutes upright"] > p.upright_flag_min)
         row["position shifts"] = int(((shifts >= g.index[0]) & (shifts <= g.index[-1])).sum())
         row["night"] = bool(g["night"].mean() > 0.5)
         rows.append(row)
@@ -247,25 +389,25 @@ def hourly(ep: Epochs) -> pd.DataFrame:
 
 
 def episodes(ep: Epochs, threshold_deg: float | None = None) -> pd.DataFrame:
-    """Deviation episodes: runs of epochs beyond the threshold lasting >= ``episode_min_s``
-    (gaps shorter than ``episode_merge_s`` merged). Columns: start clock, hours since
-    surgery, duration_min, max_tilt_deg."""
+    """Deviation episodes: runs of included epochs beyond the threshold lasting >=
+    ``episode_min_s`` (gaps shorter than ``episode_merge_s`` merged). Columns: start
+    clock, hours since surgery, duration_min, max_tilt_deg."""
     p = ep.params
     thr = p.headline_deg if threshold_deg is None else threshold_deg
     d = ep.df
-    out = (d["tilt_deg"].to_numpy() >= thr) & d["valid"].to_numpy()
+    out = (d["tilt_deg"].to_numpy() >= thr) & d["included"].to_numpy(bool)
     s, e = _runs(out)
     if len(s) > 1:  # merge runs separated by short returns below the threshold
-        join = (s[1:] - e[:-1]) < p.episode_merge_s
+        join = (s[1:] - e[:-1]) * ep.epoch_s < p.episode_merge_s
         s = np.concatenate([s[:1], s[1:][~join]])
         e = np.concatenate([e[:-1][~join], e[-1:]])
-    long = (e - s) >= p.episode_min_s
+    long = (e - s) * ep.epoch_s >= p.episode_min_s
     s, e = s[long], e[long]
     tilt = d["tilt_deg"].to_numpy()
     return pd.DataFrame({
-        "start": d["clock"].to_numpy()[s] if len(s) else [],
+        "start": d["clock"].to_numpy()[s] if len(s) else pd.Series([], dtype="datetime64[ns]"),
         "hours_since_surgery": d["hours_since_surgery"].to_numpy()[s] if len(s) else [],
-        "duration_min": (e - s) / 60.0,
+        "duration_min": (e - s) * ep.epoch_s / 60.0,
         "max_tilt_deg": [float(tilt[a:b].max()) for a, b in zip(s, e, strict=True)],
     })
 
@@ -278,66 +420,81 @@ def episode_summary(eps: pd.DataFrame) -> dict:
 
 
 def category_time(ep: Epochs, window: str = "all") -> pd.DataFrame:
-    """Time per posture category (h and %) in a window."""
+    """Time per posture category (h and % of the window's included time)."""
     d = ep.window(window)
     counts = np.bincount(d["category"].to_numpy(np.int64), minlength=len(CATEGORIES))
-    return pd.DataFrame({"hours": counts / 3600, "%": 100 * counts / max(len(d), 1)},
-                        index=list(CATEGORIES))
+    return pd.DataFrame({"hours": counts * ep.epoch_s / 3600,
+                         "%": 100 * counts / max(len(d), 1)}, index=list(CATEGORIES))
+
+
+def _bouts_in_included(ep: Epochs, limit_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy direction bouts (:func:`_greedy_bouts`) inside each run of included
+    epochs; returns start and end positions in ``ep.df``."""
+    d = ep.df
+    up = d[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+    cos = np.cos(np.radians(limit_deg))
+    starts, ends = [], []
+    for a, b in zip(*_runs(d["included"].to_numpy(bool)), strict=True):
+        st = _greedy_bouts(np.ascontiguousarray(up[a:b]), cos) + a
+        starts.append(st)
+        ends.append(np.append(st[1:], b))
+    if not starts:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(starts), np.concatenate(ends)
 
 
 def position_shifts(ep: Epochs) -> np.ndarray:
-    """Epoch indices (into ``ep.df``) where the head direction moved more than
-    ``shift_deg`` from where it was at the previous shift."""
+    """Index labels (of ``ep.df``) of included epochs where the head direction moved more
+    than ``shift_deg`` from where it was at the previous shift (each run of included
+    epochs starts afresh)."""
     d = ep.df
-    up = d[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
-    starts = _greedy_bouts(up, np.cos(np.radians(ep.params.shift_deg)))
-    return d.index.to_numpy()[starts[1:]]
+    starts, _ = _bouts_in_included(ep, ep.params.shift_deg)
+    run_start = np.zeros(len(d) + 1, dtype=bool)  # a bout that starts a run is no shift
+    run_start[_runs(d["included"].to_numpy(bool))[0]] = True
+    keep = ~run_start[starts]
+    return d.index.to_numpy()[starts[keep]]
 
 
 def immobility_bouts(ep: Epochs) -> pd.DataFrame:
-    """Bouts of at least ``immobility_min_s`` in which the head direction stays within
-    ``immobility_deg`` of its direction at the start (GGIR's sustained inactivity)."""
+    """Bouts of at least ``immobility_min_s`` of included epochs in which the head
+    direction stays within ``immobility_deg`` of its direction at the start (GGIR's
+    sustained inactivity)."""
     d = ep.df
-    up = d[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
-    starts = _greedy_bouts(up, np.cos(np.radians(ep.params.immobility_deg)))
-    ends = np.append(starts[1:], len(d))
-    long = (ends - starts) >= ep.params.immobility_min_s
+    starts, ends = _bouts_in_included(ep, ep.params.immobility_deg)
+    long = (ends - starts) * ep.epoch_s >= ep.params.immobility_min_s
     return pd.DataFrame({"start": d["clock"].to_numpy()[starts[long]],
-                         "duration_min": (ends - starts)[long] / 60.0})
+                         "duration_min": (ends - starts)[long] * ep.epoch_s / 60.0})
 
 
 def movement(ep: Epochs) -> dict:
-    """Angular speed distribution, position shifts per hour and immobility bouts."""
-    d = ep.df[ep.df["valid"]]
+    """Angular speed distribution, position shifts per hour and immobility bouts
+    (included epochs)."""
+    d = ep.df[ep.df["included"]]
     sp = d["speed_dps"].to_numpy()
     imm = immobility_bouts(ep)
-    hours = max(len(d) / 3600, 1e-9)
+    hours = max(ep.hours(len(d)), 1e-9)
     return {
         "speed_median_dps": float(np.median(sp)) if len(sp) else np.nan,
         "speed_p95_dps": float(np.percentile(sp, 95)) if len(sp) else np.nan,
         "speed_p99_dps": float(np.percentile(sp, 99)) if len(sp) else np.nan,
-        "position_shifts_per_h": float(len(position_shifts(ep)) / hours),
+        "position_shifts_per_h": float(len(position_shifts(ep)) / hours) if len(sp) else np.nan,
         "immobility_bouts": int(len(imm)),
         "immobility_total_h": float(imm["duration_min"].sum() / 60) if len(imm) else 0.0,
     }
 
 
 def off_head(ep: Epochs) -> pd.DataFrame:
-    """Periods when the sensor was probably not on the head: still (no direction change
-    over ``immobility_deg``), below ``off_head_temp_c`` and not warming, for at least
-    ``off_head_min_s``."""
-    p = ep.params
-    d = ep.df
-    temp = d["temp_c"].to_numpy(np.float64)
-    slope = np.gradient(temp) * 60.0  # deg C per minute (1 s epochs)
-    k = 301
-    slope = np.convolve(slope, np.ones(k) / k, mode="same") if len(slope) > k else slope
-    cold = (temp < p.off_head_temp_c) & (np.abs(slope) < p.off_head_slope_c_per_min)
-    still = d["speed_dps"].to_numpy() < 1.0
-    s, e = _runs(cold & still)
-    long = (e - s) >= p.off_head_min_s
-    return pd.DataFrame({"start": d["clock"].to_numpy()[s[long]],
-                         "duration_min": (e[long] - s[long]) / 60.0})
+    """Off-head spells inside the worn window: ``start``, ``end``, ``duration_min``,
+    ``source`` ("registry" or "detected") and ``reason`` (:func:`eits.epochs.wear_status`)."""
+    return ep.spells.copy()
+
+
+def data_quality(ep: Epochs) -> dict:
+    """Hours of the recording per status (none of them in a compliance denominator)."""
+    st = ep.df["status"].to_numpy()
+    out = {f"{s.replace(' ', '_')}_h": ep.hours((st == s).sum()) for s in STATUSES}
+    out["worn_h"] = ep.hours(ep.df["included"].sum())
+    return out
 
 
 def graft_time(ep: Epochs, window: str = "all") -> pd.DataFrame | None:
@@ -351,7 +508,8 @@ def graft_time(ep: Epochs, window: str = "all") -> pd.DataFrame | None:
     idx = [f"{q} unsupported" for q in QUADRANTS] + [
         f"all supported (tilt < {ep.params.graft_min_tilt_deg:g} deg)"]
     c = np.append(counts, int((~tilted).sum()))
-    return pd.DataFrame({"hours": c / 3600, "%": 100 * c / max(len(d), 1)}, index=idx)
+    return pd.DataFrame({"hours": c * ep.epoch_s / 3600, "%": 100 * c / max(len(d), 1)},
+                        index=idx)
 
 
 def sector_histogram(direction_deg: np.ndarray, tilt: np.ndarray, sectors: int = 12,
@@ -375,8 +533,40 @@ def histogram_difference(h1: np.ndarray, h2: np.ndarray) -> float:
     return 0.5 * float(np.abs(a - b).sum())
 
 
-def summary(ep: Epochs, qc: dict | None = None) -> dict:
-    """Headline figures of a patient (a flat dict: the report index shows it)."""
+# =========================================================================== summary and exports
+def json_safe(x):
+    """A JSON-safe copy of ``x``: numpy scalars to Python, NaN and infinities to None,
+    Timestamps to ISO strings, tuples and arrays to lists (recursively)."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple | np.ndarray):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, pd.Timestamp | np.datetime64):
+        return None if pd.isna(x) else pd.Timestamp(x).isoformat()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    if x is pd.NaT or x is pd.NA:
+        return None
+    return x
+
+
+def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = None) -> dict:
+    """Headline figures of a patient: a flat, JSON-safe dict (every key in docs/summary.md).
+
+    Parameters
+    ----------
+    ep : Epochs
+    qc : dict, optional
+        Reader QC (``n_blocks_skipped``, ``clipped_acc``, ``clipped_gyr``; a ``gaps``
+        DataFrame is used when ``gaps`` is not given).
+    gaps : DataFrame, optional
+        The reader's gaps table (``duration_s``); without it (and without ``qc["gaps"]``)
+        ``gaps`` and ``gaps_total_s`` are None (unknown), never 0.
+
+    Values are Python scalars, strings or None (no NaN: an empty window gives None).
+    """
     p = ep.params
     comp = compliance(ep)
     fh = f"first {p.first_hours:g} h"
@@ -384,23 +574,85 @@ def summary(ep: Epochs, qc: dict | None = None) -> dict:
     d = ep.window("all")
     eps = episodes(ep)
     hr = hourly(ep)
+    dq = data_quality(ep)
+    spells = ep.spells
     out = {
         "headline_deg": p.headline_deg,
-        "compliance_all_pct": float(comp.loc["all", key]),
-        "compliance_first_pct": float(comp.loc[fh, key]),
-        "compliance_rest_pct": float(comp.loc[f"hours {p.first_hours:g}-24", key]),
-        "compliance_day_pct": float(comp.loc["day", key]),
-        "compliance_night_pct": float(comp.loc["night", key]),
-        "tilt_median_deg": float(d["tilt_deg"].median()),
-        "tilt_mean_deg": float(d["tilt_deg"].mean()),
-        "hours_recorded": float(len(d) / 3600),
+        "compliance_all_pct": comp.loc["all", key],
+        "compliance_first_pct": comp.loc[fh, key],
+        "compliance_rest_pct": comp.loc[f"hours {p.first_hours:g}-24", key],
+        "compliance_day_pct": comp.loc["day", key],
+        "compliance_night_pct": comp.loc["night", key],
+        "tilt_median_deg": float(d["tilt_deg"].median()) if len(d) else None,
+        "tilt_mean_deg": float(d["tilt_deg"].mean()) if len(d) else None,
+        "hours_recorded": ep.hours(len(ep.df)),
         "upright_hours_flagged": int(hr["flag upright"].sum()) if len(hr) else 0,
         **episode_summary(eps),
         **movement(ep),
+        "epoch_s": ep.epoch_s,
+        "night": f"{ep.night[0]}-{ep.night[1]}",
+        "surgery_end": ep.surgery_end,
+        "removal_time": ep.removal,
+        "removal_is_default": ep.removal_source == "default",
+        "removal_source": ep.removal_source,
+        "worn_h": dq["worn_h"],
+        "before_surgery_h": dq["before_surgery_h"],
+        "after_removal_h": dq["after_removal_h"],
+        "off_head_h": dq["off_head_h"],
+        "excluded_h": dq["excluded_h"],
+        "off_head_min": dq["off_head_h"] * 60,
+        "off_head_spells": int(len(spells)),
+        "off_head_spells_registry": int((spells["source"] == "registry").sum())
+        if len(spells) else 0,
+        "mount_changes": int(len(ep.mount_changes)),
     }
-    out["off_head_min"] = float(off_head(ep)["duration_min"].sum())
-    if qc:
-        out.update(gaps=int(qc.get("n_gaps", 0)), skipped_blocks=int(qc.get("n_blocks_skipped", 0)),
-                   clipped_samples=int(sum(qc.get("clipped_acc", [0])) + sum(qc.get("clipped_gyr",
-                                                                                  [0]))))
-    return out
+    qc = qc or {}
+    if gaps is None and isinstance(qc.get("gaps"), pd.DataFrame):
+        gaps = qc["gaps"]
+    out["gaps"] = int(len(gaps)) if gaps is not None else None
+    out["gaps_total_s"] = (float(gaps["duration_s"].clip(lower=0).sum())
+                           if gaps is not None and len(gaps) else 0.0 if gaps is not None
+                           else None)
+    out["skipped_blocks"] = int(qc["n_blocks_skipped"]) if "n_blocks_skipped" in qc else None
+    out["clipped_samples"] = (int(sum(qc.get("clipped_acc") or [0])
+                                  + sum(qc.get("clipped_gyr") or [0]))
+                              if "clipped_acc" in qc or "clipped_gyr" in qc else None)
+    return json_safe(out)
+
+
+#: Columns of :func:`export_epochs` (name with unit -> source column); docs/exports.md.
+EXPORT_COLUMNS = {
+    "time": "clock",
+    "hours since surgery (h)": "hours_since_surgery",
+    "status": "status",
+    "included": "included",
+    "tilt from supine (deg)": "tilt_deg",
+    "direction of tilt (deg)": "direction_deg",
+    "thesis direction (deg)": "thesis_direction_deg",
+    "category": "category",
+    "graft quadrant": "graft_quadrant",
+    "angular speed (deg/s)": "speed_dps",
+    "temperature (degC)": "temp_c",
+}
+
+
+def export_epochs(ep: Epochs) -> pd.DataFrame:
+    """The epoch table for export, with human column names carrying their units
+    (:data:`EXPORT_COLUMNS`; documented in docs/exports.md). Category and graft quadrant
+    are labels (the quadrant is empty when the operated eye is unknown)."""
+    d = ep.df
+    out = pd.DataFrame(index=d.index)
+    for name, col in EXPORT_COLUMNS.items():
+        if col == "category":
+            out[name] = np.asarray(CATEGORIES, dtype=object)[d[col].to_numpy(np.int64)]
+        elif col == "graft_quadrant":
+            out[name] = (np.asarray(QUADRANTS, dtype=object)[d[col].to_numpy(np.int64)]
+                         if col in d else None)
+        elif col == "status":
+            out[name] = d[col].astype(str)
+        elif col not in d:
+            out[name] = np.nan
+        else:
+            out[name] = d[col].to_numpy()
+    out.attrs["epoch_s"] = ep.epoch_s
+    return out.reset_index(drop=True)

@@ -70,8 +70,10 @@ def test_sectors_are_centred_on_the_axes():
     assert posture.histogram_difference(h, other) == pytest.approx(4 / 6)
 
 
-def synthetic_epochs(hours=24, start="2026-03-02 11:30:00"):
+def synthetic_table(hours=24, start="2026-03-02 11:30:00"):
+    """A worn day: supine with breathing-sized micro-motion at skin temperature."""
     n = int(hours * 3600)
+    rng = np.random.default_rng(1)
     up = np.tile([0.0, 0.0, 1.0], (n, 1))
     up[3600:3600 + 1200] = up_of([90, 0, 0])[0]  # 20 min upright in hour 1
     up[7200:7200 + 90] = up_of([0, 45, 0])[0]  # a 90 s turn to the left
@@ -79,8 +81,15 @@ def synthetic_epochs(hours=24, start="2026-03-02 11:30:00"):
     t0 = (pd.Timestamp(start) - pd.Timestamp("1970-01-01")).total_seconds()
     df = pd.DataFrame({"t_s": t0 + np.arange(n), "up_x": up[:, 0], "up_y": up[:, 1],
                        "up_z": up[:, 2], "zref_x": -up[:, 0], "zref_y": -up[:, 1],
-                       "zref_z": up[:, 2], "speed_dps": 0.0, "valid": True, "temp_c": 33.0})
-    return posture.Epochs.from_table(df, start, eye="right")
+                       "zref_z": up[:, 2], "speed_dps": np.abs(rng.normal(0.4, 0.2, n)),
+                       "valid": True, "temp_c": 33.0})
+    return df
+
+
+def synthetic_epochs(hours=24, start="2026-03-02 11:30:00", table=None, **kw):
+    df = synthetic_table(hours, start) if table is None else table
+    kw.setdefault("removed", pd.Timestamp(start) + pd.Timedelta(hours=24))
+    return posture.Epochs.from_table(df, start, eye="right", **kw)
 
 
 def test_compliance_episodes_hourly_and_summary():
@@ -107,10 +116,14 @@ def test_compliance_episodes_hourly_and_summary():
 
 
 def test_off_head_and_immobility():
-    ep = synthetic_epochs(hours=2)
-    ep.df.loc[:1800, "temp_c"] = 23.0  # 30 min still at room temperature
+    df = synthetic_table(hours=2)
+    df.loc[:1799, "temp_c"] = 23.0  # 30 min still at room temperature
+    df.loc[:1799, "speed_dps"] = 0.15  # gyroscope noise only
+    ep = synthetic_epochs(table=df)
     oh = posture.off_head(ep)
-    assert len(oh) == 1 and oh.duration_min.iloc[0] == pytest.approx(30, abs=3)
+    assert len(oh) == 1 and oh.duration_min.iloc[0] == pytest.approx(30, abs=0.5)
+    assert oh.source.iloc[0] == "detected" and "cold" in oh.reason.iloc[0]
+    assert not ep.df.included[:1800].any() and ep.df.included[1810:].all()  # edge within 10 s
     imm = posture.immobility_bouts(ep)
-    assert imm.duration_min.iloc[0] == pytest.approx(60)  # supine, still, until upright
+    assert imm.duration_min.iloc[0] == pytest.approx(30, abs=0.2)  # worn, supine, still, until upright
     assert posture.movement(ep)["position_shifts_per_h"] > 0
