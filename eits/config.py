@@ -304,7 +304,9 @@ class Registry:
         return f"<outside study folder>/{p.name}"
 
     def patient(self, pid: str) -> PatientEntry:
-        """The patient ``pid``; a ConfigError lists the registered ids if it is unknown."""
+        """The patient ``pid``; a ConfigError names the id rule if ``pid`` breaks it
+        (:func:`check_id`) and lists the registered ids if it is unknown."""
+        check_id(pid, "patient")
         if pid not in self.patients:
             raise ConfigError(
                 f"{self.path}: no patient '{pid}'; registered: {sorted(self.patients)}. Add a "
@@ -343,7 +345,8 @@ def _check(where: str, table, cls, required: set[str]) -> None:
         )
     missing = required - set(table)
     if missing:
-        raise ConfigError(f"{where}: missing key(s) {sorted(missing)}")
+        raise ConfigError(f"{where}: missing key(s) {sorted(missing)}; add them (every key is "
+                          "described in docs/registry.md)")
 
 
 def _is_num(v) -> bool:

@@ -367,3 +367,16 @@ def test_relative_paths_never_absolute(tmp_path):
     assert str(tmp_path) not in reg.relative(outside)
     assert reg.relative(tmp_path / "data" / ".." / ".." / "up.csv") == (
         "<outside study folder>/up.csv")
+
+
+def test_registry_patient_lookup_checks_the_id(tmp_path):
+    reg = load_registry(write(tmp_path, SENSOR + PATIENT))
+    with pytest.raises(ConfigError, match=r"patient id '\.\./raw': ids may only contain"):
+        reg.patient("../raw")
+    with pytest.raises(ConfigError, match=r"no patient 'p02'"):
+        reg.patient("p02")
+
+
+def test_missing_required_key_names_it(tmp_path):
+    fails(tmp_path, SENSOR + PATIENT.replace('surgery_end = "2026-01-05T10:15:00"\n', ""),
+          r"\[patients\.p01\]: missing key\(s\) \['surgery_end'\]; add them")
