@@ -308,12 +308,13 @@ def _still_stretches(df: pd.DataFrame, epoch_s: float, p: WearParams):
     sd = np.nan_to_num(np.fmin(back, fwd), nan=0.0)
     still = (speed.to_numpy() < p.still_speed_dps) & (sd < p.still_speed_sd_dps) & \
         (rate < p.still_tilt_rate_dps) & df["valid"].to_numpy(bool)
-    s, e = _runs(still)
+    s0, e0 = _runs(still)
+    s, e = s0, e0
     if len(s) > 1:
         join = (s[1:] - e[:-1]) * epoch_s < p.still_merge_s
         s = np.concatenate([s[:1], s[1:][~join]])
         e = np.concatenate([e[:-1][~join], e[-1:]])
-    return s, e
+    return s, e, s0, e0
 
 
 def _mean_up(up: np.ndarray) -> np.ndarray:
@@ -323,21 +324,24 @@ def _mean_up(up: np.ndarray) -> np.ndarray:
 
 def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
     """Detected off-head stretches ``[(a, b, reason)]`` and mount changes."""
-    s, e = _still_stretches(df, epoch_s, p)
+    s, e, s0, e0 = _still_stretches(df, epoch_s, p)
     temp = df["temp_c"].to_numpy(np.float64) if "temp_c" in df else None
     speed = df["speed_dps"].to_numpy(np.float64)
+    valid = df["valid"].to_numpy(bool)
     up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
     found, jumps = [], []
     edge = max(1, int(round(p.mount_edge_s / epoch_s)))
-    for i, (a, b) in enumerate(zip(s, e, strict=True)):
+    for i in range(1, len(s0)):  # mount change between consecutive still runs
+        a0, b0, a, b = s0[i - 1], e0[i - 1], s0[i], e0[i]
+        if min(b0 - a0, b - a) < edge or not valid[b0:a].all():
+            continue  # too short to know the direction, or a data gap in between
+        u0, u1 = _mean_up(up[b0 - edge:b0]), _mean_up(up[a:a + edge])
+        jump = float(np.degrees(np.arccos(np.clip(u0 @ u1, -1.0, 1.0))))
+        turned = float(speed[b0:a].sum() * epoch_s)
+        if jump > p.mount_jump_deg and turned < p.mount_jump_rotation_ratio * jump:
+            jumps.append((int(b0), int(a), jump, turned))
+    for a, b in zip(s, e, strict=True):
         dur_s = (b - a) * epoch_s
-        if i > 0:  # mount change between the previous stretch and this one
-            a0, b0 = s[i - 1], e[i - 1]
-            u0, u1 = _mean_up(up[max(a0, b0 - edge):b0]), _mean_up(up[a:min(b, a + edge)])
-            jump = float(np.degrees(np.arccos(np.clip(u0 @ u1, -1.0, 1.0))))
-            turned = float(speed[b0:a].sum() * epoch_s)
-            if jump > p.mount_jump_deg and turned < p.mount_jump_rotation_ratio * jump:
-                jumps.append((b0, a, jump, turned))
         if dur_s < p.min_still_s:
             continue
         reasons = []
