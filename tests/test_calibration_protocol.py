@@ -150,3 +150,53 @@ def test_run_takes_the_registry_protocol_and_saves_only_when_asked(cube):
     table = run.turns_table()
     assert list(table["declared (deg)"].abs()) == [360, 360, 90, 90, 90, 90]
     assert (table["bias and gain corrected (deg)"] - table["declared (deg)"]).abs().max() < 0.3
+
+
+def _calibrate(tmp_path, name, **kw):
+    rng = np.random.default_rng(kw.pop("err_seed"))
+    e = SensorErrors.random(rng, gyr_scale=tuple(1 + rng.uniform(-0.05, 0.05, 3)),
+                            gyr_bias_dps=tuple(rng.uniform(-1, 1, 3)))
+    sim = simulate_cube(e, angle_error_deg=3.0, **kw)
+    path, _ = write_simulation(sim, tmp_path / f"{name}.cwa")
+    res = estimate_from_cube(read_cwa(path), protocol=kw.get("protocol"))
+    cal = res.calibration
+    gain_err = np.abs(np.array(cal.gyr_gain) / e.gyr_scale - 1)
+    bias_err = np.abs(np.array(cal.gyr_bias_dps) - sim.truth.bias_dps.mean(axis=0))
+    return res, gain_err, bias_err
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_full_turns_with_uneven_rates_calibrate_as_well_as_the_thesis(tmp_path, seed):
+    full, g_full, b_full = _calibrate(tmp_path, "full", err_seed=50 + seed, seed=seed,
+                                      protocol="full_turns", rate_jitter=0.6)
+    thesis, g_th, b_th = _calibrate(tmp_path, "thesis", err_seed=50 + seed, seed=seed)
+    assert full.protocol == FULL_TURNS_PROTOCOL
+    assert list(full.rotations.declared_deg) == [360, -360, 360, -360, 360, -360]
+    for g, b in ((g_full, b_full), (g_th, b_th)):
+        assert g.max() < 0.002 and b.max() < 0.01  # benchmark targets: 0.2 %, 0.01 deg/s
+    assert full.calibration.protocol.startswith("full_turns")
+    assert np.abs(full.rotations.error_after_deg).max() < 0.3
+
+
+def test_simulated_turns_follow_the_protocol_with_uneven_rates():
+    smooth = simulate_cube(seed=3)
+    again = simulate_cube(seed=3, protocol="thesis", rate_jitter=0.0)
+    np.testing.assert_array_equal(smooth.recording.gyr_dps, again.recording.gyr_dps)
+    sim = simulate_cube(seed=3, protocol=[["x", 180], ["x", -180], ["y", 90], ["z", 720]],
+                        rate_jitter=0.5, six_faces=False)
+    ev = sim.truth.events[sim.truth.events.kind == "rotation"]
+    assert list(zip(ev.axis, ev.angle_deg, strict=True)) == [("x", 180), ("x", -180),
+                                                             ("y", 90), ("z", 720)]
+    with pytest.raises(ValueError, match="rate_jitter must be 0 to 0.9"):
+        simulate_cube(rate_jitter=1.5)
+    with pytest.raises(CalibrationError, match="simulate_cube protocol: unknown protocol"):
+        simulate_cube(protocol="full")
+
+
+def test_thesis_protocol_with_three_still_poses_keeps_working(tmp_path):
+    path, _ = write_simulation(simulate_cube(seed=5, six_faces=False, rate_jitter=0.4),
+                               tmp_path / "three.cwa")
+    with pytest.warns(UserWarning, match="accelerometer not calibrated"):
+        res = estimate_from_cube(read_cwa(path))
+    assert res.calibration.acc_method == "none" and res.calibration.acc_offset_g == (0, 0, 0)
+    assert assess(res).level == "check"
