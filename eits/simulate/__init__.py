@@ -37,10 +37,17 @@ from eits.simulate.demo import DEMO_DEVICE_ID, DEMO_SEED, make_demo
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
 from eits.simulate.patient import PatientParams, simulate_patient
 from eits.simulate.scene import Trajectory
-from eits.simulate.truth import POSTURES, Simulation, Truth, truth_path_for, write_simulation
+from eits.simulate.truth import (
+    POSTURES,
+    STATUSES,
+    Simulation,
+    Truth,
+    truth_path_for,
+    write_simulation,
+)
 
 __all__ = [
-    "CUBE_ROTATIONS", "DEG", "DEMO_DEVICE_ID", "DEMO_SEED", "POSTURES", "PatientParams",
+    "CUBE_ROTATIONS", "DEG", "DEMO_DEVICE_ID", "DEMO_SEED", "POSTURES", "STATUSES", "PatientParams",
     "SensorErrors", "Simulation", "TemperatureModel", "Trajectory", "Truth", "make_demo",
     "simulate_bench", "simulate_cube", "simulate_patient", "truth_path_for", "write_simulation",
 ]

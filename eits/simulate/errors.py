@@ -98,6 +98,8 @@ class TemperatureModel:
     tau_s : time constant of the approach, s (tens of minutes for the first warm-up).
     night_delta_c : change under a blanket at night, °C.
     upright_delta_c : change while sitting up or walking (forehead in the open air), °C.
+    off_tau_s : time constant of the approach to room temperature once the sensor is off
+        the head (on a pillow or a table), s: minutes, the small case cools in air.
     """
 
     room_c: float = 22.0
@@ -105,3 +107,4 @@ class TemperatureModel:
     tau_s: float = 900.0
     night_delta_c: float = 1.0
     upright_delta_c: float = -1.5
+    off_tau_s: float = 420.0

@@ -2,20 +2,34 @@
 
 The first 24 h after DMEK: bed calibration, supine with small movements, turns to the
 side, sleep, sitting up and walking, the 3 h check-up, being moved in the bed, the
-sensor taped on the forehead with a mounting rotation.
+sensor taped on the forehead with a mounting rotation. A real study day adds, when
+asked (:class:`PatientParams`): the sensor on a table before surgery and taped on in the
+operating room, spells off the head (face up on the pillow, cooling) with re-taping at a
+new angle and a new bed calibration, and removal at the check-up with the sensor on a
+table until it is read out (:mod:`eits.simulate.day`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import pandas as pd
 
-from eits.orientation.quaternion import from_rotvec, qconj, qmul, rotvec
+from eits.orientation.quaternion import qconj, qmul, rotvec
+from eits.simulate.day import (
+    draw_mount,
+    prepend_pre_surgery,
+    set_interval,
+    table_pose,
+    without_overlap,
+)
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
 from eits.simulate.scene import Trajectory, _merge, _render, _rot, _Scene
-from eits.simulate.truth import POSTURES, Simulation
+from eits.simulate.truth import POSTURES, STATUSES, Simulation
+
+OFF = POSTURES.index("off head")
 
 
 @dataclass
@@ -24,10 +38,14 @@ class PatientParams:
 
     Attributes
     ----------
-    duration_h : recording length, h.
-    fs_hz : nominal sample rate, Hz.
-    start : local clock time at the end of surgery (ISO).
-    mount_max_deg : the sensor's mounting rotation from the head frame, drawn up to this, deg.
+    duration_h : recording length after the end of surgery, h, when the sensor is not
+        removed (``removal_h`` None); with ``removal_h`` the recording runs to
+        ``removal_h + after_removal_h`` instead.
+    fs_hz : nominal sample rate, Hz (> 0).
+    start : local clock time at the end of surgery (ISO); the recording starts
+        ``pre_surgery_h`` before it.
+    mount_max_deg : the sensor's mounting rotation from the head frame, drawn between 3 deg
+        and this, deg (also for every re-taping).
     calib_still_s : supine still window of the bed calibration, s (>= 30).
     nod_amplitude_deg, nod_cycles, nod_period_s : the slow nod about the ears after it.
     checkup_h, checkup_min : the check-up (sitting up, short walk), h and min.
@@ -40,6 +58,30 @@ class PatientParams:
     meal_clock_h : clock hours of meals taken sitting up (20 min each).
     bed_moves : times the bed is wheeled and turned (heading change only).
     fidget_per_h_day, fidget_per_h_night : bouts of small head movements per hour.
+    pre_surgery_h : default 0 (off). Recording time before the end of surgery, h: the
+        sensor lies still on a table (flat, ``table_face``, room temperature, tiny table
+        vibration) and is taped on ``surgery_min`` before the end of surgery (operating
+        room: supine, head nearly still), then moved with the patient to the bed, where the
+        bed calibration starts at the end of surgery. Status "before surgery" throughout.
+    surgery_min : default 40. Minutes on the head in the operating room (>= 2; at most
+        ``pre_surgery_h``: the rest of the pre-surgery time is on the table).
+    removal_h : default None (off: worn to the end of the recording). Hours after the end
+        of surgery the sensor is taken off at the check-up (status "after removal" from
+        then on).
+    after_removal_h : default 0. Hours the removed sensor lies still on a table (room
+        temperature) until it is read out; needs ``removal_h``.
+    table_face : default "random". How the sensor lies on the table: "up" (sensor z up),
+        "down" or "random" (either, from the seed).
+    table_vibration_g : default 0.0005. Rms accelerometer vibration on a table, g (no
+        rotation).
+    off_head_spells : default () (off). ((start_h, duration_h), ...) after the end of
+        surgery: the sensor lies face up on the pillow, still, cooling to room
+        temperature (:attr:`TemperatureModel.off_tau_s`), and is then re-taped at a new
+        random mount (3 deg to ``mount_max_deg``). Spells must lie after the first bed
+        calibration and before the end of wear and not overlap other spells.
+    pillow_tilt_deg : default 8. Largest slant of the pillow under a face-up sensor, deg.
+    remount_bed_calibration : default True. After each re-taping, a bed calibration as at
+        the start (``calib_still_s`` supine still, then the nod).
     """
 
     duration_h: float = 24.0
@@ -64,14 +106,81 @@ class PatientParams:
     bed_moves: int = 2
     fidget_per_h_day: float = 20.0
     fidget_per_h_night: float = 3.0
+    pre_surgery_h: float = 0.0
+    surgery_min: float = 40.0
+    removal_h: float | None = None
+    after_removal_h: float = 0.0
+    table_face: str = "random"
+    table_vibration_g: float = 0.0005
+    off_head_spells: tuple = ()
+    pillow_tilt_deg: float = 8.0
+    remount_bed_calibration: bool = True
+
+    def __post_init__(self):
+        self.check()
+
+    @property
+    def wear_h(self) -> float:
+        """Hours from the end of surgery to the end of wear (removal or end of recording)."""
+        return self.duration_h if self.removal_h is None else float(self.removal_h)
+
+    @property
+    def calib_s(self) -> float:
+        """Length of a bed calibration (still window, nod, rest), s."""
+        return self.calib_still_s + self.nod_cycles * self.nod_period_s + 10.0
+
+    def check(self) -> None:
+        """Raise ValueError naming the field when a value cannot be simulated."""
+        def bad(name, why):
+            raise ValueError(f"PatientParams.{name} = {getattr(self, name)!r}: {why}")
+
+        for name in ("duration_h", "fs_hz", "surgery_min", "calib_still_s", "mount_max_deg",
+                     "pre_surgery_h", "after_removal_h", "table_vibration_g", "pillow_tilt_deg"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                bad(name, "must be a finite number")
+        for name in ("duration_h", "fs_hz", "surgery_min", "calib_still_s"):
+            if getattr(self, name) <= 0:
+                bad(name, "must be > 0")
+        for name in ("pre_surgery_h", "after_removal_h", "table_vibration_g", "pillow_tilt_deg"):
+            if getattr(self, name) < 0:
+                bad(name, "must be >= 0")
+        if self.mount_max_deg < 3:
+            bad("mount_max_deg", "must be >= 3 deg (mounts are drawn from 3 deg up)")
+        if 0 < self.pre_surgery_h * 60 < 2:
+            bad("pre_surgery_h", "must be 0 (off) or at least 2 min")
+        if self.removal_h is not None:
+            r = self.removal_h
+            if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r):
+                bad("removal_h", "must be None or a finite number of hours")
+            if r * 3600 < self.calib_s + 120:
+                bad("removal_h", "must leave the bed calibration and 2 min of wear before it")
+        elif self.after_removal_h > 0:
+            bad("after_removal_h", "needs removal_h (the time the sensor is taken off)")
+        if self.table_face not in ("up", "down", "random"):
+            bad("table_face", 'must be "up", "down" or "random"')
+        spells = self.off_head_spells
+        try:
+            spells = [(float(a), float(b)) for a, b in spells]
+        except (TypeError, ValueError):
+            bad("off_head_spells", "must be a list of (start_h, duration_h) pairs")
+        for a, b in spells:
+            if not (math.isfinite(a) and math.isfinite(b)) or b <= 0:
+                bad("off_head_spells", f"spell ({a}, {b}): duration must be > 0 h")
+        self.off_head_spells = tuple(spells)
 
 
 def _heading(q_posture: np.ndarray, heading_deg: float) -> np.ndarray:
     return qmul(_rot("z", heading_deg), q_posture)
 
 
-def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -> _Scene:
-    dur = p.duration_h * 3600.0
+def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
+                   drng: np.random.Generator | None = None) -> _Scene:
+    """The scene of a patient day. ``rng`` draws everything of the ordinary day, ``drng``
+    the study-day states (so a day without them is the same as before they existed)."""
+    drng = drng if drng is not None else np.random.default_rng(0)
+    dur = p.wear_h * 3600.0  # end of wear, s after the end of surgery
+    end = dur + p.after_removal_h * 3600.0 if p.removal_h is not None else dur
     start = pd.Timestamp(p.start)
     t0_epoch = (start - pd.Timestamp("1970-01-01")).total_seconds()
     clock_h0 = start.hour + start.minute / 60 + start.second / 3600
@@ -85,7 +194,7 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -
 
     # ------------------------------------------------------------ events (not overlapping)
     events: list[dict] = []
-    calib_end = p.calib_still_s + p.nod_cycles * p.nod_period_s + 10.0
+    calib_end = p.calib_s
 
     def add(t_start, t_len, kind, **detail):
         t_end = t_start + t_len
@@ -97,6 +206,13 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -
         events.append({"t0_s": float(t_start), "t1_s": float(t_end), "kind": kind, **detail})
         return True
 
+    for a_h, len_h in p.off_head_spells:  # first: the other events keep clear of them
+        reserve = len_h * 3600 + (p.calib_s if p.remount_bed_calibration else 0.0) + 5.0
+        if not add(a_h * 3600, reserve, "off_head", t_on_s=(a_h + len_h) * 3600):
+            raise ValueError(
+                f"PatientParams.off_head_spells: spell ({a_h:g} h, {len_h:g} h) must start "
+                f">= {(calib_end + 60) / 3600:.3f} h, end (with its re-taping and bed "
+                f"calibration) <= {(dur - 60) / 3600:.3f} h and keep 30 s from other spells")
     add(p.checkup_h * 3600, p.checkup_min * 60, "checkup")
     add(dur - 20 * 60, 15 * 60, "checkup")
     for h in p.meal_clock_h:
@@ -110,7 +226,7 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -
         if not is_night(t) or rng.random() < 0.15:
             n_toilet += add(t, rng.uniform(4, 7) * 60, "toilet")
     for i in range(p.bed_moves):
-        t = (0.4 if i == 0 else rng.uniform(4, 20)) * 3600 * min(1.0, p.duration_h / 24)
+        t = (0.4 if i == 0 else rng.uniform(4, 20)) * 3600 * min(1.0, p.wear_h / 24)
         add(t, 60.0, "bed_move", heading_change_deg=float(rng.choice([-1, 1]) * rng.uniform(90,
                                                                                               180)))
     # side turns, by a thinned Poisson process
@@ -136,13 +252,18 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -
     posture_t, posture_c = [0.0], [0]
     upright: list[tuple[float, float]] = []
     walk, fidget = [], []
+    # the day's states (ward time): mounts, status, quiet stretches (no fidgeting), rows
+    mounts = [draw_mount(rng, p.mount_max_deg)] if p.off_head_spells else []
+    mount_t, mount_i = [0.0], [0]
+    status_t, status_c = [0.0], [STATUSES.index("worn")]
+    quiet, off, rows = [], [], [{"t0_s": 0.0, "t1_s": calib_end, "kind": "bed_calibration"}]
 
-    def supine_pose():
-        return qmul(_rot("x", rng.normal(0, 3)), _rot("y", rng.normal(0, 2)))
+    def supine_pose(g=rng):
+        return qmul(_rot("x", g.normal(0, 3)), _rot("y", g.normal(0, 2)))
 
     tr.hold(p.calib_still_s)  # bed calibration: supine, still; identity = reference
     tr.hold(p.nod_cycles * p.nod_period_s + 10.0)  # nod (added as a micro rotation) + rest
-    nod = (p.calib_still_s, p.nod_amplitude_deg * DEG, p.nod_period_s, p.nod_cycles)
+    nods = [(p.calib_still_s, p.nod_amplitude_deg * DEG, p.nod_period_s, p.nod_cycles)]
     rest = supine_pose()
     tr.move_to(_heading(rest, heading), 3.0)
     for e in events:
@@ -150,6 +271,34 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -
         if gap > 0:
             tr.hold(gap)
         kind = e["kind"]
+        if kind == "off_head":  # taken off, face up on the pillow, re-taped at a new angle
+            t_off, t_on = tr.t, e["t_on_s"]
+            tr.q = qmul(tr.q, mounts[-1])  # from here the trajectory is the sensor's
+            mount_t.append(t_off), mount_i.append(-1)
+            tr.move_to(table_pose(drng, "up", p.pillow_tilt_deg), 4.0)
+            tr.hold(max(1.0, t_on - 4.0 - tr.t))
+            mounts.append(draw_mount(drng, p.mount_max_deg))
+            rest = supine_pose(drng)
+            head = _heading(rest, heading)
+            tr.move_to(qmul(head, mounts[-1]), 4.0)
+            tr.q = head  # the head's again, with the new mount
+            mount_t.append(tr.t), mount_i.append(len(mounts) - 1)
+            status_t += [t_off, tr.t]
+            status_c += [STATUSES.index("off head"), STATUSES.index("worn")]
+            posture_t += [t_off, tr.t]
+            posture_c += [OFF, 0]
+            off.append((t_off, tr.t))
+            rows += [{"t0_s": t_off, "t1_s": tr.t, "kind": "off_head"},
+                     {"t0_s": tr.t - 4.0, "t1_s": tr.t, "kind": "remount",
+                      "angle_deg": float(np.degrees(np.linalg.norm(rotvec(mounts[-1]))))}]
+            if p.remount_bed_calibration:
+                c0 = tr.t
+                tr.hold(p.calib_still_s)
+                nods.append((tr.t, p.nod_amplitude_deg * DEG, p.nod_period_s, p.nod_cycles))
+                tr.hold(p.nod_cycles * p.nod_period_s + 10.0)
+                rows.append({"t0_s": c0, "t1_s": tr.t, "kind": "bed_calibration"})
+            quiet.append((t_off - 5.0, tr.t + 2.0))
+            continue
         if kind == "bed_move":
             heading += e["heading_change_deg"]
             tr.move_to(_heading(rest, heading), e["t1_s"] - e["t0_s"])
@@ -188,7 +337,8 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -
             upright.append((e["t0_s"], e["t1_s"]))
         posture_t += [e["t0_s"] + 1.0, e["t1_s"] - 1.0]
         posture_c += [code, 0]
-    if tr.t < dur + 10:
+    removed = p.removal_h is not None
+    if not removed and tr.t < dur + 10:
         tr.hold(dur + 10 - tr.t)
 
     # fidget bouts (small head movements), more by day than by night
@@ -207,20 +357,51 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int) -
     tv = tm.skin_c + tm.night_delta_c * np.array([is_night(x) for x in tt], dtype=float)
     for a_s, b_s in upright:
         tv[(tt >= a_s) & (tt < b_s)] += tm.upright_delta_c
-    events_df = pd.DataFrame(events, columns=["t0_s", "t1_s", "kind", "angle_deg",
-                                              "heading_change_deg"])
-    mount_axis = rng.normal(size=3)
-    mount_axis /= np.linalg.norm(mount_axis)
-    q_mount = from_rotvec(mount_axis * rng.uniform(3, p.mount_max_deg) * DEG)
-    return _Scene(
-        traj=tr.arrays(), duration_s=dur, fs_hz=p.fs_hz, t0_epoch=t0_epoch, q_mount=q_mount,
-        micro_knots=rng.normal(size=(int(dur / 0.5) + 8, 3)), micro_spacing_s=0.5,
-        micro_amp_rad=(amp_t, amp_v), fidget_bouts=_merge(fidget), nod=nod,
+    if not mounts:
+        mounts.append(draw_mount(rng, p.mount_max_deg))
+    temp_tau = None
+    vibration = []
+    if removed:  # taken off at the check-up; on a table until read out
+        if tr.t < dur:
+            tr.hold(dur - tr.t)
+        tr.q = qmul(tr.q, mounts[-1])
+        mount_t.append(dur), mount_i.append(-1)
+        tr.move_to(table_pose(drng, p.table_face, 0.0), 5.0)
+        tr.hold(end + 10 - tr.t)
+        status_t.append(dur), status_c.append(STATUSES.index("after removal"))
+        posture_t.append(dur), posture_c.append(OFF)
+        off.append((dur, end + 10))
+        quiet.append((dur - 5.0, end + 10))
+        vibration.append((dur + 5.0, end + 10))
+        rows.append({"t0_s": dur, "t1_s": end, "kind": "table"})
+    if off:  # off the head: room temperature, approached with the off-head time constant
+        tau = (np.array([0.0]), np.array([tm.tau_s]))
+        target = (tt, tv)
+        for a_s, b_s in off:
+            target = set_interval(*target, a_s, b_s, tm.room_c)
+            tau = set_interval(*tau, a_s, b_s, tm.off_tau_s)
+        (tt, tv), temp_tau = target, tau
+        fidget = without_overlap(_merge(fidget), quiet)
+    rows += [e for e in events if e["kind"] != "off_head"]  # spells: their own rows above
+    events_df = pd.DataFrame(rows, columns=["t0_s", "t1_s", "kind", "angle_deg",
+                                            "heading_change_deg"])
+    events_df = events_df.sort_values("t0_s", kind="stable").reset_index(drop=True)
+    scene = _Scene(
+        traj=tr.arrays(), duration_s=end, fs_hz=p.fs_hz, t0_epoch=t0_epoch, q_mount=mounts[0],
+        micro_knots=rng.normal(size=(int(end / 0.5) + 8, 3)), micro_spacing_s=0.5,
+        micro_amp_rad=(amp_t, amp_v), fidget_bouts=_merge(fidget), nod=nods,
         walk_bouts=_merge(walk),
         temp_target=(tt, tv), temp_model=tm,
         posture_times=(np.asarray(posture_t), np.asarray(posture_c)), events=events_df,
-        kind="patient", device_id=device_id, params=asdict(p),
+        kind="patient", device_id=device_id, params=asdict(p), temp_tau=temp_tau,
+        mounts=np.asarray(mounts), vibration_bouts=vibration, vibration_g=p.table_vibration_g,
     )
+    if len(mount_t) > 1:
+        scene.mount_times = (np.asarray(mount_t), np.asarray(mount_i))
+        scene.status_times = (np.asarray(status_t), np.asarray(status_c))
+    if p.pre_surgery_h > 0:
+        scene = prepend_pre_surgery(scene, p, drng)
+    return scene
 
 
 def simulate_patient(
@@ -237,7 +418,7 @@ def simulate_patient(
     Parameters
     ----------
     params : PatientParams
-        Timing; default 24 h at 200 Hz.
+        Timing; default 24 h at 200 Hz, worn throughout.
     errors : SensorErrors
         Sensor errors; default drawn with :meth:`SensorErrors.random` from the seed.
     seed : int
@@ -251,6 +432,7 @@ def simulate_patient(
     """
     rng = np.random.default_rng(seed)
     params = params or PatientParams()
+    params.check()
     errors = errors or SensorErrors.random(rng)
-    scene = _patient_scene(params, rng, device_id)
+    scene = _patient_scene(params, rng, device_id, np.random.default_rng([seed, 1]))
     return _render(scene, errors, rng, keep_full, truth_fs_hz)

@@ -10,7 +10,7 @@ the Python loops run over schedule events, never over samples.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -19,7 +19,7 @@ from scipy.signal import lfilter
 from eits.io import DeviceInfo, Recording
 from eits.orientation.quaternion import from_rotvec, qconj, qmul, rotate, rotvec
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
-from eits.simulate.truth import Simulation, Truth
+from eits.simulate.truth import STATUSES, Simulation, Truth
 
 _CHUNK = 1 << 20
 
@@ -129,7 +129,7 @@ class _Scene:
     micro_spacing_s: float
     micro_amp_rad: tuple  # (times, amplitudes) piecewise constant
     fidget_bouts: list
-    nod: tuple | None  # (t_start, amplitude_rad, period_s, cycles)
+    nod: tuple | list | None  # (t_start, amplitude_rad, period_s, cycles), or a list of them
     walk_bouts: list
     temp_target: tuple  # (times, targets) piecewise constant
     temp_model: TemperatureModel
@@ -138,6 +138,27 @@ class _Scene:
     kind: str
     device_id: int
     params: dict
+    # the day's states (patients); None: one mount (q_mount) and status "worn" throughout
+    temp_tau: tuple | None = None  # (times, time constants s) piecewise constant
+    mounts: np.ndarray | None = None  # (m, 4) the mounts (tapings) in order
+    mount_times: tuple | None = None  # (times, index into mounts; -1 = off the head)
+    status_times: tuple | None = None  # (times, codes into STATUSES)
+    vibration_bouts: list = field(default_factory=list)  # (start, end) on a table
+    vibration_g: float = 0.0  # rms accelerometer vibration in those bouts, g
+
+    def nods(self) -> list:
+        if self.nod is None:
+            return []
+        return list(self.nod) if isinstance(self.nod, list) else [self.nod]
+
+    def mount_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times, index, mounts with identity appended): ``mounts[index]`` is the mount in
+        force, index -1 (the identity row) off the head."""
+        mounts = self.q_mount[None] if self.mounts is None else np.asarray(self.mounts)
+        mounts = np.vstack([mounts, [[1.0, 0.0, 0.0, 0.0]]])
+        if self.mount_times is None:
+            return np.array([0.0]), np.array([0]), mounts
+        return np.asarray(self.mount_times[0]), np.asarray(self.mount_times[1]), mounts
 
 
 def _step_lookup(times, values, t):
@@ -162,8 +183,9 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
     # temperature and bias on a 1 s grid
     grid = np.arange(0.0, t_rel_all[-1] + 2.0, 1.0)
     target = _step_lookup(*scene.temp_target, grid)
-    a = np.exp(-1.0 / scene.temp_model.tau_s)
-    temp = lfilter([1 - a], [1, -a], target, zi=[a * scene.temp_model.room_c])[0]
+    tau = (np.full(grid.size, scene.temp_model.tau_s) if scene.temp_tau is None
+           else _step_lookup(*scene.temp_tau, grid).astype(np.float64))
+    temp = _first_order(target, tau, scene.temp_model.room_c)
     rw = np.cumsum(rng.normal(0, err.gyr_bias_rw_dps_per_sqrt_s, (grid.size, 3)), axis=0)
     bias = (np.asarray(err.gyr_bias_dps) + np.outer(temp - err.temp_ref_c,
                                                    err.gyr_temp_coeff_dps_per_c) + rw)
@@ -181,7 +203,17 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
     q_truth = np.empty((truth_idx.size, 4), dtype=np.float32)
     # static poses: one quaternion and one gravity vector per trajectory segment
     t0s, q0s = scene.traj[0], scene.traj[2]
-    qs_static = qmul(q0s, scene.q_mount)
+    m_times, m_index, mounts = scene.mount_table()
+
+    def mount_at(t):  # the mount in force (identity off the head) and whether on the head
+        k = _step_lookup(m_times, m_index, t)
+        return mounts[k], k >= 0
+
+    if scene.mount_times is None:  # one mount: the same arithmetic as always
+        qs_static = qmul(q0s, scene.q_mount)
+    else:
+        qs_static = qmul(q0s, mount_at(t0s)[0])
+    vib = np.asarray(sorted(scene.vibration_bouts)) if scene.vibration_bouts else None
     fs_static = rotate(qconj(qs_static), np.array([0.0, 0.0, 1.0]))
     up = np.array([0.0, 0.0, 1.0])
     for c0 in range(0, n, _CHUNK):  # chunks of samples, for memory
@@ -192,7 +224,10 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
         dyn = _dynamic(scene, tr, seg)
         q_s = qs_static[seg]
         q_head_dyn, _ = _head_orientation(scene, tr[dyn])
-        q_s[dyn] = qmul(q_head_dyn, scene.q_mount)
+        if scene.mount_times is None:
+            q_s[dyn] = qmul(q_head_dyn, scene.q_mount)
+        else:
+            q_s[dyn] = qmul(q_head_dyn, mount_at(tr[dyn])[0])
         w = np.zeros((m, 3))
         nxt = min(tr.size - 1, m)
         need = np.zeros(m, dtype=bool)
@@ -213,9 +248,20 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
         gyr[c0:c1] = w_dps @ g_mat.T + b + rng.normal(0, sd_g, (m, 3))
         acc[c0:c1] = (f_s * np.asarray(err.acc_scale) + np.asarray(err.acc_offset_g)
                       + rng.normal(0, err.acc_noise_g, (m, 3)))
+        if vib is not None:  # a sensor on a table: tiny vibration, no rotation
+            k = np.searchsorted(vib[:, 0], tm, side="right") - 1
+            on = (k >= 0) & (tm < vib[np.clip(k, 0, None), 1])
+            if on.any():
+                acc[c0:c1][on] += rng.normal(0, scene.vibration_g, (int(on.sum()), 3))
         still[c0:c1] = ~dyn & ~need
         sel = truth_idx[(truth_idx >= c0) & (truth_idx < c1)]
-        q_truth[np.searchsorted(truth_idx, sel)] = qmul(q_s[sel - c0], qconj(scene.q_mount))
+        if scene.mount_times is None:
+            q_truth[np.searchsorted(truth_idx, sel)] = qmul(q_s[sel - c0], qconj(scene.q_mount))
+        else:  # no head orientation while the sensor is off the head: NaN
+            q_m, on_head = mount_at(tr[sel - c0])
+            q_h = qmul(q_s[sel - c0], qconj(q_m))
+            q_h[~on_head] = np.nan
+            q_truth[np.searchsorted(truth_idx, sel)] = q_h
         if keep_full:
             full_q[c0:c1], full_w[c0:c1], full_f[c0:c1] = q_s, w_dps, f_s
 
@@ -239,12 +285,31 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
     still_df = pd.DataFrame({"start": s_start, "stop": s_stop, "t_start_s": t_abs[s_start],
                              "t_end_s": t_abs[s_stop - 1]})
     posture = _step_lookup(*scene.posture_times, grid).astype(np.int8)
+    if scene.status_times is None:
+        status = np.full(grid.size, STATUSES.index("worn"), dtype=np.int8)
+    else:
+        status = _step_lookup(*scene.status_times, grid).astype(np.int8)
+    mount_index = _step_lookup(m_times, m_index, grid).astype(np.int8)
     truth = Truth(
         t_s=t_abs[truth_idx], q_head=q_truth, q_mount=scene.q_mount, bias_t_s=grid + scene.t0_epoch,
         bias_dps=bias, temp_c=temp, still=still_df, posture=posture, events=scene.events,
-        errors=err, params=scene.params, kind=scene.kind,
+        errors=err, params=scene.params, kind=scene.kind, status=status,
+        mount_index=mount_index, mounts=mounts[:-1], t0_epoch_s=scene.t0_epoch,
     )
     return Simulation(rec, truth, full_w, full_f, full_q)
+
+
+def _first_order(target: np.ndarray, tau_s: np.ndarray, x0: float) -> np.ndarray:
+    """First-order approach to ``target`` on a 1 s grid with a piecewise constant time
+    constant: ``x[k] = a x[k-1] + (1 - a) target[k]``, ``a = exp(-1 s / tau)``."""
+    out = np.empty(target.size)
+    cuts = np.concatenate([[0], np.flatnonzero(np.diff(tau_s)) + 1, [target.size]])
+    prev = x0
+    for i0, i1 in zip(cuts[:-1], cuts[1:], strict=True):
+        a = np.exp(-1.0 / tau_s[i0])
+        out[i0:i1] = lfilter([1 - a], [1, -a], target[i0:i1], zi=[a * prev])[0]
+        prev = out[i1 - 1]
+    return out
 
 
 def _dynamic(scene: _Scene, t_rel: np.ndarray, seg: np.ndarray) -> np.ndarray:
@@ -256,8 +321,7 @@ def _dynamic(scene: _Scene, t_rel: np.ndarray, seg: np.ndarray) -> np.ndarray:
             b = np.asarray(sorted(bouts))
             k = np.searchsorted(b[:, 0], t_rel, side="right") - 1
             dyn |= (k >= 0) & (t_rel < b[np.clip(k, 0, None), 1])
-    if scene.nod is not None:
-        ts, _, period, cycles = scene.nod
+    for ts, _, period, cycles in scene.nods():
         dyn |= (t_rel > ts) & (t_rel < ts + period * cycles)
     return dyn
 
@@ -272,8 +336,7 @@ def _head_orientation(scene: _Scene, t_rel: np.ndarray) -> tuple[np.ndarray, np.
         amp = _step_lookup(*scene.micro_amp_rad, t_rel[active])
         r[active] = (env[active] * amp)[:, None] * _catmull_rom(
             scene.micro_knots, scene.micro_spacing_s, t_rel[active])
-    if scene.nod is not None:
-        ts, amp, period, cycles = scene.nod
+    for ts, amp, period, cycles in scene.nods():
         u = (t_rel - ts) / (period * cycles)
         on = (u > 0) & (u < 1)
         r[on, 0] += amp * np.sin(2 * np.pi * u[on] * cycles) * np.sin(np.pi * u[on]) ** 2

@@ -18,7 +18,11 @@ import pandas as pd
 from eits.io import Recording, write_cwa
 from eits.simulate.errors import SensorErrors
 
-POSTURES = ("supine", "left", "right", "prone", "upright")  # label codes 0..4
+#: Posture label codes 0..5 of :attr:`Truth.posture` ("off head": no head posture, the sensor
+#: lies on a table or a pillow).
+POSTURES = ("supine", "left", "right", "prone", "upright", "off head")
+#: Status codes 0..3 of :attr:`Truth.status`, the state of the sensor each second.
+STATUSES = ("before surgery", "worn", "off head", "after removal")
 
 
 @dataclass
@@ -28,15 +32,28 @@ class Truth:
     Attributes
     ----------
     t_s : times of the truth grid (``truth_fs_hz``), s since the epoch (device clock).
-    q_head : head (or sensor, for cube/bench) to reference quaternion on that grid, float32.
-    q_mount : sensor-to-head rotation (rotates sensor coordinates into head coordinates).
+    q_head : head (or sensor, for cube/bench) to reference quaternion on that grid, float32;
+        NaN while the sensor is off the head (on the table before surgery or after removal,
+        off-head spells): there is no head orientation then.
+    q_mount : the first mount: sensor-to-head rotation (rotates sensor coordinates into head
+        coordinates), ``mounts[0]``.
     bias_t_s, bias_dps : true gyroscope bias (sensor frame) on a 1 s grid.
     temp_c : true sensor temperature on the 1 s grid.
     still : DataFrame of truly motionless intervals (``start``, ``stop`` sample index,
         ``t_start_s``, ``t_end_s``).
     posture : scheduled posture label on the 1 s grid (codes into :data:`POSTURES`).
-    events : the schedule (DataFrame: t0_s, t1_s, kind, detail).
+    events : the schedule (DataFrame: t0_s, t1_s in s from the start of the recording,
+        kind, detail).
     errors : the sensor errors used; params : the simulation parameters.
+    status : state of the sensor on the 1 s grid, codes into :data:`STATUSES`: "before
+        surgery" (recording start to the end of surgery: on a table, then taped on in the
+        operating room), "worn", "off head" (a spell on the pillow), "after removal" (on a
+        table after the check-up). Cube and bench recordings: "worn" throughout.
+    mount_index : mount in force on the 1 s grid, an index into ``mounts``; -1 while the
+        sensor is off the head.
+    mounts : (m, 4) every mount (taping) in order: sensor-to-head quaternions.
+    t0_epoch_s : start of the recording, s since the epoch (device clock); the 1 s grid
+        starts there.
     """
 
     t_s: np.ndarray
@@ -51,26 +68,55 @@ class Truth:
     errors: SensorErrors
     params: dict = field(default_factory=dict)
     kind: str = "patient"
+    status: np.ndarray | None = None
+    mount_index: np.ndarray | None = None
+    mounts: np.ndarray | None = None
+    t0_epoch_s: float | None = None
+
+    def __post_init__(self):
+        n = len(self.bias_t_s)
+        if self.status is None:
+            self.status = np.full(n, STATUSES.index("worn"), dtype=np.int8)
+        if self.mount_index is None:
+            self.mount_index = np.zeros(n, dtype=np.int8)
+        if self.mounts is None:
+            self.mounts = np.asarray(self.q_mount, dtype=np.float64)[None]
+        if self.t0_epoch_s is None:
+            self.t0_epoch_s = float(self.bias_t_s[0]) if n else 0.0
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the truth as a compressed ``.npz`` (numbers) with JSON metadata."""
-        np.savez_compressed(
-            path, t_s=self.t_s, q_head=self.q_head.astype(np.float32), q_mount=self.q_mount,
+        """Write the truth as a compressed ``.npz`` (numbers) with JSON metadata.
+
+        ``path`` is a path (written as given, no ``.npz`` appended) or a binary file."""
+        arrays = dict(
+            t_s=self.t_s, q_head=self.q_head.astype(np.float32), q_mount=self.q_mount,
             bias_t_s=self.bias_t_s, bias_dps=self.bias_dps.astype(np.float32),
             temp_c=self.temp_c.astype(np.float32), posture=self.posture,
             still=self.still[["start", "stop", "t_start_s", "t_end_s"]].to_numpy(np.float64),
             events=np.array(self.events.to_json(orient="records")),
             errors=np.array(json.dumps(asdict(self.errors))),
             params=np.array(json.dumps(self.params)), kind=np.array(self.kind),
+            status=np.asarray(self.status, np.int8),
+            mount_index=np.asarray(self.mount_index, np.int8),
+            mounts=np.asarray(self.mounts, np.float64), t0_epoch_s=np.float64(self.t0_epoch_s),
         )
+        if isinstance(path, (str, os.PathLike)):
+            with open(path, "wb") as f:
+                np.savez_compressed(f, **arrays)
+        else:
+            np.savez_compressed(path, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Truth:
-        """Read a truth file written by :meth:`save`."""
+        """Read a truth file written by :meth:`save` (files written before the day states
+        existed load with status "worn" and one mount throughout)."""
         with np.load(path, allow_pickle=False) as z:
             still = pd.DataFrame(z["still"], columns=["start", "stop", "t_start_s", "t_end_s"])
             still[["start", "stop"]] = still[["start", "stop"]].astype(np.int64)
             err = json.loads(str(z["errors"]))
+            extra = {k: z[k] for k in ("status", "mount_index", "mounts") if k in z.files}
+            if "t0_epoch_s" in z.files:
+                extra["t0_epoch_s"] = float(z["t0_epoch_s"])
             return cls(
                 t_s=z["t_s"], q_head=z["q_head"], q_mount=z["q_mount"], bias_t_s=z["bias_t_s"],
                 bias_dps=z["bias_dps"], temp_c=z["temp_c"], still=still, posture=z["posture"],
@@ -78,13 +124,59 @@ class Truth:
                                     orient="records"),
                 errors=SensorErrors(**{k: tuple(v) if isinstance(v, list) else v
                                        for k, v in err.items()}),
-                params=json.loads(str(z["params"])), kind=str(z["kind"]),
+                params=json.loads(str(z["params"])), kind=str(z["kind"]), **extra,
             )
 
     def bias_at(self, t_s: np.ndarray) -> np.ndarray:
         """True gyroscope bias (deg/s, sensor frame) at the given times."""
         return np.stack([np.interp(t_s, self.bias_t_s, self.bias_dps[:, i]) for i in range(3)],
                         axis=1)
+
+    def _second(self, t_s) -> np.ndarray:
+        k = np.floor(np.asarray(t_s, dtype=np.float64) - self.bias_t_s[0]).astype(np.int64)
+        return np.clip(k, 0, len(self.bias_t_s) - 1)
+
+    def status_at(self, t_s) -> np.ndarray:
+        """Status labels (strings of :data:`STATUSES`) at the given times."""
+        return np.asarray(STATUSES, dtype=object)[self.status[self._second(t_s)]]
+
+    def mount_at(self, t_s) -> np.ndarray:
+        """Mount in force (sensor-to-head quaternion) at the given times; NaN off the head."""
+        k = self.mount_index[self._second(t_s)].astype(np.int64)
+        q = np.asarray(self.mounts, np.float64)[np.clip(k, 0, None)].copy()
+        q[k < 0] = np.nan
+        return q
+
+    def states(self) -> pd.DataFrame:
+        """The day's states as runs of the 1 s grid: ``status``, ``mount`` (index into
+        ``mounts``, -1 off the head), ``t_start_s``, ``t_end_s`` (s since the epoch),
+        ``duration_s``."""
+        code = self.status.astype(np.int64) * 1000 + self.mount_index.astype(np.int64) + 1
+        cut = np.concatenate([[0], np.flatnonzero(np.diff(code)) + 1, [code.size]])
+        t = np.asarray(self.bias_t_s, np.float64)
+        t_end = np.append(t[1:], t[-1] + 1.0)
+        return pd.DataFrame({
+            "status": [STATUSES[self.status[i]] for i in cut[:-1]],
+            "mount": self.mount_index[cut[:-1]].astype(int),
+            "t_start_s": t[cut[:-1]], "t_end_s": t_end[cut[1:] - 1],
+            "duration_s": t_end[cut[1:] - 1] - t[cut[:-1]],
+        })
+
+    def worn_only(self) -> Truth:
+        """This truth restricted to the seconds the sensor is "worn" (after the end of
+        surgery, before removal, not in an off-head spell): the orientation grid and the
+        still intervals keep only worn times; the 1 s grids are unchanged. Use it to score
+        orientation (e.g. :func:`eits.evaluation.errors_against_truth`, whose heading
+        alignment then starts at the bed calibration)."""
+        worn = self.status_at(self.t_s) == "worn"
+        still = self.still[self.status_at(self.still.t_start_s.to_numpy()) == "worn"]
+        return Truth(
+            t_s=self.t_s[worn], q_head=self.q_head[worn], q_mount=self.q_mount,
+            bias_t_s=self.bias_t_s, bias_dps=self.bias_dps, temp_c=self.temp_c,
+            still=still.reset_index(drop=True), posture=self.posture, events=self.events,
+            errors=self.errors, params=self.params, kind=self.kind, status=self.status,
+            mount_index=self.mount_index, mounts=self.mounts, t0_epoch_s=self.t0_epoch_s,
+        )
 
 
 @dataclass
@@ -97,13 +189,24 @@ class Simulation:
     acc_true_g: np.ndarray | None = None
     q_sensor: np.ndarray | None = None  # full-rate sensor-to-reference quaternions, if kept
 
+
 def write_simulation(sim: Simulation, path: str | os.PathLike) -> tuple[Path, Path]:
-    """Write ``path`` (.cwa) and ``<path stem>.truth.npz`` beside it."""
+    """Write ``path`` (.cwa) and ``<path stem>.truth.npz`` beside it, atomically: each goes
+    to a temporary name in the same folder first and is then renamed over the target, so an
+    interruption leaves either the old files or complete new ones, never a partial file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_cwa(sim.recording, path)
     truth_path = truth_path_for(path)
-    sim.truth.save(truth_path)
+    tmp_cwa = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp_truth = truth_path.with_name(f".{truth_path.name}.{os.getpid()}.tmp")
+    try:
+        write_cwa(sim.recording, tmp_cwa)
+        sim.truth.save(tmp_truth)
+        os.replace(tmp_truth, truth_path)
+        os.replace(tmp_cwa, path)
+    finally:
+        for tmp in (tmp_cwa, tmp_truth):
+            tmp.unlink(missing_ok=True)
     return path, truth_path
 
 
