@@ -160,50 +160,60 @@ def _gain(dt, tau):  # pragma: no cover - compiled
 @njit(cache=True, nogil=True, inline="always")
 def _weight(ax, ay, az, gate_g):  # pragma: no cover - compiled
     """Acceleration gate: 0 for a NaN or zero sample, else 1/(1 + ((|a| - 1)/gate)^2)."""
-    an = np.sqrt(ax * ax + ay * ay + az * az)
-    if not (an > 0.0):  # also NaN
+    a2 = ax * ax + ay * ay + az * az
+    if not (a2 > 0.0):  # also NaN
         return 0.0
     if gate_g <= 0.0:
         return 1.0
-    d = (an - 1.0) / gate_g
+    d = (np.sqrt(a2) - 1.0) / gate_g
     return 1.0 / (1.0 + d * d)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _step(qw, qx, qy, qz, gx, gy, gz, dt, sign):  # pragma: no cover - compiled
+    """``q * exp(sign * w dt / 2)`` (eq. 1), w in rad/s; sign -1 undoes sign +1 exactly
+    (the same rotation, inverted), so the backward pass re-integrates the forward one."""
+    hx, hy, hz = 0.5 * sign * gx * dt, 0.5 * sign * gy * dt, 0.5 * sign * gz * dt
+    h2 = hx * hx + hy * hy + hz * hz
+    if h2 < 1e-4:  # |h| < 0.01 rad: 4th-order series of cos h and sin(h)/h
+        c = 1.0 - 0.5 * h2 + h2 * h2 / 24.0
+        s = 1.0 - h2 / 6.0 + h2 * h2 / 120.0
+    else:
+        h = np.sqrt(h2)
+        c = np.cos(h)
+        s = np.sin(h) / h
+    hx *= s
+    hy *= s
+    hz *= s
+    nw = qw * c - qx * hx - qy * hy - qz * hz
+    nx = qw * hx + qx * c + qy * hz - qz * hy
+    ny = qw * hy - qx * hz + qy * c + qz * hx
+    nz = qw * hz + qx * hy - qy * hx + qz * c
+    # renormalise by one Newton step of 1/sqrt (|q| - 1 is ~1e-16 per step)
+    r = 1.5 - 0.5 * (nw * nw + nx * nx + ny * ny + nz * nz)
+    return nw * r, nx * r, ny * r, nz * r
+
+
 @njit(cache=True, nogil=True)
-def _forward(acc, gyr, t, q0, tau_acc, gate_g, out, buf):  # pragma: no cover - compiled
-    """Eq. 1 into ``out``; the forward low-pass (eq. 2) of ``q a q*`` into ``buf``."""
+def _forward(acc, gyr, t, q0, tau_acc, gate_g, out):  # pragma: no cover - compiled
+    """Eq. 1 and the forward low-pass (eq. 2) of ``q a q*``: ``out[k] = (y_k, weight_k)``.
+
+    Returns the gyro-frame orientation after the last sample (the backward pass starts
+    from it and integrates back).
+    """
     qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
     d2r = np.pi / 180.0
     n = t.shape[0]
     started = False
-    y1x = y1y = y1z = y2x = y2y = 0.0
+    y1x = y1y = y2x = y2y = 0.0
     y1z = y2z = 1.0
     for k in range(n):
         dt = t[k] - t[k - 1] if k > 0 else 0.0
-        if not (dt > 0.0):
-            dt = 0.0
         gx = gyr[k, 0] * d2r
         gy = gyr[k, 1] * d2r
         gz = gyr[k, 2] * d2r
         if dt > 0.0 and not np.isnan(gx + gy + gz):
-            hx, hy, hz = 0.5 * gx * dt, 0.5 * gy * dt, 0.5 * gz * dt
-            h2 = hx * hx + hy * hy + hz * hz
-            if h2 < 1e-4:  # |h| < 0.01 rad: 4th-order series of cos and sin(h)/h
-                c = 1.0 - 0.5 * h2 + h2 * h2 / 24.0
-                s = 1.0 - h2 / 6.0 + h2 * h2 / 120.0
-            else:
-                h = np.sqrt(h2)
-                c = np.cos(h)
-                s = np.sin(h) / h
-            hx *= s
-            hy *= s
-            hz *= s
-            nw = qw * c - qx * hx - qy * hy - qz * hz
-            nx = qw * hx + qx * c + qy * hz - qz * hy
-            ny = qw * hy - qx * hz + qy * c + qz * hx
-            nz = qw * hz + qx * hy - qy * hx + qz * c
-            nq = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            qw, qx, qy, qz = nw / nq, nx / nq, ny / nq, nz / nq
+            qw, qx, qy, qz = _step(qw, qx, qy, qz, gx, gy, gz, dt, 1.0)
         ax = np.float64(acc[k, 0])
         ay = np.float64(acc[k, 1])
         az = np.float64(acc[k, 2])
@@ -229,28 +239,30 @@ def _forward(acc, gyr, t, q0, tau_acc, gate_g, out, buf):  # pragma: no cover - 
                 y2x += ka * (y1x - y2x)
                 y2y += ka * (y1y - y2y)
                 y2z += ka * (y1z - y2z)
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = qw, qx, qy, qz
-        buf[k, 0], buf[k, 1], buf[k, 2] = y2x, y2y, y2z
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = y2x, y2y, y2z, w
+    return np.array([qw, qx, qy, qz])
 
 
 @njit(cache=True, nogil=True)
-def _backward(acc, t, tau_acc, gate_g, out, buf):  # pragma: no cover - compiled
-    """Backward low-pass of ``buf`` (eq. 2) and the inclination correction (eq. 3) of
-    ``out`` in place; returns the w and z components of the correction at sample 0."""
+def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
+    """Backward low-pass (eq. 2) of the forward output in ``out``, the inclination
+    correction (eq. 3), and the gyro orientation integrated back from ``q_end``:
+    ``out[k] = c_k q_k``. Returns the w and z components of the correction at sample 0."""
     n = t.shape[0]
-    z1x = z2x = np.float64(buf[n - 1, 0])
-    z1y = z2y = np.float64(buf[n - 1, 1])
-    z1z = z2z = np.float64(buf[n - 1, 2])
+    d2r = np.pi / 180.0
+    qw, qx, qy, qz = q_end[0], q_end[1], q_end[2], q_end[3]
+    z1x = z2x = np.float64(out[n - 1, 0])
+    z1y = z2y = np.float64(out[n - 1, 1])
+    z1z = z2z = np.float64(out[n - 1, 2])
     cw, cx, cy, cz = 1.0, 0.0, 0.0, 0.0
     for k in range(n - 1, -1, -1):
         dt = t[k + 1] - t[k] if k < n - 1 else 0.0
-        w = _weight(np.float64(acc[k, 0]), np.float64(acc[k, 1]), np.float64(acc[k, 2]),
-                    gate_g)
+        w = np.float64(out[k, 3])
         if w > 0.0 and dt > 0.0:
             kb = w * _gain(dt, tau_acc)
-            z1x += kb * (buf[k, 0] - z1x)
-            z1y += kb * (buf[k, 1] - z1y)
-            z1z += kb * (buf[k, 2] - z1z)
+            z1x += kb * (out[k, 0] - z1x)
+            z1y += kb * (out[k, 1] - z1y)
+            z1z += kb * (out[k, 2] - z1z)
             z2x += kb * (z1x - z2x)
             z2y += kb * (z1y - z2y)
             z2z += kb * (z1z - z2z)
@@ -261,29 +273,38 @@ def _backward(acc, t, tau_acc, gate_g, out, buf):  # pragma: no cover - compiled
         vx = z2x + cw * tx + (cy * tz - cz * ty)
         vy = z2y + cw * ty + (cz * tx - cx * tz)
         vz = z2z + cw * tz + (cx * ty - cy * tx)
+        # c <- sigma c, sigma the shortest rotation taking v onto z (eq. 3), here as
+        # (|v| + v_z, v_y, -v_x, 0) / norm, which needs no unit v
         nv = np.sqrt(vx * vx + vy * vy + vz * vz)
-        if nv > 0.0:
-            vx /= nv
-            vy /= nv
-            vz /= nv
-            # c <- sigma(v) c, sigma the shortest rotation taking v onto z (eq. 3)
-            sw = np.sqrt(0.5 * (vz + 1.0))
-            if sw > 1e-6:
-                sx = 0.5 * vy / sw
-                sy = -0.5 * vx / sw
-            else:  # v within 1e-4 deg of -z: half a turn about x
-                sw, sx, sy = 0.0, 1.0, 0.0
-            nw = sw * cw - sx * cx - sy * cy
-            nx = sw * cx + sx * cw + sy * cz
-            ny = sw * cy - sx * cz + sy * cw
-            nz = sw * cz + sx * cy - sy * cx
-            nc = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            cw, cx, cy, cz = nw / nc, nx / nc, ny / nc, nz / nc
-        qw, qx, qy, qz = out[k, 0], out[k, 1], out[k, 2], out[k, 3]
+        sw = nv + vz
+        if nv > 0.0 and sw > 1e-12 * nv:
+            sx, sy = vy, -vx
+            ns = 1.0 / np.sqrt(sw * sw + sx * sx + sy * sy)
+            sw *= ns
+            sx *= ns
+            sy *= ns
+        elif nv > 0.0:  # v within 1e-4 deg of -z: half a turn about x
+            sw, sx, sy = 0.0, 1.0, 0.0
+        else:
+            sw, sx, sy = 1.0, 0.0, 0.0
+        nw = sw * cw - sx * cx - sy * cy
+        nx = sw * cx + sx * cw + sy * cz
+        ny = sw * cy - sx * cz + sy * cw
+        nz = sw * cz + sx * cy - sy * cx
+        r = 1.5 - 0.5 * (nw * nw + nx * nx + ny * ny + nz * nz)  # Newton step to |c| = 1
+        cw, cx, cy, cz = nw * r, nx * r, ny * r, nz * r
         out[k, 0] = cw * qw - cx * qx - cy * qy - cz * qz
         out[k, 1] = cw * qx + cx * qw + cy * qz - cz * qy
         out[k, 2] = cw * qy - cx * qz + cy * qw + cz * qx
         out[k, 3] = cw * qz + cx * qy - cy * qx + cz * qw
+        # the gyro orientation of sample k - 1: undo sample k's step
+        if k > 0:
+            dtk = t[k] - t[k - 1]
+            gx = gyr[k, 0] * d2r
+            gy = gyr[k, 1] * d2r
+            gz = gyr[k, 2] * d2r
+            if dtk > 0.0 and not np.isnan(gx + gy + gz):
+                qw, qx, qy, qz = _step(qw, qx, qy, qz, gx, gy, gz, dtk, -1.0)
     return cw, cz
 
 
@@ -339,7 +360,6 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
     out = np.empty((n, 4), dtype=out_dtype)
     if n == 0:
         return out
-    buf = np.empty((n, 3), dtype=np.float32)
     if segments is None:
         starts, stops = [0], [n]
     else:
@@ -359,10 +379,9 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
         else:
             yaw = heading_of(prev.astype(np.float64))
             start = qmul(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), tilt)
-        o, b = out[s0:s1], buf[s0:s1]
-        _forward(acc[s0:s1], gyr[s0:s1], t[s0:s1], start, float(p.tau_acc_s), float(p.gate_g),
-                 o, b)
-        c0w, c0z = _backward(acc[s0:s1], t[s0:s1], float(p.tau_acc_s), float(p.gate_g), o, b)
+        o, g, tt = out[s0:s1], gyr[s0:s1], t[s0:s1]
+        q_end = _forward(acc[s0:s1], g, tt, start, float(p.tau_acc_s), float(p.gate_g), o)
+        c0w, c0z = _backward(g, tt, q_end, float(p.tau_acc_s), o)
         # eq. 4: remove the heading the correction picked up, so sample s0 keeps its heading
         half = -np.arctan2(c0z, c0w)
         _turn_heading(o, np.cos(half), np.sin(half))
