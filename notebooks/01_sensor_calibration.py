@@ -11,57 +11,56 @@
 # %% [markdown]
 # # Sensor calibration from the cube recording
 #
-# The sensor, taped to a cube, is turned 360 deg about z and back, 90 deg about y and back and
-# 90 deg about x and back, with still pauses in between (thesis section 3.1). The pauses give the
-# gyroscope bias; each turn gives the gyroscope gain (thesis eq. 1, gain = integrated angle /
-# true angle, undone by dividing); all still poses give the accelerometer offset and gain by a
-# sphere fit.
+# The sensor, taped to a cube, is turned following a declared protocol with still pauses in
+# between: by default the thesis one (section 3.1: 360 deg about z and back, 90 deg about y and
+# back, 90 deg about x and back), or 360 deg about every axis ("full_turns", as the thesis
+# discussion recommends). The pauses give the gyroscope bias; all turns about an axis give its
+# gain (thesis eq. 1, gain = integrated angle / true angle, undone by dividing); all still poses
+# give the accelerometer offset and gain by a sphere fit.
 
 # %% tags=["parameters"]
 sensor = "5963777"  # device id registered in data/patients.toml, or a cube .cwa path
-save = True  # write data/sensors/<device_id>.toml
+protocol = ""  # empty: the registry's cube_protocol (else the thesis one); or thesis, full_turns
+save = False  # write data/sensors/<device_id>.toml; only make calibration passes True
 
 # %%
-import warnings
-
 from IPython.display import Markdown, display
 
 from eits import calibration, plots, reporting
 
-with warnings.catch_warnings(record=True) as caught:
-    warnings.simplefilter("always")
-    rec, result, saved = calibration.calibrate_sensor(sensor, save=save)
-cal = result.calibration
-display(reporting.provenance({"sensor": sensor, "save": save},
-                             {rec.source: cal.source_sha256}))
+run = calibration.run_calibration(sensor, protocol=protocol, save=save)
+cal = run.result.calibration
+display(Markdown(run.verdict.markdown()))
+display(reporting.provenance({"sensor": run.sensor, "protocol": protocol or "(registry)",
+                              "save": save}, {run.cube_path: cal.source_sha256}))
 
 # %% [markdown]
 # ## Detected still pauses and turns
 
 # %%
-fig = plots.periods_over_gyro(rec, result.periods, result.rotations,
+fig = plots.periods_over_gyro(run.recording, run.result.periods, run.result.rotations,
                               title=f"sensor {cal.device_id}: gyroscope, still pauses shaded")
 
 # %% [markdown]
-# Each labelled turn was found automatically between two still pauses; smaller motions after a
-# turn (setting the cube on its face) count with that turn.
+# Each labelled turn of the protocol was found automatically between two still pauses; smaller
+# motions after a turn (setting the cube on its face) count with that turn.
 
 # %% [markdown]
 # ## Integrated angles
+#
+# Raw, after the bias correction only, and after both bias and gain correction (the last
+# should equal the declared angle).
 
 # %%
-display(result.rotations[["rotation", "axis", "nominal_deg", "integrated_raw_deg",
-                          "integrated_deg", "gain", "off_axis_deg", "error_before_deg",
-                          "error_after_deg"]].round(4))
-fig = plots.rotation_angles(result.rotations)
+display(run.turns_table().round(4))
+fig = plots.rotation_angles(run.result.rotations)
 
 # %% [markdown]
 # ## Calibration values and their spread
 
 # %%
 display(calibration.summary_table(cal).round(6))
-display(Markdown(f"Gyroscope: {cal.gyr_method}.  \nAccelerometer: {cal.acc_method}.  \n"
-                 f"Written to: `{saved}`." if saved else "Not saved."))
+display(Markdown(run.summary_markdown()))
 
 # %% [markdown]
 # ## Residuals before and after
@@ -70,10 +69,10 @@ display(Markdown(f"Gyroscope: {cal.gyr_method}.  \nAccelerometer: {cal.acc_metho
 display(Markdown(
     f"|a| - 1 g over the still windows: {cal.residuals['acc_norm_rms_mg_before']:.2f} mg rms raw, "
     f"{cal.residuals['acc_norm_rms_mg_after']:.2f} mg rms calibrated."))
-fig = plots.acc_norm_residuals(result.poses, cal.acc_offset_g, cal.acc_gain)
+fig = plots.acc_norm_residuals(run.result.poses, cal.acc_offset_g, cal.acc_gain)
 
 # %% [markdown]
 # ## Warnings
 
 # %%
-display(Markdown("\n".join(f"- **warning:** {w.message}" for w in caught) or "None."))
+display(Markdown("\n".join(f"- **warning:** {w}" for w in run.warnings) or "None."))

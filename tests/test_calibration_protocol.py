@@ -200,3 +200,24 @@ def test_thesis_protocol_with_three_still_poses_keeps_working(tmp_path):
         res = estimate_from_cube(read_cwa(path))
     assert res.calibration.acc_method == "none" and res.calibration.acc_offset_g == (0, 0, 0)
     assert assess(res).level == "check"
+
+
+def test_command_line_text_parameters():
+    from eits.calibration import as_flag
+
+    assert as_flag("True", "save") is True and as_flag("False", "save") is False
+    assert as_flag(False, "save") is False and as_flag("0", "save") is False
+    with pytest.raises(CalibrationError, match=r"parameter save = 'Ture': expected True or"):
+        as_flag("Ture", "save")
+    assert parse_protocol('[["z", 360], ["z", -360], ["y", 360], ["x", 360]]')[2] == Turn("y", 360)
+    with pytest.raises(CalibrationError, match=r"parameter protocol: .* is not a list"):
+        parse_protocol('[["z", 360],', "parameter protocol")
+
+
+def test_run_with_save_text_false_writes_nothing(cube):
+    root, path, _, _ = cube
+    reg = Registry(path=root / "data" / "patients.toml",
+                   sensors={DEVICE: types.SimpleNamespace(device_id=DEVICE, cube_recording=path)})
+    run = run_calibration(str(path), registry=reg, save="False", protocol="thesis")
+    assert run.path is None and run.sensor == "data/raw/cube.cwa"
+    assert run.protocol_source == "from the parameter"

@@ -34,6 +34,7 @@ from eits.calibration.sensor import (
     CalibrationRun,
     Verdict,
     VerdictParams,
+    as_flag,
     assess,
     calibrate_sensor,
     display_path,
@@ -51,7 +52,7 @@ __all__ = [
     "CUBE_PROTOCOL", "FULL_TURNS_PROTOCOL", "LIMITS", "PROTOCOLS", "THESIS_PROTOCOL",
     "CalibrationError", "CalibrationLimits", "CalibrationRun", "CubeParams", "CubeResult",
     "SensorCalibration", "Turn", "UncalibratedWarning", "Verdict", "VerdictParams", "apply",
-    "assess", "calibrate_sensor", "check_values", "default_sensors_dir", "describe",
+    "as_flag", "assess", "calibrate_sensor", "check_values", "default_sensors_dir", "describe",
     "display_path", "estimate_from_cube", "file_sha256", "load_calibration", "parse_protocol",
     "protocol_name", "run_calibration", "sphere_fit", "summary_table",
 ]

@@ -22,6 +22,7 @@ Every axis needs at least one turn (the gain and the sensitivity matrix need all
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 from eits.calibration.validate import CalibrationError
@@ -75,7 +76,8 @@ def parse_protocol(value, where: str = "protocol") -> tuple[Turn, ...]:
     Parameters
     ----------
     value : str or sequence
-        ``"thesis"``, ``"full_turns"``, or e.g. ``[["z", 360], ["z", -360], ...]``.
+        ``"thesis"``, ``"full_turns"``, or e.g. ``[["z", 360], ["z", -360], ...]`` (also
+        as JSON text, as a command line passes it).
     where : str
         Where the value came from (a registry key, a notebook parameter), for the error.
 
@@ -89,6 +91,12 @@ def parse_protocol(value, where: str = "protocol") -> tuple[Turn, ...]:
         An unknown name, a malformed pair, a bad axis or angle, or an axis without a
         turn; the message names ``where``, the entry and the fix.
     """
+    if isinstance(value, str) and value.strip().startswith("["):  # a list as text (CLI)
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise CalibrationError(f"{where}: {value!r} is not a list of [axis, angle_deg] "
+                                   f"pairs: {exc}") from None
     if isinstance(value, str):
         key = value.strip().lower()
         if key not in PROTOCOLS:

@@ -142,6 +142,7 @@ class CalibrationRun:
     sha256: str = ""  # of the file written
     cube_path: str = ""
     warnings: list = field(default_factory=list)
+    sensor: str = ""  # the sensor as given (a path relative to the registry root)
 
     def rel(self, path) -> str:
         return display_path(path, self.root)
@@ -166,6 +167,18 @@ class CalibrationRun:
             lines.append(f"Not saved (`save = False`); `make calibration "
                          f"SENSOR={cal.device_id}` writes `data/sensors/{cal.device_id}.toml`.")
         return "  \n".join(lines)
+
+
+def as_flag(value, name: str) -> bool:
+    """A yes/no parameter from a bool or from the text a command line passes ("True", "0")."""
+    if isinstance(value, bool):
+        return value
+    text = str(value).strip().lower()
+    if text in ("true", "1", "yes"):
+        return True
+    if text in ("false", "0", "no", ""):
+        return False
+    raise CalibrationError(f"parameter {name} = {value!r}: expected True or False")
 
 
 def _registry(registry):
@@ -195,7 +208,8 @@ def run_calibration(sensor: str | int, *, protocol="", save: bool = False, regis
         none, or for an unregistered file); else a name or turns
         (:func:`~eits.calibration.protocol.parse_protocol`).
     save : bool, default False
-        Write ``<sensors_dir>/<device_id>.toml`` (atomically) and return its sha256.
+        Write ``<sensors_dir>/<device_id>.toml`` (atomically) and return its sha256. The
+        text "True" / "False" of a command line is understood (:func:`as_flag`).
     registry : Registry, optional
         Default: :func:`eits.config.load_registry` (``check_files=False``).
     sensors_dir : path, optional
@@ -207,6 +221,7 @@ def run_calibration(sensor: str | int, *, protocol="", save: bool = False, regis
     from eits.config import ConfigError
     from eits.io import read_cwa
 
+    save = as_flag(save, "save")
     text = str(sensor)
     reg = _registry(registry)
     entry = None
@@ -244,7 +259,9 @@ def run_calibration(sensor: str | int, *, protocol="", save: bool = False, regis
     result.calibration.protocol = describe(turns)
     run = CalibrationRun(rec, result, assess(result, verdict_params), how, root,
                          cube_path=display_path(cube, root),
-                         warnings=[str(w.message) for w in caught])
+                         warnings=[str(w.message) for w in caught],
+                         sensor=text if entry is not None and text.isdigit() else
+                         display_path(cube, root))
     if save:
         folder = Path(sensors_dir) if sensors_dir is not None else (
             reg.sensors_dir if reg is not None else None)
