@@ -51,13 +51,14 @@ SENSOR ?= 5963777
 
 calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibration SENSOR=<device id or .cwa>
 	@if [ "$(SENSOR)" = "5963777" ]; then $(MAKE) --no-print-directory demo-data; fi
-	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=$(SENSOR) \
-	  --out reports/sensors/$(notdir $(basename $(SENSOR))).html
+	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor='$(SENSOR)' -p save=True \
+	  --out 'reports/sensors/$(notdir $(basename $(SENSOR))).html'
 
 report: $(STAMP) ## Patient report: make report PATIENT=<id> writes reports/<id>/index.html
-	@if [ "$(PATIENT)" = "demo" ]; then $(MAKE) --no-print-directory demo-data \
+	@$(VENV)/bin/eits check-id '$(PATIENT)'
+	@if [ '$(PATIENT)' = "demo" ]; then $(MAKE) --no-print-directory demo-data \
 	  data/sensors/5963777.toml; fi
-	@start=$$(date +%s); $(VENV)/bin/eits report $(PATIENT) && \
+	@start=$$(date +%s); $(VENV)/bin/eits report '$(PATIENT)' && \
 	  echo "make report PATIENT=$(PATIENT): $$(( $$(date +%s) - start )) s"
 
 data/sensors/5963777.toml: data/raw/demo_cube.cwa
@@ -73,7 +74,7 @@ DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa
 
 demo-data: $(DEMO_FILES) ## Simulate the demo sensor's cube and bench recordings and the demo patient
 
-$(DEMO_FILES) &: $(STAMP) eits/simulate.py
+$(DEMO_FILES) &: $(STAMP) $(wildcard eits/simulate/*.py)
 	$(VENV)/bin/eits demo --raw-dir data/raw
 
 clean: ## Remove the environment, caches and generated reports (never data/raw)

@@ -32,11 +32,12 @@ import pandas as pd
 
 from eits import __version__, posture
 from eits.calibration import estimate_from_cube
+from eits.compare import compare_models
 from eits.config import load_registry
 from eits.io import read_cwa
 from eits.orientation.adapters import fusion_orientation, vqf_orientation
 from eits.orientation.madgwick import madgwick
-from eits.pipeline import compare_models, process
+from eits.pipeline import process
 from eits.reporting import git_commit
 from eits.simulate import (
     PatientParams,
@@ -138,7 +139,7 @@ def _timed(fn) -> float:
 
 
 def accuracy(reg_path: Path, seeds: list[int], fusion: bool) -> tuple[pd.DataFrame, pd.DataFrame]:
-    from eits.pipeline import bench_scores
+    from eits.compare import bench_scores
 
     reg = load_registry(reg_path)
     rows, bench_rows = [], []

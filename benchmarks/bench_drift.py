@@ -13,12 +13,13 @@ import argparse
 import warnings
 
 from eits.calibration import apply, load_calibration
+from eits.compare import compare_models, score_models
 from eits.config import load_registry
-from eits.evaluation import reference_table, score_models
+from eits.evaluation import reference_table
 from eits.io import read_cwa
-from eits.pipeline import compare_models, process
+from eits.pipeline import process
 from eits.simulate import Truth
-from eits.stationary import detect
+from eits.stationary import still_periods
 
 
 def bench(bid: str = "demo-bench") -> None:
@@ -26,7 +27,7 @@ def bench(bid: str = "demo-bench") -> None:
     b = reg.bench[bid]
     raw = read_cwa(b.recording)
     rec = apply(raw, load_calibration(b.sensor))
-    periods = detect(rec)
+    periods, _ = still_periods(rec)
     ref = reference_table(rec, b.reference_periods_min)
     s = score_models(rec, periods, ref, raw=raw)
     pooled = s[s.period == "all"].pivot(index="model", columns="scoring", values="sum_deg")

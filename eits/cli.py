@@ -1,9 +1,13 @@
 """The ``eits`` command.
 
 Subcommands: ``info`` (what a .cwa file holds), ``convert`` (to Parquet or CSV),
-``simulate`` (synthetic recordings with ground truth), ``demo`` (the demo data).
-Errors in the input are printed as one line naming the file and what to do, with
-exit status 2; no traceback.
+``simulate`` (synthetic recordings with ground truth), ``demo`` (the demo data),
+``report``, ``notebook``, ``patients``, ``check-id``.
+
+Every error a user can cause (bad input, a missing or unwritable file or folder, a full
+disk, a closed pipe, a bad argument) is printed as one line naming the file, key or
+argument and what to do, with exit status 2; no traceback (``--debug`` shows it). Ctrl-C
+exits with status 130 and leaves every output either as it was or complete.
 """
 
 from __future__ import annotations
@@ -61,7 +65,20 @@ def cmd_info(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    rec = read_cwa(args.file)
+    from eits import fsutil
+
+    src, out = Path(args.file), Path(args.out)
+    fmt = args.format or ("csv" if out.suffix.lower() == ".csv" else "parquet")
+    if out.exists() and src.exists() and out.resolve() == src.resolve():
+        raise ValueError(f"convert: OUT {out} is the input file; choose another output path")
+    raw_dir = _raw_dir()
+    if raw_dir is not None:
+        fsutil.refuse_raw(out, raw_dir, "convert OUT")
+    if out.is_dir():
+        raise IsADirectoryError(f"convert: OUT {out} is a folder; give a file name")
+    if out.exists() and not args.force:
+        raise FileExistsError(f"convert: OUT {out} exists; pass --force to replace it")
+    rec = read_cwa(src)
     cols = {"t_s": rec.t_s}
     for i, ax in enumerate("xyz"):
         cols[f"acc_{ax}_g"] = rec.acc_g[:, i]
@@ -70,18 +87,28 @@ def cmd_convert(args) -> int:
             cols[f"gyr_{ax}_dps"] = rec.gyr_dps[:, i]
     cols["temp_c"] = rec.temp_c()
     df = pd.DataFrame(cols)
-    out = Path(args.out)
-    fmt = args.format or ("csv" if out.suffix.lower() == ".csv" else "parquet")
-    if fmt == "csv":
-        df.to_csv(out, index=False, float_format="%.6f")
-    else:
-        df.to_parquet(out, index=False)
+    with fsutil.atomic_path(out) as tmp:  # Ctrl-C leaves no partial file
+        if fmt == "csv":
+            df.to_csv(tmp, index=False, float_format="%.6f")
+        else:
+            df.to_parquet(tmp, index=False)
     print(f"wrote {len(df)} samples to {out} ({fmt})")
     return 0
 
 
+def _raw_dir() -> Path | None:
+    """The study's raw-data folder (never written), or None without a registry."""
+    from eits.config import ConfigError, load_registry
+
+    try:
+        return load_registry(check_files=False).root / "data" / "raw"
+    except ConfigError:
+        return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="eits", description=__doc__.splitlines()[0])
+    p.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("info", help="print what a .cwa file holds")
     s.add_argument("file")
@@ -90,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("file")
     s.add_argument("out")
     s.add_argument("--format", choices=["parquet", "csv"], help="default: from the suffix")
+    s.add_argument("--force", action="store_true", help="replace an existing OUT")
     s.set_defaults(func=cmd_convert)
     s = sub.add_parser("notebook", help="run a notebook with papermill into an HTML report")
     s.add_argument("name", help="notebook name in notebooks/, without .py")
@@ -98,10 +126,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_notebook)
     s = sub.add_parser("report", help="write reports/<patient>/ (notebooks 02-04 and an index)")
     s.add_argument("patient")
-    s.add_argument("--out", default=None, help="reports folder (default: reports/)")
+    s.add_argument("--out", default=None, help="reports folder (default: reports/ of the "
+                                               "study folder)")
     s.set_defaults(func=cmd_report)
-    s = sub.add_parser("patients", help="list the registered patient ids")
+    s = sub.add_parser("patients", help="list the registered patient ids, one per line")
     s.set_defaults(func=cmd_patients)
+    s = sub.add_parser("check-id", help="exit 2 with the rule unless ID is a valid id")
+    s.add_argument("id")
+    s.add_argument("--kind", default="patient", choices=["patient", "bench", "sensor"])
+    s.set_defaults(func=cmd_check_id)
     from eits.cli_simulate import add_cli
 
     add_cli(sub)
@@ -111,10 +144,13 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_report(args) -> int:
     import time
 
-    from eits.reporting import REPO_ROOT, build_patient_report
+    from eits.reporting import build_patient_report
 
     t0 = time.perf_counter()
-    out = build_patient_report(args.patient, args.out or REPO_ROOT / "reports")
+    out = build_patient_report(args.patient, args.out)
+    times = getattr(build_patient_report, "last_timings", {})
+    for name, sec in times.items():
+        print(f"  {name:<40s} {sec:6.1f} s")
     print(f"wrote {out}/index.html in {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -122,31 +158,80 @@ def cmd_report(args) -> int:
 def cmd_patients(args) -> int:
     from eits.config import load_registry
 
-    print(" ".join(load_registry(check_files=False).patients))
+    for pid in load_registry(check_files=False).patients:
+        print(pid)
+    return 0
+
+
+def cmd_check_id(args) -> int:
+    from eits.config import check_id
+
+    check_id(args.id, args.kind)
     return 0
 
 
 def cmd_notebook(args) -> int:
+    from eits import fsutil
     from eits.reporting import run_notebook
 
     params = {}
     for item in args.param:
         key, sep, value = item.partition("=")
-        if not sep:
+        if not sep or not key:
             raise ValueError(f"--param {item}: expected KEY=VALUE")
         params[key] = value
+    raw_dir = _raw_dir()
+    if raw_dir is not None:
+        fsutil.refuse_raw(args.out, raw_dir, "--out")
     seconds = run_notebook(args.name, params, args.out)
     print(f"wrote {args.out} ({seconds:.1f} s)")
     return 0
 
 
+def _message(exc: BaseException) -> str:
+    """One line for an error a user can cause."""
+    import errno
+
+    if isinstance(exc, KeyError):
+        return str(exc.args[0]) if exc.args else "unknown key"
+    if isinstance(exc, OSError) and not str(exc).startswith(("convert", "no ")):
+        what = exc.filename or ""
+        fix = {errno.ENOSPC: "the disk is full; free space and run again",
+               errno.EACCES: "permission denied; check the file's permissions",
+               errno.EPERM: "permission denied; check the file's permissions",
+               errno.ENOENT: "no such file or folder; check the path",
+               errno.EISDIR: "is a folder; give a file name",
+               errno.ENOTDIR: "a part of the path is not a folder",
+               errno.EROFS: "read-only file system; write somewhere else"}.get(exc.errno)
+        if fix:
+            return f"{what}: {fix}" if what else fix
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
+    from eits.config import ConfigError
+    from eits.fsutil import SafetyError
+
     args = build_parser().parse_args(argv)
+    user_errors = (CwaFormatError, ConfigError, SafetyError, OSError, ValueError, KeyError,
+                   RuntimeError)
     try:
-        return int(args.func(args) or 0)
-    except (CwaFormatError, FileNotFoundError, ValueError, KeyError, RuntimeError) as exc:
-        msg = str(exc) if not isinstance(exc, KeyError) else exc.args[0]
-        print(f"eits {args.command}: error: {msg}", file=sys.stderr)
+        rc = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return rc
+    except BrokenPipeError:  # `eits info f | head`: the reader went away; not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except KeyboardInterrupt:
+        print(f"eits {args.command}: interrupted; outputs are unchanged or complete",
+              file=sys.stderr)
+        return 130
+    except user_errors as exc:
+        if args.debug:
+            raise
+        print(f"eits {args.command}: error: {_message(exc)}", file=sys.stderr)
         return 2
 
 

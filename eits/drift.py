@@ -2,8 +2,9 @@
 
 After calibration the remaining drift of the orientation comes from the gyroscope zero
 bias, which changes with temperature and wanders slowly. Each model is fitted on the
-still periods of the recording itself (:func:`eits.stationary.detect`) and gives a bias
-series per sample; the corrected rate is ``gyr - bias``. Models (``MODELS``):
+still periods of the recording itself, taken as given (:func:`eits.stationary.still_periods`
+selects them), and gives a bias series per sample; the corrected rate is ``gyr - bias``.
+Models (``MODELS``):
 
 ``none``
     No correction (calibrated only).
@@ -45,7 +46,7 @@ import pandas as pd
 
 from eits._numeric import interp_sorted, linear_temp_bias, segment_lines
 from eits.io import Recording
-from eits.stationary import block_mean_temp, refine
+from eits.stationary import block_mean_temp, temperature_slope_gls
 
 MODELS = ("none", "linear_regression", "linear_interp", "nmni", "temperature",
           "temperature_interp")
@@ -62,8 +63,6 @@ class DriftParams:
 
     Attributes
     ----------
-    min_period_s : float, default 3.0
-        Still periods shorter than this are not used to fit a bias, s.
     temp_weight_cap_s : float, default 300
         A period's weight in the temperature fit is its duration, capped here, s.
     temp_min_span_c : float, default 1.0
@@ -73,25 +72,9 @@ class DriftParams:
     temp_smooth_s : float, default 120
         Moving average of the recorded temperature before use, s (it is stored in
         0.29 deg C steps).
-    outlier_dps : float, default 0.03
-        A period whose mean rate differs from the median of its neighbours (after the
-        temperature effect) by more than this and by more than 4 robust standard
-        deviations is not still: a slow, smooth turn (the bed being turned, say) can pass
-        the still test because its rate is below the absolute threshold. Such periods are
-        dropped from the fit and from NMNI zeroing, deg/s.
-    outlier_neighbours : int, default 4
-        Periods on each side forming the neighbourhood of that test.
-    refine_dps : float, default 0.1
-        0.5 s windows of a period whose mean rate is further than this from the period's
-        median are cut out (:func:`eits.stationary.refine`): the slow ends of a smooth turn
-        must not be integrated as zero (10 times the noise of a window mean at 200 Hz).
     """
 
-    min_period_s: float = 3.0
     temp_smooth_s: float = 120.0
-    outlier_dps: float = 0.03
-    outlier_neighbours: int = 4
-    refine_dps: float = 0.1
     temp_weight_cap_s: float = 300.0
     temp_min_span_c: float = 1.0
     first_hour_s: float = 3600.0
@@ -141,40 +124,9 @@ def _period_fits(rec: Recording, periods: pd.DataFrame, smooth_s: float) -> pd.D
 
 def _slope_gls(table: pd.DataFrame) -> np.ndarray:
     """Temperature slope per axis from consecutive-period differences, weights 1 / dt."""
-    temp = table["temp_c"].to_numpy()
-    bias = table[["bias_x", "bias_y", "bias_z"]].to_numpy()
     mid = 0.5 * (table["t_start_s"].to_numpy() + table["t_end_s"].to_numpy())
-    d_t = np.maximum(np.diff(mid), 1.0)
-    d_temp = np.diff(temp)
-    return (d_temp / d_t) @ np.diff(bias, axis=0) / max(float((d_temp**2 / d_t).sum()), 1e-12)
-
-
-def _consistent(table: pd.DataFrame, p: DriftParams) -> np.ndarray:
-    """Periods whose bias agrees with their neighbours' (after the temperature effect)."""
-    keep = np.ones(len(table), dtype=bool)
-    bias = table[["bias_x", "bias_y", "bias_z"]].to_numpy()
-    temp = table["temp_c"].to_numpy()
-    k = p.outlier_neighbours
-    for _ in range(3):  # re-fit the slope without the outliers found so far
-        c1 = _slope_gls(table[keep]) if keep.sum() > 2 else np.zeros(3)
-        r = bias - np.outer(temp, c1)
-        idx = np.flatnonzero(keep)
-        # median of the k kept periods on each side (the period itself excluded)
-        pos = np.searchsorted(idx, np.arange(len(table)))
-        dev = np.zeros((len(table), 3))
-        for i in range(len(table)):  # a loop over periods, not samples
-            lo, hi = max(0, pos[i] - k), min(len(idx), pos[i] + k + 1)
-            nb = idx[lo:hi]
-            nb = nb[nb != i]
-            if nb.size:
-                dev[i] = r[i] - np.median(r[nb], axis=0)
-        mad = 1.4826 * np.median(np.abs(dev[keep]), axis=0)
-        thr = np.maximum(p.outlier_dps, 4 * mad)
-        new = (np.abs(dev) <= thr).all(axis=1)
-        if np.array_equal(new, keep):
-            break
-        keep = new
-    return keep
+    return temperature_slope_gls(table["temp_c"].to_numpy(),
+                                 table[["bias_x", "bias_y", "bias_z"]].to_numpy(), mid)
 
 
 def fit(name: str, recording: Recording, periods: pd.DataFrame,
@@ -183,27 +135,17 @@ def fit(name: str, recording: Recording, periods: pd.DataFrame,
     if name not in MODELS:
         raise KeyError(f"unknown drift model '{name}'; choose one of {', '.join(MODELS)}")
     p = params or DriftParams()
-    use = periods[periods["duration_s"] >= p.min_period_s] if len(periods) else periods
+    use = periods
     table = _period_fits(recording, use, p.temp_smooth_s) if len(use) else pd.DataFrame()
-    rejected = 0
-    if len(table) > 2 * p.outlier_neighbours:
-        keep = _consistent(table, p)
-        rejected = int((~keep).sum())
-        table = table[keep].reset_index(drop=True)
-        use = use[keep]
-    if name != "none" and len(table) and p.refine_dps > 0:
-        use = refine(recording, use, p.refine_dps, min_duration_s=p.min_period_s)
-        table = _period_fits(recording, use, p.temp_smooth_s) if len(use) else pd.DataFrame()
     m = DriftModel(name=name, periods=use, table=table,
                    zero_in_periods=name in ("nmni", "temperature_interp") or
                    (name == "temperature" and nmni))
-    m.coef["periods_rejected"] = rejected
     if name == "none":
         return m
     src = recording.source or "recording"
     if table.empty:
-        _warn(m.warnings, f"{src}: {name}: no still period of >= {p.min_period_s:g} s; "
-                          "falling back to no drift correction")
+        _warn(m.warnings, f"{src}: {name}: no still period; falling back to no drift "
+                          "correction")
         m.name = f"{name} (fallback: none)"
         m.coef["fallback_none"] = True
         return m

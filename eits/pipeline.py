@@ -1,10 +1,17 @@
-"""One call from a patient id to everything the reports show, cached.
+"""One call from a patient id to everything the reports show, computed once and cached.
 
 ``process(patient_id)``: read the .cwa file -> apply the sensor calibration -> sensor-to-head
-alignment from the bed calibration -> still periods -> drift-corrected gyroscope ->
-head orientation (Madgwick) -> 1 s epochs of head posture. Results are cached under
-``data/interim/<id>/`` and recomputed when the input file, the calibration file, the
-parameters or the eits version change.
+alignment from the bed calibration -> still periods (detected, or the reviewed file of the
+registry) -> the chain (:func:`eits.chain.orient`: drift model, correction, orientation)
+-> epochs of head posture. The result, with the reduced-rate signals the report's figures
+need, is cached under ``data/interim/<id>/<key>.*``; every report page reads that one
+result (:func:`load`), so a report is built from exactly one processed result, whose key
+every page shows.
+
+The cache key (:func:`cache_key`) changes whenever the result could: the recording's
+content (SHA-256), the patient's registry entry (every key that affects results), the
+calibration file's content, the reviewed periods file's content, the run's parameters and
+the code (a hash of the package's source files).
 
 The heavy arrays are float32 and intermediate copies are released as soon as the next
 step has them (a 24 h recording peaks well under 1.5 GB).
@@ -13,9 +20,11 @@ step has them (a 24 h recording peaks well under 1.5 GB).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -24,45 +33,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from eits import __version__
-from eits import drift as drift_mod
+from eits import __version__, chain, fsutil
 from eits._numeric import epoch_posture
-from eits.calibration import SensorCalibration, apply, file_sha256, load_calibration
-from eits.config import PatientEntry, load_registry
-from eits.frames import FrameParams, bed_alignment, to_head_frame
+from eits.calibration import SensorCalibration, apply, load_calibration
+from eits.config import ConfigError, PatientEntry, check_id, load_registry
+from eits.frames import bed_alignment, to_head_frame
 from eits.io import Recording, read_cwa
-from eits.orientation.madgwick import madgwick_recording
-from eits.stationary import StationaryParams, detect
+from eits.params import PipelineParams
+from eits.stationary import read_periods, still_periods, write_periods
 
+__all__ = ["PipelineParams", "Processed", "process", "load", "cache_key", "code_hash",
+           "epoch_table"]
 
-@dataclass(frozen=True)
-class PipelineParams:
-    """Parameters of :func:`process`; each step's own dataclass, with documented defaults.
-
-    Attributes
-    ----------
-    stationary, drift, frames : the steps' parameters.
-    drift_model : str, default "temperature_interp"
-        The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
-        benchmarks, where it has the smallest heading error).
-    beta : float, default 0.033
-        Madgwick gain, rad/s (ahrs default).
-    epoch_s : float, default 1.0
-        Posture epoch, s.
-    allow_uncalibrated : bool, default False
-        Go on without a sensor calibration file (the report shows a warning).
-    """
-
-    stationary: StationaryParams = StationaryParams()
-    drift: drift_mod.DriftParams = drift_mod.DriftParams()
-    frames: FrameParams = FrameParams()
-    drift_model: str = "temperature_interp"
-    beta: float = 0.033
-    epoch_s: float = 1.0
-    allow_uncalibrated: bool = False
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+#: Files of a patient's cache folder the pipeline writes (and so may delete): the cached
+#: results of a key, and the detected periods written for review.
+CACHE_FILES = ("????????????????.*", "periods_for_review.csv", ".lock")
+REVIEW_FILE = "periods_for_review.csv"
 
 
 @dataclass
@@ -72,28 +58,40 @@ class Processed:
     Attributes
     ----------
     patient : PatientEntry
+    key : str
+        The cache key of this result (every report page shows it).
     recording : Recording or None
-        Head-frame, calibrated recording (None when loaded from the cache).
+        Head-frame, calibrated, drift-corrected recording (``keep_arrays`` only).
     q_head : ndarray float32 (N, 4) or None
-        Head-to-reference orientation, drift-corrected (None from the cache).
+        Head-to-reference orientation (``keep_arrays`` only).
+    gyr_uncorrected : ndarray float32 (N, 3) or None
+        Head-frame calibrated rate before drift correction (``keep_arrays`` only).
     epochs : DataFrame
         One row per epoch: ``t_s`` (epoch start, device clock), ``up_x/y/z`` (unit upward
         direction in head coordinates, the gravity form), ``zref_x/y/z`` (head z axis in
         the reference frame, the thesis form), ``speed_dps`` (mean angular speed),
         ``valid`` (enough samples), ``temp_c``.
-    periods : DataFrame  (still periods)
+    periods : DataFrame
+        The still periods the drift model used (:func:`eits.stationary.still_periods`, or
+        the reviewed file).
     model_table : DataFrame  (the drift model's per-period table)
+    arrays : dict of ndarray
+        Reduced-rate signals for the figures (``params.array_rate_hz``): ``t_s``,
+        ``gyr_dps`` (head frame, calibrated, before drift correction), ``bias_dps`` (the
+        model's bias), ``q_head``; and ``first_t_s``, ``first_gyr_dps``: the first 10
+        minutes at the full rate.
     calibration : SensorCalibration
     alignment : dict
-    qc : dict  (reader QC, without DataFrames: counts and lists)
+    qc : dict  (reader QC counts, and the pipeline's own)
+    gaps, skipped_blocks : DataFrame  (reader QC tables)
     warnings : list of str
     timings_s : dict
-    inputs : dict (name -> sha256)
+    inputs : dict  (file name relative to the study folder -> sha256)
+    params : dict  (the run's :class:`~eits.params.PipelineParams` as a dict)
     """
 
     patient: PatientEntry
-    recording: Recording | None
-    q_head: np.ndarray | None
+    key: str
     epochs: pd.DataFrame
     periods: pd.DataFrame
     model_table: pd.DataFrame
@@ -102,20 +100,83 @@ class Processed:
     qc: dict
     gaps: pd.DataFrame
     skipped_blocks: pd.DataFrame
+    arrays: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     timings_s: dict = field(default_factory=dict)
     inputs: dict = field(default_factory=dict)
     params: dict = field(default_factory=dict)
     from_cache: bool = False
-    gyr_uncorrected: np.ndarray | None = None  # head frame, calibrated (keep_arrays only)
-    interim_dir: Path | None = None  # where the cache and review files of this patient go
+    recording: Recording | None = None
+    q_head: np.ndarray | None = None
+    gyr_uncorrected: np.ndarray | None = None
+    interim_dir: Path | None = None
+
+    @property
+    def run_params(self) -> PipelineParams:
+        """The run's parameters as the dataclass."""
+        return PipelineParams.from_dict(self.params)
+
+    def signals(self) -> dict[str, Signals]:
+        """The cached head-frame rate for figures: ``all`` (reduced rate) and ``first`` (the
+        first 10 minutes at the full rate), before drift correction."""
+        a = self.arrays
+        return {"all": Signals(a["t_s"], a["gyr_dps"]),
+                "first": Signals(a["first_t_s"], a["first_gyr_dps"])}
 
 
-def _quick_id(path: Path) -> str:
-    st = path.stat()
-    return f"{path.resolve()}:{st.st_size}:{int(st.st_mtime_ns)}"
+@dataclass
+class Signals:
+    """Times (s, device clock) and head-frame rate (deg/s) of a stretch, for figures."""
+
+    t_s: np.ndarray
+    gyr_dps: np.ndarray
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.t_s)
 
 
+# --------------------------------------------------------------------------- cache key
+@functools.lru_cache(maxsize=1)
+def code_hash() -> str:
+    """SHA-256 (16 hex digits) of the package's source files: any code change is a new key."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256(__version__.encode())
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _entry_for_key(entry: PatientEntry, reg) -> dict:
+    """The registry entry's keys that can change a result (not notes or study outcomes)."""
+    d = {}
+    for f in dataclasses.fields(entry):
+        if f.name in ("notes", "study", "truth", "id"):
+            continue
+        v = getattr(entry, f.name)
+        d[f.name] = reg.relative(v) if isinstance(v, Path) else v
+    return d
+
+
+def cache_key(entry: PatientEntry, reg, params: PipelineParams, *,
+              sensors_dir: Path, recording_sha256: str) -> str:
+    """The cache key of a patient's result (see the module docstring)."""
+    cal_path = sensors_dir / f"{entry.sensor}.toml"
+    periods_file = getattr(entry, "periods_file", None)
+    blob = {
+        "recording": recording_sha256,
+        "entry": _entry_for_key(entry, reg),
+        "calibration": cal_path.read_text() if cal_path.exists() else "none",
+        "periods_file": fsutil.file_sha256(periods_file) if periods_file else "none",
+        "params": params.to_dict(),
+        "code": code_hash(),
+    }
+    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()
+                          ).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------- epochs
 def epoch_table(rec: Recording, q_head: np.ndarray, epoch_s: float = 1.0) -> pd.DataFrame:
     """Per-epoch posture inputs from the head orientation (see :class:`Processed`)."""
     t = rec.t_s
@@ -133,13 +194,33 @@ def epoch_table(rec: Recording, q_head: np.ndarray, epoch_s: float = 1.0) -> pd.
     first = np.searchsorted(t, t[0] + np.arange(n_ep) * epoch_s)  # first sample per epoch
     cols["temp_c"] = np.interp(first, rec.block_mid(), rec.blocks["temp_c"].to_numpy()
                                ).astype(np.float32)
-    return pd.DataFrame(cols)
+    out = pd.DataFrame(cols)
+    out.attrs["epoch_s"] = float(epoch_s)
+    return out
 
 
 def _plain_qc(qc: dict) -> dict:
     return {k: v for k, v in qc.items() if not isinstance(v, pd.DataFrame)}
 
 
+def _reduced(t_s, x: np.ndarray, step: int) -> np.ndarray:
+    """Means over consecutive groups of ``step`` rows (float32), for figures."""
+    n = (len(x) // step) * step
+    return x[:n].reshape(-1, step, x.shape[1]).mean(axis=1, dtype=np.float64).astype(np.float32)
+
+
+def _arrays(rec: Recording, gyr_raw: np.ndarray, q: np.ndarray, rate_hz: float) -> dict:
+    step = max(1, int(round(rec.fs_hz / rate_hz)))
+    n = (rec.n_samples // step) * step
+    t = rec.t_s[:n:step] + 0.5 * (step - 1) / rec.fs_hz
+    first = int(np.searchsorted(rec.t_s, rec.t_s[0] + 600.0))
+    return {"t_s": t, "gyr_dps": _reduced(t, gyr_raw, step),
+            "bias_dps": _reduced(t, gyr_raw, step) - _reduced(t, rec.gyr_dps, step),
+            "q_head": q[:n:step].astype(np.float32),
+            "first_t_s": rec.t_s[:first].copy(), "first_gyr_dps": gyr_raw[:first].copy()}
+
+
+# --------------------------------------------------------------------------- process
 def process(patient_id: str, *, registry=None, params: PipelineParams | None = None,
             sensors_dir: str | os.PathLike | None = None, cache: bool = True,
             keep_arrays: bool = False, progress: bool | None = None) -> Processed:
@@ -147,37 +228,36 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
 
     Parameters
     ----------
+    params : PipelineParams, optional
+        The run's parameters (default: the documented defaults); the night window comes
+        from the registry entry.
+    cache : bool
+        Read the cached result when its key matches, and save a new one.
     keep_arrays : bool
-        Also return the head-frame recording and the full-rate orientation (and skip the
-        cache, which holds neither).
+        Also return the full-rate head-frame recording, orientation and uncorrected rate
+        (computed, never read from the cache; the result is still saved to it).
     progress : bool, optional
         tqdm progress bar; by default only on an interactive terminal (not in reports).
     """
-    import sys
-
     from tqdm import tqdm
 
+    check_id(patient_id, "patient")
     reg = registry or load_registry()
     entry = reg.patient(patient_id)
     sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
-    p = params or PipelineParams()
-    if p.drift_model not in drift_mod.MODELS:
-        raise KeyError(f"drift_model '{p.drift_model}': choose one of {drift_mod.MODELS}")
-    cal_path = Path(sensors_dir) / f"{entry.sensor}.toml"
-    key = hashlib.sha256(json.dumps({
-        "input": _quick_id(entry.recording),
-        "calibration": cal_path.read_text() if cal_path.exists() else "none",
-        "params": p.to_dict(), "version": __version__,
-    }, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    folder = reg.interim_dir / patient_id
+    p = (params or PipelineParams()).for_patient(entry)
+    folder = fsutil.ensure_inside(reg.interim_dir / patient_id, reg.interim_dir, "cache")
+    t_hash = time.perf_counter()
+    rec_sha = fsutil.file_sha256(entry.recording)
+    t_hash = time.perf_counter() - t_hash
+    key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
     if cache and not keep_arrays and (folder / f"{key}.json").exists():
         out = _load(folder, key, entry)
         out.interim_dir = folder
         return out
 
-    timings: dict[str, float] = {}
-    msgs: list[str] = []
-    steps = ["read", "calibrate", "align", "detect", "drift", "orientation", "epochs"]
+    timings: dict[str, float] = {"hash": t_hash}
+    steps = ["read", "calibrate", "align", "periods", "chain", "epochs"]
     if progress is None:
         progress = sys.stderr.isatty()
     bar = tqdm(total=len(steps), desc=f"{patient_id}", disable=not progress, leave=False)
@@ -190,6 +270,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         timings[name] = time.perf_counter() - timings[name]
         bar.update(1)
 
+    cal_path = sensors_dir / f"{entry.sensor}.toml"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         step("read")
@@ -201,65 +282,132 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         done("calibrate")
         step("align")
         w = entry.bed_calibration_s
+        if w is not None and w[1] > rec.duration_s:
+            raise ConfigError(f"{reg.relative(reg.path)}: [patients.{patient_id}]."
+                              f"bed_calibration_s {list(w)} ends after the recording "
+                              f"({rec.duration_s:.0f} s); correct the window")
         q_mount, align = bed_alignment(rec, p.frames, still_s=w)
         rec = to_head_frame(rec, q_mount, inplace=True)
         done("align")
-        step("detect")
-        periods = detect(rec, p.stationary)
-        done("detect")
-        step("drift")
-        model = drift_mod.fit(p.drift_model, rec, periods, p.drift)
-        gyr_uncorrected = rec.gyr_dps.copy() if keep_arrays else None
-        rec = drift_mod.correct(rec, model, inplace=True)
-        done("drift")
-        step("orientation")
-        q = madgwick_recording(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p.beta,
-                               out_dtype=np.float32)
-        done("orientation")
+        step("periods")
+        reviewed = getattr(entry, "periods_file", None)
+        if reviewed:
+            periods = read_periods(reviewed, rec)  # the reviewer's choice, taken as given
+            period_info = {"detected": None, "reviewed_file": reg.relative(reviewed),
+                           "used": int(len(periods))}
+        else:
+            periods, period_info = still_periods(rec, p.stationary)
+        done("periods")
+        step("chain")
+        gyr_raw = rec.gyr_dps.copy()
+        res_chain = chain.orient(rec, periods, p, inplace=True)
+        q, model = res_chain.q, res_chain.model
+        done("chain")
         step("epochs")
         epochs = epoch_table(rec, q, p.epoch_s)
+        arrays = _arrays(rec, gyr_raw, q, p.array_rate_hz)
         done("epochs")
     bar.close()
-    msgs += [str(c.message) for c in caught]
     timings["total"] = sum(timings.values())
-    inputs = {entry.recording.name: file_sha256(entry.recording)}
+    inputs = {reg.relative(entry.recording): rec_sha}
     if cal_path.exists():
-        inputs[cal_path.name] = file_sha256(cal_path)
+        inputs[reg.relative(cal_path)] = fsutil.file_sha256(cal_path)
+    if reviewed:
+        inputs[reg.relative(reviewed)] = fsutil.file_sha256(reviewed)
     align["q_mount"] = [float(v) for v in q_mount]
     res = Processed(
-        patient=entry, recording=rec if keep_arrays else None, q_head=q if keep_arrays else None,
-        epochs=epochs, periods=periods, model_table=model.table, calibration=cal,
-        alignment=align, qc=_plain_qc(rec.qc), gaps=rec.qc["gaps"],
-        skipped_blocks=rec.qc["skipped_blocks"], warnings=msgs, timings_s=timings,
-        inputs=inputs, params=p.to_dict(), gyr_uncorrected=gyr_uncorrected,
-        interim_dir=folder,
+        patient=entry, key=key, epochs=epochs, periods=periods, model_table=model.table,
+        calibration=cal, alignment=align, qc=_plain_qc(rec.qc), gaps=rec.qc["gaps"],
+        skipped_blocks=rec.qc["skipped_blocks"], arrays=arrays,
+        warnings=[_relative_message(str(c.message), reg) for c in caught],
+        timings_s=timings, inputs=inputs, params=p.to_dict(), interim_dir=folder,
+        recording=rec if keep_arrays else None, q_head=q if keep_arrays else None,
+        gyr_uncorrected=gyr_raw if keep_arrays else None,
     )
+    if not keep_arrays:
+        del gyr_raw, q
     res.qc.update(n_samples=rec.n_samples, fs_hz=rec.fs_hz, duration_s=rec.duration_s,
                   device_id=rec.device.device_id, firmware=rec.device.firmware,
-                  drift_model=model.name, periods_rejected=model.coef.get("periods_rejected", 0),
-                  calibrated=not cal.is_identity)
-    if cache and not keep_arrays:
-        _save(folder, key, res)
+                  drift_model=model.name, periods=period_info,
+                  periods_rejected=period_info.get("rejected", 0),
+                  gaps=len(rec.qc["gaps"]),
+                  gaps_total_s=float(rec.qc["gaps"]["duration_s"].clip(lower=0).sum())
+                  if len(rec.qc["gaps"]) else 0.0,
+                  calibrated=not cal.is_identity, orientation=p.orientation)
+    if cache:
+        _save(folder, reg.interim_dir, key, res)
     return res
 
 
-# --------------------------------------------------------------------------- cache
-def _save(folder: Path, key: str, res: Processed) -> None:
+def _relative_message(msg: str, reg) -> str:
+    """A warning with the study folder's absolute path taken out (privacy)."""
+    root = str(reg.root)
+    return msg.replace(root + os.sep, "").replace(root, ".")
+
+
+def load(patient_id: str, key: str, *, registry=None) -> Processed:
+    """The cached result ``key`` of a patient (what every report page reads).
+
+    Raises FileNotFoundError naming the key when it is not in the cache (the report run
+    computes it first; an interactive notebook calls :func:`process` instead).
+    """
+    check_id(patient_id, "patient")
+    reg = registry or load_registry(check_files=False)
+    entry = reg.patient(patient_id)
+    folder = reg.interim_dir / patient_id
+    if not (folder / f"{key}.json").exists():
+        raise FileNotFoundError(f"no cached result {key} for patient {patient_id} in "
+                                f"{reg.relative(folder)}; run `eits report {patient_id}`")
+    out = _load(folder, key, entry)
+    out.interim_dir = folder
+    return out
+
+
+# --------------------------------------------------------------------------- cache files
+def _save(folder: Path, interim_root: Path, key: str, res: Processed) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    for old in folder.glob("*"):
-        if old.is_file():
-            old.unlink()
-    res.epochs.to_parquet(folder / f"{key}.epochs.parquet")
-    res.periods.to_parquet(folder / f"{key}.periods.parquet")
-    res.model_table.to_parquet(folder / f"{key}.model.parquet")
-    res.gaps.to_parquet(folder / f"{key}.gaps.parquet")
-    res.skipped_blocks.to_parquet(folder / f"{key}.skipped.parquet")
-    meta = {"calibration": res.calibration.to_toml(), "alignment": res.alignment, "qc": res.qc,
-            "warnings": res.warnings, "timings_s": res.timings_s, "inputs": res.inputs,
-            "params": res.params}
-    tmp = folder / f"{key}.json.partial"
-    tmp.write_text(json.dumps(meta, default=_json_default, indent=1))
-    os.replace(tmp, folder / f"{key}.json")
+    tables = {"epochs": res.epochs, "periods": res.periods, "model": res.model_table,
+              "gaps": res.gaps, "skipped": res.skipped_blocks}
+    for name, df in tables.items():
+        with fsutil.atomic_path(folder / f"{key}.{name}.parquet") as tmp:
+            df.to_parquet(tmp)
+    with fsutil.atomic_path(folder / f"{key}.arrays.npz") as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **res.arrays)
+    meta = {"key": key, "calibration": res.calibration.to_toml(), "alignment": res.alignment,
+            "qc": res.qc, "warnings": res.warnings, "timings_s": res.timings_s,
+            "inputs": res.inputs, "params": res.params,
+            "epoch_s": res.epochs.attrs.get("epoch_s", 1.0)}
+    review = folder / REVIEW_FILE
+    meta["review_sha256"] = _write_review(review, res)
+    # the .json is written last: its presence means the key's files are complete
+    fsutil.write_text(folder / f"{key}.json", json.dumps(meta, default=_json_default, indent=1))
+    keep = {f"{key}.{n}" for n in ("json", "arrays.npz", *(f"{t}.parquet" for t in tables))}
+    old = [f for f in folder.glob("????????????????.*") if f.name not in keep]
+    for f in old:  # earlier keys' results, written by this function
+        fsutil.remove_owned(folder, interim_root, [f.name])
+
+
+def _write_review(path: Path, res: Processed) -> str:
+    """Write the periods for review unless a person edited the file since we wrote it.
+
+    The sha256 of what we last wrote is kept in the previous key's metadata; a file that
+    differs from it was edited and is left alone (a warning says where the new one is).
+    """
+    last = None
+    for meta in sorted(path.parent.glob("????????????????.json")):
+        with_hash = json.loads(meta.read_text()).get("review_sha256")
+        last = with_hash or last
+    if path.exists() and last is not None and fsutil.file_sha256(path) != last:
+        res.warnings.append(f"{path.name} was edited after it was written; it is kept. Copy "
+                            "it outside data/interim and set the registry's periods_file to "
+                            "use it")
+        return last
+    if path.exists() and last is None:
+        return ""  # a file we did not write: keep it
+    with fsutil.atomic_path(path) as tmp:
+        write_periods(res.periods, tmp)
+    return fsutil.file_sha256(path)
 
 
 def _json_default(x):
@@ -272,145 +420,18 @@ def _json_default(x):
 
 def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
     meta = json.loads((folder / f"{key}.json").read_text())
+    with np.load(folder / f"{key}.arrays.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    epochs = pd.read_parquet(folder / f"{key}.epochs.parquet")
+    epochs.attrs["epoch_s"] = meta.get("epoch_s", 1.0)
     return Processed(
-        patient=entry, recording=None, q_head=None,
-        epochs=pd.read_parquet(folder / f"{key}.epochs.parquet"),
+        patient=entry, key=key, epochs=epochs,
         periods=pd.read_parquet(folder / f"{key}.periods.parquet"),
         model_table=pd.read_parquet(folder / f"{key}.model.parquet"),
         calibration=SensorCalibration.from_toml(meta["calibration"]),
         alignment=meta["alignment"], qc=meta["qc"],
         gaps=pd.read_parquet(folder / f"{key}.gaps.parquet"),
-        skipped_blocks=pd.read_parquet(folder / f"{key}.skipped.parquet"),
+        skipped_blocks=pd.read_parquet(folder / f"{key}.skipped.parquet"), arrays=arrays,
         warnings=meta["warnings"], timings_s=meta["timings_s"], inputs=meta["inputs"],
         params=meta["params"], from_cache=True,
     )
-
-
-# --------------------------------------------------------------------------- model comparison
-def compare_models(processed: Processed, models=None, *, vqf: str | None = "batch",
-                   fusion: bool = False, truth=None, bias_step: int = 2000,
-                   workers: int = 2) -> tuple[pd.DataFrame, dict, dict]:
-    """Every bias model (and VQF / Fusion) on a processed patient's recording.
-
-    ``processed`` must come from ``process(..., keep_arrays=True)``, which keeps the
-    calibrated head-frame rate before drift correction.
-
-    Returns
-    -------
-    table : DataFrame
-        Per method: ``heading_rms_deg`` and ``tilt_rms_deg`` against the truth (simulated
-        patients only, else NaN), ``yaw_span_deg`` (range of the unwrapped yaw over the
-        recording: a drift indicator that needs no truth), ``seconds``.
-    series : dict
-        Method -> DataFrame of errors over time (truth available) for the figures.
-    biases : dict
-        Model -> its bias series, every ``bias_step``-th sample (deg/s), for the figures.
-    """
-    from eits.evaluation import errors_against_truth, rms, sector_differences, truth_epochs
-    from eits.orientation.adapters import fusion_orientation, vqf_orientation
-
-    rec = processed.recording
-    if rec is None:
-        raise ValueError("compare_models needs process(..., keep_arrays=True)")
-    p = PipelineParams(**{k: v for k, v in processed.params.items()
-                          if k in ("drift_model", "beta", "epoch_s", "allow_uncalibrated")})
-    models = list(models or drift_mod.MODELS)
-    base = rec.replace(gyr_dps=processed.gyr_uncorrected)
-    rows, series, biases = [], {}, {}
-    n_ep = len(processed.epochs)
-    if truth is not None:
-        tru_ep = truth_epochs(truth, rec.t_s[0], n_ep, p.epoch_s)
-        hours = (processed.epochs["t_s"].to_numpy() - rec.t_s[0]) / 3600
-        windows = {"all": np.ones(n_ep, dtype=bool), "first 3 h": hours < 3,
-                   "hours 3-24": (hours >= 3) & (hours < 24)}
-
-    def score(name, q, seconds):
-        yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
-        row = {"method": name, "yaw_span_deg": float(np.degrees(np.ptp(yaw))),
-               "seconds": seconds, "heading_rms_deg": np.nan, "tilt_rms_deg": np.nan}
-        err = None
-        if truth is not None:
-            err = errors_against_truth(q, rec.t_s, truth)
-            row.update(heading_rms_deg=rms(err.heading_err_deg),
-                       tilt_rms_deg=rms(err.tilt_err_deg))
-            diffs = sector_differences(epoch_table(rec, q, p.epoch_s), tru_ep, windows)
-            for (w, form), v in diffs.items():
-                row[f"sector_diff_{form}_{w}_pct"] = v
-        return name, row, err
-
-    def model_job(name):
-        t0 = time.perf_counter()
-        m = drift_mod.fit(name, base, processed.periods, drift_mod.DriftParams())
-        gyr, bias = drift_mod.apply(base, m)
-        dec = bias[::bias_step].copy()
-        del bias
-        q = madgwick_recording(base.acc_g, gyr, base.t_s, base.segments, p.beta,
-                               out_dtype=np.float32)
-        del gyr
-        label = "calibrated only" if name == "none" else name
-        return (*score(label, q, time.perf_counter() - t0), name, dec)
-
-    def filter_job(label, fn):
-        t0 = time.perf_counter()
-        q = fn()
-        return (*score(label, q, time.perf_counter() - t0), None, None)
-
-    jobs = [(model_job, (name,)) for name in models]
-    if vqf:
-        jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
-            base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))
-    if fusion:
-        jobs.append((filter_job, ("Fusion", lambda: fusion_orientation(
-            base.acc_g, base.gyr_dps, base.t_s))))
-    from concurrent.futures import ThreadPoolExecutor
-
-    # two at a time: the compiled kernels and numpy release the GIL (rows keep their order;
-    # the "seconds" of each are then wall-clock under that sharing)
-    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
-        warnings.simplefilter("ignore", drift_mod.DriftWarning)
-        results = [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
-    for label, row, err, name, dec in results:
-        rows.append(row)
-        if err is not None:
-            series[label] = err
-        if name not in (None, "none"):
-            biases[name] = dec
-    return pd.DataFrame(rows), series, biases
-
-
-def bench_for(patient: PatientEntry, registry=None) -> str:
-    """The id of a registered bench recording made with the patient's sensor, or ""."""
-    reg = registry or load_registry(check_files=False)
-    ids = [b.id for b in reg.bench.values() if b.sensor == patient.sensor]
-    return ids[0] if ids else ""
-
-
-def bench_scores(bench_id: str, *, registry=None, sensors_dir: str | os.PathLike | None = None,
-                 cache: bool = True) -> pd.DataFrame:
-    """Thesis eq. 6 scores of every bias model on a registered bench recording (see
-    :func:`eits.evaluation.score_models`), cached like :func:`process`."""
-    from eits.evaluation import reference_table, score_models
-
-    reg = registry or load_registry()
-    if bench_id not in reg.bench:
-        raise KeyError(f"{reg.path}: no bench recording '{bench_id}'; registered: "
-                       f"{sorted(reg.bench)}")
-    b = reg.bench[bench_id]
-    sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
-    cal_path = Path(sensors_dir) / f"{b.sensor}.toml"
-    key = hashlib.sha256(json.dumps({
-        "input": _quick_id(b.recording), "version": __version__,
-        "calibration": cal_path.read_text() if cal_path.exists() else "none",
-        "reference": b.reference_periods_min}, sort_keys=True).encode()).hexdigest()[:16]
-    path = reg.interim_dir / bench_id / f"{key}.scores.parquet"
-    if cache and path.exists():
-        return pd.read_parquet(path)
-    raw = read_cwa(b.recording)
-    rec = apply(raw, load_calibration(b.sensor, sensors_dir))
-    ref = reference_table(rec, b.reference_periods_min)
-    scores = score_models(rec, detect(rec), ref, raw=raw)
-    scores["period"] = scores["period"].astype(str)
-    if cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        scores.to_parquet(path)
-    return scores

@@ -13,16 +13,24 @@ def _t_rel(rec: Recording, t_s) -> np.ndarray:
     return np.asarray(t_s) - rec.t_s[0]
 
 
-def periods_over_gyro(rec: Recording, periods: pd.DataFrame, rotations: pd.DataFrame | None =
+def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None =
                       None, *, max_points: int = 200_000, title: str = "") -> plt.Figure:
-    """Gyroscope per axis with the still periods shaded (and protocol rotations labelled)."""
+    """Gyroscope per axis with the still periods shaded (and protocol rotations labelled).
+
+    ``rec`` is a Recording or anything with ``t_s``, ``gyr_dps`` and ``n_samples`` (the
+    cached :class:`eits.pipeline.Signals`).
+    """
     fig, ax = plt.subplots(figsize=(11, 3.8))
     step = max(1, rec.n_samples // max_points)
     t = _t_rel(rec, rec.t_s[::step])
     for i, (axis, c) in enumerate(zip("xyz", ("tab:blue", "tab:red", "tab:green"), strict=True)):
         ax.plot(t, rec.gyr_dps[::step, i], lw=0.6, color=c, label=f"gyr {axis}")
+    t_end = rec.t_s[-1]
     for p in periods.itertuples():
-        ax.axvspan(p.t_start_s - rec.t_s[0], p.t_end_s - rec.t_s[0], color="0.85", lw=0)
+        if p.t_end_s >= rec.t_s[0] and p.t_start_s <= t_end:  # only the stretch shown
+            ax.axvspan(p.t_start_s - rec.t_s[0], min(p.t_end_s, t_end) - rec.t_s[0],
+                       color="0.85", lw=0)
+    ax.set_xlim(0, t_end - rec.t_s[0])
     if rotations is not None:
         for r in rotations.itertuples():
             x = 0.5 * (r.t_start_s + r.t_end_s) - rec.t_s[0]

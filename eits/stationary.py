@@ -14,7 +14,7 @@ what the still periods are used to measure).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -45,6 +45,26 @@ class StationaryParams:
         Largest per-axis absolute mean gyro in a still window, deg/s (VQF restThGyr).
     min_duration_s : float, default 1.5
         Shortest still period, s (VQF restMinT).
+
+    The selection of :func:`still_periods` (the set the drift model is fitted on):
+
+    min_period_s : float, default 3.0
+        Still periods shorter than this are not used to measure the bias, s.
+    outlier_dps : float, default 0.03
+        A period whose mean rate differs from the median of its neighbours (after the
+        temperature effect) by more than this and by more than 4 robust standard
+        deviations is not still: a slow, smooth turn (the bed being turned, say) can pass
+        the still test because its rate is below the absolute threshold. Such periods are
+        dropped, deg/s.
+    outlier_neighbours : int, default 4
+        Periods on each side forming the neighbourhood of that test.
+    refine_dps : float, default 0.1
+        0.5 s windows of a period whose mean rate is further than this from the period's
+        median are cut out (:func:`refine`): the slow ends of a smooth turn must not be
+        integrated as zero (10 times the noise of a window mean at 200 Hz).
+    temp_smooth_s : float, default 120
+        Moving average of the recorded temperature for the outlier test's temperature
+        term, s (it is stored in 0.29 deg C steps).
     """
 
     window_s: float = 0.5
@@ -52,15 +72,11 @@ class StationaryParams:
     acc_std_threshold_g: float = 0.01
     gyr_abs_threshold_dps: float = 2.0
     min_duration_s: float = 1.5
-
-    @classmethod
-    def from_dict(cls, d: dict) -> StationaryParams:
-        """Build from a mapping; an unknown key raises KeyError naming it."""
-        names = {f.name for f in fields(cls)}
-        bad = set(d) - names
-        if bad:
-            raise KeyError(f"StationaryParams: unknown key(s) {sorted(bad)}; known {sorted(names)}")
-        return cls(**d)
+    min_period_s: float = 3.0
+    outlier_dps: float = 0.03
+    outlier_neighbours: int = 4
+    refine_dps: float = 0.1
+    temp_smooth_s: float = 120.0
 
 
 def detect(recording: Recording, params: StationaryParams | None = None) -> pd.DataFrame:
@@ -94,6 +110,83 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
     keep = (w1 - w0) * w / fs >= p.min_duration_s
     w0, w1 = w0[keep], w1[keep]
     return _periods_table(recording, w0 * w, w1 * w)
+
+
+def still_periods(recording: Recording, params: StationaryParams | None = None,
+                  periods: pd.DataFrame | None = None) -> tuple[pd.DataFrame, dict]:
+    """The still periods the drift model uses: detected (or given), then selected.
+
+    ``periods`` (e.g. a reviewed file read with :func:`read_periods`) replaces the
+    detection; the selection is the same: periods shorter than ``min_period_s`` are
+    dropped, then those whose bias disagrees with their neighbours'
+    (:func:`consistent`), then each is trimmed where its rate departs from its median
+    (:func:`refine`). Returns the periods and a dict of counts (``detected``,
+    ``too_short``, ``rejected``, ``used``).
+    """
+    p = params or StationaryParams()
+    found = detect(recording, p) if periods is None else periods
+    use = found[found["duration_s"] >= p.min_period_s] if len(found) else found
+    info = {"detected": int(len(found)), "too_short": int(len(found) - len(use)),
+            "rejected": 0}
+    if len(use) > 2 * p.outlier_neighbours:
+        keep = consistent(recording, use, p)
+        info["rejected"] = int((~keep).sum())
+        use = use[keep]
+    if len(use) and p.refine_dps > 0:
+        use = refine(recording, use, p.refine_dps, p.window_s, min_duration_s=p.min_period_s)
+    info["used"] = int(len(use))
+    return use.reset_index(drop=True), info
+
+
+def temperature_slope_gls(temp_c: np.ndarray, bias_dps: np.ndarray,
+                          mid_s: np.ndarray) -> np.ndarray:
+    """Temperature slope of the bias per axis (deg/s per deg C) from consecutive-period
+    differences, weights 1 / dt: generalised least squares for a bias that also wanders as
+    a random walk, so the wander is not read as a temperature effect."""
+    d_t = np.maximum(np.diff(mid_s), 1.0)
+    d_temp = np.diff(temp_c)
+    return (d_temp / d_t) @ np.diff(bias_dps, axis=0) / max(float((d_temp**2 / d_t).sum()),
+                                                             1e-12)
+
+
+def consistent(recording: Recording, periods: pd.DataFrame,
+               params: StationaryParams | None = None) -> np.ndarray:
+    """Which periods' mean rate agrees with their neighbours' (after the temperature effect).
+
+    The deviation of each period from the median of the ``outlier_neighbours`` kept periods
+    on either side must stay within ``max(outlier_dps, 4 MAD)`` on every axis; the slope is
+    re-fitted without the outliers found so far (three passes at most).
+    """
+    p = params or StationaryParams()
+    start = periods["start"].to_numpy(np.int64)
+    stop = periods["stop"].to_numpy(np.int64)
+    bias = segment_means(recording.gyr_dps, start, stop)
+    temp = block_mean_temp(recording, start, stop, p.temp_smooth_s)
+    t = recording.t_s
+    mid = 0.5 * (t[start] + t[stop - 1])
+    n = len(periods)
+    keep = np.ones(n, dtype=bool)
+    k = p.outlier_neighbours
+    for _ in range(3):
+        c1 = (temperature_slope_gls(temp[keep], bias[keep], mid[keep]) if keep.sum() > 2
+              else np.zeros(3))
+        r = bias - np.outer(temp, c1)
+        idx = np.flatnonzero(keep)
+        pos = np.searchsorted(idx, np.arange(n))
+        dev = np.zeros((n, 3))
+        for i in range(n):  # a loop over periods, not samples
+            lo, hi = max(0, pos[i] - k), min(len(idx), pos[i] + k + 1)
+            nb = idx[lo:hi]
+            nb = nb[nb != i]
+            if nb.size:
+                dev[i] = r[i] - np.median(r[nb], axis=0)
+        mad = 1.4826 * np.median(np.abs(dev[keep]), axis=0)
+        thr = np.maximum(p.outlier_dps, 4 * mad)
+        new = (np.abs(dev) <= thr).all(axis=1)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    return keep
 
 
 def refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float = 0.1,

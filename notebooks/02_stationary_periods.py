@@ -18,36 +18,35 @@
 
 # %% tags=["parameters"]
 patient = "demo"
+key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
 
 # %%
 from IPython.display import Markdown, display
 
 from eits import pipeline, plots, reporting, stationary
 
-res = pipeline.process(patient, keep_arrays=True)
-rec, periods = res.recording, res.periods
-display(reporting.provenance({"patient": patient, **res.params["stationary"]}, res.inputs))
+res = pipeline.load(patient, key) if key else pipeline.process(patient)
+periods = res.periods
+sig = res.signals()
+display(reporting.provenance(result=res, parameters={
+    "patient": patient, **res.params["stationary"]}))
 
 # %% [markdown]
 # ## Summary
 
 # %%
-summary = stationary.summary(periods, rec.duration_s)
-display(summary)
-csv = res.interim_dir / "periods.csv"
-stationary.write_periods(periods, csv)
-display(Markdown(f"The periods are written to `data/interim/{patient}/periods.csv` for review; "
-                 "`eits.stationary.read_periods` reads an edited copy back."))
+display(stationary.summary(periods, res.qc["duration_s"]))
+display(Markdown(reporting.periods_note(res)))
 
 # %% [markdown]
 # ## Periods over the gyroscope signal (24 h, then the first 10 minutes)
 
 # %%
-fig = plots.periods_over_gyro(rec, periods, title="head-frame gyroscope; still periods shaded")
+fig = plots.periods_over_gyro(sig["all"], periods,
+                              title="head-frame gyroscope; still periods shaded")
 
 # %%
-first = rec.select(0, int(600 * rec.fs_hz))
-fig = plots.periods_over_gyro(first, periods[periods.start < first.n_samples],
+fig = plots.periods_over_gyro(sig["first"], periods,
                               title="first 10 minutes: bed calibration and first movements")
 
 # %% [markdown]

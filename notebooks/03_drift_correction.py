@@ -20,31 +20,29 @@
 
 # %% tags=["parameters"]
 patient = "demo"
-bench = "auto"  # bench recording for eq. 6 ("auto": one of the same sensor; empty: none)
+key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
+bench = "auto"  # bench recordings for eq. 6 ("auto": every one of the sensor; empty: none)
 
 # %%
-import warnings
-
 import pandas as pd
 from IPython.display import Markdown, display
 
-from eits import drift, pipeline, plots, reporting
+from eits import compare, pipeline, plots, reporting
 from eits.simulate import Truth
 
-res = pipeline.process(patient, keep_arrays=True)
-bench = pipeline.bench_for(res.patient) if bench == "auto" else bench
+res = pipeline.load(patient, key) if key else pipeline.process(patient)
+benches = compare.benches_for(res.patient) if bench == "auto" else [b for b in [bench] if b]
 truth = Truth.load(res.patient.truth) if res.patient.truth else None
-display(reporting.provenance({"patient": patient, "bench": bench,
-                              "drift_model": res.params["drift_model"]}, res.inputs))
+cmp = compare.comparison(res, truth=truth)
+display(reporting.provenance(result=res, parameters={
+    "patient": patient, "bench": ", ".join(benches),
+    "drift_model": res.params["drift_model"]}))
 
 # %% [markdown]
 # ## The models side by side on this recording
 
 # %%
-with warnings.catch_warnings(record=True) as caught:
-    warnings.simplefilter("always")
-    table, series, biases = pipeline.compare_models(res, vqf="batch", truth=truth)
-display(table.round(3).set_index("method"))
+display(cmp["table"].round(3).set_index("method"))
 display(Markdown(
     "Heading and tilt error are measured against the simulated truth; `yaw_span_deg` needs no "
     "truth: the range the yaw angle covers over the recording, which heading drift inflates."
@@ -53,24 +51,21 @@ display(Markdown(
     "recording) is the drift indicator; heading drift inflates it."))
 
 # %%
-if series:
-    fig = plots.error_over_time(series)
+if cmp["series"]:
+    fig = plots.error_over_time(cmp["series"])
 
 # %% [markdown]
 # ## Bias estimated by each model
 
 # %%
-base = res.recording.replace(gyr_dps=res.gyr_uncorrected)
-fig = plots.bias_models(base.t_s[::2000], biases, step=1)
+fig = plots.bias_models(cmp["bias_t_s"], cmp["biases"], step=1)
 
 # %% [markdown]
 # ## Thesis tables 1 and 2: alpha and beta of the linear regression per still period
 # The first 12 of the periods (alpha in deg/s, beta in deg/s per second); t in s from the start.
 
 # %%
-lr = drift.fit("linear_regression", base, res.periods)
-alpha, beta = lr.alpha_beta()
-display(pd.concat([alpha, beta], axis=1).head(12).style.format("{:.3g}"))
+display(pd.concat([cmp["alpha"], cmp["beta"]], axis=1).head(12).style.format("{:.3g}"))
 
 # %% [markdown]
 # ## Thesis eq. 6 on the bench recording (known starting position every hour)
@@ -80,10 +75,11 @@ display(pd.concat([alpha, beta], axis=1).head(12).style.format("{:.3g}"))
 # elapsed time (thesis fig. 13).
 
 # %%
-if not bench:
+if not benches:
     display(Markdown("No bench recording of this sensor is registered."))
-else:
-    scores = pipeline.bench_scores(bench)
+for b in benches:
+    scores = compare.bench_scores(b, params=res.run_params)
+    display(Markdown(f"### Bench recording `{b}`"))
     pooled = scores[scores.period == "all"].pivot(index="model", columns="scoring",
                                                   values="sum_deg")
     display(pooled.round(3))
@@ -91,13 +87,11 @@ else:
 
 # %% [markdown]
 # ## The model this report uses
-# `temperature_interp` (set in `eits.pipeline.PipelineParams.drift_model`): on the simulated
+# `temperature_interp` (set in `eits.params.PipelineParams.drift_model`): on the simulated
 # bench and patients it has the smallest heading error. The bias follows the recorded
 # temperature between still periods (the sensor warms on the forehead, cools when the patient
 # sits up) and the slow wander that temperature does not explain is interpolated from the
 # periods on either side; inside still periods the rate is integrated as zero (NMNI).
 
 # %%
-display(Markdown("\n".join(f"- **warning:** {w}" for w in [*res.warnings,
-                                                          *map(str, (c.message for c in caught))])
-                 or "No warnings."))
+display(Markdown("\n".join(f"- **warning:** {w}" for w in res.warnings) or "No warnings."))

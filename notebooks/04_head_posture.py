@@ -19,18 +19,20 @@
 
 # %% tags=["parameters"]
 patient = "demo"
+key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
 
 # %%
 from IPython.display import Markdown, display
 
 from eits import pipeline, plots, posture, reporting
 
-res = pipeline.process(patient)
+res = pipeline.load(patient, key) if key else pipeline.process(patient)
 ep = posture.Epochs.from_table(res.epochs, res.patient.surgery_end, eye=res.patient.operated_eye)
-s = posture.summary(ep, res.qc)
-display(reporting.provenance({"patient": patient, "surgery_end": res.patient.surgery_end,
-                              "operated_eye": res.patient.operated_eye,
-                              "drift_model": res.params["drift_model"]}, res.inputs))
+s = reporting.Shown(posture.summary(ep, res.qc))
+display(reporting.provenance(result=res, parameters={
+    "patient": patient, "surgery_end": res.patient.surgery_end,
+    "operated_eye": res.patient.operated_eye,
+    "drift_model": res.params["drift_model"]}))
 
 # %% [markdown]
 # ## Compliance: % of time within each angle of supine

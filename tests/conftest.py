@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 HERE = Path(__file__).parent
@@ -22,3 +25,59 @@ def real_file(name: str) -> Path:
 @pytest.fixture
 def real():
     return real_file
+
+
+DEVICE = 4321
+
+
+@pytest.fixture(scope="session")
+def project(tmp_path_factory):
+    """A temporary study folder: a 1 h simulated patient p01, its sensor's cube and a
+    1 h bench recording, the calibration, and a registry (EITS_REGISTRY points to it)."""
+    from eits.calibration import estimate_from_cube
+    from eits.io import read_cwa
+    from eits.simulate import (
+        PatientParams,
+        SensorErrors,
+        simulate_bench,
+        simulate_cube,
+        simulate_patient,
+        write_simulation,
+    )
+
+    root = tmp_path_factory.mktemp("project")
+    raw = root / "data" / "raw"
+    e = SensorErrors.random(np.random.default_rng(5))
+    write_simulation(simulate_cube(e, seed=1, device_id=DEVICE), raw / "cube.cwa")
+    write_simulation(simulate_bench(e, hours=1, seed=2, device_id=DEVICE), raw / "bench.cwa")
+    p = PatientParams(duration_h=1.0, start="2026-03-02 22:40:00", checkup_h=0.4,
+                      toilet_visits=0, side_turns_per_h_day=4, side_turns_per_h_night=4)
+    write_simulation(simulate_patient(p, e, seed=3, device_id=DEVICE), raw / "p01.cwa")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        estimate_from_cube(read_cwa(raw / "cube.cwa")).calibration.save(root / "data" / "sensors")
+    (root / "data" / "patients.toml").write_text(f"""
+[sensors."{DEVICE}"]
+cube_recording = "data/raw/cube.cwa"
+
+[patients.p01]
+recording = "data/raw/p01.cwa"
+sensor = {DEVICE}
+surgery_end = "2026-03-02T22:40:00"
+operated_eye = "left"
+truth = "data/raw/p01.truth.npz"
+
+[bench.b01]
+recording = "data/raw/bench.cwa"
+sensor = {DEVICE}
+reference_periods_min = [[0, 5], [60, 65]]
+""")
+    old = os.environ.get("EITS_REGISTRY")
+    os.environ["EITS_REGISTRY"] = str(root / "data" / "patients.toml")
+    yield root
+    if old is None:
+        os.environ.pop("EITS_REGISTRY")
+    else:
+        os.environ["EITS_REGISTRY"] = old
+
+

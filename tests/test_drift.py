@@ -9,11 +9,12 @@ import pandas as pd
 import pytest
 
 from eits import drift
-from eits.evaluation import errors_against_truth, reference_table, rms, rmse_eq6, score_models
+from eits.compare import score_models
+from eits.evaluation import errors_against_truth, reference_table, rms, rmse_eq6
 from eits.io import DeviceInfo, Recording
 from eits.orientation import from_rotvec
 from eits.simulate import simulate_bench
-from eits.stationary import detect
+from eits.stationary import still_periods
 
 
 def synthetic(bias_per_segment, still, fs=50.0, seg_s=60.0, temp=None):
@@ -113,8 +114,11 @@ def test_slow_turn_periods_are_rejected():
     still = [True] * 11
     bias[5] = [0.1, 0.1, 1.5]  # a slow smooth turn that passed the still test
     rec, periods, m = synthetic(bias, still)
-    model = drift.fit("linear_interp", rec, periods)
-    assert model.coef["periods_rejected"] == 1 and len(model.table) == 10
+    used, info = still_periods(rec, periods=periods)
+    assert info["rejected"] == 1 and len(used) == 10
+    assert not ((used.start < 6 * m) & (used.stop > 5 * m)).any()  # the turn is not used
+    model = drift.fit("linear_interp", rec, used)
+    assert len(model.table) == 10
 
 
 def test_rmse_eq6_known_answer():
@@ -148,7 +152,7 @@ def test_models_beat_calibrated_only_out_of_sample():
     cal = SensorCalibration.known(sim.recording.device.device_id, gyr_gain=e.gyr_scale, acc_offset_g=e.acc_offset_g,
                                   acc_gain=e.acc_scale, gyr_bias_dps=e.gyr_bias_dps)
     rec = apply(sim.recording, cal)
-    periods = detect(rec)
+    periods, _ = still_periods(rec)
     ref = reference_table(rec, [[0, 5], [60, 65], [120, 125]])
     s = score_models(rec, periods, ref, models=["none", "linear_regression", "nmni"])
     pooled = s[s.period == "all"].set_index(["model", "scoring"])["sum_deg"]

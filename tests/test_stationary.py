@@ -82,8 +82,3 @@ def test_deterministic_and_csv_round_trip(sim, tmp_path):
     path.write_text("t_start_s,t_end_s\n1.0,2.0\n")
     with pytest.raises(ValueError, match="row 2 is empty or outside"):
         read_periods(path, sim.recording)
-
-
-def test_unknown_parameter_is_named():
-    with pytest.raises(KeyError, match="gyro_threshold"):
-        StationaryParams.from_dict({"gyro_threshold": 1})

@@ -1,0 +1,88 @@
+"""The one chain from still periods to head orientation: fit drift -> correct -> orient.
+
+:func:`orient` is the only place that runs this sequence; the pipeline
+(:func:`eits.pipeline.process`), the model comparison and the bench scores
+(:mod:`eits.compare`) and the benchmarks call it with the run's
+:class:`~eits.params.PipelineParams`, so a non-default drift, stationary or orientation
+parameter reaches every one of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from eits import drift
+from eits.io import Recording
+from eits.params import PipelineParams
+
+
+@dataclass
+class Oriented:
+    """Result of :func:`orient`.
+
+    Attributes
+    ----------
+    q : ndarray float32 (N, 4)
+        Orientation, scalar first, rotating the recording's frame into the reference frame.
+    model : DriftModel
+        The fitted bias model.
+    gyr_dps : ndarray float32 (N, 3) or None
+        The drift-corrected rate (None when corrected in place into the recording).
+    bias_dps : ndarray float32 (N, 3) or None
+        The bias series, when asked for (``keep_bias``).
+    """
+
+    q: np.ndarray
+    model: drift.DriftModel
+    gyr_dps: np.ndarray | None = None
+    bias_dps: np.ndarray | None = None
+
+
+def orientation(acc_g: np.ndarray, gyr_dps: np.ndarray, t_s: np.ndarray, segments,
+                params: PipelineParams) -> np.ndarray:
+    """Orientation (float32 quaternions) by the run's method (``params.orientation``)."""
+    if params.orientation == "offline":
+        from eits.orientation import offline_orientation
+
+        return offline_orientation(acc_g, gyr_dps, t_s, segments, out_dtype=np.float32)
+    from eits.orientation.madgwick import madgwick_recording
+
+    return madgwick_recording(acc_g, gyr_dps, t_s, segments, params.beta, out_dtype=np.float32)
+
+
+def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None = None, *,
+           model: str | None = None, inplace: bool = False, keep_bias: bool = False,
+           fit_on: Recording | None = None) -> Oriented:
+    """Fit the bias ``model`` (default ``params.drift_model``) on ``periods``, correct the
+    gyroscope and estimate the orientation.
+
+    Parameters
+    ----------
+    rec : Recording
+        Calibrated recording (head frame for patients, sensor frame for the bench).
+    periods : DataFrame
+        The still periods, as :func:`eits.stationary.detect` returns them (or a reviewed
+        file): the drift model takes them as given.
+    inplace : bool
+        Correct ``rec.gyr_dps`` in place (saves a copy of the 24 h rate).
+    keep_bias : bool
+        Also return the bias series (not with ``inplace``).
+    fit_on : Recording, optional
+        Fit the model on this recording (``rec`` is then its first part: the bench's
+        out-of-sample scoring orients only up to the scored period).
+    """
+    p = params or PipelineParams()
+    m = drift.fit(model or p.drift_model, rec if fit_on is None else fit_on, periods, p.drift)
+    if inplace:
+        drift.correct(rec, m, inplace=True)
+        q = orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p)
+        return Oriented(q=q, model=m)
+    gyr, bias = drift.apply(rec, m)
+    if not keep_bias:
+        del bias
+        bias = None
+    q = orientation(rec.acc_g, gyr, rec.t_s, rec.segments, p)
+    return Oriented(q=q, model=m, gyr_dps=gyr, bias_dps=bias)

@@ -1,0 +1,327 @@
+"""Comparisons across models and recordings, above the pipeline: every bias model (and VQF,
+Fusion) on a patient's recording, and thesis eq. 6 on the bench recordings.
+
+Everything here runs the one chain (:func:`eits.chain.orient`) with the run's
+:class:`~eits.params.PipelineParams`, so the comparison sees the same still periods,
+drift parameters and orientation settings as the report's own result; only the bias model
+(or the filter) differs. :mod:`eits.evaluation` keeps the metrics.
+
+Results are cached beside the patient's processed result (:func:`comparison`) and per
+bench recording (:func:`bench_scores`), keyed like :func:`eits.pipeline.cache_key`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from eits import chain, drift, fsutil
+from eits.calibration import apply, load_calibration
+from eits.config import check_id, load_registry
+from eits.evaluation import (
+    errors_against_truth,
+    reference_table,
+    rms,
+    rmse_eq6,
+    sector_differences,
+    truth_epochs,
+)
+from eits.io import read_cwa
+from eits.params import PipelineParams
+from eits.pipeline import Processed, code_hash, epoch_table
+from eits.stationary import still_periods
+
+
+# --------------------------------------------------------------------------- windows
+def surgery_windows(epochs: pd.DataFrame, surgery_end: pd.Timestamp,
+                    removed: pd.Timestamp | None = None, first_hours: float = 3.0) -> dict:
+    """Boolean epoch masks "all", "first 3 h", "hours 3-24", from the end of surgery."""
+    t0 = (pd.Timestamp(surgery_end) - pd.Timestamp(0)).total_seconds()
+    t1 = (pd.Timestamp(removed) - pd.Timestamp(0)).total_seconds() if removed is not None \
+        else t0 + 24 * 3600.0
+    t = epochs["t_s"].to_numpy()
+    worn = (t >= t0) & (t < t1)
+    h = (t - t0) / 3600.0
+    return {"all": worn, f"first {first_hours:g} h": worn & (h < first_hours),
+            f"hours {first_hours:g}-24": worn & (h >= first_hours)}
+
+
+# --------------------------------------------------------------------------- patient models
+def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
+                   fusion: bool = False, bias_step: int = 2000, workers: int = 2
+                   ) -> tuple[pd.DataFrame, dict, dict]:
+    """Every bias model (and VQF / Fusion) on a processed patient's recording.
+
+    ``processed`` must come from ``process(..., keep_arrays=True)`` (the full-rate
+    head-frame recording and its rate before drift correction). Each model runs the chain
+    with the run's parameters (``processed.params``) on the periods the run used.
+
+    Returns
+    -------
+    table : DataFrame
+        Per method: ``heading_rms_deg`` and ``tilt_rms_deg`` against the truth (simulated
+        patients only, else NaN), ``yaw_span_deg`` (range of the unwrapped yaw: a drift
+        indicator that needs no truth), ``seconds``, and the sector-histogram differences
+        per window (from the end of surgery) and form.
+    series : dict
+        Method -> DataFrame of errors over time (truth available) for the figures.
+    biases : dict
+        Model -> its bias series, every ``bias_step``-th sample (deg/s), for the figures.
+    """
+    from eits.orientation.adapters import fusion_orientation, vqf_orientation
+
+    rec = processed.recording
+    if rec is None or processed.gyr_uncorrected is None:
+        raise ValueError("compare_models needs process(..., keep_arrays=True)")
+    p = processed.run_params
+    models = list(models or drift.MODELS)
+    base = rec.replace(gyr_dps=processed.gyr_uncorrected)
+    n_ep = len(processed.epochs)
+    entry = processed.patient
+    if truth is not None:
+        tru_ep = truth_epochs(truth, rec.t_s[0], n_ep, p.epoch_s)
+        windows = surgery_windows(processed.epochs, entry.surgery_end,
+                                  getattr(entry, "removed", None), p.posture.first_hours)
+
+    def score(name, q, seconds):
+        yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
+        row = {"method": name, "yaw_span_deg": float(np.degrees(np.ptp(yaw))),
+               "seconds": seconds, "heading_rms_deg": np.nan, "tilt_rms_deg": np.nan}
+        err = None
+        if truth is not None:
+            err = errors_against_truth(q, rec.t_s, truth)
+            row.update(heading_rms_deg=rms(err.heading_err_deg),
+                       tilt_rms_deg=rms(err.tilt_err_deg))
+            diffs = sector_differences(epoch_table(rec, q, p.epoch_s), tru_ep, windows)
+            for (w, form), v in diffs.items():
+                row[f"sector_diff_{form}_{w}_pct"] = v
+        return name, row, err
+
+    def model_job(name):
+        t0 = time.perf_counter()
+        o = chain.orient(base, processed.periods, p, model=name, keep_bias=True)
+        dec = o.bias_dps[::bias_step].copy()
+        o.bias_dps = o.gyr_dps = None
+        label = "calibrated only" if name == "none" else name
+        return (*score(label, o.q, time.perf_counter() - t0), name, dec)
+
+    def filter_job(label, fn):
+        t0 = time.perf_counter()
+        q = fn()
+        return (*score(label, q, time.perf_counter() - t0), None, None)
+
+    jobs = [(model_job, (name,)) for name in models]
+    if vqf:
+        jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
+            base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))
+    if fusion:
+        jobs.append((filter_job, ("Fusion", lambda: fusion_orientation(
+            base.acc_g, base.gyr_dps, base.t_s))))
+    # two at a time: the compiled kernels and numpy release the GIL (rows keep their order;
+    # the "seconds" of each are then wall-clock under that sharing)
+    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
+        warnings.simplefilter("ignore", drift.DriftWarning)
+        results = [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
+    rows, series, biases = [], {}, {}
+    for label, row, err, name, dec in results:
+        rows.append(row)
+        if err is not None:
+            series[label] = err
+        if name not in (None, "none"):
+            biases[name] = dec
+    return pd.DataFrame(rows), series, biases
+
+
+def _comparison_base(processed: Processed, truth, vqf, bias_step) -> Path | None:
+    if processed.interim_dir is None:
+        return None
+    tag = hashlib.sha256(json.dumps({"key": processed.key, "vqf": vqf, "step": bias_step,
+                                     "truth": truth is not None}).encode()).hexdigest()[:8]
+    return processed.interim_dir / f"{processed.key}.cmp-{tag}"
+
+
+def is_cached(processed: Processed, *, truth=None, vqf: str | None = "batch",
+              bias_step: int = 2000) -> bool:
+    """Whether :func:`comparison` of this result is in the cache."""
+    base = _comparison_base(processed, truth, vqf, bias_step)
+    return base is not None and Path(f"{base}.json").exists()
+
+
+def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = "batch",
+               bias_step: int = 2000) -> dict:
+    """The model comparison of a processed result, cached beside it (key + settings).
+
+    Returns a dict: ``table``, ``series`` (method -> error DataFrame), ``biases`` (model ->
+    decimated bias), ``bias_t_s`` (their times), ``alpha``, ``beta`` (thesis tables 1-2
+    of the linear regression on the run's periods). Computing it needs
+    ``processed.recording`` (``keep_arrays=True``); a cached one does not.
+    """
+    base = _comparison_base(processed, truth, vqf, bias_step)
+    if base is not None and Path(f"{base}.json").exists():
+        return _load_comparison(base)
+    if processed.recording is None:  # recompute the full-rate arrays of the same result
+        from eits.pipeline import process
+
+        full = process(processed.patient.id, registry=registry,
+                       params=processed.run_params, keep_arrays=True)
+        if full.key != processed.key:
+            raise ValueError(f"patient {processed.patient.id}: the inputs changed since "
+                             f"result {processed.key}; run the report again")
+        processed = full
+    table, series, biases = compare_models(processed, truth=truth, vqf=vqf,
+                                           bias_step=bias_step)
+    rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
+    lr = drift.fit("linear_regression", rec, processed.periods, processed.run_params.drift)
+    alpha, beta = lr.alpha_beta()
+    out = {"table": table, "series": series, "biases": biases,
+           "bias_t_s": rec.t_s[::bias_step].copy(), "alpha": alpha, "beta": beta}
+    if base is not None:
+        _save_comparison(base, out)
+    return out
+
+
+def _save_comparison(base: Path, out: dict) -> None:
+    frames = {"table": out["table"], "alpha": out["alpha"], "beta": out["beta"]}
+    for name, s in out["series"].items():
+        frames[f"series::{name}"] = s
+    names = {}
+    for i, (name, df) in enumerate(frames.items()):
+        with fsutil.atomic_path(Path(f"{base}.{i}.parquet")) as tmp:
+            df.to_parquet(tmp)
+        names[name] = i
+    with fsutil.atomic_path(Path(f"{base}.npz")) as tmp, open(tmp, "wb") as f:
+        np.savez(f, bias_t_s=out["bias_t_s"], **{f"b::{k}": v for k, v in out["biases"].items()})
+    fsutil.write_text(Path(f"{base}.json"), json.dumps({"frames": names}))
+
+
+def _load_comparison(base: Path) -> dict:
+    names = json.loads(Path(f"{base}.json").read_text())["frames"]
+    frames = {n: pd.read_parquet(f"{base}.{i}.parquet") for n, i in names.items()}
+    with np.load(f"{base}.npz") as z:
+        biases = {k[3:]: z[k] for k in z.files if k.startswith("b::")}
+        t = z["bias_t_s"]
+    return {"table": frames["table"], "alpha": frames["alpha"], "beta": frames["beta"],
+            "series": {n.split("::", 1)[1]: df for n, df in frames.items()
+                       if n.startswith("series::")},
+            "biases": biases, "bias_t_s": t}
+
+
+# --------------------------------------------------------------------------- bench
+def benches_for(patient, registry=None) -> list[str]:
+    """Ids of every registered bench recording made with the patient's sensor."""
+    reg = registry or load_registry(check_files=False)
+    return [b.id for b in reg.bench.values() if b.sensor == patient.sensor]
+
+
+def bench_for(patient, registry=None) -> str:
+    """The first of :func:`benches_for`, or ""."""
+    ids = benches_for(patient, registry)
+    return ids[0] if ids else ""
+
+
+def _overlaps(periods: pd.DataFrame, s0: int, s1: int) -> np.ndarray:
+    return (periods["stop"].to_numpy() > s0) & (periods["start"].to_numpy() < s1)
+
+
+def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, models=None, *,
+                 params: PipelineParams | None = None, raw=None,
+                 out_of_sample: bool = True) -> pd.DataFrame:
+    """Thesis eq. 6 for each bias model, in sample and leave-one-period-out.
+
+    Parameters
+    ----------
+    recording : Recording
+        Calibrated recording (sensor frame = bench frame).
+    periods : DataFrame
+        Still periods (:func:`eits.stationary.still_periods`); the models are fitted on them.
+    reference : DataFrame
+        Reference still periods in the known starting position (``start``, ``stop``).
+    params : PipelineParams, optional
+        The run's parameters (drift, orientation).
+    raw : Recording, optional
+        The uncalibrated recording, scored as ``raw``.
+    out_of_sample : bool
+        Also score each reference period with a model fitted without the still periods
+        that overlap it (so the model has not seen it, and NMNI does not zero it).
+
+    Returns
+    -------
+    DataFrame
+        Rows: model, ``scoring`` ("in-sample" or "out-of-sample"), ``period`` (index or
+        "all"), ``t_start_s``, ``roll_deg``, ``pitch_deg``, ``yaw_deg``, ``sum_deg``.
+    """
+    p = params or PipelineParams()
+    models = list(models or drift.MODELS)
+    out = []
+    if raw is not None:
+        q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
+        out.append(rmse_eq6(q, reference).assign(model="raw", scoring="in-sample"))
+    for name in models:
+        r = rmse_eq6(chain.orient(recording, periods, p, model=name).q, reference)
+        label = "calibrated" if name == "none" else name
+        out.append(r.assign(model=label, scoring="in-sample"))
+        if name == "none":  # nothing is fitted: in and out of sample are the same
+            out.append(r.assign(model=label, scoring="out-of-sample"))
+            continue
+        if not out_of_sample:
+            continue
+        rows = []
+        for k, ref in enumerate(reference.itertuples()):
+            keep = ~_overlaps(periods, int(ref.start), int(ref.stop))
+            head = recording.select(0, int(ref.stop))  # orientation up to this period only
+            qk = chain.orient(head, periods[keep], p, model=name, fit_on=recording).q
+            rk = rmse_eq6(qk, reference.iloc[[k]]).iloc[[0]]
+            rk.index = [k]
+            rows.append(rk)
+        oos = pd.concat(rows)
+        # pooled over all periods: sqrt of the mean square across periods (equal length)
+        pooled = np.sqrt((oos[["roll_deg", "pitch_deg", "yaw_deg"]] ** 2).mean())
+        oos.loc["all"] = [np.nan, *pooled, pooled.sum()]
+        out.append(oos.assign(model=label, scoring="out-of-sample"))
+    res = pd.concat(out).rename_axis("period").reset_index()
+    return res[["model", "scoring", "period", "t_start_s", "roll_deg", "pitch_deg", "yaw_deg",
+                "sum_deg"]]
+
+
+def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,
+                 sensors_dir=None, cache: bool = True) -> pd.DataFrame:
+    """Thesis eq. 6 scores of every bias model on a registered bench recording
+    (:func:`score_models`), with the run's parameters, cached by content and parameters."""
+    check_id(bench_id, "bench")
+    reg = registry or load_registry()
+    if bench_id not in reg.bench:
+        raise KeyError(f"{reg.relative(reg.path)}: no bench recording '{bench_id}'; "
+                       f"registered: {sorted(reg.bench)}")
+    b = reg.bench[bench_id]
+    p = params or PipelineParams()
+    sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
+    cal_path = sensors_dir / f"{b.sensor}.toml"
+    key = hashlib.sha256(json.dumps({
+        "input": fsutil.file_sha256(b.recording), "code": code_hash(),
+        "calibration": cal_path.read_text() if cal_path.exists() else "none",
+        "reference": b.reference_periods_min, "params": p.to_dict()},
+        sort_keys=True, default=str).encode()).hexdigest()[:16]
+    folder = fsutil.ensure_inside(reg.interim_dir / bench_id, reg.interim_dir, "cache")
+    path = folder / f"{key}.scores.parquet"
+    if cache and path.exists():
+        return pd.read_parquet(path)
+    raw = read_cwa(b.recording)
+    rec = apply(raw, load_calibration(b.sensor, sensors_dir))
+    ref = reference_table(rec, b.reference_periods_min)
+    periods, _ = still_periods(rec, p.stationary)
+    scores = score_models(rec, periods, ref, params=p, raw=raw)
+    scores["period"] = scores["period"].astype(str)
+    if cache:
+        with fsutil.atomic_path(path) as tmp:
+            scores.to_parquet(tmp)
+        for f in folder.glob("????????????????.scores.parquet"):
+            if f != path:
+                fsutil.remove_owned(folder, reg.interim_dir, [f.name])
+    return scores

@@ -1,0 +1,159 @@
+"""The parameters of one run: every step's parameter dataclass in one object.
+
+:class:`PipelineParams` is passed to every step and to every comparison
+(:mod:`eits.chain`, :mod:`eits.pipeline`, :mod:`eits.compare`), so a parameter set for a
+run reaches all of them. :meth:`PipelineParams.from_dict` builds it from a nested mapping
+(``{"drift": {"outlier_dps": 0.05}, "drift_model": "nmni"}``) or dotted keys
+(``{"drift.outlier_dps": 0.05}``); a misspelt name raises :class:`KeyError` naming it and
+the known names, as vqf's parameter handling does. The night window comes from the
+patient's registry entry (:meth:`PipelineParams.for_patient`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, fields, is_dataclass
+
+from eits.drift import MODELS, DriftParams
+from eits.frames import FrameParams
+from eits.posture import PostureParams
+from eits.stationary import StationaryParams
+
+ORIENTATION_METHODS = ("madgwick", "offline")
+
+
+@dataclass(frozen=True)
+class PipelineParams:
+    """Parameters of a run (see the module docstring).
+
+    Attributes
+    ----------
+    stationary, drift, frames, posture : each step's parameter dataclass, with its
+        documented defaults.
+    drift_model : str, default "temperature_interp"
+        The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
+        benchmarks, where it has the smallest heading error).
+    orientation : str, default "madgwick"
+        Orientation estimator: "madgwick" (the thesis's filter) or "offline" (see
+        :mod:`eits.orientation`).
+    beta : float, default 0.033
+        Madgwick gain, rad/s (ahrs default).
+    epoch_s : float, default 1.0
+        Posture epoch, s.
+    allow_uncalibrated : bool, default False
+        Go on without a sensor calibration file (the report shows a warning).
+    array_rate_hz : float, default 10.0
+        Rate of the signals kept in the cache for the report's figures, Hz (the figures
+        span hours; 10 Hz is finer than any plot shows).
+    """
+
+    stationary: StationaryParams = StationaryParams()
+    drift: DriftParams = DriftParams()
+    frames: FrameParams = FrameParams()
+    posture: PostureParams = PostureParams()
+    drift_model: str = "temperature_interp"
+    orientation: str = "madgwick"
+    beta: float = 0.033
+    epoch_s: float = 1.0
+    allow_uncalibrated: bool = False
+    array_rate_hz: float = 10.0
+
+    def __post_init__(self):
+        if self.drift_model not in MODELS:
+            raise KeyError(f"drift_model '{self.drift_model}': choose one of "
+                           f"{', '.join(MODELS)}")
+        if self.orientation not in ORIENTATION_METHODS:
+            raise KeyError(f"orientation '{self.orientation}': choose one of "
+                           f"{', '.join(ORIENTATION_METHODS)}")
+        if not self.epoch_s > 0 or not self.array_rate_hz > 0:
+            raise ValueError("epoch_s and array_rate_hz must be positive")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> PipelineParams:
+        """Build from a nested or dotted mapping; unknown names raise KeyError."""
+        return _build(cls, _nest(d or {}), "PipelineParams")
+
+    def replace(self, **changes) -> PipelineParams:
+        """A copy with ``changes`` (nested dicts or dotted keys as in :meth:`from_dict`)."""
+        return _build(type(self), _merge(self.to_dict(), _nest(changes)), "PipelineParams")
+
+    def for_patient(self, entry) -> PipelineParams:
+        """These parameters with the patient's night window (registry ``night``)."""
+        night = tuple(getattr(entry, "night", None) or self.posture.night)
+        return dataclasses.replace(self, posture=dataclasses.replace(self.posture, night=night))
+
+    def rows(self) -> list[tuple[str, str]]:
+        """(name, value) rows, dotted names, for the provenance table."""
+        out = []
+
+        def walk(prefix, obj):
+            for f in fields(obj):
+                v = getattr(obj, f.name)
+                if is_dataclass(v):
+                    walk(f"{prefix}{f.name}.", v)
+                else:
+                    out.append((f"{prefix}{f.name}", _fmt(v)))
+        walk("", self)
+        return out
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, tuple | list):
+        return ", ".join(_fmt(x) for x in v)
+    return str(v)
+
+
+def _nest(d: dict) -> dict:
+    out: dict = {}
+    for k, v in d.items():
+        parts = str(k).split(".")
+        cur = out
+        for p in parts[:-1]:
+            cur = cur.setdefault(p, {})
+            if not isinstance(cur, dict):
+                raise KeyError(f"parameter '{k}': '{p}' is not a group of parameters")
+        if isinstance(v, dict) and isinstance(cur.get(parts[-1]), dict):
+            cur[parts[-1]].update(v)
+        else:
+            cur[parts[-1]] = v
+    return out
+
+
+def _merge(base: dict, changes: dict) -> dict:
+    out = dict(base)
+    for k, v in changes.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _build(cls, d: dict, where: str):
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    bad = set(d) - names
+    if bad:
+        raise KeyError(f"{where}: unknown parameter(s) {sorted(bad)}; known: {sorted(names)}")
+    kwargs = {}
+    for f in fields(cls):
+        if f.name not in d:
+            continue
+        v, hint = d[f.name], hints[f.name]
+        if is_dataclass(hint):
+            if not isinstance(v, dict):
+                if isinstance(v, hint):
+                    kwargs[f.name] = v
+                    continue
+                raise KeyError(f"{where}.{f.name}: expected a group of parameters, found {v!r}")
+            v = _build(hint, v, f"{where}.{f.name}")
+        elif isinstance(getattr(cls, f.name, None), tuple) and isinstance(v, list):
+            v = tuple(v)
+        kwargs[f.name] = v
+    return cls(**kwargs)

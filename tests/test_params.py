@@ -1,0 +1,45 @@
+"""The run's one parameter object: nested and dotted names, misspellings refused."""
+
+from __future__ import annotations
+
+import pytest
+
+from eits.params import PipelineParams
+
+
+def test_nested_and_dotted_names_reach_the_steps():
+    p = PipelineParams.from_dict({"drift": {"temp_smooth_s": 60.0},
+                                  "stationary.outlier_dps": 0.05, "drift_model": "nmni"})
+    assert p.drift.temp_smooth_s == 60.0 and p.stationary.outlier_dps == 0.05
+    assert p.drift_model == "nmni" and p.stationary.window_s == 0.5  # the rest: defaults
+    q = p.replace(**{"posture.first_hours": 2.0})
+    assert q.posture.first_hours == 2.0 and q.stationary.outlier_dps == 0.05
+    assert PipelineParams.from_dict(p.to_dict()) == p  # round trip (tuples kept)
+
+
+@pytest.mark.parametrize("bad, name", [({"drift": {"outlier_dsp": 1}}, "outlier_dsp"),
+                                       ({"stationary.gyro_threshold": 1}, "gyro_threshold"),
+                                       ({"betta": 0.1}, "betta")])
+def test_misspelt_parameter_raises_naming_it(bad, name):
+    with pytest.raises(KeyError, match=name):
+        PipelineParams.from_dict(bad)
+
+
+def test_bad_choices_are_refused():
+    with pytest.raises(KeyError, match="drift_model 'kalman'"):
+        PipelineParams(drift_model="kalman")
+    with pytest.raises(KeyError, match="orientation 'ekf'"):
+        PipelineParams(orientation="ekf")
+
+
+def test_night_comes_from_the_patient():
+    class Entry:
+        night = ("22:00", "06:00")
+
+    assert PipelineParams().for_patient(Entry()).posture.night == ("22:00", "06:00")
+
+
+def test_rows_list_every_leaf():
+    rows = dict(PipelineParams().rows())
+    assert rows["drift_model"] == "temperature_interp" and rows["stationary.window_s"] == "0.5"
+    assert rows["posture.thresholds_deg"] == "15, 30, 45, 60, 90"
