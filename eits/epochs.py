@@ -37,7 +37,9 @@ least ``min_still_s`` is off the head when any of these holds:
    temperature);
 2. *cooling*: the temperature falls by at least ``cooling_drop_c`` over the stretch
    (median of its first minute to median of its last) at a mean rate of at least
-   ``cooling_c_per_min`` (a head that sits up cools by ~1.5 degC);
+   ``cooling_c_per_min`` (a head that sits up cools by ~1.5 degC); such a spell starts
+   where the temperature has fallen ``cooling_onset_c`` below its level at the start of
+   the stretch (the head may have lain still before the sensor came off);
 3. *orientation no head holds*: the top of the head points down (median ``up_y`` below
    ``head_down_up_y``);
 4. *no micro-motion for long*: the stretch lasts at least ``motionless_min_s`` (no head
@@ -144,16 +146,18 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
     Columns as :func:`epoch_table`: ``t_s``, ``up_x/y/z`` and ``zref_x/y/z`` (the mean
     over the epoch's truth samples, normalised), ``speed_dps`` (true angular speed from
     consecutive truth quaternions, ``2 arccos|q_i . q_i+1| / dt``), ``valid`` (the epoch
-    has truth samples), ``temp_c`` (true sensor temperature at the epoch start), and
+    has truth samples with a head orientation: the truth is NaN off the head),
+    ``temp_c`` (true sensor temperature at the epoch start), and
     ``true_status`` when the truth carries a per-second status (``truth.status``, codes
-    into :data:`STATUSES`, or labels). ``attrs["epoch_s"]`` is the epoch length.
+    into :data:`eits.simulate.truth.STATUSES`, or labels). ``attrs["epoch_s"]`` is the epoch length.
     """
     if not epoch_s > 0:
         raise ValueError(f"epoch_s must be positive, found {epoch_s!r}")
     q = np.asarray(truth.q_head, np.float64)
     t = np.asarray(truth.t_s, np.float64)
     e_all = np.floor((t - t0_s) / epoch_s).astype(np.int64)
-    ok = (e_all >= 0) & (e_all < n_epochs)
+    finite = np.isfinite(q).all(axis=1)  # NaN while the sensor is off the head
+    ok = (e_all >= 0) & (e_all < n_epochs) & finite
     e, qk = e_all[ok], q[ok]
     up = rotate(qconj(qk), np.array([0.0, 0.0, 1.0]))
     zr = rotate(qk, np.array([0.0, 0.0, 1.0]))
@@ -168,7 +172,7 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
     if len(t) > 1:
         dot = np.abs(np.sum(q[1:] * q[:-1], axis=1))
         rate = np.degrees(2 * np.arccos(np.clip(dot, 0.0, 1.0))) / np.maximum(np.diff(t), 1e-9)
-        ok2 = ok[:-1]
+        ok2 = ok[:-1] & ok[1:]
         speed = np.bincount(e_all[:-1][ok2], rate[ok2], minlength=n_epochs)
         speed /= np.maximum(np.bincount(e_all[:-1][ok2], minlength=n_epochs), 1)
     cols["speed_dps"] = speed
@@ -181,7 +185,11 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
     if status is not None and len(grid) == len(status):
         lab = np.asarray(status)
         if lab.dtype.kind in "iu":
-            lab = np.asarray(STATUSES, dtype=object)[lab]
+            try:  # the simulator's own code order
+                from eits.simulate.truth import STATUSES as codes
+            except ImportError:  # pragma: no cover - older simulator
+                codes = STATUSES
+            lab = np.asarray(codes, dtype=object)[lab]
         idx = np.clip(np.searchsorted(grid, cols["t_s"], side="right") - 1, 0, len(grid) - 1)
         cols["true_status"] = lab[idx]
     df = pd.DataFrame(cols)
@@ -222,6 +230,10 @@ class WearParams:
     cooling_c_per_min : float, default 0.1
         ... at a mean rate of at least this, degC/min, is off the head (cooling towards
         room temperature; sitting up cools the sensor by about 1.5 degC).
+    cooling_onset_c : float, default 0.3
+        A cooling spell starts where the temperature has fallen this far below the level
+        at the start of the still stretch, degC (the head may have lain still before the
+        sensor came off).
     head_down_up_y : float, default -0.7
         A still stretch with the top of the head pointing down (median ``up_y`` below
         this, i.e. more than 45 deg below the horizontal) is no head posture.
@@ -255,6 +267,7 @@ class WearParams:
     warming_c_per_min: float = 0.05
     cooling_drop_c: float = 2.0
     cooling_c_per_min: float = 0.1
+    cooling_onset_c: float = 0.3
     head_down_up_y: float = -0.7
     motionless_min_s: float = 7200.0
     mount_jump_deg: float = 30.0
@@ -356,6 +369,11 @@ def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
             drop = float(np.median(tt[:k]) - np.median(tt[-k:]))
             if drop >= p.cooling_drop_c and drop / minutes >= p.cooling_c_per_min:
                 reasons.append(f"cooling ({drop:.1f} degC in {minutes:.0f} min)")
+                # a head lying still before the sensor came off: the spell starts where
+                # the temperature leaves the skin level it had at the start of the stretch
+                onset = np.flatnonzero(tt < np.median(tt[:k]) - p.cooling_onset_c)
+                if len(onset):
+                    a = a + int(onset[0])
         if np.median(up[a:b, 1]) < p.head_down_up_y:
             reasons.append("orientation no head holds (top of the head down)")
         if dur_s >= p.motionless_min_s:
