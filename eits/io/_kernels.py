@@ -83,8 +83,10 @@ def fill_times(t_out, s0, s1, a_idx, a_t, fs_lo, fs_hi):  # pragma: no cover - c
 
     ``a_idx`` (strictly increasing sample indices, float64) and ``a_t`` (their times);
     before the first and after the last anchor the rates ``fs_lo`` / ``fs_hi`` are used.
-    One pass, no temporaries.
+    One pass, no temporaries. Returns the index of the first sample not later than its
+    predecessor (float resolution, implausible anchors), or -1 when times increase.
     """
+    bad = -1
     m = a_idx.shape[0]
     j = 0
     for i in range(s0, s1):
@@ -101,3 +103,76 @@ def fill_times(t_out, s0, s1, a_idx, a_t, fs_lo, fs_hi):  # pragma: no cover - c
             else:
                 f = (x - a_idx[j]) / (a_idx[j + 1] - a_idx[j])
                 t_out[i] = a_t[j] + f * (a_t[j + 1] - a_t[j])
+        if bad < 0 and i > s0 and not t_out[i] > t_out[i - 1]:
+            bad = i
+    return bad
+
+
+@njit(cache=True, nogil=True)
+def chain_pieces(run, first_e, last_e, weight, tol, candidate):  # pragma: no cover - compiled
+    """Heaviest chain of pieces whose clock offsets never go backwards, per logging run.
+
+    Pieces (stretches of blocks whose time agrees with their sequence ids) are taken in
+    file order; piece ``j`` may precede piece ``i`` in a chain when
+    ``last_e[j] <= first_e[i] + tol`` (the clock offset does not step back). Returns
+    the pieces of the chain of largest total ``weight`` in each run (a weighted longest
+    non-decreasing subsequence, O(P log P) with a max-Fenwick tree). Pieces with
+    ``candidate`` False are never chosen.
+    """
+    n = run.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    i0 = 0
+    while i0 < n:
+        i1 = i0 + 1
+        while i1 < n and run[i1] == run[i0]:
+            i1 += 1
+        m = i1 - i0
+        keys = last_e[i0:i1].copy()
+        order = np.argsort(keys)
+        sk = keys[order]
+        rank = np.empty(m, dtype=np.int64)
+        for r in range(m):
+            rank[order[r]] = r
+        tree_v = np.zeros(m + 1)
+        tree_i = np.full(m + 1, -1, dtype=np.int64)
+        dp = np.full(m, -1.0)
+        prev = np.full(m, -1, dtype=np.int64)
+        for i in range(m):
+            if not candidate[i0 + i]:
+                continue
+            p = np.searchsorted(sk, first_e[i0 + i] + tol, side="right")
+            best = 0.0
+            bj = -1
+            while p > 0:
+                if tree_v[p] > best:
+                    best = tree_v[p]
+                    bj = tree_i[p]
+                p -= p & (-p)
+            dp[i] = weight[i0 + i] + best
+            prev[i] = bj
+            p = rank[i] + 1
+            while p <= m:
+                if dp[i] > tree_v[p]:
+                    tree_v[p] = dp[i]
+                    tree_i[p] = i
+                p += p & (-p)
+        bi = -1
+        bv = 0.0
+        for i in range(m):
+            if dp[i] > bv:
+                bv = dp[i]
+                bi = i
+        while bi >= 0:
+            keep[i0 + bi] = True
+            bi = prev[bi]
+        i0 = i1
+    return keep
+
+
+@njit(cache=True, nogil=True)
+def first_not_increasing(t, s0, s1):  # pragma: no cover - compiled
+    """Index of the first sample in ``t[s0:s1]`` not later than its predecessor, or -1."""
+    for i in range(s0 + 1, s1):
+        if not t[i] > t[i - 1]:
+            return i
+    return -1

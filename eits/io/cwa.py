@@ -9,12 +9,19 @@ from __future__ import annotations
 
 import os
 import warnings
+from dataclasses import dataclass, replace
 from urllib.parse import unquote_plus
 
 import numpy as np
 import pandas as pd
 
-from eits.io._kernels import decode_int16, decode_packed, empty_counts, fill_times
+from eits.io._consistency import REASON_TIME, BlockMeta, check_blocks
+from eits.io._kernels import (
+    decode_int16,
+    decode_packed,
+    empty_counts,
+    fill_times,
+)
 from eits.io.recording import DeviceInfo, Recording
 
 HEADER_MD = 0x444D
@@ -53,6 +60,17 @@ BLOCK_DTYPE = np.dtype(
 )
 
 
+# the 30 header bytes of a data block (BLOCK_DTYPE without the samples and the checksum):
+# a compact copy of them keeps every per-block field access out of the 512-byte stride
+HEAD_BYTES = 30
+HEAD_DTYPE = np.dtype({
+    "names": [n for n in BLOCK_DTYPE.names if n != "checksum"],
+    "formats": [BLOCK_DTYPE.fields[n][0] for n in BLOCK_DTYPE.names if n != "checksum"],
+    "offsets": [BLOCK_DTYPE.fields[n][1] for n in BLOCK_DTYPE.names if n != "checksum"],
+    "itemsize": HEAD_BYTES,
+})
+
+
 class CwaFormatError(ValueError):
     """A .cwa file cannot be read: names the file, the byte offset and the reason."""
 
@@ -79,6 +97,9 @@ def block_checksum(blocks: np.ndarray) -> np.ndarray:
     return ((-(words[:, :255].sum(axis=1, dtype=np.uint32))) & 0xFFFF).astype(np.uint16)
 
 
+_DAYS_IN_MONTH = np.array([0, 31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31])
+
+
 def _days_from_civil(y: np.ndarray, m: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Days since 1970-01-01 for the proleptic Gregorian date (vectorised, H. Hinnant)."""
     y = y.astype(np.int64) - (m <= 2)
@@ -98,7 +119,9 @@ def unpack_timestamps(packed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     seconds : ndarray of int64
         Seconds since 1970-01-01 of the device clock read as UTC.
     valid : ndarray of bool
-        False where the value is 0 (unknown), 0xFFFFFFFF or a field is out of range.
+        False where the value is 0 (unknown), 0xFFFFFFFF, or not a calendar date and
+        time (month 13, 31 February, 29 February of a common year, hour 24 or more,
+        minute or second 60 or more).
     """
     p = np.asarray(packed, dtype=np.uint32).astype(np.int64)
     year = 2000 + ((p >> 26) & 0x3F)
@@ -107,9 +130,11 @@ def unpack_timestamps(packed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     hour = (p >> 12) & 0x1F
     minute = (p >> 6) & 0x3F
     second = p & 0x3F
+    leap = (year % 4 == 0) & ((year % 100 != 0) | (year % 400 == 0))
+    days_in_month = _DAYS_IN_MONTH[np.clip(month, 1, 12)] + ((month == 2) & leap)
     valid = (
         (p != 0) & (p != 0xFFFFFFFF) & (month >= 1) & (month <= 12) & (day >= 1)
-        & (hour < 24) & (minute < 60) & (second < 60)
+        & (day <= days_in_month) & (hour < 24) & (minute < 60) & (second < 60)
     )
     days = _days_from_civil(year, np.clip(month, 1, 12), np.clip(day, 1, 31))
     return days * 86400 + hour * 3600 + minute * 60 + second, valid
@@ -148,8 +173,56 @@ def _parse_annotation(raw: bytes) -> dict:
     return out
 
 
-def _parse_header(path: str, raw: np.ndarray) -> tuple[DeviceInfo, int]:
-    """Header block (§3). Returns the device info and the byte offset of the first data block."""
+# --------------------------------------------------------------------------- parameters
+@dataclass(frozen=True)
+class ReadParams:
+    """Parameters of :func:`read_cwa`.
+
+    Attributes
+    ----------
+    correct_ax6_swap : bool, default True
+        Undo the AX6 firmware's initial accelerometer/gyroscope swap (firmware <= 55,
+        CWA_FORMAT §10).
+    time_tolerance_s : float, default 1.0
+        Largest disagreement, s, between a block's timestamp and the time its sequence id
+        and the neighbouring blocks predict (:func:`eits.io._consistency.check_blocks`).
+        Timestamps with the fractional field agree to a few ms; old files without it to
+        one sample; 1 s leaves room for both and still catches a corrupt seconds field.
+    rate_tolerance : float, default 0.02
+        Relative difference between the true sample rate and the rate of the blocks
+        around a hole in the sequence that is still "the same clock" (the true rate of
+        an AX3/AX6 drifts by well under 1 % within a recording).
+    min_run_blocks : int, default 8
+        A stretch of this many consecutive blocks (or half its logging run) that agree
+        with each other is real data; a shorter one that disagrees with the rest of its
+        run is corrupt (3 s of AX6 data at 100 Hz, 10 s of AX3 data).
+    """
+
+    correct_ax6_swap: bool = True
+    time_tolerance_s: float = 1.0
+    rate_tolerance: float = 0.02
+    min_run_blocks: int = 8
+
+
+@dataclass
+class _Screen:
+    """Result of the block screening stage: one entry per 512-byte block of the file."""
+
+    blk: np.ndarray  # HEAD_DTYPE: the header fields of every block (a compact copy)
+    offsets: np.ndarray  # byte offset of each block
+    accept: np.ndarray  # passed its own checks
+    skipped: np.ndarray  # an AX (or zeroed) block that failed them
+    reasons: np.ndarray  # object array of str
+    details: np.ndarray  # object array of str
+    erased: np.ndarray
+    other_nonzero: np.ndarray
+    ts_sec: np.ndarray
+    cap: np.ndarray
+
+
+# --------------------------------------------------------------------------- stage: header
+def _read_header(path: str, raw: np.ndarray) -> tuple[DeviceInfo, dict]:
+    """Header block (§3): the device info and the raw fields the blocks are checked against."""
     if raw.size == 0:
         raise CwaFormatError(path, 0, "the file is empty; is this the right file?")
     if raw.size < 64 or int(raw[:2].view("<u2")[0]) != HEADER_MD:
@@ -161,18 +234,11 @@ def _parse_header(path: str, raw: np.ndarray) -> tuple[DeviceInfo, int]:
     def u(off, n):
         return int.from_bytes(h[off : off + n], "little")
 
-    packet_length = u(2, 2)
-    data_start = -(-(packet_length + 4) // BLOCK_BYTES) * BLOCK_BYTES
     hw = u(4, 1)
     upper = u(11, 2)
     device_id = u(5, 2) | ((0 if upper == 0xFFFF else upper) << 16)
     sensor_config = u(35, 1)
     rate_code = u(36, 1)
-    if sensor_config in (0x00, 0xFF):
-        gyr_range = None
-    else:
-        n = sensor_config & 0x0F
-        gyr_range = 8000.0 / (1 << n) if n else 2000.0
     info = DeviceInfo(
         device_id=device_id,
         session_id=u(7, 4),
@@ -181,88 +247,82 @@ def _parse_header(path: str, raw: np.ndarray) -> tuple[DeviceInfo, int]:
         firmware=u(41, 1),
         fs_nominal_hz=float(rate_hz(np.array([rate_code]))[0]),
         acc_range_g=float(acc_range_g(np.array([rate_code]))[0]),
-        gyr_range_dps=gyr_range,
+        gyr_range_dps=_gyr_range_from_config(sensor_config),
         logging_start=_timestamp_text(u(13, 4)),
         logging_end=_timestamp_text(u(17, 4)),
         annotations=_parse_annotation(h[64:512]),
     )
-    return info, data_start
+    return info, {"packet_length": u(2, 2), "rate_code": rate_code,
+                  "sensor_config": sensor_config}
 
 
-# --------------------------------------------------------------------------- reader
-def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recording:
-    """Read an Axivity AX3 or AX6 ``.cwa`` file.
+def _gyr_range_from_config(sensor_config: int) -> float | None:
+    if sensor_config in (0x00, 0xFF):
+        return None
+    n = sensor_config & 0x0F
+    return 8000.0 / (1 << n) if n else 2000.0
 
-    Parameters
-    ----------
-    path : str or path-like
-        The file.
-    correct_ax6_swap : bool, default True
-        Undo the AX6 firmware's initial accelerometer/gyroscope swap (firmware <= 55,
-        CWA_FORMAT §10): the first 128 (fw <= 53) or 1024 (fw 54-55) samples of each
-        logging run are stored accelerometer-first.
 
-    Returns
-    -------
-    Recording
-        Samples as float32 (acc in g, gyro in deg/s), per-sample times from the
-        block timestamps, per-block temperature, battery, light and events, and
-        ``qc`` with the keys:
+def _header_data_start(packet_length: int) -> int:
+    """Where the header's packetLength puts the first data block (openmovement-python, §1)."""
+    return -(-(packet_length + 4) // BLOCK_BYTES) * BLOCK_BYTES
 
-        ``n_blocks_in_file``, ``n_blocks_read``, ``n_blocks_skipped`` and
-        ``skipped_blocks`` (DataFrame: file_block, offset_bytes, reason);
-        ``n_blocks_erased`` and ``n_blocks_other_type`` (unwritten sectors and
-        non-data blocks, not errors); ``gaps`` (DataFrame: t_start_s, duration_s,
-        after_sample, reason); ``truncated_bytes``; ``ax6_swap_corrected_samples``;
-        ``clipped_acc`` and ``clipped_gyr`` (full-scale samples per axis);
-        ``temp_range_c``; ``warnings`` (list of str, also issued as
-        :class:`CwaWarning`).
 
-    Raises
-    ------
-    CwaFormatError
-        Empty file, not a .cwa file, header only, no readable data block, or a valid
-        block with an unknown sample packing.
+def _parse_header(path: str, raw: np.ndarray) -> tuple[DeviceInfo, int]:
+    """Header block (§3). Returns the device info and the byte offset the header implies
+    for the first data block (the reader itself finds it from the blocks)."""
+    info, fields = _read_header(path, raw)
+    return info, _header_data_start(fields["packet_length"])
 
-    Notes
-    -----
-    Time (§8): each accepted block gives an anchor: sample index
-    ``start + offset + ((frac16 * int(fs)) >> 16)`` is at time
-    ``T + frac16 / 65536`` (with no fractional field, index ``start + offset`` is
-    at ``T``). Sample times are interpolated linearly between the anchors of a
-    segment, so they follow the true, drifting rate; never ``n / fs``. A segment
-    ends at a skipped block, a sequence restart, a change of rate or a jump in
-    time; each break is a gap in ``qc["gaps"]``. Data keep their file order, so
-    later data never overwrite earlier data.
 
-    Blocks whose 16-bit word sum is not 0 (§9) are skipped whole.
+# --------------------------------------------------------------------------- stage: block region
+def _block_region(path: str, raw: np.ndarray, packet_length: int, msgs: list,
+                  conflicts: list) -> tuple[int, int, int, np.ndarray]:
+    """The data blocks: start, count, dropped tail bytes and a plain uint8 view of them.
+
+    The data start is taken from the blocks, not from the header: data blocks follow the
+    1024-byte header at 512-byte boundaries (§1). A header packetLength that would put
+    them elsewhere (0xFFFF says byte 66048) contradicts the blocks; the blocks win, with
+    a warning and an entry in ``qc["header_conflicts"]``.
     """
-    path = os.fspath(path)
-    try:
-        size = os.path.getsize(path)
-        # a read-only memory map of the page cache: no copy of the file into fresh memory
-        raw = np.memmap(path, dtype=np.uint8, mode="r") if size else np.zeros(0, np.uint8)
-    except OSError as exc:
-        raise CwaFormatError(path, None, f"cannot open the file: {exc.strerror}") from exc
-    device, data_start = _parse_header(path, raw)
-    msgs: list[str] = []
+    data_start = HEADER_BYTES
     n_blocks = max(0, (raw.size - data_start) // BLOCK_BYTES)
+    if n_blocks == 0:
+        raise CwaFormatError(
+            path, data_start, "header only: the file holds no data blocks (was the device "
+            "downloaded before it recorded?)"
+        )
     truncated = max(0, raw.size - data_start - n_blocks * BLOCK_BYTES)
     if truncated:
         msgs.append(
             f"the last {truncated} bytes at offset {data_start + n_blocks * BLOCK_BYTES} are "
             "a truncated block and were dropped"
         )
-    if n_blocks == 0:
-        raise CwaFormatError(
-            path, data_start, "header only: the file holds no data blocks (was the device "
-            "downloaded before it recorded?)"
-        )
     buf = np.asarray(raw[data_start : data_start + n_blocks * BLOCK_BYTES])  # plain view
-    blk = buf.view(BLOCK_DTYPE)
+    header_start = _header_data_start(packet_length)
+    if header_start != data_start:
+        first = np.flatnonzero(buf.view("<u2")[:: BLOCK_BYTES // 2] == BLOCK_AX)
+        where = (f"the first data block is at byte {data_start + BLOCK_BYTES * int(first[0])}"
+                 if first.size else "no data block follows it")
+        msgs.append(
+            f"the header's packetLength 0x{packet_length:04X} would put the data at byte "
+            f"{header_start}, but data blocks follow the header at byte {data_start} "
+            f"({where}): read from byte {data_start}"
+        )
+        conflicts.append({"field": "packetLength", "header": f"0x{packet_length:04X}",
+                          "blocks": f"data blocks from byte {data_start}",
+                          "used": f"data start {data_start}"})
+    return data_start, n_blocks, truncated, buf
+
+
+# --------------------------------------------------------------------------- stage: screening
+def _screen_blocks(path: str, buf: np.ndarray, data_start: int) -> _Screen:
+    """Each block's own checks: type, checksum (§9), length, timestamp (§2), packing, count."""
+    n_blocks = buf.size // BLOCK_BYTES
+    blk = np.ascontiguousarray(buf.reshape(n_blocks, BLOCK_BYTES)[:, :HEAD_BYTES])
+    blk = blk.view(HEAD_DTYPE).reshape(n_blocks)
     words = buf.view("<u2").reshape(n_blocks, BLOCK_BYTES // 2)
     offsets = data_start + BLOCK_BYTES * np.arange(n_blocks, dtype=np.int64)
-
     is_ax = blk["header"] == BLOCK_AX
     erased = blk["header"] == 0xFFFF
     other = ~is_ax & ~erased
@@ -281,11 +341,10 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
             f"(known: {', '.join(f'0x{p:02X}' for p in PACKINGS)})",
         )
     cap = np.zeros(n_blocks, dtype=np.int64)
-    for packing, (_, _, c) in PACKINGS.items():
+    for packing, (_, _, c) in PACKINGS.items():  # four packings, not a loop over blocks
         cap[axes_bps == packing] = c
     count = blk["count"].astype(np.int64)
     count_ok = count <= cap
-    blk["rate"]
     accept = good & ts_ok & count_ok & (count > 0)
 
     reasons = np.full(n_blocks, "", dtype=object)
@@ -294,45 +353,210 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
     reasons[good & ~ts_ok] = "invalid timestamp"
     reasons[good & ts_ok & ~count_ok] = "sample count larger than the block holds"
     reasons[good & ts_ok & count_ok & (count == 0)] = "no samples"
-    skipped = is_ax & ~accept
+    details = np.full(n_blocks, "", dtype=object)
+    bad_ts = np.flatnonzero(good & ~ts_ok)
+    details[bad_ts] = [f"packed timestamp 0x{int(v):08X}" for v in blk["timestamp"][bad_ts]]
     other_nonzero = other & (blk["header"] != 0)
     zero_blocks = other & ~other_nonzero
     reasons[zero_blocks] = "zeroed block"
-    skipped |= zero_blocks
-    skipped_df = pd.DataFrame(
-        {
-            "file_block": np.flatnonzero(skipped),
-            "offset_bytes": offsets[skipped],
-            "reason": reasons[skipped].astype(str),
-        }
-    )
-    if len(skipped_df):
-        summary = skipped_df["reason"].value_counts().to_dict()
+    skipped = (is_ax & ~accept) | zero_blocks
+    return _Screen(blk=blk, offsets=offsets, accept=accept, skipped=skipped, reasons=reasons,
+                   details=details, erased=erased, other_nonzero=other_nonzero, ts_sec=ts_sec,
+                   cap=cap)
+
+
+# ------------------------------------------------------------------ stage: header vs blocks
+def _dominant(values: np.ndarray) -> int:
+    return int(np.bincount(values.astype(np.int64)).argmax())
+
+
+def _reconcile_header(device: DeviceInfo, fields: dict, blk: np.ndarray, idx: np.ndarray,
+                      msgs: list, conflicts: list) -> tuple[DeviceInfo, int]:
+    """Check the header against the accepted blocks ``idx``; the blocks win.
+
+    Checked: the device type (6- or 9-axis blocks come from an AX6, whatever
+    hardwareType says: the firmware axis swap depends on it), the sample rate and
+    accelerometer range (the blocks' most common rate code, §5), the gyroscope range
+    (the blocks' gyro scale code, §7) and the session id (a block of another session is
+    reported, and kept). Returns the corrected device info and the number of blocks
+    whose session id differs from the header's.
+    """
+    changes = {}
+    packing = blk["axes_bps"][idx]
+    gyro_blocks = np.isin(packing, [0x62, 0x92])
+
+    def conflict(field, header, blocks, used, text):
+        conflicts.append({"field": field, "header": header, "blocks": blocks, "used": used})
+        msgs.append(f"the header contradicts the data blocks: {text}; the blocks are used")
+
+    if gyro_blocks.any() and device.hardware_type != AX6_HARDWARE:
+        conflict("hardwareType", f"0x{device.hardware_type:02X} ({device.hardware})",
+                 "6-axis blocks (AX6)", "AX6",
+                 f"hardwareType 0x{device.hardware_type:02X} means {device.hardware}, but "
+                 f"{int(gyro_blocks.sum())} blocks hold gyroscope samples (an AX6)")
+        changes.update(hardware_type=AX6_HARDWARE, hardware="AX6")
+    rates = blk["rate"][idx]
+    rates = rates[rates != 0]
+    if rates.size:
+        code = _dominant(rates)
+        fs, rng = float(rate_hz(np.array([code]))[0]), float(acc_range_g(np.array([code]))[0])
+        if (fs, rng) != (device.fs_nominal_hz, device.acc_range_g):
+            conflict("samplingRate", f"0x{fields['rate_code']:02X}", f"0x{code:02X}",
+                     f"{fs:g} Hz, +-{rng:g} g",
+                     f"samplingRate 0x{fields['rate_code']:02X} says {device.fs_nominal_hz:g} Hz "
+                     f"+-{device.acc_range_g:g} g, the blocks 0x{code:02X} ({fs:g} Hz "
+                     f"+-{rng:g} g)")
+            changes.update(fs_nominal_hz=fs, acc_range_g=rng)
+    if gyro_blocks.any():
+        g = _dominant((blk["light_scale"][idx][gyro_blocks] >> 10) & 0x7)
+        rng = 2000.0 if g == 0 else 8000.0 / (1 << g)
+        if device.gyr_range_dps != rng:
+            conflict("sensorConfig", f"0x{fields['sensor_config']:02X}", f"gyro code {g}",
+                     f"+-{rng:g} deg/s",
+                     f"sensorConfig 0x{fields['sensor_config']:02X} says gyroscope "
+                     f"{'off' if device.gyr_range_dps is None else device.gyr_range_dps}, "
+                     f"the blocks +-{rng:g} deg/s")
+            changes["gyr_range_dps"] = rng
+    sessions = blk["session"][idx]
+    other = sessions != device.session_id
+    n_other = int(other.sum())
+    if n_other:
+        ids = np.unique(sessions[other])
+        shown = ", ".join(str(int(v)) for v in ids[:5]) + (" ..." if ids.size > 5 else "")
+        conflicts.append({"field": "sessionId", "header": int(device.session_id),
+                          "blocks": shown, "used": "blocks kept"})
         msgs.append(
-            f"skipped {len(skipped_df)} of {n_blocks} blocks ({summary}); first at byte offset "
-            f"{int(skipped_df['offset_bytes'].iloc[0])}"
+            f"{n_other} of {idx.size} data blocks carry session id {shown}, not the header's "
+            f"{device.session_id} (first at file block {int(idx[np.argmax(other)])}); they "
+            "are kept: check that the file is one recording"
         )
+    return (replace(device, **changes) if changes else device), n_other
 
-    idx = np.flatnonzero(accept)
-    if idx.size == 0:
-        raise CwaFormatError(
-            path, data_start,
-            f"no readable data block: {n_blocks} blocks, {int(skipped.sum())} failed their checks, "
-            f"{int(erased.sum())} erased, {int(other_nonzero.sum())} of another type",
+
+# --------------------------------------------------------------------------- stage: time
+def _segment_breaks(seq, session, pos, fs_block, anchor_idx, anchor_t):
+    """Segment starts and the reason of each break, between consecutive used blocks."""
+    n = seq.size
+    brk = np.zeros(n, dtype=bool)
+    brk[0] = True
+    why = np.full(n, "", dtype=object)
+    if n > 1:
+        dseq = np.diff(seq)
+        new_session = np.diff(session) != 0
+        da = np.diff(anchor_idx) / fs_block[1:]
+        dt = np.diff(anchor_t)
+        conds = (
+            ((dt > 1.1 * da + 0.25) | (dt < 0.9 * da - 0.25), "time jump"),
+            (np.diff(fs_block) != 0, "rate change"),
+            ((dseq > 1) & (np.diff(pos) == 1), "missing blocks"),
+            ((dseq > 1) & (np.diff(pos) != 1), "skipped blocks"),
+            (new_session & (dseq > 0) & (seq[1:] != 0), "time jump"),
+            ((dseq <= 0) | (new_session & (seq[1:] == 0)), "logging restarted"),
         )
-    b = {name: blk[name][idx] for name in BLOCK_DTYPE.names}  # fields only, no block copy
-    n_per = count[idx]
-    packing = axes_bps[idx]
-    old_format = b["rate"] == 0
-    fs_block = np.where(old_format, b["offset"].astype(np.float64), rate_hz(b["rate"]))
-    fs_block = np.where(fs_block > 0, fs_block, device.fs_nominal_hz)
-    offset = np.where(old_format, 0, b["offset"]).astype(np.int64)
+        for cond, reason in conds:
+            why[1:][cond] = reason
+            brk[1:] |= cond
+    return brk, why
 
-    # ------------------------------------------------------------------ samples
-    start = np.zeros(idx.size, dtype=np.int64)
+
+def _segment_times(t, s0, s1, a_i, a_t, fs_block, fallback_fs):
+    """Fill ``t[s0:s1]`` from the segment's anchors; returns (fs_eff, warning or "")."""
+    keep = np.ones(a_i.size, dtype=bool)
+    keep[1:] = (np.diff(a_i) > 0) & (np.diff(a_t) > 0)
+    a_i, a_t = a_i[keep], a_t[keep]
+    if a_i.size >= 2:
+        fs_eff = float((a_i[-1] - a_i[0]) / (a_t[-1] - a_t[0]))
+    else:
+        fs_eff = fallback_fs or fs_block
+    # beyond the first/last anchor: the local rate over >= 1 s of anchors (the rate drifts)
+    fs_lo, fs_hi = fs_eff, fs_eff
+    if a_i.size >= 2:
+        m = min(int(np.searchsorted(a_t, a_t[0] + 1.0)), a_i.size - 1)
+        fs_lo = (a_i[m] - a_i[0]) / (a_t[m] - a_t[0])
+        m = max(int(np.searchsorted(a_t, a_t[-1] - 1.0, side="right")) - 1, 0)
+        fs_hi = (a_i[-1] - a_i[m]) / (a_t[-1] - a_t[m]) if m < a_i.size - 1 else fs_eff
+    lo, hi = 0.5 * fs_block, 2.0 * fs_block
+    plausible = all(lo <= f <= hi for f in (fs_eff, fs_lo, fs_hi))
+    note = ""
+    if plausible:
+        if fill_times(t, s0, s1, a_i, a_t, float(fs_lo), float(fs_hi)) < 0:
+            return fs_eff, note
+    # the anchors do not describe a plausible clock: evenly spaced at the nominal rate
+    note = (f"samples {s0}-{s1 - 1}: the block timestamps give no plausible rate; spaced at "
+            f"the nominal {fs_block:g} Hz from the first timestamp")
+    t[s0:s1] = a_t[0] + (np.arange(s0, s1, dtype=np.float64) - a_i[0]) / fs_block
+    return fs_block, note
+
+
+def _sample_times(seq, session, pos, fs_block, anchor_rel, anchor_t, n_per):
+    """Per-sample times of the used blocks (in their final order) and the segments.
+
+    Returns ``t``, ``start`` (first sample of each block), ``seg_id`` (segment of each
+    block), ``segments`` (DataFrame), ``reason`` of the break before each segment, and
+    notes (degraded segments).
+    """
+    start = np.zeros(seq.size, dtype=np.int64)
     np.cumsum(n_per[:-1], out=start[1:])
     n_total = int(n_per.sum())
-    light_scale = b["light_scale"].astype(np.int64)
+    anchor_idx = start + anchor_rel
+    brk, why = _segment_breaks(seq, session, pos, fs_block, anchor_idx, anchor_t)
+    seg_id = np.cumsum(brk) - 1
+    seg_first = np.flatnonzero(brk)
+    seg_last = np.append(seg_first[1:] - 1, seq.size - 1)
+    t = np.empty(n_total, dtype=np.float64)
+    rows, notes = [], []
+    fallback_fs = None
+    for k0, k1 in zip(seg_first, seg_last, strict=True):  # one pass per segment
+        s0, s1 = int(start[k0]), int(start[k1] + n_per[k1])
+        a_i = anchor_idx[k0 : k1 + 1].astype(np.float64)
+        fs_eff, note = _segment_times(t, s0, s1, a_i, anchor_t[k0 : k1 + 1],
+                                      float(fs_block[k0]), fallback_fs)
+        if note:
+            notes.append(note)
+        elif k1 > k0 and fallback_fs is None:
+            fallback_fs = fs_eff
+        rows.append((s0, s1, t[s0], t[s1 - 1], s1 - s0, fs_eff))
+    segments = pd.DataFrame(
+        rows, columns=["start", "stop", "t_start_s", "t_end_s", "n_samples", "fs_hz"]
+    )
+    return t, start, seg_id, segments, why[seg_first], notes
+
+
+def _overlapping_blocks(t, start, n_per, seg_id, segments):
+    """Blocks to drop and the new block order so that no segment overlaps another.
+
+    Segments are taken in order of their start time; a block whose first sample is not
+    later than the end of the data before it is dropped. Returns (order, dropped) as
+    indices into the current block list, or None when the segments are already ordered.
+    """
+    t0 = segments["t_start_s"].to_numpy()
+    t1 = segments["t_end_s"].to_numpy()
+    if len(segments) < 2 or (t0[1:] > t1[:-1]).all():
+        return None
+    seg_order = np.argsort(t0, kind="stable")
+    first_t = t[start]
+    keep = np.ones(start.size, dtype=bool)
+    last_end = -np.inf
+    for s in seg_order:  # one pass per segment
+        blocks = np.flatnonzero(seg_id == s)
+        late = first_t[blocks] > last_end
+        keep[blocks[~late]] = False
+        if late.any():
+            b = blocks[late][-1]
+            last_end = max(last_end, float(t[start[b] + n_per[b] - 1]))
+    rank = np.empty(len(segments), dtype=np.int64)
+    rank[seg_order] = np.arange(len(segments))
+    order = np.lexsort((np.arange(start.size), rank[seg_id]))
+    order = order[keep[order]]
+    return order, np.flatnonzero(~keep)
+
+
+# --------------------------------------------------------------------------- stage: samples
+def _decode_samples(buf, pos, start, n_per, packing, light_scale, rate, seq, swap_n):
+    """Samples of the used blocks, in their order: acc (g), gyro (deg/s) or None, clipping
+    counts per axis and the number of samples whose AX6 axis swap was undone (§6, §7, §10)."""
+    n_total = int(n_per.sum())
+    light_scale = light_scale.astype(np.int64)
     acc_code = (light_scale >> 13) & 0x7
     gyr_code = (light_scale >> 10) & 0x7
     acc_scale = 1.0 / (1 << (8 + acc_code)).astype(np.float64)  # g per count, §7
@@ -347,28 +571,218 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
     else:
         gyr = None
     clipped_acc, clipped_gyr = empty_counts(), empty_counts()
-    swap_n = ax6_swap_samples(device.firmware) if device.hardware_type == AX6_HARDWARE else 0
-    if not correct_ax6_swap:
-        swap_n = 0
-    acc_full = (acc_range_g(b["rate"]) / acc_scale).astype(np.int64)  # counts at full scale
+    acc_full = (acc_range_g(rate) / acc_scale).astype(np.int64)  # counts at full scale
     swapped = 0
     i16 = buf.view("<i2")
     for pk in np.unique(packing):  # at most four packings: not a loop over blocks
         sel = np.flatnonzero(packing == pk)
         axes, bps, c = PACKINGS[int(pk)]
         if pk == 0x30:
-            decode_packed(buf.view("<u2"), idx[sel], start[sel], n_per[sel], acc_scale[sel],
+            decode_packed(buf.view("<u2"), pos[sel], start[sel], n_per[sel], acc_scale[sel],
                           acc_full[sel], acc, clipped_acc)
             continue
         n_swap = np.zeros(sel.size, dtype=np.int64)
         if axes >= 6 and swap_n:
-            n_swap = np.clip(swap_n - b["sequence"][sel].astype(np.int64) * c, 0, n_per[sel])
+            n_swap = np.clip(swap_n - seq[sel].astype(np.int64) * c, 0, n_per[sel])
             swapped += int(n_swap.sum())
         decode_int16(
-            i16, idx[sel], start[sel], n_per[sel], bps // 2, 3 if axes >= 6 else 0,
+            i16, pos[sel], start[sel], n_per[sel], bps // 2, 3 if axes >= 6 else 0,
             0 if axes >= 6 else -1, acc_scale[sel], gyr_scale[sel], acc_full[sel], n_swap,
             acc, gyr if gyr is not None else acc, clipped_acc, clipped_gyr,
         )
+    return acc, gyr, clipped_acc, clipped_gyr, swapped, has_gyro
+
+
+# --------------------------------------------------------------------------- reader
+def _skip_table(rows_pos, offsets, reasons, details) -> pd.DataFrame:
+    return pd.DataFrame({"file_block": rows_pos.astype(np.int64),
+                         "offset_bytes": offsets[rows_pos].astype(np.int64),
+                         "reason": np.asarray(reasons, dtype=object).astype(str),
+                         "detail": np.asarray(details, dtype=object).astype(str)})
+
+
+def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool | None = None,
+             params: ReadParams | None = None) -> Recording:
+    """Read an Axivity AX3 or AX6 ``.cwa`` file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+    correct_ax6_swap : bool, optional
+        Overrides ``params.correct_ax6_swap`` (default True): undo the AX6 firmware's
+        initial accelerometer/gyroscope swap (firmware <= 55, CWA_FORMAT §10): the first
+        128 (fw <= 53) or 1024 (fw 54-55) samples of each logging run are stored
+        accelerometer-first.
+    params : ReadParams, optional
+        Tolerances of the block consistency checks (see :class:`ReadParams`).
+
+    Returns
+    -------
+    Recording
+        Samples as float32 (acc in g, gyro in deg/s), per-sample times from the
+        block timestamps, per-block temperature, battery, light and events, and
+        ``qc`` with the keys:
+
+        ``n_blocks_in_file``, ``n_blocks_read``, ``n_blocks_skipped`` and
+        ``skipped_blocks`` (DataFrame: file_block, offset_bytes, reason, detail);
+        ``n_blocks_erased`` and ``n_blocks_other_type`` (unwritten sectors and
+        non-data blocks, not errors); ``gaps`` (DataFrame: t_start_s, duration_s,
+        after_sample, reason); ``truncated_bytes``; ``ax6_swap_corrected_samples``;
+        ``clipped_acc`` and ``clipped_gyr`` (full-scale samples per axis);
+        ``temp_range_c``; ``data_start_bytes``; ``header_conflicts`` (list of dicts
+        field, header, blocks, used: header fields the blocks contradict);
+        ``n_blocks_session_mismatch``; ``n_blocks_bad_time`` (dropped because their
+        timestamp disagrees with their sequence id and neighbours);
+        ``n_blocks_duplicate`` and ``n_blocks_out_of_order`` with ``block_order``
+        (DataFrame: file_block, offset_bytes, sequence_id, action, reason);
+        ``warnings`` (list of str, also issued as :class:`CwaWarning`).
+
+    Raises
+    ------
+    CwaFormatError
+        Empty file, not a .cwa file, header only, no readable data block, or a valid
+        block with an unknown sample packing.
+
+    Notes
+    -----
+    Stages: header (§3) -> block region (data start from the blocks) -> block
+    screening (checksum §9, length, calendar-valid timestamp §2, sample count) ->
+    header against blocks (the blocks win) -> block consistency
+    (:func:`eits.io._consistency.check_blocks`) -> time -> samples.
+
+    Block consistency: a block whose timestamp disagrees with what its sequence id and
+    the blocks around it predict (clock offset, eq. 1 of :mod:`eits.io._consistency`,
+    more than ``time_tolerance_s`` away) is corrupt and skipped when it is a short
+    excursion (fewer than ``min_run_blocks`` blocks) that the rest of the run does not
+    follow; a step of the clock with consistent blocks on both sides is a genuine gap.
+    Duplicated sequence ids keep the first copy in the file and drop the repeat; blocks
+    out of order are put in sequence order when their time agrees with it (else they are
+    skipped as above). A block with another rate code or packing than the rest of its
+    logging run is skipped.
+
+    Time (§8): each used block gives an anchor: sample index
+    ``start + offset + ((frac16 * int(fs)) >> 16)`` is at time
+    ``T + frac16 / 65536`` (with no fractional field, index ``start + offset`` is
+    at ``T``). Sample times are interpolated linearly between the anchors of a
+    segment, so they follow the true, drifting rate; never ``n / fs``. A segment
+    ends at a skipped block, a sequence restart, a change of rate or a jump in
+    time; each break is a gap in ``qc["gaps"]``. Times increase strictly within a
+    segment, and segments follow each other in time: where two would overlap (a
+    restart with the clock set back), the later data of the overlap are dropped
+    (``"time overlaps other data"`` in ``skipped_blocks``).
+    """
+    path = os.fspath(path)
+    p = params or ReadParams()
+    if correct_ax6_swap is not None:
+        p = replace(p, correct_ax6_swap=bool(correct_ax6_swap))
+    try:
+        size = os.path.getsize(path)
+        # a read-only memory map of the page cache: no copy of the file into fresh memory
+        raw = np.memmap(path, dtype=np.uint8, mode="r") if size else np.zeros(0, np.uint8)
+    except OSError as exc:
+        raise CwaFormatError(path, None, f"cannot open the file: {exc.strerror}") from exc
+    msgs: list[str] = []
+    conflicts: list[dict] = []
+    device, fields = _read_header(path, raw)
+    data_start, n_blocks, truncated, buf = _block_region(path, raw, fields["packet_length"],
+                                                         msgs, conflicts)
+    scr = _screen_blocks(path, buf, data_start)
+    idx = np.flatnonzero(scr.accept)
+    if idx.size == 0:
+        raise CwaFormatError(
+            path, data_start,
+            f"no readable data block: {n_blocks} blocks, {int(scr.skipped.sum())} failed their "
+            f"checks, {int(scr.erased.sum())} erased, {int(scr.other_nonzero.sum())} of another "
+            "type",
+        )
+    device, n_session_other = _reconcile_header(device, fields, scr.blk, idx, msgs, conflicts)
+
+    # ------------------------------------------------------------------ block consistency
+    blk = scr.blk
+    rate = blk["rate"][idx]
+    raw_offset = blk["offset"][idx]
+    old_format = rate == 0
+    fs_block = np.where(old_format, raw_offset.astype(np.float64), rate_hz(rate))
+    fs_block = np.where(fs_block > 0, fs_block, device.fs_nominal_hz)
+    frac = blk["frac"][idx]
+    frac16 = np.where((frac & 0x8000) != 0, (frac.astype(np.int64) & 0x7FFF) << 1, 0)
+    anchor_rel = (np.where(old_format, 0, raw_offset).astype(np.int64)
+                  + ((frac16 * fs_block.astype(np.int64)) >> 16))
+    anchor_t = scr.ts_sec[idx].astype(np.float64) + frac16 / 65536.0
+    seq_all = blk["sequence"][idx].astype(np.int64)
+    meta = BlockMeta(pos=idx, seq=seq_all, t=anchor_t, anchor=anchor_rel, fs=fs_block,
+                     cap=scr.cap[idx], key=(rate.astype(np.int64) << 8) | blk["axes_bps"][idx])
+    chk = check_blocks(meta, time_tolerance_s=p.time_tolerance_s,
+                       rate_tolerance=p.rate_tolerance, min_run_blocks=p.min_run_blocks)
+    extra_pos = [idx[chk.dropped]]
+    extra_reason = [chk.dropped_reason]
+    extra_detail = chk.dropped_detail.copy()
+    dup = np.flatnonzero(chk.duplicate_of >= 0)
+    if dup.size:
+        a, b_ = idx[chk.dropped[dup]], idx[chk.duplicate_of[dup]]
+        words = buf.view("<u2").reshape(n_blocks, BLOCK_BYTES // 2)
+        same = (words[a] == words[b_]).all(axis=1)
+        extra_detail[dup] = [f"{'identical copy' if s else 'same sequence id, other data'} of "
+                             f"file block {int(o)}" for s, o in zip(same, b_, strict=True)]
+    extra_detail = [extra_detail]
+    order = chk.order
+    session = chk.session
+
+    # ------------------------------------------------------------------ time
+    notes: list[str] = []
+    for _ in range(10):  # converges in one or two rounds; bounded for safety
+        t, start, seg_id, segments, seg_reason, notes = _sample_times(
+            seq_all[order], session, idx[order], fs_block[order], anchor_rel[order],
+            anchor_t[order], blk["count"][idx[order]].astype(np.int64))
+        fix = _overlapping_blocks(t, start, blk["count"][idx[order]].astype(np.int64), seg_id,
+                                  segments)
+        if fix is None:
+            break
+        new_order, drop = fix
+        extra_pos.append(idx[order[drop]])
+        extra_reason.append(np.full(drop.size, "time overlaps other data", dtype=object))
+        extra_detail.append(np.full(drop.size, "", dtype=object))
+        order, session = order[new_order], session[new_order]
+        if order.size == 0:
+            raise CwaFormatError(path, data_start, "no data block with a usable time")
+    msgs.extend(notes)
+    pos = idx[order]
+    n_per = blk["count"][pos].astype(np.int64)
+    seq = seq_all[order]
+
+    # ------------------------------------------------------------------ skipped and order QC
+    all_pos = np.concatenate([np.flatnonzero(scr.skipped)] + extra_pos)
+    all_reason = np.concatenate([scr.reasons[scr.skipped]] + extra_reason)
+    all_detail = np.concatenate([scr.details[scr.skipped]] + extra_detail)
+    o = np.argsort(all_pos, kind="stable")
+    skipped_df = _skip_table(all_pos[o], scr.offsets, all_reason[o], all_detail[o])
+    if len(skipped_df):
+        summary = skipped_df["reason"].value_counts().to_dict()
+        msgs.append(
+            f"skipped {len(skipped_df)} of {n_blocks} blocks ({summary}); first at byte offset "
+            f"{int(skipped_df['offset_bytes'].iloc[0])}"
+        )
+    dup_rows = chk.dropped[chk.duplicate_of >= 0]
+    order_df = pd.DataFrame({
+        "file_block": np.r_[idx[dup_rows], idx[chk.reordered]].astype(np.int64),
+        "offset_bytes": scr.offsets[np.r_[idx[dup_rows], idx[chk.reordered]]].astype(np.int64),
+        "sequence_id": np.r_[seq_all[dup_rows], seq_all[chk.reordered]].astype(np.int64),
+        "action": ["dropped"] * dup_rows.size + ["reordered"] * chk.reordered.size,
+        "reason": [f"duplicate sequence id ({d})" for d in extra_detail[0][dup]]
+        + [f"out of order: found after sequence id {int(a)}" for a in chk.reordered_after],
+    }).sort_values("file_block", kind="stable").reset_index(drop=True)
+    if chk.reordered.size:
+        msgs.append(f"{chk.reordered.size} blocks were out of order and were put in sequence "
+                    f"order (first at file block {int(idx[chk.reordered].min())})")
+
+    # ------------------------------------------------------------------ samples
+    swap_n = ax6_swap_samples(device.firmware) if device.hardware_type == AX6_HARDWARE else 0
+    if not p.correct_ax6_swap:
+        swap_n = 0
+    acc, gyr, clipped_acc, clipped_gyr, swapped, has_gyro = _decode_samples(
+        buf, pos, start, n_per, blk["axes_bps"][pos], blk["light_scale"][pos], blk["rate"][pos],
+        seq, swap_n)
     if swapped:
         msgs.append(
             f"corrected the AX6 firmware {device.firmware} initial axis swap in {swapped} samples"
@@ -377,69 +791,15 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
         msgs.append(
             f"{int((~has_gyro).sum())} blocks hold no gyroscope samples; their gyro is NaN"
         )
-    if (packing == 0x92).any():
+    if (blk["axes_bps"][pos] == 0x92).any():
         msgs.append("magnetometer samples (9-axis blocks) are not kept")
 
-    # ------------------------------------------------------------------ time
-    frac_on = (b["frac"] & 0x8000) != 0
-    frac16 = np.where(frac_on, (b["frac"].astype(np.int64) & 0x7FFF) << 1, 0)
-    anchor_idx = start + offset + ((frac16 * fs_block.astype(np.int64)) >> 16)
-    anchor_t = ts_sec[idx].astype(np.float64) + frac16 / 65536.0
-
-    brk = np.zeros(idx.size, dtype=bool)
-    brk[0] = True
-    reason_brk = np.full(idx.size, "", dtype=object)
-    file_jump = np.diff(idx) != 1
-    seq = b["sequence"].astype(np.int64)
-    restart = np.diff(seq) < 0
-    seq_jump = (np.diff(seq) != 1) & ~restart
-    rate_change = np.diff(fs_block) != 0
-    da = np.diff(anchor_idx) / fs_block[1:]
-    dt = np.diff(anchor_t)
-    time_jump = (dt > 1.1 * da + 0.25) | (dt < 0.9 * da - 0.25)
-    for cond, why in (
-        (time_jump, "time jump"), (rate_change, "rate change"), (seq_jump, "missing blocks"),
-        (file_jump, "skipped blocks"), (restart, "logging restarted"),
-    ):
-        reason_brk[1:][cond] = why
-        brk[1:] |= cond
-    seg_id = np.cumsum(brk) - 1
-    seg_first = np.flatnonzero(brk)
-    seg_last = np.append(seg_first[1:] - 1, idx.size - 1)
-
-    t = np.empty(n_total, dtype=np.float64)
-    seg_rows = []
-    fallback_fs = None
-    for k0, k1 in zip(seg_first, seg_last, strict=True):  # one pass per segment
-        a_i = anchor_idx[k0 : k1 + 1].astype(np.float64)
-        a_t = anchor_t[k0 : k1 + 1]
-        keep = np.ones(a_i.size, dtype=bool)
-        keep[1:] = (np.diff(a_i) > 0) & (np.diff(a_t) > 0)
-        a_i, a_t = a_i[keep], a_t[keep]
-        s0, s1 = int(start[k0]), int(start[k1] + n_per[k1])
-        if a_i.size >= 2:
-            fs_eff = float((a_i[-1] - a_i[0]) / (a_t[-1] - a_t[0]))
-        else:
-            fs_eff = fallback_fs or float(fs_block[k0])
-        # beyond the first/last anchor: the local rate over >= 1 s of anchors (the rate drifts)
-        fs_lo, fs_hi = fs_eff, fs_eff
-        if a_i.size >= 2:
-            m = min(int(np.searchsorted(a_t, a_t[0] + 1.0)), a_i.size - 1)
-            fs_lo = (a_i[m] - a_i[0]) / (a_t[m] - a_t[0])
-            m = max(int(np.searchsorted(a_t, a_t[-1] - 1.0, side="right")) - 1, 0)
-            fs_hi = (a_i[-1] - a_i[m]) / (a_t[-1] - a_t[m]) if m < a_i.size - 1 else fs_eff
-        fill_times(t, s0, s1, a_i, a_t, float(fs_lo), float(fs_hi))
-        if a_i.size >= 2 and fallback_fs is None:
-            fallback_fs = fs_eff
-        seg_rows.append((s0, s1, t[s0], t[s1 - 1], s1 - s0, fs_eff))
-    segments = pd.DataFrame(
-        seg_rows, columns=["start", "stop", "t_start_s", "t_end_s", "n_samples", "fs_hz"]
-    )
+    # ------------------------------------------------------------------ gaps and QC
     gap_rows = []
     for s in range(1, len(segments)):
         prev, cur = segments.iloc[s - 1], segments.iloc[s]
         g0 = prev.t_end_s + 1.0 / prev.fs_hz
-        gap_rows.append((g0, cur.t_start_s - g0, int(cur.start), reason_brk[seg_first[s]]))
+        gap_rows.append((g0, cur.t_start_s - g0, int(cur.start), seg_reason[s]))
     gaps = pd.DataFrame(gap_rows, columns=["t_start_s", "duration_s", "after_sample", "reason"])
     if len(gaps):
         msgs.append(
@@ -447,22 +807,20 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
             f"{float(gaps['duration_s'].clip(lower=0).sum()):.3f} s in total "
             f"({gaps['reason'].value_counts().to_dict()})"
         )
-        if (gaps["duration_s"] < 0).any():
-            msgs.append("time goes backwards at a segment boundary; samples kept in file order")
-
-    temp_c = (b["temperature"].astype(np.int64) & 0x3FF) * 75.0 / 256.0 - 50.0
+    temp_c = (blk["temperature"][pos].astype(np.int64) & 0x3FF) * 75.0 / 256.0 - 50.0
     blocks = pd.DataFrame(
         {
-            "file_block": idx,
-            "offset_bytes": offsets[idx],
+            "file_block": pos,
+            "offset_bytes": scr.offsets[pos],
             "sequence_id": seq,
             "sample_start": start,
             "sample_count": n_per,
             "t_s": t[start],
             "temp_c": temp_c.astype(np.float32),
-            "battery_v": ((b["battery"].astype(np.float64) + 512.0) * 6000.0 / 1024.0 / 1000.0),
-            "light": (b["light_scale"] & 0x3FF).astype(np.int16),
-            "events": b["events"].astype(np.uint8),
+            "battery_v": ((blk["battery"][pos].astype(np.float64) + 512.0) * 6000.0 / 1024.0
+                          / 1000.0),
+            "light": (blk["light_scale"][pos] & 0x3FF).astype(np.int16),
+            "events": blk["events"][pos].astype(np.uint8),
             "segment": seg_id,
         }
     )
@@ -471,19 +829,27 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool = True) -> Recor
             f"full-scale (clipped) samples: accelerometer {clipped_acc.tolist()}, "
             f"gyroscope {clipped_gyr.tolist()} (x, y, z)"
         )
+    reasons = skipped_df["reason"]
     qc = {
         "n_blocks_in_file": int(n_blocks),
-        "n_blocks_read": int(idx.size),
+        "n_blocks_read": int(pos.size),
         "n_blocks_skipped": int(len(skipped_df)),
         "skipped_blocks": skipped_df,
-        "n_blocks_erased": int(erased.sum()),
-        "n_blocks_other_type": int(other_nonzero.sum()),
+        "n_blocks_erased": int(scr.erased.sum()),
+        "n_blocks_other_type": int(scr.other_nonzero.sum()),
         "truncated_bytes": int(truncated),
         "gaps": gaps,
         "ax6_swap_corrected_samples": int(swapped),
         "clipped_acc": clipped_acc.tolist(),
         "clipped_gyr": clipped_gyr.tolist(),
         "temp_range_c": (float(temp_c.min()), float(temp_c.max())),
+        "data_start_bytes": int(data_start),
+        "header_conflicts": conflicts,
+        "n_blocks_session_mismatch": int(n_session_other),
+        "n_blocks_bad_time": int((reasons == REASON_TIME).sum()),
+        "n_blocks_duplicate": int(dup_rows.size),
+        "n_blocks_out_of_order": int(chk.reordered.size),
+        "block_order": order_df,
         "warnings": msgs,
     }
     for m in msgs:
