@@ -153,7 +153,20 @@ def rmse_vs_time(scores: pd.DataFrame) -> plt.Figure:
 
 # =========================================================================== posture figures
 GRAVITY_LABELS = {0: "left ear down", 90: "chin up", 180: "right ear down", 270: "chin down"}
-THESIS_LABELS = {0: "X-axis", 90: "Y-axis", 180: "-X", 270: "-Y"}
+#: Thesis form (thesis 3.4): "The labels 'X-axis' and 'Y-axis' refer to the rotational axis",
+#: so a pure rotation about y lands left or right, one about x at the top or bottom. The head
+#: z axis projected on the reference xy plane, at polar angle theta from reference x: a turn
+#: from supine by +a about y puts it at (sin a, 0), theta = 0; by +a about x at (0, -sin a),
+#: theta = 270; the sign is the sense of the rotation.
+THESIS_LABELS = {0: "Y-axis (+)", 90: "X-axis (-)", 180: "Y-axis (-)", 270: "X-axis (+)"}
+
+
+def sector_labels(form: str = "gravity") -> dict:
+    """The labels of a sector plot form, ``{polar angle in deg: text}`` (what
+    :func:`sector_plot` draws): anatomical for "gravity", the axis of rotation for "thesis"."""
+    if form not in ("gravity", "thesis"):
+        raise ValueError(f"sector plot form must be 'gravity' or 'thesis', found {form!r}")
+    return dict(GRAVITY_LABELS if form == "gravity" else THESIS_LABELS)
 
 
 def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int = 12,
@@ -162,9 +175,12 @@ def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int 
     """Polar sector plot (thesis 3.4): rings by tilt from supine, sectors by direction.
 
     Counts are normalised to the largest cell (thesis), with a colour scale; with
-    ``absolute`` the cells show the % of time instead. ``form`` picks the labels:
-    "gravity" (anatomical: chin up/down, left/right ear down) or "thesis" ('X-axis',
-    'Y-axis'). Sectors are centred on the axes.
+    ``absolute`` the cells show the % of time instead. ``form`` picks the labels
+    (:func:`sector_labels`): "gravity" (anatomical: chin up/down, left/right ear down) or
+    "thesis", labelled as the thesis does with the axis of ROTATION (section 3.4): a pure
+    rotation about y shows at the left or right ('Y-axis (+)' at 0 deg, '(-)' at 180 deg),
+    one about x at the bottom or top ('X-axis (+)' at 270 deg, '(-)' at 90 deg). Angle 0 is
+    to the right, counter-clockwise. Sectors are centred on the axes.
     """
     from eits.posture import sector_histogram
 
@@ -190,7 +206,7 @@ def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int 
                     ax.text(theta[k], radii[r] + 0.5, f"{val[r, k]:.0f}", ha="center",
                             va="center", fontsize=6, color="w" if val[r, k] < 0.6 * vmax
                             else "k")
-    labels = GRAVITY_LABELS if form == "gravity" else THESIS_LABELS
+    labels = sector_labels(form)
     ax.set_xticks(np.radians(list(labels)), list(labels.values()), fontsize=7)
     ax.set_yticks(radii[1:-1], [f"{r:g}" for r in rings_deg], fontsize=6)
     ax.set_ylim(0, radii[-1])
@@ -208,7 +224,8 @@ def sector_pair(ep_df: pd.DataFrame, title: str = "", absolute: bool = False) ->
     a1 = fig.add_subplot(1, 2, 1, projection="polar")
     a2 = fig.add_subplot(1, 2, 2, projection="polar")
     sector_plot(ep_df["thesis_direction_deg"], ep_df["tilt_deg"], form="thesis", ax=a1,
-                title="thesis form (head z on the reference xy plane)", absolute=absolute)
+                title="thesis form (head z on the reference xy plane;\nlabels: axis of rotation)",
+                absolute=absolute)
     sector_plot(ep_df["direction_deg"], ep_df["tilt_deg"], form="gravity", ax=a2,
                 title="gravity form (tilt relative to gravity)", absolute=absolute)
     fig.suptitle(title)
