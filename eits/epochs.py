@@ -255,6 +255,8 @@ class WearParams:
         long after the end of surgery is the removal, h (when the registry gives none).
     end_tolerance_s : float, default 120
         A stretch ending within this of the last epoch runs to the end of the recording, s.
+    remount_tolerance_s : float, default 600
+        A mount change within this of a registry remount is that remount, s.
     """
 
     still_speed_dps: float = 1.5
@@ -276,6 +278,7 @@ class WearParams:
     default_removal_h: float = 24.0
     removal_search_h: float = 20.0
     end_tolerance_s: float = 120.0
+    remount_tolerance_s: float = 600.0
 
 
 @dataclass
@@ -290,7 +293,8 @@ class WearResult:
         ``reason``), in time order.
     removal : Timestamp of the removal (start of "after removal").
     removal_source : "registry", "detected" or "default".
-    mount_changes : DataFrame (``start``, ``end``, ``jump_deg``, ``rotation_deg``).
+    mount_changes : DataFrame (``start``, ``end``, ``jump_deg``, ``rotation_deg``,
+        ``registered``: near a registry remount).
     warnings : list of str (also issued as :class:`WearWarning`).
     """
 
@@ -396,7 +400,7 @@ def _as_windows(where: str, windows) -> list[tuple[pd.Timestamp, pd.Timestamp]]:
     return sorted(out)
 
 
-def wear_status(df: pd.DataFrame, surgery_end, *, removed=None, off_head=(),
+def wear_status(df: pd.DataFrame, surgery_end, *, removed=None, off_head=(), remounts=(),
                 params: WearParams | None = None, epoch_s: float | None = None,
                 clock: pd.Series | None = None) -> WearResult:
     """Status of every epoch and the off-head spells (rule: module docstring).
@@ -413,6 +417,9 @@ def wear_status(df: pd.DataFrame, surgery_end, *, removed=None, off_head=(),
     off_head : sequence of (start, end)
         Registry windows when the sensor was known to be off the head; they win over
         detection (a detected spell that overlaps one is dropped).
+    remounts : sequence of Timestamps
+        Registry re-tapings: a mount change detected within ``remount_tolerance_s`` of one
+        is expected (listed, ``registered`` True, no warning).
     params : WearParams
     epoch_s : float, optional
         Epoch length, s (default: the table's own, :func:`epoch_length`).
@@ -456,8 +463,15 @@ def wear_status(df: pd.DataFrame, surgery_end, *, removed=None, off_head=(),
         spells.append({"start": a, "end": b, "source": "registry",
                        "reason": "registry off_head window"})
     excl = ~df["valid"].to_numpy(bool)
+    known = [pd.Timestamp(r) for r in remounts or ()]
+    registered = []
     for b0, a1, jump, turned in jumps:
         excl[b0:a1] = True
+        at = pd.Timestamp(clk_ns[b0])
+        registered.append(any(abs((at - r).total_seconds()) <= p.remount_tolerance_s
+                              for r in known))
+        if registered[-1]:
+            continue
         msgs.append(f"the mount changed at {pd.Timestamp(clk_ns[b0]):%Y-%m-%d %H:%M:%S}: the "
                     f"upward direction jumped {jump:.0f} deg with {turned:.0f} deg of rotation "
                     "in between; posture after it is relative to the new mount (add a remount "
@@ -487,8 +501,9 @@ def wear_status(df: pd.DataFrame, surgery_end, *, removed=None, off_head=(),
         table = table.sort_values("start", kind="stable").reset_index(drop=True)
     mounts = pd.DataFrame(
         [{"start": pd.Timestamp(clk_ns[b0]), "end": pd.Timestamp(clk_ns[min(a1, n - 1)]),
-          "jump_deg": j, "rotation_deg": r} for b0, a1, j, r in jumps],
-        columns=["start", "end", "jump_deg", "rotation_deg"])
+          "jump_deg": j, "rotation_deg": r, "registered": reg}
+         for (b0, a1, j, r), reg in zip(jumps, registered, strict=True)],
+        columns=["start", "end", "jump_deg", "rotation_deg", "registered"])
     for m in msgs:
         warnings.warn(m, WearWarning, stacklevel=2)
     return WearResult(status=status, spells=table, removal=removal, removal_source=source,

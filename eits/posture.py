@@ -1,9 +1,16 @@
 """Head posture relative to gravity, and the compliance figures clinicians report.
 
-Inputs are 1 s epochs (:func:`eits.pipeline.epoch_table`): the unit upward direction in
-head coordinates ``u = (up_x, up_y, up_z)`` (from the drift-corrected orientation; the
-accelerometer keeps it free of drift) and the head z axis in the reference frame
-``zref`` (the thesis form, which depends on yaw).
+Inputs are epochs of any length (:func:`eits.epochs.epoch_table`, 1 s by default; the
+length travels with the table and every count of epochs becomes time through it): the
+unit upward direction in head coordinates ``u = (up_x, up_y, up_z)`` (from the
+drift-corrected orientation; the accelerometer keeps it free of drift) and the head z axis
+in the reference frame ``zref`` (the thesis form, which depends on yaw).
+
+Every figure counts only *included* epochs (status "worn": on the head, with data) and
+every window is defined once, from the end of surgery (:func:`windows`): time before
+surgery, after the removal, off the head or excluded is data quality
+(:func:`data_quality`, :func:`summary`), never a compliance denominator. The statuses and
+the off-head detection are in :mod:`eits.epochs`.
 
 Geometry (head frame: x through the ears towards the left ear, y out of the top of the
 head, z out of the forehead):
@@ -202,7 +209,7 @@ class Epochs:
     removal_source : "registry", "detected" or "default" (surgery end + 24 h).
     spells : off-head spells (``start``, ``end``, ``duration_min``, ``source``, ``reason``).
     mount_changes : detected changes of the mount (``start``, ``end``, ``jump_deg``,
-        ``rotation_deg``).
+        ``rotation_deg``, ``registered``).
     night : the (start, end) clock times used.
     warnings : assumptions the worn window rests on (also issued as warnings).
     """
@@ -223,7 +230,7 @@ class Epochs:
     def from_table(cls, epochs: pd.DataFrame, surgery_end=None,
                    params: PostureParams | None = None, eye: str | None = None, *,
                    entry=None, epoch_s: float | None = None, removed=None,
-                   off_head=None) -> Epochs:
+                   off_head=None, remounts=None) -> Epochs:
         """Derive posture, clock and worn-window columns from an epoch table.
 
         Parameters
@@ -236,13 +243,18 @@ class Epochs:
         eye : "left" or "right", optional (default: the entry's ``operated_eye``).
         entry : PatientEntry, optional
             Gives ``surgery_end``, ``operated_eye``, ``night`` (which wins over
-            ``params.night``), ``sensor_removed`` and the ``off_head`` windows.
+            ``params.night``), ``sensor_removed``, the ``off_head`` windows and the
+            ``remounts``.
         epoch_s : float, optional
             Epoch length, s; default ``epochs.attrs["epoch_s"]`` or the spacing of ``t_s``.
         removed : Timestamp, optional
-            Removal time (default: the entry's ``sensor_removed`` / ``removed``).
+            Removal time (default: the entry's ``sensor_removed``; without one the removal
+            is detected or assumed, :func:`eits.epochs.wear_status`).
         off_head : sequence of (start, end), optional
             Known off-head windows (default: the entry's ``off_head``).
+        remounts : sequence of Timestamps, optional
+            Known re-tapings (default: the entry's ``remounts``): a mount change detected
+            near one is expected and gives no warning.
         """
         if entry is None and hasattr(surgery_end, "surgery_end"):
             entry, surgery_end = surgery_end, None
@@ -252,11 +264,12 @@ class Epochs:
             surgery_end = entry.surgery_end if surgery_end is None else surgery_end
             eye = eye or getattr(entry, "operated_eye", None)
             night = tuple(getattr(entry, "night", night) or night)
-            if removed is None:
-                removed = getattr(entry, "removed", None) or getattr(entry, "sensor_removed",
-                                                                     None)
+            if removed is None:  # not entry.removed: that falls back to a default itself
+                removed = getattr(entry, "sensor_removed", None)
             if off_head is None:
                 off_head = getattr(entry, "off_head", ()) or ()
+            if remounts is None:
+                remounts = getattr(entry, "remounts", ()) or ()
         if surgery_end is None:
             raise ValueError("Epochs.from_table: give surgery_end or a patient entry")
         missing = {"t_s", "up_x", "up_y", "up_z", "zref_x", "zref_y", "zref_z", "speed_dps",
@@ -280,8 +293,8 @@ class Epochs:
         t0 = pd.Timestamp(surgery_end)
         df["hours_since_surgery"] = (clock - t0).dt.total_seconds() / 3600
         df["night"] = _night_mask(clock, night)
-        wr = wear_status(df, t0, removed=removed, off_head=off_head, params=p.wear,
-                         epoch_s=ep_s, clock=clock)
+        wr = wear_status(df, t0, removed=removed, off_head=off_head, remounts=remounts,
+                         params=p.wear, epoch_s=ep_s, clock=clock)
         df["status"] = pd.Categorical(wr.status, categories=list(STATUSES))
         df["included"] = wr.status == "worn"
         return cls(df, t0, p, epoch_s=ep_s, removal=wr.removal,

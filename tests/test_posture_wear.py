@@ -266,6 +266,33 @@ def test_mount_change_is_detected_and_warned():
     assert len(ep.mount_changes) == 1
     assert ep.mount_changes.jump_deg.iloc[0] == pytest.approx(40, abs=1)
     assert posture.summary(ep)["mount_changes"] == 1
+    mc = ep.mount_changes.iloc[0]
+    assert not ep.df.loc[(ep.df.clock >= mc.start) & (ep.df.clock < mc.end), "included"].any()
+    # a registered remount: expected, no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", E.WearWarning)
+        ep2 = posture.Epochs.from_table(df, SURGERY_END, removed=REMOVAL,
+                                        remounts=[SURGERY_END + pd.Timedelta(hours=6, minutes=3)])
+    assert ep2.mount_changes.registered.tolist() == [True]
+
+
+def test_a_registry_patient_entry():
+    import dataclasses
+
+    from eits.config import PatientEntry
+
+    names = {f.name for f in dataclasses.fields(PatientEntry)}
+    if not {"sensor_removed", "off_head"} <= names:
+        pytest.skip("PatientEntry has no sensor_removed / off_head yet")
+    df, _ = day()
+    base = dict(id="p", recording=None, sensor=1, surgery_end=SURGERY_END,
+                operated_eye="right", night=("22:00", "06:00"))
+    ep = posture.Epochs.from_table(df, PatientEntry(**base, sensor_removed=REMOVAL))
+    assert ep.removal_source == "registry" and ep.night == ("22:00", "06:00")
+    with pytest.warns(E.WearWarning, match="sensor_removed"):  # entry.removed is a default
+        ep = posture.Epochs.from_table(df.iloc[:20 * 3600], PatientEntry(**base))
+    assert ep.removal_source == "default"
+    assert posture.summary(ep)["removal_is_default"] is True
 
 
 def test_summary_is_strict_json_and_gaps_are_true(worn_day):
