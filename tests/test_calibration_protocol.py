@@ -221,3 +221,26 @@ def test_run_with_save_text_false_writes_nothing(cube):
     run = run_calibration(str(path), registry=reg, save="False", protocol="thesis")
     assert run.path is None and run.sensor == "data/raw/cube.cwa"
     assert run.protocol_source == "from the parameter"
+
+
+def test_several_turns_about_an_axis_are_averaged(tmp_path):
+    protocol = [["z", 360], ["z", -360], ["z", 360], ["z", -360], ["y", 90], ["y", -90],
+                ["x", 180], ["x", -180]]
+    res, gain_err, bias_err = _calibrate(tmp_path, "many", err_seed=77, seed=8,
+                                         protocol=protocol, rate_jitter=0.3)
+    rot, cal = res.rotations, res.calibration
+    assert list(rot.axis) == ["z"] * 4 + ["y", "y", "x", "x"]
+    assert cal.gyr_gain_spread[2] == pytest.approx(rot.loc[rot.axis == "z", "gain"].std(ddof=1))
+    assert gain_err.max() < 0.002 and bias_err.max() < 0.01
+    assert cal.protocol.startswith("custom (z +360 deg, z -360 deg, z +360 deg")
+
+
+def test_a_big_motion_outside_the_protocol_is_a_warning(tmp_path):
+    turned = [["x", 90], ["x", -90], *[list(t) for t in CUBE_PROTOCOL]]
+    path, _ = write_simulation(simulate_cube(seed=4, protocol=turned), tmp_path / "extra.cwa")
+    with pytest.warns(UserWarning, match=r"big rotation\(s\) \[x [+-]\d\d, x [+-]\d\d\] before "
+                      r"turn 1 \(z, declared \+360 deg\) are not in the protocol"):
+        res = estimate_from_cube(read_cwa(path))  # declared: the thesis protocol
+    assert any("not in the protocol" in w for w in res.warnings)
+    assert list(res.rotations.axis) == ["z", "z", "y", "y", "x", "x"]
+    assert assess(res).level == "check"

@@ -44,15 +44,17 @@ from eits.calibration.validate import (
     LIMITS,
     CalibrationError,
     CalibrationLimits,
+    CalibrationWarning,
     UncalibratedWarning,
     check_values,
 )
 
 __all__ = [
-    "CUBE_PROTOCOL", "FULL_TURNS_PROTOCOL", "LIMITS", "PROTOCOLS", "THESIS_PROTOCOL",
-    "CalibrationError", "CalibrationLimits", "CalibrationRun", "CubeParams", "CubeResult",
-    "SensorCalibration", "Turn", "UncalibratedWarning", "Verdict", "VerdictParams", "apply",
-    "as_flag", "assess", "calibrate_sensor", "check_values", "default_sensors_dir", "describe",
-    "display_path", "estimate_from_cube", "file_sha256", "load_calibration", "parse_protocol",
-    "protocol_name", "run_calibration", "sphere_fit", "summary_table",
+    "CUBE_PROTOCOL", "CalibrationError", "CalibrationLimits", "CalibrationRun",
+    "CalibrationWarning", "CubeParams", "CubeResult", "FULL_TURNS_PROTOCOL", "LIMITS", "PROTOCOLS",
+    "SensorCalibration", "THESIS_PROTOCOL", "Turn", "UncalibratedWarning", "Verdict",
+    "VerdictParams", "apply", "as_flag", "assess", "calibrate_sensor", "check_values",
+    "default_sensors_dir", "describe", "display_path", "estimate_from_cube", "file_sha256",
+    "load_calibration", "parse_protocol", "protocol_name", "run_calibration", "sphere_fit",
+    "summary_table",
 ]

@@ -19,7 +19,7 @@ import pandas as pd
 
 from eits.calibration.model import SensorCalibration, _now, file_sha256
 from eits.calibration.protocol import THESIS_PROTOCOL, Turn, describe, parse_protocol
-from eits.calibration.validate import CalibrationError, UncalibratedWarning
+from eits.calibration.validate import CalibrationError, CalibrationWarning, UncalibratedWarning
 from eits.io import Recording
 from eits.stationary import StationaryParams, detect
 
@@ -152,6 +152,8 @@ def estimate_from_cube(
         else:
             notes.append(f"gyroscope gain of axis {axis} from a single turn: its spread is "
                          "unknown (a protocol that turns back gives two)")
+    for note in notes:
+        warnings.warn(f"{src}: {note}", CalibrationWarning, stacklevel=2)
 
     # ------------------------------------------------------------------ accelerometer
     poses = _still_poses(recording, periods)

@@ -240,7 +240,8 @@ def run_calibration(sensor: str | int, *, protocol="", save: bool = False, regis
             entry = next((e for e in reg.sensors.values() if e.cube_recording is not None
                           and Path(e.cube_recording).resolve() == cube.resolve()), None)
     root = reg.root if reg is not None else None
-    if str(protocol or "").strip() if isinstance(protocol, str) else protocol:
+    given = protocol is not None and not (isinstance(protocol, str) and not protocol.strip())
+    if given:
         turns, how = parse_protocol(protocol, "parameter protocol"), "from the parameter"
     elif entry is not None and getattr(entry, "cube_protocol", None):
         where = f"{display_path(reg.path, root)}: [sensors.\"{entry.device_id}\"].cube_protocol"

@@ -31,6 +31,10 @@ class UncalibratedWarning(UserWarning):
     """Processing goes on without a sensor calibration (or with part of it missing)."""
 
 
+class CalibrationWarning(UserWarning):
+    """A calibration was made, but something in the recording needs a look (see the message)."""
+
+
 @dataclass(frozen=True)
 class CalibrationLimits:
     """Physical limits of the values in a calibration file (``data/sensors/README.md``).
