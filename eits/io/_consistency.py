@@ -66,12 +66,14 @@ class BlockChecks:
     duplicate_of: np.ndarray  # for each dropped duplicate (in ``dropped`` order) the kept one
 
 
-def _runs(seq: np.ndarray, t: np.ndarray, half_block: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Logging runs: a new run starts wherever the sequence id goes down, or repeats with a
-    later time (a restart after a one-block run; a duplicate repeats the time too)."""
+def _runs(seq: np.ndarray, t: np.ndarray, half_block: np.ndarray, *,
+          any_drop: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Logging runs. A new run starts at sequence id 0 after another id, or after id 0 with
+    another time (a restart after a one-block run; a duplicate repeats the time too);
+    with ``any_drop`` also wherever the sequence id goes down."""
     start = np.ones(seq.size, dtype=bool)
-    start[1:] = (seq[1:] < seq[:-1]) | ((seq[1:] == seq[:-1])
-                                        & (np.abs(np.diff(t)) > half_block[1:]))
+    zero_again = (seq[1:] == 0) & ((seq[:-1] != 0) | (np.abs(np.diff(t)) > half_block[1:]))
+    start[1:] = zero_again | ((seq[1:] < seq[:-1]) if any_drop else False)
     return np.cumsum(start) - 1, start
 
 
@@ -143,33 +145,37 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
 
     Notes
     -----
-    1. *Logging runs.* A run ends where the sequence id goes down (a restart, or blocks
-       out of order). Within a run the rate code and packing must be those of the strict
-       majority of its blocks; other blocks are corrupt (``REASON_RATE``).
+    1. *Logging runs.* A run starts at sequence id 0 (a restart; after id 0 only with
+       another time). Within the stretches where the sequence id does not go down, the
+       rate code and packing must be those of the strict majority of its blocks; other
+       blocks are corrupt (``REASON_RATE``).
     2. *Pieces.* Within a run, consecutive blocks belong to one piece when their clock
        offsets (eq. 1) agree: ``|e_k - e_(k-1)| <= time_tolerance_s + rate_tolerance *
        |x_k - x_(k-1)|``. A corrupt timestamp forms a short piece of its own.
-    3. *Which pieces are real.* A short piece (fewer than ``min_run_blocks`` blocks and
-       less than half of its run) at the start or end of a run whose time disagrees with
-       the rest of the run is corrupt. Of the others, the heaviest chain (most blocks) in
+    3. *Which pieces are real.* Of a run's pieces, the heaviest chain (most blocks) in
        which the clock offset never steps back (``e_last(j) <= e_first(i) +
-       time_tolerance_s``) is kept, and the rest are corrupt (``REASON_TIME``). So a block
-       whose time is years or hours away from its neighbours is dropped, while a genuine
+       time_tolerance_s``) is kept. A piece is *long* with at least ``min_run_blocks``
+       blocks or half of its run; a short kept piece before the first or after the last
+       long kept piece of its run must agree with that long piece (tolerance of rule 2).
+       The rest are corrupt (``REASON_TIME``). So a block whose time is years or hours
+       away from its neighbours is dropped (wherever it is in the run), while a genuine
        gap, where the clock is consistent before and after and steps forward once, stays
        a gap (both sides are long pieces in one chain).
     4. *Sessions and order.* The blocks kept form sessions: a new session starts where
        the time predicted from the previous block (``t_(k-1) + rho * (x_k - x_(k-1))``)
        misses by more than the tolerance of rule 2, where the rate code changes, or at
-       sequence id 0. Within a session blocks are put in sequence-id order (a block found
-       after a higher sequence id is *reordered*; its time agreed with its sequence id,
-       or rule 3 dropped it), and a repeated sequence id is a duplicate: the first copy
-       in the file is kept and the repeat dropped (``REASON_DUPLICATE``).
+       sequence id 0 (after another id, or after id 0 with another time). Within a
+       session blocks are put in sequence-id order (a block found after a higher
+       sequence id is *reordered*; its time agreed with its sequence id, or rule 3
+       dropped it), and a repeated sequence id with the same time (within half a block)
+       is a duplicate: the first copy in the file is kept and the repeat dropped
+       (``REASON_DUPLICATE``).
     """
     n = m.seq.size
     idx = np.arange(n)
     dropped, d_reason, d_detail = [], [], []
 
-    run, _ = _runs(m.seq, m.t, 0.5 * m.cap / m.fs)
+    run, _ = _runs(m.seq, m.t, 0.5 * m.cap / m.fs, any_drop=True)
     bad_rate = _rate_outliers(run, m.key) if n else np.zeros(0, bool)
     if bad_rate.any():
         dropped.append(idx[bad_rate])
@@ -181,7 +187,7 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
     sub = BlockMeta(*(getattr(m, f)[live] for f in ("pos", "seq", "t", "anchor", "fs", "cap",
                                                      "key")))
     half_block = 0.5 * sub.cap / sub.fs
-    run, run_start = _runs(sub.seq, sub.t, half_block)
+    run, run_start = _runs(sub.seq, sub.t, half_block, any_drop=False)
     x, rho, e = _clock_offsets(sub, run, min_pairs=8)
 
     # pieces (rule 2)
@@ -198,13 +204,26 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
     keep_block = np.ones(live.size, dtype=bool)
     if p_first.size > run[-1] + 1:  # some run has more than one piece
         run_n = np.bincount(run)
-        run_pieces = np.bincount(p_run)
-        short = (p_n < min_run_blocks) & (2 * p_n < run_n[p_run])
-        first_in_run = np.r_[True, p_run[1:] != p_run[:-1]]
-        last_in_run = np.r_[p_run[1:] != p_run[:-1], True]
-        candidate = ~(short & (first_in_run | last_in_run) & (run_pieces[p_run] > 1))
+        long = (p_n >= min_run_blocks) | (2 * p_n >= run_n[p_run])
         keep_piece = chain_pieces(p_run, e[p_first], e[p_last], p_n.astype(np.float64),
-                                  float(time_tolerance_s), candidate)
+                                  float(time_tolerance_s), np.ones(p_n.size, dtype=bool))
+        # a short piece outside the kept long pieces of its run must agree with the nearest
+        kl = keep_piece & long
+        k = np.arange(p_n.size)
+        prev_l = np.maximum.accumulate(np.where(kl, k, -1))
+        next_l = np.minimum.accumulate(np.where(kl, k, p_n.size)[::-1])[::-1]
+        has_prev = (prev_l >= 0) & (p_run[np.maximum(prev_l, 0)] == p_run)
+        has_next = (next_l < p_n.size) & (p_run[np.minimum(next_l, p_n.size - 1)] == p_run)
+        pp, nn = np.maximum(prev_l, 0), np.minimum(next_l, p_n.size - 1)
+
+        def agree(a_last, b_first):  # piece a's last block, then piece b's first
+            return (np.abs(e[b_first] - e[a_last])
+                    <= time_tolerance_s + rate_tolerance * np.abs(x[b_first] - x[a_last]))
+
+        ok_prev = agree(p_last[pp], p_first)
+        ok_next = agree(p_last, p_first[nn])
+        orphan = keep_piece & ~long & (has_prev != has_next)
+        keep_piece &= ~(orphan & ((has_prev & ~ok_prev) | (has_next & ~ok_next)))
         keep_block = keep_piece[pid]
         bad = np.flatnonzero(~keep_block)
         if bad.size:
@@ -231,7 +250,8 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
     if ks.size > 1:
         dx = np.diff(x_k)
         miss = np.abs(np.diff(t_k) - rho[ks][1:] * dx)
-        repeat_later = (np.diff(seq_k) == 0) & (np.abs(np.diff(t_k)) > half_block[ks][1:])
+        repeat_later = ((seq_k[1:] == 0) & (seq_k[:-1] == 0)
+                        & (np.abs(np.diff(t_k)) > half_block[ks][1:]))
         new[1:] = ((miss > time_tolerance_s + rate_tolerance * np.abs(dx))
                    | (key_k[1:] != key_k[:-1]) | ((seq_k[1:] == 0) & (seq_k[:-1] != 0))
                    | repeat_later)
