@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from eits import __version__, posture
+from eits import __version__
 from eits.calibration import estimate_from_cube
 from eits.compare import compare_models
 from eits.config import load_registry
@@ -100,8 +100,7 @@ def speed(reg_path: Path, pid: str, ahrs_n: int) -> dict:
     child = json.loads(out)
     n = child["n"]
     t0 = time.perf_counter()
-    ep = posture.Epochs.from_table(res.epochs, res.patient.surgery_end, eye="right")
-    posture.summary(ep, res.qc)
+    res.summary()
     t_post = time.perf_counter() - t0
     stages = dict(child["t"])
     stages.pop("total", None)

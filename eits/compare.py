@@ -25,32 +25,12 @@ import pandas as pd
 from eits import chain, drift, fsutil
 from eits.calibration import apply, load_calibration
 from eits.config import check_id, load_registry
-from eits.evaluation import (
-    errors_against_truth,
-    reference_table,
-    rms,
-    rmse_eq6,
-    sector_differences,
-    truth_epochs,
-)
+from eits.epochs import epoch_table, truth_epochs
+from eits.evaluation import errors_against_truth, reference_table, rms, rmse_eq6, sector_differences
 from eits.io import read_cwa
 from eits.params import PipelineParams
-from eits.pipeline import Processed, code_hash, epoch_table
+from eits.pipeline import Processed, code_hash
 from eits.stationary import still_periods
-
-
-# --------------------------------------------------------------------------- windows
-def surgery_windows(epochs: pd.DataFrame, surgery_end: pd.Timestamp,
-                    removed: pd.Timestamp | None = None, first_hours: float = 3.0) -> dict:
-    """Boolean epoch masks "all", "first 3 h", "hours 3-24", from the end of surgery."""
-    t0 = (pd.Timestamp(surgery_end) - pd.Timestamp(0)).total_seconds()
-    t1 = (pd.Timestamp(removed) - pd.Timestamp(0)).total_seconds() if removed is not None \
-        else t0 + 24 * 3600.0
-    t = epochs["t_s"].to_numpy()
-    worn = (t >= t0) & (t < t1)
-    h = (t - t0) / 3600.0
-    return {"all": worn, f"first {first_hours:g} h": worn & (h < first_hours),
-            f"hours {first_hours:g}-24": worn & (h >= first_hours)}
 
 
 # --------------------------------------------------------------------------- patient models
@@ -69,7 +49,8 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
         Per method: ``heading_rms_deg`` and ``tilt_rms_deg`` against the truth (simulated
         patients only, else NaN), ``yaw_span_deg`` (range of the unwrapped yaw: a drift
         indicator that needs no truth), ``seconds``, and the sector-histogram differences
-        per window (from the end of surgery) and form.
+        per window (:func:`eits.posture.windows`: the worn window, first 3 h and hours
+        3-24 from the end of surgery) and form.
     series : dict
         Method -> DataFrame of errors over time (truth available) for the figures.
     biases : dict
@@ -84,11 +65,12 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
     models = list(models or drift.MODELS)
     base = rec.replace(gyr_dps=processed.gyr_uncorrected)
     n_ep = len(processed.epochs)
-    entry = processed.patient
     if truth is not None:
+        from eits.posture import windows as posture_windows
+
         tru_ep = truth_epochs(truth, rec.t_s[0], n_ep, p.epoch_s)
-        windows = surgery_windows(processed.epochs, entry.surgery_end,
-                                  getattr(entry, "removed", None), p.posture.first_hours)
+        ep = processed.posture()  # the report's own windows, from the end of surgery
+        windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
 
     def score(name, q, seconds):
         yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))

@@ -86,25 +86,6 @@ def reference_table(recording, periods_min, margin_s: float = 10.0) -> pd.DataFr
     return pd.DataFrame(rows, columns=["start", "stop", "t_start_s"])
 
 
-def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.DataFrame:
-    """Per-epoch upward direction in head coordinates and head z in the reference frame
-    from the simulated truth (columns as :func:`eits.pipeline.epoch_table`)."""
-    q = np.asarray(truth.q_head, np.float64)
-    e = np.floor((truth.t_s - t0_s) / epoch_s).astype(np.int64)
-    ok = (e >= 0) & (e < n_epochs)
-    e, q = e[ok], q[ok]
-    up = rotate(qconj(q), np.array([0.0, 0.0, 1.0]))
-    zr = rotate(q, np.array([0.0, 0.0, 1.0]))
-    cols = {}
-    for name, v in (("up", up), ("zref", zr)):
-        s = np.stack([np.bincount(e, v[:, i], minlength=n_epochs) for i in range(3)], axis=1)
-        s /= np.maximum(np.linalg.norm(s, axis=1, keepdims=True), 1e-12)
-        for i, ax in enumerate("xyz"):
-            cols[f"{name}_{ax}"] = s[:, i]
-    cols["valid"] = np.bincount(e, minlength=n_epochs) > 0
-    return pd.DataFrame(cols)
-
-
 def sector_differences(est: pd.DataFrame, truth_ep: pd.DataFrame, windows: dict | None = None,
                        sectors: int = 12, rings_deg=(30.0, 60.0, 90.0)) -> dict:
     """Sector-histogram difference from the truth (% of time, half the L1 distance of the

@@ -44,7 +44,8 @@ class FrameParams:
         Nominal mounting: the sensor axis (optionally signed, e.g. "-y") along head x,
         y and z. Used for the sign of x and when there is no nod.
     search_s : float, default 900
-        Where to look for the calibration when no windows are configured, s from start.
+        How long after the end of surgery to look for the calibration when no windows are
+        configured, s.
     min_still_s : float, default 20
         Shortest supine still window accepted, s.
     nod_search_s : float, default 120
@@ -77,7 +78,8 @@ def _unit(v):
 
 def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
                   still_s: tuple[float, float] | None = None,
-                  nod_s: tuple[float, float] | None = None) -> tuple[np.ndarray, dict]:
+                  nod_s: tuple[float, float] | None = None,
+                  search_from_s: float = 0.0) -> tuple[np.ndarray, dict]:
     """Sensor-to-head rotation from the bed calibration.
 
     Parameters
@@ -87,6 +89,10 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     params : FrameParams
     still_s, nod_s : (start, end) in s from the start of the recording, optional
         The windows (from the patient configuration); found automatically if not given.
+    search_from_s : float
+        Where the automatic search starts, s from the start of the recording: the end of
+        surgery (a recording that starts before surgery holds table time first; the bed
+        calibration follows the surgery). The search covers ``params.search_s`` from there.
 
     Returns
     -------
@@ -103,14 +109,16 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     t = recording.t_s - recording.t_s[0]
     src = recording.source or "recording"
     if still_s is None:
-        head = recording.select(0, int(np.searchsorted(t, p.search_s)))
+        k0 = int(np.searchsorted(t, max(0.0, search_from_s)))
+        head = recording.select(k0, int(np.searchsorted(t, max(0.0, search_from_s) + p.search_s)))
         periods = detect(head, StationaryParams(min_duration_s=p.min_still_s))
         if not len(periods):
             raise AlignmentError(
-                f"{src}: no still window of >= {p.min_still_s:g} s in the first {p.search_s:g} s "
-                "for the bed calibration; give bed_calibration_s in the patient registry")
+                f"{src}: no still window of >= {p.min_still_s:g} s in the {p.search_s:g} s after "
+                f"{search_from_s:.0f} s (the end of surgery) for the bed calibration; give "
+                "bed_calibration_s in the patient registry")
         first = periods.iloc[0]
-        i0, i1 = int(first.start), int(first.stop)
+        i0, i1 = k0 + int(first.start), k0 + int(first.stop)
     else:
         i0, i1 = (int(x) for x in np.searchsorted(t, still_s))
         if i1 - i0 < 10:

@@ -34,16 +34,16 @@ import numpy as np
 import pandas as pd
 
 from eits import __version__, chain, fsutil
-from eits._numeric import epoch_posture
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
+from eits.epochs import epoch_table
 from eits.frames import bed_alignment, to_head_frame
 from eits.io import Recording, read_cwa
 from eits.params import PipelineParams
 from eits.stationary import read_periods, still_periods, write_periods
 
-__all__ = ["PipelineParams", "Processed", "process", "load", "cache_key", "code_hash",
-           "epoch_table"]
+__all__ = ["PipelineParams", "Processed", "Signals", "process", "load", "cache_key",
+           "code_hash"]
 
 #: Files of a patient's cache folder the pipeline writes (and so may delete): the cached
 #: results of a key, and the detected periods written for review.
@@ -116,6 +116,21 @@ class Processed:
         """The run's parameters as the dataclass."""
         return PipelineParams.from_dict(self.params)
 
+    def posture(self):
+        """The epochs with posture and the worn window (:class:`eits.posture.Epochs`), from
+        the patient's entry (surgery end, removal, off-head windows, night, eye) and the
+        run's posture parameters."""
+        from eits.posture import Epochs
+
+        return Epochs.from_table(self.epochs, entry=self.patient,
+                                 params=self.run_params.for_patient(self.patient).posture)
+
+    def summary(self) -> dict:
+        """The headline figures (:func:`eits.posture.summary`; keys in docs/summary.md)."""
+        from eits.posture import summary
+
+        return summary(self.posture(), self.qc, gaps=self.gaps)
+
     def signals(self) -> dict[str, Signals]:
         """The cached head-frame rate for figures: ``all`` (reduced rate) and ``first`` (the
         first 10 minutes at the full rate), before drift correction."""
@@ -137,10 +152,11 @@ class Signals:
 
 
 # --------------------------------------------------------------------------- cache key
-@functools.lru_cache(maxsize=1)
-def code_hash() -> str:
-    """SHA-256 (16 hex digits) of the package's source files: any code change is a new key."""
-    root = Path(__file__).resolve().parent
+@functools.lru_cache(maxsize=4)
+def code_hash(root: Path | None = None) -> str:
+    """SHA-256 (16 hex digits) of the package's source files (``root``: the package folder)
+    and version: any code change is a new key."""
+    root = Path(root) if root else Path(__file__).resolve().parent
     h = hashlib.sha256(__version__.encode())
     for f in sorted(root.rglob("*.py")):
         h.update(str(f.relative_to(root)).encode())
@@ -174,29 +190,6 @@ def cache_key(entry: PatientEntry, reg, params: PipelineParams, *,
     }
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()
                           ).hexdigest()[:16]
-
-
-# --------------------------------------------------------------------------- epochs
-def epoch_table(rec: Recording, q_head: np.ndarray, epoch_s: float = 1.0) -> pd.DataFrame:
-    """Per-epoch posture inputs from the head orientation (see :class:`Processed`)."""
-    t = rec.t_s
-    n_ep = int((t[-1] - t[0]) // epoch_s) + 1
-    up, zr, speed, counts = epoch_posture(q_head, rec.gyr_dps, t, float(epoch_s), n_ep)
-    up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
-    zr /= np.maximum(np.linalg.norm(zr, axis=1, keepdims=True), 1e-12)
-    cols = {"t_s": t[0] + np.arange(n_ep) * epoch_s}
-    for i, ax in enumerate("xyz"):
-        cols[f"up_{ax}"] = up[:, i].astype(np.float32)
-    for i, ax in enumerate("xyz"):
-        cols[f"zref_{ax}"] = zr[:, i].astype(np.float32)
-    cols["speed_dps"] = (speed / np.maximum(counts, 1)).astype(np.float32)
-    cols["valid"] = counts >= 0.5 * epoch_s * rec.fs_hz
-    first = np.searchsorted(t, t[0] + np.arange(n_ep) * epoch_s)  # first sample per epoch
-    cols["temp_c"] = np.interp(first, rec.block_mid(), rec.blocks["temp_c"].to_numpy()
-                               ).astype(np.float32)
-    out = pd.DataFrame(cols)
-    out.attrs["epoch_s"] = float(epoch_s)
-    return out
 
 
 def _plain_qc(qc: dict) -> dict:
@@ -286,7 +279,13 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
             raise ConfigError(f"{reg.relative(reg.path)}: [patients.{patient_id}]."
                               f"bed_calibration_s {list(w)} ends after the recording "
                               f"({rec.duration_s:.0f} s); correct the window")
-        q_mount, align = bed_alignment(rec, p.frames, still_s=w)
+        surgery_s = (entry.surgery_end - pd.Timestamp(0)).total_seconds() - rec.t_s[0]
+        if surgery_s > rec.duration_s:
+            raise ConfigError(
+                f"{reg.relative(reg.path)}: [patients.{patient_id}].surgery_end "
+                f"{entry.surgery_end} is after the end of the recording ("
+                f"{pd.Timestamp(rec.t_s[-1], unit='s').round('s')}, device clock); correct it")
+        q_mount, align = bed_alignment(rec, p.frames, still_s=w, search_from_s=surgery_s)
         rec = to_head_frame(rec, q_mount, inplace=True)
         done("align")
         step("periods")

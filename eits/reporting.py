@@ -233,10 +233,9 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float) -> str:
     import html
     import io
 
-    from eits import plots, posture
+    from eits import plots
 
-    ep = posture.Epochs.from_table(res.epochs, res.patient.surgery_end,
-                                   eye=res.patient.operated_eye)
+    ep = res.posture()
     buf = io.BytesIO()
     fig = plots.tilt_timeline(ep)
     fig.savefig(buf, format="png", dpi=80)
@@ -370,7 +369,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     import json
     from concurrent.futures import ThreadPoolExecutor
 
-    from eits import compare, fsutil, pipeline, posture
+    from eits import compare, fsutil, pipeline
     from eits.config import check_id, load_registry
 
     t0 = time.perf_counter()
@@ -416,9 +415,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 for name, f in (("02_stationary_periods", f02), ("04_head_posture", f04),
                                 ("03_drift_correction", f03)):
                     times[f"notebook {name}"] = f.result()
-            ep = posture.Epochs.from_table(res.epochs, entry.surgery_end,
-                                           eye=entry.operated_eye)
-            summary = posture.summary(ep, res.qc)
+            summary = res.summary()
             links = {TITLES[nb]: f"{nb}.html" for nb in PATIENT_NOTEBOOKS}
             run_s = time.perf_counter() - t0
             fsutil.write_text(partial / "index.html", build_index(res, summary, links, run_s))

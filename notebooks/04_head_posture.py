@@ -27,8 +27,8 @@ from IPython.display import Markdown, display
 from eits import pipeline, plots, posture, reporting
 
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
-ep = posture.Epochs.from_table(res.epochs, res.patient.surgery_end, eye=res.patient.operated_eye)
-s = reporting.Shown(posture.summary(ep, res.qc))
+ep = res.posture()
+s = reporting.Shown(res.summary())
 display(reporting.provenance(result=res, parameters={
     "patient": patient, "surgery_end": res.patient.surgery_end,
     "operated_eye": res.patient.operated_eye,

@@ -20,14 +20,16 @@ def offline(html: str) -> bool:
 def test_process_and_cache(project):
     from eits.pipeline import PipelineParams, process
 
-    res = process("p01", progress=False)
+    fresh = PipelineParams(array_rate_hz=5.0)  # a key no other test has cached
+    res = process("p01", params=fresh, progress=False)
     assert not res.from_cache and abs(len(res.epochs) - 3600) <= 5
     assert res.alignment["method"] == "gravity + nod"
     assert res.qc["calibrated"] and res.qc["drift_model"] == "temperature_interp"
-    again = process("p01", progress=False)
-    assert again.from_cache
+    again = process("p01", params=fresh, progress=False)
+    assert again.from_cache and again.key == res.key
     np.testing.assert_allclose(again.epochs.up_z, res.epochs.up_z)
-    other = process("p01", params=PipelineParams(drift_model="nmni"), progress=False)
+    other = process("p01", params=PipelineParams(drift_model="nmni", array_rate_hz=5.0),
+                    progress=False)
     assert not other.from_cache and other.qc["drift_model"] == "nmni"
     assert (project / "data" / "interim" / "p01").is_dir()
 

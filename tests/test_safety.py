@@ -152,7 +152,7 @@ def test_atomic_path_keeps_the_old_file_on_any_error(tmp_path):
 
 
 # --------------------------------------------------------------------------- cache key
-def test_cache_key_follows_content_entry_and_code(project, tmp_path, monkeypatch):
+def test_cache_key_follows_content_entry_and_code(project, tmp_path):
     from eits.config import load_registry
     from eits.pipeline import cache_key, code_hash
 
@@ -184,12 +184,14 @@ def test_cache_key_follows_content_entry_and_code(project, tmp_path, monkeypatch
     assert cache_key(notes, reg, p, recording_sha256=fsutil.file_sha256(rec), **kw) == k0
     assert cache_key(entry, reg, p.replace(**{"drift.temp_smooth_s": 30.0}),
                      recording_sha256=fsutil.file_sha256(rec), **kw) != k0
+    # any change to the package's source is a new code hash (not only __version__)
+    pkg = tmp_path / "eits"
+    shutil.copytree(Path(__import__("eits").__file__).parent, pkg,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    h0 = code_hash(pkg)
+    (pkg / "drift.py").write_text((pkg / "drift.py").read_text() + "\n# a change\n")
     code_hash.cache_clear()
-    monkeypatch.setattr("eits.__version__", "0.0.0-test")
-    try:
-        assert cache_key(entry, reg, p, recording_sha256=fsutil.file_sha256(rec), **kw) != k0
-    finally:
-        code_hash.cache_clear()
+    assert code_hash(pkg) != h0 and code_hash() != code_hash(pkg)
 
 
 def test_bed_calibration_window_outside_the_recording_is_an_error(project, tmp_path):
