@@ -1,81 +1,182 @@
-"""``eits simulate`` and ``eits demo``: simulated recordings from the command line."""
+"""``eits simulate`` and ``eits demo``: simulated recordings from the command line.
+
+Bad arguments raise ValueError with a one-line message naming the argument (the CLI's
+``main`` prints it, no traceback). Files go to ``data/raw/`` (git-ignored) unless told
+otherwise and are written atomically (:func:`eits.simulate.write_simulation`).
+"""
 
 from __future__ import annotations
 
 import json
-from dataclasses import fields
+import math
+import re
+from dataclasses import MISSING, fields
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from eits.simulate import (
     PatientParams,
     SensorErrors,
     make_demo,
+    make_study,
     simulate_bench,
     simulate_cube,
     simulate_patient,
     write_simulation,
 )
 
+DEFAULT_RAW = Path("data/raw")
+ISO_LOCAL = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?")
+
 
 def add_cli(sub) -> None:
-    """Register ``eits simulate``."""
+    """Register ``eits simulate`` and ``eits demo``."""
     s = sub.add_parser("simulate", help="write a simulated recording (.cwa) and its truth")
     s.add_argument("kind", choices=["patient", "cube", "bench"])
-    s.add_argument("out", help="output .cwa path; the truth goes beside it")
+    s.add_argument("out", nargs="?", default=None,
+                   help="output .cwa path; the truth goes beside it (default: "
+                        "data/raw/sim_<kind>_<seed>.cwa)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--device-id", type=int, default=0x5B0001)
-    s.add_argument("--hours", type=float, help="duration (patient: 24, bench: 7)")
+    s.add_argument("--hours", type=float, help="duration (patient: 24, bench: 7 whole hours)")
     s.add_argument("--fs", type=float, default=200.0, help="nominal rate, Hz")
-    s.add_argument("--start", help="local start time, ISO")
+    s.add_argument("--start", help="local start time, ISO (patient: the end of surgery)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a PatientParams or SensorErrors field (JSON value), e.g. "
-                        "--set gyr_bias_dps=[0.1,0.2,0.3] --set side_turns_per_h_day=2")
+                        "--set gyr_bias_dps=[0.1,0.2,0.3] --set side_turns_per_h_day=2 "
+                        "--set off_head_spells=[[5,0.5]]")
     s.set_defaults(func=_cmd_simulate)
-    d = sub.add_parser("demo", help="write the demo sensor's cube, bench and patient recordings")
-    d.add_argument("--raw-dir", default="data/raw")
-    d.add_argument("--hours", type=float, default=24.0)
+    d = sub.add_parser("demo", help="write the demo sensor's cube, bench and patient recordings, "
+                                    "or with --study N a simulated study of N patients")
+    d.add_argument("--raw-dir", default=str(DEFAULT_RAW))
+    d.add_argument("--hours", type=float, default=24.0,
+                   help="wear time after the end of surgery, h (removed at the check-up then)")
+    d.add_argument("--study", type=int, default=None, metavar="N",
+                   help="write N study patients to RAW_DIR/study/ and their registry instead")
+    d.add_argument("--seed", type=int, default=0, help="seed of the study (--study)")
+    d.add_argument("--registry", default=None,
+                   help="study registry to write (default: RAW_DIR/../study/patients.toml)")
     d.set_defaults(func=_cmd_demo)
 
 
+def _positive(name: str, value, integer: bool = False) -> None:
+    if value is None or not math.isfinite(value) or value <= 0 or (
+            integer and float(value) != int(value)):
+        kind = "a whole number" if integer else "a number"
+        raise ValueError(f"{name} {value}: must be {kind} > 0")
+
+
 def _cmd_demo(args) -> int:
+    _positive("--hours", args.hours)
+    if args.study is not None:
+        if args.study < 1:
+            raise ValueError(f"--study {args.study}: the number of patients must be >= 1")
+        reg = make_study(args.raw_dir, args.study, args.seed, hours=args.hours,
+                         registry=args.registry)
+        print(f"wrote {args.study} study recordings to {Path(args.raw_dir) / 'study'} and {reg}")
+        return 0
+    if args.registry is not None:
+        raise ValueError("--registry: only with --study N (the demo's registry is "
+                         "data/patients.toml)")
     for path in make_demo(args.raw_dir, hours=args.hours):
         print(f"wrote {path}")
     return 0
 
 
-def _cmd_simulate(args) -> int:
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _coerce(item: str, default, name: str):
+    """The ``--set`` value parsed (JSON, else a plain string) and checked against the type of
+    the field's default; raise ValueError naming the argument."""
+    _, _, raw = item.partition("=")
+    try:
+        val = json.loads(raw)
+    except json.JSONDecodeError:
+        val = raw
+    want = None
+    if isinstance(default, bool):
+        want = "true or false" if not isinstance(val, bool) else None
+    elif isinstance(default, int):
+        want = "a whole number" if not (_number(val) and float(val) == int(val)) else None
+        val = int(val) if want is None else val
+    elif isinstance(default, float) or (default is None and name == "removal_h"):
+        if not (_number(val) or (default is None and val is None)):
+            want = "a number" + (" or null" if default is None else "")
+    elif isinstance(default, str):
+        want = "a string" if not isinstance(val, str) else None
+    elif isinstance(default, tuple):
+        def tup(v):
+            return tuple(tup(x) for x in v) if isinstance(v, list) else v
+
+        def leaves(v):
+            return [y for x in v for y in leaves(x)] if isinstance(v, (list, tuple)) else [v]
+
+        if not isinstance(val, list) or not all(_number(x) for x in leaves(val)):
+            want = "a JSON list of numbers, e.g. [1, 2]"
+        elif default and len(val) != len(default):
+            want = f"a list of {len(default)} numbers"
+        val = tup(val) if want is None else val
+    if want:
+        raise ValueError(f"--set {item}: {name} takes {want}")
+    return val
+
+
+def _overrides(items: list[str]) -> tuple[dict, dict]:
+    p_fields = {f.name: f for f in fields(PatientParams)}
+    e_fields = {f.name: f for f in fields(SensorErrors)}
     p_over, e_over = {}, {}
-    p_names = {f.name for f in fields(PatientParams)}
-    e_names = {f.name for f in fields(SensorErrors)}
-    for item in args.set:
-        key, _, value = item.partition("=")
+    for item in items:
+        key, sep, _ = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set {item}: expected KEY=VALUE")
+        f = p_fields.get(key) or e_fields.get(key)
+        if f is None:
+            raise ValueError(f"--set {item}: {key!r} is not a PatientParams or SensorErrors "
+                             f"field; known: {', '.join(sorted([*p_fields, *e_fields]))}")
+        default = f.default if f.default is not MISSING else None
+        (p_over if key in p_fields else e_over)[key] = _coerce(item, default, key)
+    return p_over, e_over
+
+
+def _cmd_simulate(args) -> int:
+    _positive("--fs", args.fs)
+    if args.hours is not None:
+        _positive("--hours", args.hours, integer=args.kind == "bench")
+    if args.start is not None:
+        if not ISO_LOCAL.fullmatch(args.start):
+            raise ValueError(f"--start {args.start}: not a local date-time; write it as ISO "
+                             "without a zone, e.g. 2026-03-02T11:30:00")
         try:
-            val = json.loads(value)
-        except json.JSONDecodeError:
-            val = value
-        if isinstance(val, list):
-            val = tuple(val)
-        if key in p_names:
-            p_over[key] = val
-        elif key in e_names:
-            e_over[key] = val
-        else:
-            raise KeyError(f"--set {key}: not a PatientParams or SensorErrors field")
+            pd.Timestamp(args.start)
+        except ValueError:
+            raise ValueError(f"--start {args.start}: not a valid date-time") from None
+    p_over, e_over = _overrides(args.set)
+    if p_over and args.kind != "patient":
+        raise ValueError(f"--set {', '.join(p_over)}: PatientParams fields apply to "
+                         "`eits simulate patient` only")
     rng = np.random.default_rng(args.seed + 7)
     errors = SensorErrors.random(rng, **e_over)
+    start = {"start": args.start} if args.start else {}
     if args.kind == "patient":
-        p = PatientParams(fs_hz=args.fs, **p_over)
-        if args.hours:
-            p.duration_h = args.hours
-        if args.start:
-            p.start = args.start
+        try:
+            p = PatientParams(**{"fs_hz": args.fs, **start, **p_over})
+            if args.hours:
+                p.duration_h = args.hours
+            p.check()
+        except ValueError as exc:
+            raise ValueError(f"--set/--hours: {exc}") from None
         sim = simulate_patient(p, errors, seed=args.seed, device_id=args.device_id)
     elif args.kind == "cube":
-        sim = simulate_cube(errors, seed=args.seed, device_id=args.device_id, fs_hz=args.fs)
+        sim = simulate_cube(errors, seed=args.seed, device_id=args.device_id, fs_hz=args.fs,
+                            **start)
     else:
         sim = simulate_bench(errors, seed=args.seed, device_id=args.device_id, fs_hz=args.fs,
-                             hours=int(args.hours or 7))
-    cwa, truth = write_simulation(sim, args.out)
+                             hours=int(args.hours or 7), **start)
+    out = args.out or DEFAULT_RAW / f"sim_{args.kind}_{args.seed}.cwa"
+    cwa, truth = write_simulation(sim, out)
     print(f"wrote {cwa} ({sim.recording.n_samples} samples) and {truth}")
     return 0

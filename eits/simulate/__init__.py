@@ -27,8 +27,10 @@ quaternions scalar-first, head (or sensor) to reference; reference z up.
 
 Everything is deterministic for a seed and vectorised (processed in chunks of
 samples, :mod:`eits.simulate.scene`); the Python loops run over schedule events, never
-over samples. Truth and files: :mod:`eits.simulate.truth`; the demo data:
-:mod:`eits.simulate.demo`; the command line: :mod:`eits.cli_simulate`.
+over samples. Truth and files: :mod:`eits.simulate.truth`; real study days (table before surgery,
+off-head spells, removal): :mod:`eits.simulate.day`; the demo data:
+:mod:`eits.simulate.demo`; a simulated study with outcomes: :mod:`eits.simulate.study`;
+the command line: :mod:`eits.cli_simulate`.
 """
 
 from eits.simulate.bench import simulate_bench
@@ -37,6 +39,7 @@ from eits.simulate.demo import DEMO_DEVICE_ID, DEMO_SEED, make_demo
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
 from eits.simulate.patient import PatientParams, simulate_patient
 from eits.simulate.scene import Trajectory
+from eits.simulate.study import StudyParams, make_study
 from eits.simulate.truth import (
     POSTURES,
     STATUSES,
@@ -48,6 +51,7 @@ from eits.simulate.truth import (
 
 __all__ = [
     "CUBE_ROTATIONS", "DEG", "DEMO_DEVICE_ID", "DEMO_SEED", "POSTURES", "STATUSES", "PatientParams",
-    "SensorErrors", "Simulation", "TemperatureModel", "Trajectory", "Truth", "make_demo",
+    "SensorErrors", "Simulation", "StudyParams", "TemperatureModel", "Trajectory", "Truth",
+    "make_demo", "make_study",
     "simulate_bench", "simulate_cube", "simulate_patient", "truth_path_for", "write_simulation",
 ]

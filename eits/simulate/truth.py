@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -190,10 +191,14 @@ class Simulation:
     q_sensor: np.ndarray | None = None  # full-rate sensor-to-reference quaternions, if kept
 
 
-def write_simulation(sim: Simulation, path: str | os.PathLike) -> tuple[Path, Path]:
+def write_simulation(sim: Simulation, path: str | os.PathLike, *,
+                     damage: Callable[[Path], None] | None = None) -> tuple[Path, Path]:
     """Write ``path`` (.cwa) and ``<path stem>.truth.npz`` beside it, atomically: each goes
     to a temporary name in the same folder first and is then renamed over the target, so an
-    interruption leaves either the old files or complete new ones, never a partial file."""
+    interruption leaves either the old files or complete new ones, never a partial file.
+
+    ``damage``, if given, is called with the temporary .cwa path before the rename (a
+    simulated corrupt stretch, see :func:`eits.simulate.study.corrupt_blocks`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     truth_path = truth_path_for(path)
@@ -201,6 +206,8 @@ def write_simulation(sim: Simulation, path: str | os.PathLike) -> tuple[Path, Pa
     tmp_truth = truth_path.with_name(f".{truth_path.name}.{os.getpid()}.tmp")
     try:
         write_cwa(sim.recording, tmp_cwa)
+        if damage is not None:
+            damage(tmp_cwa)
         sim.truth.save(tmp_truth)
         os.replace(tmp_truth, truth_path)
         os.replace(tmp_cwa, path)

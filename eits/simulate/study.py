@@ -1,0 +1,272 @@
+"""A simulated study (:func:`make_study`): N patients on the demo sensor, with outcomes.
+
+Each patient's day is a real study day (:class:`~eits.simulate.patient.PatientParams`):
+the sensor on a table before surgery, taped on in the operating room, worn ``hours``,
+removed at the check-up and left on a table until read out. Patients differ in
+compliance: a propensity ``c`` in [0, 1] (Beta distributed) sets how often and how long
+they turn to the side or prone; some have off-head spells (face up on the pillow, then
+re-taped at a new angle), some of which the nursing record notes (registry ``off_head``
+and ``remounts``); one recording has a corrupt stretch of blocks (zeroed and garbage
+bytes) that the reader must skip. The outcome ``graft_detachment`` is drawn with a
+logistic probability that rises as the *realised* early compliance (fraction of the worn
+first 3 h with the head within ``compliant_tilt_deg`` of supine, from the truth) falls::
+
+    logit P(detachment) = detach_logit0 + detach_logit_slope * (1 - early_compliance)
+
+Files: ``<raw_dir>/study/sNN.cwa`` with ``sNN.truth.npz`` beside it, the study truth
+``<raw_dir>/study/study_truth.csv`` (propensity, realised early compliance, detachment
+probability, corrupt blocks: simulation truth, not registry data) and the registry TOML.
+Everything is written atomically (temporary file in the same folder, then renamed).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from eits.io.cwa import BLOCK_BYTES, HEADER_BYTES
+from eits.orientation.quaternion import rotate
+from eits.simulate.cube import simulate_cube
+from eits.simulate.demo import DEMO_DEVICE_ID, DEMO_SEED
+from eits.simulate.errors import SensorErrors
+from eits.simulate.patient import PatientParams, simulate_patient
+from eits.simulate.truth import Simulation, write_simulation
+
+
+@dataclass
+class StudyParams:
+    """How the simulated study's patients vary.
+
+    Attributes
+    ----------
+    first_surgery : default "2026-04-01 10:00:00". End of the first patient's surgery
+        (local clock); one patient per day after it, at a random clock time.
+    surgery_clock_h : default (9.0, 16.0). Range of the clock hour of the end of surgery.
+    pre_surgery_h : default (0.5, 2.0). Range of the recording time before the end of
+        surgery, h.
+    after_removal_h : default (0.2, 1.0). Range of the time on the table after removal, h.
+    compliance_beta : default (2.5, 1.5). Beta(a, b) of the compliance propensity.
+    off_head_prob : default 0.35. Chance of off-head spells (patient s01 always has one).
+    off_head_min : default (10.0, 90.0). Range of a spell's duration, min.
+    noted_prob : default 0.5. Chance that a spell (and its re-taping) is in the registry.
+    remount_calibration_prob : default 0.7. Chance of a bed calibration after re-taping.
+    compliant_tilt_deg : default 30. Head within this of supine counts as compliant, deg.
+    detach_logit0, detach_logit_slope : default -2.2, 4.0. The outcome model above.
+    rebubbling_prob : default 0.7. Chance of rebubbling after a detachment (never without).
+    age_bands, age_probs : the age bands and their probabilities.
+    corrupt_blocks : default (2, 3). Zeroed, then garbage blocks (random bytes after the
+        block type, failing the checksum) in the corrupt recording (the last patient), at
+        40 % of the file.
+    """
+
+    first_surgery: str = "2026-04-01 10:00:00"
+    surgery_clock_h: tuple = (9.0, 16.0)
+    pre_surgery_h: tuple = (0.5, 2.0)
+    after_removal_h: tuple = (0.2, 1.0)
+    compliance_beta: tuple = (2.5, 1.5)
+    off_head_prob: float = 0.35
+    off_head_min: tuple = (10.0, 90.0)
+    noted_prob: float = 0.5
+    remount_calibration_prob: float = 0.7
+    compliant_tilt_deg: float = 30.0
+    detach_logit0: float = -2.2
+    detach_logit_slope: float = 4.0
+    rebubbling_prob: float = 0.7
+    age_bands: tuple = ("50-59", "60-69", "70-79", "80-89")
+    age_probs: tuple = (0.15, 0.35, 0.35, 0.15)
+    corrupt_blocks: tuple = (2, 3)
+
+
+def corrupt_blocks(path: Path, first_block: int, n_zero: int, n_garbage: int,
+                   rng: np.random.Generator) -> None:
+    """Damage data blocks of a .cwa file in place: ``n_zero`` zeroed blocks from
+    ``first_block``, then ``n_garbage`` blocks whose bytes after the block type and length
+    (the first 4) are random, so their checksums fail (used on a temporary file before it
+    is renamed into place; raw recordings are never modified)."""
+    with open(path, "r+b") as f:
+        f.seek(HEADER_BYTES + first_block * BLOCK_BYTES)
+        f.write(bytes(n_zero * BLOCK_BYTES))
+        for _ in range(n_garbage):
+            f.seek(4, os.SEEK_CUR)
+            f.write(rng.integers(0, 256, BLOCK_BYTES - 4, dtype=np.uint8).tobytes())
+
+
+def _patient_params(rng: np.random.Generator, sp: StudyParams, i: int, hours: float,
+                    fs_hz: float) -> tuple[PatientParams, float]:
+    c = float(rng.beta(*sp.compliance_beta))
+    lax = 1.0 - c
+    end = pd.Timestamp(sp.first_surgery).normalize() + pd.Timedelta(days=i) + pd.Timedelta(
+        minutes=round(rng.uniform(*sp.surgery_clock_h) * 60))
+    spells = []
+    if i == 0 or rng.random() < sp.off_head_prob:
+        calib_s = PatientParams().calib_s
+        lo = max(0.15 * hours, (calib_s + 120) / 3600)  # after the first bed calibration
+        hi = min(0.8 * hours, hours - (calib_s + 120) / 3600)  # room for re-taping after
+        for _ in range(1 + int(rng.random() < 0.3)):
+            length_h = min(rng.uniform(*sp.off_head_min) / 60, 0.1 * hours)
+            if hi - lo <= length_h:
+                break
+            start_h = rng.uniform(lo, hi - length_h)
+            if all(start_h + length_h + 0.1 < a or start_h > a + b + 0.1 for a, b in spells):
+                spells.append((round(start_h, 4), round(length_h, 4)))
+    p = PatientParams(
+        duration_h=hours, fs_hz=fs_hz, start=end.isoformat(sep=" "),
+        pre_surgery_h=float(rng.uniform(*sp.pre_surgery_h)),
+        surgery_min=float(rng.uniform(25, 60)), removal_h=hours,
+        after_removal_h=float(rng.uniform(*sp.after_removal_h)),
+        off_head_spells=tuple(sorted(spells)),
+        remount_bed_calibration=bool(rng.random() < sp.remount_calibration_prob),
+        side_turns_per_h_day=0.3 + 3.0 * lax, side_turns_per_h_night=0.2 + 1.5 * lax,
+        side_turn_median_s=120.0 + 1500.0 * lax, side_turn_deg=(30.0, 60.0 + 30.0 * lax),
+        prone_prob=0.02 + 0.2 * lax, toilet_visits=2 + int(round(4 * lax)),
+        fidget_per_h_day=10.0 + 20.0 * lax,
+    )
+    return p, c
+
+
+def early_compliance(sim: Simulation, p: PatientParams, tilt_deg: float) -> float:
+    """Fraction of the worn truth samples in the first 3 h after the end of surgery with
+    the head within ``tilt_deg`` of supine (NaN if none are worn)."""
+    tr = sim.truth
+    t = tr.t_s - tr.t0_epoch_s - p.pre_surgery_h * 3600.0
+    sel = (t >= 0) & (t < 3 * 3600.0) & (tr.status_at(tr.t_s) == "worn")
+    if not sel.any():
+        return float("nan")
+    z = rotate(np.asarray(tr.q_head[sel], np.float64), np.array([0.0, 0.0, 1.0]))[:, 2]
+    return float(np.mean(z >= np.cos(np.radians(tilt_deg))))
+
+
+def _iso(t: pd.Timestamp) -> str:
+    return t.strftime("%Y-%m-%dT%H:%M:%S")
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: float = 24.0,
+               registry: str | os.PathLike | None = None, fs_hz: float = 200.0,
+               params: StudyParams | None = None) -> Path:
+    """Simulate a study of ``n`` patients (see the module docstring) and write its registry.
+
+    Parameters
+    ----------
+    raw_dir : path
+        The raw folder (``data/raw``): recordings go to ``raw_dir/study/``; the demo cube
+        ``raw_dir/demo_cube.cwa`` (the study sensor's calibration) is written if absent.
+    n : int
+        Number of patients (>= 1), ids ``s01``, ``s02``, ...
+    seed : int
+        Everything random derives from it.
+    hours : float
+        Wear time after the end of surgery (removal at the check-up then), h.
+    registry : path, optional
+        The registry TOML; default ``raw_dir/../study/patients.toml``
+        (``data/study/patients.toml``). Paths in it are relative to its root (the folder
+        above the registry's folder, as :func:`eits.config.load_registry` reads them).
+    fs_hz : float
+        Nominal sample rate, Hz.
+    params : StudyParams
+
+    Returns
+    -------
+    Path of the registry written.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"make_study: n = {n!r}: the number of patients must be an integer >= 1")
+    if not np.isfinite(hours) or hours <= 0:
+        raise ValueError(f"make_study: hours = {hours!r}: must be > 0")
+    sp = params or StudyParams()
+    raw_dir = Path(raw_dir)
+    folder = raw_dir / "study"
+    registry = Path(registry) if registry else raw_dir.parent / "study" / "patients.toml"
+    root = registry.resolve().parent.parent
+
+    def rel(path: Path) -> str:
+        return Path(os.path.relpath(path.resolve(), root)).as_posix()
+
+    errors = SensorErrors.random(np.random.default_rng(DEMO_SEED))  # the demo sensor
+    cube = raw_dir / "demo_cube.cwa"
+    if not cube.exists():  # the same recording as make_demo writes
+        write_simulation(simulate_cube(errors, seed=DEMO_SEED + 1, device_id=DEMO_DEVICE_ID),
+                         cube)
+    rng = np.random.default_rng([seed, 7])
+    corrupt_i = n - 1
+    lines = [
+        f"# Simulated study (eits.simulate.study.make_study, n={n}, seed={seed}, "
+        f"hours={hours:g}): not patient data.",
+        "# Paths are relative to the folder above this file's folder (eits.config).", "",
+        f'[sensors."{DEMO_DEVICE_ID}"]', f'cube_recording = "{rel(cube)}"',
+        'notes = "Demo sensor (simulated AX6): every study patient wears it."', "",
+    ]
+    rows = []
+    for i in range(n):
+        pid = f"s{i + 1:02d}"
+        p, c = _patient_params(rng, sp, i, hours, fs_hz)
+        sim = simulate_patient(p, errors, seed=seed * 1000 + i + 1, device_id=DEMO_DEVICE_ID)
+        damage, bad = None, ""
+        if i == corrupt_i:
+            nb = len(sim.recording.blocks)
+            k0 = int(0.4 * nb)
+            nz, ng = sp.corrupt_blocks
+            t = sim.recording.t_s - sim.recording.t_s[0]
+            s0, s1 = k0 * 40, min((k0 + nz + ng) * 40, len(t)) - 1
+            ev = pd.DataFrame([{"t0_s": t[s0], "t1_s": t[s1], "kind": "corrupt_blocks",
+                                "detail": f"blocks {k0}-{k0 + nz + ng - 1}: {nz} zeroed, "
+                                          f"{ng} garbage (checksum)"}])
+            sim.truth.events = pd.concat([sim.truth.events, ev], ignore_index=True)
+            drng = np.random.default_rng([seed, 99])
+
+            def damage(tmp, k0=k0, nz=nz, ng=ng, drng=drng):
+                corrupt_blocks(tmp, k0, nz, ng, drng)
+
+            bad = f"{k0}-{k0 + nz + ng - 1}"
+        cwa, truth = write_simulation(sim, folder / f"{pid}.cwa", damage=damage)
+        ec = early_compliance(sim, p, sp.compliant_tilt_deg)
+        prob = 1 / (1 + np.exp(-(sp.detach_logit0 + sp.detach_logit_slope
+                                 * (1 - (ec if np.isfinite(ec) else c)))))
+        detach = bool(rng.random() < prob)
+        rebubble = bool(detach and rng.random() < sp.rebubbling_prob)
+        eye = str(rng.choice(["left", "right"]))
+        sex = str(rng.choice(["F", "M"]))
+        age = str(rng.choice(list(sp.age_bands), p=list(sp.age_probs)))
+        surgery_end = pd.Timestamp(p.start)
+        t_pre = p.pre_surgery_h * 3600.0
+        lines += [
+            f"[patients.{pid}]", f'recording = "{rel(cwa)}"', f"sensor = {DEMO_DEVICE_ID}",
+            f'surgery_end = "{_iso(surgery_end)}"',
+            f'sensor_removed = "{_iso(surgery_end + pd.Timedelta(hours=p.removal_h))}"',
+            f'operated_eye = "{eye}"',
+            f"bed_calibration_s = [{t_pre + 1:.1f}, {t_pre + p.calib_still_s - 1:.1f}]",
+            f'truth = "{rel(truth)}"',
+        ]
+        noted = [s for s in p.off_head_spells if rng.random() < sp.noted_prob]
+        if noted:
+            spans = [(surgery_end + pd.Timedelta(hours=a), surgery_end + pd.Timedelta(hours=a + b))
+                     for a, b in noted]
+            lines.append("off_head = [" + ", ".join(f'["{_iso(a)}", "{_iso(b)}"]'
+                                                    for a, b in spans) + "]")
+            lines.append("remounts = [" + ", ".join(f'"{_iso(b)}"' for _, b in spans) + "]")
+        lines += [f'notes = "Simulated study patient (seed {seed}), not patient data."', "",
+                  f"[patients.{pid}.study]",
+                  f"graft_detachment = {'true' if detach else 'false'}",
+                  f"rebubbling = {'true' if rebubble else 'false'}",
+                  f'age_band = "{age}"', f'sex = "{sex}"', f'eye = "{eye}"', ""]
+        rows.append({"id": pid, "compliance_propensity": round(c, 4),
+                     "early_compliance_true": round(ec, 4), "detachment_prob": round(prob, 4),
+                     "graft_detachment": detach, "rebubbling": rebubble,
+                     "off_head_spells_h": ";".join(f"{a:g}+{b:g}" for a, b in p.off_head_spells),
+                     "noted_in_registry": len(noted), "corrupt_blocks": bad})
+    _atomic_text(folder / "study_truth.csv", pd.DataFrame(rows).to_csv(index=False))
+    _atomic_text(registry, "\n".join(lines))
+    return registry
