@@ -372,7 +372,8 @@ def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
             k = max(1, int(round(p.still_window_s / epoch_s)))  # robust ends: medians
             drop = float(np.median(tt[:k]) - np.median(tt[-k:]))
             if drop >= p.cooling_drop_c and drop / minutes >= p.cooling_c_per_min:
-                reasons.append(f"cooling ({drop:.1f} degC in {minutes:.0f} min)")
+                reasons.append(f"cooling ({drop:.1f} degC over a {minutes:.0f} min still "
+                               "stretch)")
                 # a head lying still before the sensor came off: the spell starts where
                 # the temperature leaves the skin level it had at the start of the stretch
                 onset = np.flatnonzero(tt < np.median(tt[:k]) - p.cooling_onset_c)
