@@ -107,7 +107,9 @@ def tilt_deg(up: np.ndarray) -> np.ndarray:
 def direction_deg(up: np.ndarray) -> np.ndarray:
     """Gravity-form direction of tilt (deg, (-180, 180]): the lowest side of the head in
     the head xy plane, 0 = left ear down, 180 = right ear down, -90 = chin down, 90 = chin up."""
-    return np.degrees(np.arctan2(-up[:, 1], -up[:, 0]))
+    d = np.degrees(np.arctan2(-up[:, 1], -up[:, 0]))
+    d[d <= -180.0] = 180.0  # arctan2(-0.0, -x) is -180: keep the half-open range
+    return d
 
 
 def thesis_direction_deg(zref: np.ndarray) -> np.ndarray:

@@ -29,6 +29,11 @@ def test_tilt_direction_and_thesis_form_agree_for_pure_rotations():
                           atol=1e-9), label
 
 
+def test_direction_range_is_half_open():
+    d = posture.direction_deg(np.array([[1.0, 0.0, 0.0], [1.0, -0.0, 0.0], [0.0, 1.0, 0.0]]))
+    assert d.tolist() == [180.0, 180.0, -90.0]
+
+
 def test_gravity_form_ignores_heading_thesis_form_does_not():
     tilt = from_rotvec(np.radians([[0, 50, 0]]))
     heading = from_rotvec(np.radians([[0, 0, 90]]))
