@@ -240,3 +240,27 @@ def test_broad_translation_trial_against_optical_truth():
     inc_mad, _ = _broad_score(madgwick_recording(rec.acc_g, rec.gyr_dps, rec.t_s,
                                                  rec.segments, 0.033), z)
     assert inc < inc_mad / 3
+
+
+def test_compiled_fast_math_matches_interpreted_kernels():
+    """The kernels are compiled with fast-math flags (FMA, reassociation, reciprocals):
+    they agree with the same code run by the Python interpreter (strict IEEE)."""
+    from eits.orientation import offline as off
+
+    rng = np.random.default_rng(3)
+    n = 3000
+    t = np.arange(n) / FS + rng.normal(0, 1e-4, n)
+    rate = np.radians(np.outer(np.sin(np.arange(n) / 300.0), [40.0, -25.0, 60.0]))
+    q_true = from_rotvec(np.cumsum(rate, 0) / FS)  # any orientations: inputs only
+    acc = specific_force(q_true) + rng.normal(0, 0.01, (n, 3))
+    gyr = np.degrees(rate) + rng.normal(0, 0.1, (n, 3))
+    acc[500] = np.nan
+    q = offline_orientation(acc, gyr, t, out_dtype=np.float64,
+                            params=OfflineParams(gate_g=0.2))
+    ref = np.empty((n, 4))
+    q0 = off.acc_to_q(np.nanmean(acc[:100], axis=0))  # the start: first still_s of acc
+    q_end = off._forward.py_func(acc, gyr, t, q0, 2.0, 0.2, ref)
+    cw, cz = off._backward.py_func(gyr, t, q_end, 2.0, ref)
+    half = -np.arctan2(cz, cw)
+    off._turn_heading.py_func(ref, np.cos(half), np.sin(half))
+    assert np.abs(q - ref).max() < 1e-9

@@ -5,6 +5,7 @@ The whole recording is available, so the estimator need not be causal. It follow
 structure of VQF's offline mode (Laidig & Seel 2023, sec. 3 and the ``offlineVQF`` of the
 ``vqf`` package) with a cheaper filter and no second pass of the real-time filter: one
 compiled pass forward, one backward, and a last in-place turn about the vertical.
+Public entry: :func:`offline_orientation` with :class:`OfflineParams`.
 
 Method
 ------
@@ -34,10 +35,17 @@ Method
       \kappa_k = \omega_k\,(1 - e^{-dt_k/\tau_{acc}})                              (2)
 
    i.e. a critically damped second-order low-pass (time constant ``tau_acc_s`` per
-   stage) run forward over ``a^I`` and then backward over its output: the composite
-   impulse response is symmetric, positive, with a -3 dB cut-off of
-   ``0.41/(2\pi\tau)`` per direction. ``\omega_k \in [0, 1]`` is the acceleration gate
-   (below) and is 0 for samples with a NaN or zero accelerometer, so they are held over.
+   stage) run forward over ``a^I`` and then backward over its output. The composite
+   impulse response ``K(u) = (1 + |u|/\tau)\,e^{-|u|/\tau}/(4\tau)`` is symmetric and
+   positive, with unit area and peak ``K(0) = 1/(4\tau)``; its half-power frequency is
+   ``\sqrt{2^{1/4} - 1}/(2\pi\tau) = 0.035`` Hz for ``\tau`` = 2 s (VQF offline's
+   forward-backward Butterworth with tauAcc = 3 s: 0.060 Hz, with a steeper roll-off).
+   ``\omega_k \in [0, 1]`` is the acceleration gate (below); it is 0 for samples with a
+   NaN or zero accelerometer, so the filters hold their state over them.
+
+   A linear acceleration ``a`` held for ``T`` (velocity change ``aT``) tilts the result
+   by at most ``aT\,K(0) = aT/(4\tau)`` rad (0.2 g for 1 s: 1.4 deg; Madgwick with
+   beta 0.033: 3.8 deg); one that returns to the starting velocity averages out.
 
 4. **Inclination correction** (backward pass). With ``s_k`` the smoothed ``a^I`` and
    ``c`` the correction (a rotation of the gyro frame), each sample turns ``c`` by the
@@ -77,9 +85,14 @@ sample (as :func:`eits.orientation.madgwick.madgwick_recording`); the low-pass s
 start from the first valid sample. A sample with a NaN gyroscope or a non-increasing
 time is not integrated; a sample with a NaN or zero accelerometer has weight 0.
 
-Memory: the output (N, 4) (holding ``q^g`` between the passes) and one float32 (N, 3)
-buffer (the forward-filtered ``a^I``). Time: about 2 x Madgwick (see
-``benchmarks/bench_orientation.py``).
+Memory and passes
+-----------------
+Only the output (N, 4) is allocated, as for Madgwick. Between the passes it holds the
+forward-filtered ``a^I`` and the gate weight of each sample; the backward pass does not
+need ``q^g`` stored, because it integrates the gyroscope back from the last sample
+(eq. 1 with ``-w``: each step is a rotation, undone exactly, so the rounding grows only
+as a random walk, < 1e-9 rad over 17 M samples). Forward, backward, and the turn of
+eq. 4 read the input once each: see ``benchmarks/bench_orientation.py`` for ns/sample.
 
 References
 ----------
@@ -102,6 +115,11 @@ from numba import njit
 from eits.orientation.madgwick import acc_to_q, heading_of
 from eits.orientation.quaternion import qmul
 
+# LLVM fast-math flags without the no-NaN / no-Inf assumptions, so the NaN checks stay:
+# fused multiply-add, reassociation, reciprocals (2x faster kernels; results agree with
+# the strict build to ~1e-12, see the tests)
+_FAST = {"contract", "arcp", "nsz", "afn", "reassoc"}
+
 
 @dataclass(frozen=True)
 class OfflineParams:
@@ -113,11 +131,12 @@ class OfflineParams:
     tau_acc_s : float, default 2.0
         Time constant of each of the two first-order stages of the accelerometer low-pass
         in the inertial frame, per direction (eq. 2), s. Longer averages linear
-        acceleration out better (tilt error ~ ``|dv| / (g tau)``), shorter follows the
-        gyro frame's errors (scale factor, bias) faster. 2 s per stage is about VQF's
-        tauAcc = 3 s for its second-order Butterworth (same -3 dB frequency of the
-        forward filter: 0.41/(2 pi 2 s) = 0.033 Hz vs 0.075/ (...) see the benchmark for
-        the measured sensitivity, flat from 1.5 to 4 s).
+        acceleration out better (tilt <= ``a T / (4 tau)`` for an acceleration ``a`` held
+        for ``T``), shorter follows the errors of the gyro frame (scale factor,
+        misalignment) sooner. 2 s puts the half-power frequency of the whole zero-phase
+        filter at 0.035 Hz, about VQF's tauAcc = 3 s (0.060 Hz for its Butterworth);
+        measured sensitivity (BROAD and simulated patients): flat within 0.01 deg from
+        1.5 to 4 s (``benchmarks/bench_orientation.py``).
     gate_g : float, default 0.0
         Acceleration gate scale, g: weight ``1/(1 + ((|a| - 1)/gate_g)^2)``; 0 turns
         gating off (see the module docstring for why off is the default).
@@ -148,7 +167,7 @@ class OfflineParams:
         return cls(**d)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", fastmath=_FAST)
 def _gain(dt, tau):  # pragma: no cover - compiled
     """1 - exp(-dt/tau), by its series when small (eq. 2)."""
     x = dt / tau
@@ -157,7 +176,7 @@ def _gain(dt, tau):  # pragma: no cover - compiled
     return 1.0 - np.exp(-x)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", fastmath=_FAST)
 def _weight(ax, ay, az, gate_g):  # pragma: no cover - compiled
     """Acceleration gate: 0 for a NaN or zero sample, else 1/(1 + ((|a| - 1)/gate)^2)."""
     a2 = ax * ax + ay * ay + az * az
@@ -169,7 +188,7 @@ def _weight(ax, ay, az, gate_g):  # pragma: no cover - compiled
     return 1.0 / (1.0 + d * d)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", fastmath=_FAST)
 def _step(qw, qx, qy, qz, gx, gy, gz, dt, sign):  # pragma: no cover - compiled
     """``q * exp(sign * w dt / 2)`` (eq. 1), w in rad/s; sign -1 undoes sign +1 exactly
     (the same rotation, inverted), so the backward pass re-integrates the forward one."""
@@ -194,7 +213,7 @@ def _step(qw, qx, qy, qz, gx, gy, gz, dt, sign):  # pragma: no cover - compiled
     return nw * r, nx * r, ny * r, nz * r
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=_FAST)
 def _forward(acc, gyr, t, q0, tau_acc, gate_g, out):  # pragma: no cover - compiled
     """Eq. 1 and the forward low-pass (eq. 2) of ``q a q*``: ``out[k] = (y_k, weight_k)``.
 
@@ -243,7 +262,7 @@ def _forward(acc, gyr, t, q0, tau_acc, gate_g, out):  # pragma: no cover - compi
     return np.array([qw, qx, qy, qz])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=_FAST)
 def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
     """Backward low-pass (eq. 2) of the forward output in ``out``, the inclination
     correction (eq. 3), and the gyro orientation integrated back from ``q_end``:
@@ -274,15 +293,22 @@ def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
         vy = z2y + cw * ty + (cz * tx - cx * tz)
         vz = z2z + cw * tz + (cx * ty - cy * tx)
         # c <- sigma c, sigma the shortest rotation taking v onto z (eq. 3), here as
-        # (|v| + v_z, v_y, -v_x, 0) / norm, which needs no unit v
-        nv = np.sqrt(vx * vx + vy * vy + vz * vz)
+        # (|v| + v_z, v_y, -v_x, 0) / (2 |v|): |v| = |s| does not depend on c, and the norm
+        # of this sigma, cos(angle / 2), differs from 1 by ~1e-11 (steps of ~1e-5 rad),
+        # which the Newton step on c removes; no square root waits for the previous c
+        nv2 = z2x * z2x + z2y * z2y + z2z * z2z
+        nv = np.sqrt(nv2)
         sw = nv + vz
-        if nv > 0.0 and sw > 1e-12 * nv:
+        if sw > 0.2 * nv:  # within 160 deg of z
+            f = 0.5 / nv
+            sw, sx, sy = sw * f, vy * f, -vx * f
+            if sw < 0.9999:  # more than 1.6 deg: normalise exactly (the first sample)
+                f = 1.0 / np.sqrt(sw * sw + sx * sx + sy * sy)
+                sw, sx, sy = sw * f, sx * f, sy * f
+        elif sw > 1e-12 * nv:
             sx, sy = vy, -vx
-            ns = 1.0 / np.sqrt(sw * sw + sx * sx + sy * sy)
-            sw *= ns
-            sx *= ns
-            sy *= ns
+            f = 1.0 / np.sqrt(sw * sw + sx * sx + sy * sy)
+            sw, sx, sy = sw * f, sx * f, sy * f
         elif nv > 0.0:  # v within 1e-4 deg of -z: half a turn about x
             sw, sx, sy = 0.0, 1.0, 0.0
         else:
@@ -308,17 +334,15 @@ def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
     return cw, cz
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=_FAST)
 def _turn_heading(out, cw, sw):  # pragma: no cover - compiled
-    """``out <- (cw, 0, 0, sw) * out``, renormalised (eq. 4)."""
+    """``out <- (cw, 0, 0, sw) * out`` (eq. 4; a product of unit quaternions)."""
     for k in range(out.shape[0]):
         qw, qx, qy, qz = out[k, 0], out[k, 1], out[k, 2], out[k, 3]
-        nw = cw * qw - sw * qz
-        nx = cw * qx - sw * qy
-        ny = cw * qy + sw * qx
-        nz = cw * qz + sw * qw
-        nq = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = nw / nq, nx / nq, ny / nq, nz / nq
+        out[k, 0] = cw * qw - sw * qz
+        out[k, 1] = cw * qx - sw * qy
+        out[k, 2] = cw * qy + sw * qx
+        out[k, 3] = cw * qz + sw * qw
 
 
 def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParams | None = None,
