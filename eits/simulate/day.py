@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from eits.orientation.quaternion import from_rotvec, qmul
+from eits.orientation.quaternion import from_rotvec, qmul, rotvec
 from eits.simulate.errors import DEG
 from eits.simulate.scene import Trajectory, _merge, _rot, _Scene, _step_lookup
 from eits.simulate.truth import POSTURES, STATUSES
@@ -55,6 +55,72 @@ def set_interval(times, values, a: float, b: float, value) -> tuple[np.ndarray, 
 def without_overlap(bouts: list, quiet: list) -> list:
     """The bouts that do not touch any of the ``quiet`` intervals."""
     return [(a, b) for a, b in bouts if not any(a < q1 and q0 < b for q0, q1 in quiet)]
+
+
+class DayStates:
+    """The mounts, status and off-head stretches of a ward day as they happen (ward time,
+    0 = end of surgery), and the event rows they add."""
+
+    def __init__(self, first_mount: np.ndarray | None, calib_end_s: float):
+        self.mounts = [] if first_mount is None else [first_mount]
+        self.mount_t, self.mount_i = [0.0], [0]
+        self.status_t, self.status_c = [0.0], [STATUSES.index("worn")]
+        self.off: list = []  # (start, end) off the head: room temperature
+        self.quiet: list = []  # (start, end) without small head movements
+        self.vibration: list = []  # (start, end) on a table
+        self.nods: list = []  # extra bed calibrations' nods
+        self.rows = [{"t0_s": 0.0, "t1_s": calib_end_s, "kind": "bed_calibration"}]
+
+    def _taken_off(self, tr: Trajectory, status: str) -> float:
+        t_off = tr.t
+        tr.q = qmul(tr.q, self.mounts[-1])  # from here the trajectory is the sensor's
+        self.mount_t.append(t_off), self.mount_i.append(-1)
+        self.status_t.append(t_off), self.status_c.append(STATUSES.index(status))
+        return t_off
+
+    def off_head_spell(self, tr: Trajectory, p, t_on: float, heading_deg: float,
+                       rng: np.random.Generator, posture_t: list, posture_c: list) -> np.ndarray:
+        """Taken off now, face up on the pillow until ``t_on``, re-taped at a new random
+        mount with the head supine at the bed's heading, then (``p.remount_bed_calibration``)
+        a bed calibration as at the start. Returns the new supine rest pose (no heading)."""
+        t_off = self._taken_off(tr, "off head")
+        tr.move_to(table_pose(rng, "up", p.pillow_tilt_deg), 4.0)
+        tr.hold(max(1.0, t_on - 4.0 - tr.t))
+        self.mounts.append(draw_mount(rng, p.mount_max_deg))
+        rest = qmul(_rot("x", rng.normal(0, 3)), _rot("y", rng.normal(0, 2)))
+        head = qmul(_rot("z", heading_deg), rest)
+        tr.move_to(qmul(head, self.mounts[-1]), 4.0)
+        tr.q = head  # the head's again, with the new mount
+        self.mount_t.append(tr.t), self.mount_i.append(len(self.mounts) - 1)
+        self.status_t.append(tr.t), self.status_c.append(STATUSES.index("worn"))
+        posture_t += [t_off, tr.t]
+        posture_c += [POSTURES.index("off head"), 0]
+        self.off.append((t_off, tr.t))
+        angle = float(np.degrees(np.linalg.norm(rotvec(self.mounts[-1]))))
+        self.rows += [{"t0_s": t_off, "t1_s": tr.t, "kind": "off_head"},
+                      {"t0_s": tr.t - 4.0, "t1_s": tr.t, "kind": "remount", "angle_deg": angle}]
+        if p.remount_bed_calibration:
+            c0 = tr.t
+            tr.hold(p.calib_still_s)
+            self.nods.append((tr.t, p.nod_amplitude_deg * DEG, p.nod_period_s, p.nod_cycles))
+            tr.hold(p.nod_cycles * p.nod_period_s + 10.0)
+            self.rows.append({"t0_s": c0, "t1_s": tr.t, "kind": "bed_calibration"})
+        self.quiet.append((t_off - 5.0, tr.t + 2.0))
+        return rest
+
+    def removal(self, tr: Trajectory, p, t_removal: float, t_end: float,
+                rng: np.random.Generator, posture_t: list, posture_c: list) -> None:
+        """Taken off at ``t_removal`` (the check-up), on a table until ``t_end``."""
+        if tr.t < t_removal:
+            tr.hold(t_removal - tr.t)
+        self._taken_off(tr, "after removal")
+        tr.move_to(table_pose(rng, p.table_face, 0.0), 5.0)
+        tr.hold(t_end + 10 - tr.t)
+        posture_t.append(t_removal), posture_c.append(POSTURES.index("off head"))
+        self.off.append((t_removal, t_end + 10))
+        self.quiet.append((t_removal - 5.0, t_end + 10))
+        self.vibration.append((t_removal + 5.0, t_end + 10))
+        self.rows.append({"t0_s": t_removal, "t1_s": t_end, "kind": "table"})
 
 
 def _shift(pw: tuple | None, dt: float, default_value) -> tuple[np.ndarray, np.ndarray]:

@@ -19,17 +19,15 @@ import pandas as pd
 
 from eits.orientation.quaternion import qconj, qmul, rotvec
 from eits.simulate.day import (
+    DayStates,
     draw_mount,
     prepend_pre_surgery,
     set_interval,
-    table_pose,
     without_overlap,
 )
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
 from eits.simulate.scene import Trajectory, _merge, _render, _rot, _Scene
-from eits.simulate.truth import POSTURES, STATUSES, Simulation
-
-OFF = POSTURES.index("off head")
+from eits.simulate.truth import POSTURES, Simulation
 
 
 @dataclass
@@ -252,18 +250,16 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
     posture_t, posture_c = [0.0], [0]
     upright: list[tuple[float, float]] = []
     walk, fidget = [], []
-    # the day's states (ward time): mounts, status, quiet stretches (no fidgeting), rows
-    mounts = [draw_mount(rng, p.mount_max_deg)] if p.off_head_spells else []
-    mount_t, mount_i = [0.0], [0]
-    status_t, status_c = [0.0], [STATUSES.index("worn")]
-    quiet, off, rows = [], [], [{"t0_s": 0.0, "t1_s": calib_end, "kind": "bed_calibration"}]
+    # the day's states (ward time): mounts, status, off-head stretches, extra event rows
+    day = DayStates(draw_mount(rng, p.mount_max_deg) if p.off_head_spells else None, calib_end)
 
     def supine_pose(g=rng):
         return qmul(_rot("x", g.normal(0, 3)), _rot("y", g.normal(0, 2)))
 
     tr.hold(p.calib_still_s)  # bed calibration: supine, still; identity = reference
     tr.hold(p.nod_cycles * p.nod_period_s + 10.0)  # nod (added as a micro rotation) + rest
-    nods = [(p.calib_still_s, p.nod_amplitude_deg * DEG, p.nod_period_s, p.nod_cycles)]
+    day.nods.insert(0, (p.calib_still_s, p.nod_amplitude_deg * DEG, p.nod_period_s,
+                        p.nod_cycles))
     rest = supine_pose()
     tr.move_to(_heading(rest, heading), 3.0)
     for e in events:
@@ -272,32 +268,7 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
             tr.hold(gap)
         kind = e["kind"]
         if kind == "off_head":  # taken off, face up on the pillow, re-taped at a new angle
-            t_off, t_on = tr.t, e["t_on_s"]
-            tr.q = qmul(tr.q, mounts[-1])  # from here the trajectory is the sensor's
-            mount_t.append(t_off), mount_i.append(-1)
-            tr.move_to(table_pose(drng, "up", p.pillow_tilt_deg), 4.0)
-            tr.hold(max(1.0, t_on - 4.0 - tr.t))
-            mounts.append(draw_mount(drng, p.mount_max_deg))
-            rest = supine_pose(drng)
-            head = _heading(rest, heading)
-            tr.move_to(qmul(head, mounts[-1]), 4.0)
-            tr.q = head  # the head's again, with the new mount
-            mount_t.append(tr.t), mount_i.append(len(mounts) - 1)
-            status_t += [t_off, tr.t]
-            status_c += [STATUSES.index("off head"), STATUSES.index("worn")]
-            posture_t += [t_off, tr.t]
-            posture_c += [OFF, 0]
-            off.append((t_off, tr.t))
-            rows += [{"t0_s": t_off, "t1_s": tr.t, "kind": "off_head"},
-                     {"t0_s": tr.t - 4.0, "t1_s": tr.t, "kind": "remount",
-                      "angle_deg": float(np.degrees(np.linalg.norm(rotvec(mounts[-1]))))}]
-            if p.remount_bed_calibration:
-                c0 = tr.t
-                tr.hold(p.calib_still_s)
-                nods.append((tr.t, p.nod_amplitude_deg * DEG, p.nod_period_s, p.nod_cycles))
-                tr.hold(p.nod_cycles * p.nod_period_s + 10.0)
-                rows.append({"t0_s": c0, "t1_s": tr.t, "kind": "bed_calibration"})
-            quiet.append((t_off - 5.0, tr.t + 2.0))
+            rest = day.off_head_spell(tr, p, e["t_on_s"], heading, drng, posture_t, posture_c)
             continue
         if kind == "bed_move":
             heading += e["heading_change_deg"]
@@ -357,48 +328,38 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
     tv = tm.skin_c + tm.night_delta_c * np.array([is_night(x) for x in tt], dtype=float)
     for a_s, b_s in upright:
         tv[(tt >= a_s) & (tt < b_s)] += tm.upright_delta_c
-    if not mounts:
-        mounts.append(draw_mount(rng, p.mount_max_deg))
+    if not day.mounts:
+        day.mounts.append(draw_mount(rng, p.mount_max_deg))
     temp_tau = None
-    vibration = []
     if removed:  # taken off at the check-up; on a table until read out
-        if tr.t < dur:
-            tr.hold(dur - tr.t)
-        tr.q = qmul(tr.q, mounts[-1])
-        mount_t.append(dur), mount_i.append(-1)
-        tr.move_to(table_pose(drng, p.table_face, 0.0), 5.0)
-        tr.hold(end + 10 - tr.t)
-        status_t.append(dur), status_c.append(STATUSES.index("after removal"))
-        posture_t.append(dur), posture_c.append(OFF)
-        off.append((dur, end + 10))
-        quiet.append((dur - 5.0, end + 10))
-        vibration.append((dur + 5.0, end + 10))
-        rows.append({"t0_s": dur, "t1_s": end, "kind": "table"})
-    if off:  # off the head: room temperature, approached with the off-head time constant
+        day.removal(tr, p, dur, end, drng, posture_t, posture_c)
+    if day.off:  # off the head: room temperature, approached with the off-head time constant
         tau = (np.array([0.0]), np.array([tm.tau_s]))
         target = (tt, tv)
-        for a_s, b_s in off:
+        for a_s, b_s in day.off:
             target = set_interval(*target, a_s, b_s, tm.room_c)
             tau = set_interval(*tau, a_s, b_s, tm.off_tau_s)
         (tt, tv), temp_tau = target, tau
-        fidget = without_overlap(_merge(fidget), quiet)
-    rows += [e for e in events if e["kind"] != "off_head"]  # spells: their own rows above
+        fidget = without_overlap(_merge(fidget), day.quiet)
+    rows = day.rows + [e for e in events if e["kind"] != "off_head"]  # spells: own rows
     events_df = pd.DataFrame(rows, columns=["t0_s", "t1_s", "kind", "angle_deg",
                                             "heading_change_deg"])
     events_df = events_df.sort_values("t0_s", kind="stable").reset_index(drop=True)
     scene = _Scene(
-        traj=tr.arrays(), duration_s=end, fs_hz=p.fs_hz, t0_epoch=t0_epoch, q_mount=mounts[0],
+        traj=tr.arrays(), duration_s=end, fs_hz=p.fs_hz, t0_epoch=t0_epoch,
+        q_mount=day.mounts[0],
         micro_knots=rng.normal(size=(int(end / 0.5) + 8, 3)), micro_spacing_s=0.5,
-        micro_amp_rad=(amp_t, amp_v), fidget_bouts=_merge(fidget), nod=nods,
+        micro_amp_rad=(amp_t, amp_v), fidget_bouts=_merge(fidget), nod=day.nods,
         walk_bouts=_merge(walk),
         temp_target=(tt, tv), temp_model=tm,
         posture_times=(np.asarray(posture_t), np.asarray(posture_c)), events=events_df,
         kind="patient", device_id=device_id, params=asdict(p), temp_tau=temp_tau,
-        mounts=np.asarray(mounts), vibration_bouts=vibration, vibration_g=p.table_vibration_g,
+        mounts=np.asarray(day.mounts), vibration_bouts=day.vibration,
+        vibration_g=p.table_vibration_g,
     )
-    if len(mount_t) > 1:
-        scene.mount_times = (np.asarray(mount_t), np.asarray(mount_i))
-        scene.status_times = (np.asarray(status_t), np.asarray(status_c))
+    if len(day.mount_t) > 1:
+        scene.mount_times = (np.asarray(day.mount_t), np.asarray(day.mount_i))
+        scene.status_times = (np.asarray(day.status_t), np.asarray(day.status_c))
     if p.pre_surgery_h > 0:
         scene = prepend_pre_surgery(scene, p, drng)
     return scene
