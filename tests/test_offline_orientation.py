@@ -264,3 +264,22 @@ def test_compiled_fast_math_matches_interpreted_kernels():
     half = -np.arctan2(cz, cw)
     off._turn_heading.py_func(ref, np.cos(half), np.sin(half))
     assert np.abs(q - ref).max() < 1e-9
+
+
+def test_uncorrected_bias_tilt_stays_exact():
+    """A still sensor rolled 20 deg, with an uncorrected bias of 0.5 deg/s about y for
+    10 min: the gyro frame turns by 300 deg, gravity in it by as much. The symmetric
+    low-pass follows the steady turn without lag (0.011 deg: the average of a vector on
+    a cone points slightly towards its axis) and the sequential correction stays
+    continuous. Within ~5 tau of the ends the filter is one-sided: there the error is up
+    to the turn during the filter's lag, 0.5 deg/s x 2 tau = 2 deg."""
+    n = int(600 * FS)
+    t = np.arange(n) / FS
+    q_true = np.tile(from_rotvec(np.radians([20.0, 0.0, 0.0])), (n, 1))
+    acc = specific_force(q_true)
+    gyr = np.tile([0.0, 0.5, 0.0], (n, 1))
+    q = offline_orientation(acc, gyr, t, out_dtype=np.float64)
+    e = tilt_err_deg(q, q_true)
+    assert np.isfinite(q).all()
+    assert e[(t > 10.0) & (t < t[-1] - 20.0)].max() < 0.02
+    assert e.max() < 0.5 * 2 * 2 * OfflineParams().tau_acc_s

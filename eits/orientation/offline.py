@@ -77,6 +77,14 @@ out. On the four BROAD trials gating raised the inclination RMSE (``gate_g`` = 0
 0.52 deg; 0.5 g: 0.30 deg; off: 0.26 deg). It helps only against *unbalanced*
 accelerations (a held acceleration, an impact), which is what the option is for.
 
+Ends of a segment
+-----------------
+Within about 5 ``tau_acc_s`` of either end of a segment the zero-phase filter is
+one-sided; where gravity moves in the gyro frame there (rotation, or an uncorrected
+bias) the tilt error is up to that movement during the filter's lag of ``2 tau_acc_s``
+(a bias of 0.5 deg/s: 2 deg in the last samples, 0.7 deg in the first; a drift-corrected
+still start: nothing).
+
 Segments and bad samples
 ------------------------
 Each segment of the recording (gaps) restarts the gyro frame from the tilt of the mean
