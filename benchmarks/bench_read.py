@@ -1,21 +1,29 @@
-"""Reader throughput on a 24 h, 200 Hz AX6 recording (17.28 M samples, ~221 MB).
+"""Reader throughput on a 24 h, 200 Hz AX6 recording (17.28 M samples, ~221 MB), and the
+cost of a content hash of the same file (the pipeline's cache key).
 
 Prints MB/s and ns per sample for a cold read (first in the process, numba cache
-loaded) and the best of three warm reads, and the memory the samples take.
+loaded) and the best of three warm reads, and the memory the samples take. Then the
+best of three of: sha256 and blake2b of the file read in chunks (``hashlib.file_digest``),
+sha256 of the memory-mapped bytes, and ``read_cwa`` with
+``ReadParams(content_hash="sha256")``, which hashes in a second thread while it reads
+(hashlib releases the GIL on large buffers and the reader's compiled kernels run without
+it, so on two cores the hash can hide behind the read).
 Usage: python benchmarks/bench_read.py [--hours 24] [--file existing.cwa]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import tempfile
 import time
+import warnings
 
 import numpy as np
 import pandas as pd
 
-from eits.io import DeviceInfo, Recording, read_cwa, write_cwa
+from eits.io import CwaWarning, DeviceInfo, ReadParams, Recording, read_cwa, write_cwa
 
 
 def synthetic(path: str, hours: float) -> None:
@@ -32,11 +40,36 @@ def synthetic(path: str, hours: float) -> None:
     write_cwa(Recording(t, acc, gyr, blocks, pd.DataFrame(), dev), path)
 
 
+def best_of(fn, n=3):
+    times, out = [], None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+def file_hash(path: str, algo: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, algo).hexdigest()
+
+
+def mmap_hash(path: str, algo: str = "sha256") -> str:
+    return hashlib.new(algo, memoryview(np.memmap(path, dtype=np.uint8, mode="r"))).hexdigest()
+
+
+def read_and_hash(path: str):
+    """read_cwa hashing the memory-mapped file in a second thread (ReadParams.content_hash)."""
+    rec = read_cwa(path, params=ReadParams(content_hash="sha256"))
+    return rec, rec.qc["content_hash"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--hours", type=float, default=24.0)
     ap.add_argument("--file")
     args = ap.parse_args()
+    warnings.simplefilter("ignore", CwaWarning)
     with tempfile.TemporaryDirectory() as tmp:
         path = args.file or os.path.join(tmp, "bench.cwa")
         if not args.file:
@@ -60,6 +93,20 @@ def main() -> None:
               f"  (best of {len(warm)})")
         print(f"  samples held as float32: {samples_mb:.0f} MB; times float64: "
               f"{rec.t_s.nbytes / 1e6:.0f} MB")
+        del rec
+
+        print(f"content hash of the same file (page cache warm, best of 3), {size_mb:.1f} MB:")
+        s_file, h_file = best_of(lambda: file_hash(path, "sha256"))
+        s_mmap, h_mmap = best_of(lambda: mmap_hash(path))
+        b_file, _ = best_of(lambda: file_hash(path, "blake2b"))
+        assert h_file == h_mmap
+        for label, sec in (("sha256, file in chunks", s_file), ("sha256, memory map", s_mmap),
+                           ("blake2b, file in chunks", b_file)):
+            print(f"  {label:26s} {sec:6.3f} s  {size_mb / sec:7.1f} MB/s")
+        both, (rec, h_both) = best_of(lambda: read_and_hash(path))
+        assert h_both == f"sha256:{h_file}"
+        print(f"  read_cwa(content_hash='sha256') {both:6.3f} s wall: {both - best:+.3f} s over "
+              f"read_cwa alone (sequential: {best + s_mmap:.3f} s)")
 
 
 if __name__ == "__main__":

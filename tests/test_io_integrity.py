@@ -6,6 +6,7 @@ the block checksums so the blocks are "valid", and reads the result.
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 
 import numpy as np
@@ -14,7 +15,7 @@ from conftest import real_file
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from eits.io import CwaFormatError, CwaWarning, read_cwa
+from eits.io import CwaFormatError, CwaWarning, ReadParams, content_hash, read_cwa
 from eits.io._consistency import REASON_DUPLICATE, REASON_RATE, REASON_TIME
 from eits.io.cwa import block_checksum
 from eits.io.cwa_write import pack_timestamps
@@ -315,12 +316,26 @@ field_mutation = st.one_of(
 )
 
 
+block_op = st.tuples(st.sampled_from(["duplicate", "swap", "move"]), st.integers(0, 10_000),
+                    st.integers(0, 10_000))
+
+
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(["ax6_sample.cwa", "ax3_testfile.cwa"]),
-       muts=st.lists(field_mutation, min_size=1, max_size=6))
-def test_valid_blocks_with_mutated_fields(name, muts, tmp_path_factory):
+       muts=st.lists(field_mutation, min_size=1, max_size=6),
+       ops=st.lists(block_op, max_size=3))
+def test_valid_blocks_with_mutated_fields(name, muts, ops, tmp_path_factory):
     """Raise CwaFormatError, or return sane times and a plausible duration."""
     cwa = Cwa(name)
+    for op, i, j in ops:  # whole blocks written twice, swapped or moved
+        b, nb = cwa.blocks, cwa.blocks.shape[0]
+        i, j = i % nb, j % nb
+        if op == "duplicate":
+            cwa.blocks = np.insert(b, j, b[i], axis=0)
+        elif op == "swap":
+            b[[i, j]] = b[[j, i]]
+        else:
+            cwa.blocks = np.insert(np.delete(b, i, axis=0), j % (nb - 1), b[i], axis=0)
     nb = cwa.blocks.shape[0]
     t = cwa.unix_s()
     for fname, k, value in muts:
@@ -342,5 +357,22 @@ def test_valid_blocks_with_mutated_fields(name, muts, tmp_path_factory):
     assert_time_sane(rec)
     assert np.isfinite(rec.t_s).all()
     assert rec.n_samples == int(rec.blocks["sample_count"].sum()) <= orig.n_samples
+    assert len(np.unique(rec.blocks["file_block"])) == len(rec.blocks)
     assert rec.duration_s <= orig.duration_s + 5.0
     assert rec.qc["n_blocks_read"] + rec.qc["n_blocks_skipped"] <= nb
+
+
+# ----------------------------------------------------------------- content hash (cache key)
+def test_content_hash_while_reading(tmp_path):
+    path = real_file("ax6_testfile.cwa")
+    expect = "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
+    assert content_hash(path) == expect
+    rec = quiet(path, params=ReadParams(content_hash="sha256"))
+    assert rec.qc["content_hash"] == expect
+    assert quiet(path).qc["content_hash"] is None
+    b2 = quiet(path, params=ReadParams(content_hash="blake2b")).qc["content_hash"]
+    assert b2 == "blake2b:" + hashlib.blake2b(path.read_bytes()).hexdigest()
+    with pytest.raises(ValueError):
+        read_cwa(path, params=ReadParams(content_hash="no-such-hash"))
+    with pytest.raises(TypeError):
+        ReadParams(time_tolerance=2.0)  # a misspelt parameter name raises

@@ -1,11 +1,11 @@
 """Raw-file input and output: the only code that reads raw recordings."""
 
-from eits.io.cwa import CwaFormatError, CwaWarning, read_cwa
+from eits.io.cwa import CwaFormatError, CwaWarning, ReadParams, content_hash, read_cwa
 from eits.io.cwa_write import write_cwa
 from eits.io.omgui import read_omgui_csv
 from eits.io.recording import DeviceInfo, Recording
 
 __all__ = [
-    "CwaFormatError", "CwaWarning", "DeviceInfo", "Recording", "read_cwa", "read_omgui_csv",
-    "write_cwa",
+    "CwaFormatError", "CwaWarning", "DeviceInfo", "ReadParams", "Recording", "content_hash",
+    "read_cwa", "read_omgui_csv", "write_cwa",
 ]

@@ -7,7 +7,9 @@ are cited as §n below). The reader works on the whole file at once as an array 
 
 from __future__ import annotations
 
+import hashlib
 import os
+import threading
 import warnings
 from dataclasses import dataclass, replace
 from urllib.parse import unquote_plus
@@ -183,6 +185,12 @@ class ReadParams:
     correct_ax6_swap : bool, default True
         Undo the AX6 firmware's initial accelerometer/gyroscope swap (firmware <= 55,
         CWA_FORMAT §10).
+    content_hash : str, optional
+        A :mod:`hashlib` algorithm ("sha256", "blake2b"): hash the file's bytes in a
+        second thread while it is read, into ``qc["content_hash"]`` as
+        ``"<algorithm>:<hex digest>"`` (a cache key). The hash runs beside the reader's
+        compiled kernels, which release the GIL, so on two cores it costs little wall
+        time (``benchmarks/bench_read.py``).
     time_tolerance_s : float, default 1.0
         Largest disagreement, s, between a block's timestamp and the time its sequence id
         and the neighbouring blocks predict (:func:`eits.io._consistency.check_blocks`).
@@ -199,6 +207,7 @@ class ReadParams:
     """
 
     correct_ax6_swap: bool = True
+    content_hash: str | None = None
     time_tolerance_s: float = 1.0
     rate_tolerance: float = 0.02
     min_run_blocks: int = 8
@@ -218,6 +227,38 @@ class _Screen:
     other_nonzero: np.ndarray
     ts_sec: np.ndarray
     cap: np.ndarray
+
+
+def content_hash(path: str | os.PathLike, algorithm: str = "sha256") -> str:
+    """``"<algorithm>:<hex digest>"`` of a file's bytes (hashed from a read-only memory map).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    algorithm : str, default "sha256"
+        Any :func:`hashlib.new` algorithm.
+    """
+    path = os.fspath(path)
+    h = hashlib.new(algorithm)
+    if os.path.getsize(path):
+        h.update(memoryview(np.memmap(path, dtype=np.uint8, mode="r")))
+    return f"{algorithm}:{h.hexdigest()}"
+
+
+def _start_hash(raw: np.ndarray, algorithm: str | None):
+    """Hash ``raw`` in a thread; returns a function that waits for ``"<algo>:<hex>"``."""
+    if not algorithm:
+        return lambda: None
+    h = hashlib.new(algorithm)  # an unknown name raises here, before the thread
+    th = threading.Thread(target=h.update, args=(memoryview(raw),), daemon=True)
+    th.start()
+
+    def result():
+        th.join()
+        return f"{algorithm}:{h.hexdigest()}"
+
+    return result
 
 
 # --------------------------------------------------------------------------- stage: header
@@ -636,6 +677,8 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool | None = None,
         timestamp disagrees with their sequence id and neighbours);
         ``n_blocks_duplicate`` and ``n_blocks_out_of_order`` with ``block_order``
         (DataFrame: file_block, offset_bytes, sequence_id, action, reason);
+        ``content_hash`` (``"<algorithm>:<hex>"`` or None, see
+        :attr:`ReadParams.content_hash`);
         ``warnings`` (list of str, also issued as :class:`CwaWarning`).
 
     Raises
@@ -682,6 +725,17 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool | None = None,
         raw = np.memmap(path, dtype=np.uint8, mode="r") if size else np.zeros(0, np.uint8)
     except OSError as exc:
         raise CwaFormatError(path, None, f"cannot open the file: {exc.strerror}") from exc
+    hash_result = _start_hash(raw, p.content_hash)
+    try:
+        rec = _read(path, raw, p)
+    finally:
+        digest = hash_result()
+    rec.qc["content_hash"] = digest
+    return rec
+
+
+def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
+    """The stages of :func:`read_cwa` on the file's bytes."""
     msgs: list[str] = []
     conflicts: list[dict] = []
     device, fields = _read_header(path, raw)
@@ -854,7 +908,7 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool | None = None,
     }
     for m in msgs:
         if not m.startswith("corrected"):
-            warnings.warn(f"{path}: {m}", CwaWarning, stacklevel=2)
+            warnings.warn(f"{path}: {m}", CwaWarning, stacklevel=3)
     return Recording(
         t_s=t,
         acc_g=acc,
