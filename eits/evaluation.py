@@ -70,7 +70,8 @@ def errors_against_truth(q_est: np.ndarray, t_est: np.ndarray, truth,
 def rms(x) -> float:
     """Root mean square, ignoring NaN."""
     x = np.asarray(x, dtype=np.float64)
-    return float(np.sqrt(np.nanmean(x * x)))
+    ok = np.isfinite(x)
+    return float(np.sqrt(np.mean(x[ok] ** 2))) if ok.any() else float("nan")
 
 
 def reference_table(recording, periods_min, margin_s: float = 10.0) -> pd.DataFrame:

@@ -285,3 +285,15 @@ def test_report_pages_carry_no_absolute_paths_and_valid_json(project):
     for page in out.glob("0*.html"):
         assert key in page.read_text(), page.name  # every page names the one result it shows
     assert key in (out / "index.html").read_text()
+
+
+def test_atomic_outputs_get_ordinary_permissions(tmp_path):
+    old = os.umask(0o022)
+    try:
+        f = fsutil.write_text(tmp_path / "new.txt", "x")
+        assert f.stat().st_mode & 0o777 == 0o644  # not mkstemp's private 0600
+        os.chmod(f, 0o640)
+        fsutil.write_text(f, "y")  # a replaced file keeps its mode
+        assert f.stat().st_mode & 0o777 == 0o640
+    finally:
+        os.umask(old)
