@@ -18,6 +18,15 @@ from scipy.signal import lfilter
 
 from eits.io import DeviceInfo, Recording
 from eits.orientation.quaternion import from_rotvec, qconj, qmul, rotate, rotvec
+from eits.simulate._kernels import (
+    assemble,
+    body_rate,
+    catmull_rom,
+    expmap_mul,
+    mul_right,
+    mul_rows,
+    to_body,
+)
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
 from eits.simulate.truth import STATUSES, Simulation, Truth
 
@@ -70,23 +79,13 @@ class Trajectory:
         u = np.clip((t_rel - t0[k]) / (t1[k] - t0[k]), 0.0, 1.0)
         s = u**3 * (10 - 15 * u + 6 * u**2)  # minimum jerk
         s = s + wob[k] * np.sin(np.pi * u) ** 2 * np.sin(3 * np.pi * u)  # uneven hand rate
-        return qmul(q0[k], from_rotvec(delta[k] * s[:, None]))
+        return expmap_mul(q0[k], delta[k] * s[:, None])
 
 
 def _rot(axis: str, deg: float) -> np.ndarray:
     v = np.zeros(3)
     v["xyz".index(axis)] = deg * DEG
     return from_rotvec(v)
-
-
-def _catmull_rom(knots: np.ndarray, spacing_s: float, t_rel: np.ndarray) -> np.ndarray:
-    """Smooth (C1) interpolation of knot values (n, d) spaced ``spacing_s`` apart."""
-    x = t_rel / spacing_s
-    i = np.clip(np.floor(x).astype(np.int64), 1, knots.shape[0] - 3)
-    u = (x - i)[:, None]
-    p0, p1, p2, p3 = knots[i - 1], knots[i], knots[i + 1], knots[i + 2]
-    return 0.5 * (2 * p1 + (-p0 + p2) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2
-                  + (-p0 + 3 * p1 - 3 * p2 + p3) * u**3)
 
 
 def _merge(bouts: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -225,29 +224,29 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
         q_s = qs_static[seg]
         q_head_dyn, _ = _head_orientation(scene, tr[dyn])
         if scene.mount_times is None:
-            q_s[dyn] = qmul(q_head_dyn, scene.q_mount)
+            q_s[dyn] = mul_right(q_head_dyn, np.asarray(scene.q_mount, np.float64))
         else:
-            q_s[dyn] = qmul(q_head_dyn, mount_at(tr[dyn])[0])
+            q_s[dyn] = mul_rows(q_head_dyn, mount_at(tr[dyn])[0])
         w = np.zeros((m, 3))
         nxt = min(tr.size - 1, m)
         need = np.zeros(m, dtype=bool)
         need[:nxt] = dyn[:nxt] | dyn[1 : nxt + 1] | (seg[:nxt] != seg[1 : nxt + 1])
         if need.any():
             i = np.flatnonzero(need)
-            w[i] = rotvec(qmul(qconj(q_s[i]), q_s[i + 1])) / (tr[i + 1] - tr[i])[:, None]
+            w[i] = body_rate(q_s, tr, i)
         if nxt < m:  # last sample of the recording
             w[m - 1] = w[m - 2]
         q_s = q_s[:m]
         dyn = dyn[:m]
         f_s = fs_static[seg[:m]]
         lin = _linear_acc(scene, tr[:m][dyn])
-        f_s[dyn] = rotate(qconj(q_s[dyn]), up + lin)
-        w_dps = w / DEG
+        f_s[dyn] = to_body(q_s[dyn], up + lin)
         tm = tr[:m]
         b = np.stack([np.interp(tm, grid, bias[:, i]) for i in range(3)], axis=1)
-        gyr[c0:c1] = w_dps @ g_mat.T + b + rng.normal(0, sd_g, (m, 3))
-        acc[c0:c1] = (f_s * np.asarray(err.acc_scale) + np.asarray(err.acc_offset_g)
-                      + rng.normal(0, err.acc_noise_g, (m, 3)))
+        noise_g = rng.normal(0, sd_g, (m, 3))
+        noise_a = rng.normal(0, err.acc_noise_g, (m, 3))
+        assemble(w, g_mat, b, noise_g, f_s, np.asarray(err.acc_scale, np.float64),
+                 np.asarray(err.acc_offset_g, np.float64), noise_a, gyr[c0:c1], acc[c0:c1])
         if vib is not None:  # a sensor on a table: tiny vibration, no rotation
             k = np.searchsorted(vib[:, 0], tm, side="right") - 1
             on = (k >= 0) & (tm < vib[np.clip(k, 0, None), 1])
@@ -263,7 +262,7 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
             q_h[~on_head] = np.nan
             q_truth[np.searchsorted(truth_idx, sel)] = q_h
         if keep_full:
-            full_q[c0:c1], full_w[c0:c1], full_f[c0:c1] = q_s, w_dps, f_s
+            full_q[c0:c1], full_w[c0:c1], full_f[c0:c1] = q_s, w / DEG, f_s
 
     nb = -(-n // 40)
     starts = np.arange(nb) * 40
@@ -334,7 +333,7 @@ def _head_orientation(scene: _Scene, t_rel: np.ndarray) -> tuple[np.ndarray, np.
     active = env > 0
     if active.any():
         amp = _step_lookup(*scene.micro_amp_rad, t_rel[active])
-        r[active] = (env[active] * amp)[:, None] * _catmull_rom(
+        r[active] = (env[active] * amp)[:, None] * catmull_rom(
             scene.micro_knots, scene.micro_spacing_s, t_rel[active])
     for ts, amp, period, cycles in scene.nods():
         u = (t_rel - ts) / (period * cycles)
@@ -347,7 +346,7 @@ def _head_orientation(scene: _Scene, t_rel: np.ndarray) -> tuple[np.ndarray, np.
         ph = 2 * np.pi * 1.8 * t_rel[on]
         r[on, 0] += env_w[on] * 2.0 * DEG * np.sin(ph)
         r[on, 2] += env_w[on] * 1.5 * DEG * np.sin(0.5 * ph)
-    return qmul(q, from_rotvec(r)), active
+    return expmap_mul(q, r), active
 
 
 def _linear_acc(scene: _Scene, t_rel: np.ndarray) -> np.ndarray:
