@@ -6,6 +6,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from eits.evaluation import rms
 from eits.io import Recording
 
 
@@ -120,7 +121,7 @@ def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_
     +-180 deg and hides the others); the title says which.
     """
     fig, ax = plt.subplots(figsize=(11, 3.5))
-    left_out = [k for k, e in series.items() if np.sqrt(np.nanmean(e[column] ** 2)) > max_rms_deg]
+    left_out = [k for k, e in series.items() if rms(e[column]) > max_rms_deg]
     if left_out:
         ax.set_title(f"left out (RMS > {max_rms_deg:g} deg): {', '.join(left_out)}", fontsize=8)
     for name, e in series.items():

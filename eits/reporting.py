@@ -159,6 +159,21 @@ def _typed(name: str, value, default):
                           f"{type(default).__name__}") from None
 
 
+def without_paths(html: str) -> str:
+    """The page with the absolute paths of the repository and the study folder made
+    relative (privacy: an absolute path names the machine's user)."""
+    from eits.config import ConfigError, load_registry
+
+    roots = {str(REPO_ROOT)}
+    try:
+        roots.add(str(load_registry(check_files=False).root))
+    except ConfigError:
+        pass
+    for root in sorted(roots, key=len, reverse=True):
+        html = html.replace(root + os.sep, "").replace(root, ".")
+    return html
+
+
 def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
                  keep_ipynb: str | os.PathLike | None = None) -> float:
     """Execute ``notebooks/<name>.py`` with ``parameters`` and write ``out_html`` atomically.
@@ -199,11 +214,17 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
                 f"{exc.evalue}); no report written"
             ) from None
         executed = nbformat.read(out_nb, as_version=4)
+        for cell in executed.cells:  # library noise on stderr is not for the reader; the
+            # warnings that matter are shown by the notebooks themselves
+            if cell.get("outputs"):
+                cell.outputs = [o for o in cell.outputs
+                                if not (o.get("output_type") == "stream"
+                                        and o.get("name") == "stderr")]
         exporter = HTMLExporter(template_name="lab", exclude_input=True, embed_images=True)
         exporter.exclude_input_prompt = True
         exporter.exclude_output_prompt = True
         body, _ = exporter.from_notebook_node(executed)
-        fsutil.write_text(out_html, make_offline(body))
+        fsutil.write_text(out_html, without_paths(make_offline(body)))
         if keep_ipynb:
             fsutil.write_text(keep_ipynb, nbformat.writes(executed))
     return time.perf_counter() - t0
@@ -270,7 +291,8 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float) -> str:
             ("run time", f"{run_s:.1f} s"),
             ("generated", _dt.datetime.now().replace(microsecond=0).isoformat())]
     prov += [(f"input sha256: {k}", v) for k, v in res.inputs.items()]
-    warn = "".join(f'<div class="warn">warning: {html.escape(w)}</div>' for w in res.warnings)
+    warn = "".join(f'<div class="warn">warning: {html.escape(w)}</div>'
+                   for w in [*res.warnings, *ep.warnings])
     link_html = "<ul>" + "".join(f'<li><a href="{f}">{html.escape(t)}</a></li>'
                                  for t, f in links.items()) + "</ul>"
     return f"""<!DOCTYPE html><html><head><meta charset="utf-8">

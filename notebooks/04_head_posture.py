@@ -128,4 +128,5 @@ display(Markdown(
     f"{oh['duration_min'].sum():.0f} min in {len(oh)} periods\n"
     f"- sensor calibration: {'applied' if res.qc.get('calibrated') else 'NONE (warning)'}\n"
     f"- drift model: {res.qc.get('drift_model')}"))
-display(Markdown("\n".join(f"- **warning:** {w}" for w in res.warnings) or "No warnings."))
+display(Markdown("\n".join(f"- **warning:** {w}" for w in [*res.warnings, *ep.warnings])
+                 or "No warnings."))
