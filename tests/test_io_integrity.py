@@ -237,6 +237,20 @@ def test_out_of_order_block_with_a_wrong_time_is_skipped(tmp_path):
     assert_time_sane(rec)
 
 
+@pytest.mark.parametrize("shift_s", [-365 * DAY_S, -600.0, 20 * 365 * DAY_S])
+def test_short_run_far_in_time_is_dropped(tmp_path, shift_s):
+    """A lone block claiming sequence id 5 before a run starting at 0, far in time."""
+    cwa = Cwa("ax6_sample.cwa")
+    lone = cwa.blocks[5:6].copy()
+    cwa.blocks = np.concatenate([lone, cwa.blocks])
+    cwa.set_time([0], cwa.unix_s()[0] + shift_s)
+    rec = quiet(cwa.write(tmp_path / "lone.cwa"))
+    sk = rec.qc["skipped_blocks"]
+    assert sk["file_block"].tolist() == [0] and sk["reason"].tolist() == [REASON_TIME]
+    assert rec.n_samples == 10360 and len(rec.segments) == 1
+    assert_time_sane(rec)
+
+
 def test_restart_with_the_clock_set_back_never_runs_backwards(tmp_path):
     cwa = Cwa("ax6_sample.cwa")
     seq, t = cwa.seq, cwa.unix_s()
@@ -356,9 +370,13 @@ def test_valid_blocks_with_mutated_fields(name, muts, ops, tmp_path_factory):
     orig = quiet(real_file(name))
     assert_time_sane(rec)
     assert np.isfinite(rec.t_s).all()
-    assert rec.n_samples == int(rec.blocks["sample_count"].sum()) <= orig.n_samples
+    n_copies = sum(op == "duplicate" for op, _, _ in ops)  # a changed copy is other data
+    assert rec.n_samples == int(rec.blocks["sample_count"].sum())
+    assert rec.n_samples <= orig.n_samples + 120 * n_copies
     assert len(np.unique(rec.blocks["file_block"])) == len(rec.blocks)
-    assert rec.duration_s <= orig.duration_s + 5.0
+    # a kept block is at most as far as a shifted timestamp (3 days) or a changed
+    # timestampOffset (32768 samples) can put a restart; never years
+    assert rec.duration_s <= orig.duration_s + 3 * DAY_S + 32768 / 12.5
     assert rec.qc["n_blocks_read"] + rec.qc["n_blocks_skipped"] <= nb
 
 

@@ -108,6 +108,37 @@ def _rate_outliers(run: np.ndarray, key: np.ndarray) -> np.ndarray:
     return strict[run] & (key != mode[run])
 
 
+def _short_runs_out_of_order(run, t, keep, min_run_blocks, tol, half_block):
+    """Blocks of short runs whose time is not after the long run before them in the file
+    and before the long run after it (a restart is later than the data before it); a
+    short run before the first or after the last long run must also join it in time
+    (within ``tol`` and two blocks): nothing else bounds its time."""
+    n_runs = int(run[-1]) + 1
+    if n_runs < 2:
+        return np.zeros(run.size, dtype=bool)
+    kept = np.flatnonzero(keep)
+    r = run[kept]
+    n = np.bincount(r, minlength=n_runs)
+    t_first = np.full(n_runs, np.nan)
+    t_last = np.full(n_runs, np.nan)
+    t_first[r[::-1]] = t[kept][::-1]  # the first kept block of each run
+    t_last[r] = t[kept]
+    long = n >= min_run_blocks
+    k = np.arange(n_runs)
+    prev_l = np.maximum.accumulate(np.where(long, k, -1))
+    prev_l = np.r_[-1, prev_l[:-1]]
+    next_l = np.minimum.accumulate(np.where(long, k, n_runs)[::-1])[::-1]
+    next_l = np.r_[next_l[1:], n_runs]
+    early = (prev_l >= 0) & (t_first < t_last[np.maximum(prev_l, 0)] - tol)
+    late = (next_l < n_runs) & (t_last > t_first[np.minimum(next_l, n_runs - 1)] + tol)
+    near = tol + 4.0 * float(half_block.max())
+    has_prev, has_next = prev_l >= 0, next_l < n_runs
+    far_before = ~has_prev & has_next & (t_first[np.minimum(next_l, n_runs - 1)] - t_last > near)
+    far_after = has_prev & ~has_next & (t_first - t_last[np.maximum(prev_l, 0)] > near)
+    bad = ~long & (n > 0) & (early | late | far_before | far_after)
+    return keep & bad[run]
+
+
 def _clock_offsets(m: BlockMeta, run: np.ndarray, min_pairs: int) -> tuple[np.ndarray, ...]:
     """Nominal time from the sequence id ``x`` (eq. 1), the run's period ratio and ``e``."""
     x = (m.seq * m.cap + m.anchor) / m.fs
@@ -157,10 +188,13 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
        time_tolerance_s``) is kept. A piece is *long* with at least ``min_run_blocks``
        blocks or half of its run; a short kept piece before the first or after the last
        long kept piece of its run must agree with that long piece (tolerance of rule 2).
-       The rest are corrupt (``REASON_TIME``). So a block whose time is years or hours
-       away from its neighbours is dropped (wherever it is in the run), while a genuine
-       gap, where the clock is consistent before and after and steps forward once, stays
-       a gap (both sides are long pieces in one chain).
+       The rest are corrupt (``REASON_TIME``), and so is a whole run shorter than
+       ``min_run_blocks`` whose time is not between the long runs before and after it
+       in the file (a restart comes later than the data before it), or, before the
+       first or after the last long run, does not join it in time. So a block whose
+       time is years or hours away from its neighbours is dropped (wherever it is in the
+       run), while a genuine gap, where the clock is consistent before and after and
+       steps forward once, stays a gap (both sides are long pieces in one chain).
     4. *Sessions and order.* The blocks kept form sessions: a new session starts where
        the time predicted from the previous block (``t_(k-1) + rho * (x_k - x_(k-1))``)
        misses by more than the tolerance of rule 2, where the rate code changes, or at
@@ -180,9 +214,9 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
     if bad_rate.any():
         dropped.append(idx[bad_rate])
         d_reason.append(np.full(int(bad_rate.sum()), REASON_RATE, dtype=object))
-        d_detail.append(np.array([f"rate code 0x{k >> 8:02X}, packing 0x{k & 0xFF:02X}"
-                                  for k in m.key[bad_rate][:1000]]
-                                 + [""] * max(0, int(bad_rate.sum()) - 1000), dtype=object))
+        k = m.key[bad_rate]
+        d_detail.append(np.char.add(np.char.mod("rate code 0x%02X, ", k >> 8),
+                                    np.char.mod("packing 0x%02X", k & 0xFF)).astype(object))
     live = idx[~bad_rate]
     sub = BlockMeta(*(getattr(m, f)[live] for f in ("pos", "seq", "t", "anchor", "fs", "cap",
                                                      "key")))
@@ -238,10 +272,20 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
             dev = np.where(ref >= 0, e[bad] - e[np.maximum(ref, 0)], np.nan)
             dropped.append(live[bad])
             d_reason.append(np.full(bad.size, REASON_TIME, dtype=object))
-            d_detail.append(np.array(
-                [f"{d:+.6g} s from the time its sequence id predicts" if np.isfinite(d)
-                 else "no block of its run agrees with it" for d in dev[:1000]]
-                + ["" for _ in range(max(0, bad.size - 1000))], dtype=object))
+            text = np.char.mod("%+.6g s from the time its sequence id predicts",
+                               np.nan_to_num(dev))
+            d_detail.append(np.where(np.isfinite(dev), text,
+                                     "no block of its run agrees with it").astype(object))
+
+    # short runs out of time order (rule 3b)
+    bad_run = _short_runs_out_of_order(run, sub.t, keep_block, min_run_blocks,
+                                       time_tolerance_s, half_block)
+    if bad_run.any():
+        dropped.append(live[bad_run])
+        d_reason.append(np.full(int(bad_run.sum()), REASON_TIME, dtype=object))
+        d_detail.append(np.full(int(bad_run.sum()), "a short logging run out of time order "
+                                "with the runs around it", dtype=object))
+        keep_block &= ~bad_run
 
     # sessions and order (rule 4)
     ks = np.flatnonzero(keep_block)

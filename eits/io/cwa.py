@@ -396,7 +396,7 @@ def _screen_blocks(path: str, buf: np.ndarray, data_start: int) -> _Screen:
     reasons[good & ts_ok & count_ok & (count == 0)] = "no samples"
     details = np.full(n_blocks, "", dtype=object)
     bad_ts = np.flatnonzero(good & ~ts_ok)
-    details[bad_ts] = [f"packed timestamp 0x{int(v):08X}" for v in blk["timestamp"][bad_ts]]
+    details[bad_ts] = np.char.mod("packed timestamp 0x%08X", blk["timestamp"][bad_ts])
     other_nonzero = other & (blk["header"] != 0)
     zero_blocks = other & ~other_nonzero
     reasons[zero_blocks] = "zeroed block"
@@ -777,8 +777,9 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         a, b_ = idx[chk.dropped[dup]], idx[chk.duplicate_of[dup]]
         words = buf.view("<u2").reshape(n_blocks, BLOCK_BYTES // 2)
         same = (words[a] == words[b_]).all(axis=1)
-        extra_detail[dup] = [f"{'identical copy' if s else 'same sequence id, other data'} of "
-                             f"file block {int(o)}" for s, o in zip(same, b_, strict=True)]
+        extra_detail[dup] = np.char.add(
+            np.where(same, "identical copy of file block ",
+                     "same sequence id, other data than file block "), b_.astype(str))
     extra_detail = [extra_detail]
     order = chk.order
     session = chk.session
@@ -800,6 +801,9 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         order, session = order[new_order], session[new_order]
         if order.size == 0:
             raise CwaFormatError(path, data_start, "no data block with a usable time")
+    else:
+        raise CwaFormatError(path, data_start, "the blocks' times cannot be put in order "
+                             "(segments keep overlapping); please report this file")
     msgs.extend(notes)
     pos = idx[order]
     n_per = blk["count"][pos].astype(np.int64)
@@ -823,8 +827,9 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         "offset_bytes": scr.offsets[np.r_[idx[dup_rows], idx[chk.reordered]]].astype(np.int64),
         "sequence_id": np.r_[seq_all[dup_rows], seq_all[chk.reordered]].astype(np.int64),
         "action": ["dropped"] * dup_rows.size + ["reordered"] * chk.reordered.size,
-        "reason": [f"duplicate sequence id ({d})" for d in extra_detail[0][dup]]
-        + [f"out of order: found after sequence id {int(a)}" for a in chk.reordered_after],
+        "reason": np.r_[
+            np.char.add("duplicate sequence id: ", extra_detail[0][dup].astype(str)),
+            np.char.mod("out of order: found after sequence id %d", chk.reordered_after)],
     }).sort_values("file_block", kind="stable").reset_index(drop=True)
     if chk.reordered.size:
         msgs.append(f"{chk.reordered.size} blocks were out of order and were put in sequence "
