@@ -52,19 +52,21 @@ def broad_trials() -> list[str]:
 
 
 def broad_load(trial: str):
-    """The trial's recording, drift-corrected as the pipeline does, and its truth."""
+    """The trial's recording, drift-corrected as the pipeline does, its uncorrected
+    gyroscope, and its truth."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rec = read_cwa(BROAD / f"{trial}.cwa")
         periods = stationary.detect(rec)
         model = drift.fit("temperature_interp", rec, periods)
+        gyr_raw = rec.gyr_dps.copy()
         rec = drift.correct(rec, model)
     with np.load(BROAD / f"{trial}.truth.npz") as z:
         truth = {k: z[k] for k in ("t_s", "quat", "movement")}
     if len(truth["t_s"]) != rec.n_samples:
         raise ValueError(f"{trial}: truth has {len(truth['t_s'])} samples, the .cwa "
                          f"{rec.n_samples}")
-    return rec, truth
+    return rec, gyr_raw, truth
 
 
 def broad_score(q: np.ndarray, truth: dict) -> tuple[float, float]:
@@ -98,7 +100,11 @@ def estimators(params: OfflineParams | None = None) -> dict:
 def broad_table(data: dict) -> dict:
     rows = {}
     for name, fn in estimators().items():
-        rows[name] = {tr: broad_score(fn(rec), truth) for tr, (rec, truth) in data.items()}
+        rows[name] = {tr: broad_score(fn(rec), truth) for tr, (rec, _, truth) in data.items()}
+    # the README's reference figure: VQF offline on the uncorrected gyroscope
+    rows["VQF offline, uncorrected gyro"] = {
+        tr: broad_score(vqf_orientation(rec.acc_g, raw, rec.t_s, offline=True), truth)
+        for tr, (rec, raw, truth) in data.items()}
     return rows
 
 
@@ -183,11 +189,13 @@ fns = {
 fn = fns[name]
 fn(acc[small], gyr[small], t[small], pd.DataFrame({'start': [0], 'stop': [2000]}))  # compile
 base = hwm()
-best = np.inf
+best = cpu = np.inf
 for _ in range(int(sys.argv[4])):
-    t0 = time.perf_counter(); q = fn(acc, gyr, t, seg); best = min(best, time.perf_counter() - t0)
+    t0, c0 = time.perf_counter(), time.process_time()
+    q = fn(acc, gyr, t, seg)
+    best, cpu = min(best, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
     del q
-print(json.dumps({'s': best, 'n': len(t), 'hwm_kb': hwm(), 'base_kb': base}))
+print(json.dumps({'s': best, 'cpu_s': cpu, 'n': len(t), 'hwm_kb': hwm(), 'base_kb': base}))
 """
 
 
@@ -200,14 +208,14 @@ def speed(path: Path, n: int, repeats: int, slice_n: int) -> dict:
                             str(1 if name.startswith("VQF") else repeats)],
                            capture_output=True, text=True, check=True)
         d = json.loads(r.stdout.strip().splitlines()[-1])
-        out[name] = {"ns_per_sample": 1e9 * d["s"] / d["n"], "timed_samples": d["n"],
-                     "scaled": d["n"] < n, "peak_mb": d["hwm_kb"] / 1024,
-                     "own_mb": (d["hwm_kb"] - d["base_kb"]) / 1024,
-                     "seconds_24h": d["s"] * n / d["n"]}
+        own = (d["hwm_kb"] - d["base_kb"]) / 1024
+        out[name] = {"ns_per_sample": 1e9 * d["s"] / d["n"],
+                     "cpu_ns_per_sample": 1e9 * d["cpu_s"] / d["n"], "timed_samples": d["n"],
+                     "scaled": d["n"] < n, "peak_mb": d["hwm_kb"] / 1024, "own_mb": own,
+                     "own_mb_full": own * n / d["n"], "seconds_full": d["s"] * n / d["n"]}
         print(f"  {name}: {out[name]['ns_per_sample']:.0f} ns/sample "
               f"({d['n']:,} samples{', scaled' if d['n'] < n else ''}), "
-              f"peak {out[name]['peak_mb']:.0f} MB (own {out[name]['own_mb']:.0f} MB)",
-              flush=True)
+              f"peak {out[name]['peak_mb']:.0f} MB (own {own:.0f} MB)", flush=True)
     return out
 
 
@@ -231,7 +239,8 @@ def pipeline_peak(hours: float, workdir: Path) -> dict:
                            text=True, check=True)
         d = json.loads(r.stdout.strip().splitlines()[-1])
         out[m] = {"n_samples": d["n"], "peak_mb": d["rss"] / 1024,
-                  "orientation_s": d["t"].get("orientation", float("nan"))}
+                  "chain_s": d["t"].get("chain", d["t"].get("orientation", float("nan"))),
+                  "total_s": d["t"].get("total", float("nan"))}
         print(f"  pipeline with {m}: peak {out[m]['peak_mb']:.0f} MB on {d['n']:,} samples",
               flush=True)
     return out
@@ -295,13 +304,13 @@ def main() -> None:
 
         # 3. sensitivity
         grid = [dict(tau_acc_s=v) for v in (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)]
-        grid += [dict(gate_g=v) for v in (0.1, 0.3, 1.0)]
+        grid += [dict(tau_acc_s=v, gate_g=g) for g in (0.1, 0.3, 1.0) for v in (2.0, 4.0)]
         rows, sens = [], []
         for g in grid:
             p = OfflineParams(**g)
             b = (np.mean([broad_score(offline_orientation(r.acc_g, r.gyr_dps, r.t_s,
                                                           r.segments, p), tr)
-                          for r, tr in data.values()], axis=0) if trials else [np.nan] * 2)
+                          for r, _, tr in data.values()], axis=0) if trials else [np.nan] * 2)
             sm = np.mean([sim_score(offline_orientation(r.acc_g, r.gyr_dps, r.t_s,
                                                         r.segments, p), r, tru)
                           for r, _, tru in sims.values()], axis=0)
@@ -332,16 +341,27 @@ def main() -> None:
         n = rec.n_samples
         del rec
         sp = speed(path, n, repeats=3, slice_n=int(args.vqf_hours * 3600 * 200))
+        # wall time includes the page faults of the fresh output; CPU time is less
+        # disturbed by the other jobs of a shared machine
         result["speed"] = {"n_samples": n, **sp}
-        rows = [[name, f"{d['ns_per_sample']:.0f}", f"{d['seconds_24h']:.2f}",
-                 f"{d['own_mb']:.0f}", "scaled from a " + f"{d['timed_samples'] / 720000:g} h "
-                 "slice" if d["scaled"] else "full input"] for name, d in sp.items()]
-        print(f"\n{n:,} samples; memory: VmHWM increase over the loaded input\n")
-        print(md_table(["estimator", "ns/sample", "s per input", "own memory (MB)", "timed on"],
-                       rows))
+        rows = [[name, f"{d['ns_per_sample']:.0f}", f"{d['cpu_ns_per_sample']:.0f}",
+                 f"{d['seconds_full']:.2f}",
+                 f"{d['own_mb_full']:.0f}",
+                 (f"{d['timed_samples'] / 720000:g} h slice, scaled" if d["scaled"]
+                  else "whole input")] for name, d in sp.items()]
+        print(f"\n{n:,} samples ({n / 720000:.1f} h at 200 Hz); memory: VmHWM increase "
+              "over the loaded input (linear in N: scaled like the time for a slice)\n")
+        print(md_table(["estimator", "ns/sample (wall)", "ns/sample (CPU)", "s for the input",
+                        "own memory (MB)", "timed on"], rows))
         if not args.no_pipeline:
             print("\n## Whole pipeline peak memory (simulated patient, VmHWM)", flush=True)
-            result["pipeline"] = pipeline_peak(args.speed_hours, tmp)
+            result["pipeline"] = pl = pipeline_peak(args.speed_hours, tmp)
+            print()
+            print(md_table(["orientation", "samples", "peak memory (MB)",
+                            "drift + orientation (s)", "pipeline total (s)"],
+                           [[m, f"{d['n_samples']:,}", f"{d['peak_mb']:.0f}",
+                             f"{d['chain_s']:.2f}", f"{d['total_s']:.2f}"]
+                            for m, d in pl.items()]))
     result["seconds"] = time.perf_counter() - t_start
     out = HERE / "out" / "orientation.json"
     out.parent.mkdir(exist_ok=True)
