@@ -72,10 +72,11 @@ Acceleration gating
 Gating (like Fusion's acceleration rejection) suits a causal filter, where a transient
 acceleration would otherwise pull the estimate at once. Here it defeats step 2: it
 removes the samples of the strongest acceleration and keeps their decelerating
-counterparts of smaller norm, so the linear acceleration no longer averages out. On the four BROAD trials gating raised the mean inclination RMSE (``gate_g`` =
-0.1 g: 0.43 deg; 0.3 g: 0.32 deg; 1 g: 0.263 deg; off: 0.256 deg); on the simulated
-patients it changed nothing. It helps only against *unbalanced* accelerations (a held
-acceleration, an impact), which is what the option is for.
+counterparts of smaller norm, so the linear acceleration no longer averages out. On the
+four BROAD trials gating raised the mean inclination RMSE (``gate_g`` = 0.1 g: 0.43 deg;
+0.3 g: 0.32 deg; 1 g: 0.263 deg; off: 0.256 deg); on the simulated patients it changed
+nothing. It helps only against *unbalanced* accelerations (a held acceleration, an
+impact), which is what the option is for.
 
 Ends of a segment
 -----------------
@@ -97,13 +98,13 @@ Memory and passes
 -----------------
 Only the output (N, 4) is allocated, as for Madgwick. Between the passes it holds the
 forward-filtered ``a^I`` and the gate weight of each sample; the backward pass does not
-need ``q^g`` stored, because it integrates the gyroscope back from the last sample
-(eq. 1 with ``-w``: each step is a rotation, undone exactly, so only rounding remains:
-17.28 M steps of 30 deg/s rms forward and back return to the start within 6e-12 rad). Forward, backward, and the turn of
-eq. 4 read the input once each. Measured on 23.4 h (16.9 M samples, 2-core machine
-shared with other jobs, ``benchmarks/bench_orientation.py``): 59 ns/sample of CPU
-(Madgwick 58), 117 ns/sample wall-clock with the page faults of the fresh output
-(Madgwick 76); VQF offline 935 / 1681 ns/sample and 4.5 GB.
+need ``q^g`` stored, because it integrates the gyroscope back from the last sample (eq.
+1 with ``-w``: each step is a rotation, undone exactly, so only rounding remains: 17.28
+M steps of 30 deg/s rms forward and back return to the start within 6e-12 rad). Forward,
+backward, and the turn of eq. 4 read the input once each. Measured on 23.4 h (16.9 M
+samples, 2-core machine shared with other jobs, ``benchmarks/bench_orientation.py``): 59
+ns/sample of CPU (Madgwick 58), 117 ns/sample wall-clock with the page faults of the
+fresh output (Madgwick 76); VQF offline 935 / 1681 ns/sample and 4.5 GB.
 
 References
 ----------
