@@ -176,3 +176,26 @@ def test_cli_study_and_simulate_default_to_data_raw(tmp_path, monkeypatch, capsy
                  "--set", "off_head_spells=[]"]) == 0
     assert (tmp_path / "data" / "raw" / "sim_patient_0.cwa").exists()
     assert (tmp_path / "data" / "raw" / "sim_patient_0.truth.npz").exists()
+
+
+def test_registry_beside_data_reuses_the_repository_layout(tmp_path):
+    """A registry at <root>/data/<name>.toml has the usual root: paths start with data/raw."""
+    raw = tmp_path / "data" / "raw"
+    reg = make_study(raw, 1, seed=2, hours=0.1, fs_hz=25.0, registry=tmp_path / "data" / "s.toml")
+    t = tomllib.loads(reg.read_text())
+    assert t["patients"]["s01"]["recording"] == "data/raw/study/s01.cwa"
+    assert t["sensors"][str(DEMO_DEVICE_ID)]["cube_recording"] == "data/raw/demo_cube.cwa"
+
+
+def test_truth_files_without_day_states_still_load(tmp_path):
+    sim = simulate_patient(PatientParams(duration_h=0.05, fs_hz=25.0, checkup_h=0.02), seed=1)
+    _, path = write_simulation(sim, tmp_path / "p.cwa")
+    with np.load(path) as z:
+        old = {k: z[k] for k in z.files if k not in ("status", "mount_index", "mounts",
+                                                       "t0_epoch_s")}
+    with open(tmp_path / "old.truth.npz", "wb") as f:
+        np.savez_compressed(f, **old)
+    back = Truth.load(tmp_path / "old.truth.npz")
+    assert set(back.states().status) == {"worn"}
+    np.testing.assert_allclose(back.mounts[0], sim.truth.q_mount)
+    assert back.t0_epoch_s == pytest.approx(sim.truth.t0_epoch_s)
