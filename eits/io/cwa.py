@@ -17,7 +17,7 @@ from urllib.parse import unquote_plus
 import numpy as np
 import pandas as pd
 
-from eits.io._consistency import REASON_TIME, BlockMeta, check_blocks
+from eits.io._consistency import REASON_TIME, BlockChecks, BlockMeta, check_blocks
 from eits.io._kernels import (
     decode_int16,
     decode_packed,
@@ -734,10 +734,95 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool | None = None,
     return rec
 
 
+def _block_meta(scr: _Screen, idx: np.ndarray, device: DeviceInfo) -> BlockMeta:
+    """Rate, anchor sample and anchor time of the accepted blocks ``idx`` (§5, §8)."""
+    blk = scr.blk
+    rate = blk["rate"][idx]
+    raw_offset = blk["offset"][idx]
+    old_format = rate == 0  # @26 holds the rate in Hz and there is no offset
+    fs_block = np.where(old_format, raw_offset.astype(np.float64), rate_hz(rate))
+    fs_block = np.where(fs_block > 0, fs_block, device.fs_nominal_hz)
+    frac = blk["frac"][idx]
+    frac16 = np.where((frac & 0x8000) != 0, (frac.astype(np.int64) & 0x7FFF) << 1, 0)
+    anchor_rel = (np.where(old_format, 0, raw_offset).astype(np.int64)
+                  + ((frac16 * fs_block.astype(np.int64)) >> 16))
+    anchor_t = scr.ts_sec[idx].astype(np.float64) + frac16 / 65536.0
+    return BlockMeta(pos=idx, seq=blk["sequence"][idx].astype(np.int64), t=anchor_t,
+                     anchor=anchor_rel, fs=fs_block, cap=scr.cap[idx],
+                     key=(rate.astype(np.int64) << 8) | blk["axes_bps"][idx])
+
+
+def _duplicate_details(buf: np.ndarray, meta: BlockMeta, chk: BlockChecks) -> np.ndarray:
+    """``chk.dropped_detail`` with the duplicates' text: identical copy or other data."""
+    detail = chk.dropped_detail.copy()
+    dup = np.flatnonzero(chk.duplicate_of >= 0)
+    if dup.size:
+        a, b = meta.pos[chk.dropped[dup]], meta.pos[chk.duplicate_of[dup]]
+        words = buf.view("<u2").reshape(-1, BLOCK_BYTES // 2)
+        same = (words[a] == words[b]).all(axis=1)
+        detail[dup] = np.char.add(np.where(same, "identical copy of file block ",
+                                           "same sequence id, other data than file block "),
+                                  b.astype(str))
+    return detail
+
+
+def _ordered_times(path, data_start, meta: BlockMeta, count, order, session, drops):
+    """Times of the blocks ``order`` (indices into ``meta``), dropping blocks that overlap
+    other data in time (appended to ``drops`` as (indices, reason, detail))."""
+    for _ in range(10):  # converges in one or two rounds; bounded for safety
+        out = _sample_times(meta.seq[order], session, meta.pos[order], meta.fs[order],
+                            meta.anchor[order], meta.t[order], count[order])
+        t, start, seg_id, segments = out[:4]
+        fix = _overlapping_blocks(t, start, count[order], seg_id, segments)
+        if fix is None:
+            return order, out
+        new_order, drop = fix
+        drops.append((order[drop], "time overlaps other data", ""))
+        order, session = order[new_order], session[new_order]
+        if order.size == 0:
+            raise CwaFormatError(path, data_start, "no data block with a usable time")
+    raise CwaFormatError(path, data_start, "the blocks' times cannot be put in order "
+                         "(segments keep overlapping); please report this file")
+
+
+def _block_tables(scr: _Screen, meta: BlockMeta, chk: BlockChecks, dup_detail, drops):
+    """``skipped_blocks`` (every block not used, with its reason) and ``block_order``."""
+    parts = [(np.flatnonzero(scr.skipped), scr.reasons[scr.skipped], scr.details[scr.skipped]),
+             (meta.pos[chk.dropped], chk.dropped_reason, dup_detail)]
+    parts += [(meta.pos[i], np.full(i.size, r, dtype=object), np.full(i.size, d, dtype=object))
+              for i, r, d in drops]
+    pos = np.concatenate([q[0] for q in parts])
+    o = np.argsort(pos, kind="stable")
+    skipped = _skip_table(pos[o], scr.offsets, np.concatenate([q[1] for q in parts])[o],
+                          np.concatenate([q[2] for q in parts])[o])
+    dup = np.flatnonzero(chk.duplicate_of >= 0)
+    rows = np.r_[chk.dropped[dup], chk.reordered].astype(np.int64)
+    order_df = pd.DataFrame({
+        "file_block": meta.pos[rows].astype(np.int64),
+        "offset_bytes": scr.offsets[meta.pos[rows]].astype(np.int64),
+        "sequence_id": meta.seq[rows].astype(np.int64),
+        "action": ["dropped"] * dup.size + ["reordered"] * chk.reordered.size,
+        "reason": np.r_[
+            np.char.add("duplicate sequence id: ", dup_detail[dup].astype(str)),
+            np.char.mod("out of order: found after sequence id %d", chk.reordered_after)],
+    }).sort_values("file_block", kind="stable").reset_index(drop=True)
+    return skipped, order_df
+
+
+def _gap_table(segments: pd.DataFrame, seg_reason) -> pd.DataFrame:
+    rows = []
+    for s in range(1, len(segments)):  # one row per segment
+        prev, cur = segments.iloc[s - 1], segments.iloc[s]
+        g0 = prev.t_end_s + 1.0 / prev.fs_hz
+        rows.append((g0, cur.t_start_s - g0, int(cur.start), seg_reason[s]))
+    return pd.DataFrame(rows, columns=["t_start_s", "duration_s", "after_sample", "reason"])
+
+
 def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
     """The stages of :func:`read_cwa` on the file's bytes."""
     msgs: list[str] = []
     conflicts: list[dict] = []
+    # header, block region, screening, header against blocks
     device, fields = _read_header(path, raw)
     data_start, n_blocks, truncated, buf = _block_region(path, raw, fields["packet_length"],
                                                          msgs, conflicts)
@@ -752,90 +837,32 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         )
     device, n_session_other = _reconcile_header(device, fields, scr.blk, idx, msgs, conflicts)
 
-    # ------------------------------------------------------------------ block consistency
+    # block consistency and time
     blk = scr.blk
-    rate = blk["rate"][idx]
-    raw_offset = blk["offset"][idx]
-    old_format = rate == 0
-    fs_block = np.where(old_format, raw_offset.astype(np.float64), rate_hz(rate))
-    fs_block = np.where(fs_block > 0, fs_block, device.fs_nominal_hz)
-    frac = blk["frac"][idx]
-    frac16 = np.where((frac & 0x8000) != 0, (frac.astype(np.int64) & 0x7FFF) << 1, 0)
-    anchor_rel = (np.where(old_format, 0, raw_offset).astype(np.int64)
-                  + ((frac16 * fs_block.astype(np.int64)) >> 16))
-    anchor_t = scr.ts_sec[idx].astype(np.float64) + frac16 / 65536.0
-    seq_all = blk["sequence"][idx].astype(np.int64)
-    meta = BlockMeta(pos=idx, seq=seq_all, t=anchor_t, anchor=anchor_rel, fs=fs_block,
-                     cap=scr.cap[idx], key=(rate.astype(np.int64) << 8) | blk["axes_bps"][idx])
+    meta = _block_meta(scr, idx, device)
     chk = check_blocks(meta, time_tolerance_s=p.time_tolerance_s,
                        rate_tolerance=p.rate_tolerance, min_run_blocks=p.min_run_blocks)
-    extra_pos = [idx[chk.dropped]]
-    extra_reason = [chk.dropped_reason]
-    extra_detail = chk.dropped_detail.copy()
-    dup = np.flatnonzero(chk.duplicate_of >= 0)
-    if dup.size:
-        a, b_ = idx[chk.dropped[dup]], idx[chk.duplicate_of[dup]]
-        words = buf.view("<u2").reshape(n_blocks, BLOCK_BYTES // 2)
-        same = (words[a] == words[b_]).all(axis=1)
-        extra_detail[dup] = np.char.add(
-            np.where(same, "identical copy of file block ",
-                     "same sequence id, other data than file block "), b_.astype(str))
-    extra_detail = [extra_detail]
-    order = chk.order
-    session = chk.session
-
-    # ------------------------------------------------------------------ time
-    notes: list[str] = []
-    for _ in range(10):  # converges in one or two rounds; bounded for safety
-        t, start, seg_id, segments, seg_reason, notes = _sample_times(
-            seq_all[order], session, idx[order], fs_block[order], anchor_rel[order],
-            anchor_t[order], blk["count"][idx[order]].astype(np.int64))
-        fix = _overlapping_blocks(t, start, blk["count"][idx[order]].astype(np.int64), seg_id,
-                                  segments)
-        if fix is None:
-            break
-        new_order, drop = fix
-        extra_pos.append(idx[order[drop]])
-        extra_reason.append(np.full(drop.size, "time overlaps other data", dtype=object))
-        extra_detail.append(np.full(drop.size, "", dtype=object))
-        order, session = order[new_order], session[new_order]
-        if order.size == 0:
-            raise CwaFormatError(path, data_start, "no data block with a usable time")
-    else:
-        raise CwaFormatError(path, data_start, "the blocks' times cannot be put in order "
-                             "(segments keep overlapping); please report this file")
+    drops: list = []
+    order, (t, start, seg_id, segments, seg_reason, notes) = _ordered_times(
+        path, data_start, meta, blk["count"][idx].astype(np.int64), chk.order, chk.session,
+        drops)
     msgs.extend(notes)
     pos = idx[order]
     n_per = blk["count"][pos].astype(np.int64)
-    seq = seq_all[order]
-
-    # ------------------------------------------------------------------ skipped and order QC
-    all_pos = np.concatenate([np.flatnonzero(scr.skipped)] + extra_pos)
-    all_reason = np.concatenate([scr.reasons[scr.skipped]] + extra_reason)
-    all_detail = np.concatenate([scr.details[scr.skipped]] + extra_detail)
-    o = np.argsort(all_pos, kind="stable")
-    skipped_df = _skip_table(all_pos[o], scr.offsets, all_reason[o], all_detail[o])
+    seq = meta.seq[order]
+    skipped_df, order_df = _block_tables(scr, meta, chk, _duplicate_details(buf, meta, chk),
+                                         drops)
     if len(skipped_df):
         summary = skipped_df["reason"].value_counts().to_dict()
         msgs.append(
             f"skipped {len(skipped_df)} of {n_blocks} blocks ({summary}); first at byte offset "
             f"{int(skipped_df['offset_bytes'].iloc[0])}"
         )
-    dup_rows = chk.dropped[chk.duplicate_of >= 0]
-    order_df = pd.DataFrame({
-        "file_block": np.r_[idx[dup_rows], idx[chk.reordered]].astype(np.int64),
-        "offset_bytes": scr.offsets[np.r_[idx[dup_rows], idx[chk.reordered]]].astype(np.int64),
-        "sequence_id": np.r_[seq_all[dup_rows], seq_all[chk.reordered]].astype(np.int64),
-        "action": ["dropped"] * dup_rows.size + ["reordered"] * chk.reordered.size,
-        "reason": np.r_[
-            np.char.add("duplicate sequence id: ", extra_detail[0][dup].astype(str)),
-            np.char.mod("out of order: found after sequence id %d", chk.reordered_after)],
-    }).sort_values("file_block", kind="stable").reset_index(drop=True)
     if chk.reordered.size:
         msgs.append(f"{chk.reordered.size} blocks were out of order and were put in sequence "
                     f"order (first at file block {int(idx[chk.reordered].min())})")
 
-    # ------------------------------------------------------------------ samples
+    # samples
     swap_n = ax6_swap_samples(device.firmware) if device.hardware_type == AX6_HARDWARE else 0
     if not p.correct_ax6_swap:
         swap_n = 0
@@ -853,13 +880,8 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
     if (blk["axes_bps"][pos] == 0x92).any():
         msgs.append("magnetometer samples (9-axis blocks) are not kept")
 
-    # ------------------------------------------------------------------ gaps and QC
-    gap_rows = []
-    for s in range(1, len(segments)):
-        prev, cur = segments.iloc[s - 1], segments.iloc[s]
-        g0 = prev.t_end_s + 1.0 / prev.fs_hz
-        gap_rows.append((g0, cur.t_start_s - g0, int(cur.start), seg_reason[s]))
-    gaps = pd.DataFrame(gap_rows, columns=["t_start_s", "duration_s", "after_sample", "reason"])
+    # gaps, per-block table and QC
+    gaps = _gap_table(segments, seg_reason)
     if len(gaps):
         msgs.append(
             f"{len(gaps)} gap(s) between {len(segments)} segments, "
@@ -888,7 +910,6 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
             f"full-scale (clipped) samples: accelerometer {clipped_acc.tolist()}, "
             f"gyroscope {clipped_gyr.tolist()} (x, y, z)"
         )
-    reasons = skipped_df["reason"]
     qc = {
         "n_blocks_in_file": int(n_blocks),
         "n_blocks_read": int(pos.size),
@@ -905,8 +926,8 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         "data_start_bytes": int(data_start),
         "header_conflicts": conflicts,
         "n_blocks_session_mismatch": int(n_session_other),
-        "n_blocks_bad_time": int((reasons == REASON_TIME).sum()),
-        "n_blocks_duplicate": int(dup_rows.size),
+        "n_blocks_bad_time": int((skipped_df["reason"] == REASON_TIME).sum()),
+        "n_blocks_duplicate": int((chk.duplicate_of >= 0).sum()),
         "n_blocks_out_of_order": int(chk.reordered.size),
         "block_order": order_df,
         "warnings": msgs,
@@ -914,13 +935,5 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
     for m in msgs:
         if not m.startswith("corrected"):
             warnings.warn(f"{path}: {m}", CwaWarning, stacklevel=3)
-    return Recording(
-        t_s=t,
-        acc_g=acc,
-        gyr_dps=gyr,
-        blocks=blocks,
-        segments=segments,
-        device=device,
-        qc=qc,
-        source=path,
-    )
+    return Recording(t_s=t, acc_g=acc, gyr_dps=gyr, blocks=blocks, segments=segments,
+                     device=device, qc=qc, source=path)
