@@ -3,6 +3,19 @@
 The format is described in ``docs/CWA_FORMAT.md`` of the shared material (sections
 are cited as §n below). The reader works on the whole file at once as an array of
 512-byte blocks: no Python loop runs per sample or per block.
+
+:func:`read_cwa` runs these stages, each a private function here:
+
+1. header (:func:`_read_header`, §3);
+2. block region (:func:`_block_region`): the data start from the blocks, a truncated tail;
+3. screening (:func:`_screen_blocks`): type, checksum (§9), length, a calendar-valid
+   timestamp (§2), packing and sample count of each block on its own;
+4. header against blocks (:func:`_reconcile_header`): device type, rate, ranges, session;
+5. consistency (:func:`eits.io._consistency.check_blocks`): rate codes, timestamps against
+   sequence ids, duplicates and order;
+6. time (:func:`_ordered_times`, :func:`_sample_times`, §8) and segments;
+7. samples (:func:`_decode_samples`, §6, §7, §10), compiled in :mod:`eits.io._kernels`;
+8. QC tables.
 """
 
 from __future__ import annotations
