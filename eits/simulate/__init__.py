@@ -1,18 +1,26 @@
 """Synthetic AX6 recordings with known ground truth.
 
 Three recordings, each written as a real ``.cwa`` file by :func:`eits.io.write_cwa`
-with a compact truth file beside it (``<name>.truth.npz``):
+with a compact truth file beside it (``<name>.truth.npz``, :class:`Truth`):
 
 - :func:`simulate_patient` (:mod:`eits.simulate.patient`): the first 24 h after DMEK (bed
   calibration, supine with small movements, turns to the side, sleep, sitting up and
   walking, the 3 h check-up, being moved in the bed), the sensor taped on the forehead
-  with a mounting rotation;
+  with a mounting rotation; optionally a real study day (:mod:`eits.simulate.day`): the
+  sensor on a table before surgery and taped on in the operating room, off-head spells
+  (face up on the pillow, cooling) with re-taping at a new angle, removal at the
+  check-up and the table until read out, with the status of every second in the truth
+  (:data:`STATUSES`);
 - :func:`simulate_cube` (:mod:`eits.simulate.cube`): the thesis's cube calibration
   (section 3.1): 360 deg about z and back, 90 deg about y and back, 90 deg about x and
   back, turned by hand, with still pauses; optionally followed by the cube resting on
   each of its six faces;
 - :func:`simulate_bench` (:mod:`eits.simulate.bench`): the thesis's bench test (section
   3.2): 5 min still in the known starting position every hour, handled in between.
+
+:func:`make_demo` writes the demo sensor's recordings (cube, 7 h and 8 h bench, the demo
+patient's day); :func:`make_study` a simulated study of N patients with outcomes and its
+registry.
 
 Sensor model (per axis, :class:`SensorErrors`, :mod:`eits.simulate.errors`)::
 
@@ -26,11 +34,9 @@ rate is a little off nominal and drifts slowly. Conventions follow ALGORITHMS.md
 quaternions scalar-first, head (or sensor) to reference; reference z up.
 
 Everything is deterministic for a seed and vectorised (processed in chunks of
-samples, :mod:`eits.simulate.scene`); the Python loops run over schedule events, never
-over samples. Truth and files: :mod:`eits.simulate.truth`; real study days (table before surgery,
-off-head spells, removal): :mod:`eits.simulate.day`; the demo data:
-:mod:`eits.simulate.demo`; a simulated study with outcomes: :mod:`eits.simulate.study`;
-the command line: :mod:`eits.cli_simulate`.
+samples, :mod:`eits.simulate.scene`, moving samples in compiled kernels); the Python
+loops run over schedule events, never over samples. Truth and files:
+:mod:`eits.simulate.truth`; the command line: :mod:`eits.cli_simulate`.
 """
 
 from eits.simulate.bench import simulate_bench
