@@ -120,6 +120,20 @@ def test_genuine_gap_stays_a_gap(tmp_path):
     assert_time_sane(rec)
 
 
+def test_short_stretch_between_two_forward_gaps_is_kept(tmp_path):
+    """Three blocks between two genuine forward steps of the clock are data, not corruption."""
+    cwa = Cwa("ax6_sample.cwa")
+    t = cwa.unix_s()
+    cwa.set_time(slice(100, 103), t[100:103] + 30)
+    cwa.set_time(slice(103, None), t[103:] + 60)
+    rec = quiet(cwa.write(tmp_path / "two.cwa"))
+    assert rec.qc["n_blocks_skipped"] == 0 and rec.n_samples == 10360
+    gaps = rec.qc["gaps"]
+    assert gaps["after_sample"].tolist() == [4000, 4120]
+    np.testing.assert_allclose(gaps["duration_s"], [30, 30], atol=0.5)
+    assert_time_sane(rec)
+
+
 def test_gap_on_a_real_corrupt_file_is_kept():
     """The GGIRread file's checksum-failed blocks 13-14 still make one gap (no time check)."""
     rec = quiet(real_file("ax3_testfile_corrupt_blocks_0_13_14_142_143_144.cwa"))

@@ -168,11 +168,3 @@ def chain_pieces(run, first_e, last_e, weight, tol, candidate):  # pragma: no co
         i0 = i1
     return keep
 
-
-@njit(cache=True, nogil=True)
-def first_not_increasing(t, s0, s1):  # pragma: no cover - compiled
-    """Index of the first sample in ``t[s0:s1]`` not later than its predecessor, or -1."""
-    for i in range(s0 + 1, s1):
-        if not t[i] > t[i - 1]:
-            return i
-    return -1
