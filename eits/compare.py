@@ -237,16 +237,23 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
     -------
     DataFrame
         Rows: model, ``scoring`` ("in-sample" or "out-of-sample"), ``period`` (index or
-        "all"), ``t_start_s``, ``roll_deg``, ``pitch_deg``, ``yaw_deg``, ``sum_deg``.
+        "all"), ``t_start_s``, ``roll_deg``, ``pitch_deg``, ``yaw_deg``, ``sum_deg``. Yaw is
+        unwrapped relative to the run's own model fitted on all periods
+        (:func:`eits.evaluation.rmse_eq6`), so a model drifting by whole turns scores them.
     """
     p = params or PipelineParams()
     models = list(models or drift.MODELS)
     out = []
+    # the yaw of every estimate is unwrapped relative to the run's own model (in sample),
+    # so whole turns of drift count (evaluation.rmse_eq6)
+    anchor = chain.orient(recording, periods, p).q
     if raw is not None:
         q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
-        out.append(rmse_eq6(q, reference).assign(model="raw", scoring="in-sample"))
+        out.append(rmse_eq6(q, reference, anchor=anchor).assign(model="raw",
+                                                                scoring="in-sample"))
     for name in models:
-        r = rmse_eq6(chain.orient(recording, periods, p, model=name).q, reference)
+        r = rmse_eq6(chain.orient(recording, periods, p, model=name).q, reference,
+                     anchor=anchor)
         label = "calibrated" if name == "none" else name
         out.append(r.assign(model=label, scoring="in-sample"))
         if name == "none":  # nothing is fitted: in and out of sample are the same
@@ -259,7 +266,7 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
             keep = ~_overlaps(periods, int(ref.start), int(ref.stop))
             head = recording.select(0, int(ref.stop))  # orientation up to this period only
             qk = chain.orient(head, periods[keep], p, model=name, fit_on=recording).q
-            rk = rmse_eq6(qk, reference.iloc[[k]]).iloc[[0]]
+            rk = rmse_eq6(qk, reference.iloc[[k]], anchor=anchor[:len(qk)]).iloc[[0]]
             rk.index = [k]
             rows.append(rk)
         oos = pd.concat(rows)

@@ -3,7 +3,9 @@ against simulated truth (heading and tilt).
 
 Thesis eq. 6: with the sensor back in its known starting position (all angles 0), the RMSE
 of each Euler angle over the reference periods is ``sqrt(mean(y_i^2))``; the thesis sums
-the roll, pitch and yaw RMSE into one figure.
+the roll, pitch and yaw RMSE into one figure. Yaw is unwrapped along the recording
+relative to an anchor estimate (:func:`rmse_eq6`), so a 360 deg drift is not scored as
+none.
 """
 
 from __future__ import annotations
@@ -15,17 +17,56 @@ from eits.orientation.euler import euler
 from eits.orientation.quaternion import qconj, qmul, rotate
 
 
-def rmse_eq6(q: np.ndarray, reference: pd.DataFrame) -> pd.DataFrame:
+def relative_heading_deg(q: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """Heading of ``q`` relative to ``anchor`` (deg), unwrapped over time.
+
+    Two estimates of the same motion differ by a slowly varying rotation in the reference
+    frame, ``q anchor^-1 = D`` (their drifts; the motion cancels), and the accelerometer
+    keeps its tilt small, so the twist of ``D`` about the reference z axis,
+    ``2 atan2(D_z, D_w)``, changes slowly and unwraps without ambiguity (changes between
+    consecutive samples wrapped to (-180, 180] and summed). The heading of one estimate
+    alone cannot be unwrapped: a real motion that leaves and returns to the same pose
+    (through orientations on the side or upside down) can wind its heading by 360 deg.
+    """
+    d = qmul(np.asarray(q, np.float64), qconj(np.asarray(anchor, np.float64)))
+    psi = np.degrees(2 * np.arctan2(d[:, 3], d[:, 0]))
+    psi = (psi + 180.0) % 360.0 - 180.0
+    if len(psi) < 2:
+        return psi
+    steps = (np.diff(psi) + 180.0) % 360.0 - 180.0
+    return psi[0] + np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def rmse_eq6(q: np.ndarray, reference: pd.DataFrame, *, anchor: np.ndarray | None = None,
+             step: int = 10) -> pd.DataFrame:
     """Eq. 6 per reference period: RMSE of roll, pitch, yaw (deg) and their sum.
 
     ``reference`` has ``start`` and ``stop`` sample indices (and optionally ``t_start_s``);
     the last row, ``all``, pools the samples of all periods.
+
+    Yaw wraps: scored wrapped, as a plain reading of eq. 6 would, the sum is not monotonic
+    in drift (a model that drifts by 360 deg scores 0). With ``anchor`` (another estimate
+    of the same recording, e.g. the report's own model) the yaw is **unwrapped**: the
+    anchor's wrapped yaw plus the heading of ``q`` relative to it, unwrapped along the
+    recording (:func:`relative_heading_deg`), so a heading that drifted by 360 deg more
+    than the anchor's scores 360 more. Whole turns of the anchor's own drift cannot be
+    seen (its yaw stays wrapped): choose a drift-corrected anchor. Roll and pitch are the
+    wrapped Euler angles (gravity bounds them). Angles are taken every ``step``-th sample
+    (20 Hz at 200 Hz) from the first sample to the last reference period.
     """
+    q = np.asarray(q)
+    end = int(reference["stop"].max()) if len(reference) else 0
+    idx = np.arange(0, min(end, len(q)), max(1, int(step)))
+    ang = euler(q[idx]) if len(idx) else np.zeros((0, 3))
+    if anchor is not None and len(idx):
+        a = np.asarray(anchor)[idx]
+        ang[:, 2] = euler(a)[:, 2] + relative_heading_deg(q[idx], a)
     rows, pooled = [], []
     for r in reference.itertuples():
-        e = euler(q[int(r.start) : int(r.stop)])
+        k0, k1 = np.searchsorted(idx, [int(r.start), int(r.stop)])
+        e = ang[k0:k1]
         pooled.append(e)
-        rmse = np.sqrt(np.mean(e**2, axis=0))
+        rmse = np.sqrt(np.mean(e**2, axis=0)) if len(e) else np.full(3, np.nan)
         rows.append((getattr(r, "t_start_s", np.nan), *rmse, rmse.sum()))
     e = np.vstack(pooled) if pooled else np.zeros((0, 3))
     rmse = np.sqrt(np.mean(e**2, axis=0)) if len(e) else np.full(3, np.nan)

@@ -159,3 +159,34 @@ def test_models_beat_calibrated_only_out_of_sample():
     assert pooled[("linear_regression", "out-of-sample")] < 0.5 * pooled[("calibrated",
                                                                            "out-of-sample")]
     assert set(s.scoring) == {"in-sample", "out-of-sample"}
+
+
+def test_eq6_unwraps_so_more_drift_never_scores_less():
+    n = 20000
+    ref = pd.DataFrame({"start": [n - 100], "stop": [n], "t_start_s": [0.0]})
+
+    def drifting(total_deg):
+        yaw = np.radians(np.linspace(0.0, total_deg, n))
+        return from_rotvec(np.stack([np.zeros(n), np.zeros(n), yaw], axis=1))
+
+    anchor = drifting(0.0)
+    small = rmse_eq6(drifting(10.0), ref, anchor=anchor)
+    full = rmse_eq6(drifting(360.0), ref, anchor=anchor)
+    assert small.loc["all", "yaw_deg"] == pytest.approx(10.0, abs=0.5)
+    assert full.loc["all", "yaw_deg"] == pytest.approx(360.0, abs=10)
+    assert full.loc["all", "sum_deg"] > small.loc["all", "sum_deg"]
+    # wrapped (no anchor) the 360 deg drift ends near 0 and scores below the 10 deg one
+    assert rmse_eq6(drifting(360.0), ref).loc["all", "sum_deg"] < small.loc["all", "sum_deg"]
+
+
+def test_eq6_relative_heading_ignores_the_shared_motion():
+    rng = np.random.default_rng(1)
+    n = 5000
+    motion = from_rotvec(np.cumsum(rng.normal(0, 0.05, (n, 3)), axis=0))  # tumbles, winds
+    drift_rot = from_rotvec(np.stack([np.zeros(n), np.zeros(n),
+                                      np.radians(np.linspace(0, 400, n))], axis=1))
+    from eits.evaluation import relative_heading_deg
+    from eits.orientation.quaternion import qmul
+
+    h = relative_heading_deg(qmul(drift_rot, motion), motion)
+    assert h[-1] == pytest.approx(400.0, abs=1e-6)
