@@ -298,9 +298,19 @@ def read_periods(path: str | os.PathLike, recording: Recording) -> pd.DataFrame:
     tol = 0.25 / recording.fs_hz  # the CSV keeps microseconds: match the nearest sample
     start = np.searchsorted(t, df["t_start_s"].to_numpy() - tol, side="left")
     stop = np.searchsorted(t, df["t_end_s"].to_numpy() + tol, side="right")
-    bad = np.flatnonzero((stop - start < 2) | (df["t_end_s"].to_numpy() < t[0])
-                         | (df["t_start_s"].to_numpy() > t[-1]))
+    t0, t1 = df["t_start_s"].to_numpy(float), df["t_end_s"].to_numpy(float)
+    bad = np.flatnonzero(~np.isfinite(t0) | ~np.isfinite(t1) | (t1 <= t0))
+    if bad.size:
+        raise ValueError(f"{path}: row {int(bad[0]) + 2}: t_end_s must be after t_start_s "
+                         "(both numbers, s since 1970 on the device clock)")
+    bad = np.flatnonzero((stop - start < 2) | (t1 < t[0]) | (t0 > t[-1]) | (t0 < t[0] - tol)
+                         | (t1 > t[-1] + tol))
     if bad.size:
         raise ValueError(f"{path}: row {int(bad[0]) + 2} is empty or outside the recording "
                          f"({t[0]:.3f} .. {t[-1]:.3f} s)")
-    return _periods_table(recording, start, stop)
+    order = np.argsort(t0, kind="stable")
+    over = np.flatnonzero(t0[order][1:] < t1[order][:-1])
+    if over.size:
+        a, b = order[over[0]] + 2, order[over[0] + 1] + 2
+        raise ValueError(f"{path}: rows {a} and {b} overlap; merge or trim them")
+    return _periods_table(recording, start[order], stop[order])

@@ -297,3 +297,48 @@ def test_atomic_outputs_get_ordinary_permissions(tmp_path):
         assert f.stat().st_mode & 0o777 == 0o640
     finally:
         os.umask(old)
+
+
+# --------------------------------------------------------------------------- reviewed periods
+def test_reviewed_periods_file_is_used_and_never_rewritten(project, tmp_path):
+    from eits.config import load_registry
+    from eits.pipeline import process
+
+    base = process("p01", progress=False)
+    reviewed_dir = project / "data" / "reviewed"
+    reviewed_dir.mkdir(exist_ok=True)
+    reviewed = reviewed_dir / "p01_periods.csv"
+    keep = base.periods.iloc[::2][["t_start_s", "t_end_s"]]  # a reviewer dropped every other
+    keep.to_csv(reviewed, index=False, float_format="%.6f")
+    text = reviewed.read_bytes()
+    reg_path = project / "data" / "patients_reviewed.toml"
+    reg_path.write_text((project / "data" / "patients.toml").read_text().replace(
+        'surgery_end = "2026-03-02T22:40:00"',
+        'surgery_end = "2026-03-02T22:40:00"\nperiods_file = "data/reviewed/p01_periods.csv"'))
+    reg = load_registry(reg_path)
+    res = process("p01", registry=reg, progress=False)
+    assert len(res.periods) == len(keep) and res.key != base.key
+    assert res.qc["periods"]["reviewed_file"] == "data/reviewed/p01_periods.csv"
+    assert "data/reviewed/p01_periods.csv" in res.inputs
+    again = process("p01", registry=reg, progress=False)
+    assert again.from_cache and reviewed.read_bytes() == text
+    reviewed.write_text(keep.iloc[:3].to_csv(index=False))  # the reviewer edits again
+    assert process("p01", registry=reg, progress=False).key != res.key  # content is the key
+
+
+def test_reviewed_periods_are_validated(project, tmp_path):
+    from eits.io import read_cwa
+    from eits.stationary import read_periods
+
+    rec = read_cwa(project / "data" / "raw" / "p01.cwa")
+    t = rec.t_s
+    f = tmp_path / "p.csv"
+    f.write_text(f"t_start_s,t_end_s\n{t[100]},{t[5000]}\n{t[4000]},{t[9000]}\n")
+    with pytest.raises(ValueError, match="rows 2 and 3 overlap"):
+        read_periods(f, rec)
+    f.write_text(f"t_start_s,t_end_s\n{t[100]},{t[-1] + 3600}\n")
+    with pytest.raises(ValueError, match="outside the recording"):
+        read_periods(f, rec)
+    f.write_text(f"t_start_s,t_end_s\n{t[500]},{t[100]}\n")
+    with pytest.raises(ValueError, match="must be after"):
+        read_periods(f, rec)
