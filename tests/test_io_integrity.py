@@ -86,7 +86,7 @@ def samples_without(orig, blocks_removed, per_block):
 
 
 # ----------------------------------------------------------------- 1. corrupt timestamps
-@pytest.mark.parametrize("shift_s", [10 * 365 * DAY_S, 3 * 3600, -2 * DAY_S, 45.0])
+@pytest.mark.parametrize("shift_s", [10 * 365 * DAY_S, 3 * 3600, -2 * DAY_S, 45.0, -1.0])
 @pytest.mark.parametrize("where", [[100], [100, 101, 102], [0], [258]])
 def test_far_timestamp_is_a_corrupt_block(tmp_path, shift_s, where):
     cwa = Cwa("ax6_sample.cwa")

@@ -204,11 +204,12 @@ class ReadParams:
         ``"<algorithm>:<hex digest>"`` (a cache key). The hash runs beside the reader's
         compiled kernels, which release the GIL, so on two cores it costs little wall
         time (``benchmarks/bench_read.py``).
-    time_tolerance_s : float, default 1.0
+    time_tolerance_s : float, default 0.25
         Largest disagreement, s, between a block's timestamp and the time its sequence id
         and the neighbouring blocks predict (:func:`eits.io._consistency.check_blocks`).
-        Timestamps with the fractional field agree to a few ms; old files without it to
-        one sample; 1 s leaves room for both and still catches a corrupt seconds field.
+        In the real files it is at most 10 ms with the fractional field and 31 ms
+        without it (example-610-steps.cwa); 0.25 s is also where a segment would break
+        for a time jump, so a block off by more is dropped rather than split off.
     rate_tolerance : float, default 0.02
         Relative difference between the true sample rate and the rate of the blocks
         around a hole in the sequence that is still "the same clock" (the true rate of
@@ -221,7 +222,7 @@ class ReadParams:
 
     correct_ax6_swap: bool = True
     content_hash: str | None = None
-    time_tolerance_s: float = 1.0
+    time_tolerance_s: float = 0.25
     rate_tolerance: float = 0.02
     min_run_blocks: int = 8
 
