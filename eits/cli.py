@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_notebook)
     s = sub.add_parser("report", help="write reports/<patient>/ (notebooks 02-04 and an index)")
     s.add_argument("patient")
+    s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="sets",
+                   help="a run parameter (eits.params.PipelineParams, dotted for a step's "
+                        "own: --set drift_model=nmni --set stationary.outlier_dps=0.05)")
     s.add_argument("--out", default=None, help="reports folder (default: reports/ of the "
                                                "study folder)")
     s.set_defaults(func=cmd_report)
@@ -147,12 +150,30 @@ def cmd_report(args) -> int:
     from eits.reporting import build_patient_report
 
     t0 = time.perf_counter()
-    out = build_patient_report(args.patient, args.out)
+    out = build_patient_report(args.patient, args.out, params=_run_params(args.sets))
     times = getattr(build_patient_report, "last_timings", {})
     for name, sec in times.items():
         print(f"  {name:<40s} {sec:6.1f} s")
     print(f"wrote {out}/index.html in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _run_params(items: list[str]):
+    """``--set NAME=VALUE`` items as PipelineParams (values as JSON, else text)."""
+    import json
+
+    from eits.params import PipelineParams
+
+    d = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {item}: expected NAME=VALUE")
+        try:
+            d[key] = json.loads(value)
+        except json.JSONDecodeError:
+            d[key] = value
+    return PipelineParams.from_dict(d) if d else None
 
 
 def cmd_patients(args) -> int:

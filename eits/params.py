@@ -153,7 +153,29 @@ def _build(cls, d: dict, where: str):
                     continue
                 raise KeyError(f"{where}.{f.name}: expected a group of parameters, found {v!r}")
             v = _build(hint, v, f"{where}.{f.name}")
-        elif isinstance(getattr(cls, f.name, None), tuple) and isinstance(v, list):
-            v = tuple(v)
+        else:
+            v = _typed(f"{where}.{f.name}", v, getattr(cls, f.name, None))
         kwargs[f.name] = v
     return cls(**kwargs)
+
+
+def _typed(name: str, v, default):
+    """``v`` checked against the type of the parameter's default (never coerced)."""
+    if default is None:
+        return v
+    if isinstance(default, bool):
+        ok = isinstance(v, bool)
+    elif isinstance(default, int | float):
+        ok = isinstance(v, int | float) and not isinstance(v, bool)
+        v = type(default)(v) if ok and (isinstance(default, float) or float(v).is_integer()) \
+            else v
+        ok = ok and isinstance(v, type(default))
+    elif isinstance(default, tuple):
+        ok = isinstance(v, list | tuple)
+        v = tuple(v) if ok else v
+    else:
+        ok = isinstance(v, type(default))
+    if not ok:
+        raise ValueError(f"{name}: expected {type(default).__name__} like {default!r}, "
+                         f"found {v!r}")
+    return v

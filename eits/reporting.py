@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from eits import __version__
@@ -235,36 +236,139 @@ PATIENT_NOTEBOOKS = ("02_stationary_periods", "03_drift_correction", "04_head_po
 TITLES = {"02_stationary_periods": "Still periods", "03_drift_correction": "Drift correction",
           "04_head_posture": "Head posture"}
 
-_CSS = """body{font-family:sans-serif;max-width:60em;margin:2em auto;color:#222}
-table{border-collapse:collapse}td,th{padding:.25em .8em;border-bottom:1px solid #ddd;
-text-align:left}th{background:#f3f3f3}.warn{background:#fff3cd;padding:.5em;margin:.3em 0}
-.big{font-size:1.6em;font-weight:bold}"""
+_PRINT_CSS = """@media print{@page{size:auto;margin:12mm}
+body{max-width:none!important;margin:0!important;font-size:10pt}
+h1,h2,h3,h4{break-after:avoid;page-break-after:avoid}
+.jp-MarkdownCell{break-after:avoid;page-break-after:avoid}
+img,svg,tr,.jp-OutputArea-child,.keep{break-inside:avoid;page-break-inside:avoid}
+img{max-width:100%!important;height:auto!important}
+table{font-size:7.5pt;max-width:100%!important;width:auto!important}
+td,th{padding:.1em .35em!important;white-space:normal!important}
+*{overflow:visible!important;max-height:none!important}
+.jp-OutputArea-output,.jp-RenderedHTMLCommon,.jp-Cell,.jp-Notebook{overflow:visible!important;
+padding:0!important}
+a{color:inherit;text-decoration:none}.noprint{display:none}
+.warn,.sim{border:1px solid #888}}"""
+
+_CSS = """body{font-family:sans-serif;max-width:62em;margin:2em auto;color:#222;line-height:1.35}
+table{border-collapse:collapse;margin:.4em 0}td,th{padding:.25em .8em;
+border-bottom:1px solid #ddd;text-align:left;vertical-align:top}th{background:#f3f3f3}
+td.num{text-align:right}.warn{background:#fff3cd;padding:.5em;margin:.3em 0}
+.sim{background:#e8f0fe;border-left:.4em solid #3d5a80;padding:.5em .8em;margin:.5em 0;
+font-weight:bold}.big{font-size:1.6em;font-weight:bold}.read{font-size:1.1em;margin:.4em 0}
+.two{display:flex;gap:1.5em;align-items:flex-start;flex-wrap:wrap}.small{font-size:.85em;
+color:#555}.prov td,.prov th{font-size:.8em;padding:.1em .5em}
+""" + _PRINT_CSS
 
 
-def _table(rows) -> str:
+def print_css() -> str:
+    """The print style of every page (A4 and Letter): headings kept with what follows, no
+    figure or table row split, wide tables shrunk to the page, no scrollbars printed. For
+    the notebook pages: ``"<style>" + print_css() + "</style>"`` in the page's HTML."""
+    return _PRINT_CSS
+
+
+def page_header(entry) -> str:
+    """The HTML a notebook page shows first: the print style and, for a simulated
+    recording, the "SIMULATED" note (:func:`eits.wording.simulated_note`)."""
     import html
 
-    return "<table>" + "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}"
-                               "</td></tr>" for k, v in rows) + "</table>"
+    from eits.wording import simulated_note
+
+    note = simulated_note(entry)
+    return (f"<style>{_PRINT_CSS}\n.sim{{background:#e8f0fe;border-left:.4em solid #3d5a80;"
+            f"padding:.5em .8em;margin:.5em 0;font-weight:bold}}</style>"
+            + (f'<div class="sim">{html.escape(note)}</div>' if note else ""))
 
 
-def build_index(res, summary: dict, links: dict[str, str], run_s: float) -> str:
-    """The report's index.html: headline figures, data quality, links, provenance."""
+def _table(rows, *, header=None, cls: str = "") -> str:
+    """An HTML table of (item, value, ...) rows (escaped); ``header`` names the columns. A
+    DataFrame is shown with its index as the first column."""
+    import html
+
+    if isinstance(rows, pd.DataFrame):
+        df = rows
+        header = [df.index.name or "", *map(str, df.columns)]
+        rows = [(i, *r) for i, r in zip(df.index, df.itertuples(index=False), strict=True)]
+    c = f' class="{cls}"' if cls else ""
+    head = ("<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>"
+            if header else "")
+
+    def cell(v, first):
+        if first:
+            return f"<th>{html.escape(str(v))}</th>"
+        num = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+        text = f"{v:g}" if isinstance(v, float | np.floating) else str(v)
+        return f'<td class="num">{html.escape(text)}</td>' if num else \
+            f"<td>{html.escape(text)}</td>"
+
+    body = "".join("<tr>" + "".join(cell(v, i == 0) for i, v in enumerate(r)) + "</tr>"
+                   for r in rows)
+    return f"<table{c}>{head}{body}</table>"
+
+
+def _png(fig, dpi: int = 90) -> str:
+    """A figure as an embedded PNG data URI (the figure is closed)."""
     import base64
-    import html
     import io
 
-    from eits import plots
-
-    ep = res.posture()
-    buf = io.BytesIO()
-    fig = plots.tilt_timeline(ep)
-    fig.savefig(buf, format="png", dpi=80)
     import matplotlib.pyplot as plt
 
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
-    img = base64.b64encode(buf.getvalue()).decode()
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+def _short(sha: str) -> str:
+    return sha[:16] if isinstance(sha, str) and len(sha) > 16 else str(sha)
+
+
+def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
+                sensor_report: str | None = None, top_episodes: int = 8) -> str:
+    """The report's index.html, the page a clinician opens (read in a minute).
+
+    From the top: the patient facts (simulated or not, operated eye, end of surgery, the
+    removal and where it comes from), the headline figure, warnings; where the head
+    pointed (the gravity-form sector plot in % of worn time, a sentence reading it, the
+    graft-support table of the operated eye); when it strayed (the longest deviation
+    episodes); the 24 h timeline; the compliance figures and data quality; links to every
+    page and to the sensor's calibration report; a short provenance.
+
+    Parameters
+    ----------
+    res : Processed
+    summary : dict  (:meth:`eits.pipeline.Processed.summary`)
+    links : dict  page title -> file name (relative to the index)
+    run_s : float  the report's run time, s
+    sensor_report : str, optional
+        Link to the sensor's calibration report (default ``../sensors/<device id>.html``,
+        written by ``make calibration``).
+    top_episodes : int
+        How many of the longest deviation episodes to list.
+    """
+    import html
+
+    from eits import plots, wording
+
+    ep = res.posture()
     s = Shown(summary)
+    entry = res.patient
+    esc = html.escape
+    facts = wording.patient_facts(entry, ep)
+    sim = wording.simulated_note(entry)
+    d_all = ep.window("all")
+    sector_img = _png(plots.sector_plot(
+        d_all["direction_deg"], d_all["tilt_deg"], absolute=True, sectors=ep.params.sectors,
+        rings_deg=ep.params.rings_deg, title=plots.window_title(ep, "all", d_all)))
+    reading = wording.sector_reading(ep)
+    graft = wording.graft_table(ep, eye=getattr(entry, "operated_eye", None))
+    graft_html = (_table(graft) if graft is not None else
+                  "<p>Operated eye not in the registry (<code>operated_eye</code>): no graft "
+                  "table.</p>")
+    eps = wording.episodes_table(ep, longest=top_episodes)
+    eps_html = (_table(eps) if len(eps) else "<p>No deviation episode.</p>")
+    timeline = _png(plots.tilt_timeline(ep), dpi=80)
     head = [
         (f"within {s['headline_deg']:g} deg of supine, all", f"{s['compliance_all_pct']:.1f} %"),
         ("first 3 h", f"{s['compliance_first_pct']:.1f} %"),
@@ -277,34 +381,65 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float) -> str:
         ("position shifts per hour", f"{s['position_shifts_per_h']:.1f}"),
     ]
     qc = res.qc
+    clipped_acc = sum(qc.get("clipped_acc") or [0])
+    clipped_gyr = sum(qc.get("clipped_gyr") or [0])
     quality = [
         ("recorded", f"{s['hours_recorded']:.1f} h at {qc.get('fs_hz', 0):.2f} Hz"),
+        ("worn and counted", f"{s['worn_h']:.1f} h (before surgery {s['before_surgery_h']:.1f} h,"
+                             f" after removal {s['after_removal_h']:.1f} h, off the head "
+                             f"{s['off_head_h']:.1f} h, excluded {s['excluded_h']:.2f} h)"),
         ("gaps", f"{len(res.gaps)} ({res.gaps['duration_s'].clip(lower=0).sum():.1f} s)"),
         ("skipped blocks", qc.get("n_blocks_skipped", 0)),
-        ("clipped samples (acc / gyro)", f"{qc.get('clipped_acc')} / {qc.get('clipped_gyr')}"),
-        ("probably off the head", f"{s['off_head_min']:.0f} min"),
+        ("clipped samples (acc / gyro)", f"{clipped_acc} / {clipped_gyr}"),
+        ("probably off the head", f"{s['off_head_min']:.0f} min in {s['off_head_spells']} "
+                                  "spell(s)"),
         ("sensor calibration", "applied" if qc.get("calibrated") else "NONE"),
         ("drift model", qc.get("drift_model")),
     ]
-    prov = [("patient (pseudonymised)", res.patient.id), ("eits version", __version__),
-            ("git commit", git_commit()), ("processed result (cache key)", res.key),
-            ("run time", f"{run_s:.1f} s"),
+    device = qc.get("device_id") or entry.sensor
+    sensor_report = sensor_report or f"../sensors/{device}.html"
+    all_links = {**links, f"Sensor {device}: calibration report": sensor_report}
+    link_html = "<ul>" + "".join(f'<li><a href="{esc(f)}">{esc(t)}</a></li>'
+                                 for t, f in all_links.items()) + "</ul>"
+    prov = [("eits version", __version__), ("git commit", git_commit()),
+            ("processed result (cache key)", res.key), ("report run time", f"{run_s:.1f} s"),
             ("generated", _dt.datetime.now().replace(microsecond=0).isoformat())]
-    prov += [(f"input sha256: {k}", v) for k, v in res.inputs.items()]
-    warn = "".join(f'<div class="warn">warning: {html.escape(w)}</div>'
+    prov += [(f"input sha256: {k}", _short(v)) for k, v in res.inputs.items()]
+    warn = "".join(f'<div class="warn">warning: {esc(w)}</div>'
                    for w in [*res.warnings, *ep.warnings])
-    link_html = "<ul>" + "".join(f'<li><a href="{f}">{html.escape(t)}</a></li>'
-                                 for t, f in links.items()) + "</ul>"
+    rows = res.run_params.rows()
+    third = -(-len(rows) // 3)
+    params_html = "".join(_table(rows[k:k + third], header=["parameter", "value"], cls="prov")
+                          for k in range(0, len(rows), third))
+    sim_html = f'<div class="sim">{esc(sim)}</div>' if sim else ""
+    title = f"EITS head-posture report: {esc(entry.id)}" + (" (simulated)" if sim else "")
     return f"""<!DOCTYPE html><html><head><meta charset="utf-8">
-<title>EITS report {html.escape(res.patient.id)}</title><style>{_CSS}</style></head><body>
-<h1>EITS head-posture report: {html.escape(res.patient.id)}</h1>
-<p class="big">{s['compliance_all_pct']:.1f} % of {s['hours_recorded']:.1f} h within
+<title>{title}</title><style>{_CSS}</style></head><body>
+<h1>{title}</h1>{sim_html}{_table(facts)}
+<p class="big">{s['compliance_all_pct']:.1f} % of {s['worn_h']:.1f} h worn within
 {s['headline_deg']:g} deg of supine</p>
-{warn}<h2>Headline figures</h2>{_table(head)}
-<h2>Tilt over 24 hours</h2><img alt="tilt timeline" src="data:image/png;base64,{img}" width="100%">
-<h2>Data quality</h2>{_table(quality)}<h2>Reports</h2>{link_html}
-<h2>Provenance</h2>{_table(prov)}
-<h3>Parameters</h3>{_table(res.run_params.rows())}</body></html>"""
+{warn}<h2>Where the head pointed</h2>
+<p class="read">{esc(reading)}</p>
+<div class="two keep"><img alt="sector plot, gravity form, % of worn time" src="{sector_img}"
+ style="width:26em;max-width:100%">
+<div><h3>Graft support, {esc(str(getattr(entry, 'operated_eye', None) or 'unknown'))} eye</h3>
+<p class="small">The air bubble rises to the highest point of the anterior chamber; the lowest
+part of the graft is unsupported. Time each graft quadrant was unsupported by the bubble.</p>
+{graft_html}</div></div>
+<p class="small">Sector plot (gravity form): rings are the tilt from supine (&lt; 30, 30-60,
+60-90, &gt; 90 deg); the twelve sectors the direction of tilt, named by the lowest side of
+the head (chin down = head forward, as when sitting up). Each cell: % of the worn time.</p>
+<h2>When it strayed</h2>
+<p>{s['episodes']} deviation episodes (beyond {s['headline_deg']:g} deg for 1 min or more),
+{s['episodes_total_min']:.0f} min in total; the longest
+{len(eps)}, longest first:</p>
+{eps_html}
+<h2>Tilt over 24 hours</h2><img class="keep" alt="tilt timeline" src="{timeline}" width="100%">
+<h2>Headline figures</h2>{_table(head)}
+<h2>Data quality</h2>{_table(quality)}<h2>Pages</h2>{link_html}
+<h2>Provenance</h2>{_table(prov, cls="prov")}
+<h3>Parameters</h3><div class="two">{params_html}</div>
+</body></html>"""
 
 
 #: Files a report run writes into ``reports/<id>/`` (the only ones it ever deletes there).
@@ -378,7 +513,7 @@ def _recover(out_root: Path, patient_id: str) -> None:
 
 
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
-                         *, jobs: int = 2, registry=None) -> Path:
+                         *, jobs: int = 2, registry=None, params=None) -> Path:
     """Process a patient once and write ``<out_root>/<id>/``: notebooks 02-04 and an index.
 
     The id is checked (:func:`eits.config.check_id`) and looked up in the registry before
@@ -386,7 +521,9 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     comparison run once, here; every page reads that one cached result by its key. The
     report is assembled in a temporary folder of its own and published only when every
     page succeeded (:func:`publish`): a failure or Ctrl-C leaves the previous report as it
-    was. Raises :class:`ReportError` naming the failing cell.
+    was. ``params`` (:class:`eits.params.PipelineParams`) reach every step and page: the
+    pages read the result of exactly these parameters by its key. Raises
+    :class:`ReportError` naming the failing cell.
     """
     import json
     from concurrent.futures import ThreadPoolExecutor
@@ -413,10 +550,11 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 from eits.simulate import Truth
 
                 truth = Truth.load(entry.truth)
-            res = pipeline.process(patient_id, registry=reg)
+            res = pipeline.process(patient_id, registry=reg, params=params)
             need = not res.from_cache or not compare.is_cached(res, truth=truth)
             if need:  # the full-rate arrays for the comparison; saved to the same key
-                res = pipeline.process(patient_id, registry=reg, keep_arrays=True)
+                res = pipeline.process(patient_id, registry=reg, params=params,
+                                       keep_arrays=True)
             times["processing"] = time.perf_counter() - t0
             params = {"patient": patient_id, "key": res.key}
             with ThreadPoolExecutor(max_workers=jobs) as pool:

@@ -43,3 +43,15 @@ def test_rows_list_every_leaf():
     rows = dict(PipelineParams().rows())
     assert rows["drift_model"] == "temperature_interp" and rows["stationary.window_s"] == "0.5"
     assert rows["posture.thresholds_deg"] == "15, 30, 45, 60, 90"
+
+
+@pytest.mark.parametrize("bad", [{"stationary.outlier_dps": "abc"}, {"beta": True},
+                                 {"allow_uncalibrated": 1}, {"stationary.outlier_neighbours": 2.5},
+                                 {"drift_model": 3}])
+def test_wrong_types_are_refused(bad):
+    with pytest.raises(ValueError, match=next(iter(bad)).split(".")[-1]):
+        PipelineParams.from_dict(bad)
+
+
+def test_ints_for_floats_are_fine():
+    assert PipelineParams.from_dict({"epoch_s": 2}).epoch_s == 2.0

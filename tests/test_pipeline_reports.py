@@ -91,3 +91,35 @@ def test_failed_report_leaves_nothing_complete(project, monkeypatch):
     assert {f.name: f.read_bytes() for f in good.iterdir()} == before
     assert not list((project / "reports2").glob(".p01.partial-*"))
     assert not list((project / "reports2").glob(".p01.old-*"))
+
+
+def test_non_default_parameters_reach_every_page(project):
+
+    from eits import compare
+    from eits.params import PipelineParams
+    from eits.pipeline import process
+    from eits.reporting import build_patient_report
+    from eits.simulate import Truth
+
+    p = PipelineParams.from_dict({"drift.temp_smooth_s": 30.0, "stationary.outlier_dps": 0.02})
+    out = build_patient_report("p01", project / "reports-params", params=p)
+    key = json.loads((out / "summary.json").read_text())["key"]
+    res = process("p01", params=p, progress=False)
+    default = process("p01", progress=False)
+    assert res.from_cache and res.key == key != default.key
+    for page in ("index.html", "02_stationary_periods.html", "03_drift_correction.html",
+                 "04_head_posture.html"):
+        assert key in (out / page).read_text(), page  # every page read this one result
+    assert re.search(r"drift\.temp_smooth_s</th><td>30<", (out / "index.html").read_text())
+    # the comparison of page 03 ran the chain with these parameters, not the defaults
+    truth = Truth.load(res.patient.truth)
+    mine = compare.comparison(res, truth=truth)["table"].set_index("method")
+    full = process("p01", params=p, keep_arrays=True, progress=False)
+    o = compare.chain.orient(full.recording.replace(gyr_dps=full.gyr_uncorrected),
+                             full.periods, p)
+    np.testing.assert_allclose(o.q, full.q_head, atol=1e-6)  # the page's model = the run's
+    theirs = compare.comparison(process("p01", keep_arrays=True, progress=False),
+                                truth=truth)["table"].set_index("method")
+    cols = ["heading_rms_deg", "tilt_rms_deg"]
+    assert not np.allclose(mine.loc["temperature_interp", cols].astype(float),
+                           theirs.loc["temperature_interp", cols].astype(float))
