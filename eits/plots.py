@@ -14,33 +14,56 @@ def _t_rel(rec: Recording, t_s) -> np.ndarray:
     return np.asarray(t_s) - rec.t_s[0]
 
 
+def time_axis(t_s, t0_s: float | None = None, since: str = "the start"
+              ) -> tuple[np.ndarray, str, float]:
+    """Times for a figure's x axis: hours (minutes for stretches under 2 h) from ``t0_s``
+    (device clock, s; default the first time), never raw seconds.
+
+    Returns the converted times, the axis label ("hours since the end of surgery",
+    "minutes from the start", ...) and the divisor used (3600 or 60 s).
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    t0 = (float(t[0]) if len(t) else 0.0) if t0_s is None else float(t0_s)
+    span = float(t[-1] - t[0]) if len(t) else 0.0
+    div, unit = (3600.0, "hours") if span >= 7200 else (60.0, "minutes")
+    word = "since" if since.startswith("the end") else "from"
+    return (t - t0) / div, f"{unit} {word} {since}", div
+
+
 def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None =
-                      None, *, max_points: int = 200_000, title: str = "") -> plt.Figure:
+                      None, *, max_points: int = 200_000, title: str = "",
+                      t0_s: float | None = None, since: str = "the start") -> plt.Figure:
     """Gyroscope per axis with the still periods shaded (and protocol rotations labelled).
 
     ``rec`` is a Recording or anything with ``t_s``, ``gyr_dps`` and ``n_samples`` (the
-    cached :class:`eits.pipeline.Signals`).
+    cached :class:`eits.pipeline.Signals`). The time axis is in hours (minutes for less
+    than 2 h) from ``t0_s`` (device clock, s; default the first sample), described by
+    ``since`` (e.g. "the end of surgery"): :func:`time_axis`.
     """
     fig, ax = plt.subplots(figsize=(11, 3.8))
     step = max(1, rec.n_samples // max_points)
-    t = _t_rel(rec, rec.t_s[::step])
+    z = float(rec.t_s[0]) if t0_s is None else float(t0_s)
+    _, xlabel, div = time_axis(rec.t_s, z, since)
+    t = (np.asarray(rec.t_s[::step], dtype=np.float64) - z) / div
     for i, (axis, c) in enumerate(zip("xyz", ("tab:blue", "tab:red", "tab:green"), strict=True)):
         ax.plot(t, rec.gyr_dps[::step, i], lw=0.6, color=c, label=f"gyr {axis}")
-    t_end = rec.t_s[-1]
+    t_first, t_end = rec.t_s[0], rec.t_s[-1]
+    shown = False
     for p in periods.itertuples():
-        if p.t_end_s >= rec.t_s[0] and p.t_start_s <= t_end:  # only the stretch shown
-            ax.axvspan(p.t_start_s - rec.t_s[0], min(p.t_end_s, t_end) - rec.t_s[0],
-                       color="0.85", lw=0)
-    ax.set_xlim(0, t_end - rec.t_s[0])
+        if p.t_end_s >= t_first and p.t_start_s <= t_end:  # only the stretch shown
+            ax.axvspan((max(p.t_start_s, t_first) - z) / div, (min(p.t_end_s, t_end) - z) / div,
+                       color="0.85", lw=0, label=None if shown else "still period")
+            shown = True
+    ax.set_xlim((t_first - z) / div, (t_end - z) / div)
     if rotations is not None:
         for r in rotations.itertuples():
-            x = 0.5 * (r.t_start_s + r.t_end_s) - rec.t_s[0]
+            x = (0.5 * (r.t_start_s + r.t_end_s) - z) / div
             ax.annotate(f"{r.nominal_deg:+.0f} {r.axis}", (x, ax.get_ylim()[1]), ha="center",
                         va="top", fontsize=8)
-    ax.set_xlabel("time from start (s)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("angular rate (deg/s)")
     ax.set_title(title or "gyroscope; still periods shaded")
-    ax.legend(loc="lower right", fontsize=8, ncols=3)
+    ax.legend(loc="lower right", fontsize=8, ncols=4)
     fig.tight_layout()
     return fig
 
@@ -94,28 +117,34 @@ def period_durations(periods: pd.DataFrame) -> plt.Figure:
 
 
 def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2000,
-                truth: tuple | None = None) -> plt.Figure:
-    """Bias series of several models per axis over the recording (deg/s against hours)."""
+                truth: tuple | None = None, t0_s: float | None = None,
+                since: str = "the start") -> plt.Figure:
+    """Bias series of several models per axis over the recording (deg/s against hours
+    from ``t0_s``, :func:`time_axis`). ``truth`` is (hours from the first time, bias)."""
     fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
-    h = _hours(t_s[0], t_s[::step])
+    z = float(t_s[0]) if t0_s is None else float(t0_s)
+    _, xlabel, div = time_axis(t_s, z, since)
+    h = (np.asarray(t_s[::step], dtype=np.float64) - z) / div
     for name, b in biases.items():
         for i, ax in enumerate(axes):
             ax.plot(h, b[::step, i], lw=0.8, label=name)
     if truth is not None:
         th, tb = truth
+        shift = (float(t_s[0]) - z) / div
         for i, ax in enumerate(axes):
-            ax.plot(th, tb[:, i], "k--", lw=0.8, label="truth")
+            ax.plot(np.asarray(th) * 3600 / div + shift, tb[:, i], "k--", lw=0.8, label="truth")
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"bias {'xyz'[i]} (deg/s)")
     axes[0].legend(fontsize=7, ncols=4)
-    axes[-1].set_xlabel("hours from start")
+    axes[-1].set_xlabel(xlabel)
     fig.tight_layout()
     return fig
 
 
 def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_deg",
-                    step: int = 10, max_rms_deg: float = 30.0) -> plt.Figure:
-    """Error against truth over time for several methods (deg against hours).
+                    step: int = 10, max_rms_deg: float = 30.0, *, t0_s: float | None = None,
+                    since: str = "the start") -> plt.Figure:
+    """Error against truth over time for several methods (deg against hours from ``t0_s``).
 
     Methods whose RMS error exceeds ``max_rms_deg`` are left out (their error wraps around
     +-180 deg and hides the others); the title says which.
@@ -124,30 +153,79 @@ def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_
     left_out = [k for k, e in series.items() if rms(e[column]) > max_rms_deg]
     if left_out:
         ax.set_title(f"left out (RMS > {max_rms_deg:g} deg): {', '.join(left_out)}", fontsize=8)
+    xlabel = "hours"
     for name, e in series.items():
         if name in left_out:
             continue
-        ax.plot(_hours(e.t_s.iloc[0], e.t_s.to_numpy()[::step]), e[column].to_numpy()[::step],
-                lw=0.7, label=name)
-    ax.set_xlabel("hours from start")
+        t = e.t_s.to_numpy()
+        z = float(t[0]) if t0_s is None else float(t0_s)
+        _, xlabel, div = time_axis(t, z, since)
+        ax.plot((t[::step] - z) / div, e[column].to_numpy()[::step], lw=0.7, label=name)
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(column.replace("_err_deg", " error (deg)"))
     ax.legend(fontsize=7, ncols=4)
     fig.tight_layout()
     return fig
 
 
-def rmse_vs_time(scores: pd.DataFrame) -> plt.Figure:
-    """Summed eq. 6 RMSE per reference period against elapsed time (thesis fig. 13)."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+def model_colors(models) -> dict:
+    """One colour per model name (tab10 in the given order), shared by every panel."""
+    cmap = plt.get_cmap("tab10")
+    return {m: cmap(i % 10) for i, m in enumerate(models)}
+
+
+def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
+    """Summed eq. 6 RMSE per reference period against hours from the start (thesis fig. 13),
+    in sample and out of sample. Both panels draw the same list of models in the same
+    colours, and ONE legend (the figure's) lists exactly that list."""
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     per = scores[scores.period.astype(str) != "all"]
+    models = list(dict.fromkeys(per["model"]))
+    colors = model_colors(models)
     for ax, scoring in zip(axes, ("in-sample", "out-of-sample"), strict=True):
-        for name, g in per[per.scoring == scoring].groupby("model", sort=False):
-            ax.plot(g.t_start_s / 3600, g.sum_deg, "o-", ms=3, label=name)
+        sub = per[per.scoring == scoring]
+        for name in models:
+            g = sub[sub.model == name]
+            if len(g):
+                ax.plot(g.t_start_s / 3600, g.sum_deg, "o-", ms=3, color=colors[name],
+                        label=name)
         ax.set_yscale("log")
-        ax.set_title(f"{scoring}")
-        ax.set_xlabel("elapsed time (h)")
+        ax.set_title(scoring)
+        ax.set_xlabel("hours from the start")
     axes[0].set_ylabel("RMSE roll + pitch + yaw (deg)")
-    axes[1].legend(fontsize=7)
+    handles = [Line2D([], [], color=colors[m], marker="o", ms=3, label=m) for m in models]
+    fig.legend(handles=handles, loc="lower center", ncols=min(len(models), 7), fontsize=8,
+               frameon=False)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
+    return fig
+
+
+def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "",
+                 t0_s: float | None = None, since: str = "the start") -> plt.Figure:
+    """Roll, pitch and yaw (deg, rows) over time for several versions of one recording
+    (columns: e.g. raw, calibrated, corrected), as thesis figs. 5 and 10-12; the angles wrap
+    at +-180 deg as the thesis shows them (dots, so a wrap draws no vertical line)."""
+    n = len(series)
+    fig, axes = plt.subplots(3, n, figsize=(3.2 * n + 1, 6.2), sharex=True, sharey="row",
+                             squeeze=False)
+    h, xlabel, _ = time_axis(t_s, t0_s, since)
+    for j, (name, e) in enumerate(series.items()):
+        for i, ang in enumerate(("roll", "pitch", "yaw")):
+            ax = axes[i, j]
+            ax.plot(h, e[:, i], ".", ms=0.6, color="tab:blue")
+            ax.set_ylim(-185, 185)
+            ax.set_yticks([-180, -90, 0, 90, 180])
+            if j == 0:
+                ax.set_ylabel(f"{ang} (deg)")
+            if i == 0:
+                ax.set_title(name, fontsize=9)
+        axes[-1, j].set_xlabel(xlabel, fontsize=8)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     return fig
 
@@ -170,122 +248,222 @@ def sector_labels(form: str = "gravity") -> dict:
     return dict(GRAVITY_LABELS if form == "gravity" else THESIS_LABELS)
 
 
-def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int = 12,
-                rings_deg=(30.0, 60.0, 90.0), absolute: bool = False, ax=None,
-                title: str = "") -> plt.Figure:
-    """Polar sector plot (thesis 3.4): rings by tilt from supine, sectors by direction.
-
-    Counts are normalised to the largest cell (thesis), with a colour scale; with
-    ``absolute`` the cells show the % of time instead. ``form`` picks the labels
-    (:func:`sector_labels`): "gravity" (anatomical: chin up/down, left/right ear down) or
-    "thesis", labelled as the thesis does with the axis of ROTATION (section 3.4): a pure
-    rotation about y shows at the left or right ('Y-axis (+)' at 0 deg, '(-)' at 180 deg),
-    one about x at the bottom or top ('X-axis (+)' at 270 deg, '(-)' at 90 deg). Angle 0 is
-    to the right, counter-clockwise. Sectors are centred on the axes.
-    """
+def _sector_pct(direction_deg, tilt_deg, sectors: int, rings_deg) -> np.ndarray:
+    """% of the given epochs per (ring, sector) cell (:func:`eits.posture.sector_histogram`)."""
     from eits.posture import sector_histogram
 
-    h = sector_histogram(direction_deg, tilt_deg, sectors, rings_deg)
-    total = max(h.sum(), 1)
-    val = 100 * h / total if absolute else h / max(h.max(), 1)
-    if ax is None:
-        fig = plt.figure(figsize=(4.6, 4.6))
-        ax = fig.add_subplot(projection="polar")
-    else:
-        fig = ax.figure
+    h = sector_histogram(np.asarray(direction_deg), np.asarray(tilt_deg), sectors, rings_deg)
+    return 100 * h / max(h.sum(), 1)
+
+
+def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, annotate: bool,
+                  labels: bool = True, fontsize: float = 7) -> None:
+    """Draw one sector plot's cells on a polar axes, coloured by ``val / vmax``."""
+    sectors = val.shape[1]
     width = 2 * np.pi / sectors
     theta = np.arange(sectors) * width
     radii = np.arange(len(rings_deg) + 2)
     cmap = plt.get_cmap("viridis")
-    vmax = val.max() if val.max() > 0 else 1
     for r in range(len(rings_deg) + 1):
         ax.bar(theta, np.ones(sectors), width=width, bottom=radii[r],
-               color=cmap(val[r] / vmax), edgecolor="white", linewidth=0.5, align="center")
-        if absolute:
+               color=cmap(np.clip(val[r] / vmax, 0, 1)), edgecolor="white", linewidth=0.5,
+               align="center")
+        if annotate:
             for k in range(sectors):
                 if val[r, k] >= 0.5:
                     ax.text(theta[k], radii[r] + 0.5, f"{val[r, k]:.0f}", ha="center",
-                            va="center", fontsize=6, color="w" if val[r, k] < 0.6 * vmax
-                            else "k")
-    labels = sector_labels(form)
-    ax.set_xticks(np.radians(list(labels)), list(labels.values()), fontsize=7)
-    ax.set_yticks(radii[1:-1], [f"{r:g}" for r in rings_deg], fontsize=6)
+                            va="center", fontsize=fontsize - 0.5,
+                            color="w" if val[r, k] < 0.6 * vmax else "k")
+    lab = sector_labels(form)
+    if labels:
+        ax.set_xticks(np.radians(list(lab)), list(lab.values()), fontsize=fontsize)
+        ax.tick_params(axis="x", pad=2)
+        for angle, t in zip(lab, ax.get_xticklabels(), strict=True):  # outside the disc
+            c = np.cos(np.radians(angle))
+            t.set_horizontalalignment("left" if c > 0.5 else "right" if c < -0.5 else "center")
+        ax.set_yticks(radii[1:-1], [f"{r:g} deg" for r in rings_deg], fontsize=fontsize - 1.5)
+        ax.set_rlabel_position(60)
+        for t in ax.get_yticklabels():
+            t.set_bbox({"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5})
+    else:
+        ax.set_xticks(np.radians(list(lab)), [""] * len(lab))
+        ax.set_yticks(radii[1:-1], [""] * len(rings_deg))
     ax.set_ylim(0, radii[-1])
     ax.grid(False)
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, vmax))
-    fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.12,
-                 label="% of time" if absolute else "relative to the largest sector")
-    ax.set_title(title, fontsize=9)
+
+
+def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int = 12,
+                rings_deg=(30.0, 60.0, 90.0), absolute: bool = False, ax=None,
+                title: str = "", vmax_pct: float | None = None,
+                colorbar: bool = True) -> plt.Figure:
+    """Polar sector plot (thesis 3.4): rings by tilt from supine, sectors by direction.
+
+    Counts are normalised to the largest cell (thesis), with a colour scale; with
+    ``absolute`` the cells show the % of time (printed in each cell of 0.5 % or more) on a
+    scale from 0 to ``vmax_pct`` (default: the largest cell; give the same value to plots
+    that are compared). ``form`` picks the labels (:func:`sector_labels`): "gravity"
+    (anatomical: chin up/down, left/right ear down) or "thesis", labelled as the thesis
+    does with the axis of ROTATION (section 3.4): a pure rotation about y shows at the left
+    or right ('Y-axis (+)' at 0 deg, '(-)' at 180 deg), one about x at the bottom or top
+    ('X-axis (+)' at 270 deg, '(-)' at 90 deg). Angle 0 is to the right, counter-clockwise.
+    Sectors are centred on the axes; the rings are labelled with their tilt in deg.
+    """
+    pct = _sector_pct(direction_deg, tilt_deg, sectors, rings_deg)
+    val = pct if absolute else pct / max(pct.max(), 1e-12)
+    if ax is None:
+        fig = plt.figure(figsize=(5.6, 4.8))
+        ax = fig.add_subplot(projection="polar")
+    else:
+        fig = ax.figure
+    vmax = (vmax_pct if absolute and vmax_pct else val.max()) or 1.0
+    _draw_sectors(ax, val, vmax, form=form, rings_deg=rings_deg, annotate=absolute)
+    if colorbar:
+        sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
+        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.14,
+                     label="% of time" if absolute else "relative to the largest sector")
+    ax.set_title(title, fontsize=9, pad=14)
+    return fig
+
+
+def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncols: int = 4,
+                vmax_pct: float | None = None, annotate: bool = True, labels: bool = True,
+                panel_in: float = 3.3, suptitle: str = "") -> plt.Figure:
+    """Sector plots side by side on ONE colour scale in % of time (the scale runs to the
+    largest cell of all panels, or ``vmax_pct``), with one colour bar.
+
+    ``panels`` is a list of ``(title, direction_deg, tilt_deg)`` or ``(title, direction_deg,
+    tilt_deg, form)`` (form "gravity" by default). The scale's top is kept as
+    ``fig.eits_vmax_pct``.
+    """
+    panels = [(*p, "gravity") if len(p) == 3 else tuple(p) for p in panels]
+    pcts = [_sector_pct(d, t, sectors, rings_deg) for _, d, t, _ in panels]
+    vmax = vmax_pct or max([float(p.max()) for p in pcts] + [1e-9])
+    n = len(panels)
+    ncols = max(1, min(ncols, n))
+    nrows = -(-n // ncols)
+    fig = plt.figure(figsize=(panel_in * ncols + 1.0, (panel_in + 0.35) * nrows
+                              + (0.4 if suptitle else 0)))
+    axes = []
+    for i, ((title, _, _, form), pct) in enumerate(zip(panels, pcts, strict=True)):
+        ax = fig.add_subplot(nrows, ncols, i + 1, projection="polar")
+        _draw_sectors(ax, pct, vmax, form=form, rings_deg=rings_deg, annotate=annotate,
+                      labels=labels, fontsize=7 if labels else 6)
+        ax.set_title(title, fontsize=8, pad=12 if labels else 4)
+        axes.append(ax)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.92, 1))
+    cax = fig.add_axes((0.935, 0.2, 0.012, 0.6))
+    sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
+    fig.colorbar(sm, cax=cax, label="% of the window's time in the cell")
+    fig.eits_vmax_pct = vmax
     return fig
 
 
 def sector_pair(ep_df: pd.DataFrame, title: str = "", absolute: bool = False) -> plt.Figure:
-    """The thesis form and the gravity form side by side for the same epochs."""
-    fig = plt.figure(figsize=(10, 4.6))
-    a1 = fig.add_subplot(1, 2, 1, projection="polar")
-    a2 = fig.add_subplot(1, 2, 2, projection="polar")
-    sector_plot(ep_df["thesis_direction_deg"], ep_df["tilt_deg"], form="thesis", ax=a1,
-                title="thesis form (head z on the reference xy plane;\nlabels: axis of rotation)",
-                absolute=absolute)
-    sector_plot(ep_df["direction_deg"], ep_df["tilt_deg"], form="gravity", ax=a2,
-                title="gravity form (tilt relative to gravity)", absolute=absolute)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    """The thesis form and the gravity form side by side for the same epochs (one colour
+    scale in % of time)."""
+    return sector_grid([
+        ("thesis form (head z on the reference xy plane;\nlabels: axis of rotation)",
+         ep_df["thesis_direction_deg"], ep_df["tilt_deg"], "thesis"),
+        ("gravity form (tilt relative to gravity)", ep_df["direction_deg"], ep_df["tilt_deg"],
+         "gravity")], ncols=2, annotate=True, suptitle=title, panel_in=4.2)
+
+
+def window_title(ep, name: str, d: pd.DataFrame | None = None) -> str:
+    """A sector plot's title: the window, its clock start for an hour, and its worn hours."""
+    d = ep.window(name) if d is None else d
+    hours = ep.hours(len(d))
+    text = name
+    if name.startswith("hour ") and name[5:].isdigit():
+        clock = (ep.surgery_end + pd.Timedelta(hours=int(name[5:]))).strftime("%H:%M")
+        text = f"{name} ({clock})"
+    amount = f"{hours * 60:.0f} min" if hours < 1.5 else f"{hours:.1f} h"
+    return f"{text}: {amount} worn"
 
 
 def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int = 6
                      ) -> plt.Figure:
-    """Small multiples of sector plots, one per window (e.g. each hour)."""
-    n = len(windows)
-    nrows = -(-n // ncols)
-    fig = plt.figure(figsize=(2.6 * ncols, 2.7 * nrows))
+    """Small multiples of sector plots, one per window (e.g. each hour), on ONE colour scale
+    in % of each window's time (a 100 % compliant hour and a 40 % one look different)."""
     col = "direction_deg" if form == "gravity" else "thesis_direction_deg"
-    for i, w in enumerate(windows):
-        ax = fig.add_subplot(nrows, ncols, i + 1, projection="polar")
+    panels = []
+    for w in windows:
         d = ep.window(w)
-        from eits.posture import sector_histogram
+        panels.append((window_title(ep, w, d), d[col], d["tilt_deg"], form))
+    return sector_grid(panels, sectors=ep.params.sectors, rings_deg=ep.params.rings_deg,
+                       ncols=ncols, annotate=False, labels=False, panel_in=2.3)
 
-        h = sector_histogram(d[col], d["tilt_deg"], ep.params.sectors, ep.params.rings_deg)
-        val = h / max(h.max(), 1)
-        width = 2 * np.pi / ep.params.sectors
-        theta = np.arange(ep.params.sectors) * width
-        for r in range(h.shape[0]):
-            ax.bar(theta, np.ones(len(theta)), width=width, bottom=r, align="center",
-                   color=plt.get_cmap("viridis")(val[r]), edgecolor="white", linewidth=0.3)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_title(w, fontsize=8)
-    fig.tight_layout()
-    return fig
+
+#: Shading of the epochs that are not counted (status of :mod:`eits.epochs`) on the timeline.
+STATUS_SHADES = {"before surgery": "#bdbdbd", "off head": "#f4a261", "excluded": "#e9c46a",
+                 "after removal": "#8d8d8d"}
 
 
 def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
-    """Tilt from supine over the recording (1 s epochs) with threshold bands, night shaded,
-    upright epochs marked."""
+    """Tilt from supine over the recording (1 s epochs) against hours since the end of
+    surgery (bottom axis) and clock time (top axis): tilt bands with a legend, the y range
+    fitted to the data, stretches that are not counted shaded by status (before surgery, off
+    head, excluded, after removal), the night shaded, upright epochs marked."""
+    from matplotlib.ticker import FuncFormatter, MultipleLocator
+
     d = ep.df
-    fig, ax = plt.subplots(figsize=(12, 3.6))
+    fig, ax = plt.subplots(figsize=(12, 4.2))
     h = d["hours_since_surgery"].to_numpy()
-    night = d["night"].to_numpy()
-    s = np.flatnonzero(np.diff(np.concatenate([[0], night.astype(int), [0]])))
-    for a, b in zip(s[::2], s[1::2], strict=True):
-        ax.axvspan(h[a], h[b - 1], color="0.88", lw=0, label="night" if a == s[0] else None)
-    colors = plt.get_cmap("RdYlGn_r")(np.linspace(0.1, 0.9, len(thresholds)))
-    lo = 0
-    for t, c in zip(thresholds, colors, strict=True):
-        ax.axhspan(lo, t, color=c, alpha=0.12, lw=0)
-        ax.axhline(t, color=c, lw=0.6)
-        lo = t
-    ax.plot(h, d["tilt_deg"], lw=0.4, color="k")
-    up = d["category"].to_numpy() == 4
-    ax.plot(h[up], np.full(up.sum(), 178.0), "|", color="tab:red", ms=4, label="upright")
-    ax.set_ylim(0, 180)
-    ax.set_xlim(h[0], h[-1])
+    tilt = d["tilt_deg"].to_numpy()
+    ep_h = ep.epoch_s / 3600
+    inc = d["included"].to_numpy(bool)
+    counted = tilt[inc & np.isfinite(tilt)]
+    top = float(min(180.0, max(35.0, np.ceil((counted.max() if len(counted) else 0) / 15 + 0.2)
+                               * 15)))
+    colors = plt.get_cmap("RdYlGn_r")(np.linspace(0.1, 0.9, len(thresholds) + 1))
+    edges = [0.0, *[float(t) for t in thresholds], 180.0]
+    for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        if lo >= top:
+            break
+        name = f"< {hi:g} deg" if k == 0 else (f"> {lo:g} deg" if hi == 180 else
+                                               f"{lo:g}-{hi:g} deg")
+        ax.axhspan(lo, min(hi, top), color=colors[k], alpha=0.16, lw=0, label=name)
+        if hi < top:
+            ax.axhline(hi, color=colors[k + 1], lw=0.6)
+    night = d["night"].to_numpy(bool)
+    for i, (a, b) in enumerate(zip(*_runs(night), strict=True)):
+        ax.axvspan(h[a], h[b - 1] + ep_h, ymin=0.95, ymax=1.0, color="#8fa8cc", lw=0,
+                   label=f"night ({ep.night[0]}-{ep.night[1]})" if i == 0 else None)
+    status = d["status"].astype(str).to_numpy()
+    for st, c in STATUS_SHADES.items():
+        for i, (a, b) in enumerate(zip(*_runs(status == st), strict=True)):
+            ax.axvspan(h[a], h[b - 1] + ep_h, ymax=0.95, color=c, alpha=0.55, lw=0,
+                       label=f"{st} (not counted)" if i == 0 else None)
+    ax.plot(h, np.where(inc, tilt, np.nan), lw=0.4, color="k", label="tilt from supine")
+    ax.plot(h, np.where(inc, np.nan, np.minimum(tilt, top)), lw=0.4, color="0.45")
+    up = (d["category"].to_numpy() == 4) & inc
+    if up.any():
+        ax.plot(h[up], np.full(up.sum(), 0.9 * top), "|", color="tab:red", ms=4,
+                label="upright")
+    ax.set_ylim(0, top)
+    ax.set_xlim(h[0], h[-1] + ep_h)
+    span = h[-1] - h[0]
+    ax.xaxis.set_major_locator(MultipleLocator(2 if span > 12 else 1 if span > 3 else 0.25))
     ax.set_xlabel("hours since the end of surgery")
     ax.set_ylabel("tilt from supine (deg)")
-    ax.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
+    t0 = ep.surgery_end
+    sec = ax.secondary_xaxis("top")
+    sec.xaxis.set_major_locator(ax.xaxis.get_major_locator())
+    sec.xaxis.set_major_formatter(FuncFormatter(
+        lambda x, _pos: (t0 + pd.Timedelta(hours=float(x))).strftime("%H:%M")))
+    sec.set_xlabel("clock time", fontsize=8)
+    sec.tick_params(labelsize=8)
+    fig.legend(loc="lower center", ncols=6, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     return fig
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) positions of the runs of True."""
+    m = np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]])
+    e = np.flatnonzero(np.diff(m))
+    return e[::2], e[1::2]
 
 
 def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:

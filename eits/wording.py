@@ -1,0 +1,233 @@
+"""Words and tables for the reader of a report: one vocabulary for postures, sentences that
+read a figure, and tables with human headers and units.
+
+One vocabulary (used by every page):
+
+- **direction of tilt** (gravity form, :func:`eits.posture.direction_deg`), in four
+  quarters centred on the head axes: *left ear down*, *chin up* (head tilted back),
+  *right ear down*, *chin down* (head tilted forward, as when sitting up) — the labels of
+  the gravity sector plot (:data:`eits.plots.GRAVITY_LABELS`);
+- **posture categories** (:data:`eits.posture.CATEGORIES`), named by :data:`CATEGORY_NAMES`
+  and defined once by :data:`CATEGORY_DEFINITIONS`;
+- **graft quadrants** are named with the direction of tilt that leaves them unsupported
+  (:func:`graft_table`): the inferior graft loses the bubble when the chin goes down.
+
+Nothing here computes a posture figure: the numbers come from :mod:`eits.posture`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from eits import posture
+
+#: The four directions of tilt (gravity form), polar angle of the quarter's centre -> name.
+DIRECTIONS = {0: "left ear down", 90: "chin up", 180: "right ear down", -90: "chin down"}
+
+#: Display names of :data:`eits.posture.CATEGORIES`.
+CATEGORY_NAMES = {
+    "supine": "supine (face up)",
+    "left side": "left ear down (lying on the left side)",
+    "right side": "right ear down (lying on the right side)",
+    "prone": "prone (face down)",
+    "upright": "upright (sitting or standing; chin down on the sector plots)",
+    "head down": "head down (top of the head lowest)",
+}
+
+#: What each category means, from the upward direction ``u`` in head coordinates
+#: (:func:`eits.posture.categories`; docs/conventions.md).
+CATEGORY_DEFINITIONS = {
+    "supine": "the forehead's axis is the head axis closest to vertical and points up: a "
+              "tilt from supine up to about 45 deg (55 deg for a tilt between two axes)",
+    "left side": "the ear axis is closest to vertical, left ear lowest",
+    "right side": "the ear axis is closest to vertical, right ear lowest",
+    "prone": "the forehead's axis is closest to vertical and points down",
+    "upright": "the top of the head points within about 45 deg of straight up (u_y > "
+               "upright_cos)",
+    "head down": "the top-of-head axis is closest to vertical, top of the head lowest",
+}
+
+
+def direction_names(direction_deg) -> np.ndarray:
+    """The quarter (:data:`DIRECTIONS`) each gravity-form direction of tilt falls in."""
+    d = np.asarray(direction_deg, dtype=np.float64)
+    k = np.round(np.mod(d, 360.0) / 90.0).astype(np.int64) % 4
+    names = np.array(["left ear down", "chin up", "right ear down", "chin down"], dtype=object)
+    return names[k]
+
+
+def _pct_text(x: float) -> str:
+    return f"{x:.0f} %" if x >= 1 else f"{x:.1f} %"
+
+
+def sector_reading(ep: posture.Epochs, window: str = "all") -> str:
+    """One sentence reading the sector plot of a window: the share of time within the
+    headline angle of supine and where the head pointed for most of the rest, e.g. "The
+    head was within 30 deg of supine 84 % of the worn time; most of the rest (12 % of the
+    time) it was tilted left ear down, then chin down (3 %)."."""
+    d = ep.window(window)
+    lim = ep.params.headline_deg
+    if not len(d):
+        return f"No worn time in the window {window!r}: nothing to read."
+    tilt = d["tilt_deg"].to_numpy()
+    within = 100 * float(np.mean(tilt < lim))
+    text = f"The head was within {lim:g} deg of supine {_pct_text(within)} of the worn time"
+    rest = tilt >= lim
+    if not rest.any():
+        return text + "; it never tilted further."
+    names = direction_names(d["direction_deg"].to_numpy()[rest])
+    counts = pd.Series(names).value_counts()
+    share = 100 * counts / len(tilt)
+    first = counts.index[0]
+    text += (f"; most of the rest ({_pct_text(share.iloc[0])} of the time) it was tilted "
+             f"{first}")
+    if len(counts) > 1 and counts.iloc[1] >= 0.25 * counts.iloc[0]:
+        text += f", then {counts.index[1]} ({_pct_text(share.iloc[1])})"
+    big = int((tilt >= 90).sum())
+    if big:
+        text += f"; beyond 90 deg {_pct_text(100 * big / len(tilt))} of the time"
+    return text + "."
+
+
+def graft_table(ep: posture.Epochs, window: str = "all", *, eye: str | None = None
+                ) -> pd.DataFrame | None:
+    """The graft-support table of the operated eye (:func:`eits.posture.graft_time`) for a
+    reader: each graft quadrant, the direction of tilt that leaves it unsupported by the
+    bubble, and the time; None when the operated eye is unknown."""
+    g = posture.graft_time(ep, window)
+    if g is None:
+        return None
+    eye = eye or _eye_of(ep)
+    nasal_ear = "left ear down" if eye == "right" else "right ear down"
+    temporal_ear = "right ear down" if eye == "right" else "left ear down"
+    when = {"superior": "chin up (head tilted back)",
+            "nasal": f"{nasal_ear} (towards the nose)",
+            "inferior": "chin down (sitting up, head forward)",
+            "temporal": f"{temporal_ear} (away from the nose)"}
+    rows = []
+    for (_name, r), q in zip(g.iterrows(), [*posture.QUADRANTS, None], strict=True):
+        if q is None:
+            rows.append((f"whole graft supported (tilt < {ep.params.graft_min_tilt_deg:g} "
+                         "deg)", "near supine", r["hours"], r["%"]))
+        else:
+            rows.append((f"{q} graft unsupported", when[q], r["hours"], r["%"]))
+    return pd.DataFrame(rows, columns=["graft quadrant", "when the head is tilted",
+                                       "time (h)", "% of worn time"]).round(
+        {"time (h)": 2, "% of worn time": 1}).set_index("graft quadrant")
+
+
+def _eye_of(ep: posture.Epochs) -> str | None:
+    """The operated eye, recovered from the quadrant column (left and right differ in
+    where "nasal" is)."""
+    d = ep.df
+    if "graft_quadrant" not in d:
+        return None
+    sel = (d["tilt_deg"] >= ep.params.graft_min_tilt_deg).to_numpy()
+    if not sel.any():
+        return None
+    up = d.loc[sel, ["up_x", "up_y", "up_z"]].to_numpy(np.float64)[:200]
+    q = d.loc[sel, "graft_quadrant"].to_numpy()[:200]
+    right = posture.graft_quadrant(up, "right")
+    return "right" if np.array_equal(right, q) else "left"
+
+
+def category_table(ep: posture.Epochs, window: str = "all") -> pd.DataFrame:
+    """Time per posture category with its name and definition (:data:`CATEGORY_NAMES`,
+    :data:`CATEGORY_DEFINITIONS`)."""
+    c = posture.category_time(ep, window)
+    return pd.DataFrame({
+        "posture": [CATEGORY_NAMES[k] for k in c.index],
+        "defined as": [CATEGORY_DEFINITIONS[k].replace(
+            "upright_cos", f"{ep.params.upright_cos:g}") for k in c.index],
+        "time (h)": c["hours"].round(2).to_numpy(),
+        "% of worn time": c["%"].round(1).to_numpy()}).set_index("posture")
+
+
+def episodes_table(ep: posture.Epochs, longest: int | None = None) -> pd.DataFrame:
+    """Deviation episodes (:func:`eits.posture.episodes`) for a reader: clock time, hours
+    since surgery, duration, the largest tilt and where the head mostly pointed; the
+    ``longest`` ones first when given (else in time order)."""
+    eps = posture.episodes(ep)
+    d = ep.df
+    where = []
+    t = d["clock"].to_numpy()
+    dirs = d["direction_deg"].to_numpy()
+    for s, dur in zip(eps["start"].to_numpy(), eps["duration_min"].to_numpy(), strict=True):
+        a = int(np.searchsorted(t, s))
+        b = a + max(1, int(round(dur * 60 / ep.epoch_s)))
+        names = pd.Series(direction_names(dirs[a:b])).value_counts()
+        where.append(names.index[0] if len(names) else "")
+    out = pd.DataFrame({
+        "start (clock)": pd.to_datetime(eps["start"]).dt.strftime("%d %b %H:%M:%S"),
+        "hours since surgery": eps["hours_since_surgery"].astype(float).round(2),
+        "duration (min)": eps["duration_min"].astype(float).round(1),
+        "largest tilt (deg)": eps["max_tilt_deg"].astype(float).round(0),
+        "head mostly": where})
+    if longest is not None:
+        out = out.sort_values("duration (min)", ascending=False, kind="stable").head(longest)
+    return out.reset_index(drop=True).rename(index=lambda i: i + 1).rename_axis("episode")
+
+
+def compliance_table(ep: posture.Epochs) -> pd.DataFrame:
+    """% of worn time within each angle of supine per window, and the window's worn hours."""
+    c = posture.compliance(ep)
+    c = c.rename(columns=lambda k: k.replace("(%)", "(% of time)") if k != "hours"
+                 else "worn time (h)")
+    return c.round(1).rename_axis("window")
+
+
+def hourly_table(ep: posture.Epochs) -> pd.DataFrame:
+    """The hour-by-hour table (:func:`eits.posture.hourly`) with human headers: hours since
+    surgery as "0-1", "1-2", ..., the clock time, flags as "yes" or blank, day or night."""
+    hr = posture.hourly(ep)
+    if not len(hr):
+        return pd.DataFrame()
+    out = pd.DataFrame({"hours since surgery": [f"{k}-{k + 1}" for k in hr["hour"]],
+                        "clock": hr["clock"], "worn (min)": hr["minutes"].round(0)})
+    for c in hr.columns:
+        if c.startswith("within"):
+            out[c] = hr[c].round(0)
+    out["out of tolerance (min)"] = hr["minutes out of tolerance"].round(1)
+    out["upright (min)"] = hr["minutes upright"].round(1)
+    out[f"> {ep.params.upright_flag_min:g} min upright"] = np.where(hr["flag upright"], "yes",
+                                                                    "")
+    out["position shifts"] = hr["position shifts"]
+    out["day / night"] = np.where(hr["night"], "night", "day")
+    return out.set_index("hours since surgery")
+
+
+def _when(ts) -> str:
+    return "unknown" if ts is None or pd.isna(ts) else pd.Timestamp(ts).strftime(
+        "%Y-%m-%d %H:%M")
+
+
+def patient_facts(entry, ep: posture.Epochs) -> list[tuple[str, str]]:
+    """(item, value) rows a clinician checks first: simulated or not, the operated eye,
+    the end of surgery, the removal (the registry's, detected, or the default), worn time."""
+    removal = {"registry": "from the registry (sensor_removed)",
+               "detected": "detected (the sensor lay still off the head to the end)",
+               "default": "NOT in the registry: assumed at the end of surgery + 24 h"
+               }.get(ep.removal_source, ep.removal_source)
+    worn = ep.hours(int(ep.df["included"].sum()))
+    return [
+        ("recording", "SIMULATED (eits.simulate), not patient data" if is_simulated(entry)
+         else "patient recording"),
+        ("operated eye", getattr(entry, "operated_eye", None) or "not in the registry"),
+        ("end of surgery", _when(ep.surgery_end)),
+        ("sensor removed", f"{_when(ep.removal)}, {removal}"),
+        ("worn time counted", f"{worn:.1f} h"),
+    ]
+
+
+def is_simulated(entry) -> bool:
+    """Whether a registry entry is a simulated recording (it names a ground-truth file)."""
+    return bool(getattr(entry, "truth", None))
+
+
+def simulated_note(entry) -> str:
+    """The sentence every page of a simulated recording shows ("" for patient data)."""
+    if not is_simulated(entry):
+        return ""
+    return ("SIMULATED recording: made by eits.simulate with a known ground truth; these "
+            "are not patient data.")
