@@ -1,0 +1,530 @@
+"""Accelerometer calibration from the recording itself (free-living sphere fit).
+
+When the sensor's cube recording holds too few still poses for an accelerometer fit (the
+thesis protocol turns the cube about three axes and rests it in three poses; the
+calibration then has ``acc_method == "none"`` with identity offset and gain), the
+patient's own recording can calibrate the accelerometer: over 24 h the sensor is still in
+many orientations, and while it is still it measures gravity alone, ``|f| = 1 g``. This is
+the autocalibration of van Hees et al. (2014, doi:10.1152/japplphysiol.00421.2014), as in
+GGIR (``g.calibrate``).
+
+Model (per axis ``k``; the model of :mod:`eits.calibration.model` plus an optional
+temperature term)::
+
+    a_k = g_k f_k + o_k + b_k (T - T_ref)                                   (FL1)
+    f_k = (a_k - o_k - b_k (T - T_ref)) / g_k                               (FL2)
+
+with ``a`` the measured mean acceleration of a still window (g), ``f`` the true specific
+force (gravity, ``|f| = 1 g``), ``o`` the offset (g), ``g`` the gain (1), ``b`` the
+temperature coefficient (g/degC), ``T`` the window's temperature and ``T_ref`` the
+weighted mean temperature of the windows used.
+
+Estimation (closest-point iteration, van Hees et al. 2014):
+
+1. Still windows: the recording is cut into ``window_s`` windows (10 s, GGIR); a window
+   is used when every axis' standard deviation is below ``max_sd_g`` (13 mg, GGIR), its
+   mean magnitude is within ``max_norm_dev_g`` of 1 g, it does not straddle a gap and (when
+   still periods are given) it lies inside one of them. Its mean ``a_i`` and temperature
+   ``T_i`` are the data.
+2. Sphere coverage: the unit directions ``u_i = a_i / |a_i|`` must reach beyond
+   ``+-sphere_g`` on every axis (GGIR's ``spherecrit`` 0.3); otherwise the fit is refused
+   (``ok`` False, ``reason`` names the axes and the range seen). An axis never turned
+   towards gravity has its offset enter ``|a|`` only to second order: it is not observable.
+3. Iteration ``j``: ``f_i = (FL2)`` with the current values, the closest point on the unit
+   sphere ``p_i = f_i / |f_i|``; per axis a weighted least-squares regression of the
+   measured ``a_ik`` on ``[1, p_ik, T_i - T_ref]`` gives ``o_k, g_k, b_k`` (FL1); the
+   weights are ``w_i = min(1 / ||f_i| - 1|, 1 / weight_cap_g)`` (GGIR), which makes the fit
+   robust to windows that are not gravity alone. Repeat until no value changes by more
+   than ``tolerance`` (or ``max_iterations``).
+4. Temperature term per axis (``temperature="auto"``): used when the windows' temperature
+   span (5th to 95th percentile) is at least ``min_temp_span_c`` and the temperature is not
+   confounded with the pose on that axis: the variance inflation factor of ``T - T_ref``
+   against ``[1, p_k]``, ``VIF = 1 / (1 - R^2)``, is at most ``max_temp_vif`` (a sensor on
+   a cold table face down, then on a warm head face up, would otherwise trade offset for
+   temperature coefficient).
+5. Residuals: rms of ``|a_i| - 1`` before and ``|f_i| - 1`` after, mg. A fit whose residual
+   after exceeds ``max_residual_mg`` is refused.
+
+The standard errors are those of the final weighted regression.
+
+Use (:func:`acc_from_recording`): a :class:`FreeLivingFit` with ``ok``, ``reason``, the
+values, the pose spread and the residuals; :meth:`FreeLivingFit.apply` corrects a
+recording (FL2, including the temperature terms); :meth:`FreeLivingFit.calibration` gives a
+:class:`~eits.calibration.model.SensorCalibration` with the accelerometer values replaced
+(the temperature terms have no place there: that file is exact at ``T_ref``). When the cube
+calibration does have accelerometer values, :func:`compare_with` says where the recording's
+fit disagrees with them by more than their spreads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import pandas as pd
+
+from eits._numeric import window_stats
+from eits.calibration.model import SensorCalibration
+from eits.io import Recording
+
+AXES = "xyz"
+
+
+@dataclass(frozen=True)
+class FreeLivingParams:
+    """Parameters of :func:`acc_from_recording` (equations in the module docstring).
+
+    Attributes
+    ----------
+    window_s : float, default 10
+        Length of the still windows, s (GGIR: 10 s).
+    max_sd_g : float, default 0.013
+        Largest standard deviation of every axis in a still window, g (GGIR: 13 mg).
+    max_norm_dev_g : float, default 0.3
+        Largest distance of a window's mean magnitude from 1 g, g (a window far from 1 g
+        is not gravity alone, or the sensor is grossly off).
+    sphere_g : float, default 0.3
+        Every axis must see unit gravity components beyond +this and below -this
+        (GGIR's ``spherecrit``).
+    min_windows : int, default 10
+        Fewest still windows for a fit.
+    pose_separation_deg : float, default 30
+        Two windows are distinct poses when their gravity directions differ by more, deg
+        (reported as ``n_poses``).
+    temperature : str, default "auto"
+        Temperature term per axis: "auto" (rule of the module docstring, step 4), "off".
+    min_temp_span_c : float, default 2.0
+        Smallest temperature span (5th to 95th percentile of the windows) for a
+        temperature term, degC.
+    max_temp_vif : float, default 5.0
+        Largest variance inflation factor of the temperature against the pose for a
+        temperature term on an axis.
+    temp_smooth_s : float, default 120
+        Moving average of the block temperature (stored in 0.29 degC steps), s.
+    weight_cap_g : float, default 0.01
+        Weights are ``min(1 / residual, 1 / weight_cap_g)``, g (GGIR: 0.01).
+    max_iterations : int, default 1000
+    tolerance : float, default 1e-10
+        Convergence: largest change of any value between iterations.
+    max_residual_mg : float, default 10
+        A fit whose rms residual after calibration exceeds this is refused, mg (GGIR calls
+        a calibration error above 10 mg poor).
+    """
+
+    window_s: float = 10.0
+    max_sd_g: float = 0.013
+    max_norm_dev_g: float = 0.3
+    sphere_g: float = 0.3
+    min_windows: int = 10
+    pose_separation_deg: float = 30.0
+    temperature: str = "auto"
+    min_temp_span_c: float = 2.0
+    max_temp_vif: float = 5.0
+    temp_smooth_s: float = 120.0
+    weight_cap_g: float = 0.01
+    max_iterations: int = 1000
+    tolerance: float = 1e-10
+    max_residual_mg: float = 10.0
+
+    def __post_init__(self):
+        if self.temperature not in ("auto", "off"):
+            raise ValueError(f"FreeLivingParams.temperature = {self.temperature!r}: expected "
+                             '"auto" or "off"')
+        for name in ("window_s", "max_sd_g", "weight_cap_g", "tolerance"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"FreeLivingParams.{name} = {getattr(self, name)!r}: must be > 0")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FreeLivingParams:
+        """Build from a mapping; an unknown key raises KeyError naming it."""
+        names = {f.name for f in fields(cls)}
+        bad = set(d) - names
+        if bad:
+            raise KeyError(f"FreeLivingParams: unknown key(s) {sorted(bad)}; known "
+                           f"{sorted(names)}")
+        return cls(**d)
+
+
+@dataclass
+class FreeLivingFit:
+    """Result of :func:`acc_from_recording`.
+
+    Values are in the units of the recording that was fitted; when that recording had a
+    calibration applied already (``applied``), :attr:`raw_offset_g` and :attr:`raw_gain`
+    give the equivalent values for the raw samples.
+
+    Attributes
+    ----------
+    ok : bool
+        The fit is usable; else ``reason`` says why (and the values are identity).
+    reason : str
+    offset_g, gain, temp_coeff_g_per_c : ndarray (3,)
+        ``o``, ``g``, ``b`` of (FL1); ``b`` is 0 on axes without a temperature term.
+    offset_se_g, gain_se, temp_coeff_se_g_per_c : ndarray (3,)
+        Standard errors from the final regression.
+    temp_ref_c : float
+    temp_axes : tuple of bool
+        Axes with a temperature term.
+    temp_span_c : float
+        5th to 95th percentile of the windows' temperature, degC.
+    temp_vif : ndarray (3,)
+        Variance inflation factor of the temperature against the pose, per axis.
+    n_windows, n_poses : int
+        Still windows used; distinct poses among them (``pose_separation_deg``).
+    axis_min, axis_max : ndarray (3,)
+        Per axis the smallest and largest component of the unit gravity direction.
+    residual_mg_before, residual_mg_after : float
+        Rms of ``|a| - 1`` before and ``|f| - 1`` after, mg.
+    iterations : int
+    temp_smooth_s : float
+        Smoothing of the block temperature the fit used (and :meth:`apply` uses), s.
+    windows : DataFrame
+        The windows used: ``t_s`` (middle), ``ax, ay, az`` (mean, g), ``temp_c``,
+        ``weight`` (final), ``residual_mg`` (after).
+    applied_offset_g, applied_gain : ndarray (3,)
+        The calibration applied to the recording before the fit (zeros and ones: raw).
+    warnings : list of str
+    """
+
+    ok: bool
+    reason: str = ""
+    offset_g: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gain: np.ndarray = field(default_factory=lambda: np.ones(3))
+    temp_coeff_g_per_c: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    offset_se_g: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gain_se: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    temp_coeff_se_g_per_c: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    temp_ref_c: float = float("nan")
+    temp_axes: tuple = (False, False, False)
+    temp_span_c: float = 0.0
+    temp_vif: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    n_windows: int = 0
+    n_poses: int = 0
+    axis_min: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    axis_max: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    residual_mg_before: float = float("nan")
+    residual_mg_after: float = float("nan")
+    iterations: int = 0
+    windows: pd.DataFrame = field(default_factory=pd.DataFrame)
+    applied_offset_g: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    applied_gain: np.ndarray = field(default_factory=lambda: np.ones(3))
+    warnings: list = field(default_factory=list)
+    temp_smooth_s: float = 120.0
+
+    @property
+    def raw_offset_g(self) -> np.ndarray:
+        """Offset for the raw samples: ``o_applied + g_applied o`` (the two corrections
+        composed)."""
+        return self.applied_offset_g + self.applied_gain * self.offset_g
+
+    @property
+    def raw_gain(self) -> np.ndarray:
+        """Gain for the raw samples: ``g_applied g``."""
+        return self.applied_gain * self.gain
+
+    @property
+    def method(self) -> str:
+        """One line for the calibration's ``acc_method``."""
+        temp = "".join(a for a, t in zip(AXES, self.temp_axes, strict=True) if t)
+        return (f"free-living sphere fit |a| = 1 g (van Hees et al. 2014) over {self.n_windows} "
+                f"still windows of the recording, {self.n_poses} poses"
+                + (f", temperature term on {temp}" if temp else ""))
+
+    def summary(self) -> dict:
+        """Plain values for a report or summary.json (mg, 1, mg/degC)."""
+        def r(v, k=3):
+            return [round(float(x), k) for x in v]
+
+        return {
+            "ok": self.ok, "reason": self.reason, "offset_mg": r(1000 * self.offset_g),
+            "offset_se_mg": r(1000 * self.offset_se_g), "gain": r(self.gain, 5),
+            "gain_se": r(self.gain_se, 5),
+            "temp_coeff_mg_per_c": r(1000 * self.temp_coeff_g_per_c),
+            "temp_axes": [a for a, t in zip(AXES, self.temp_axes, strict=True) if t],
+            "temp_ref_c": round(float(self.temp_ref_c), 2),
+            "temp_span_c": round(float(self.temp_span_c), 2),
+            "n_windows": int(self.n_windows), "n_poses": int(self.n_poses),
+            "axis_min": r(self.axis_min), "axis_max": r(self.axis_max),
+            "residual_mg_before": round(float(self.residual_mg_before), 3),
+            "residual_mg_after": round(float(self.residual_mg_after), 3),
+            "iterations": int(self.iterations), "warnings": list(self.warnings),
+        }
+
+    def apply(self, recording: Recording, *, inplace: bool = False) -> Recording:
+        """The recording with the accelerometer corrected by (FL2), temperature terms
+        included (the gyroscope is untouched).
+
+        Raises
+        ------
+        ValueError
+            The fit was refused (``ok`` False): its reason and what the pipeline does then.
+        """
+        if not self.ok:
+            raise ValueError(f"{recording.source or 'recording'}: the free-living accelerometer "
+                             f"fit was refused ({self.reason}); keep the accelerometer "
+                             "uncalibrated (and say so) instead of applying it")
+        acc = recording.acc_g if inplace else recording.acc_g.copy()
+        step = 1 << 20
+        temp = None
+        if any(self.temp_axes):
+            temp = recording.temp_c(self.temp_smooth_s)
+        off = np.asarray(self.offset_g, np.float32)
+        gain = np.asarray(self.gain, np.float32)
+        b = np.asarray(self.temp_coeff_g_per_c, np.float32)
+        for c0 in range(0, acc.shape[0], step):  # chunks: no full-size temporary
+            x = acc[c0:c0 + step]
+            x -= off
+            if temp is not None:
+                x -= (temp[c0:c0 + step, None] - np.float32(self.temp_ref_c)) * b
+            x /= gain
+        return recording.replace(acc_g=acc,
+                                 history=recording.history + ("accelerometer free-living fit",))
+
+    def calibration(self, base: SensorCalibration) -> SensorCalibration:
+        """``base`` with its accelerometer values replaced by this fit's (raw units,
+        :attr:`raw_offset_g`, :attr:`raw_gain`); the temperature terms are not stored
+        (the values hold at ``temp_ref_c``) and the residuals go under
+        ``acc_freeliving_*``. Raises ValueError when the fit was refused."""
+        if not self.ok:
+            raise ValueError(f"the free-living accelerometer fit was refused ({self.reason})")
+        res = dict(base.residuals)
+        res.update({f"acc_freeliving_{k}": v for k, v in self.summary().items()
+                    if k not in ("ok", "reason", "warnings")})
+        return dataclasses.replace(
+            base, acc_offset_g=tuple(float(v) for v in self.raw_offset_g),
+            acc_gain=tuple(float(v) for v in self.raw_gain),
+            acc_offset_spread_g=tuple(float(v) for v in self.applied_gain * self.offset_se_g),
+            acc_gain_spread=tuple(float(v) for v in self.applied_gain * self.gain_se),
+            acc_method=self.method, residuals=res)
+
+
+# =========================================================================== windows
+def still_windows(recording: Recording, periods: pd.DataFrame | None = None,
+                  params: FreeLivingParams | None = None) -> pd.DataFrame:
+    """The still windows of step 1 (module docstring): ``start`` (sample), ``t_s``
+    (middle), ``ax, ay, az`` (mean, g), ``sd_g`` (largest axis standard deviation),
+    ``temp_c``; only the windows that pass the criteria."""
+    p = params or FreeLivingParams()
+    w = max(2, int(round(p.window_s * recording.fs_hz)))
+    mean, sd = window_stats(recording.acc_g, w)
+    n = len(mean)
+    start = np.arange(n, dtype=np.int64) * w
+    norm = np.linalg.norm(mean, axis=1)
+    keep = (sd.max(axis=1) < p.max_sd_g) & (np.abs(norm - 1.0) < p.max_norm_dev_g)
+    for g in recording.qc.get("gaps", pd.DataFrame()).itertuples():
+        k = int(g.after_sample) // w  # windows straddling a gap are not still
+        keep[max(0, k - 1):k + 1] = False
+    if periods is not None:
+        inside = np.zeros(n, dtype=bool)
+        for a, b in zip(periods["start"].to_numpy(np.int64), periods["stop"].to_numpy(np.int64),
+                        strict=True):
+            k0, k1 = -(-a // w), b // w  # windows wholly inside [a, b)
+            inside[k0:max(k0, k1)] = True
+        keep &= inside
+    mid = start + w / 2.0
+    temp = np.interp(mid, recording.block_mid(), recording.block_temp_c(p.temp_smooth_s))
+    t = np.interp(mid, np.arange(recording.n_samples), recording.t_s)
+    return pd.DataFrame({"start": start[keep], "t_s": t[keep], "ax": mean[keep, 0],
+                         "ay": mean[keep, 1], "az": mean[keep, 2], "sd_g": sd[keep].max(axis=1),
+                         "temp_c": temp[keep]})
+
+
+def _distinct(u: np.ndarray, sep_deg: float) -> int:
+    """Number of directions more than ``sep_deg`` apart (greedy clustering)."""
+    centres: list[np.ndarray] = []
+    cos = np.cos(np.radians(sep_deg))
+    for v in u[:: max(1, len(u) // 3000)]:
+        if all(np.dot(v, c) < cos for c in centres):
+            centres.append(v)
+    return len(centres)
+
+
+def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray):
+    """Weighted least squares: coefficients and their standard errors."""
+    sw = np.sqrt(w)[:, None]
+    coef = np.linalg.lstsq(x * sw, y * sw[:, 0], rcond=None)[0]
+    r = y - x @ coef
+    dof = max(1, len(y) - x.shape[1])
+    s2 = float((w * r * r).sum() / w.sum() * len(y) / dof)
+    cov = s2 * np.linalg.pinv((x * (w / w.mean())[:, None]).T @ x)
+    return coef, np.sqrt(np.clip(np.diag(cov), 0, None))
+
+
+def _vif(target: np.ndarray, dt: np.ndarray, w: np.ndarray) -> float:
+    """Variance inflation factor of ``dt`` against ``[1, target]`` (weighted)."""
+    x = np.column_stack([np.ones(len(dt)), target])
+    coef, _ = _wls(x, dt, w)
+    r = dt - x @ coef
+    mean = np.average(dt, weights=w)
+    ss_tot = float(np.sum(w * (dt - mean) ** 2))
+    if ss_tot <= 0:
+        return float("inf")
+    r2 = 1.0 - float(np.sum(w * r * r)) / ss_tot
+    return float("inf") if r2 >= 1 else 1.0 / (1.0 - r2)
+
+
+def _iterate(a: np.ndarray, dt: np.ndarray, use_t: np.ndarray, p: FreeLivingParams,
+             fitted: np.ndarray | None = None):
+    """The closest-point iteration (module docstring, step 3); axes not ``fitted`` stay at
+    offset 0, gain 1."""
+    fitted = np.ones(3, dtype=bool) if fitted is None else fitted
+    o, g, b = np.zeros(3), np.ones(3), np.zeros(3)
+    se = np.zeros((3, 3))
+    w = np.ones(len(a))
+    it = 0
+    for it in range(1, p.max_iterations + 1):  # noqa: B007 - the count is reported
+        f = (a - o - b * dt[:, None]) / g
+        target = f / np.linalg.norm(f, axis=1, keepdims=True)
+        new_o, new_g, new_b = np.zeros(3), np.ones(3), np.zeros(3)
+        for k in np.flatnonzero(fitted):
+            cols = [np.ones(len(a)), target[:, k]] + ([dt] if use_t[k] else [])
+            coef, s = _wls(np.column_stack(cols), a[:, k], w)
+            new_o[k], new_g[k] = coef[0], coef[1]
+            se[k, :2] = s[:2]
+            if use_t[k]:
+                new_b[k], se[k, 2] = coef[2], s[2]
+        change = max(np.abs(new_o - o).max(), np.abs(new_g - g).max(), np.abs(new_b - b).max())
+        o, g, b = new_o, new_g, new_b
+        f = (a - o - b * dt[:, None]) / g
+        dist = np.abs(np.linalg.norm(f, axis=1) - 1.0)
+        w = np.minimum(1.0 / np.maximum(dist, 1e-12), 1.0 / p.weight_cap_g)
+        if change < p.tolerance:
+            break
+    return o, g, b, se, w, it
+
+
+# =========================================================================== the fit
+def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None,
+                       params: FreeLivingParams | None = None, *,
+                       applied: SensorCalibration | None = None) -> FreeLivingFit:
+    """Calibrate the accelerometer from the recording's still windows (module docstring).
+
+    Parameters
+    ----------
+    recording : Recording
+        The recording in the sensor frame (before the head-frame rotation), raw or with a
+        calibration applied whose accelerometer part is ``applied``.
+    periods : DataFrame, optional
+        Still periods (``start``, ``stop`` sample indices, e.g.
+        :func:`eits.stationary.detect`); the windows must then lie inside one. Default:
+        every window that passes the still criteria of :class:`FreeLivingParams`.
+    params : FreeLivingParams
+    applied : SensorCalibration, optional
+        The calibration already applied to ``recording`` (its accelerometer offset and
+        gain give :attr:`FreeLivingFit.raw_offset_g` and ``raw_gain``).
+
+    Returns
+    -------
+    FreeLivingFit
+        ``ok`` False with a ``reason`` when there are too few windows, the poses do not
+        cover the sphere (step 2), the iteration gives a non-physical result or the
+        residual after stays above ``max_residual_mg``.
+    """
+    p = params or FreeLivingParams()
+    src = recording.source or "recording"
+    win = still_windows(recording, periods, p)
+    base = {}
+    if applied is not None:
+        base = {"applied_offset_g": np.asarray(applied.acc_offset_g, float),
+                "applied_gain": np.asarray(applied.acc_gain, float)}
+    a = win[["ax", "ay", "az"]].to_numpy(np.float64)
+    n = len(a)
+    if n < p.min_windows:
+        return FreeLivingFit(False, f"{src}: {n} still windows of {p.window_s:g} s, the fit "
+                             f"needs {p.min_windows}", n_windows=n, windows=win, **base)
+    u = a / np.linalg.norm(a, axis=1, keepdims=True)
+    lo, hi = u.min(axis=0), u.max(axis=0)
+    n_poses = _distinct(u, p.pose_separation_deg)
+    before = float(1000 * np.sqrt(np.mean((np.linalg.norm(a, axis=1) - 1.0) ** 2)))
+    common = dict(n_windows=n, n_poses=n_poses, axis_min=lo, axis_max=hi,
+                  residual_mg_before=before, windows=win, **base)
+    short = [f"{AXES[k]} [{lo[k]:+.2f}, {hi[k]:+.2f}]" for k in range(3)
+             if not (lo[k] < -p.sphere_g and hi[k] > p.sphere_g)]
+    covered = np.array([lo[k] < -p.sphere_g and hi[k] > p.sphere_g for k in range(3)])
+    notes = []
+    if short:
+        return FreeLivingFit(
+            False, f"{src}: the still poses do not cover the sphere: unit gravity on axis "
+            f"{', '.join(short)} does not reach beyond +-{p.sphere_g:g} (over {n} still windows, "
+            f"{n_poses} poses); the offset and gain of such an axis are not observable",
+            **common)
+    temp = win["temp_c"].to_numpy(np.float64)
+    t_ref = float(np.mean(temp))
+    dt = temp - t_ref
+    span = float(np.percentile(temp, 95) - np.percentile(temp, 5))
+    use_t = np.zeros(3, dtype=bool)
+    vif = np.full(3, np.nan)
+    if p.temperature == "auto" and span >= p.min_temp_span_c:
+        # confounding of temperature and pose: from the fit without temperature terms
+        o0, g0, _, _, w0, _ = _iterate(a, dt, use_t, p, covered)
+        f0 = (a - o0) / g0
+        target = f0 / np.linalg.norm(f0, axis=1, keepdims=True)
+        vif = np.array([_vif(target[:, k], dt, w0) for k in range(3)])
+        use_t = (vif <= p.max_temp_vif) & covered
+    o, g, b, se, w, it = _iterate(a, dt, use_t, p, covered)
+    f = (a - o - b * dt[:, None]) / g
+    resid = np.linalg.norm(f, axis=1) - 1.0
+    after = float(1000 * np.sqrt(np.mean(resid ** 2)))
+    win = win.assign(weight=w, residual_mg=1000 * resid)
+    if p.temperature == "auto" and span >= p.min_temp_span_c and not use_t[covered].all():
+        notes.append("no temperature term on axis " + ", ".join(
+            f"{AXES[k]} (VIF {vif[k]:.1f} > {p.max_temp_vif:g}: temperature and pose confounded)"
+            for k in range(3) if covered[k] and not use_t[k]))
+    if it >= p.max_iterations:
+        notes.append(f"the iteration did not converge in {p.max_iterations} steps")
+    fit = FreeLivingFit(
+        True, "", offset_g=o, gain=g, temp_coeff_g_per_c=b, offset_se_g=se[:, 0],
+        gain_se=se[:, 1], temp_coeff_se_g_per_c=se[:, 2], temp_ref_c=t_ref,
+        temp_axes=tuple(bool(x) for x in use_t), temp_span_c=span, temp_vif=vif,
+        iterations=it, warnings=notes, temp_smooth_s=p.temp_smooth_s,
+        **{**common, "windows": win},
+        residual_mg_after=after)
+    bad = []
+    if not (np.all(np.isfinite(o)) and np.all(np.isfinite(g))):
+        bad.append("non-finite values")
+    elif np.abs(o).max() > 0.5 or np.abs(g - 1).max() > 0.2:
+        bad.append(f"offsets {np.round(1000 * o, 1).tolist()} mg, gains {np.round(g, 4).tolist()} "
+                   "are not physical (|offset| <= 500 mg, |gain - 1| <= 0.2)")
+    if after > p.max_residual_mg:
+        bad.append(f"the residual after calibration is {after:.1f} mg (> {p.max_residual_mg:g} "
+                   "mg): the windows are not gravity alone")
+    if bad:
+        fit.ok = False
+        fit.reason = f"{src}: " + "; ".join(bad)
+        fit.offset_g, fit.gain, fit.temp_coeff_g_per_c = np.zeros(3), np.ones(3), np.zeros(3)
+    return fit
+
+
+def compare_with(cal: SensorCalibration, fit: FreeLivingFit, *, n_sigma: float = 3.0,
+                 min_offset_g: float = 0.003, min_gain: float = 0.003) -> list[str]:
+    """Warnings where the recording's fit disagrees with the cube calibration's
+    accelerometer values by more than their spreads.
+
+    Per axis, a difference ``|x_fit - x_cube|`` (raw units, :attr:`FreeLivingFit.raw_offset_g`,
+    ``raw_gain``) is reported when it exceeds ``max(n_sigma sqrt(s_fit^2 + s_cube^2),
+    floor)``, with ``s`` the standard errors / spreads and the floor ``min_offset_g`` or
+    ``min_gain`` (the spreads of two sphere fits are a fraction of a mg, smaller than what
+    distinguishes a real disagreement from the model's limits). Nothing to compare (no
+    accelerometer values in ``cal``, or the fit refused) gives no warning.
+    """
+    if not fit.ok or cal.acc_method == "none" or (
+            np.allclose(cal.acc_offset_g, 0) and np.allclose(cal.acc_gain, 1)):
+        return []
+    out = []
+    for name, mine, sd_mine, theirs, sd_theirs, floor, unit, scale in (
+            ("offset", fit.raw_offset_g, fit.applied_gain * fit.offset_se_g, cal.acc_offset_g,
+             cal.acc_offset_spread_g, min_offset_g, "mg", 1000.0),
+            ("gain", fit.raw_gain, fit.applied_gain * fit.gain_se, cal.acc_gain,
+             cal.acc_gain_spread, min_gain, "", 1.0)):
+        for k in range(3):
+            diff = float(mine[k] - theirs[k])
+            tol = max(n_sigma * float(np.hypot(sd_mine[k], sd_theirs[k])), floor)
+            if abs(diff) > tol:
+                out.append(
+                    f"accelerometer {name} {AXES[k]}: the recording's free-living fit gives "
+                    f"{scale * mine[k]:.4g}{unit}, the cube calibration {scale * theirs[k]:.4g}"
+                    f"{unit} (difference {scale * diff:+.3g}{unit}, more than the allowed "
+                    f"{scale * tol:.3g}{unit}); check the cube recording or re-calibrate the "
+                    "sensor")
+    return out
