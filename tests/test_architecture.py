@@ -1,0 +1,86 @@
+"""The package's shape: data flows one way, so no module imports one above it (top-level
+or inside a function) and the import graph has no cycles."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PKG = Path(__file__).resolve().parent.parent / "eits"
+
+#: Layers from the bottom; a module may import only its own layer or those below.
+LAYERS = [
+    {"eits", "eits._numeric", "eits.fsutil", "eits.io", "eits.orientation", "eits.config"},
+    {"eits.stationary"},
+    {"eits.calibration", "eits.frames", "eits.drift"},
+    {"eits.simulate"},
+    {"eits.epochs"},
+    {"eits.posture"},
+    {"eits.evaluation", "eits.plots", "eits.params"},
+    {"eits.chain"},
+    {"eits.pipeline"},
+    {"eits.compare", "eits.exports"},
+    {"eits.reporting", "eits.wording"},
+    {"eits.study"},
+    {"eits.cli", "eits.cli_simulate", "eits.cli_study"},
+]
+
+
+def node(module: str) -> str:
+    """Sub-packages count as one node (eits.io.cwa -> eits.io)."""
+    parts = module.split(".")
+    return ".".join(parts[:2]) if len(parts) > 1 else module
+
+
+def imports() -> dict[str, set[str]]:
+    graph: dict[str, set[str]] = {}
+    for f in PKG.rglob("*.py"):
+        rel = f.relative_to(PKG.parent).with_suffix("")
+        mod = ".".join(p for p in rel.parts if p != "__init__")
+        src = node(mod)
+        deps = graph.setdefault(src, set())
+        for n in ast.walk(ast.parse(f.read_text())):
+            names = []
+            if isinstance(n, ast.Import):
+                names = [a.name for a in n.names]
+            elif isinstance(n, ast.ImportFrom) and n.module and n.level == 0:
+                names = [n.module] + [f"eits.{a.name}" for a in n.names
+                                      if n.module == "eits" and ((PKG / a.name).is_dir()
+                                                                 or (PKG / f"{a.name}.py")
+                                                                 .exists())]
+            for name in names:
+                if name.startswith("eits"):
+                    dep = node(name)
+                    if dep != src and dep != "eits":
+                        deps.add(dep)
+    return graph
+
+
+def layer(mod: str) -> int:
+    for i, group in enumerate(LAYERS):
+        if mod in group:
+            return i
+    raise AssertionError(f"{mod} is in no layer of tests/test_architecture.py; add it")
+
+
+def test_no_module_imports_one_above_it():
+    bad = [(m, d) for m, deps in imports().items() for d in deps if layer(d) > layer(m)]
+    assert not bad, f"imports upwards: {bad}"
+
+
+def test_import_graph_has_no_cycles():
+    graph = imports()
+    state: dict[str, int] = {}
+
+    def visit(m, path):
+        if state.get(m) == 1:
+            raise AssertionError(f"import cycle: {' -> '.join([*path, m])}")
+        if state.get(m) == 2:
+            return
+        state[m] = 1
+        for d in graph.get(m, ()):
+            visit(d, [*path, m])
+        state[m] = 2
+
+    for m in graph:
+        visit(m, [])
