@@ -26,6 +26,7 @@ from eits.simulate import (
     simulate_patient,
     write_simulation,
 )
+from eits.simulate.truth import check_cwa_rate
 
 DEFAULT_RAW = Path("data/raw")
 ISO_LOCAL = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?")
@@ -144,6 +145,7 @@ def _overrides(items: list[str]) -> tuple[dict, dict]:
 
 def _cmd_simulate(args) -> int:
     _positive("--fs", args.fs)
+    check_cwa_rate(args.fs, "--fs")
     if args.hours is not None:
         _positive("--hours", args.hours, integer=args.kind == "bench")
     if args.start is not None:

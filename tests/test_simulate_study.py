@@ -146,6 +146,7 @@ def test_interrupted_write_keeps_the_old_files(tmp_path):
 
 @pytest.mark.parametrize("argv, text", [
     (["simulate", "patient", "--fs", "0"], "--fs 0"),
+    (["simulate", "patient", "--fs", "10"], "--fs 10: not a .cwa sample rate"),
     (["simulate", "patient", "x.cwa", "--set", "side_turns_per_h_day=abc"],
      "--set side_turns_per_h_day=abc: side_turns_per_h_day takes a number"),
     (["simulate", "patient", "x.cwa", "--set", "unknown=1"],

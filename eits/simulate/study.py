@@ -34,7 +34,7 @@ from eits.simulate.cube import simulate_cube
 from eits.simulate.demo import DEMO_DEVICE_ID, DEMO_SEED
 from eits.simulate.errors import SensorErrors
 from eits.simulate.patient import PatientParams, simulate_patient
-from eits.simulate.truth import Simulation, write_simulation
+from eits.simulate.truth import Simulation, check_cwa_rate, write_simulation
 
 
 @dataclass
@@ -175,7 +175,7 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
         (``data/study/patients.toml``). Paths in it are relative to its root (the folder
         above the registry's folder, as :func:`eits.config.load_registry` reads them).
     fs_hz : float
-        Nominal sample rate, Hz.
+        Nominal sample rate, Hz (a .cwa rate, 3200 / 2^k: ..., 25, 50, 100, 200).
     params : StudyParams
 
     Returns
@@ -186,6 +186,7 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
         raise ValueError(f"make_study: n = {n!r}: the number of patients must be an integer >= 1")
     if not np.isfinite(hours) or hours <= 0:
         raise ValueError(f"make_study: hours = {hours!r}: must be > 0")
+    check_cwa_rate(fs_hz, "make_study: fs_hz =")
     sp = params or StudyParams()
     raw_dir = Path(raw_dir)
     folder = raw_dir / "study"

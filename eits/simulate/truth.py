@@ -24,6 +24,15 @@ from eits.simulate.errors import SensorErrors
 POSTURES = ("supine", "left", "right", "prone", "upright", "off head")
 #: Status codes 0..3 of :attr:`Truth.status`, the state of the sensor each second.
 STATUSES = ("before surgery", "worn", "off head", "after removal")
+#: Sample rates a .cwa file can hold (3200 / 2^k Hz, CWA_FORMAT): 3200 down to 6.25 Hz.
+CWA_RATES_HZ = tuple(3200.0 / 2**k for k in range(10))
+
+
+def check_cwa_rate(fs_hz: float, name: str) -> None:
+    """Raise ValueError naming ``name`` unless ``fs_hz`` can be written to a .cwa file."""
+    if fs_hz not in CWA_RATES_HZ:
+        raise ValueError(f"{name} {fs_hz:g}: not a .cwa sample rate; use one of "
+                         f"{', '.join(f'{r:g}' for r in reversed(CWA_RATES_HZ))} Hz")
 
 
 @dataclass
