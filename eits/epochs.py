@@ -26,7 +26,7 @@ the epoch length recorded in ``df.attrs["epoch_s"]``):
 Detection of the sensor lying off the head (rule and thresholds in :class:`WearParams`)
 works on stretches of stillness beyond physiological micro-motion: an epoch is still when
 its mean angular speed is below ``still_speed_dps``, that speed varies (standard deviation
-over ``still_window_s`` around the epoch) less than ``still_speed_sd_dps`` (a head on a
+over ``still_window_s`` before or after the epoch) less than ``still_speed_sd_dps`` (a head on a
 pillow moves with breathing and pulse; a sensor on a table shows gyroscope noise only),
 and its upward direction turns slower than ``still_tilt_rate_dps``; still runs separated
 by less than ``still_merge_s`` are one stretch. A stretch of at
@@ -36,15 +36,18 @@ least ``min_still_s`` is off the head when any of these holds:
    below ``warming_c_per_min``, least-squares; a sensor just taped on warms from room
    temperature);
 2. *cooling*: the temperature falls by at least ``cooling_drop_c`` over the stretch
-   (median of its first minute to median of its last) at a mean rate of at least
-   ``cooling_c_per_min`` (a head that sits up cools by ~1.5 degC); such a spell starts
-   where the temperature has fallen ``cooling_onset_c`` below its level at the start of
-   the stretch (the head may have lain still before the sensor came off);
+   (median of its first minute to median of its last), at least ``cooling_c_per_min``
+   over the first ``cooling_window_s`` after the onset of the fall (a head that sits up
+   cools by ~1.5 degC, slowly);
 3. *orientation no head holds*: the top of the head points down (median ``up_y`` below
    ``head_down_up_y``);
 4. *no micro-motion for long*: the stretch lasts at least ``motionless_min_s`` (no head
    is that still for that long, whatever the temperature: a sensor fallen into the warm
    bed).
+
+When the stretch starts at skin level (at least ``cold_c``) and cools by
+``cooling_drop_c``, the spell starts where the temperature has fallen ``cooling_onset_c``
+below that level (the head may have lain still before the sensor came off).
 
 A change of the mount is a jump of the upward direction by more than ``mount_jump_deg``
 from the end of one still stretch to the start of the next while the gyroscope saw less
@@ -230,10 +233,12 @@ class WearParams:
     cooling_c_per_min : float, default 0.1
         ... at a mean rate of at least this, degC/min, is off the head (cooling towards
         room temperature; sitting up cools the sensor by about 1.5 degC).
+    cooling_window_s : float, default 600
+        ... the rate is measured over this long from the onset of the cooling, s.
     cooling_onset_c : float, default 0.3
-        A cooling spell starts where the temperature has fallen this far below the level
-        at the start of the still stretch, degC (the head may have lain still before the
-        sensor came off).
+        A spell in a stretch that starts at skin level (at least ``cold_c``) and cools by
+        ``cooling_drop_c`` starts where the temperature has fallen this far below that
+        level, degC (the head may have lain still before the sensor came off).
     head_down_up_y : float, default -0.7
         A still stretch with the top of the head pointing down (median ``up_y`` below
         this, i.e. more than 45 deg below the horizontal) is no head posture.
@@ -269,6 +274,7 @@ class WearParams:
     warming_c_per_min: float = 0.05
     cooling_drop_c: float = 2.0
     cooling_c_per_min: float = 0.1
+    cooling_window_s: float = 600.0
     cooling_onset_c: float = 0.3
     head_down_up_y: float = -0.7
     motionless_min_s: float = 7200.0
@@ -362,27 +368,32 @@ def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
         if dur_s < p.min_still_s:
             continue
         reasons = []
+        onset = 0  # where the spell starts inside the stretch
         if temp is not None:
             tt = temp[a:b]
-            minutes = max(dur_s / 60.0, 1e-9)
             t_min = np.arange(len(tt)) * epoch_s / 60.0
             slope = float(np.polyfit(t_min, tt, 1)[0]) if len(tt) > 1 else 0.0
             if np.median(tt) < p.cold_c and slope < p.warming_c_per_min:
                 reasons.append(f"cold ({np.median(tt):.1f} degC)")
             k = max(1, int(round(p.still_window_s / epoch_s)))  # robust ends: medians
-            drop = float(np.median(tt[:k]) - np.median(tt[-k:]))
-            if drop >= p.cooling_drop_c and drop / minutes >= p.cooling_c_per_min:
-                reasons.append(f"cooling ({drop:.1f} degC over a {minutes:.0f} min still "
-                               "stretch)")
-                # a head lying still before the sensor came off: the spell starts where
-                # the temperature leaves the skin level it had at the start of the stretch
-                onset = np.flatnonzero(tt < np.median(tt[:k]) - p.cooling_onset_c)
-                if len(onset):
-                    a = a + int(onset[0])
-        if np.median(up[a:b, 1]) < p.head_down_up_y:
+            level = float(np.median(tt[:k]))
+            below = np.flatnonzero(tt < level - p.cooling_onset_c)
+            drop = level - float(np.median(tt[-k:]))
+            if len(below) and drop >= p.cooling_drop_c:
+                # the rate over the first cooling_window_s after the onset (a head that
+                # lay still before the sensor came off does not dilute it)
+                c0 = int(below[0])
+                c1 = min(len(tt), c0 + max(2, int(round(p.cooling_window_s / epoch_s))))
+                rate = (tt[c0] - tt[c1 - 1]) / max((c1 - 1 - c0) * epoch_s / 60.0, 1e-9)
+                if rate >= p.cooling_c_per_min:
+                    reasons.append(f"cooling ({drop:.1f} degC, {rate:.2f} degC/min)")
+                if level >= p.cold_c:  # it started at skin level: the spell starts here
+                    onset = c0
+        if np.median(up[a + onset:b, 1]) < p.head_down_up_y:
             reasons.append("orientation no head holds (top of the head down)")
-        if dur_s >= p.motionless_min_s:
-            reasons.append(f"no micro-motion for {dur_s / 3600:.1f} h")
+        if (b - a - onset) * epoch_s >= p.motionless_min_s:
+            reasons.append(f"no micro-motion for {(b - a - onset) * epoch_s / 3600:.1f} h")
+        a = a + onset
         if reasons:
             found.append((int(a), int(b), "; ".join(reasons)))
     return found, jumps
