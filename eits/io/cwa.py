@@ -592,8 +592,9 @@ def _overlapping_blocks(t, start, n_per, seg_id, segments):
     first_t = t[start]
     keep = np.ones(start.size, dtype=bool)
     last_end = -np.inf
-    for s in seg_order:  # one pass per segment
-        blocks = np.flatnonzero(seg_id == s)
+    bounds = np.r_[np.flatnonzero(np.r_[True, np.diff(seg_id) != 0]), seg_id.size]
+    for s in seg_order:  # one pass per segment; its blocks are contiguous
+        blocks = np.arange(bounds[s], bounds[s + 1])
         late = first_t[blocks] > last_end
         keep[blocks[~late]] = False
         if late.any():
@@ -824,12 +825,15 @@ def _block_tables(scr: _Screen, meta: BlockMeta, chk: BlockChecks, dup_detail, d
 
 
 def _gap_table(segments: pd.DataFrame, seg_reason) -> pd.DataFrame:
-    rows = []
-    for s in range(1, len(segments)):  # one row per segment
-        prev, cur = segments.iloc[s - 1], segments.iloc[s]
-        g0 = prev.t_end_s + 1.0 / prev.fs_hz
-        rows.append((g0, cur.t_start_s - g0, int(cur.start), seg_reason[s]))
-    return pd.DataFrame(rows, columns=["t_start_s", "duration_s", "after_sample", "reason"])
+    """One row per break between segments: from one period after the end of a segment to
+    the start of the next."""
+    g0 = (segments["t_end_s"] + 1.0 / segments["fs_hz"]).to_numpy()[:-1]
+    return pd.DataFrame({
+        "t_start_s": g0,
+        "duration_s": segments["t_start_s"].to_numpy()[1:] - g0,
+        "after_sample": segments["start"].to_numpy()[1:].astype(np.int64),
+        "reason": np.asarray(seg_reason[1:], dtype=object).astype(str),
+    })
 
 
 def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
