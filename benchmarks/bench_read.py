@@ -7,7 +7,8 @@ best of three of: sha256 and blake2b of the file read in chunks (``hashlib.file_
 sha256 of the memory-mapped bytes, and ``read_cwa`` with
 ``ReadParams(content_hash="sha256")``, which hashes in a second thread while it reads
 (hashlib releases the GIL on large buffers and the reader's compiled kernels run without
-it, so on two cores the hash can hide behind the read).
+it, so on two cores the hash can hide behind the read). Last, a damaged copy of the file
+(blocks swapped, duplicated, a corrupt timestamp, valid checksums) read warm.
 Usage: python benchmarks/bench_read.py [--hours 24] [--file existing.cwa]
 """
 
@@ -64,6 +65,27 @@ def read_and_hash(path: str):
     return rec, rec.qc["content_hash"]
 
 
+def damaged_copy(path: str, out: str) -> None:
+    """The file with two blocks swapped, one written twice and one timestamp 3 h off,
+    every checksum valid: the reader's reordering and time checks at work."""
+    from eits.io.cwa import block_checksum, unpack_timestamps
+    from eits.io.cwa_write import pack_timestamps
+
+    raw = np.fromfile(path, dtype=np.uint8)
+    b = raw[1024:].reshape(-1, 512)
+    nb = b.shape[0]
+    i, j, k = nb // 4, nb // 2, 3 * nb // 4
+    b[[i, i + 1]] = b[[i + 1, i]]
+    ts = b[:, 14:18].copy().view("<u4").ravel()
+    ts[k] = pack_timestamps(unpack_timestamps(ts[k : k + 1])[0] + 3 * 3600)[0]
+    b[:, 14:18] = ts.view(np.uint8).reshape(-1, 4)
+    b = np.insert(b, j + 1, b[j], axis=0)
+    b[:, 510:512] = block_checksum(b).view(np.uint8).reshape(-1, 2)
+    with open(out, "wb") as f:
+        f.write(raw[:1024].tobytes())
+        b.tofile(f)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--hours", type=float, default=24.0)
@@ -107,6 +129,16 @@ def main() -> None:
         assert h_both == f"sha256:{h_file}"
         print(f"  read_cwa(content_hash='sha256') {both:6.3f} s wall: {both - best:+.3f} s over "
               f"read_cwa alone (sequential: {best + s_mmap:.3f} s)")
+        del rec
+        bad = os.path.join(tmp, "damaged.cwa")
+        damaged_copy(path, bad)
+        sec, rec = best_of(lambda: read_cwa(bad))
+        q = rec.qc
+        print(f"damaged copy (2 blocks swapped, 1 written twice, 1 timestamp 3 h off): "
+              f"{sec:6.3f} s warm; reordered {q['n_blocks_out_of_order']}, duplicates "
+              f"{q['n_blocks_duplicate']}, bad time {q['n_blocks_bad_time']} (skipped "
+              f"{q['n_blocks_skipped']}), "
+              f"{len(rec.segments)} segments, {rec.n_samples:,} samples")
 
 
 if __name__ == "__main__":
