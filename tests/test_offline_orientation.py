@@ -259,7 +259,9 @@ def test_compiled_fast_math_matches_interpreted_kernels():
                             params=OfflineParams(gate_g=0.2))
     ref = np.empty((n, 4))
     q0 = off.acc_to_q(np.nanmean(acc[:100], axis=0))  # the start: first still_s of acc
-    q_end = off._forward.py_func(acc, gyr, t, q0, 2.0, 0.2, ref)
+    m = int(10 * 2.0 * FS) + 2
+    y0 = off._start_state.py_func(acc[:m], gyr[:m], t[:m], q0, 2.0, 0.2)
+    q_end = off._forward.py_func(acc, gyr, t, q0, 2.0, 0.2, y0, ref)
     cw, cz = off._backward.py_func(gyr, t, q_end, 2.0, ref)
     half = -np.arctan2(cz, cw)
     off._turn_heading.py_func(ref, np.cos(half), np.sin(half))
@@ -270,9 +272,9 @@ def test_uncorrected_bias_tilt_stays_exact():
     """A still sensor rolled 20 deg, with an uncorrected bias of 0.5 deg/s about y for
     10 min: the gyro frame turns by 300 deg, gravity in it by as much. The symmetric
     low-pass follows the steady turn without lag (0.011 deg: the average of a vector on
-    a cone points slightly towards its axis) and the sequential correction stays
-    continuous. Within ~5 tau of the ends the filter is one-sided: there the error is up
-    to the turn during the filter's lag, 0.5 deg/s x 2 tau = 2 deg."""
+    a cone points slightly towards its axis), the sequential correction stays continuous,
+    and both ends start the filters in the steady state of a ramp (without that, 0.7 and
+    1.9 deg of error in the first and last seconds)."""
     n = int(600 * FS)
     t = np.arange(n) / FS
     q_true = np.tile(from_rotvec(np.radians([20.0, 0.0, 0.0])), (n, 1))
@@ -281,5 +283,4 @@ def test_uncorrected_bias_tilt_stays_exact():
     q = offline_orientation(acc, gyr, t, out_dtype=np.float64)
     e = tilt_err_deg(q, q_true)
     assert np.isfinite(q).all()
-    assert e[(t > 10.0) & (t < t[-1] - 20.0)].max() < 0.02
-    assert e.max() < 0.5 * 2 * 2 * OfflineParams().tau_acc_s
+    assert e.max() < 0.02

@@ -4,7 +4,8 @@ low-passed forward and backward in the gyroscope's inertial frame (zero phase).
 The whole recording is available, so the estimator need not be causal. It follows the
 structure of VQF's offline mode (Laidig & Seel 2023, sec. 3 and the ``offlineVQF`` of the
 ``vqf`` package) with a cheaper filter and no second pass of the real-time filter: one
-compiled pass forward, one backward, and a last in-place turn about the vertical.
+compiled pass forward, one backward, and a last in-place turn about the vertical (plus
+a warm-up over the first 10 tau of each segment).
 Public entry: :func:`offline_orientation` with :class:`OfflineParams`.
 
 Method
@@ -80,19 +81,24 @@ impact), which is what the option is for.
 
 Ends of a segment
 -----------------
-Within about 5 ``tau_acc_s`` of either end of a segment the zero-phase filter is
-one-sided; where gravity moves in the gyro frame there (rotation, or an uncorrected
-bias) the tilt error is up to that movement during the filter's lag of ``2 tau_acc_s``
-(a bias of 0.5 deg/s: 2 deg in the last samples, 0.7 deg in the first; a drift-corrected
-still start: nothing).
+A zero-phase filter is one-sided near the ends (Gustafsson 1996). Where gravity moves
+in the gyro frame there (rotation, or an uncorrected bias), a filter started in the
+steady state of a constant would be wrong by that movement during its lag of
+``2 tau_acc_s`` (a bias of 0.5 deg/s: 0.7 deg in the first and 1.9 deg in the last
+seconds). Both passes therefore start in the steady state of a *ramp*: the backward
+stages at the end from the forward stages' own lags (``z_1 = y_2 + (y_1 - y_2)``,
+``z_2 = y_2 + 2 (y_1 - y_2)``), the forward stages at the start from the stages run
+backwards over the first ``10 tau_acc_s`` (``y_1 = 3 w_1 - 2 w_2``,
+``y_2 = 4 w_1 - 3 w_2``); the same case is then exact to 0.011 deg everywhere.
 
 Segments and bad samples
 ------------------------
 Each segment of the recording (gaps) restarts the gyro frame from the tilt of the mean
 accelerometer over its first ``still_s`` and the heading of the previous segment's last
 sample (as :func:`eits.orientation.madgwick.madgwick_recording`); the low-pass states
-start from the first valid sample. A sample with a NaN gyroscope or a non-increasing
-time is not integrated; a sample with a NaN or zero accelerometer has weight 0.
+start as above (from the first valid sample when the first 10 tau hold none). A sample
+with a NaN gyroscope or a non-increasing time is not integrated; a sample with a NaN or
+zero accelerometer has weight 0.
 
 Memory and passes
 -----------------
@@ -226,18 +232,76 @@ def _step(qw, qx, qy, qz, gx, gy, gz, dt, sign):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
-def _forward(acc, gyr, t, q0, tau_acc, gate_g, out):  # pragma: no cover - compiled
+def _start_state(acc, gyr, t, q0, tau_acc, gate_g):  # pragma: no cover - compiled
+    """Initial states of the forward stages for a signal that continued as a ramp before
+    the first sample (the counterpart of the backward pass's start at the end).
+
+    The stages are run backwards over ``q a q*`` of the first samples (as many as given,
+    about 10 tau: the far start is then forgotten to 5e-4); for a ramp of slope r they
+    end at sample 0 leading by ``w1 = x0 + tau r`` and ``w2 = x0 + 2 tau r``, so the
+    forward stages start lagging as in their steady state: ``y1 = x0 - tau r =
+    3 w1 - 2 w2``, ``y2 = x0 - 2 tau r = 4 w1 - 3 w2``. NaN if no sample is valid.
+    """
+    m = t.shape[0]
+    d2r = np.pi / 180.0
+    ai = np.empty((m, 4))
+    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    for k in range(m):
+        dt = t[k] - t[k - 1] if k > 0 else 0.0
+        gx = gyr[k, 0] * d2r
+        gy = gyr[k, 1] * d2r
+        gz = gyr[k, 2] * d2r
+        if dt > 0.0 and not np.isnan(gx + gy + gz):
+            qw, qx, qy, qz = _step(qw, qx, qy, qz, gx, gy, gz, dt, 1.0)
+        ax = np.float64(acc[k, 0])
+        ay = np.float64(acc[k, 1])
+        az = np.float64(acc[k, 2])
+        ai[k, 3] = _weight(ax, ay, az, gate_g)
+        tx = 2.0 * (qy * az - qz * ay)
+        ty = 2.0 * (qz * ax - qx * az)
+        tz = 2.0 * (qx * ay - qy * ax)
+        ai[k, 0] = ax + qw * tx + (qy * tz - qz * ty)
+        ai[k, 1] = ay + qw * ty + (qz * tx - qx * tz)
+        ai[k, 2] = az + qw * tz + (qx * ty - qy * tx)
+    res = np.full(6, np.nan)
+    started = False
+    w1 = np.zeros(3)
+    w2 = np.zeros(3)
+    for k in range(m - 1, -1, -1):
+        if not ai[k, 3] > 0.0:
+            continue
+        if not started:
+            for i in range(3):
+                w1[i] = w2[i] = ai[k, i]
+            started = True
+            continue
+        dt = t[k + 1] - t[k] if k < m - 1 else 0.0
+        if dt > 0.0:
+            kb = ai[k, 3] * _gain(dt, tau_acc)
+            for i in range(3):
+                w1[i] += kb * (ai[k, i] - w1[i])
+                w2[i] += kb * (w1[i] - w2[i])
+    if started:
+        for i in range(3):
+            res[i] = 3.0 * w1[i] - 2.0 * w2[i]
+            res[3 + i] = 4.0 * w1[i] - 3.0 * w2[i]
+    return res
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _forward(acc, gyr, t, q0, tau_acc, gate_g, y0, out):  # pragma: no cover - compiled
     """Eq. 1 and the forward low-pass (eq. 2) of ``q a q*``: ``out[k] = (y_k, weight_k)``.
 
-    Returns the gyro-frame orientation after the last sample (the backward pass starts
-    from it and integrates back).
+    ``y0`` (6,): the initial states of the two stages (:func:`_start_state`); NaN: start
+    in steady state on the first valid sample. Returns the gyro-frame orientation after
+    the last sample (the backward pass starts from it and integrates back) and
+    ``y1 - y2`` there (the lag of the second stage).
     """
     qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
     d2r = np.pi / 180.0
     n = t.shape[0]
-    started = False
-    y1x = y1y = y2x = y2y = 0.0
-    y1z = y2z = 1.0
+    started = not np.isnan(y0[0])
+    y1x, y1y, y1z, y2x, y2y, y2z = y0[0], y0[1], y0[2], y0[3], y0[4], y0[5]
     for k in range(n):
         dt = t[k] - t[k - 1] if k > 0 else 0.0
         gx = gyr[k, 0] * d2r
@@ -271,7 +335,7 @@ def _forward(acc, gyr, t, q0, tau_acc, gate_g, out):  # pragma: no cover - compi
                 y2y += ka * (y1y - y2y)
                 y2z += ka * (y1z - y2z)
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = y2x, y2y, y2z, w
-    return np.array([qw, qx, qy, qz])
+    return np.array([qw, qx, qy, qz, y1x - y2x, y1y - y2y, y1z - y2z])
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
@@ -282,9 +346,15 @@ def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
     n = t.shape[0]
     d2r = np.pi / 180.0
     qw, qx, qy, qz = q_end[0], q_end[1], q_end[2], q_end[3]
-    z1x = z2x = np.float64(out[n - 1, 0])
-    z1y = z2y = np.float64(out[n - 1, 1])
-    z1z = z2z = np.float64(out[n - 1, 2])
+    # start in the steady state of a ramp continuing past the end: for a ramp of slope r
+    # the forward stages lag by tau r and 2 tau r, the backward ones lead by as much, so
+    # z1 = y2 + (y1 - y2), z2 = y2 + 2 (y1 - y2) (= the unlagged signal at the end)
+    z1x = np.float64(out[n - 1, 0]) + q_end[4]
+    z1y = np.float64(out[n - 1, 1]) + q_end[5]
+    z1z = np.float64(out[n - 1, 2]) + q_end[6]
+    z2x = z1x + q_end[4]
+    z2y = z1y + q_end[5]
+    z2z = z1z + q_end[6]
     cw, cx, cy, cz = 1.0, 0.0, 0.0, 0.0
     for k in range(n - 1, -1, -1):
         dt = t[k + 1] - t[k] if k < n - 1 else 0.0
@@ -416,7 +486,10 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
             yaw = heading_of(prev.astype(np.float64))
             start = qmul(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), tilt)
         o, g, tt = out[s0:s1], gyr[s0:s1], t[s0:s1]
-        q_end = _forward(acc[s0:s1], g, tt, start, float(p.tau_acc_s), float(p.gate_g), o)
+        a, tau, gate = acc[s0:s1], float(p.tau_acc_s), float(p.gate_g)
+        m_start = min(s1 - s0, int(10 * tau * fs) + 2)
+        y0 = _start_state(a[:m_start], g[:m_start], tt[:m_start], start, tau, gate)
+        q_end = _forward(a, g, tt, start, tau, gate, y0, o)
         c0w, c0z = _backward(g, tt, q_end, float(p.tau_acc_s), o)
         # eq. 4: remove the heading the correction picked up, so sample s0 keeps its heading
         half = -np.arctan2(c0z, c0w)
