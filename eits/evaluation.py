@@ -97,13 +97,19 @@ def errors_against_truth(q_est: np.ndarray, t_est: np.ndarray, truth,
 
     The estimate is taken at the sample nearest each truth time. Heading has no absolute
     reference without a magnetometer, so each estimate's constant heading offset over the
-    first ``align_s`` seconds is removed (the same for every method compared).
+    first ``align_s`` seconds of the worn truth is removed (the same for every method
+    compared). Where the truth has no head orientation (NaN: before surgery, off the
+    head) the errors are NaN.
     """
     k = np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
     delta = qmul(np.asarray(q_est[k], np.float64), qconj(np.asarray(truth.q_head, np.float64)))
     heading, tilt = twist_swing(delta)
-    first = truth.t_s - truth.t_s[0] < align_s
-    off = np.degrees(np.angle(np.mean(np.exp(1j * np.radians(heading[first])))))
+    # the truth is NaN where no head carries the sensor (before surgery, off the head):
+    # the heading offset comes from the first align_s seconds of the worn truth
+    ok = np.isfinite(heading)
+    first = ok & (truth.t_s - truth.t_s[ok][0] < align_s) if ok.any() else ok
+    off = np.degrees(np.angle(np.mean(np.exp(1j * np.radians(heading[first]))))) \
+        if first.any() else 0.0
     heading = (heading - off + 180.0) % 360.0 - 180.0
     return pd.DataFrame({"t_s": truth.t_s, "heading_err_deg": heading, "tilt_err_deg": tilt})
 
