@@ -16,6 +16,14 @@ The patient lies supine and still (>= 30 s), then nods slowly about the ears:
 
 Head y = z x x. The result ``q_mount`` rotates sensor coordinates into head
 coordinates, ``v_head = q_mount * v_sensor * q_mount^-1``, as in :mod:`eits.simulate`.
+
+Re-taping: after an off-head spell the sensor is taped on again at another angle.
+:func:`mount_stretches` gives one :class:`MountStretch` per taping (the first from the bed
+calibration after the end of surgery, one per re-taping from the bed calibration after it,
+or, without one, estimated from the stretch's dominant still posture and marked less
+certain); :func:`to_head_frame_stretches` rotates each stretch with its own mount. Note that
+a bed calibration defines supine: a head lying a few degrees off supine in it tilts every
+posture of its stretch by that much (no calibration can see it).
 """
 
 from __future__ import annotations
@@ -203,3 +211,274 @@ def to_head_frame(recording: Recording, q_mount: np.ndarray, *,
             y[c0 : c0 + step] = x[c0 : c0 + step] @ r.T
         out[name] = y
     return recording.replace(**out, history=recording.history + ("head frame",))
+
+
+# =========================================================================== re-taped mounts
+@dataclass
+class MountStretch:
+    """One taping of the sensor: the samples it covers and its sensor-to-head rotation.
+
+    Attributes
+    ----------
+    start_s, stop_s : float
+        The stretch, s from the start of the recording: from the end of surgery (the first
+        stretch) or the re-taping, to the next re-taping or the end of the recording.
+    q_mount : ndarray (4,)
+        Sensor-to-head quaternion of this taping.
+    info : dict
+        What :func:`bed_alignment` reports (windows, ``gravity_spread_deg``, nod residuals),
+        or for an estimated mount the ``supine_*`` residuals (see :func:`mount_stretches`);
+        plus ``angle_to_previous_deg`` (rotation from the previous stretch's mount).
+    method : str
+        ``"bed calibration"`` (still + nod after the re-taping, or the first one), or
+        ``"estimated from the stretch"``.
+    certain : bool
+        False for an estimated mount: the stretch's direction figures (which way the
+        head turned) are less certain; tilt from supine rests on the assumption that the
+        dominant still posture is supine.
+    """
+
+    start_s: float
+    stop_s: float
+    q_mount: np.ndarray
+    info: dict
+    method: str
+    certain: bool = True
+
+    def as_dict(self) -> dict:
+        """Plain values for the cached alignment (JSON)."""
+        return {"start_s": float(self.start_s), "stop_s": float(self.stop_s),
+                "q_mount": [float(v) for v in self.q_mount], "method": self.method,
+                "certain": bool(self.certain), "info": self.info}
+
+
+@dataclass(frozen=True)
+class RemountParams:
+    """Parameters of :func:`mount_stretches` beyond :class:`FrameParams`.
+
+    Attributes
+    ----------
+    min_nod_deg : float, default 10
+        A re-taping's bed calibration counts only with a nod at least this large (peak to
+        peak), deg: a still window without a nod may be any posture, not the supine
+        calibration.
+    max_gravity_spread_deg : float, default 2
+        ... and a still window whose gravity direction scatters less than this, deg.
+    max_mount_deg : float, default 45
+        ... and a mount within this of the nominal mounting (``axis_map``), deg: the sensor
+        is re-taped the way round it is designed for (mounts of up to ~25 deg); a turn to
+        the side after a still window would otherwise pass for the nod and take head y for
+        head x.
+    nod_return_deg : float, default 10
+        ... and a nod that ends where it started: gravity in the last second of the nod
+        window within this of the still window's, deg (a turn to a side does not return).
+    supine_cluster_deg : float, default 15
+        Still directions within this of the densest direction form the dominant posture of
+        an estimated mount, deg.
+    min_supine_share : float, default 0.3
+        The dominant posture must hold at least this share of the stretch's still time;
+        else the new mount is not estimated and the previous one is kept (a warning says
+        so; ``method`` "previous mount kept").
+    """
+
+    min_nod_deg: float = 10.0
+    max_gravity_spread_deg: float = 2.0
+    max_mount_deg: float = 45.0
+    nod_return_deg: float = 10.0
+    supine_cluster_deg: float = 15.0
+    min_supine_share: float = 0.3
+
+
+def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
+    r = Rotation.from_quat(q1, scalar_first=True) * Rotation.from_quat(
+        q2, scalar_first=True).inv()
+    return float(np.degrees(r.magnitude()))
+
+
+def _estimate_mount(recording: Recording, i0: int, i1: int, q_prev: np.ndarray,
+                    rp: RemountParams) -> tuple[np.ndarray | None, dict]:
+    """Mount of a stretch without a bed calibration: z from the dominant still posture
+    (assumed supine), x from the previous mount's head x projected onto the plane normal
+    to z. Returns (None, info) when there is no dominant posture."""
+    periods = detect(recording.select(i0, i1), StationaryParams(min_duration_s=5.0))
+    info: dict = {"still_periods": int(len(periods))}
+    if not len(periods):
+        return None, {**info, "reason": "no still period in the stretch"}
+    g = periods[["grav_x", "grav_y", "grav_z"]].to_numpy(np.float64, copy=True)
+    g = g / np.linalg.norm(g, axis=1, keepdims=True)
+    w = periods["duration_s"].to_numpy(np.float64)
+    cos = np.cos(np.radians(rp.supine_cluster_deg))
+    close = (g @ g.T) > cos
+    density = close.astype(float) @ w
+    k = int(np.argmax(density))
+    member = close[k]
+    z = _unit((g[member] * w[member, None]).sum(axis=0))
+    member = (g @ z) > cos  # re-centred cluster
+    z = _unit((g[member] * w[member, None]).sum(axis=0))
+    share = float(w[member].sum() / w.sum())
+    spread = float(np.degrees(np.sqrt(np.average(
+        np.arccos(np.clip(g[member] @ z, -1, 1)) ** 2, weights=w[member]))))
+    info.update(supine_share=share, supine_still_s=float(w[member].sum()),
+                supine_spread_deg=spread)
+    if share < rp.min_supine_share:
+        return None, {**info, "reason": f"the densest still posture holds {100 * share:.0f} % "
+                                        f"of the still time (< {100 * rp.min_supine_share:.0f} %)"}
+    r_prev = Rotation.from_quat(q_prev, scalar_first=True).as_matrix()  # rows: head axes
+    x = r_prev[0] - (r_prev[0] @ z) * z
+    if np.linalg.norm(x) < 0.3:
+        x = r_prev[1] - (r_prev[1] @ z) * z
+        x = _unit(np.cross(x / np.linalg.norm(x), z))
+    x = _unit(x)
+    q = from_scipy(Rotation.from_matrix(np.vstack([x, np.cross(z, x), z])))
+    return q, info
+
+
+def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
+                           rp: RemountParams) -> str:
+    """Why a still window and the motion after it are no bed calibration ('' if they are)."""
+    if info.get("method") != "gravity + nod":
+        return "has no nod after it"
+    if info["nod_amplitude_deg"] < rp.min_nod_deg:
+        return f"is followed by a nod of {info['nod_amplitude_deg']:.0f} deg only"
+    if info["gravity_spread_deg"] >= rp.max_gravity_spread_deg:
+        return f"scatters {info['gravity_spread_deg']:.1f} deg"
+    if info["mount_angle_deg"] > rp.max_mount_deg:
+        return (f"and its motion give a mount {info['mount_angle_deg']:.0f} deg from the "
+                "nominal one (a turn, not a nod)")
+    t = rec.t_s - rec.t_s[0]
+    s0, s1 = (int(x) for x in np.searchsorted(t, info["still_window_s"]))
+    n0, n1 = (int(x) for x in np.searchsorted(t, info["nod_window_s"]))
+    k = max(1, int(rec.fs_hz))
+    g0 = _unit(rec.acc_g[s0:s1].astype(np.float64).mean(axis=0))
+    g1 = _unit(rec.acc_g[max(n0, n1 - k):n1].astype(np.float64).mean(axis=0))
+    back = float(np.degrees(np.arccos(np.clip(g0 @ g1, -1, 1))))
+    info["nod_return_deg"] = back
+    if back > rp.nod_return_deg:
+        return f"is followed by a motion that ends {back:.0f} deg away (a turn, not a nod)"
+    return ""
+
+
+def mount_stretches(recording: Recording, starts_s, params: FrameParams | None = None,
+                    surgery_s: float = 0.0, *, bed_calibration_s: tuple | None = None,
+                    remount_params: RemountParams | None = None) -> list[MountStretch]:
+    """One mount per taping: the first from the bed calibration after the end of surgery,
+    one more per re-taping.
+
+    Parameters
+    ----------
+    recording : Recording
+        Calibrated recording (sensor frame).
+    starts_s : sequence of float
+        Re-tapings, s from the start of the recording (the registry's ``remounts``, or the
+        detected mount changes, :func:`stretch_starts`). Those before ``surgery_s`` or
+        after the end are ignored.
+    params : FrameParams
+    surgery_s : float
+        End of surgery, s from the start of the recording (the first bed calibration is
+        searched from there, as by :func:`bed_alignment`).
+    bed_calibration_s : (start, end), optional
+        The first bed calibration's still window (registry ``bed_calibration_s``).
+    remount_params : RemountParams
+
+    Returns
+    -------
+    list of MountStretch
+        In time order, contiguous: stretch ``i`` runs from its start to the next one's.
+
+    Notes
+    -----
+    After each re-taping the bed calibration (supine still, then the nod) is searched
+    from the re-taping on (``params.search_s``, :func:`bed_alignment`); it counts when the
+    nod is at least ``min_nod_deg``, returns to within ``nod_return_deg``, the still
+    window's gravity scatters less than ``max_gravity_spread_deg`` and the mount is within
+    ``max_mount_deg`` of the nominal one (a still window followed by a turn to the side is
+    no calibration). Without one the mount is estimated from the stretch itself
+    (:class:`RemountParams`):
+
+    - head z: the dominant still posture's gravity direction, assumed supine (the patient
+      is told to lie face up): the duration-weighted mean direction of the still periods
+      within ``supine_cluster_deg`` of the densest direction;
+    - head x: the previous mount's head x (in sensor coordinates) made orthogonal to the
+      new z (the sensor is re-taped the same way round; the rotation about z is not
+      observed);
+
+    ``certain`` is then False and the info lists ``supine_share`` (share of the still
+    time in that posture), ``supine_spread_deg`` and ``angle_to_previous_deg``. Without a
+    dominant posture the previous mount is kept (``method`` "previous mount kept").
+    """
+    p = params or FrameParams()
+    rp = remount_params or RemountParams()
+    t = recording.t_s - recording.t_s[0]
+    end_s = float(t[-1])
+    q0, info0 = bed_alignment(recording, p, still_s=bed_calibration_s, search_from_s=surgery_s)
+    starts = sorted(float(s) for s in starts_s if surgery_s < float(s) < end_s)
+    bounds = [max(0.0, float(surgery_s)), *starts, end_s]
+    out = [MountStretch(bounds[0], bounds[1], q0, {**info0, "angle_to_previous_deg": None},
+                        "bed calibration", True)]
+    for a_s, b_s in zip(bounds[1:-1], bounds[2:], strict=True):
+        prev = out[-1].q_mount
+        i0, i1 = (int(x) for x in np.searchsorted(t, [a_s, b_s]))
+        sub = recording.select(0, i1)  # the search must not run into the next stretch
+        q, info, method, certain = None, {}, "", True
+        try:
+            q, info = bed_alignment(sub, p, search_from_s=a_s)
+            why = _not_a_bed_calibration(sub, q, info, rp)
+            if not why:
+                method = "bed calibration"
+            else:
+                info = {"bed_calibration": f"not found after the re-taping: the first still "
+                                           f"window at {info['still_window_s'][0]:.0f} s {why}"}
+                q = None
+        except AlignmentError as exc:
+            info = {"bed_calibration": f"not found after the re-taping: {exc}"}
+        if q is None:
+            q, est = _estimate_mount(recording, i0, i1, prev, rp)
+            info.update(est)
+            certain = False
+            if q is None:
+                q, method = prev.copy(), "previous mount kept"
+            else:
+                method = "estimated from the stretch"
+        info["angle_to_previous_deg"] = _angle_deg(q, prev)
+        out.append(MountStretch(a_s, b_s, q, info, method, certain))
+    return out
+
+
+def to_head_frame_stretches(recording: Recording, stretches: list[MountStretch], *,
+                            inplace: bool = True) -> Recording:
+    """The recording in head coordinates, each stretch with its own mount
+    (``v_head = R(q_mount_i) v_sensor``); the samples before the first stretch (before
+    the end of surgery) take the first mount, as :func:`to_head_frame` does."""
+    if not stretches:
+        raise ValueError("to_head_frame_stretches: no mount stretches (mount_stretches gives "
+                         "at least the first)")
+    t = recording.t_s - recording.t_s[0]
+    out = {}
+    step = 1 << 20
+    cuts = [0] + [int(np.searchsorted(t, s.start_s)) for s in stretches[1:]] + [
+        recording.n_samples]
+    mats = [Rotation.from_quat(s.q_mount, scalar_first=True).as_matrix().astype(np.float32)
+            for s in stretches]
+    for name in ("acc_g", "gyr_dps"):
+        x = getattr(recording, name)
+        if x is None:
+            out[name] = None
+            continue
+        y = x if inplace else np.empty_like(x)
+        for r, a, b in zip(mats, cuts[:-1], cuts[1:], strict=True):
+            for c0 in range(a, b, step):  # chunks: no full-size temporary
+                c1 = min(b, c0 + step)
+                y[c0:c1] = x[c0:c1] @ r.T
+        out[name] = y
+    label = "head frame" if len(stretches) == 1 else f"head frame ({len(stretches)} mounts)"
+    return recording.replace(**out, history=recording.history + (label,))
+
+
+def stretch_starts(recording: Recording, times) -> list[float]:
+    """Clock times (registry ``remounts``, or the ``end`` column of
+    :attr:`eits.epochs.WearResult.mount_changes`: where the still stretch with the new
+    mount starts) as s from the start of the recording (device clock)."""
+    import pandas as pd
+
+    t0 = float(recording.t_s[0])
+    return [(pd.Timestamp(x) - pd.Timestamp(0)).total_seconds() - t0 for x in times]
