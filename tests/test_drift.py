@@ -143,6 +143,13 @@ def test_errors_against_truth_heading_and_tilt():
     tilt = from_rotvec(np.radians([[5.0, 0, 0]] * 1000))
     assert errors_against_truth(tilt, T.t_s, T).tilt_err_deg.mean() == pytest.approx(5)
 
+    class Late(T):  # no head before the surgery: NaN truth first
+        q_head = np.where(np.arange(1000)[:, None] < 200, np.nan, T.q_head)
+
+    e = errors_against_truth(q, Late.t_s, Late, align_s=1.0)
+    assert e.heading_err_deg.iloc[:200].isna().all()
+    assert e.heading_err_deg.iloc[-1] == pytest.approx(20 - 4, abs=0.2)  # offset at 20 s
+
 
 def test_models_beat_calibrated_only_out_of_sample():
     sim = simulate_bench(hours=2, seed=3)
