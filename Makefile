@@ -70,7 +70,8 @@ reports: $(STAMP) ## Reports of every registered patient (parallel with make -j)
 report-%: $(STAMP)
 	$(MAKE) --no-print-directory report PATIENT=$*
 
-DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa
+DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa \
+  data/raw/demo_bench2.cwa
 
 demo-data: $(DEMO_FILES) ## Simulate the demo sensor's cube and bench recordings and the demo patient
 

@@ -53,9 +53,34 @@ def orientation(acc_g: np.ndarray, gyr_dps: np.ndarray, t_s: np.ndarray, segment
     return madgwick_recording(acc_g, gyr_dps, t_s, segments, params.beta, out_dtype=np.float32)
 
 
+def reference_heading(q: np.ndarray, window: tuple[int, int] | None) -> np.ndarray:
+    """Turn the reference frame about its vertical so the heading is 0 over ``window``.
+
+    Without a magnetometer the heading of the reference frame is wherever the filter
+    started (for a recording that starts on a table: the table's). Referenced to the bed
+    calibration (supine, head straight: ``window`` = its samples) the thesis form's
+    directions mean the same on every recording. The mean heading over the window is the
+    circular mean of the twist ``2 atan2(q_z, q_w)``; ``q`` becomes ``Rz(-h) q`` (in
+    place when it is float32). Returns ``q``.
+    """
+    if window is None or window[1] <= window[0]:
+        return q
+    w = q[int(window[0]):int(window[1])].astype(np.float64)
+    h = np.angle(np.mean(np.exp(1j * 2 * np.arctan2(w[:, 3], w[:, 0]))))
+    c, s = np.cos(-h / 2), np.sin(-h / 2)
+    # (c, 0, 0, s) * q: the left product with a rotation about z
+    w0, x, y, z = (q[:, i].copy() for i in range(4))
+    q[:, 0] = c * w0 - s * z
+    q[:, 1] = c * x - s * y
+    q[:, 2] = c * y + s * x
+    q[:, 3] = c * z + s * w0
+    return q
+
+
 def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None = None, *,
            model: str | None = None, inplace: bool = False, keep_bias: bool = False,
-           fit_on: Recording | None = None) -> Oriented:
+           fit_on: Recording | None = None,
+           heading_window: tuple[int, int] | None = None) -> Oriented:
     """Fit the bias ``model`` (default ``params.drift_model``) on ``periods``, correct the
     gyroscope and estimate the orientation.
 
@@ -73,16 +98,19 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
     fit_on : Recording, optional
         Fit the model on this recording (``rec`` is then its first part: the bench's
         out-of-sample scoring orients only up to the scored period).
+    heading_window : (start, stop) sample indices, optional
+        The bed calibration: the orientation's heading is 0 there
+        (:func:`reference_heading`).
     """
     p = params or PipelineParams()
     m = drift.fit(model or p.drift_model, rec if fit_on is None else fit_on, periods, p.drift)
     if inplace:
         drift.correct(rec, m, inplace=True)
         q = orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p)
-        return Oriented(q=q, model=m)
+        return Oriented(q=reference_heading(q, heading_window), model=m)
     gyr, bias = drift.apply(rec, m)
     if not keep_bias:
         del bias
         bias = None
-    q = orientation(rec.acc_g, gyr, rec.t_s, rec.segments, p)
+    q = reference_heading(orientation(rec.acc_g, gyr, rec.t_s, rec.segments, p), heading_window)
     return Oriented(q=q, model=m, gyr_dps=gyr, bias_dps=bias)

@@ -65,6 +65,8 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
     models = list(models or drift.MODELS)
     base = rec.replace(gyr_dps=processed.gyr_uncorrected)
     n_ep = len(processed.epochs)
+    hw = processed.alignment.get("heading_window")
+    window = tuple(hw) if hw else None
     if truth is not None:
         from eits.posture import windows as posture_windows
 
@@ -88,7 +90,8 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
 
     def model_job(name):
         t0 = time.perf_counter()
-        o = chain.orient(base, processed.periods, p, model=name, keep_bias=True)
+        o = chain.orient(base, processed.periods, p, model=name, keep_bias=True,
+                         heading_window=window)
         dec = o.bias_dps[::bias_step].copy()
         o.bias_dps = o.gyr_dps = None
         label = "calibrated only" if name == "none" else name
@@ -96,7 +99,7 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
 
     def filter_job(label, fn):
         t0 = time.perf_counter()
-        q = fn()
+        q = chain.reference_heading(fn(), window)
         return (*score(label, q, time.perf_counter() - t0), None, None)
 
     jobs = [(model_job, (name,)) for name in models]
@@ -214,7 +217,7 @@ def _overlaps(periods: pd.DataFrame, s0: int, s1: int) -> np.ndarray:
 
 def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, models=None, *,
                  params: PipelineParams | None = None, raw=None,
-                 out_of_sample: bool = True) -> pd.DataFrame:
+                 out_of_sample: bool = True, workers: int = 2) -> pd.DataFrame:
     """Thesis eq. 6 for each bias model, in sample and leave-one-period-out.
 
     Parameters
@@ -251,16 +254,17 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
         q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
         out.append(rmse_eq6(q, reference, anchor=anchor).assign(model="raw",
                                                                 scoring="in-sample"))
-    for name in models:
+    def one(name):
+        rows_out = []
         r = rmse_eq6(chain.orient(recording, periods, p, model=name).q, reference,
                      anchor=anchor)
         label = "calibrated" if name == "none" else name
-        out.append(r.assign(model=label, scoring="in-sample"))
+        rows_out.append(r.assign(model=label, scoring="in-sample"))
         if name == "none":  # nothing is fitted: in and out of sample are the same
-            out.append(r.assign(model=label, scoring="out-of-sample"))
-            continue
+            rows_out.append(r.assign(model=label, scoring="out-of-sample"))
+            return rows_out
         if not out_of_sample:
-            continue
+            return rows_out
         rows = []
         for k, ref in enumerate(reference.itertuples()):
             keep = ~_overlaps(periods, int(ref.start), int(ref.stop))
@@ -273,7 +277,14 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
         # pooled over all periods: sqrt of the mean square across periods (equal length)
         pooled = np.sqrt((oos[["roll_deg", "pitch_deg", "yaw_deg"]] ** 2).mean())
         oos.loc["all"] = [np.nan, *pooled, pooled.sum()]
-        out.append(oos.assign(model=label, scoring="out-of-sample"))
+        rows_out.append(oos.assign(model=label, scoring="out-of-sample"))
+        return rows_out
+
+    # two models at a time: the compiled kernels release the GIL (the order is kept)
+    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
+        warnings.simplefilter("ignore", drift.DriftWarning)
+        for part in pool.map(one, models):
+            out.extend(part)
     res = pd.concat(out).rename_axis("period").reset_index()
     return res[["model", "scoring", "period", "t_start_s", "roll_deg", "pitch_deg", "yaw_deg",
                 "sum_deg"]]
@@ -314,3 +325,179 @@ def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None 
             if f != path:
                 fsutil.remove_owned(folder, reg.interim_dir, [f.name])
     return scores
+
+
+# --------------------------------------------------------------------------- thesis figures
+#: Versions of a recording the thesis figures compare (label -> drift model; "raw" is the
+#: uncalibrated recording, "calibrated" the calibrated one without drift correction, and
+#: "default" stands for the run's ``drift_model``).
+FIGURE_VERSIONS = {"raw": None, "calibrated": "none", "linear regression": "linear_regression",
+                   "default": "default"}
+
+
+def _versions(p: PipelineParams) -> dict:
+    """:data:`FIGURE_VERSIONS` with "default" replaced by the run's drift model's name."""
+    out = {}
+    for label, model in FIGURE_VERSIONS.items():
+        if model == "default":
+            if p.drift_model in ("none", "linear_regression"):
+                continue
+            out[f"{p.drift_model} (this report's model)"] = p.drift_model
+        else:
+            out[label] = model
+    return out
+
+
+def _orient_versions(raw, rec, periods, p: PipelineParams, stop: int | None = None) -> dict:
+    """Orientation of each version (:func:`_versions`) of a recording, up to sample ``stop``
+    (the models are fitted on the whole calibrated recording)."""
+    stop = rec.n_samples if stop is None else int(stop)
+    head_raw, head = raw.select(0, stop), rec.select(0, stop)
+    out = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", drift.DriftWarning)
+        for label, model in _versions(p).items():
+            if model is None:
+                out[label] = chain.orientation(head_raw.acc_g, head_raw.gyr_dps, head_raw.t_s,
+                                               head_raw.segments, p)
+            else:
+                out[label] = chain.orient(head, periods, p, model=model, fit_on=rec).q
+    return out
+
+
+def _alpha_beta_table(fits: pd.DataFrame, which: str) -> pd.DataFrame:
+    """Thesis table 1 (``which`` "alpha", deg/s) or 2 ("beta", deg/s per s): one row per
+    reference period, numbered from 1, with its start in hours from the start."""
+    cols = {f"{which}_{ax}": f"{which} {ax} ({'deg/s' if which == 'alpha' else 'deg/s/s'})"
+            for ax in "xyz"}
+    out = fits[list(cols)].rename(columns=cols)
+    out.insert(0, "start (h from the start)", (fits["t_start_s"] / 3600).round(2).to_numpy())
+    out.index = pd.RangeIndex(1, len(out) + 1, name="reference period")
+    return out
+
+
+def bench_figures(bench_id: str, *, registry=None, params: PipelineParams | None = None,
+                  sensors_dir=None, cache: bool = True, rate_hz: float = 1.0) -> dict:
+    """What the thesis figures of a bench recording need beyond :func:`bench_scores`:
+    roll, pitch and yaw over time of the raw, calibrated, linear-regression corrected and
+    the run's drift model corrected recording (thesis figs. 5, 10-12), decimated to
+    ``rate_hz``, and alpha and beta of the linear regression (thesis eqs. 2-4) fitted on
+    each hourly reference period (thesis tables 1-2).
+
+    Cached per bench recording (content, calibration, code, parameters, rate), atomically.
+
+    Returns
+    -------
+    dict
+        ``t_s`` (device clock, s), ``euler`` (version -> (n, 3) float32 deg), ``alpha``,
+        ``beta`` (DataFrames, one row per reference period from 1), ``hours`` (duration).
+    """
+    from eits.orientation import euler
+
+    check_id(bench_id, "bench")
+    reg = registry or load_registry()
+    if bench_id not in reg.bench:
+        raise KeyError(f"{reg.relative(reg.path)}: no bench recording '{bench_id}'; "
+                       f"registered: {sorted(reg.bench)}")
+    b = reg.bench[bench_id]
+    p = params or PipelineParams()
+    sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
+    cal_path = sensors_dir / f"{b.sensor}.toml"
+    key = hashlib.sha256(json.dumps({
+        "what": "figures", "rate_hz": rate_hz, "input": fsutil.file_sha256(b.recording),
+        "code": code_hash(), "calibration": cal_path.read_text() if cal_path.exists()
+        else "none", "reference": b.reference_periods_min, "params": p.to_dict()},
+        sort_keys=True, default=str).encode()).hexdigest()[:16]
+    folder = fsutil.ensure_inside(reg.interim_dir / bench_id, reg.interim_dir, "cache")
+    path = folder / f"{key}.figures.npz"
+    if cache and path.exists():
+        return _load_bench_figures(path)
+    raw = read_cwa(b.recording)
+    rec = apply(raw, load_calibration(b.sensor, sensors_dir))
+    periods, _ = still_periods(rec, p.stationary)
+    step = max(1, int(round(rec.fs_hz / rate_hz)))
+    qs = _orient_versions(raw, rec, periods, p)
+    eul = {k: euler(q[::step].astype(np.float64)).astype(np.float32) for k, q in qs.items()}
+    del qs
+    ref = reference_table(rec, b.reference_periods_min)
+    fits = drift._period_fits(rec, ref, p.drift.temp_smooth_s)
+    arrays = {"t_s": rec.t_s[::step].astype(np.float64),
+              "labels": np.array(list(eul)), "hours": np.float64(rec.duration_s / 3600),
+              "fit_t_start_s": fits["t_start_s"].to_numpy(np.float64),
+              **{f"fit_{c}": fits[c].to_numpy(np.float64) for c in
+                 ("alpha_x", "alpha_y", "alpha_z", "beta_x", "beta_y", "beta_z")},
+              **{f"e::{i}": e for i, e in enumerate(eul.values())}}
+    if cache:
+        folder.mkdir(parents=True, exist_ok=True)
+        with fsutil.atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        for old in folder.glob("????????????????.figures.npz"):
+            if old != path:
+                fsutil.remove_owned(folder, reg.interim_dir, [old.name])
+    return _bench_figures(arrays)
+
+
+def _load_bench_figures(path: Path) -> dict:
+    with np.load(path) as z:
+        return _bench_figures({k: z[k] for k in z.files})
+
+
+def _bench_figures(a: dict) -> dict:
+    labels = [str(x) for x in a["labels"]]
+    fits = pd.DataFrame({"t_start_s": a["fit_t_start_s"],
+                         **{c: a[f"fit_{c}"] for c in ("alpha_x", "alpha_y", "alpha_z",
+                                                       "beta_x", "beta_y", "beta_z")}})
+    return {"t_s": a["t_s"], "euler": {k: a[f"e::{i}"] for i, k in enumerate(labels)},
+            "alpha": _alpha_beta_table(fits, "alpha"), "beta": _alpha_beta_table(fits, "beta"),
+            "hours": float(a["hours"])}
+
+
+def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataFrame:
+    """The first ``hours`` after the end of surgery of a patient in each version of the
+    recording (:data:`FIGURE_VERSIONS`: raw, calibrated, linear regression, the run's model),
+    for the thesis figs. 14-16: per epoch and version, the tilt from supine and the
+    thesis-form and gravity-form directions (columns ``"<version>|tilt_deg"``,
+    ``"<version>|thesis_direction_deg"``, ``"<version>|direction_deg"``).
+
+    The raw version is the uncalibrated recording turned into head coordinates with the
+    run's mount; the models are fitted on the run's still periods of the whole recording.
+    Cached beside the processed result.
+    """
+    from eits.frames import to_head_frame
+    from eits.posture import direction_deg, thesis_direction_deg, tilt_deg
+
+    path = (processed.interim_dir / f"{processed.key}.first{hours:g}h.parquet"
+            if processed.interim_dir is not None else None)
+    if path is not None and path.exists():
+        return pd.read_parquet(path)
+    entry = processed.patient
+    p = processed.run_params
+    q_mount = np.asarray(processed.alignment["q_mount"], dtype=np.float64)
+    raw = read_cwa(entry.recording)
+    t0 = (pd.Timestamp(entry.surgery_end) - pd.Timestamp(0)).total_seconds()
+    s0, s1 = np.searchsorted(raw.t_s, [t0, t0 + hours * 3600])
+    # calibration in the sensor frame first, then the mount (as the pipeline does)
+    rec = to_head_frame(apply(raw, processed.calibration), q_mount, inplace=True)
+    raw = to_head_frame(raw.select(0, max(int(s1), 1)), q_mount, inplace=True)
+    qs = _orient_versions(raw, rec, processed.periods, p, stop=max(int(s1), 1))
+    cols = {}
+    for label, q in qs.items():
+        part = rec.select(0, len(q))
+        ept = epoch_table(part, q, p.epoch_s)
+        keep = ept["t_s"].to_numpy() >= (rec.t_s[int(min(s0, rec.n_samples - 1))])
+        up = ept.loc[keep, ["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+        zr = ept.loc[keep, ["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
+        cols[f"{label}|tilt_deg"] = tilt_deg(up)
+        cols[f"{label}|thesis_direction_deg"] = thesis_direction_deg(zr)
+        cols[f"{label}|direction_deg"] = direction_deg(up)
+    n = min(len(v) for v in cols.values())
+    out = pd.DataFrame({k: v[:n] for k, v in cols.items()})
+    if path is not None:
+        with fsutil.atomic_path(path) as tmp:
+            out.to_parquet(tmp)
+    return out
+
+
+def versions_in(table: pd.DataFrame) -> list[str]:
+    """The version labels of a :func:`first_hours_sectors` table, in order."""
+    return list(dict.fromkeys(c.split("|", 1)[0] for c in table.columns))

@@ -299,7 +299,10 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         done("periods")
         step("chain")
         gyr_raw = rec.gyr_dps.copy()
-        res_chain = chain.orient(rec, periods, p, inplace=True)
+        window = tuple(int(i) for i in np.searchsorted(rec.t_s - rec.t_s[0],
+                                                        align["still_window_s"]))
+        align["heading_window"] = window
+        res_chain = chain.orient(rec, periods, p, inplace=True, heading_window=window)
         q, model = res_chain.q, res_chain.model
         done("chain")
         step("epochs")
