@@ -461,7 +461,8 @@ def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataF
 
     The raw version is the uncalibrated recording turned into head coordinates with the
     run's mount; the models are fitted on the run's still periods of the whole recording.
-    Cached beside the processed result.
+    Cached beside the processed result. With the full-rate arrays (``process(...,
+    keep_arrays=True)``) only the raw recording is read again.
     """
     from eits.frames import to_head_frame
     from eits.posture import direction_deg, thesis_direction_deg, tilt_deg
@@ -476,8 +477,10 @@ def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataF
     raw = read_cwa(entry.recording)
     t0 = (pd.Timestamp(entry.surgery_end) - pd.Timestamp(0)).total_seconds()
     s0, s1 = np.searchsorted(raw.t_s, [t0, t0 + hours * 3600])
-    # calibration in the sensor frame first, then the mount (as the pipeline does)
-    rec = to_head_frame(apply(raw, processed.calibration), q_mount, inplace=True)
+    if processed.recording is not None and processed.gyr_uncorrected is not None:
+        rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
+    else:  # calibration in the sensor frame first, then the mount (as the pipeline does)
+        rec = to_head_frame(apply(raw, processed.calibration), q_mount, inplace=True)
     raw = to_head_frame(raw.select(0, max(int(s1), 1)), q_mount, inplace=True)
     qs = _orient_versions(raw, rec, processed.periods, p, stop=max(int(s1), 1))
     cols = {}
