@@ -108,9 +108,10 @@ need ``q^g`` stored, because it integrates the gyroscope back from the last samp
 1 with ``-w``: each step is a rotation, undone exactly, so only rounding remains: 17.28
 M steps of 30 deg/s rms forward and back return to the start within 6e-12 rad). Forward,
 backward, and the turn of eq. 4 read the input once each. Measured on 23.4 h (16.9 M
-samples, 2-core machine shared with other jobs, ``benchmarks/bench_orientation.py``): 59
-ns/sample of CPU (Madgwick 58), 117 ns/sample wall-clock with the page faults of the
-fresh output (Madgwick 76); VQF offline 935 / 1681 ns/sample and 4.5 GB.
+samples) on a 2-core machine shared with other jobs
+(``benchmarks/bench_orientation.py``, repeated runs): 56-78 ns/sample of CPU and 61-117
+ns/sample wall-clock with the page faults of the fresh output (Madgwick: 46-58 and 46-76
+in the same runs); VQF offline 760-1680 ns/sample and 4.5 GB.
 
 References
 ----------
