@@ -103,9 +103,11 @@ truth = "data/raw/p{s}.truth.npz"
     return reg, errors
 
 
-def with_stretches(entry, p: PipelineParams, sensors_dir: Path):
+def with_stretches(entry, p: PipelineParams, sensors_dir: Path, changes=None):
     """The pipeline's steps with the free-living accelerometer fit and one mount per
-    taping (what ``process`` does not wire in yet)."""
+    taping (what ``process`` does not wire in yet): the tapings from the registry's
+    ``remounts``, or, with ``changes``, from detected mount changes (their ``end``: where
+    the still stretch with the new mount starts)."""
     rec = read_cwa(entry.recording)
     cal = load_calibration(entry.sensor, sensors_dir)
     rec = apply(rec, cal, inplace=True)
@@ -113,7 +115,8 @@ def with_stretches(entry, p: PipelineParams, sensors_dir: Path):
     if fit.ok:
         rec = fit.apply(rec, inplace=True)
     surgery_s = (entry.surgery_end - pd.Timestamp(0)).total_seconds() - rec.t_s[0]
-    stretches = mount_stretches(rec, stretch_starts(rec, entry.remounts), p.frames, surgery_s,
+    times = entry.remounts if changes is None else list(changes["end"])
+    stretches = mount_stretches(rec, stretch_starts(rec, times), p.frames, surgery_s,
                                 bed_calibration_s=entry.bed_calibration_s)
     rec = to_head_frame_stretches(rec, stretches, inplace=True)
     periods, _ = still_periods(rec, p.stationary)
@@ -227,17 +230,25 @@ def main(argv=None) -> int:
                 t = time.perf_counter()
                 res = process(f"p{s}", registry=reg, cache=False, progress=False)
                 t_pipe = time.perf_counter() - t
-                pipe = score(res.posture(), truth)
-                del res
+                ep_pipe = res.posture()
+                pipe = score(ep_pipe, truth)
+                changes = ep_pipe.mount_changes
+                del res, ep_pipe
                 t = time.perf_counter()
                 ep, stretches, fit, t0, cal = with_stretches(entry, p0.for_patient(entry),
                                                              reg.sensors_dir)
                 t_wired = time.perf_counter() - t
                 wired = score(ep, truth)
+                ep_d, stretches_d, *_ = with_stretches(entry, p0.for_patient(entry),
+                                                       reg.sensors_dir, changes)
+                detected = score(ep_d, truth)
             off_err = (1000 * np.abs(fit.raw_offset_g - np.asarray(errors[s].acc_offset_g))
                        ).tolist() if fit.ok else None
             rows.append({"seed": s, "pipeline": pipe, "stretches": wired,
+                         "stretches_detected": detected,
+                         "mount_changes_detected": [str(x) for x in changes["end"]],
                          "mounts": mount_scores(stretches, truth, t0),
+                         "mounts_detected": mount_scores(stretches_d, truth, t0),
                          "acc_fit": {**fit.summary(), "offset_error_mg": off_err},
                          "cube_acc_method": cal.acc_method,
                          "true_acc_offset_mg": (1000 * np.asarray(errors[s].acc_offset_g)
@@ -262,15 +273,17 @@ def print_table(rows: list[dict], args, run_s: float, t_sim: float) -> None:
           f"{cube}; run {run_s:.0f} s (simulation {t_sim:.0f} s)\n")
     print("`pipeline` = eits.pipeline.process as wired now (one mount); `stretches` = the "
           "free-living accelerometer fit and one mount per taping called directly (not yet "
-          "wired into process).\n")
+          "wired into process), tapings from the registry's remounts; `detected` = the same "
+          "with the tapings from the mount changes the pipeline's worn window detected.\n")
     print("| seed | run | within 30 deg: truth % | ours % | diff pp [0.5] | reported % | "
           "edge max err s [120] | spurious edges | spells >=10 min found/true | false "
           "spells | sector diff % [2] |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|")
     for r in rows:
-        for name in ("pipeline", "stretches"):
+        for name in ("pipeline", "stretches", "stretches_detected"):
             x = r[name]
-            print(f"| {r['seed']} | {name} | {x['within30_true_pct']:.2f} | "
+            label = name.replace("stretches_", "")
+            print(f"| {r['seed']} | {label} | {x['within30_true_pct']:.2f} | "
                   f"{x['within30_ours_pct']:.2f} | {x['within30_diff_pp']:+.2f} | "
                   f"{x['within30_reported_pct']:.2f} | {x['edge_max_err_s']:.0f} | "
                   f"{x['edges_spurious']} | {x['spells_found']}/{x['spells_true']} | "
@@ -279,7 +292,8 @@ def print_table(rows: list[dict], args, run_s: float, t_sim: float) -> None:
           "calibration deg |")
     print("|---|---:|---|---:|---:|")
     for r in rows:
-        for k, m in enumerate(r["mounts"]):
+        for k, m in [(k, m) for k, m in enumerate(r["mounts"])] + [
+                (f"{k} (detected)", m) for k, m in enumerate(r["mounts_detected"])]:
             tilt = m["head_tilt_in_calibration_deg"]
             print(f"| {r['seed']} | {k} | {m['method']}{'' if m['certain'] else ' (uncertain)'} | "
                   f"{m['error_deg']:.2f} | {'-' if tilt is None else f'{tilt:.2f}'} |")
