@@ -9,8 +9,8 @@
    rotation about world z after removing its mean over the 5 s of rest before the
    movement; RMSE over the movement phase, NaN truth left out).
 2. Simulated patients (seeds 1-3, 6 h by default): the full pipeline (cube calibration,
-   head frame, drift model) with Madgwick, and the offline estimator on the same
-   corrected input; tilt and heading RMS against the truth (eits.evaluation).
+   head frame, drift model) with Madgwick, and the offline estimator and VQF offline on
+   the same corrected input; tilt and heading RMS against the truth (eits.evaluation).
 3. Sensitivity of the two main parameters (``tau_acc_s``, ``gate_g``) on both.
 4. Speed in ns/sample on one simulated 24 h input (VQF offline and batch timed on a 2 h
    slice and scaled, saying so) and each estimator's peak memory (VmHWM of a child
@@ -293,8 +293,11 @@ def main() -> None:
         rows, simres = [], {}
         for s, (rec, q_mad, truth) in sims.items():
             q_off = offline_orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments)
+            q_vqf = vqf_orientation(rec.acc_g, rec.gyr_dps, rec.t_s, offline=True)
             simres[s] = {"Madgwick beta 0.033": sim_score(q_mad, rec, truth),
-                         "eits offline": sim_score(q_off, rec, truth)}
+                         "eits offline": sim_score(q_off, rec, truth),
+                         "VQF offline": sim_score(q_vqf, rec, truth)}
+            del q_off, q_vqf
             rows += [[f"seed {s}", name, f"{a:.3f}", f"{b:.2f}"]
                      for name, (a, b) in simres[s].items()]
         result["simulated"] = {str(k): v for k, v in simres.items()}
