@@ -144,3 +144,26 @@ def test_params_are_checked():
         FreeLivingParams(temperature="yes")
     with pytest.raises(ValueError, match="window_s"):
         FreeLivingParams(window_s=0)
+
+
+def test_calibrate_from_recording_in_one_call(files):
+    from eits.calibration import CalibrationWarning, UncalibratedWarning
+    from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording
+
+    bare = SensorCalibration(device_id=1)  # the thesis cube: no accelerometer values
+    assert acc_uncalibrated(bare)
+    rec = read_cwa(files / "bench.cwa")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UncalibratedWarning)
+        out, cal, fit = calibrate_from_recording(rec, bare, inplace=False)
+    assert fit.ok and not acc_uncalibrated(cal) and out.acc_g is not rec.acc_g
+    assert 1000 * np.abs(np.asarray(cal.acc_offset_g) - ERR.acc_offset_g).max() <= 3.0
+    day = read_cwa(files / "day.cwa")
+    with pytest.warns(UncalibratedWarning, match="UNCALIBRATED"):
+        out, cal, fit = calibrate_from_recording(day, bare)
+    assert out is day and cal is bare and not fit.ok
+    # with the cube's accelerometer values the fit only checks them
+    wrong = dataclasses.replace(bare, acc_offset_g=(0.02, 0.0, 0.0), acc_method="given")
+    with pytest.warns(CalibrationWarning, match="offset"):
+        out, cal, fit = calibrate_from_recording(apply(rec, wrong), wrong)
+    assert cal is wrong and fit.ok

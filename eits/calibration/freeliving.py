@@ -53,12 +53,21 @@ recording (FL2, including the temperature terms); :meth:`FreeLivingFit.calibrati
 :class:`~eits.calibration.model.SensorCalibration` with the accelerometer values replaced
 (the temperature terms have no place there: that file is exact at ``T_ref``). When the cube
 calibration does have accelerometer values, :func:`compare_with` says where the recording's
-fit disagrees with them by more than their spreads.
+fit disagrees with them by more than their spreads. :func:`calibrate_from_recording` is the
+pipeline's use of all this in one call (fit and apply when the cube gave no accelerometer
+values, warn when refused; else compare and warn).
+
+Measured (``tests/test_freeliving.py``, ``benchmarks/bench_clinical.py``): on a simulated 1-2 h
+bench recording held in random orientations the offsets come within 0.02 mg of the truth and
+the gains within 5e-5; on simulated patient days (8 h and 24 h) the still poses of a head never
+turn the sensor's y axis (the top of the head) towards or away from gravity beyond +-0.25 g, so
+the fit is refused there, as GGIR would.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -66,6 +75,7 @@ import pandas as pd
 
 from eits._numeric import window_stats
 from eits.calibration.model import SensorCalibration
+from eits.calibration.validate import CalibrationWarning, UncalibratedWarning
 from eits.io import Recording
 
 AXES = "xyz"
@@ -528,3 +538,56 @@ def compare_with(cal: SensorCalibration, fit: FreeLivingFit, *, n_sigma: float =
                     f"{scale * tol:.3g}{unit}); check the cube recording or re-calibrate the "
                     "sensor")
     return out
+
+
+def acc_uncalibrated(cal: SensorCalibration) -> bool:
+    """True when the calibration has no accelerometer values (``acc_method`` "none", as
+    :func:`~eits.calibration.cube.estimate_from_cube` marks a cube with too few poses, or
+    identity offset and gain)."""
+    return cal.acc_method == "none" or (np.allclose(cal.acc_offset_g, 0)
+                                        and np.allclose(cal.acc_gain, 1))
+
+
+def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
+                             params: FreeLivingParams | None = None, *,
+                             periods: pd.DataFrame | None = None, compare: bool = True,
+                             inplace: bool = True):
+    """The pipeline's use of the free-living fit, in one call.
+
+    ``recording`` has ``cal`` applied already (:func:`eits.calibration.apply`), in the
+    sensor frame. When ``cal`` has no accelerometer values (:func:`acc_uncalibrated`) the
+    accelerometer is fitted from the recording (:func:`acc_from_recording`): applied if the
+    fit is usable, else the recording is left as it is and an :class:`UncalibratedWarning`
+    gives the reason. When ``cal`` has accelerometer values and ``compare`` is set, the fit
+    only checks them: every disagreement of :func:`compare_with` is a
+    :class:`CalibrationWarning`; the recording is not changed.
+
+    Returns
+    -------
+    recording : Recording
+        Corrected when the fit was applied (in place with ``inplace``).
+    calibration : SensorCalibration
+        ``cal``, or with the fitted accelerometer values (:meth:`FreeLivingFit.calibration`)
+        when the fit was applied.
+    fit : FreeLivingFit or None
+        None when ``cal`` has accelerometer values and ``compare`` is off.
+    """
+    src = recording.source or "recording"
+    if acc_uncalibrated(cal):
+        fit = acc_from_recording(recording, periods, params, applied=cal)
+        if not fit.ok:
+            warnings.warn(f"{fit.reason}. The accelerometer stays UNCALIBRATED (the sensor's "
+                          "cube recording has no accelerometer values: rest the cube on its six "
+                          "faces, or give known values); tilt figures carry its offsets",
+                          UncalibratedWarning, stacklevel=2)
+            return recording, cal, fit
+        for note in fit.warnings:
+            warnings.warn(f"{src}: free-living accelerometer fit: {note}", CalibrationWarning,
+                          stacklevel=2)
+        return fit.apply(recording, inplace=inplace), fit.calibration(cal), fit
+    if not compare:
+        return recording, cal, None
+    fit = acc_from_recording(recording, periods, params, applied=cal)
+    for msg in compare_with(cal, fit):
+        warnings.warn(f"{src}: {msg}", CalibrationWarning, stacklevel=2)
+    return recording, cal, fit
