@@ -68,12 +68,15 @@ def reference_heading(q: np.ndarray, window: tuple[int, int] | None) -> np.ndarr
     w = q[int(window[0]):int(window[1])].astype(np.float64)
     h = np.angle(np.mean(np.exp(1j * 2 * np.arctan2(w[:, 3], w[:, 0]))))
     c, s = np.cos(-h / 2), np.sin(-h / 2)
-    # (c, 0, 0, s) * q: the left product with a rotation about z
-    w0, x, y, z = (q[:, i].copy() for i in range(4))
-    q[:, 0] = c * w0 - s * z
-    q[:, 1] = c * x - s * y
-    q[:, 2] = c * y + s * x
-    q[:, 3] = c * z + s * w0
+    # (c, 0, 0, s) * q: the left product with a rotation about z, in chunks (no full copy)
+    chunk = 1 << 20
+    for a in range(0, len(q), chunk):
+        b = q[a:a + chunk]
+        w0, x, y, z = (b[:, i].copy() for i in range(4))
+        b[:, 0] = c * w0 - s * z
+        b[:, 1] = c * x - s * y
+        b[:, 2] = c * y + s * x
+        b[:, 3] = c * z + s * w0
     return q
 
 

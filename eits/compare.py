@@ -43,6 +43,9 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
     head-frame recording and its rate before drift correction). Each model runs the chain
     with the run's parameters (``processed.params``) on the periods the run used.
 
+    The drift models run with the run's orientation estimator; the other estimator of the
+    toolkit (Madgwick, or the offline one) runs once with the run's drift model.
+
     Returns
     -------
     table : DataFrame
@@ -103,6 +106,13 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
         return (*score(label, q, time.perf_counter() - t0), None, None)
 
     jobs = [(model_job, (name,)) for name in models]
+    # the other estimator of the toolkit, with the run's drift model (Madgwick is the
+    # thesis's filter; the offline estimator the default)
+    other = "madgwick" if p.orientation != "madgwick" else "offline"
+    other_label = (f"Madgwick (beta {p.beta:g}), {p.drift_model}" if other == "madgwick"
+                   else f"offline estimator, {p.drift_model}")
+    jobs.append((filter_job, (other_label, lambda: chain.orient(
+        base, processed.periods, p.replace(orientation=other)).q)))
     if vqf:
         jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
             base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))

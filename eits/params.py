@@ -34,9 +34,12 @@ class PipelineParams:
     drift_model : str, default "temperature_interp"
         The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
         benchmarks, where it has the smallest heading error).
-    orientation : str, default "madgwick"
-        Orientation estimator: "madgwick" (the thesis's filter) or "offline" (see
-        :mod:`eits.orientation`).
+    orientation : str, default "offline"
+        Orientation estimator: "offline" (forward-backward, :mod:`eits.orientation.offline`;
+        on the four BROAD trials with optical truth inclination 0.256 deg and heading
+        2.11 deg RMSE against VQF offline's 0.257 / 2.12 and Madgwick's 0.99 / 2.21, and on
+        simulated patients a third of Madgwick's tilt error) or "madgwick" (the thesis's
+        filter, gain ``beta``).
     beta : float, default 0.033
         Madgwick gain, rad/s (ahrs default).
     epoch_s : float, default 1.0
@@ -53,7 +56,7 @@ class PipelineParams:
     frames: FrameParams = FrameParams()
     posture: PostureParams = PostureParams()
     drift_model: str = "temperature_interp"
-    orientation: str = "madgwick"
+    orientation: str = "offline"
     beta: float = 0.033
     epoch_s: float = 1.0
     allow_uncalibrated: bool = False

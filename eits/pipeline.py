@@ -197,20 +197,36 @@ def _plain_qc(qc: dict) -> dict:
 
 
 def _reduced(t_s, x: np.ndarray, step: int) -> np.ndarray:
-    """Means over consecutive groups of ``step`` rows (float32), for figures."""
-    n = (len(x) // step) * step
-    return x[:n].reshape(-1, step, x.shape[1]).mean(axis=1, dtype=np.float64).astype(np.float32)
+    """Means over consecutive groups of ``step`` rows (float32), for figures (in chunks:
+    no full-rate temporary)."""
+    m = len(x) // step
+    out = np.empty((m, x.shape[1]), np.float32)
+    rows = max(1, (1 << 20) // step)
+    for a in range(0, m, rows):
+        b = min(m, a + rows)
+        out[a:b] = x[a * step:b * step].reshape(b - a, step, x.shape[1]).mean(axis=1,
+                                                                               dtype=np.float64)
+    return out
 
 
-def _arrays(rec: Recording, gyr_raw: np.ndarray, q: np.ndarray, rate_hz: float) -> dict:
+def _arrays_before(rec: Recording, rate_hz: float) -> dict:
+    """The figures' signals of the rate before drift correction (no full-rate copy)."""
     step = max(1, int(round(rec.fs_hz / rate_hz)))
     n = (rec.n_samples // step) * step
-    t = rec.t_s[:n:step] + 0.5 * (step - 1) / rec.fs_hz
     first = int(np.searchsorted(rec.t_s, rec.t_s[0] + 600.0))
-    return {"t_s": t, "gyr_dps": _reduced(t, gyr_raw, step),
-            "bias_dps": _reduced(t, gyr_raw, step) - _reduced(t, rec.gyr_dps, step),
-            "q_head": q[:n:step].astype(np.float32),
-            "first_t_s": rec.t_s[:first].copy(), "first_gyr_dps": gyr_raw[:first].copy()}
+    return {"t_s": rec.t_s[:n:step] + 0.5 * (step - 1) / rec.fs_hz,
+            "gyr_dps": _reduced(None, rec.gyr_dps, step),
+            "first_t_s": rec.t_s[:first].copy(), "first_gyr_dps": rec.gyr_dps[:first].copy(),
+            "_step": step}
+
+
+def _arrays_after(arrays: dict, rec: Recording, q: np.ndarray) -> dict:
+    """Add the model's bias (before - after, reduced) and the reduced orientation."""
+    step = arrays.pop("_step")
+    n = len(arrays["t_s"]) * step
+    arrays["bias_dps"] = arrays["gyr_dps"] - _reduced(None, rec.gyr_dps, step)
+    arrays["q_head"] = q[:n:step].astype(np.float32)
+    return arrays
 
 
 # --------------------------------------------------------------------------- process
@@ -298,7 +314,8 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
             periods, period_info = still_periods(rec, p.stationary)
         done("periods")
         step("chain")
-        gyr_raw = rec.gyr_dps.copy()
+        arrays = _arrays_before(rec, p.array_rate_hz)
+        gyr_raw = rec.gyr_dps.copy() if keep_arrays else None  # the comparison's input
         window = tuple(int(i) for i in np.searchsorted(rec.t_s - rec.t_s[0],
                                                         align["still_window_s"]))
         align["heading_window"] = window
@@ -307,7 +324,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         done("chain")
         step("epochs")
         epochs = epoch_table(rec, q, p.epoch_s)
-        arrays = _arrays(rec, gyr_raw, q, p.array_rate_hz)
+        arrays = _arrays_after(arrays, rec, q)
         done("epochs")
     bar.close()
     timings["total"] = sum(timings.values())
@@ -327,7 +344,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         gyr_uncorrected=gyr_raw if keep_arrays else None,
     )
     if not keep_arrays:
-        del gyr_raw, q
+        del q
     res.qc.update(n_samples=rec.n_samples, fs_hz=rec.fs_hz, duration_s=rec.duration_s,
                   device_id=rec.device.device_id, firmware=rec.device.firmware,
                   drift_model=model.name, periods=period_info,
