@@ -112,6 +112,11 @@ def speed(reg_path: Path, pid: str, ahrs_n: int) -> dict:
     madgwick(acc[:100], gyr[:100], t[:100])  # compiled (cached)
     best = min(_timed(lambda: madgwick(acc, gyr, t, out=buf)) for _ in range(3))
     filt["eits madgwick (numba)"] = best
+    from eits.orientation import offline_orientation
+
+    offline_orientation(acc[:100], gyr[:100], t[:100])  # compiled (cached)
+    filt["eits offline estimator (numba, default)"] = min(
+        _timed(lambda: offline_orientation(acc, gyr, t)) for _ in range(3))
     from ahrs.filters import Madgwick
 
     f = Madgwick()
@@ -157,8 +162,20 @@ def accuracy(reg_path: Path, seeds: list[int], fusion: bool) -> tuple[pd.DataFra
     return pd.concat(rows), pd.concat(bench_rows)
 
 
+def orientation_tables(quick: bool) -> list[str]:
+    """The markdown tables of benchmarks/bench_orientation.py (the BROAD trials with optical
+    truth, simulated patients, sensitivity, speed and memory of each estimator), run in a
+    child process."""
+    cmd = [sys.executable, str(HERE / "bench_orientation.py"), *(["--quick"] if quick else [])]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    keep = [ln for ln in out.splitlines() if ln.startswith(("#", "|")) or not ln.strip()
+            or ln[:1].isdigit()]
+    return ["\n# Orientation estimators (`benchmarks/bench_orientation.py`)\n",
+            *[("#" + ln) if ln.startswith("## ") else ln for ln in keep]]
+
+
 def write_results(out: Path, sp: dict, acc: pd.DataFrame, bench: pd.DataFrame, args,
-                  run_s: float) -> None:
+                  run_s: float, orientation_md: list[str] | None = None) -> None:
     n = sp["n_samples"]
     ours = sp["filters_s"]["eits madgwick (numba)"]
     acc_mean = acc.drop(columns=["seed"]).groupby("method", sort=False).mean()
@@ -206,6 +223,7 @@ def write_results(out: Path, sp: dict, acc: pd.DataFrame, bench: pd.DataFrame, a
            "| model | summed RMSE roll + pitch + yaw (deg) |", "|---|---:|"]
     for m, v in bench_oos.items():
         md.append(f"| {m} | {v:.3f} |")
+    md += orientation_md or []
     (out / "RESULTS.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
@@ -223,7 +241,9 @@ def main() -> None:
         reg = make_project(Path(tmp), args.seeds, hours, bench_hours)
         sp = speed(reg, "p0", ahrs_n=2000 if args.quick else 20000)
         acc, bench = accuracy(reg, args.seeds, fusion=True)
-    write_results(Path(args.out), sp, acc, bench, args, time.perf_counter() - t0)
+    orientation_md = orientation_tables(args.quick)
+    write_results(Path(args.out), sp, acc, bench, args, time.perf_counter() - t0,
+                  orientation_md)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\nbench: {time.perf_counter() - t0:.0f} s, this process peaked at {peak:.0f} MB; "
           f"wrote {Path(args.out) / 'results.json'} and RESULTS.md")

@@ -20,18 +20,20 @@ def run(*args, timeout=300):
 
 
 def test_bench_quick_writes_table_and_json(tmp_path):
-    out = run(BENCH / "bench.py", "--quick", "--out", tmp_path)
+    out = run(BENCH / "bench.py", "--quick", "--out", tmp_path, timeout=900)
     res = json.loads((tmp_path / "results.json").read_text())
     assert res["quick"] is True
-    assert {"read", "calibrate", "detect", "drift", "orientation", "posture"} <= set(
+    assert {"read", "calibrate", "align", "periods", "chain", "epochs", "posture"} <= set(
         res["speed"]["stages_s"])
     assert "VQF offlineVQF" in res["speed"]["filters_s"] and res["speed"]["peak_rss_mb"] > 0
+    assert "eits offline estimator (numba, default)" in res["speed"]["filters_s"]
     methods = {r["method"] for r in res["accuracy_patients_mean"]}
     assert {"calibrated only", "linear_regression", "nmni", "temperature", "VQF (offline)",
             "Fusion"} <= methods
     md = (tmp_path / "RESULTS.md").read_text()
     assert "| stage | s | ns/sample |" in md and "heading RMS" in md
     assert "ns/sample" in out
+    assert "# Orientation estimators" in md and "Sensitivity" in md
 
 
 @pytest.mark.parametrize("script, args, text", [
