@@ -147,6 +147,8 @@ def _for_csv(df: pd.DataFrame) -> pd.DataFrame:
     for c in out.columns:
         if out[c].dtype == bool:
             out[c] = out[c].astype(np.int8)
+        elif isinstance(out[c].dtype, pd.BooleanDtype):
+            out[c] = out[c].astype("Int8")
         elif out[c].dtype == object and len(out[c]) and out[c].map(
                 lambda v: isinstance(v, bool | np.bool_)).all():
             out[c] = out[c].astype(np.int8)

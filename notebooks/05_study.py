@@ -1,0 +1,86 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     display_name: Python (eits)
+#     language: python
+#     name: eits
+# ---
+
+# %% [markdown]
+# # The study
+#
+# Every registered patient on one page: data quality first (so a bad recording is found
+# before any analysis), then the table of headline figures, the cohort's figures and the
+# provenance. `eits study` (`make study`) writes this page with `patients.csv` beside it;
+# every column is described in `docs/exports.md` ("Study table").
+
+# %% tags=["parameters"]
+study_dir = "reports/study"  # folder with patients.csv and provenance.json (set by eits study)
+reports_dir = "reports"  # the reports folder holding each patient's reports/<id>/
+
+# %%
+from IPython.display import HTML, Markdown, display
+
+from eits import study
+
+c = study.load_cohort(study_dir, reports_dir)
+t = c.table
+display(Markdown(study.counts_text(t)))
+
+# %% [markdown]
+# ## Data quality, worst first
+# Levels: *failed* (no report: the error is shown), *bad* (too little worn time, no sensor
+# calibration, or the drift model fell back to no correction), *check* (skipped blocks,
+# clipping, long gaps or off-head time, an assumed removal time, drift-model fallbacks,
+# warnings), *ok*. The thresholds are the study parameters in the provenance below.
+
+# %%
+display(study.quality_shown(c.quality))
+
+# %% [markdown]
+# ## Patients
+# Compliance is the % of worn time within the headline angle of supine; links open each
+# patient's report. The main columns are shown; `patients.csv` holds every column (data
+# quality, movement, calibration, outcomes, checksums).
+
+# %%
+display(HTML(study.table_html(t)))
+
+# %% [markdown]
+# ## Compliance per patient
+
+# %%
+fig = study.fig_compliance(t, c.headline_deg)
+
+# %% [markdown]
+# ## The cohort hour by hour
+# Median over patients and the interquartile band of each hour's compliance; `patients` is
+# the number of patients with worn time in the hour.
+
+# %%
+fig = study.fig_hourly(c.hourly, c.headline_deg)
+display(study.hourly_shown(c.hourly))
+
+# %% [markdown]
+# ## Where the heads pointed
+# Time per ring (tilt from supine) and sector (direction of tilt, gravity form) of all
+# patients' worn epochs pooled, in % of the pooled time.
+
+# %%
+fig = study.fig_sector(c.sectors)
+
+# %% [markdown]
+# ## Compliance by outcome
+# Descriptive only: the numbers of patients in each group are in the labels; no test is made.
+
+# %%
+fig = study.fig_outcome(t, c.params.outcome)
+display(c.outcome.set_index("group").round(1))
+
+# %% [markdown]
+# ## Provenance
+
+# %%
+display(HTML(study.provenance_html(c.provenance)))
