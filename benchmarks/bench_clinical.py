@@ -40,7 +40,7 @@ from scipy.spatial.transform import Rotation
 
 from eits import chain, fsutil, posture
 from eits.calibration import apply, estimate_from_cube, load_calibration
-from eits.calibration.freeliving import acc_from_recording
+from eits.calibration.freeliving import acc_from_recording, calibrate_from_recording
 from eits.config import load_registry
 from eits.epochs import epoch_table, truth_epochs
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
@@ -111,9 +111,11 @@ def with_stretches(entry, p: PipelineParams, sensors_dir: Path, changes=None):
     rec = read_cwa(entry.recording)
     cal = load_calibration(entry.sensor, sensors_dir)
     rec = apply(rec, cal, inplace=True)
-    fit = acc_from_recording(rec, applied=cal)
-    if fit.ok:
-        rec = fit.apply(rec, inplace=True)
+    t_fit = time.perf_counter()
+    rec, _, fit = calibrate_from_recording(rec, cal)  # warns (ignored here) when refused
+    if fit is None:  # the cube gave accelerometer values: fit only to report it
+        fit = acc_from_recording(rec, applied=cal)
+    t_fit = time.perf_counter() - t_fit
     surgery_s = (entry.surgery_end - pd.Timestamp(0)).total_seconds() - rec.t_s[0]
     times = entry.remounts if changes is None else list(changes["end"])
     stretches = mount_stretches(rec, stretch_starts(rec, times), p.frames, surgery_s,
@@ -124,7 +126,7 @@ def with_stretches(entry, p: PipelineParams, sensors_dir: Path, changes=None):
     df = epoch_table(rec, q, p.epoch_s)
     ep = posture.Epochs.from_table(df, entry=entry, params=p.posture)
     t0 = float(rec.t_s[0])
-    return ep, stretches, fit, t0, cal
+    return ep, stretches, fit, t0, cal, t_fit
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -235,7 +237,7 @@ def main(argv=None) -> int:
                 changes = ep_pipe.mount_changes
                 del res, ep_pipe
                 t = time.perf_counter()
-                ep, stretches, fit, t0, cal = with_stretches(entry, p0.for_patient(entry),
+                ep, stretches, fit, t0, cal, t_fit = with_stretches(entry, p0.for_patient(entry),
                                                              reg.sensors_dir)
                 t_wired = time.perf_counter() - t
                 wired = score(ep, truth)
@@ -253,8 +255,10 @@ def main(argv=None) -> int:
                          "cube_acc_method": cal.acc_method,
                          "true_acc_offset_mg": (1000 * np.asarray(errors[s].acc_offset_g)
                                                 ).tolist(),
-                         "timings_s": {"pipeline": t_pipe, "stretches": t_wired}})
-            print(f"seed {s}: pipeline {t_pipe:.1f} s, with stretches {t_wired:.1f} s",
+                         "timings_s": {"pipeline": t_pipe, "stretches": t_wired,
+                                       "acc_fit": t_fit}})
+            print(f"seed {s}: pipeline {t_pipe:.1f} s, with stretches {t_wired:.1f} s (of which "
+                  f"the accelerometer fit {t_fit:.1f} s)",
                   file=sys.stderr)
     run_s = time.perf_counter() - t_run
     print_table(rows, args, run_s, t_sim)
