@@ -325,6 +325,13 @@ def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int 
     return fig
 
 
+def sector_max_pct(panels, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0)) -> float:
+    """The largest cell, in % of its panel's time, over several sector plots' panels (as
+    :func:`sector_grid` takes them): give it as ``vmax_pct`` to figures that are compared."""
+    return max([float(_sector_pct(p[1], p[2], sectors, rings_deg).max()) for p in panels]
+               + [1e-9])
+
+
 def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncols: int = 4,
                 vmax_pct: float | None = None, annotate: bool = True, labels: bool = True,
                 panel_in: float = 3.3, suptitle: str = "") -> plt.Figure:
@@ -488,4 +495,35 @@ def episode_durations(episodes: pd.DataFrame) -> plt.Figure:
     ax.set_xlabel("episode duration (min)")
     ax.set_ylabel("episodes")
     fig.tight_layout()
+    return fig
+
+
+def rmse_benches(scores: dict[str, pd.DataFrame], scoring: str = "in-sample") -> plt.Figure:
+    """Thesis fig. 13 for several bench recordings side by side (one panel per recording,
+    ``scores``: bench id -> :func:`eits.compare.bench_scores`), one colour per model across
+    the panels and one legend listing exactly the models drawn."""
+    from matplotlib.lines import Line2D
+
+    n = max(1, len(scores))
+    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.2), sharey=True, squeeze=False)
+    models = list(dict.fromkeys(m for s in scores.values() for m in s["model"]))
+    colors = model_colors(models)
+    drawn = []
+    for ax, (bench, sc) in zip(axes[0], scores.items(), strict=False):
+        per = sc[(sc.period.astype(str) != "all") & (sc.scoring == scoring)]
+        for name in models:
+            g = per[per.model == name]
+            if len(g):
+                ax.plot(g.t_start_s / 3600, g.sum_deg, "o-", ms=3, color=colors[name],
+                        label=name)
+                drawn.append(name)
+        ax.set_yscale("log")
+        ax.set_title(f"{bench} ({scoring})", fontsize=9)
+        ax.set_xlabel("hours from the start")
+    axes[0, 0].set_ylabel("RMSE roll + pitch + yaw (deg)")
+    shown = [m for m in models if m in drawn]
+    fig.legend(handles=[Line2D([], [], color=colors[m], marker="o", ms=3, label=m)
+                        for m in shown], loc="lower center", ncols=min(len(shown), 7),
+               fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     return fig

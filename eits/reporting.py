@@ -295,6 +295,8 @@ def _table(rows, *, header=None, cls: str = "") -> str:
             if header else "")
 
     def cell(v, first):
+        if isinstance(v, bool | np.bool_) or str(v) in ("True", "False"):
+            v = "yes" if str(v) == "True" else "no"
         if first:
             return f"<th>{html.escape(str(v))}</th>"
         num = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
@@ -305,6 +307,11 @@ def _table(rows, *, header=None, cls: str = "") -> str:
     body = "".join("<tr>" + "".join(cell(v, i == 0) for i, v in enumerate(r)) + "</tr>"
                    for r in rows)
     return f"<table{c}>{head}{body}</table>"
+
+
+def html_table(rows, header=None) -> str:
+    """(item, value, ...) rows or a DataFrame as a plain HTML table (for notebook pages)."""
+    return _table(rows, header=header)
 
 
 def _png(fig, dpi: int = 90) -> str:

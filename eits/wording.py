@@ -231,3 +231,61 @@ def simulated_note(entry) -> str:
         return ""
     return ("SIMULATED recording: made by eits.simulate with a known ground truth; these "
             "are not patient data.")
+
+
+def model_table(table: pd.DataFrame) -> pd.DataFrame:
+    """The model comparison (:func:`eits.compare.comparison` ``table``) with human headers
+    and units; columns that are empty (no ground truth) are left out. "sector diff." is the
+    share of time the model's sector plot puts in another cell than the truth's."""
+    names = {"heading_rms_deg": "heading error, RMS (deg)",
+             "tilt_rms_deg": "tilt error, RMS (deg)",
+             "yaw_span_deg": "range of yaw (deg)", "seconds": "run time (s)"}
+    out = table.set_index("method").rename_axis("method")
+    cols = {}
+    for c in out.columns:
+        if c in names:
+            cols[c] = names[c]
+        elif c.startswith("sector_diff_") and c.endswith("_pct"):
+            form, window = c[len("sector_diff_"):-len("_pct")].split("_", 1)
+            cols[c] = f"sector diff. {form}, {window} (%)"
+    out = out.rename(columns=cols)[list(cols.values())]
+    return out.dropna(axis=1, how="all").round(2)
+
+
+def pooled_scores(scores: pd.DataFrame) -> pd.DataFrame:
+    """Thesis eq. 6 pooled over a bench recording's reference periods, per model, in and
+    out of sample (:func:`eits.compare.bench_scores`)."""
+    pooled = scores[scores.period.astype(str) == "all"].pivot(index="model", columns="scoring",
+                                                              values="sum_deg")
+    order = list(dict.fromkeys(scores["model"]))
+    pooled = pooled.reindex([m for m in order if m in pooled.index])
+    return pooled.rename(columns=lambda c: f"RMSE roll + pitch + yaw, {c} (deg)").round(3)
+
+
+def period_alpha_beta(alpha: pd.DataFrame, beta: pd.DataFrame, start_h=None, *,
+                      first: int | None = 12, since: str = "since surgery") -> pd.DataFrame:
+    """Thesis tables 1-2 for still periods: alpha (deg/s) and beta (deg/s per s) of the
+    linear regression per period and axis, periods numbered from 1, with their start in
+    hours (``start_h``; ``since`` names the origin)."""
+    out = pd.concat([alpha, beta], axis=1)
+    out = out.rename(columns=lambda c: f"{c.replace('_', ' ')} "
+                     f"({'deg/s' if c.startswith('alpha') else 'deg/s/s'})")
+    if start_h is not None and len(start_h) == len(out):
+        out.insert(0, f"start (h {since})", np.round(np.asarray(start_h, dtype=float), 2))
+    out.index = pd.RangeIndex(1, len(out) + 1, name="still period")
+    return out.head(first) if first else out
+
+
+def benches_side_by_side(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """Thesis table 1 or 2 across bench recordings: per reference period (rows) each axis
+    with one column per recording, side by side (``tables``: bench id -> the ``alpha`` or
+    ``beta`` table of :func:`eits.compare.bench_figures`)."""
+    parts = {b: t.drop(columns=[c for c in t.columns if c.startswith("start")])
+             for b, t in tables.items()}
+    if not parts:
+        return pd.DataFrame()
+    out = pd.concat(parts, axis=1)
+    cols = sorted(out.columns, key=lambda bc: (bc[1], list(parts).index(bc[0])))
+    out = out[cols]
+    out.columns = [f"{c} [{b}]" for b, c in out.columns]
+    return out

@@ -21,15 +21,16 @@ patient = "demo"
 key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
 
 # %%
-from IPython.display import Markdown, display
+import pandas as pd
+from IPython.display import HTML, Markdown, display
 
 from eits import pipeline, plots, reporting, stationary
 
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 periods = res.periods
 sig = res.signals()
-display(reporting.provenance(result=res, parameters={
-    "patient": patient, **res.params["stationary"]}))
+surgery_s = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
+display(HTML(reporting.page_header(res.patient)))
 
 # %% [markdown]
 # ## Summary
@@ -39,15 +40,15 @@ display(stationary.summary(periods, res.qc["duration_s"]))
 display(Markdown(reporting.periods_note(res)))
 
 # %% [markdown]
-# ## Periods over the gyroscope signal (24 h, then the first 10 minutes)
+# ## Periods over the gyroscope signal (the whole recording, then its first 10 minutes)
 
 # %%
-fig = plots.periods_over_gyro(sig["all"], periods,
+fig = plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s, since="the end of surgery",
                               title="head-frame gyroscope; still periods shaded")
 
 # %%
-fig = plots.periods_over_gyro(sig["first"], periods,
-                              title="first 10 minutes: bed calibration and first movements")
+fig = plots.periods_over_gyro(sig["first"], periods, since="the start of the recording",
+                              title="first 10 minutes of the recording")
 
 # %% [markdown]
 # Short pauses count as well as long ones: every period of 1.5 s or more is used.
@@ -60,3 +61,10 @@ fig = plots.period_durations(periods)
 
 # %%
 display(Markdown("\n".join(f"- **warning:** {w}" for w in res.warnings) or "None."))
+
+# %% [markdown]
+# ## Provenance
+
+# %%
+display(reporting.provenance(result=res, parameters={
+    "patient": patient, **res.params["stationary"]}))

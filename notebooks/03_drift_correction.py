@@ -16,7 +16,9 @@
 # periods of this recording: the thesis's linear regression (section 3.2, the mean of the
 # neighbouring periods in between, fig. 8), the same fits interpolated in time, NMNI (no motion,
 # no integration), a temperature model, and the temperature model with its residual interpolated
-# between periods. VQF, with its own bias estimation, runs beside them.
+# between periods. VQF, with its own bias estimation, runs beside them. The thesis's figures
+# (figs. 5 and 10-16, tables 1-2) are reproduced on the bench recordings of this sensor and on
+# the patient's first 3 hours.
 
 # %% tags=["parameters"]
 patient = "demo"
@@ -24,66 +26,137 @@ key = ""  # the processed result to show (set by `eits report`; empty: process o
 bench = "auto"  # bench recordings for eq. 6 ("auto": every one of the sensor; empty: none)
 
 # %%
+import matplotlib.pyplot as plt
 import pandas as pd
-from IPython.display import Markdown, display
+from IPython.display import HTML, Markdown, display
 
-from eits import compare, pipeline, plots, reporting
+from eits import compare, pipeline, plots, reporting, wording
 from eits.simulate import Truth
 
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 benches = compare.benches_for(res.patient) if bench == "auto" else [b for b in [bench] if b]
 truth = Truth.load(res.patient.truth) if res.patient.truth else None
 cmp = compare.comparison(res, truth=truth)
-display(reporting.provenance(result=res, parameters={
-    "patient": patient, "bench": ", ".join(benches),
-    "drift_model": res.params["drift_model"]}))
+surgery_s = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
+since = "the end of surgery"
+display(HTML(reporting.page_header(res.patient)))
 
 # %% [markdown]
 # ## The models side by side on this recording
 
 # %%
-display(cmp["table"].round(3).set_index("method"))
+display(wording.model_table(cmp["table"]))
 display(Markdown(
-    "Heading and tilt error are measured against the simulated truth; `yaw_span_deg` needs no "
-    "truth: the range the yaw angle covers over the recording, which heading drift inflates."
-    if truth is not None else
-    "No ground truth for this patient: `yaw_span_deg` (the range of the yaw angle over the "
-    "recording) is the drift indicator; heading drift inflates it."))
+    "Heading and tilt error are measured against the simulated truth, and *sector diff.* is "
+    "the share of time the model's sector plot puts in another cell than the truth's; the "
+    "range of yaw needs no truth: the range the yaw angle covers over the recording, which "
+    "heading drift inflates." if truth is not None else
+    "No ground truth for this patient: the range of yaw (over the recording) is the drift "
+    "indicator; heading drift inflates it."))
 
 # %%
 if cmp["series"]:
-    fig = plots.error_over_time(cmp["series"])
+    fig = plots.error_over_time(cmp["series"], t0_s=surgery_s, since=since)
 
 # %% [markdown]
 # ## Bias estimated by each model
 
 # %%
-fig = plots.bias_models(cmp["bias_t_s"], cmp["biases"], step=1)
+fig = plots.bias_models(cmp["bias_t_s"], cmp["biases"], step=1, t0_s=surgery_s, since=since)
 
 # %% [markdown]
-# ## Thesis tables 1 and 2: alpha and beta of the linear regression per still period
-# The first 12 of the periods (alpha in deg/s, beta in deg/s per second); t in s from the start.
+# ## The thesis form of the sector plot (thesis eq. 7) beside the gravity form
+# The thesis form projects the head's z axis on the reference plane, so every change of
+# heading (turning in bed, being wheeled, walking, or gyroscope drift) turns it; the gravity
+# form (page 04) is the tilt relative to gravity in head coordinates and is the same whatever
+# the heading, which is why the two differ. Thesis-form labels name the axis of rotation
+# (thesis 3.4). One colour scale per figure, in % of the window's worn time.
 
 # %%
-display(pd.concat([cmp["alpha"], cmp["beta"]], axis=1).head(12).style.format("{:.3g}"))
+ep = res.posture()
+for w in ep.windows[:3]:
+    fig = plots.sector_pair(ep.window(w), title=plots.window_title(ep, w))
+    display(fig)
+    plt.close(fig)
 
 # %% [markdown]
-# ## Thesis eq. 6 on the bench recording (known starting position every hour)
+# ### The first 3 hours after surgery (thesis figs. 14-16)
+# Raw, calibrated, linear regression and this report's model; thesis form above, gravity form
+# below; one colour scale for all eight plots, in % of the first 3 h.
+
+# %%
+first = compare.first_hours_sectors(res)
+versions = compare.versions_in(first)
+thesis = [(f"{v}, thesis form", first[f"{v}|thesis_direction_deg"], first[f"{v}|tilt_deg"],
+           "thesis") for v in versions]
+gravity = [(f"{v}, gravity form", first[f"{v}|direction_deg"], first[f"{v}|tilt_deg"],
+            "gravity") for v in versions]
+top = plots.sector_max_pct(thesis + gravity, ep.params.sectors, ep.params.rings_deg)
+for panels in (thesis, gravity):
+    fig = plots.sector_grid(panels, ncols=2, vmax_pct=top, sectors=ep.params.sectors,
+                            rings_deg=ep.params.rings_deg)
+    display(fig)
+    plt.close(fig)
+
+# %% [markdown]
+# ## Thesis tables 1 and 2 on this recording: alpha and beta of the linear regression
+# Per still period (the first 12), alpha in deg/s and beta in deg/s per second (thesis eqs.
+# 2-4); start in hours since the end of surgery.
+
+# %%
+t_first = float(res.arrays["first_t_s"][0])
+starts = ((res.model_table["t_start_s"] + t_first - surgery_s) / 3600
+          if "t_start_s" in res.model_table else None)
+display(wording.period_alpha_beta(cmp["alpha"], cmp["beta"], starts).style.format(
+    "{:.3g}"))
+
+# %% [markdown]
+# ## Thesis eq. 6 on the bench recordings (known starting position every hour)
 # Each reference period is scored twice: in sample, as the thesis did (the model was fitted on
 # all still periods, including that one), and out of sample (fitted without the still periods
-# overlapping it, so the model has not seen it and NMNI does not zero it). Figure: RMSE against
-# elapsed time (thesis fig. 13).
+# overlapping it, so the model has not seen it and NMNI does not zero it). Per recording: the
+# RMSE against hours from the start (thesis fig. 13), roll, pitch and yaw of the raw,
+# calibrated and corrected recording (thesis figs. 5, 10-12) and tables 1-2 for its hourly
+# reference periods.
 
 # %%
 if not benches:
     display(Markdown("No bench recording of this sensor is registered."))
+all_scores, figs = {}, {}
 for b in benches:
     scores = compare.bench_scores(b, params=res.run_params)
-    display(Markdown(f"### Bench recording `{b}`"))
-    pooled = scores[scores.period == "all"].pivot(index="model", columns="scoring",
-                                                  values="sum_deg")
-    display(pooled.round(3))
-    fig = plots.rmse_vs_time(scores)
+    bf = compare.bench_figures(b, params=res.run_params)
+    all_scores[b], figs[b] = scores, bf
+    display(Markdown(f"### Bench recording `{b}` ({bf['hours']:.1f} h)"))
+    display(wording.pooled_scores(scores).style.format("{:.3f}", na_rep="-"))
+    for fig in (plots.rmse_vs_time(scores, title=f"{b}: RMSE per reference period "
+                                   "(thesis fig. 13)"),
+                plots.euler_panels(bf["t_s"], bf["euler"], title=f"{b}: roll, pitch and yaw "
+                                   "(thesis figs. 5, 10-12)")):
+        display(fig)  # here, before the tables of this recording
+        plt.close(fig)
+    display(Markdown(f"Table 1 ({b}): alpha per reference period"))
+    display(bf["alpha"].style.format("{:.4g}"))
+    display(Markdown(f"Table 2 ({b}): beta per reference period"))
+    display(bf["beta"].style.format("{:.3g}"))
+
+# %% [markdown]
+# ### The bench recordings side by side
+# As the thesis compared its 7 h and 8 h recordings of the same sensor: the RMSE per
+# reference period, and alpha and beta at the same hours of each recording.
+
+# %%
+if len(benches) > 1:
+    fig = plots.rmse_benches(all_scores, "in-sample")
+    fig = plots.rmse_benches(all_scores, "out-of-sample")
+    display(Markdown("Table 1 side by side: alpha (deg/s)"))
+    display(wording.benches_side_by_side({b: f["alpha"] for b, f in figs.items()}
+                                         ).style.format("{:.4g}", na_rep=""))
+    display(Markdown("Table 2 side by side: beta (deg/s per s)"))
+    display(wording.benches_side_by_side({b: f["beta"] for b, f in figs.items()}
+                                         ).style.format("{:.3g}", na_rep=""))
+else:
+    display(Markdown("Only one bench recording of this sensor: nothing to set beside it."))
 
 # %% [markdown]
 # ## The model this report uses
@@ -95,3 +168,11 @@ for b in benches:
 
 # %%
 display(Markdown("\n".join(f"- **warning:** {w}" for w in res.warnings) or "No warnings."))
+
+# %% [markdown]
+# ## Provenance
+
+# %%
+display(reporting.provenance(result=res, parameters={
+    "patient": patient, "bench": ", ".join(benches),
+    "drift_model": res.params["drift_model"]}))

@@ -14,69 +14,103 @@
 # Where the head was relative to gravity, and for how long. The air bubble under the graft rises
 # to the highest point of the anterior chamber, so what matters is the angle between the eye's
 # axis and the vertical (the tilt from supine) and the direction of that tilt; rotation about
-# the vertical does not matter. Tilt comes from gravity in the head frame (drift-free); the
-# thesis's sector plot (its eq. 7) is shown beside it.
+# the vertical does not matter. Tilt and direction come from gravity in the head frame (the
+# gravity form, free of heading drift). The thesis's heading-dependent sector plot (its eq. 7)
+# is on page 03, with the drift comparison.
 
 # %% tags=["parameters"]
 patient = "demo"
 key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
 
 # %%
-from IPython.display import Markdown, display
+import pandas as pd
+from IPython.display import HTML, Markdown, display
 
-from eits import pipeline, plots, posture, reporting
+from eits import pipeline, plots, posture, reporting, wording
 
+pd.set_option("display.max_colwidth", None)  # definitions are read in full
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 ep = res.posture()
 s = reporting.Shown(res.summary())
-display(reporting.provenance(result=res, parameters={
-    "patient": patient, "surgery_end": res.patient.surgery_end,
-    "operated_eye": res.patient.operated_eye,
-    "drift_model": res.params["drift_model"]}))
+display(HTML(reporting.page_header(res.patient)))
+display(HTML(reporting.html_table(wording.patient_facts(res.patient, ep))))
 
 # %% [markdown]
-# ## Compliance: % of time within each angle of supine
+# ## Words used on this page
+# - **Tilt from supine**: the angle between the forehead's axis and the vertical (0 deg lying
+#   face up, 90 deg on the side or sitting up, 180 deg face down).
+# - **Direction of tilt**, named by the lowest side of the head: *left ear down*, *right ear
+#   down*, *chin down* (the head tilted forward, as when sitting up) and *chin up* (tilted
+#   back). The sector plots use these four names.
+# - **Worn time**: the time the sensor was on the head between the end of surgery and its
+#   removal; every percentage on this page is of worn time.
+# - The posture categories are defined once, in their table below.
+
+# %% [markdown]
+# ## Compliance: % of worn time within each angle of supine
 
 # %%
-display(posture.compliance(ep).round(1))
+display(wording.compliance_table(ep))
 display(Markdown(
-    f"**{s['compliance_all_pct']:.1f} %** of the recorded {s['hours_recorded']:.1f} h within "
-    f"{s['headline_deg']:g} deg of supine; {s['compliance_first_pct']:.1f} % in the first "
-    f"{ep.params.first_hours:g} h and {s['compliance_rest_pct']:.1f} % after; "
-    f"{s['compliance_day_pct']:.1f} % by day and {s['compliance_night_pct']:.1f} % at night. "
-    f"Median tilt {s['tilt_median_deg']:.1f} deg, mean {s['tilt_mean_deg']:.1f} deg."))
+    f"Median tilt {s['tilt_median_deg']:.1f} deg, mean {s['tilt_mean_deg']:.1f} deg. "
+    + wording.sector_reading(ep)))
 
 # %% [markdown]
 # ## Tilt over 24 hours
+# Hours since the end of surgery below, clock time above; the stretches that are not counted
+# are shaded (before surgery, off the head, excluded, after removal); the night is the band
+# at the top.
 
 # %%
 fig = plots.tilt_timeline(ep)
 
 # %% [markdown]
-# ## Hour by hour
-# Minutes out of tolerance, minutes upright (hours with more than 10 minutes upright are
-# flagged, as in SUPER-DMEK) and position shifts.
+# ## Sector plots (gravity form)
+# Rings: tilt from supine (< 30, 30-60, 60-90, > 90 deg); 12 sectors of 30 deg centred on the
+# head axes, named by the lowest side of the head. Each cell: % of the window's worn time, on
+# ONE colour scale for all plots of a figure.
 
 # %%
-hr = posture.hourly(ep)
-display(hr.round(1).set_index("hour"))
-fig = plots.hourly_heatmap(hr)
+names = ep.windows[:3] + ["day", "night"]
+panels = [(plots.window_title(ep, w), ep.window(w)["direction_deg"], ep.window(w)["tilt_deg"])
+          for w in names]
+fig = plots.sector_grid(panels, ncols=3, sectors=ep.params.sectors,
+                        rings_deg=ep.params.rings_deg)
+
+# %% [markdown]
+# Each hour since the end of surgery (same rings and sectors; colour: % of that hour's worn
+# time, one scale for all hours):
+
+# %%
+hours = [w for w in posture.windows(ep, hours=True) if w.startswith("hour ")][:24]
+fig = plots.sector_multiples(ep, hours)
+
+# %% [markdown]
+# ## Hour by hour
+# Minutes out of tolerance (beyond the headline angle), minutes upright (hours with more than
+# 10 minutes upright are flagged, as in SUPER-DMEK) and position shifts.
+
+# %%
+display(wording.hourly_table(ep))
 
 # %% [markdown]
 # ## Deviation episodes (beyond the headline angle for 1 minute or more)
 
 # %%
-eps = posture.episodes(ep)
+table = wording.episodes_table(ep)
 display(Markdown(f"{s['episodes']} episodes, {s['episodes_total_min']:.0f} min in total, the "
                  f"longest {s['episodes_longest_min']:.1f} min."))
-display(eps.assign(start=eps["start"].dt.strftime("%Y-%m-%d %H:%M:%S")).round(1))
-fig = plots.episode_durations(eps)
+display(table)
+if len(table):
+    fig = plots.episode_durations(posture.episodes(ep))
 
 # %% [markdown]
 # ## Posture categories and movement
+# Each epoch gets one category from the direction of gravity in head coordinates; the table
+# says how each is defined.
 
 # %%
-display(posture.category_time(ep).round(2))
+display(wording.category_table(ep))
 display(Markdown(
     f"Angular speed: median {s['speed_median_dps']:.1f}, 95th percentile "
     f"{s['speed_p95_dps']:.1f}, 99th {s['speed_p99_dps']:.1f} deg/s. "
@@ -86,47 +120,41 @@ display(Markdown(
 # %% [markdown]
 # ## Graft support
 # For each tilt the bubble moves away from the lowest part of the cornea; the table gives the
-# time each graft quadrant of the operated eye was that lowest part (tilts of 15 deg or more).
+# time each graft quadrant of the operated eye was that lowest part, with the direction of tilt
+# that does it.
 
 # %%
-g = posture.graft_time(ep)
-display(g.round(2) if g is not None else Markdown("Operated eye not given in the registry."))
-
-# %% [markdown]
-# ## Sector plots
-# Rings: tilt from supine < 30, 30-60, 60-90, > 90 deg; 12 sectors of 30 deg centred on the head
-# axes; colour: time relative to the largest sector. The thesis form projects the head's z axis
-# on the reference plane, so every change of heading (turning in bed, being wheeled, walking, or
-# gyroscope drift) turns it; the gravity form is the tilt relative to gravity in head
-# coordinates and is the same whatever the heading, which is why the two differ.
-
-# %%
-for w in ep.windows[:3]:
-    fig = plots.sector_pair(ep.window(w), title=w)
-
-# %%
-fig = plots.sector_plot(ep.window("all")["direction_deg"], ep.window("all")["tilt_deg"],
-                        absolute=True, title="gravity form, % of time (all)")
-
-# %% [markdown]
-# Each hour since surgery (gravity form):
-
-# %%
-fig = plots.sector_multiples(ep, [f"hour {k}" for k in range(24)])
+g = wording.graft_table(ep, eye=res.patient.operated_eye)
+display(g if g is not None else Markdown("Operated eye not given in the registry."))
 
 # %% [markdown]
 # ## Wear and data quality
 
 # %%
 oh = posture.off_head(ep)
+dq = posture.data_quality(ep)
 display(Markdown(
+    f"- worn and counted: {dq['worn_h']:.1f} h; before surgery {dq['before_surgery_h']:.1f} h, "
+    f"after removal {dq['after_removal_h']:.1f} h, off the head {dq['off_head_h']:.2f} h, "
+    f"excluded {dq['excluded_h']:.2f} h (none of these counted)\n"
     f"- gaps: {len(res.gaps)} ({res.gaps['duration_s'].clip(lower=0).sum():.1f} s)\n"
     f"- skipped blocks: {res.qc.get('n_blocks_skipped', 0)}\n"
-    f"- clipped samples (acc, gyro per axis): {res.qc.get('clipped_acc')}, "
-    f"{res.qc.get('clipped_gyr')}\n"
-    f"- probably off the head (still, below {ep.params.off_head_temp_c:g} deg C): "
-    f"{oh['duration_min'].sum():.0f} min in {len(oh)} periods\n"
+    f"- clipped samples (accelerometer, gyroscope): {sum(res.qc.get('clipped_acc') or [0])}, "
+    f"{sum(res.qc.get('clipped_gyr') or [0])}\n"
+    f"- off the head: {oh['duration_min'].sum():.0f} min in {len(oh)} spell(s)\n"
     f"- sensor calibration: {'applied' if res.qc.get('calibrated') else 'NONE (warning)'}\n"
     f"- drift model: {res.qc.get('drift_model')}"))
+if len(oh):
+    display(oh.assign(start=oh["start"].astype(str), end=oh["end"].astype(str)).rename(
+        columns={"duration_min": "duration (min)"}).round(1).set_index("start"))
 display(Markdown("\n".join(f"- **warning:** {w}" for w in [*res.warnings, *ep.warnings])
                  or "No warnings."))
+
+# %% [markdown]
+# ## Provenance
+
+# %%
+display(reporting.provenance(result=res, parameters={
+    "patient": patient, "surgery_end": res.patient.surgery_end,
+    "operated_eye": res.patient.operated_eye,
+    "drift_model": res.params["drift_model"]}))
