@@ -272,6 +272,15 @@ class RemountParams:
     nod_return_deg : float, default 10
         ... and a nod that ends where it started: gravity in the last second of the nod
         window within this of the still window's, deg (a turn to a side does not return).
+    max_nod_axis_deg : float, default 15
+        ... and a nod whose gyroscope axis is within this of the axis gravity turned about,
+        deg (a turn about the vertical, as when the sensor is picked up from a pillow and
+        taped on, barely moves gravity: the two axes then disagree).
+    before_s : float, default 120
+        The bed calibration of a re-taping is searched from this long before the noted time
+        (a time noted a little late), s; the stretch then starts at its still window.
+    max_candidates : int, default 10
+        Still windows tried, in time order, as the bed calibration of a re-taping.
     supine_cluster_deg : float, default 15
         Still directions within this of the densest direction form the dominant posture of
         an estimated mount, deg.
@@ -285,6 +294,9 @@ class RemountParams:
     max_gravity_spread_deg: float = 2.0
     max_mount_deg: float = 45.0
     nod_return_deg: float = 10.0
+    max_nod_axis_deg: float = 15.0
+    before_s: float = 120.0
+    max_candidates: int = 10
     supine_cluster_deg: float = 15.0
     min_supine_share: float = 0.3
 
@@ -342,6 +354,10 @@ def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
         return f"is followed by a nod of {info['nod_amplitude_deg']:.0f} deg only"
     if info["gravity_spread_deg"] >= rp.max_gravity_spread_deg:
         return f"scatters {info['gravity_spread_deg']:.1f} deg"
+    if info["nod_gyro_vs_gravity_axis_deg"] > rp.max_nod_axis_deg:
+        return (f"is followed by a motion whose gyroscope axis is "
+                f"{info['nod_gyro_vs_gravity_axis_deg']:.0f} deg from the axis gravity turned "
+                "about (not a nod about a horizontal axis)")
     if info["mount_angle_deg"] > rp.max_mount_deg:
         return (f"and its motion give a mount {info['mount_angle_deg']:.0f} deg from the "
                 "nominal one (a turn, not a nod)")
@@ -356,6 +372,32 @@ def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
     if back > rp.nod_return_deg:
         return f"is followed by a motion that ends {back:.0f} deg away (a turn, not a nod)"
     return ""
+
+
+def _find_bed_calibration(rec: Recording, p: FrameParams, rp: RemountParams, at_s: float,
+                          from_s: float):
+    """The first still window from ``from_s`` to ``at_s + p.search_s`` that, with the motion
+    after it, is a bed calibration (:func:`_not_a_bed_calibration`): ``(q, info)``, or a
+    string saying what was found instead."""
+    t = rec.t_s - rec.t_s[0]
+    k0, k1 = (int(x) for x in np.searchsorted(t, [from_s, at_s + p.search_s]))
+    periods = detect(rec.select(k0, k1), StationaryParams(min_duration_s=p.min_still_s))
+    if not len(periods):
+        return (f"no still window of >= {p.min_still_s:g} s from {from_s:.0f} s to "
+                f"{at_s + p.search_s:.0f} s")
+    seen = []
+    for r in periods.head(rp.max_candidates).itertuples():
+        w = (float(t[k0 + r.start]), float(t[k0 + r.stop - 1]))
+        try:
+            q, info = bed_alignment(rec, p, still_s=w)
+        except AlignmentError as exc:
+            seen.append(f"the still window at {w[0]:.0f} s: {exc}")
+            continue
+        why = _not_a_bed_calibration(rec, q, info, rp)
+        if not why:
+            return q, info
+        seen.append(f"the still window at {w[0]:.0f} s {why}")
+    return "; ".join(seen)
 
 
 def mount_stretches(recording: Recording, starts_s, params: FrameParams | None = None,
@@ -388,7 +430,8 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     Notes
     -----
     After each re-taping the bed calibration (supine still, then the nod) is searched
-    from the re-taping on (``params.search_s``, :func:`bed_alignment`); it counts when the
+    from ``before_s`` before the re-taping to ``params.search_s`` after it: the first still
+    window (:func:`bed_alignment` with that window) that counts is taken; it counts when the
     nod is at least ``min_nod_deg``, returns to within ``nod_return_deg``, the still
     window's gravity scatters less than ``max_gravity_spread_deg`` and the mount is within
     ``max_mount_deg`` of the nominal one (a still window followed by a turn to the side is
@@ -420,17 +463,16 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
         i0, i1 = (int(x) for x in np.searchsorted(t, [a_s, b_s]))
         sub = recording.select(0, i1)  # the search must not run into the next stretch
         q, info, method, certain = None, {}, "", True
-        try:
-            q, info = bed_alignment(sub, p, search_from_s=a_s)
-            why = _not_a_bed_calibration(sub, q, info, rp)
-            if not why:
-                method = "bed calibration"
-            else:
-                info = {"bed_calibration": f"not found after the re-taping: the first still "
-                                           f"window at {info['still_window_s'][0]:.0f} s {why}"}
-                q = None
-        except AlignmentError as exc:
-            info = {"bed_calibration": f"not found after the re-taping: {exc}"}
+        found = _find_bed_calibration(sub, p, rp, a_s, max(0.0, a_s - rp.before_s, bounds[0]))
+        if isinstance(found, str):
+            info = {"bed_calibration": f"not found after the re-taping: {found}"}
+        else:
+            q, info = found
+            method = "bed calibration"
+            if info["still_window_s"][0] < a_s:  # the re-taping was noted a little late
+                a_s = float(info["still_window_s"][0])
+                out[-1].stop_s = a_s
+                i0 = int(np.searchsorted(t, a_s))
         if q is None:
             q, est = _estimate_mount(recording, i0, i1, prev, rp)
             info.update(est)

@@ -169,3 +169,19 @@ def test_registry_times_and_edge_cases(retaped):
     assert len(mount_stretches(rec, [-5.0, 1e9])) == 1
     with pytest.raises(ValueError, match="no mount stretches"):
         to_head_frame_stretches(rec, [])
+
+
+@pytest.mark.parametrize("noted_late_s", [-90.0, 50.0])
+def test_remount_noted_early_or_late(retaped, noted_late_s):
+    """A re-taping noted 90 s early (the sensor still on the pillow) or 50 s late (in the
+    middle of the nod): the still window on the pillow is no calibration, the re-taping's is,
+    and the stretch starts at it."""
+    rec, truth, remount_s = retaped
+    stretches = mount_stretches(rec, [remount_s + noted_late_s])
+    s = stretches[1]
+    assert s.method == "bed calibration", s.info
+    assert abs(s.info["still_window_s"][0] - remount_s) < 5.0
+    assert s.start_s == pytest.approx(min(remount_s + noted_late_s, s.info["still_window_s"][0]))
+    assert stretches[0].stop_s == s.start_s
+    q_def, _ = calibration_defined_mount(truth, 1, s.info["still_window_s"], rec.t_s[0])
+    assert angle_deg(s.q_mount, q_def) < 1.0
