@@ -463,7 +463,8 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
         i0, i1 = (int(x) for x in np.searchsorted(t, [a_s, b_s]))
         sub = recording.select(0, i1)  # the search must not run into the next stretch
         q, info, method, certain = None, {}, "", True
-        found = _find_bed_calibration(sub, p, rp, a_s, max(0.0, a_s - rp.before_s, bounds[0]))
+        found = _find_bed_calibration(sub, p, rp, a_s,
+                                      max(0.0, a_s - rp.before_s, out[-1].start_s))
         if isinstance(found, str):
             info = {"bed_calibration": f"not found after the re-taping: {found}"}
         else:
