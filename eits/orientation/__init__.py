@@ -10,13 +10,11 @@ from eits.orientation.quaternion import (
     from_scipy,
     qconj,
     qmul,
-    qnormalize,
     rotate,
     rotvec,
-    slerp,
     to_scipy,
 )
 
 __all__ = ["OfflineParams", "acc_to_q", "euler", "from_rotvec", "from_scipy", "madgwick",
-           "madgwick_recording", "offline_orientation", "qconj", "qmul", "qnormalize", "rotate",
-           "rotvec", "slerp", "to_scipy", "wrap_deg"]
+           "madgwick_recording", "offline_orientation", "qconj", "qmul", "rotate", "rotvec",
+           "to_scipy", "wrap_deg"]

@@ -35,13 +35,6 @@ def qconj(q: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype if q.dtype.kind == "f" else float)
 
 
-def qnormalize(q: np.ndarray) -> np.ndarray:
-    """Unit quaternion with non-negative scalar part."""
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
 def from_rotvec(r: np.ndarray) -> np.ndarray:
     """Quaternion from a rotation vector (axis * angle, rad)."""
     r = np.asarray(r, dtype=float)
@@ -72,15 +65,6 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     u = q[..., 1:]
     t = 2.0 * np.cross(u, v)
     return v + w * t + np.cross(u, t)
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Spherical linear interpolation from ``q0`` (f = 0) to ``q1`` (f = 1), shortest path."""
-    q0 = np.asarray(q0, dtype=float)
-    q1 = np.asarray(q1, dtype=float)
-    d = qmul(qconj(q0), q1)
-    d = np.where(d[..., :1] < 0, -d, d)
-    return qmul(q0, from_rotvec(rotvec(d) * np.asarray(f, dtype=float)[..., None]))
 
 
 def to_scipy(q: np.ndarray) -> Rotation:
