@@ -281,7 +281,7 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
         for angle, t in zip(lab, ax.get_xticklabels(), strict=True):  # outside the disc
             c = np.cos(np.radians(angle))
             t.set_horizontalalignment("left" if c > 0.5 else "right" if c < -0.5 else "center")
-        ax.set_yticks(radii[1:-1], [f"{r:g} deg" for r in rings_deg], fontsize=fontsize - 1.5)
+        ax.set_yticks(radii[1:-1], [f"{r:g} deg" for r in rings_deg], fontsize=fontsize - 1)
         ax.set_rlabel_position(60)
         for t in ax.get_yticklabels():
             t.set_bbox({"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5})
@@ -311,15 +311,15 @@ def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int 
     pct = _sector_pct(direction_deg, tilt_deg, sectors, rings_deg)
     val = pct if absolute else pct / max(pct.max(), 1e-12)
     if ax is None:
-        fig = plt.figure(figsize=(5.6, 4.8))
+        fig = plt.figure(figsize=(5.6, 6.0))
         ax = fig.add_subplot(projection="polar")
     else:
         fig = ax.figure
     vmax = (vmax_pct if absolute and vmax_pct else val.max()) or 1.0
     _draw_sectors(ax, val, vmax, form=form, rings_deg=rings_deg, annotate=absolute)
-    if colorbar:
+    if colorbar:  # below the disc: clear of the side labels
         sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
-        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.14,
+        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, orientation="horizontal", aspect=30,
                      label="% of time" if absolute else "relative to the largest sector")
     ax.set_title(title, fontsize=9, pad=14)
     return fig
@@ -360,6 +360,8 @@ def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncol
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     fig.tight_layout(rect=(0, 0, 0.92, 1))
+    if labels and ncols > 1:  # room for the side labels, which sit outside each disc
+        fig.subplots_adjust(wspace=0.9)
     cax = fig.add_axes((0.935, 0.2, 0.012, 0.6))
     sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
     fig.colorbar(sm, cax=cax, label="% of the window's time in the cell")
@@ -381,7 +383,7 @@ def window_title(ep, name: str, d: pd.DataFrame | None = None) -> str:
     """A sector plot's title: the window, its clock start for an hour, and its worn hours."""
     d = ep.window(name) if d is None else d
     hours = ep.hours(len(d))
-    text = name
+    text = "all worn time" if name == "all" else name
     if name.startswith("hour ") and name[5:].isdigit():
         clock = (ep.surgery_end + pd.Timedelta(hours=int(name[5:]))).strftime("%H:%M")
         text = f"{name} ({clock})"

@@ -257,7 +257,7 @@ td.num{text-align:right}.warn{background:#fff3cd;padding:.5em;margin:.3em 0}
 .sim{background:#e8f0fe;border-left:.4em solid #3d5a80;padding:.5em .8em;margin:.5em 0;
 font-weight:bold}.big{font-size:1.6em;font-weight:bold}.read{font-size:1.1em;margin:.4em 0}
 .two{display:flex;gap:1.5em;align-items:flex-start;flex-wrap:wrap}.small{font-size:.85em;
-color:#555}.prov td,.prov th{font-size:.8em;padding:.1em .5em}
+color:#555}.prov td,.prov th{font-size:.72em;padding:.1em .4em}
 """ + _PRINT_CSS
 
 
@@ -299,7 +299,7 @@ def _table(rows, *, header=None, cls: str = "") -> str:
             v = "yes" if str(v) == "True" else "no"
         if first:
             return f"<th>{html.escape(str(v))}</th>"
-        num = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+        num = header is not None and isinstance(v, int | float | np.integer | np.floating)
         text = f"{v:g}" if isinstance(v, float | np.floating) else str(v)
         return f'<td class="num">{html.escape(text)}</td>' if num else \
             f"<td>{html.escape(text)}</td>"
@@ -428,7 +428,7 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
 {warn}<h2>Where the head pointed</h2>
 <p class="read">{esc(reading)}</p>
 <div class="two keep"><img alt="sector plot, gravity form, % of worn time" src="{sector_img}"
- style="width:26em;max-width:100%">
+ style="width:24em;max-width:100%">
 <div><h3>Graft support, {esc(str(getattr(entry, 'operated_eye', None) or 'unknown'))} eye</h3>
 <p class="small">The air bubble rises to the highest point of the anterior chamber; the lowest
 part of the graft is unsupported. Time each graft quadrant was unsupported by the bubble.</p>
@@ -436,15 +436,17 @@ part of the graft is unsupported. Time each graft quadrant was unsupported by th
 <p class="small">Sector plot (gravity form): rings are the tilt from supine (&lt; 30, 30-60,
 60-90, &gt; 90 deg); the twelve sectors the direction of tilt, named by the lowest side of
 the head (chin down = head forward, as when sitting up). Each cell: % of the worn time.</p>
-<h2>When it strayed</h2>
+<section class="keep"><h2>When it strayed</h2>
 <p>{s['episodes']} deviation episodes (beyond {s['headline_deg']:g} deg for 1 min or more),
 {s['episodes_total_min']:.0f} min in total; the longest
 {len(eps)}, longest first:</p>
-{eps_html}
-<h2>Tilt over 24 hours</h2><img class="keep" alt="tilt timeline" src="{timeline}" width="100%">
-<h2>Headline figures</h2>{_table(head)}
-<h2>Data quality</h2>{_table(quality)}<h2>Pages</h2>{link_html}
-<h2>Provenance</h2>{_table(prov, cls="prov")}
+{eps_html}</section>
+<section class="keep"><h2>Tilt over 24 hours</h2>
+<img alt="tilt timeline" src="{timeline}" width="100%"></section>
+<section class="keep"><h2>Headline figures</h2>{_table(head)}</section>
+<section class="keep"><h2>Data quality</h2>{_table(quality)}</section>
+<section class="keep"><h2>Pages</h2>{link_html}</section>
+<section class="keep"><h2>Provenance</h2>{_table(prov, cls="prov")}</section>
 <h3>Parameters</h3><div class="two">{params_html}</div>
 </body></html>"""
 

@@ -147,8 +147,10 @@ for b in benches:
 
 # %%
 if len(benches) > 1:
-    fig = plots.rmse_benches(all_scores, "in-sample")
-    fig = plots.rmse_benches(all_scores, "out-of-sample")
+    for scoring in ("in-sample", "out-of-sample"):
+        fig = plots.rmse_benches(all_scores, scoring)
+        display(fig)  # before the tables
+        plt.close(fig)
     display(Markdown("Table 1 side by side: alpha (deg/s)"))
     display(wording.benches_side_by_side({b: f["alpha"] for b, f in figs.items()}
                                          ).style.format("{:.4g}", na_rep=""))

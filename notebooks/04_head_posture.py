@@ -78,12 +78,13 @@ fig = plots.sector_grid(panels, ncols=3, sectors=ep.params.sectors,
                         rings_deg=ep.params.rings_deg)
 
 # %% [markdown]
-# Each hour since the end of surgery (same rings and sectors; colour: % of that hour's worn
-# time, one scale for all hours):
+# Each hour since the end of surgery (same rings and sectors as above: chin up at the top, chin
+# down at the bottom, right ear down to the left, left ear down to the right; colour: % of that
+# hour's worn time, one scale for all hours):
 
 # %%
 hours = [w for w in posture.windows(ep, hours=True) if w.startswith("hour ")][:24]
-fig = plots.sector_multiples(ep, hours)
+fig = plots.sector_multiples(ep, hours, ncols=4)
 
 # %% [markdown]
 # ## Hour by hour
