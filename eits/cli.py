@@ -56,6 +56,14 @@ def cmd_info(args) -> int:
         f"temperature     {qc['temp_range_c'][0]:.1f} .. {qc['temp_range_c'][1]:.1f} deg C",
         f"AX6 axis swap   {qc['ax6_swap_corrected_samples']} samples corrected",
     ]
+    for label, key in (("bad block times", "n_blocks_bad_time"),
+                       ("duplicate blocks", "n_blocks_duplicate"),
+                       ("reordered blocks", "n_blocks_out_of_order"),
+                       ("other sessions", "n_blocks_session_mismatch")):
+        if qc.get(key):
+            lines.append(f"{label:<16}{qc[key]} (see eits.io.read_cwa qc['block_order'])")
+    for c in qc.get("header_conflicts") or []:
+        lines.append(f"header conflict {c}")
     if qc["truncated_bytes"]:
         lines.append(f"truncated       {qc['truncated_bytes']} bytes dropped at the end")
     if d.annotations:
