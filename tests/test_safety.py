@@ -342,3 +342,16 @@ def test_reviewed_periods_are_validated(project, tmp_path):
     f.write_text(f"t_start_s,t_end_s\n{t[500]},{t[100]}\n")
     with pytest.raises(ValueError, match="must be after"):
         read_periods(f, rec)
+
+
+@pytest.mark.parametrize("times, msg", [(["1.0", "1.0", "1.0"], "does not increase"),
+                                        (["1.0", "nan", "3.0"], "row 2: the time is empty"),
+                                        (["1.0", "", "3.0"], "row 2: the time is empty")])
+def test_csv_with_bad_times_is_one_clear_error(tmp_path, times, msg, capsys):
+    from eits.io import CwaFormatError
+    from eits.io.omgui import read_omgui_csv
+
+    f = tmp_path / "x.csv"
+    f.write_text("".join(f"{t},0,0,1\n" for t in times))
+    with pytest.raises(CwaFormatError, match=msg):
+        read_omgui_csv(f)

@@ -45,10 +45,23 @@ def read_omgui_csv(
             f"{df.shape[1]} columns and {df.shape[0]} rows",
         )
     first = df.iloc[:, 0]
-    if _is_number(first.iloc[0]):
-        t_s = pd.to_numeric(first).to_numpy(np.float64)
-    else:
-        t_s = (pd.to_datetime(first) - pd.Timestamp("1970-01-01")).dt.total_seconds().to_numpy()
+    try:
+        if _is_number(first.iloc[0]):
+            t_s = pd.to_numeric(first, errors="coerce").to_numpy(np.float64)
+        else:
+            t_s = (pd.to_datetime(first, errors="coerce")
+                   - pd.Timestamp("1970-01-01")).dt.total_seconds().to_numpy()
+    except (ValueError, TypeError) as exc:
+        raise CwaFormatError(path, None, f"the time column is not readable: {exc}") from None
+    nan = np.flatnonzero(~np.isfinite(t_s))
+    if nan.size:
+        raise CwaFormatError(path, None, f"row {int(nan[0]) + 1}: the time is empty or not a "
+                             "time; fix or drop the row")
+    back = np.flatnonzero(np.diff(t_s) <= 0)
+    if back.size:
+        raise CwaFormatError(path, None, f"row {int(back[0]) + 2}: the time does not increase "
+                             f"({t_s[back[0] + 1]!r} after {t_s[back[0]]!r}); the export "
+                             "must be in time order without repeated times")
     values = df.iloc[:, 1:].apply(pd.to_numeric, errors="coerce").to_numpy(np.float32)
     bad = ~np.isfinite(values).all(axis=1)
     if bad.any():
