@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -69,9 +70,11 @@ def main(argv=None) -> int:
         code0 = code_hash.__wrapped__()
         p = StudyParams(jobs=args.jobs)
         t2 = time.perf_counter()
+        cpu0 = _cpu_s()
         run1 = run_study(reg, params=p, progress=False,
                          log=lambda s: print("  " + s, flush=True))
         times["first run (eits study)"] = time.perf_counter() - t2
+        cpu1 = _cpu_s() - cpu0
         code1 = code_hash.__wrapped__()
         t3 = time.perf_counter()
         run2 = run_study(reg, params=p, progress=False)
@@ -87,19 +90,36 @@ def main(argv=None) -> int:
         if run1.built:
             per = sorted(run1.built.values())
             print(f"per patient report (in its worker): median {per[len(per) // 2]:.0f} s, "
-                  f"max {per[-1]:.0f} s")
+                  f"max {per[-1]:.0f} s; stages, median over patients:")
+            stages = {}
+            for d in run1.report_timings_s.values():
+                for k, v in d.items():
+                    stages.setdefault(k, []).append(v)
+            for k, v in stages.items():
+                print(f"  {k:<40s} {sorted(v)[len(v) // 2]:7.1f}")
+        n_cpu = min(args.jobs, os.cpu_count() or 1)
+        print(f"first run CPU time (this process and its workers and kernels): {cpu1:.0f} s; "
+              f"on {n_cpu} otherwise idle cores that is at least {cpu1 / n_cpu:.0f} s wall "
+              f"(measured wall {times['first run (eits study)']:.0f} s)")
         total = times["calibrate"] + times[
             "first run (eits study)"]
         print(f"from raw files (calibration + first run): {total:.0f} s "
               f"= {total / 60:.1f} min")
         if code1 != code0 or code2 != code1:
-            print("WARNING: the package's code changed during the benchmark (shared work "
-                  "tree): the second run's reports were stale; its time is not the "
-                  "nothing-changed time", file=sys.stderr)
+            print("note: the package's source changed during the benchmark (shared work "
+                  "tree); both runs used the code hash this process computed first, so the "
+                  "second run still found every report current", file=sys.stderr)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     return 0
+
+
+def _cpu_s() -> float:
+    """User + system CPU seconds of this process and its finished descendants."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 if __name__ == "__main__":

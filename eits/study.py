@@ -192,8 +192,9 @@ def one_line(exc: BaseException) -> str:
 
 # =========================================================================== running
 def _build_one(pid: str, out_root: str, registry_path: str, notebook_jobs: int = 1
-               ) -> tuple[str, str | None, float]:
-    """Worker: build one patient's report; return (pid, error or None, seconds)."""
+               ) -> tuple[str, str | None, float, dict]:
+    """Worker: build one patient's report; return (pid, error or None, seconds, the
+    report's stage timings)."""
     import warnings
 
     from eits.config import load_registry
@@ -209,8 +210,9 @@ def _build_one(pid: str, out_root: str, registry_path: str, notebook_jobs: int =
     except Exception as exc:  # noqa: BLE001 - reported in the table, the study goes on
         root = str(Path(registry_path).resolve().parent.parent)
         msg = one_line(exc).replace(root + os.sep, "").replace(root, ".")  # privacy
-        return pid, msg, time.perf_counter() - t0
-    return pid, None, time.perf_counter() - t0
+        return pid, msg, time.perf_counter() - t0, {}
+    return (pid, None, time.perf_counter() - t0,
+            dict(getattr(build_patient_report, "last_timings", {})))
 
 
 @dataclass
@@ -222,6 +224,7 @@ class StudyRun:
     built: dict = field(default_factory=dict)      # pid -> seconds
     errors: dict = field(default_factory=dict)     # pid -> one-line error
     timings_s: dict = field(default_factory=dict)  # stage -> seconds
+    report_timings_s: dict = field(default_factory=dict)  # pid -> the report's stages
     table: pd.DataFrame | None = None
 
 
@@ -331,11 +334,12 @@ def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, lo
         futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path), nb_jobs)
                    for pid in todo]
         for f in as_completed(futures):
-            pid, err, sec = f.result()
+            pid, err, sec, stages = f.result()
             if err:
                 run.errors[pid] = err
             else:
                 run.built[pid] = sec
+                run.report_timings_s[pid] = stages
             bar.update(1)
             bar.set_postfix_str(pid)
             if log:

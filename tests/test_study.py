@@ -28,10 +28,12 @@ def documented(section: str) -> list[str]:
     return re.findall(r"^\| `([^`]+)` \|", parts[0], flags=re.M)
 
 
-def _fresh_code_hash() -> str:
+def _code_hash() -> str:
+    """The code hash this process's keys use (computed once per process, so another
+    engineer's edit in a shared work tree does not make this test's reports stale)."""
     from eits.pipeline import code_hash
 
-    return code_hash.__wrapped__()
+    return code_hash()
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +57,7 @@ def sim_study(tmp_path_factory):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         run_calibration(5963777, save=True, registry=reg)
-    code = _fresh_code_hash()
+    code = _code_hash()
     run = study.run_study(reg, params=study.StudyParams(jobs=2), progress=False)
     yield root, reg, run, code
     if old is None:
@@ -145,8 +147,7 @@ def test_the_page_shows_quality_table_figures_and_provenance(sim_study):
 
 def test_current_key_is_the_reports_key(sim_study):
     root, reg, run, code = sim_study
-    if _fresh_code_hash() != code:
-        pytest.skip("the package's code changed while the test ran (shared work tree)")
+    assert _code_hash() == code
     for pid in ("s01", "s02"):
         s = json.loads((root / "reports" / pid / "summary.json").read_text())
         assert study.current_key(pid, registry=reg) == s["key"]
@@ -158,8 +159,6 @@ def test_second_run_reprocesses_nothing(sim_study):
     page = root / "reports" / "study" / "index.html"
     before = {p: p.stat().st_mtime_ns for p in (root / "reports").glob("s0*/index.html")}
     run2 = study.run_study(reg, progress=False)
-    if _fresh_code_hash() != code:
-        pytest.skip("the package's code changed while the test ran (shared work tree)")
     assert run2.built == {}
     states = run2.plan.set_index("patient")["state"]
     assert (states.drop("bad") == "current").all()
@@ -177,8 +176,6 @@ def test_a_stale_report_is_found(sim_study, tmp_path):
     s["key"] = "0" * 16
     (tmp_path / "s02" / "summary.json").write_text(json.dumps(s))
     pl = study.plan(reg, tmp_path).set_index("patient")
-    if _fresh_code_hash() != code:
-        pytest.skip("the package's code changed while the test ran (shared work tree)")
     assert pl.loc["s01", "state"] == "current"
     assert pl.loc["s02", "state"] == "stale"
     assert pl.loc["s03", "state"] == "missing"
