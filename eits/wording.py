@@ -61,40 +61,50 @@ def _pct_text(x: float) -> str:
     return f"{x:.0f} %" if x >= 1 else f"{x:.1f} %"
 
 
-def sector_reading(ep: posture.Epochs, window: str = "all") -> str:
+def sector_reading(ep: posture.Epochs, window: str = "all", *, share: bool = True) -> str:
     """One sentence reading the sector plot of a window: the share of time within the
     headline angle of supine and where the head pointed for most of the rest, e.g. "The
     head was within 30 deg of supine 84 % of the worn time; most of the rest (12 % of the
-    time) it was tilted left ear down, then chin down (3 %)."."""
+    time) it was tilted left ear down, then chin down (3 %).". Without ``share`` (a page
+    that shows the share in a table) only the rest is read: "Beyond 30 deg the head was
+    mostly tilted left ear down (12 % of the time), ..."."""
     d = ep.window(window)
     lim = ep.params.headline_deg
     if not len(d):
         return f"No worn time in the window {window!r}: nothing to read."
     tilt = d["tilt_deg"].to_numpy()
     within = 100 * float(np.mean(tilt < lim))
-    text = f"The head was within {lim:g} deg of supine {_pct_text(within)} of the worn time"
     rest = tilt >= lim
-    if not rest.any():
-        return text + "; it never tilted further."
+    if share:
+        text = f"The head was within {lim:g} deg of supine {_pct_text(within)} of the worn time"
+        if not rest.any():
+            return text + "; it never tilted further."
+    elif not rest.any():
+        return f"The head never tilted beyond {lim:g} deg."
     names = direction_names(d["direction_deg"].to_numpy()[rest])
     counts = pd.Series(names).value_counts()
-    share = 100 * counts / len(tilt)
+    pct = 100 * counts / len(tilt)
     first = counts.index[0]
-    text += (f"; most of the rest ({_pct_text(share.iloc[0])} of the time) it was tilted "
-             f"{first}")
+    if share:
+        text += (f"; most of the rest ({_pct_text(pct.iloc[0])} of the time) it was tilted "
+                 f"{first}")
+    else:
+        text = (f"Beyond {lim:g} deg the head was mostly tilted {first} "
+                f"({_pct_text(pct.iloc[0])} of the time)")
     if len(counts) > 1 and counts.iloc[1] >= 0.25 * counts.iloc[0]:
-        text += f", then {counts.index[1]} ({_pct_text(share.iloc[1])})"
+        text += f", then {counts.index[1]} ({_pct_text(pct.iloc[1])})"
     big = int((tilt >= 90).sum())
     if big:
         text += f"; beyond 90 deg {_pct_text(100 * big / len(tilt))} of the time"
     return text + "."
 
 
-def graft_table(ep: posture.Epochs, window: str = "all", *, eye: str | None = None
-                ) -> pd.DataFrame | None:
+def graft_table(ep: posture.Epochs, window: str = "all", *, eye: str | None = None,
+                supported_row: bool = True) -> pd.DataFrame | None:
     """The graft-support table of the operated eye (:func:`eits.posture.graft_time`) for a
     reader: each graft quadrant, the direction of tilt that leaves it unsupported by the
-    bubble, and the time; None when the operated eye is unknown."""
+    bubble, and the time; None when the operated eye is unknown. ``supported_row`` adds the
+    time the whole graft is supported (tilt below ``graft_min_tilt_deg``)."""
     g = posture.graft_time(ep, window)
     if g is None:
         return None
@@ -108,6 +118,8 @@ def graft_table(ep: posture.Epochs, window: str = "all", *, eye: str | None = No
     rows = []
     for (_name, r), q in zip(g.iterrows(), [*posture.QUADRANTS, None], strict=True):
         if q is None:
+            if not supported_row:  # the "within 15 deg" figure, shown elsewhere on the page
+                continue
             rows.append((f"whole graft supported (tilt < {ep.params.graft_min_tilt_deg:g} "
                          "deg)", "near supine", r["hours"], r["%"]))
         else:

@@ -53,7 +53,7 @@ display(HTML(reporting.html_table(wording.patient_facts(res.patient, ep))))
 display(wording.compliance_table(ep))
 display(Markdown(
     f"Median tilt {s['tilt_median_deg']:.1f} deg, mean {s['tilt_mean_deg']:.1f} deg. "
-    + wording.sector_reading(ep)))
+    + wording.sector_reading(ep, share=False)))
 
 # %% [markdown]
 # ## Tilt over 24 hours
@@ -121,12 +121,17 @@ display(Markdown(
 # %% [markdown]
 # ## Graft support
 # For each tilt the bubble moves away from the lowest part of the cornea; the table gives the
-# time each graft quadrant of the operated eye was that lowest part, with the direction of tilt
-# that does it.
+# time each graft quadrant of the operated eye was that lowest part (tilts of 15 deg or more),
+# with the direction of tilt that does it.
 
 # %%
-g = wording.graft_table(ep, eye=res.patient.operated_eye)
+g = wording.graft_table(ep, eye=res.patient.operated_eye, supported_row=False)
 display(g if g is not None else Markdown("Operated eye not given in the registry."))
+gmin = ep.params.graft_min_tilt_deg
+display(Markdown(f"The rest of the time (tilt below {gmin:g} deg"
+                 + (f": the 'within {gmin:g} deg' column of the compliance table"
+                    if gmin in ep.params.thresholds_deg else "")
+                 + ") the whole graft is supported."))
 
 # %% [markdown]
 # ## Wear and data quality

@@ -226,3 +226,13 @@ def test_bench_figures_cached_and_per_reference_period(project):
     assert list(f["alpha"].index) == [1, 2] and f["alpha"].index.name == "reference period"
     again = compare.bench_figures("b01")
     pd.testing.assert_frame_equal(f["alpha"], again["alpha"])
+
+
+def test_page_04_reads_the_rest_without_repeating_the_share(p01):
+    _, ep = p01
+    text = wording.sector_reading(ep, share=False)
+    assert text.startswith(("Beyond 30 deg the head was mostly tilted", "The head never"))
+    assert "within 30 deg of supine" not in text
+    g = wording.graft_table(ep, eye="left", supported_row=False)
+    assert list(g.index) == [f"{q} graft unsupported" for q in
+                             ("superior", "nasal", "inferior", "temporal")]
