@@ -144,6 +144,8 @@ def test_params_are_checked():
         FreeLivingParams(temperature="yes")
     with pytest.raises(ValueError, match="window_s"):
         FreeLivingParams(window_s=0)
+    with pytest.raises(ValueError, match="sphere_rule"):
+        FreeLivingParams(sphere_rule="gggr")
 
 
 def test_calibrate_from_recording_in_one_call(files):
@@ -167,3 +169,20 @@ def test_calibrate_from_recording_in_one_call(files):
     with pytest.warns(CalibrationWarning, match="offset"):
         out, cal, fit = calibrate_from_recording(apply(rec, wrong), wrong)
     assert cal is wrong and fit.ok
+
+
+def test_one_sided_coverage_range_rule_versus_ggir(files):
+    """Poses that never turn y below -0.1 (a head never points its top down): GGIR's rule
+    refuses, the range rule fits, and the offsets are right."""
+    rec = read_cwa(files / "bench.cwa")
+    periods = detect(rec)
+    half = periods[periods.grav_y > -0.1]
+    ggir = acc_from_recording(rec, half, FreeLivingParams(sphere_rule="ggir"))
+    assert not ggir.ok and "beyond +-0.3" in ggir.reason and "y [" in ggir.reason
+    fit = acc_from_recording(rec, half)
+    assert fit.ok and fit.axis_min[1] > -0.15 and fit.axis_max[1] - fit.axis_min[1] >= 0.8
+    assert _offset_error_mg(fit).max() <= 3.0
+    assert fit.iterations <= FreeLivingParams().max_iterations + FreeLivingParams().refine_rounds
+    # without the refinement the closest-point iteration alone is further off
+    slow = acc_from_recording(rec, half, FreeLivingParams(refine_rounds=0, max_iterations=20))
+    assert _offset_error_mg(slow).max() > _offset_error_mg(fit).max()

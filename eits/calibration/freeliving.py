@@ -26,16 +26,30 @@ Estimation (closest-point iteration, van Hees et al. 2014):
    mean magnitude is within ``max_norm_dev_g`` of 1 g, it does not straddle a gap and (when
    still periods are given) it lies inside one of them. Its mean ``a_i`` and temperature
    ``T_i`` are the data.
-2. Sphere coverage: the unit directions ``u_i = a_i / |a_i|`` must reach beyond
-   ``+-sphere_g`` on every axis (GGIR's ``spherecrit`` 0.3); otherwise the fit is refused
-   (``ok`` False, ``reason`` names the axes and the range seen). An axis never turned
-   towards gravity has its offset enter ``|a|`` only to second order: it is not observable.
+2. Sphere coverage (``sphere_rule``): with "range" (default) every axis' component of the
+   unit directions ``u_i = a_i / |a_i|`` must span at least ``min_axis_range``
+   (``max_i u_ik - min_i u_ik``); with "ggir" it must reach beyond ``+-sphere_g`` on every
+   axis (GGIR's ``spherecrit`` 0.3). The default departs from GGIR because a head's still
+   poses never turn the top of the head down: on simulated 24 h days the sensor's y axis
+   sees [-0.2, +1.0] (sitting up), GGIR's rule refuses every day, while the regression of
+   step 3 needs a spread of ``p_k``, not both signs, and the fit with the "range" rule comes
+   within 0.03 mg of the true offsets (``benchmarks/bench_clinical.py``). Otherwise the fit
+   is refused (``ok`` False, ``reason`` names the axes and the range seen). An axis never
+   turned towards gravity has its offset enter ``|a|`` only to second order: it is not
+   observable.
 3. Iteration ``j``: ``f_i = (FL2)`` with the current values, the closest point on the unit
    sphere ``p_i = f_i / |f_i|``; per axis a weighted least-squares regression of the
    measured ``a_ik`` on ``[1, p_ik, T_i - T_ref]`` gives ``o_k, g_k, b_k`` (FL1); the
    weights are ``w_i = min(1 / ||f_i| - 1|, 1 / weight_cap_g)`` (GGIR), which makes the fit
    robust to windows that are not gravity alone. Repeat until no value changes by more
    than ``tolerance`` (or ``max_iterations``).
+3b. Refinement: the closest-point iteration converges linearly and slowly when the poses
+   cover the sphere unevenly (a head's day: 1000 iterations still leave ~1 mg). It
+   minimises ``S = sum_i w_i (|f_i| - 1)^2``; with the weights held, ``S`` is minimised
+   directly by Levenberg-Marquardt (:func:`scipy.optimize.least_squares`) over ``o, g, b``,
+   the weights renewed from the result, and this repeated (at most ``refine_rounds``)
+   until no value changes by more than ``tolerance``. Standard errors then come from the
+   Jacobian ``J`` at the solution, ``cov = s^2 (J^T J)^-1``, ``s^2 = S / (n - m)``.
 4. Temperature term per axis (``temperature="auto"``): used when the windows' temperature
    span (5th to 95th percentile) is at least ``min_temp_span_c`` and the temperature is not
    confounded with the pose on that axis: the variance inflation factor of ``T - T_ref``
@@ -44,8 +58,6 @@ Estimation (closest-point iteration, van Hees et al. 2014):
    temperature coefficient).
 5. Residuals: rms of ``|a_i| - 1`` before and ``|f_i| - 1`` after, mg. A fit whose residual
    after exceeds ``max_residual_mg`` is refused.
-
-The standard errors are those of the final weighted regression.
 
 Use (:func:`acc_from_recording`): a :class:`FreeLivingFit` with ``ok``, ``reason``, the
 values, the pose spread and the residuals; :meth:`FreeLivingFit.apply` corrects a
@@ -59,9 +71,9 @@ values, warn when refused; else compare and warn).
 
 Measured (``tests/test_freeliving.py``, ``benchmarks/bench_clinical.py``): on a simulated 1-2 h
 bench recording held in random orientations the offsets come within 0.02 mg of the truth and
-the gains within 5e-5; on simulated patient days (8 h and 24 h) the still poses of a head never
-turn the sensor's y axis (the top of the head) towards or away from gravity beyond +-0.25 g, so
-the fit is refused there, as GGIR would.
+the gains within 5e-5; on simulated 24 h patient days (3 seeds) within 0.03 mg and 2e-4, in
+about 1.2 s; on 8 h days the sensor's y axis (the top of the head) is never still with more
+than +-0.25 g along it, and the fit is refused.
 """
 
 from __future__ import annotations
@@ -94,9 +106,15 @@ class FreeLivingParams:
     max_norm_dev_g : float, default 0.3
         Largest distance of a window's mean magnitude from 1 g, g (a window far from 1 g
         is not gravity alone, or the sensor is grossly off).
+    sphere_rule : str, default "range"
+        Coverage needed (module docstring, step 2): "range" (a span of
+        ``min_axis_range`` per axis) or "ggir" (both signs beyond ``sphere_g``).
     sphere_g : float, default 0.3
-        Every axis must see unit gravity components beyond +this and below -this
-        (GGIR's ``spherecrit``).
+        With ``sphere_rule`` "ggir": every axis must see unit gravity components beyond
+        +this and below -this (GGIR's ``spherecrit``).
+    min_axis_range : float, default 0.8
+        With ``sphere_rule`` "range": smallest span of every axis' unit gravity component
+        (GGIR's rule implies 0.6 with both signs; a one-sided span needs more).
     min_windows : int, default 10
         Fewest still windows for a fit.
     pose_separation_deg : float, default 30
@@ -114,7 +132,10 @@ class FreeLivingParams:
         Moving average of the block temperature (stored in 0.29 degC steps), s.
     weight_cap_g : float, default 0.01
         Weights are ``min(1 / residual, 1 / weight_cap_g)``, g (GGIR: 0.01).
-    max_iterations : int, default 1000
+    max_iterations : int, default 100
+        Closest-point iterations before the refinement (GGIR runs up to 1000 without one).
+    refine_rounds : int, default 10
+        Rounds of the refinement (step 3b); 0 turns it off.
     tolerance : float, default 1e-10
         Convergence: largest change of any value between iterations.
     max_residual_mg : float, default 10
@@ -125,7 +146,9 @@ class FreeLivingParams:
     window_s: float = 10.0
     max_sd_g: float = 0.013
     max_norm_dev_g: float = 0.3
+    sphere_rule: str = "range"
     sphere_g: float = 0.3
+    min_axis_range: float = 0.8
     min_windows: int = 10
     pose_separation_deg: float = 30.0
     temperature: str = "auto"
@@ -133,11 +156,15 @@ class FreeLivingParams:
     max_temp_vif: float = 5.0
     temp_smooth_s: float = 120.0
     weight_cap_g: float = 0.01
-    max_iterations: int = 1000
+    max_iterations: int = 100
+    refine_rounds: int = 10
     tolerance: float = 1e-10
     max_residual_mg: float = 10.0
 
     def __post_init__(self):
+        if self.sphere_rule not in ("ggir", "range"):
+            raise ValueError(f"FreeLivingParams.sphere_rule = {self.sphere_rule!r}: expected "
+                             '"ggir" or "range"')
         if self.temperature not in ("auto", "off"):
             raise ValueError(f"FreeLivingParams.temperature = {self.temperature!r}: expected "
                              '"auto" or "off"')
@@ -404,6 +431,49 @@ def _iterate(a: np.ndarray, dt: np.ndarray, use_t: np.ndarray, p: FreeLivingPara
     return o, g, b, se, w, it
 
 
+def _refine(a, dt, use_t, o, g, b, w, p: FreeLivingParams):
+    """Levenberg-Marquardt on ``sum_i w_i (|f_i| - 1)^2`` with the weights renewed between
+    rounds (module docstring, step 3b). Returns o, g, b, se (3 x 3: offset, gain,
+    temperature), w, rounds, converged."""
+    from scipy.optimize import least_squares
+
+    kt = np.flatnonzero(use_t)
+
+    def unpack(x):
+        bb = np.zeros(3)
+        bb[kt] = x[6:]
+        return x[:3], x[3:6], bb
+
+    def fun(x, sw):
+        oo, gg, bb = unpack(x)
+        return sw * (np.linalg.norm((a - oo - bb * dt[:, None]) / gg, axis=1) - 1.0)
+
+    x = np.concatenate([o, g, b[kt]])
+    converged, rounds, res = False, 0, None
+    for rounds in range(1, p.refine_rounds + 1):  # noqa: B007 - the count is reported
+        sw = np.sqrt(w)
+        res = least_squares(fun, x, args=(sw,), method="lm", xtol=1e-15, ftol=1e-15,
+                            gtol=1e-15, max_nfev=2000)
+        change = float(np.abs(res.x - x).max())
+        x = res.x
+        oo, gg, bb = unpack(x)
+        dist = np.abs(np.linalg.norm((a - oo - bb * dt[:, None]) / gg, axis=1) - 1.0)
+        w = np.minimum(1.0 / np.maximum(dist, 1e-12), 1.0 / p.weight_cap_g)
+        if change < p.tolerance:
+            converged = True
+            break
+    oo, gg, bb = unpack(x)
+    se = np.zeros((3, 3))
+    jac = res.jac
+    dof = max(1, len(a) - len(x))
+    s2 = float(np.sum(res.fun ** 2) / dof)
+    cov = s2 * np.linalg.pinv(jac.T @ jac)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    se[:, 0], se[:, 1] = sd[:3], sd[3:6]
+    se[kt, 2] = sd[6:]
+    return oo, gg, bb, se, w, rounds, converged
+
+
 # =========================================================================== the fit
 def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None,
                        params: FreeLivingParams | None = None, *,
@@ -449,14 +519,18 @@ def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None
     before = float(1000 * np.sqrt(np.mean((np.linalg.norm(a, axis=1) - 1.0) ** 2)))
     common = dict(n_windows=n, n_poses=n_poses, axis_min=lo, axis_max=hi,
                   residual_mg_before=before, windows=win, **base)
-    short = [f"{AXES[k]} [{lo[k]:+.2f}, {hi[k]:+.2f}]" for k in range(3)
-             if not (lo[k] < -p.sphere_g and hi[k] > p.sphere_g)]
-    covered = np.array([lo[k] < -p.sphere_g and hi[k] > p.sphere_g for k in range(3)])
+    if p.sphere_rule == "ggir":
+        covered = (lo < -p.sphere_g) & (hi > p.sphere_g)
+        need = f"does not reach beyond +-{p.sphere_g:g}"
+    else:
+        covered = (hi - lo) >= p.min_axis_range
+        need = f"spans less than {p.min_axis_range:g}"
+    short = [f"{AXES[k]} [{lo[k]:+.2f}, {hi[k]:+.2f}]" for k in range(3) if not covered[k]]
     notes = []
     if short:
         return FreeLivingFit(
             False, f"{src}: the still poses do not cover the sphere: unit gravity on axis "
-            f"{', '.join(short)} does not reach beyond +-{p.sphere_g:g} (over {n} still windows, "
+            f"{', '.join(short)} {need} (over {n} still windows, "
             f"{n_poses} poses); the offset and gain of such an axis are not observable",
             **common)
     temp = win["temp_c"].to_numpy(np.float64)
@@ -481,7 +555,16 @@ def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None
         notes.append("no temperature term on axis " + ", ".join(
             f"{AXES[k]} (VIF {vif[k]:.1f} > {p.max_temp_vif:g}: temperature and pose confounded)"
             for k in range(3) if covered[k] and not use_t[k]))
-    if it >= p.max_iterations:
+    if p.refine_rounds > 0:
+        o, g, b, se, w, rounds, converged = _refine(a, dt, use_t, o, g, b, w, p)
+        it += rounds
+        f = (a - o - b * dt[:, None]) / g
+        resid = np.linalg.norm(f, axis=1) - 1.0
+        after = float(1000 * np.sqrt(np.mean(resid ** 2)))
+        win = win.assign(weight=w, residual_mg=1000 * resid)
+        if not converged:
+            notes.append(f"the refinement did not converge in {p.refine_rounds} rounds")
+    elif it >= p.max_iterations:
         notes.append(f"the iteration did not converge in {p.max_iterations} steps")
     fit = FreeLivingFit(
         True, "", offset_g=o, gain=g, temp_coeff_g_per_c=b, offset_se_g=se[:, 0],
