@@ -37,7 +37,7 @@ display(Markdown(study.counts_text(t)))
 # warnings), *ok*. The thresholds are the study parameters in the provenance below.
 
 # %%
-display(study.quality_shown(c.quality))
+display(HTML(study.quality_shown(c.quality).to_html()))
 
 # %% [markdown]
 # ## Patients
@@ -61,7 +61,7 @@ fig = study.fig_compliance(t, c.headline_deg)
 
 # %%
 fig = study.fig_hourly(c.hourly, c.headline_deg)
-display(study.hourly_shown(c.hourly))
+display(HTML(study.hourly_shown(c.hourly).to_html()))
 
 # %% [markdown]
 # ## Where the heads pointed
