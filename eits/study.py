@@ -519,10 +519,15 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
                     "drift_model": r.get("drift_model"),
                     "drift_fallbacks": r.get("drift_fallbacks"),
                     "warnings_count": r.get("warnings_count")})
-    df = pd.DataFrame(out)
+    df = pd.DataFrame(out, columns=["patient", "level", "score", "issues", *_QUALITY_FIGURES])
     if len(df):
         df = df.sort_values(["score", "patient"], ascending=[False, True], kind="stable")
     return df.reset_index(drop=True)
+
+
+_QUALITY_FIGURES = ("worn_h", "hours_recorded", "gaps", "gaps_total_s", "skipped_blocks",
+                    "clipped_samples", "off_head_h", "calibrated", "calibration_gyr_method",
+                    "drift_model", "drift_fallbacks", "warnings_count")
 
 
 # =========================================================================== cohort figures

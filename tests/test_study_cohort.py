@@ -41,6 +41,9 @@ def test_quality_overview_puts_the_worst_first():
     # the thresholds are parameters
     strict = study.quality_overview(t, study.StudyParams(min_worn_h=24))
     assert strict.set_index("patient").loc["ok1", "level"] == "bad"
+    empty = study.quality_overview(t.iloc[:0])  # a registry without patients
+    assert not len(empty) and list(empty.columns) == list(q.columns)
+    assert study.quality_shown(empty).empty
 
 
 def test_cohort_hourly_median_and_quartiles():
