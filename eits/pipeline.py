@@ -35,9 +35,10 @@ import pandas as pd
 
 from eits import __version__, chain, fsutil
 from eits.calibration import SensorCalibration, apply, load_calibration
+from eits.calibration.freeliving import calibrate_from_recording
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
 from eits.epochs import epoch_table
-from eits.frames import bed_alignment, to_head_frame
+from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
 from eits.io import Recording, read_cwa
 from eits.params import PipelineParams
 from eits.stationary import read_periods, still_periods, write_periods
@@ -288,6 +289,9 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         step("calibrate")
         cal = load_calibration(entry.sensor, sensors_dir, allow_uncalibrated=p.allow_uncalibrated)
         rec = apply(rec, cal, inplace=True)
+        # the accelerometer from the recording's own still windows when the cube gave no
+        # values (thesis protocol); else the cube's values are checked against them
+        rec, cal, acc_fit = calibrate_from_recording(rec, cal)
         done("calibrate")
         step("align")
         w = entry.bed_calibration_s
@@ -301,8 +305,17 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
                 f"{reg.relative(reg.path)}: [patients.{patient_id}].surgery_end "
                 f"{entry.surgery_end} is after the end of the recording ("
                 f"{pd.Timestamp(rec.t_s[-1], unit='s').round('s')}, device clock); correct it")
-        q_mount, align = bed_alignment(rec, p.frames, still_s=w, search_from_s=surgery_s)
-        rec = to_head_frame(rec, q_mount, inplace=True)
+        stretches = mount_stretches(rec, stretch_starts(rec, getattr(entry, "remounts", ())),
+                                    p.frames, surgery_s, bed_calibration_s=w)
+        rec = to_head_frame_stretches(rec, stretches, inplace=True)
+        q_mount, align = stretches[0].q_mount, dict(stretches[0].info)
+        align["method"] = stretches[0].info.get("method", stretches[0].method)
+        align["mounts"] = [m.as_dict() for m in stretches]
+        for m in stretches[1:]:
+            if not m.certain:
+                warnings.warn(f"re-taped at {m.start_s:.0f} s: no bed calibration found "
+                              f"({m.method}); the direction figures after it are less certain",
+                              stacklevel=2)
         done("align")
         step("periods")
         reviewed = getattr(entry, "periods_file", None)
@@ -352,7 +365,9 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
                   gaps=len(rec.qc["gaps"]),
                   gaps_total_s=float(rec.qc["gaps"]["duration_s"].clip(lower=0).sum())
                   if len(rec.qc["gaps"]) else 0.0,
-                  calibrated=not cal.is_identity, orientation=p.orientation)
+                  calibrated=not cal.is_identity, orientation=p.orientation,
+                  acc_freeliving=acc_fit.summary() if acc_fit is not None else None,
+                  mounts=len(stretches))
     if cache:
         _save(folder, reg.interim_dir, key, res)
     return res
