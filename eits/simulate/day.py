@@ -88,6 +88,10 @@ class DayStates:
         tr.hold(max(1.0, t_on - 4.0 - tr.t))
         self.mounts.append(draw_mount(rng, p.mount_max_deg))
         rest = qmul(_rot("x", rng.normal(0, 3)), _rot("y", rng.normal(0, 2)))
+        if p.remount_bed_calibration:
+            # the bed calibration that follows defines supine, as at the start: the head
+            # lies straight for it (the draws above keep the random sequence)
+            rest = np.array([1.0, 0.0, 0.0, 0.0])
         head = qmul(_rot("z", heading_deg), rest)
         tr.move_to(qmul(head, self.mounts[-1]), 4.0)
         tr.q = head  # the head's again, with the new mount
