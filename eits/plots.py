@@ -361,7 +361,7 @@ def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncol
         fig.suptitle(suptitle, fontsize=10)
     fig.tight_layout(rect=(0, 0, 0.92, 1))
     if labels and ncols > 1:  # room for the side labels, which sit outside each disc
-        fig.subplots_adjust(wspace=0.9)
+        fig.subplots_adjust(wspace=1.3)
     cax = fig.add_axes((0.935, 0.2, 0.012, 0.6))
     sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
     fig.colorbar(sm, cax=cax, label="% of the window's time in the cell")
@@ -391,17 +391,19 @@ def window_title(ep, name: str, d: pd.DataFrame | None = None) -> str:
     return f"{text}: {amount} worn"
 
 
-def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int = 6
-                     ) -> plt.Figure:
+def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int = 6, *,
+                     vmax_pct: float | None = None) -> plt.Figure:
     """Small multiples of sector plots, one per window (e.g. each hour), on ONE colour scale
-    in % of each window's time (a 100 % compliant hour and a 40 % one look different)."""
+    in % of each window's time (a 100 % compliant hour and a 40 % one look different); give
+    ``vmax_pct`` (:func:`sector_max_pct`) to share the scale with another figure."""
     col = "direction_deg" if form == "gravity" else "thesis_direction_deg"
     panels = []
     for w in windows:
         d = ep.window(w)
         panels.append((window_title(ep, w, d), d[col], d["tilt_deg"], form))
     return sector_grid(panels, sectors=ep.params.sectors, rings_deg=ep.params.rings_deg,
-                       ncols=ncols, annotate=False, labels=False, panel_in=2.3)
+                       ncols=ncols, annotate=False, labels=False, panel_in=2.3,
+                       vmax_pct=vmax_pct)
 
 
 #: Shading of the epochs that are not counted (status of :mod:`eits.epochs`) on the timeline.

@@ -23,6 +23,7 @@ patient = "demo"
 key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
 
 # %%
+import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
@@ -84,7 +85,14 @@ fig = plots.sector_grid(panels, ncols=3, sectors=ep.params.sectors,
 
 # %%
 hours = [w for w in posture.windows(ep, hours=True) if w.startswith("hour ")][:24]
-fig = plots.sector_multiples(ep, hours, ncols=4)
+col = "direction_deg"
+top = plots.sector_max_pct([(w, ep.window(w)[col], ep.window(w)["tilt_deg"]) for w in hours],
+                           ep.params.sectors, ep.params.rings_deg)
+for part in (hours[:12], hours[12:]):  # two figures of 12 hours, each fits a printed page
+    if part:
+        fig = plots.sector_multiples(ep, part, ncols=4, vmax_pct=top)
+        display(fig)
+        plt.close(fig)
 
 # %% [markdown]
 # ## Hour by hour
