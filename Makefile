@@ -31,8 +31,8 @@ test: $(STAMP) ## Run the test suite
 lint: $(STAMP) ## Lint with ruff
 	$(VENV)/bin/ruff check eits tests benchmarks notebooks
 
-lab: $(STAMP) ## Jupyter Lab on the eits kernel
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+lab: $(STAMP) ## Jupyter Lab on the eits kernel (the .py notebooks open as notebooks)
+	JUPYTER_CONFIG_PATH=$(CURDIR)/.jupyter $(VENV)/bin/jupyter lab --notebook-dir=notebooks
 
 lock: $(STAMP) ## Re-pin requirements.lock from the current environment
 	{ echo '# Exact pins for the eits environment (pip freeze of a working .venv, Python 3.11).'; \

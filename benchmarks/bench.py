@@ -174,6 +174,17 @@ def orientation_tables(quick: bool) -> list[str]:
             *[("#" + ln) if ln.startswith("## ") else ln for ln in keep]]
 
 
+def clinical_tables(quick: bool) -> list[str]:
+    """The tables of benchmarks/bench_clinical.py (real study days: worn window, off-head
+    spells, re-taping, accelerometer from the recording; 3 seeds of 24 h), in a child."""
+    args = ["--hours", "2", "--seeds", "0"] if quick else ["--hours", "24", "--seeds", "0", "1",
+                                                             "2"]
+    out = subprocess.run([sys.executable, str(HERE / "bench_clinical.py"), *args],
+                         capture_output=True, text=True, check=True).stdout
+    keep = [ln for ln in out.splitlines() if ln.startswith(("#", "|", "`")) or not ln.strip()]
+    return ["\n", *[("#" + ln) if ln.startswith("# ") else ln for ln in keep]]
+
+
 def write_results(out: Path, sp: dict, acc: pd.DataFrame, bench: pd.DataFrame, args,
                   run_s: float, orientation_md: list[str] | None = None) -> None:
     n = sp["n_samples"]
@@ -241,7 +252,7 @@ def main() -> None:
         reg = make_project(Path(tmp), args.seeds, hours, bench_hours)
         sp = speed(reg, "p0", ahrs_n=2000 if args.quick else 20000)
         acc, bench = accuracy(reg, args.seeds, fusion=True)
-    orientation_md = orientation_tables(args.quick)
+    orientation_md = orientation_tables(args.quick) + clinical_tables(args.quick)
     write_results(Path(args.out), sp, acc, bench, args, time.perf_counter() - t0,
                   orientation_md)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

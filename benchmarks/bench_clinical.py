@@ -275,10 +275,10 @@ def print_table(rows: list[dict], args, run_s: float, t_sim: float) -> None:
     cube = "six faces (accelerometer values)" if args.six_faces else "thesis protocol (3 poses)"
     print(f"# Clinical study days: {args.hours:g} h after surgery, seeds {args.seeds}, cube "
           f"{cube}; run {run_s:.0f} s (simulation {t_sim:.0f} s)\n")
-    print("`pipeline` = eits.pipeline.process as wired now (one mount); `stretches` = the "
-          "free-living accelerometer fit and one mount per taping called directly (not yet "
-          "wired into process), tapings from the registry's remounts; `detected` = the same "
-          "with the tapings from the mount changes the pipeline's worn window detected.\n")
+    print("`pipeline` = eits.pipeline.process (the accelerometer calibrated from the "
+          "recording, one mount per taping from the registry's remounts); `stretches` = the "
+          "same functions called directly; `detected` = the tapings taken from the mount "
+          "changes the worn window detected instead of the registry. Targets in brackets.\n")
     print("| seed | run | within 30 deg: truth % | ours % | diff pp [0.5] | reported % | "
           "edge max err s [120] | spurious edges | spells >=10 min found/true | false "
           "spells | sector diff % [2] |")

@@ -225,6 +225,8 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
         exporter.exclude_input_prompt = True
         exporter.exclude_output_prompt = True
         body, _ = exporter.from_notebook_node(executed)
+        if "@media print" not in body:  # every page prints (A4 and Letter)
+            body = body.replace("</head>", f"<style>{print_css()}</style></head>", 1)
         fsutil.write_text(out_html, without_paths(make_offline(body)))
         if keep_ipynb:
             fsutil.write_text(keep_ipynb, nbformat.writes(executed))
@@ -575,8 +577,10 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 f02 = nb("02_stationary_periods")
                 t1 = time.perf_counter()
                 compare.comparison(res, truth=truth, registry=reg)
+                compare.first_hours_sectors(res)
                 for b in compare.benches_for(entry, reg):
                     compare.bench_scores(b, registry=reg, params=res.run_params)
+                    compare.bench_figures(b, registry=reg, params=res.run_params)
                 times["comparison and bench scores"] = time.perf_counter() - t1
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h arrays
                 f04 = nb("04_head_posture")
