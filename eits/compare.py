@@ -8,6 +8,9 @@ drift parameters and orientation settings as the report's own result; only the b
 
 Results are cached beside the patient's processed result (:func:`comparison`) and per
 bench recording (:func:`bench_scores`), keyed like :func:`eits.pipeline.cache_key`.
+
+Size: the comparisons across models and recordings (patient models, bench eq. 6, the
+thesis figures' data) share the chain calls and the cache helpers of one layer.
 """
 
 from __future__ import annotations

@@ -57,6 +57,9 @@ says that posture after it is relative to the new mount.
 
 Off-head spells are listed with their start, end, duration, source (``registry`` or
 ``detected``) and reason (:func:`wear_status`).
+
+Size: the epoch builders and the worn window (status, off-head spells, removal, mount
+changes) work on the same epoch table and thresholds (:class:`WearParams`).
 """
 
 from __future__ import annotations

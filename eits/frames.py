@@ -24,6 +24,9 @@ or, without one, estimated from the stretch's dominant still posture and marked 
 certain); :func:`to_head_frame_stretches` rotates each stretch with its own mount. Note that
 a bed calibration defines supine: a head lying a few degrees off supine in it tilts every
 posture of its stretch by that much (no calibration can see it).
+
+Size: the bed calibration and the per-taping mounts use the same still-window and nod
+analysis; a re-taped mount is a bed calibration found later.
 """
 
 from __future__ import annotations

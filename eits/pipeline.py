@@ -15,6 +15,10 @@ the code (a hash of the package's source files).
 
 The heavy arrays are float32 and intermediate copies are released as soon as the next
 step has them (a 24 h recording peaks well under 1.5 GB).
+
+Size: the one chain of a patient and its cache (key, save, load) belong together: the
+cache must write exactly what ``process`` returns; the steps themselves live in their
+modules.
 """
 
 from __future__ import annotations

@@ -1,4 +1,8 @@
-"""Figures: each function takes data and returns a matplotlib Figure."""
+"""Figures: each function takes data and returns a matplotlib Figure.
+
+Size: every figure of the reports, one function each, sharing the sector geometry and
+time-axis helpers; split by page it would repeat them.
+"""
 
 from __future__ import annotations
 

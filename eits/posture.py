@@ -27,6 +27,9 @@ head, z out of the forehead):
 
 The air bubble under the graft rises to the highest point of the anterior chamber, so
 the gravity form is the physically relevant one (DOMAIN.md).
+
+Size: the clinical figures (compliance, hourly, episodes, categories, movement, graft
+quadrants, summary) all read the same :class:`Epochs` and windows; each is short.
 """
 
 from __future__ import annotations

@@ -4,6 +4,9 @@
 with papermill and the given parameters, and writes self-contained HTML (images
 embedded, code hidden, no script, style or font from the network). A failing cell
 raises :class:`ReportError` naming the notebook and the cell; no HTML is written then.
+
+Size: running a notebook, the offline HTML, the index page and publishing a report are
+one path from a processed result to a folder a person opens.
 """
 
 from __future__ import annotations

@@ -74,6 +74,9 @@ bench recording held in random orientations the offsets come within 0.02 mg of t
 the gains within 5e-5; on simulated 24 h patient days (3 seeds) within 0.03 mg and 2e-4, in
 about 1.2 s; on 8 h days the sensor's y axis (the top of the head) is never still with more
 than +-0.25 g along it, and the fit is refused.
+
+Size: one method (van Hees et al. 2014) with its documented equations, the coverage
+rules and the pipeline's single call.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Vectorised reader for Axivity AX3/AX6 ``.cwa`` files.
 
-The format is described in ``docs/CWA_FORMAT.md`` of the shared material (sections
+The format is described in ``docs/cwa_format.md`` of this repository (sections
 are cited as §n below). The reader works on the whole file at once as an array of
 512-byte blocks: no Python loop runs per sample or per block.
 
@@ -16,6 +16,10 @@ are cited as §n below). The reader works on the whole file at once as an array 
 6. time (:func:`_ordered_times`, :func:`_sample_times`, §8) and segments;
 7. samples (:func:`_decode_samples`, §6, §7, §10), compiled in :mod:`eits.io._kernels`;
 8. QC tables.
+
+Size: one reader in named stages (header, block region, screening, header against
+blocks, consistency, time, samples, QC tables), the consistency rules apart in
+:mod:`eits.io._consistency`; the stages share the block arrays of one file.
 """
 
 from __future__ import annotations

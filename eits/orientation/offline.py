@@ -122,6 +122,9 @@ F. Gustafsson, "Determining the initial states in forward-backward filtering", I
 Transactions on Signal Processing, 1996 (zero-phase filtering and its end transients).
 D. Laidig et al., "BROAD - A Benchmark for Robust Inertial Orientation Estimation",
 Data 6(7):72, 2021, doi:10.3390/data6070072 (the trials it is scored on).
+
+Size: one estimator, about half of it the documented equations and their compiled
+kernels, which numba needs in one module to inline.
 """
 
 from __future__ import annotations
