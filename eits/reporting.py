@@ -558,6 +558,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"):
         _recover(out_root, patient_id)
         partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
+        os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)
         try:
             truth = None
             if entry.truth:

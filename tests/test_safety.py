@@ -272,6 +272,9 @@ def test_report_pages_carry_no_absolute_paths_and_valid_json(project):
     from eits.reporting import build_patient_report
 
     out = build_patient_report("p01", project / "reports-privacy")
+    old = os.umask(0o022)
+    os.umask(old)
+    assert out.stat().st_mode & 0o777 == 0o777 & ~old  # readable like any folder, not 0700
     for page in out.glob("*.html"):
         html = page.read_text()
         assert str(project) not in html, page.name
