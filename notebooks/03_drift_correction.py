@@ -118,6 +118,12 @@ display(wording.period_alpha_beta(cmp["alpha"], cmp["beta"], starts).style.forma
 # RMSE against hours from the start (thesis fig. 13), roll, pitch and yaw of the raw,
 # calibrated and corrected recording (thesis figs. 5, 10-12) and tables 1-2 for its hourly
 # reference periods.
+#
+# **Yaw is unwrapped** before it is scored: a heading that drifted by a whole turn is 360 deg
+# off, not 0 (scored wrapped, as a plain reading of eq. 6 would, the raw gyroscope can score
+# better than the calibrated one purely because its drift wrapped around). Each estimate's
+# heading is unwrapped relative to this report's own model, whose drift difference unwraps
+# without ambiguity (`eits.evaluation.rmse_eq6`); roll and pitch are the wrapped angles.
 
 # %%
 if not benches:
