@@ -6,6 +6,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 KERNEL := eits
 PATIENT ?= demo
+# ids reach the shell through the environment ("$$PATIENT"), never pasted into a command line
+export PATIENT SENSOR
 
 .DEFAULT_GOAL := help
 .PHONY: help setup test lint lab clean lock bench bench-parts demo-data calibration report reports
@@ -50,16 +52,16 @@ bench-parts: $(STAMP) demo-data ## The single benchmarks: reader, simulator, cub
 SENSOR ?= 5963777
 
 calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibration SENSOR=<device id or .cwa>
-	@if [ "$(SENSOR)" = "5963777" ]; then $(MAKE) --no-print-directory demo-data; fi
-	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor='$(SENSOR)' -p save=True \
-	  --out 'reports/sensors/$(notdir $(basename $(SENSOR))).html'
+	@if [ "$$SENSOR" = "5963777" ]; then $(MAKE) --no-print-directory demo-data; fi
+	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor="$$SENSOR" -p save=True \
+	  --out "reports/sensors/$$(basename "$${SENSOR%.cwa}").html"
 
 report: $(STAMP) ## Patient report: make report PATIENT=<id> writes reports/<id>/index.html
-	@$(VENV)/bin/eits check-id '$(PATIENT)'
-	@if [ '$(PATIENT)' = "demo" ]; then $(MAKE) --no-print-directory demo-data \
+	@$(VENV)/bin/eits check-id "$$PATIENT"
+	@if [ "$$PATIENT" = "demo" ]; then $(MAKE) --no-print-directory demo-data \
 	  data/sensors/5963777.toml; fi
-	@start=$$(date +%s); $(VENV)/bin/eits report '$(PATIENT)' && \
-	  echo "make report PATIENT=$(PATIENT): $$(( $$(date +%s) - start )) s"
+	@start=$$(date +%s); $(VENV)/bin/eits report "$$PATIENT" && \
+	  echo "make report PATIENT=$$PATIENT: $$(( $$(date +%s) - start )) s"
 
 data/sensors/5963777.toml: data/raw/demo_cube.cwa
 	$(MAKE) --no-print-directory calibration SENSOR=5963777
