@@ -10,7 +10,8 @@ PATIENT ?= demo
 export PATIENT SENSOR
 
 .DEFAULT_GOAL := help
-.PHONY: help setup test lint lab clean lock bench bench-parts demo-data calibration report reports
+.PHONY: help setup test lint lab clean lock bench bench-parts demo-data calibration report reports \
+  study demo-study
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | \
@@ -71,6 +72,26 @@ reports: $(STAMP) ## Reports of every registered patient (parallel with make -j)
 
 report-%: $(STAMP)
 	$(MAKE) --no-print-directory report PATIENT=$*
+
+JOBS ?= 2
+STUDY_N ?= 20
+STUDY_DIR := data/demo-study
+export JOBS
+
+study: $(STAMP) ## Every registered patient's report (missing or stale only, JOBS at once) and reports/study/
+	@if [ -z "$$EITS_REGISTRY" ]; then $(MAKE) --no-print-directory demo-data \
+	  data/sensors/5963777.toml; fi
+	@start=$$(date +%s); $(VENV)/bin/eits study --jobs "$$JOBS" && \
+	  echo "make study: $$(( $$(date +%s) - start )) s"
+
+demo-study: $(STUDY_DIR)/data/sensors/5963777.toml ## Simulate STUDY_N (20) 24 h patients in data/demo-study/ and calibrate their sensor
+
+$(STUDY_DIR)/data/patients.toml: | $(STAMP)
+	$(VENV)/bin/eits demo --study $(STUDY_N) --raw-dir $(STUDY_DIR)/data/raw --registry $@
+
+$(STUDY_DIR)/data/sensors/5963777.toml: $(STUDY_DIR)/data/patients.toml
+	EITS_REGISTRY=$< $(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=5963777 \
+	  -p save=True --out $(STUDY_DIR)/reports/sensors/5963777.html
 
 DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa \
   data/raw/demo_bench2.cwa

@@ -2,7 +2,8 @@
 
 Subcommands: ``info`` (what a .cwa file holds), ``convert`` (to Parquet or CSV),
 ``simulate`` (synthetic recordings with ground truth), ``demo`` (the demo data),
-``report``, ``notebook``, ``patients``, ``check-id``.
+``report``, ``notebook``, ``patients``, ``check-id``, ``study`` (every patient and the
+cohort page).
 
 Every error a user can cause (bad input, a missing or unwritable file or folder, a full
 disk, a closed pipe, a bad argument) is printed as one line naming the file, key or
@@ -147,8 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--kind", default="patient", choices=["patient", "bench", "sensor"])
     s.set_defaults(func=cmd_check_id)
     from eits.cli_simulate import add_cli
+    from eits.cli_study import add_cli as add_study_cli
 
     add_cli(sub)
+    add_study_cli(sub)
     return p
 
 

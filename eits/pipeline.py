@@ -383,6 +383,20 @@ def _relative_message(msg: str, reg) -> str:
     return msg.replace(root + os.sep, "").replace(root, ".")
 
 
+def is_cached(patient_id: str, *, registry=None, params: PipelineParams | None = None,
+              sensors_dir: str | os.PathLike | None = None) -> bool:
+    """Whether :func:`process` would read this patient's result from the cache (the key
+    of the current inputs, parameters and code is there); costs one hash of the file."""
+    check_id(patient_id, "patient")
+    reg = registry or load_registry()
+    entry = reg.patient(patient_id)
+    sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
+    p = (params or PipelineParams()).for_patient(entry)
+    key = cache_key(entry, reg, p, sensors_dir=sensors_dir,
+                    recording_sha256=fsutil.file_sha256(entry.recording))
+    return (reg.interim_dir / patient_id / f"{key}.json").exists()
+
+
 def load(patient_id: str, key: str, *, registry=None) -> Processed:
     """The cached result ``key`` of a patient (what every report page reads).
 

@@ -458,7 +458,10 @@ the head (chin down = head forward, as when sitting up). Each cell: % of the wor
 
 #: Files a report run writes into ``reports/<id>/`` (the only ones it ever deletes there).
 MARKER = ".eits-report"
-REPORT_FILES = ("index.html", "[0-9][0-9]_*.html", "summary.json", MARKER)
+REPORT_FILES = ("index.html", "[0-9][0-9]_*.html", "summary.json", MARKER, "epochs.csv",
+                "epochs.parquet", "hourly.csv", "episodes.csv", "off_head.csv",
+                "compliance.csv", "periods.csv", "quality.json", "patients.csv", "failed.json",
+                "provenance.json", ".eits-study")
 
 
 def _json_safe(x):
@@ -565,9 +568,11 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 from eits.simulate import Truth
 
                 truth = Truth.load(entry.truth)
-            res = pipeline.process(patient_id, registry=reg, params=params)
-            need = not res.from_cache or not compare.is_cached(res, truth=truth)
-            if need:  # the full-rate arrays for the comparison; saved to the same key
+            res = None
+            if pipeline.is_cached(patient_id, registry=reg, params=params):
+                res = pipeline.process(patient_id, registry=reg, params=params)
+            if res is None or not compare.is_cached(res, truth=truth):
+                # computed once, with the full-rate arrays the comparison needs (and saved)
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        keep_arrays=True)
             times["processing"] = time.perf_counter() - t0
@@ -592,7 +597,11 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 for name, f in (("02_stationary_periods", f02), ("04_head_posture", f04),
                                 ("03_drift_correction", f03)):
                     times[f"notebook {name}"] = f.result()
-            summary = res.summary()
+            from eits import exports, posture
+
+            ep = res.posture()
+            summary = posture.summary(ep, res.qc, gaps=res.gaps)
+            exports.write_exports(res, partial, ep=ep)  # tables for R, SPSS (docs/exports.md)
             links = {TITLES[nb]: f"{nb}.html" for nb in PATIENT_NOTEBOOKS}
             run_s = time.perf_counter() - t0
             fsutil.write_text(partial / "index.html", build_index(res, summary, links, run_s))
