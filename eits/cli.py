@@ -138,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="sets",
                    help="a run parameter (eits.params.PipelineParams, dotted for a step's "
                         "own: --set drift_model=nmni --set stationary.outlier_dps=0.05)")
+    s.add_argument("--force", action="store_true",
+                   help="rebuild the report even when it is current")
     s.add_argument("--out", default=None, help="reports folder (default: reports/ of the "
                                                "study folder)")
     s.set_defaults(func=cmd_report)
@@ -161,7 +163,8 @@ def cmd_report(args) -> int:
     from eits.reporting import build_patient_report
 
     t0 = time.perf_counter()
-    out = build_patient_report(args.patient, args.out, params=_run_params(args.sets))
+    out = build_patient_report(args.patient, args.out, params=_run_params(args.sets),
+                               force=args.force)
     times = getattr(build_patient_report, "last_timings", {})
     for name, sec in times.items():
         print(f"  {name:<40s} {sec:6.1f} s")

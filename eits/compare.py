@@ -145,14 +145,14 @@ def _comparison_base(processed: Processed, truth, vqf, bias_step) -> Path | None
     return processed.interim_dir / f"{processed.key}.cmp-{tag}"
 
 
-def is_cached(processed: Processed, *, truth=None, vqf: str | None = "batch",
+def is_cached(processed: Processed, *, truth=None, vqf: str | None = None,
               bias_step: int = 2000) -> bool:
     """Whether :func:`comparison` of this result is in the cache."""
     base = _comparison_base(processed, truth, vqf, bias_step)
     return base is not None and Path(f"{base}.json").exists()
 
 
-def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = "batch",
+def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = None,
                bias_step: int = 2000) -> dict:
     """The model comparison of a processed result, cached beside it (key + settings).
 

@@ -529,8 +529,20 @@ def _recover(out_root: Path, patient_id: str) -> None:
             fsutil.remove_owned(d, out_root, REPORT_FILES, rmdir=True)
 
 
+def report_key(res) -> str:
+    """What a published report depends on beyond the processed result's key (which holds
+    the inputs, parameters and the package's code): the notebooks' sources."""
+    import hashlib
+
+    h = hashlib.sha256(res.key.encode())
+    for name in PATIENT_NOTEBOOKS:
+        h.update(notebook_path(name).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
-                         *, jobs: int = 2, registry=None, params=None) -> Path:
+                         *, jobs: int = 2, registry=None, params=None,
+                         force: bool = False) -> Path:
     """Process a patient once and write ``<out_root>/<id>/``: notebooks 02-04 and an index.
 
     The id is checked (:func:`eits.config.check_id`) and looked up in the registry before
@@ -538,7 +550,9 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     comparison run once, here; every page reads that one cached result by its key. The
     report is assembled in a temporary folder of its own and published only when every
     page succeeded (:func:`publish`): a failure or Ctrl-C leaves the previous report as it
-    was. ``params`` (:class:`eits.params.PipelineParams`) reach every step and page: the
+    was. A published report of the same processed result, code and notebooks is current:
+    it is kept as it is unless ``force`` (``eits report --force``).
+    ``params`` (:class:`eits.params.PipelineParams`) reach every step and page: the
     pages read the result of exactly these parameters by its key. Raises
     :class:`ReportError` naming the failing cell.
     """
@@ -576,40 +590,56 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        keep_arrays=True)
             times["processing"] = time.perf_counter() - t0
-            params = {"patient": patient_id, "key": res.key}
-            with ThreadPoolExecutor(max_workers=jobs) as pool:
+            rkey = report_key(res)
+            if not force and final.is_dir() and (final / MARKER).exists() and \
+                    f"report {rkey}" in (final / MARKER).read_text():
+                # nothing changed: the published report is of this very result and code
+                fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)
+                times["total"] = time.perf_counter() - t0
+                build_patient_report.last_timings = {**times, "report is current": 0.0}
+                return final
+            nb_params = {"patient": patient_id, "key": res.key}
+            with ThreadPoolExecutor(max_workers=max(jobs, 3) + 2) as pool:
                 def nb(name):
-                    return pool.submit(run_notebook, name, params, partial / f"{name}.html")
+                    return pool.submit(run_notebook, name, nb_params, partial / f"{name}.html")
 
                 # pages 02 and 04 read only the processed result: they run while the
                 # comparison and the bench scores are computed for page 03
-                f02 = nb("02_stationary_periods")
+                futures = {n: nb(n) for n in ("02_stationary_periods", "04_head_posture")}
                 t1 = time.perf_counter()
-                compare.comparison(res, truth=truth, registry=reg)
-                compare.first_hours_sectors(res)
-                for b in compare.benches_for(entry, reg):
+
+                def bench(b):  # per sensor and parameters: cached for every later patient
                     compare.bench_scores(b, registry=reg, params=res.run_params)
                     compare.bench_figures(b, registry=reg, params=res.run_params)
+
+                # the bench recordings beside the patient's comparison (the steps between
+                # the compiled kernels are single-threaded: running them side by side keeps
+                # both cores busy)
+                work = [pool.submit(bench, b) for b in compare.benches_for(entry, reg)]
+                compare.comparison(res, truth=truth, registry=reg)
+                compare.first_hours_sectors(res)
+                for f in work:
+                    f.result()
                 times["comparison and bench scores"] = time.perf_counter() - t1
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h arrays
-                f04 = nb("04_head_posture")
-                f03 = nb("03_drift_correction")
-                for name, f in (("02_stationary_periods", f02), ("04_head_posture", f04),
-                                ("03_drift_correction", f03)):
-                    times[f"notebook {name}"] = f.result()
-            from eits import exports, posture
+                futures["03_drift_correction"] = nb("03_drift_correction")
+                from eits import exports, posture
 
-            ep = res.posture()
-            summary = posture.summary(ep, res.qc, gaps=res.gaps)
-            exports.write_exports(res, partial, ep=ep)  # tables for R, SPSS (docs/exports.md)
-            links = {TITLES[nb]: f"{nb}.html" for nb in PATIENT_NOTEBOOKS}
+                ep = res.posture()  # the index and the exports, while the pages run
+                summary = posture.summary(ep, res.qc, gaps=res.gaps)
+                exports.write_exports(res, partial, ep=ep)  # for R, SPSS (docs/exports.md)
+                links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
+                index = build_index(res, summary, links, time.perf_counter() - t0)
+                for name, f in futures.items():
+                    times[f"notebook {name}"] = f.result()
             run_s = time.perf_counter() - t0
-            fsutil.write_text(partial / "index.html", build_index(res, summary, links, run_s))
+            fsutil.write_text(partial / "index.html", index)
             fsutil.write_text(partial / "summary.json", json.dumps(_json_safe(
                 {"patient": patient_id, "key": res.key, **summary,
                  "processing_s": times["processing"], "report_s": run_s}),
                 indent=1, allow_nan=False))
-            fsutil.write_text(partial / MARKER, f"eits report of {patient_id}, key {res.key}\n")
+            fsutil.write_text(partial / MARKER, f"eits report of {patient_id}, key {res.key}, "
+                                                f"report {rkey}\n")
             publish(partial, final, out_root)
         except BaseException:
             fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)

@@ -16,7 +16,9 @@
 # periods of this recording: the thesis's linear regression (section 3.2, the mean of the
 # neighbouring periods in between, fig. 8), the same fits interpolated in time, NMNI (no motion,
 # no integration), a temperature model, and the temperature model with its residual interpolated
-# between periods. VQF, with its own bias estimation, runs beside them. The thesis's figures
+# between periods. Each runs with this report's orientation estimator; the thesis's Madgwick
+# filter runs beside them with the report's model (VQF and Fusion are compared in
+# `make bench`, `benchmarks/RESULTS.md`). The thesis's figures
 # (figs. 5 and 10-16, tables 1-2) are reproduced on the bench recordings of this sensor and on
 # the patient's first 3 hours.
 

@@ -85,8 +85,11 @@ def test_failed_report_leaves_nothing_complete(project, monkeypatch):
 
     before = {f.name: f.read_bytes() for f in good.iterdir()}
     monkeypatch.setattr(reporting, "run_notebook", boom)
+    # nothing changed: the published report is current and kept without running a page
+    assert reporting.build_patient_report("p01", project / "reports2") == good
+    assert "report is current" in reporting.build_patient_report.last_timings
     with pytest.raises(reporting.ReportError, match="failed in cell 3"):
-        reporting.build_patient_report("p01", project / "reports2")
+        reporting.build_patient_report("p01", project / "reports2", force=True)
     # the previous complete report is untouched; no temporary folder is left
     assert {f.name: f.read_bytes() for f in good.iterdir()} == before
     assert not list((project / "reports2").glob(".p01.partial-*"))
