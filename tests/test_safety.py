@@ -358,3 +358,13 @@ def test_csv_with_bad_times_is_one_clear_error(tmp_path, times, msg, capsys):
     f.write_text("".join(f"{t},0,0,1\n" for t in times))
     with pytest.raises(CwaFormatError, match=msg):
         read_omgui_csv(f)
+
+
+def test_output_that_is_a_folder_or_in_a_missing_place_is_one_line(project, tmp_path, capsys):
+    src = project / "data" / "raw" / "p01.cwa"
+    assert main(["convert", str(src), str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "is a folder" in err and err.count("\n") == 1
+    assert main(["info", str(tmp_path / "nowhere" / "x.cwa")]) == 2
+    err = capsys.readouterr().err
+    assert "x.cwa" in err and err.count("\n") == 1 and "Traceback" not in err
