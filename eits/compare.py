@@ -303,10 +303,9 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
                 "sum_deg"]]
 
 
-def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,
-                 sensors_dir=None, cache: bool = True) -> pd.DataFrame:
-    """Thesis eq. 6 scores of every bias model on a registered bench recording
-    (:func:`score_models`), with the run's parameters, cached by content and parameters."""
+def _bench_cache(bench_id: str, registry, params, sensors_dir, extra: dict):
+    """A bench recording's entry and the cache key and folder of a result computed from it
+    (content, calibration file, code, reference periods, parameters and ``extra``)."""
     check_id(bench_id, "bench")
     reg = registry or load_registry()
     if bench_id not in reg.bench:
@@ -317,11 +316,20 @@ def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None 
     sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
     cal_path = sensors_dir / f"{b.sensor}.toml"
     key = hashlib.sha256(json.dumps({
-        "input": fsutil.file_sha256(b.recording), "code": code_hash(),
+        **extra, "input": fsutil.file_sha256(b.recording), "code": code_hash(),
         "calibration": cal_path.read_text() if cal_path.exists() else "none",
         "reference": b.reference_periods_min, "params": p.to_dict()},
         sort_keys=True, default=str).encode()).hexdigest()[:16]
     folder = fsutil.ensure_inside(reg.interim_dir / bench_id, reg.interim_dir, "cache")
+    return reg, b, p, sensors_dir, key, folder
+
+
+def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,
+                 sensors_dir=None, cache: bool = True) -> pd.DataFrame:
+    """Thesis eq. 6 scores of every bias model on a registered bench recording
+    (:func:`score_models`), with the run's parameters, cached by content and parameters."""
+    reg, b, p, sensors_dir, key, folder = _bench_cache(bench_id, registry, params, sensors_dir,
+                                                       {"what": "scores"})
     path = folder / f"{key}.scores.parquet"
     if cache and path.exists():
         return pd.read_parquet(path)
@@ -407,21 +415,8 @@ def bench_figures(bench_id: str, *, registry=None, params: PipelineParams | None
     """
     from eits.orientation import euler
 
-    check_id(bench_id, "bench")
-    reg = registry or load_registry()
-    if bench_id not in reg.bench:
-        raise KeyError(f"{reg.relative(reg.path)}: no bench recording '{bench_id}'; "
-                       f"registered: {sorted(reg.bench)}")
-    b = reg.bench[bench_id]
-    p = params or PipelineParams()
-    sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
-    cal_path = sensors_dir / f"{b.sensor}.toml"
-    key = hashlib.sha256(json.dumps({
-        "what": "figures", "rate_hz": rate_hz, "input": fsutil.file_sha256(b.recording),
-        "code": code_hash(), "calibration": cal_path.read_text() if cal_path.exists()
-        else "none", "reference": b.reference_periods_min, "params": p.to_dict()},
-        sort_keys=True, default=str).encode()).hexdigest()[:16]
-    folder = fsutil.ensure_inside(reg.interim_dir / bench_id, reg.interim_dir, "cache")
+    reg, b, p, sensors_dir, key, folder = _bench_cache(bench_id, registry, params, sensors_dir,
+                                                       {"what": "figures", "rate_hz": rate_hz})
     path = folder / f"{key}.figures.npz"
     if cache and path.exists():
         return _load_bench_figures(path)

@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+from eits import _strict
 from eits.calibration.model import SensorCalibration, _now, file_sha256
 from eits.calibration.protocol import THESIS_PROTOCOL, Turn, describe, parse_protocol
 from eits.calibration.validate import CalibrationError, CalibrationWarning, UncalibratedWarning
@@ -56,11 +57,7 @@ class CubeParams:
     @classmethod
     def from_dict(cls, d: dict) -> CubeParams:
         """Build from a mapping; an unknown key raises KeyError naming it."""
-        names = {f.name for f in fields(cls)}
-        bad = set(d) - names
-        if bad:
-            raise KeyError(f"CubeParams: unknown key(s) {sorted(bad)}; known {sorted(names)}")
-        return cls(**d)
+        return _strict.from_dict(cls, d)
 
 
 @dataclass

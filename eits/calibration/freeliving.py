@@ -83,11 +83,12 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+from eits import _strict
 from eits._numeric import window_stats
 from eits.calibration.model import SensorCalibration
 from eits.calibration.validate import CalibrationWarning, UncalibratedWarning
@@ -178,12 +179,7 @@ class FreeLivingParams:
     @classmethod
     def from_dict(cls, d: dict) -> FreeLivingParams:
         """Build from a mapping; an unknown key raises KeyError naming it."""
-        names = {f.name for f in fields(cls)}
-        bad = set(d) - names
-        if bad:
-            raise KeyError(f"FreeLivingParams: unknown key(s) {sorted(bad)}; known "
-                           f"{sorted(names)}")
-        return cls(**d)
+        return _strict.from_dict(cls, d)
 
 
 @dataclass

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
+from eits import _strict
 from eits.calibration.cube import CubeParams, CubeResult, estimate_from_cube
 from eits.calibration.model import file_sha256
 from eits.calibration.protocol import THESIS_PROTOCOL, describe, parse_protocol
@@ -53,11 +54,7 @@ class VerdictParams:
     @classmethod
     def from_dict(cls, d: dict) -> VerdictParams:
         """Build from a mapping; an unknown key raises KeyError naming it."""
-        names = {f.name for f in fields(cls)}
-        bad = set(d) - names
-        if bad:
-            raise KeyError(f"VerdictParams: unknown key(s) {sorted(bad)}; known {sorted(names)}")
-        return cls(**d)
+        return _strict.from_dict(cls, d)
 
 
 @dataclass(frozen=True)

@@ -129,11 +129,12 @@ kernels, which numba needs in one module to inline.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
+from eits import _strict
 from eits.orientation.madgwick import acc_to_q, heading_of
 from eits.orientation.quaternion import qmul
 
@@ -182,11 +183,7 @@ class OfflineParams:
     @classmethod
     def from_dict(cls, d: dict) -> OfflineParams:
         """Build from a mapping; an unknown key raises KeyError naming it."""
-        names = {f.name for f in fields(cls)}
-        bad = set(d) - names
-        if bad:
-            raise KeyError(f"OfflineParams: unknown key(s) {sorted(bad)}; known {sorted(names)}")
-        return cls(**d)
+        return _strict.from_dict(cls, d)
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=_FAST)
