@@ -145,15 +145,18 @@ def sim_load(reg_path: Path, seeds: list[int]) -> dict:
     """Per seed: the pipeline's head-frame, drift-corrected recording, its Madgwick
     orientation and the truth."""
     from eits.config import load_registry
+    from eits.params import PipelineParams
     from eits.pipeline import process
     from eits.simulate import Truth
 
     reg = load_registry(reg_path)
     out = {}
+    madgwick = PipelineParams(orientation="madgwick")  # the default is the offline estimator
     for s in seeds:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = process(f"p{s}", registry=reg, keep_arrays=True, cache=False, progress=False)
+            res = process(f"p{s}", registry=reg, params=madgwick, keep_arrays=True,
+                          cache=False, progress=False)
         out[s] = (res.recording, res.q_head, Truth.load(res.patient.truth))
     return out
 
