@@ -201,7 +201,7 @@ def _plain_qc(qc: dict) -> dict:
     return {k: v for k, v in qc.items() if not isinstance(v, pd.DataFrame)}
 
 
-def _reduced(t_s, x: np.ndarray, step: int) -> np.ndarray:
+def _reduced(x: np.ndarray, step: int) -> np.ndarray:
     """Means over consecutive groups of ``step`` rows (float32), for figures (in chunks:
     no full-rate temporary)."""
     m = len(x) // step
@@ -220,7 +220,7 @@ def _arrays_before(rec: Recording, rate_hz: float) -> dict:
     n = (rec.n_samples // step) * step
     first = int(np.searchsorted(rec.t_s, rec.t_s[0] + 600.0))
     return {"t_s": rec.t_s[:n:step] + 0.5 * (step - 1) / rec.fs_hz,
-            "gyr_dps": _reduced(None, rec.gyr_dps, step),
+            "gyr_dps": _reduced(rec.gyr_dps, step),
             "first_t_s": rec.t_s[:first].copy(), "first_gyr_dps": rec.gyr_dps[:first].copy(),
             "_step": step}
 
@@ -229,7 +229,7 @@ def _arrays_after(arrays: dict, rec: Recording, q: np.ndarray) -> dict:
     """Add the model's bias (before - after, reduced) and the reduced orientation."""
     step = arrays.pop("_step")
     n = len(arrays["t_s"]) * step
-    arrays["bias_dps"] = arrays["gyr_dps"] - _reduced(None, rec.gyr_dps, step)
+    arrays["bias_dps"] = arrays["gyr_dps"] - _reduced(rec.gyr_dps, step)
     arrays["q_head"] = q[:n:step].astype(np.float32)
     return arrays
 
