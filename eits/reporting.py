@@ -466,21 +466,9 @@ REPORT_FILES = ("index.html", "[0-9][0-9]_*.html", "summary.json", MARKER, "epoc
 
 def _json_safe(x):
     """NaN and infinities -> None, numpy scalars -> Python, recursively (valid JSON)."""
-    import math
+    from eits.posture import json_safe
 
-    import numpy as np
-
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, pd.Timestamp):
-        return x.isoformat()
-    return x
+    return json_safe(x)
 
 
 def publish(partial: Path, final: Path, out_root: Path) -> None:

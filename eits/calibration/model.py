@@ -21,9 +21,7 @@ and an unknown key anywhere is an error, so a units slip (an offset of 20 g) or 
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import os
-import tempfile
 import tomllib
 import warnings
 from dataclasses import dataclass, field, fields
@@ -33,7 +31,7 @@ import numpy as np
 import pandas as pd
 import tomli_w
 
-from eits import __version__
+from eits import __version__, fsutil
 from eits.calibration.validate import (
     ACC_CORRECTION,
     GYR_CORRECTION,
@@ -46,6 +44,7 @@ from eits.calibration.validate import (
     _matrix,
     check_values,
 )
+from eits.fsutil import file_sha256  # noqa: F401  (the one hash; re-exported)
 from eits.io import Recording
 
 
@@ -123,7 +122,7 @@ class SensorCalibration:
         folder = Path(folder) if folder is not None else default_sensors_dir()
         path = folder / f"{self.device_id}.toml"
         check_values(self, str(path))
-        _write_atomic(path, self.to_toml())
+        fsutil.write_text(path, self.to_toml())
         return path
 
     @classmethod
@@ -231,33 +230,11 @@ def _now() -> str:
     return _dt.datetime.now().replace(microsecond=0).isoformat()
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def default_sensors_dir() -> Path:
     """The registry's sensor folder (:attr:`eits.config.Registry.sensors_dir`)."""
     from eits.config import load_registry
 
     return load_registry(check_files=False).sensors_dir
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """SHA-256 of a file, hex."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 22), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 # =========================================================================== apply
