@@ -9,13 +9,68 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.collections import PolyCollection
 
 from eits.evaluation import rms
-from eits.io import Recording
+
+#: Pixel columns a time series is reduced to before it is drawn (:func:`envelope_index`):
+#: two per pixel of the widest axes of the reports (12 in at 100 dpi), so every pixel
+#: column holds a whole min-to-max stroke and a dense trace draws as a solid band.
+TRACE_COLUMNS = 2400
 
 
-def _t_rel(rec: Recording, t_s) -> np.ndarray:
-    return np.asarray(t_s) - rec.t_s[0]
+def show(fig: plt.Figure) -> None:
+    """Show a figure in a notebook once, as PNG, and close it.
+
+    A figure left open at the end of a cell is drawn twice by the inline backend (pyplot's
+    interactive redraw, then the PNG); displayed and closed here, it is drawn once.
+    """
+    from IPython.display import display
+
+    display(fig)
+    plt.close(fig)
+
+
+def envelope_index(x_s, y, columns: int = TRACE_COLUMNS) -> np.ndarray:
+    """Positions of the samples of a trace that draw it at ``columns`` pixel columns: in
+    each of ``columns`` equal stretches of ``x_s`` (sorted), the samples of the smallest
+    and of the largest ``y`` (the min/max envelope: every peak is kept) and the first NaN
+    (so a gap in the trace stays a gap). All positions when there are few samples.
+
+    Parameters
+    ----------
+    x_s : array (n,)
+        Sorted abscissa (e.g. times in s).
+    y : array (n,)
+        The trace.
+    columns : int
+        Pixel columns (at least the axes' width in pixels).
+
+    Returns
+    -------
+    ndarray of int
+        Sorted positions into ``x_s`` and ``y``.
+    """
+    x = np.asarray(x_s, dtype=np.float64)
+    v = np.asarray(y, dtype=np.float64)
+    n = len(v)
+    if n <= 2 * columns:
+        return np.arange(n)
+    span = x[-1] - x[0]
+    col = (np.minimum(((x - x[0]) / span * columns).astype(np.int64), columns - 1)
+           if span > 0 else np.zeros(n, np.int64))
+    starts = np.flatnonzero(np.r_[True, col[1:] != col[:-1]])
+    counts = np.diff(np.r_[starts, n])
+    nan = np.isnan(v)
+    keep = []
+    for reduce in (np.fmin, np.fmax):
+        ext = np.repeat(reduce.reduceat(v, starts), counts)
+        hit = np.flatnonzero(v == ext)
+        keep.append(hit[np.r_[True, col[hit[1:]] != col[hit[:-1]]]] if len(hit) else hit)
+    at_nan = np.flatnonzero(nan)
+    if len(at_nan):
+        keep.append(at_nan[np.r_[True, col[at_nan[1:]] != col[at_nan[:-1]]]])
+    return np.unique(np.concatenate(keep))
 
 
 def time_axis(t_s, t0_s: float | None = None, since: str = "the start"
@@ -35,29 +90,34 @@ def time_axis(t_s, t0_s: float | None = None, since: str = "the start"
 
 
 def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None =
-                      None, *, max_points: int = 200_000, title: str = "",
+                      None, *, columns: int = TRACE_COLUMNS, title: str = "",
                       t0_s: float | None = None, since: str = "the start") -> plt.Figure:
     """Gyroscope per axis with the still periods shaded (and protocol rotations labelled).
 
     ``rec`` is a Recording or anything with ``t_s``, ``gyr_dps`` and ``n_samples`` (the
-    cached :class:`eits.pipeline.Signals`). The time axis is in hours (minutes for less
-    than 2 h) from ``t0_s`` (device clock, s; default the first sample), described by
-    ``since`` (e.g. "the end of surgery"): :func:`time_axis`.
+    cached :class:`eits.pipeline.Signals`). Each axis is drawn as its min/max envelope at
+    ``columns`` pixel columns (:func:`envelope_index`: every peak is kept). The time axis
+    is in hours (minutes for less than 2 h) from ``t0_s`` (device clock, s; default the
+    first sample), described by ``since`` (e.g. "the end of surgery"): :func:`time_axis`.
     """
     fig, ax = plt.subplots(figsize=(11, 3.8))
-    step = max(1, rec.n_samples // max_points)
     z = float(rec.t_s[0]) if t0_s is None else float(t0_s)
     _, xlabel, div = time_axis(rec.t_s, z, since)
-    t = (np.asarray(rec.t_s[::step], dtype=np.float64) - z) / div
+    t_s = np.asarray(rec.t_s, dtype=np.float64)
     for i, (axis, c) in enumerate(zip("xyz", ("tab:blue", "tab:red", "tab:green"), strict=True)):
-        ax.plot(t, rec.gyr_dps[::step, i], lw=0.6, color=c, label=f"gyr {axis}")
+        k = envelope_index(t_s, rec.gyr_dps[:, i], columns)
+        ax.plot((t_s[k] - z) / div, rec.gyr_dps[k, i], lw=0.6, color=c, label=f"gyr {axis}")
     t_first, t_end = rec.t_s[0], rec.t_s[-1]
-    shown = False
-    for p in periods.itertuples():
-        if p.t_end_s >= t_first and p.t_start_s <= t_end:  # only the stretch shown
-            ax.axvspan((max(p.t_start_s, t_first) - z) / div, (min(p.t_end_s, t_end) - z) / div,
-                       color="0.85", lw=0, label=None if shown else "still period")
-            shown = True
+    start_s = periods["t_start_s"].to_numpy(np.float64)
+    end_s = periods["t_end_s"].to_numpy(np.float64)
+    shown = (end_s >= t_first) & (start_s <= t_end)  # only the stretch shown
+    if shown.any():  # one collection, behind the traces, full height (axes coordinates)
+        x0 = (np.maximum(start_s[shown], t_first) - z) / div
+        x1 = (np.minimum(end_s[shown], t_end) - z) / div
+        ax.add_collection(PolyCollection(
+            [((a, 0), (a, 1), (b, 1), (b, 0)) for a, b in zip(x0, x1, strict=True)],
+            facecolors="0.85", edgecolors="none", linewidths=0, label="still period",
+            transform=ax.get_xaxis_transform(), zorder=1), autolim=False)
     ax.set_xlim((t_first - z) / div, (t_end - z) / div)
     if rotations is not None:
         for r in rotations.itertuples():
@@ -102,10 +162,6 @@ def rotation_angles(rotations: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def _hours(rec_t0: float, t_s) -> np.ndarray:
-    return (np.asarray(t_s) - rec_t0) / 3600.0
-
-
 def period_durations(periods: pd.DataFrame) -> plt.Figure:
     """Histogram of still-period durations (log bins)."""
     fig, ax = plt.subplots(figsize=(7, 3))
@@ -122,16 +178,19 @@ def period_durations(periods: pd.DataFrame) -> plt.Figure:
 
 def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2000,
                 truth: tuple | None = None, t0_s: float | None = None,
-                since: str = "the start") -> plt.Figure:
+                since: str = "the start", columns: int = TRACE_COLUMNS) -> plt.Figure:
     """Bias series of several models per axis over the recording (deg/s against hours
-    from ``t0_s``, :func:`time_axis`). ``truth`` is (hours from the first time, bias)."""
+    from ``t0_s``, :func:`time_axis`), every ``step``-th sample, each drawn as its min/max
+    envelope at ``columns`` pixel columns (:func:`envelope_index`). ``truth`` is (hours
+    from the first time, bias)."""
     fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
     z = float(t_s[0]) if t0_s is None else float(t0_s)
     _, xlabel, div = time_axis(t_s, z, since)
-    h = (np.asarray(t_s[::step], dtype=np.float64) - z) / div
+    t_step_s = np.asarray(t_s[::step], dtype=np.float64)
     for name, b in biases.items():
         for i, ax in enumerate(axes):
-            ax.plot(h, b[::step, i], lw=0.8, label=name)
+            k = envelope_index(t_step_s, b[::step, i], columns)
+            ax.plot((t_step_s[k] - z) / div, b[::step, i][k], lw=0.8, label=name)
     if truth is not None:
         th, tb = truth
         shift = (float(t_s[0]) - z) / div
@@ -146,9 +205,11 @@ def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2
 
 
 def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_deg",
-                    step: int = 10, max_rms_deg: float = 30.0, *, t0_s: float | None = None,
-                    since: str = "the start") -> plt.Figure:
-    """Error against truth over time for several methods (deg against hours from ``t0_s``).
+                    columns: int = TRACE_COLUMNS, max_rms_deg: float = 30.0, *,
+                    t0_s: float | None = None, since: str = "the start") -> plt.Figure:
+    """Error against truth over time for several methods (deg against hours from ``t0_s``),
+    each drawn as its min/max envelope at ``columns`` pixel columns
+    (:func:`envelope_index`: every peak is kept).
 
     Methods whose RMS error exceeds ``max_rms_deg`` are left out (their error wraps around
     +-180 deg and hides the others); the title says which.
@@ -164,7 +225,9 @@ def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_
         t = e.t_s.to_numpy()
         z = float(t[0]) if t0_s is None else float(t0_s)
         _, xlabel, div = time_axis(t, z, since)
-        ax.plot((t[::step] - z) / div, e[column].to_numpy()[::step], lw=0.7, label=name)
+        err_deg = e[column].to_numpy()
+        k = envelope_index(t, err_deg, columns)
+        ax.plot((t[k] - z) / div, err_deg[k], lw=0.7, label=name)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(column.replace("_err_deg", " error (deg)"))
     ax.legend(fontsize=7, ncols=4)
@@ -416,8 +479,9 @@ STATUS_SHADES = {"before surgery": "#bdbdbd", "off head": "#f4a261", "excluded":
 
 
 def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
-    """Tilt from supine over the recording (1 s epochs) against hours since the end of
-    surgery (bottom axis) and clock time (top axis): tilt bands with a legend, the y range
+    """Tilt from supine over the recording (1 s epochs, drawn as their min/max envelope per
+    pixel column, :func:`envelope_index`) against hours since the end of surgery (bottom
+    axis) and clock time (top axis): tilt bands with a legend, the y range
     fitted to the data, stretches that are not counted shaded by status (before surgery, off
     head, excluded, after removal), the night shaded, upright epochs marked."""
     from matplotlib.ticker import FuncFormatter, MultipleLocator
@@ -450,8 +514,11 @@ def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
         for i, (a, b) in enumerate(zip(*_runs(status == st), strict=True)):
             ax.axvspan(h[a], h[b - 1] + ep_h, ymax=0.95, color=c, alpha=0.55, lw=0,
                        label=f"{st} (not counted)" if i == 0 else None)
-    ax.plot(h, np.where(inc, tilt, np.nan), lw=0.4, color="k", label="tilt from supine")
-    ax.plot(h, np.where(inc, np.nan, np.minimum(tilt, top)), lw=0.4, color="0.45")
+    for y_deg, style in ((np.where(inc, tilt, np.nan), {"color": "k",
+                                                        "label": "tilt from supine"}),
+                         (np.where(inc, np.nan, np.minimum(tilt, top)), {"color": "0.45"})):
+        k = envelope_index(h, y_deg)
+        ax.plot(h[k], y_deg[k], lw=0.4, **style)
     up = (d["category"].to_numpy() == 4) & inc
     if up.any():
         ax.plot(h[up], np.full(up.sum(), 0.9 * top), "|", color="tab:red", ms=4,

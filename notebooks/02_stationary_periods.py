@@ -43,18 +43,19 @@ display(Markdown(reporting.periods_note(res)))
 # ## Periods over the gyroscope signal (the whole recording, then its first 10 minutes)
 
 # %%
-fig = plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s, since="the end of surgery",
-                              title="head-frame gyroscope; still periods shaded")
+plots.show(plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s,
+                                   since="the end of surgery",
+                                   title="head-frame gyroscope; still periods shaded"))
 
 # %%
-fig = plots.periods_over_gyro(sig["first"], periods, since="the start of the recording",
-                              title="first 10 minutes of the recording")
+plots.show(plots.periods_over_gyro(sig["first"], periods, since="the start of the recording",
+                                   title="first 10 minutes of the recording"))
 
 # %% [markdown]
 # Short pauses count as well as long ones: every period of 1.5 s or more is used.
 
 # %%
-fig = plots.period_durations(periods)
+plots.show(plots.period_durations(periods))
 
 # %% [markdown]
 # ## Warnings

@@ -28,7 +28,6 @@ key = ""  # the processed result to show (set by `eits report`; empty: process o
 bench = "auto"  # bench recordings for eq. 6 ("auto": every one of the sensor; empty: none)
 
 # %%
-import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
@@ -58,13 +57,14 @@ display(Markdown(
 
 # %%
 if cmp["series"]:
-    fig = plots.error_over_time(cmp["series"], t0_s=surgery_s, since=since)
+    plots.show(plots.error_over_time(cmp["series"], t0_s=surgery_s, since=since))
 
 # %% [markdown]
 # ## Bias estimated by each model
 
 # %%
-fig = plots.bias_models(cmp["bias_t_s"], cmp["biases"], step=1, t0_s=surgery_s, since=since)
+plots.show(plots.bias_models(cmp["bias_t_s"], cmp["biases"], step=1, t0_s=surgery_s,
+                             since=since))
 
 # %% [markdown]
 # ## The thesis form of the sector plot (thesis eq. 7) beside the gravity form
@@ -77,9 +77,7 @@ fig = plots.bias_models(cmp["bias_t_s"], cmp["biases"], step=1, t0_s=surgery_s, 
 # %%
 ep = res.posture()
 for w in ep.windows[:3]:
-    fig = plots.sector_pair(ep.window(w), title=plots.window_title(ep, w))
-    display(fig)
-    plt.close(fig)
+    plots.show(plots.sector_pair(ep.window(w), title=plots.window_title(ep, w)))
 
 # %% [markdown]
 # ### The first 3 hours after surgery (thesis figs. 14-16)
@@ -95,10 +93,8 @@ gravity = [(f"{v}, gravity form", first[f"{v}|direction_deg"], first[f"{v}|tilt_
             "gravity") for v in versions]
 top = plots.sector_max_pct(thesis + gravity, ep.params.sectors, ep.params.rings_deg)
 for panels in (thesis, gravity):
-    fig = plots.sector_grid(panels, ncols=2, vmax_pct=top, sectors=ep.params.sectors,
-                            rings_deg=ep.params.rings_deg)
-    display(fig)
-    plt.close(fig)
+    plots.show(plots.sector_grid(panels, ncols=2, vmax_pct=top, sectors=ep.params.sectors,
+                                 rings_deg=ep.params.rings_deg))
 
 # %% [markdown]
 # ## Thesis tables 1 and 2 on this recording: alpha and beta of the linear regression
@@ -137,12 +133,11 @@ for b in benches:
     all_scores[b], figs[b] = scores, bf
     display(Markdown(f"### Bench recording `{b}` ({bf['hours']:.1f} h)"))
     display(wording.pooled_scores(scores).style.format("{:.3f}", na_rep="-"))
-    for fig in (plots.rmse_vs_time(scores, title=f"{b}: RMSE per reference period "
-                                   "(thesis fig. 13)"),
-                plots.euler_panels(bf["t_s"], bf["euler"], title=f"{b}: roll, pitch and yaw "
-                                   "(thesis figs. 5, 10-12)")):
-        display(fig)  # here, before the tables of this recording
-        plt.close(fig)
+    # the figures here, before the tables of this recording
+    plots.show(plots.rmse_vs_time(scores, title=f"{b}: RMSE per reference period "
+                                  "(thesis fig. 13)"))
+    plots.show(plots.euler_panels(bf["t_s"], bf["euler"], title=f"{b}: roll, pitch and yaw "
+                                  "(thesis figs. 5, 10-12)"))
     display(Markdown(f"Table 1 ({b}): alpha per reference period"))
     display(bf["alpha"].style.format("{:.4g}"))
     display(Markdown(f"Table 2 ({b}): beta per reference period"))
@@ -156,9 +151,7 @@ for b in benches:
 # %%
 if len(benches) > 1:
     for scoring in ("in-sample", "out-of-sample"):
-        fig = plots.rmse_benches(all_scores, scoring)
-        display(fig)  # before the tables
-        plt.close(fig)
+        plots.show(plots.rmse_benches(all_scores, scoring))  # before the tables
     display(Markdown("Table 1 side by side: alpha (deg/s)"))
     display(wording.benches_side_by_side({b: f["alpha"] for b, f in figs.items()}
                                          ).style.format("{:.4g}", na_rep=""))

@@ -23,7 +23,6 @@ patient = "demo"
 key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
 
 # %%
-import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
@@ -32,7 +31,7 @@ from eits import pipeline, plots, posture, reporting, wording
 pd.set_option("display.max_colwidth", None)  # definitions are read in full
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 ep = res.posture()
-s = reporting.Shown(res.summary())
+s = reporting.Shown(posture.summary(ep, res.qc, gaps=res.gaps))
 display(HTML(reporting.page_header(res.patient)))
 display(HTML(reporting.html_table(wording.patient_facts(res.patient, ep))))
 
@@ -63,7 +62,7 @@ display(Markdown(
 # at the top.
 
 # %%
-fig = plots.tilt_timeline(ep)
+plots.show(plots.tilt_timeline(ep))
 
 # %% [markdown]
 # ## Sector plots (gravity form)
@@ -75,8 +74,8 @@ fig = plots.tilt_timeline(ep)
 names = ep.windows[:3] + ["day", "night"]
 panels = [(plots.window_title(ep, w), ep.window(w)["direction_deg"], ep.window(w)["tilt_deg"])
           for w in names]
-fig = plots.sector_grid(panels, ncols=3, sectors=ep.params.sectors,
-                        rings_deg=ep.params.rings_deg)
+plots.show(plots.sector_grid(panels, ncols=3, sectors=ep.params.sectors,
+                             rings_deg=ep.params.rings_deg))
 
 # %% [markdown]
 # Each hour since the end of surgery (same rings and sectors as above: chin up at the top, chin
@@ -90,9 +89,7 @@ top = plots.sector_max_pct([(w, ep.window(w)[col], ep.window(w)["tilt_deg"]) for
                            ep.params.sectors, ep.params.rings_deg)
 for part in (hours[:12], hours[12:]):  # two figures of 12 hours, each fits a printed page
     if part:
-        fig = plots.sector_multiples(ep, part, ncols=4, vmax_pct=top)
-        display(fig)
-        plt.close(fig)
+        plots.show(plots.sector_multiples(ep, part, ncols=4, vmax_pct=top))
 
 # %% [markdown]
 # ## Hour by hour
@@ -111,7 +108,7 @@ display(Markdown(f"{s['episodes']} episodes, {s['episodes_total_min']:.0f} min i
                  f"longest {s['episodes_longest_min']:.1f} min."))
 display(table)
 if len(table):
-    fig = plots.episode_durations(posture.episodes(ep))
+    plots.show(plots.episode_durations(posture.episodes(ep)))
 
 # %% [markdown]
 # ## Posture categories and movement
