@@ -100,7 +100,7 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
         Also return the bias series (not with ``inplace``).
     fit_on : Recording, optional
         Fit the model on this recording (``rec`` is then its first part: the bench's
-        out-of-sample scoring orients only up to the scored period).
+        out-of-sample scoring orients only up to the fold's last period).
     heading_window : (start, stop) sample indices, optional
         The bed calibration: the orientation's heading is 0 there
         (:func:`reference_heading`).

@@ -29,7 +29,14 @@ from eits import chain, drift, fsutil
 from eits.calibration import apply, load_calibration
 from eits.config import check_id, load_registry
 from eits.epochs import epoch_table, truth_epochs
-from eits.evaluation import errors_against_truth, reference_table, rms, rmse_eq6, sector_differences
+from eits.evaluation import (
+    errors_against_truth,
+    reference_table,
+    rms,
+    rmse_eq6,
+    sector_differences,
+    truth_grid,
+)
 from eits.io import read_cwa
 from eits.params import PipelineParams
 from eits.pipeline import Processed, code_hash
@@ -44,7 +51,8 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
 
     ``processed`` must come from ``process(..., keep_arrays=True)`` (the full-rate
     head-frame recording and its rate before drift correction). Each model runs the chain
-    with the run's parameters (``processed.params``) on the periods the run used.
+    with the run's parameters (``processed.params``) on the periods the run used; the
+    run's own model is the run's own orientation (``processed.q_head``), not a second one.
 
     The drift models run with the run's orientation estimator; the other estimator of the
     toolkit (Madgwick, or the offline one) runs once with the run's drift model.
@@ -62,6 +70,14 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
     biases : dict
         Model -> its bias series, every ``bias_step``-th sample (deg/s), for the figures.
     """
+    return _compare(processed, models, truth=truth, vqf=vqf, fusion=fusion,
+                    bias_step=bias_step, workers=workers)[:3]
+
+
+def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
+             fusion: bool = False, bias_step: int = 2000, workers: int = 2,
+             keep_epochs: tuple[str, ...] = ()):
+    """:func:`compare_models`, plus the epoch tables of the models in ``keep_epochs``."""
     from eits.orientation.adapters import fusion_orientation, vqf_orientation
 
     rec = processed.recording
@@ -77,31 +93,46 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
         from eits.posture import windows as posture_windows
 
         tru_ep = truth_epochs(truth, rec.t_s[0], n_ep, p.epoch_s)
+        grid = truth_grid(rec.t_s, truth)  # once for every method
         ep = processed.posture()  # the report's own windows, from the end of surgery
         windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
+    epochs: dict[str, pd.DataFrame] = {}
 
-    def score(name, q, seconds):
+    def score(name, q, seconds, model=None):
         yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
         row = {"method": name, "yaw_span_deg": float(np.degrees(np.ptp(yaw))),
                "seconds": seconds, "heading_rms_deg": np.nan, "tilt_rms_deg": np.nan}
         err = None
+        ept = None
+        if truth is not None or model in keep_epochs:
+            ept = processed.epochs if model == p.drift_model else epoch_table(rec, q,
+                                                                               p.epoch_s)
+        if model in keep_epochs:
+            epochs[model] = ept
         if truth is not None:
-            err = errors_against_truth(q, rec.t_s, truth)
+            err = errors_against_truth(q, rec.t_s, truth, grid=grid)
             row.update(heading_rms_deg=rms(err.heading_err_deg),
                        tilt_rms_deg=rms(err.tilt_err_deg))
-            diffs = sector_differences(epoch_table(rec, q, p.epoch_s), tru_ep, windows)
+            diffs = sector_differences(ept, tru_ep, windows)
             for (w, form), v in diffs.items():
                 row[f"sector_diff_{form}_{w}_pct"] = v
         return name, row, err
 
     def model_job(name):
         t0 = time.perf_counter()
-        o = chain.orient(base, processed.periods, p, model=name, keep_bias=True,
-                         heading_window=window)
-        dec = o.bias_dps[::bias_step].copy()
-        o.bias_dps = o.gyr_dps = None
+        if name == p.drift_model and processed.q_head is not None:
+            # the run's own orientation; only the bias series is evaluated again
+            m = drift.fit(name, base, processed.periods, p.drift)
+            dec = drift.bias_series(base, m)[::bias_step].copy()
+            q = processed.q_head
+        else:
+            o = chain.orient(base, processed.periods, p, model=name, keep_bias=True,
+                             heading_window=window)
+            dec = o.bias_dps[::bias_step].copy()
+            q = o.q
+            del o
         label = "calibrated only" if name == "none" else name
-        return (*score(label, o.q, time.perf_counter() - t0), name, dec)
+        return (*score(label, q, time.perf_counter() - t0, name), name, dec)
 
     def filter_job(label, fn):
         t0 = time.perf_counter()
@@ -134,7 +165,7 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
             series[label] = err
         if name not in (None, "none"):
             biases[name] = dec
-    return pd.DataFrame(rows), series, biases
+    return pd.DataFrame(rows), series, biases, epochs
 
 
 def _comparison_base(processed: Processed, truth, vqf, bias_step) -> Path | None:
@@ -173,8 +204,13 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
             raise ValueError(f"patient {processed.patient.id}: the inputs changed since "
                              f"result {processed.key}; run the report again")
         processed = full
-    table, series, biases = compare_models(processed, truth=truth, vqf=vqf,
-                                           bias_step=bias_step)
+    p = processed.run_params
+    versions = _versions(p)
+    table, series, biases, epochs = _compare(
+        processed, truth=truth, vqf=vqf, bias_step=bias_step,
+        keep_epochs=tuple(m for m in versions.values() if m is not None))
+    _first_hours_cached(processed, {label: epochs[m] for label, m in versions.items()
+                                    if m is not None})
     rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
     lr = drift.fit("linear_regression", rec, processed.periods, processed.run_params.drift)
     alpha, beta = lr.alpha_beta()
@@ -228,10 +264,95 @@ def _overlaps(periods: pd.DataFrame, s0: int, s1: int) -> np.ndarray:
     return (periods["stop"].to_numpy() > s0) & (periods["start"].to_numpy() < s1)
 
 
+def _folds(n_ref: int, n_folds: int = 2) -> list[list[int]]:
+    """Reference periods per fold of the out-of-sample scoring: every ``n_folds``-th
+    period, interleaved (``[[0, 2, 4, ...], [1, 3, 5, ...]]``); one fold of one period."""
+    return [list(range(f, n_ref, n_folds)) for f in range(min(n_folds, n_ref))]
+
+
+def _bench_pass(recording, periods: pd.DataFrame, reference: pd.DataFrame, models, p,
+                raw=None, out_of_sample: bool = True, workers: int = 2,
+                figure_step: int | None = None, n_folds: int = 2):
+    """Eq. 6 rows of every model (and ``raw``), and with ``figure_step`` the Euler angles of
+    the figure versions (:func:`_versions`) every ``figure_step``-th sample: one
+    orientation per model and version in sample, one per model and fold out of sample."""
+    from eits.orientation import euler
+
+    models = list(models)
+    versions = {m: label for label, m in _versions(p).items()} if figure_step else {}
+    out, eul = [], {}
+
+    def keep_euler(model, q):
+        if model in versions:
+            eul[versions[model]] = euler(q[::figure_step].astype(np.float64)).astype(np.float32)
+
+    # the yaw of every estimate is unwrapped relative to the run's own model in sample
+    # (evaluation.rmse_eq6), so whole turns of drift count; that orientation is also the
+    # run's model's in-sample estimate
+    anchor = chain.orient(recording, periods, p).q
+    keep_euler(p.drift_model, anchor)
+    if figure_step and (raw is None or not set(versions) - {None} <= {*models,
+                                                                      p.drift_model}):
+        raise ValueError("the figure versions need the raw recording and their models")
+    if raw is not None:
+        q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
+        keep_euler(None, q)
+        out.append(rmse_eq6(q, reference, anchor=anchor).assign(model="raw",
+                                                                scoring="in-sample"))
+        del q
+    folds = _folds(len(reference), n_folds)
+
+    def one(name):
+        rows_out = []
+        if name == p.drift_model:
+            q = anchor
+        else:
+            q = chain.orient(recording, periods, p, model=name).q
+            keep_euler(name, q)
+        r = rmse_eq6(q, reference, anchor=anchor)
+        del q
+        label = "calibrated" if name == "none" else name
+        rows_out.append(r.assign(model=label, scoring="in-sample"))
+        if name == "none":  # nothing is fitted: in and out of sample are the same
+            rows_out.append(r.assign(model=label, scoring="out-of-sample"))
+            return rows_out
+        if not out_of_sample or not folds:
+            return rows_out
+        rows = []
+        for fold in folds:
+            ref = reference.iloc[fold]
+            keep = np.ones(len(periods), bool)
+            for r0, r1 in zip(ref["start"], ref["stop"], strict=True):
+                keep &= ~_overlaps(periods, int(r0), int(r1))
+            stop = int(ref["stop"].max())
+            head = recording.select(0, stop)  # orientation up to the fold's last period
+            qk = chain.orient(head, periods[keep], p, model=name, fit_on=recording).q
+            rk = rmse_eq6(qk, ref, anchor=anchor[:stop]).iloc[:-1]
+            rk.index = fold
+            rows.append(rk)
+        oos = pd.concat(rows).sort_index()
+        # pooled over all periods: sqrt of the mean square across periods (equal length)
+        pooled = np.sqrt((oos[["roll_deg", "pitch_deg", "yaw_deg"]] ** 2).mean())
+        oos.loc["all"] = [np.nan, *pooled, pooled.sum()]
+        rows_out.append(oos.assign(model=label, scoring="out-of-sample"))
+        return rows_out
+
+    # two models at a time: the compiled kernels release the GIL (the order is kept)
+    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
+        warnings.simplefilter("ignore", drift.DriftWarning)
+        for part in pool.map(one, models):
+            out.extend(part)
+    res = pd.concat(out).rename_axis("period").reset_index()
+    cols = ["model", "scoring", "period", "t_start_s", "roll_deg", "pitch_deg", "yaw_deg",
+            "sum_deg"]
+    return res[cols], {label: eul[label] for label in _versions(p) if label in eul}
+
+
 def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, models=None, *,
                  params: PipelineParams | None = None, raw=None,
-                 out_of_sample: bool = True, workers: int = 2) -> pd.DataFrame:
-    """Thesis eq. 6 for each bias model, in sample and leave-one-period-out.
+                 out_of_sample: bool = True, workers: int = 2, n_folds: int = 2
+                 ) -> pd.DataFrame:
+    """Thesis eq. 6 for each bias model, in sample and out of sample.
 
     Parameters
     ----------
@@ -246,8 +367,15 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
     raw : Recording, optional
         The uncalibrated recording, scored as ``raw``.
     out_of_sample : bool
-        Also score each reference period with a model fitted without the still periods
-        that overlap it (so the model has not seen it, and NMNI does not zero it).
+        Also score each reference period with a model that has not seen it (so NMNI
+        does not zero it): the reference periods are split into ``n_folds`` interleaved
+        folds (every second period by default); each fold is scored by the model fitted
+        without the still periods that overlap any of its reference periods, oriented up
+        to the fold's last period. Interleaved, a held-out period's neighbours stay in
+        the fit: an interpolating model bridges the same gap as leaving out that period
+        alone, at a fraction of the orientations (two per model instead of one per
+        period).
+    n_folds : int, default 2
 
     Returns
     -------
@@ -258,54 +386,24 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
         (:func:`eits.evaluation.rmse_eq6`), so a model drifting by whole turns scores them.
     """
     p = params or PipelineParams()
-    models = list(models or drift.MODELS)
-    out = []
-    # the yaw of every estimate is unwrapped relative to the run's own model (in sample),
-    # so whole turns of drift count (evaluation.rmse_eq6)
-    anchor = chain.orient(recording, periods, p).q
-    if raw is not None:
-        q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
-        out.append(rmse_eq6(q, reference, anchor=anchor).assign(model="raw",
-                                                                scoring="in-sample"))
-    def one(name):
-        rows_out = []
-        r = rmse_eq6(chain.orient(recording, periods, p, model=name).q, reference,
-                     anchor=anchor)
-        label = "calibrated" if name == "none" else name
-        rows_out.append(r.assign(model=label, scoring="in-sample"))
-        if name == "none":  # nothing is fitted: in and out of sample are the same
-            rows_out.append(r.assign(model=label, scoring="out-of-sample"))
-            return rows_out
-        if not out_of_sample:
-            return rows_out
-        rows = []
-        for k, ref in enumerate(reference.itertuples()):
-            keep = ~_overlaps(periods, int(ref.start), int(ref.stop))
-            head = recording.select(0, int(ref.stop))  # orientation up to this period only
-            qk = chain.orient(head, periods[keep], p, model=name, fit_on=recording).q
-            rk = rmse_eq6(qk, reference.iloc[[k]], anchor=anchor[:len(qk)]).iloc[[0]]
-            rk.index = [k]
-            rows.append(rk)
-        oos = pd.concat(rows)
-        # pooled over all periods: sqrt of the mean square across periods (equal length)
-        pooled = np.sqrt((oos[["roll_deg", "pitch_deg", "yaw_deg"]] ** 2).mean())
-        oos.loc["all"] = [np.nan, *pooled, pooled.sum()]
-        rows_out.append(oos.assign(model=label, scoring="out-of-sample"))
-        return rows_out
-
-    # two models at a time: the compiled kernels release the GIL (the order is kept)
-    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
-        warnings.simplefilter("ignore", drift.DriftWarning)
-        for part in pool.map(one, models):
-            out.extend(part)
-    res = pd.concat(out).rename_axis("period").reset_index()
-    return res[["model", "scoring", "period", "t_start_s", "roll_deg", "pitch_deg", "yaw_deg",
-                "sum_deg"]]
+    scores, _ = _bench_pass(recording, periods, reference, models or drift.MODELS, p,
+                            raw=raw, out_of_sample=out_of_sample, workers=workers,
+                            n_folds=n_folds)
+    return scores
 
 
-def _bench_cache(bench_id: str, registry, params, sensors_dir, extra: dict):
-    """A bench recording's entry and the cache key and folder of a result computed from it
-    (content, calibration file, code, reference periods, parameters and ``extra``)."""
+#: The parameters a bench result depends on (the bench is scored in the sensor frame; the
+#: patient's posture, epochs and mount do not reach it).
+_BENCH_PARAMS = ("stationary", "drift", "drift_model", "orientation", "beta")
+
+
+def _bench_paths(bench_id: str, registry, params, sensors_dir, rate_hz: float):
+    """A bench recording's entry and the cache files of its scores and figures, keyed by
+    its content, calibration file, code, reference periods, the parameters that reach it
+    and (the figures) their rate.
+
+    Returns (registry, entry, params, sensors_dir, folder, scores path, figures path).
+    """
     check_id(bench_id, "bench")
     reg = registry or load_registry()
     if bench_id not in reg.bench:
@@ -315,37 +413,67 @@ def _bench_cache(bench_id: str, registry, params, sensors_dir, extra: dict):
     p = params or PipelineParams()
     sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
     cal_path = sensors_dir / f"{b.sensor}.toml"
-    key = hashlib.sha256(json.dumps({
-        **extra, "input": fsutil.file_sha256(b.recording), "code": code_hash(),
-        "calibration": cal_path.read_text() if cal_path.exists() else "none",
-        "reference": b.reference_periods_min, "params": p.to_dict()},
-        sort_keys=True, default=str).encode()).hexdigest()[:16]
+    pd_ = p.to_dict()
+    base = {"input": fsutil.file_sha256(b.recording), "code": code_hash(),
+            "calibration": cal_path.read_text() if cal_path.exists() else "none",
+            "reference": b.reference_periods_min,
+            "params": {k: pd_[k] for k in _BENCH_PARAMS}}
+
+    def key(**extra):
+        return hashlib.sha256(json.dumps({**extra, **base}, sort_keys=True,
+                                         default=str).encode()).hexdigest()[:16]
+
     folder = fsutil.ensure_inside(reg.interim_dir / bench_id, reg.interim_dir, "cache")
-    return reg, b, p, sensors_dir, key, folder
+    return (reg, b, p, sensors_dir, folder,
+            folder / f"{key(what='scores')}.scores.parquet",
+            folder / f"{key(what='figures', rate_hz=rate_hz)}.figures.npz")
+
+
+def _bench_compute(bench_id: str, registry, params, sensors_dir, cache: bool,
+                   rate_hz: float) -> tuple[pd.DataFrame, dict]:
+    """:func:`bench_scores` and :func:`bench_figures` of a bench recording from one
+    reading and one set of orientations (each model's in-sample orientation gives both
+    its eq. 6 row and, for the figure versions, its Euler angles); both cached."""
+    reg, b, p, sensors_dir, folder, p_scores, p_fig = _bench_paths(
+        bench_id, registry, params, sensors_dir, rate_hz)
+    raw = read_cwa(b.recording)
+    rec = apply(raw, load_calibration(b.sensor, sensors_dir))
+    ref = reference_table(rec, b.reference_periods_min)
+    periods, _ = still_periods(rec, p.stationary)
+    step = max(1, int(round(rec.fs_hz / rate_hz)))
+    scores, eul = _bench_pass(rec, periods, ref, drift.MODELS, p, raw=raw, figure_step=step)
+    scores["period"] = scores["period"].astype(str)
+    del raw
+    fits = drift._period_fits(rec, ref, p.drift.temp_smooth_s)
+    arrays = {"t_s": rec.t_s[::step].astype(np.float64),
+              "labels": np.array(list(eul)), "hours": np.float64(rec.duration_s / 3600),
+              "fit_t_start_s": fits["t_start_s"].to_numpy(np.float64),
+              **{f"fit_{c}": fits[c].to_numpy(np.float64) for c in
+                 ("alpha_x", "alpha_y", "alpha_z", "beta_x", "beta_y", "beta_z")},
+              **{f"e::{i}": e for i, e in enumerate(eul.values())}}
+    if cache:
+        folder.mkdir(parents=True, exist_ok=True)
+        with fsutil.atomic_path(p_scores) as tmp:
+            scores.to_parquet(tmp)
+        with fsutil.atomic_path(p_fig) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        for pattern, path in (("????????????????.scores.parquet", p_scores),
+                              ("????????????????.figures.npz", p_fig)):
+            for old in folder.glob(pattern):
+                if old != path:
+                    fsutil.remove_owned(folder, reg.interim_dir, [old.name])
+    return scores, _bench_figures(arrays)
 
 
 def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,
                  sensors_dir=None, cache: bool = True) -> pd.DataFrame:
     """Thesis eq. 6 scores of every bias model on a registered bench recording
-    (:func:`score_models`), with the run's parameters, cached by content and parameters."""
-    reg, b, p, sensors_dir, key, folder = _bench_cache(bench_id, registry, params, sensors_dir,
-                                                       {"what": "scores"})
-    path = folder / f"{key}.scores.parquet"
-    if cache and path.exists():
-        return pd.read_parquet(path)
-    raw = read_cwa(b.recording)
-    rec = apply(raw, load_calibration(b.sensor, sensors_dir))
-    ref = reference_table(rec, b.reference_periods_min)
-    periods, _ = still_periods(rec, p.stationary)
-    scores = score_models(rec, periods, ref, params=p, raw=raw)
-    scores["period"] = scores["period"].astype(str)
-    if cache:
-        with fsutil.atomic_path(path) as tmp:
-            scores.to_parquet(tmp)
-        for f in folder.glob("????????????????.scores.parquet"):
-            if f != path:
-                fsutil.remove_owned(folder, reg.interim_dir, [f.name])
-    return scores
+    (:func:`score_models`), with the run's parameters, cached by content and parameters
+    (computed with :func:`bench_figures`: one pass gives both)."""
+    *_, p_scores, _ = _bench_paths(bench_id, registry, params, sensors_dir, 1.0)
+    if cache and p_scores.exists():
+        return pd.read_parquet(p_scores)
+    return _bench_compute(bench_id, registry, params, sensors_dir, cache, 1.0)[0]
 
 
 # --------------------------------------------------------------------------- thesis figures
@@ -366,23 +494,6 @@ def _versions(p: PipelineParams) -> dict:
             out[f"{p.drift_model} (this report's model)"] = p.drift_model
         else:
             out[label] = model
-    return out
-
-
-def _orient_versions(raw, rec, periods, p: PipelineParams, stop: int | None = None) -> dict:
-    """Orientation of each version (:func:`_versions`) of a recording, up to sample ``stop``
-    (the models are fitted on the whole calibrated recording)."""
-    stop = rec.n_samples if stop is None else int(stop)
-    head_raw, head = raw.select(0, stop), rec.select(0, stop)
-    out = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", drift.DriftWarning)
-        for label, model in _versions(p).items():
-            if model is None:
-                out[label] = chain.orientation(head_raw.acc_g, head_raw.gyr_dps, head_raw.t_s,
-                                               head_raw.segments, p)
-            else:
-                out[label] = chain.orient(head, periods, p, model=model, fit_on=rec).q
     return out
 
 
@@ -413,36 +524,10 @@ def bench_figures(bench_id: str, *, registry=None, params: PipelineParams | None
         ``t_s`` (device clock, s), ``euler`` (version -> (n, 3) float32 deg), ``alpha``,
         ``beta`` (DataFrames, one row per reference period from 1), ``hours`` (duration).
     """
-    from eits.orientation import euler
-
-    reg, b, p, sensors_dir, key, folder = _bench_cache(bench_id, registry, params, sensors_dir,
-                                                       {"what": "figures", "rate_hz": rate_hz})
-    path = folder / f"{key}.figures.npz"
-    if cache and path.exists():
-        return _load_bench_figures(path)
-    raw = read_cwa(b.recording)
-    rec = apply(raw, load_calibration(b.sensor, sensors_dir))
-    periods, _ = still_periods(rec, p.stationary)
-    step = max(1, int(round(rec.fs_hz / rate_hz)))
-    qs = _orient_versions(raw, rec, periods, p)
-    eul = {k: euler(q[::step].astype(np.float64)).astype(np.float32) for k, q in qs.items()}
-    del qs
-    ref = reference_table(rec, b.reference_periods_min)
-    fits = drift._period_fits(rec, ref, p.drift.temp_smooth_s)
-    arrays = {"t_s": rec.t_s[::step].astype(np.float64),
-              "labels": np.array(list(eul)), "hours": np.float64(rec.duration_s / 3600),
-              "fit_t_start_s": fits["t_start_s"].to_numpy(np.float64),
-              **{f"fit_{c}": fits[c].to_numpy(np.float64) for c in
-                 ("alpha_x", "alpha_y", "alpha_z", "beta_x", "beta_y", "beta_z")},
-              **{f"e::{i}": e for i, e in enumerate(eul.values())}}
-    if cache:
-        folder.mkdir(parents=True, exist_ok=True)
-        with fsutil.atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        for old in folder.glob("????????????????.figures.npz"):
-            if old != path:
-                fsutil.remove_owned(folder, reg.interim_dir, [old.name])
-    return _bench_figures(arrays)
+    *_, p_fig = _bench_paths(bench_id, registry, params, sensors_dir, rate_hz)
+    if cache and p_fig.exists():
+        return _load_bench_figures(p_fig)
+    return _bench_compute(bench_id, registry, params, sensors_dir, cache, rate_hz)[1]
 
 
 def _load_bench_figures(path: Path) -> dict:
@@ -467,35 +552,110 @@ def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataF
     thesis-form and gravity-form directions (columns ``"<version>|tilt_deg"``,
     ``"<version>|thesis_direction_deg"``, ``"<version>|direction_deg"``).
 
-    The raw version is the uncalibrated recording turned into head coordinates with the
-    run's mount; the models are fitted on the run's still periods of the whole recording.
-    Cached beside the processed result. With the full-rate arrays (``process(...,
-    keep_arrays=True)``) only the raw recording is read again.
+    The model versions are the orientations of the whole recording, with the models fitted
+    on the run's still periods (the run's model is the run's own orientation: its first
+    hours are those of the report's posture pages). The raw version is the uncalibrated
+    recording in head coordinates (each mount as the run's), oriented up to the end of the
+    window. Cached beside the processed result; :func:`comparison` computes it on the way
+    (from the orientations it has), so the report computes no orientation twice.
     """
-    from eits.frames import to_head_frame
-    from eits.posture import direction_deg, thesis_direction_deg, tilt_deg
-
-    path = (processed.interim_dir / f"{processed.key}.first{hours:g}h.parquet"
-            if processed.interim_dir is not None else None)
+    path = _first_hours_path(processed, hours)
     if path is not None and path.exists():
         return pd.read_parquet(path)
-    entry = processed.patient
+    if processed.recording is None or processed.gyr_uncorrected is None:
+        from eits.pipeline import process  # the full-rate arrays of the same result
+
+        full = process(processed.patient.id, params=processed.run_params, keep_arrays=True)
+        if full.key != processed.key:
+            raise ValueError(f"patient {processed.patient.id}: the inputs changed since "
+                             f"result {processed.key}; run the report again")
+        processed = full
     p = processed.run_params
-    q_mount = np.asarray(processed.alignment["q_mount"], dtype=np.float64)
-    raw = read_cwa(entry.recording)
-    t0 = (pd.Timestamp(entry.surgery_end) - pd.Timestamp(0)).total_seconds()
-    s0, s1 = np.searchsorted(raw.t_s, [t0, t0 + hours * 3600])
-    if processed.recording is not None and processed.gyr_uncorrected is not None:
-        rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
-    else:  # calibration in the sensor frame first, then the mount (as the pipeline does)
-        rec = to_head_frame(apply(raw, processed.calibration), q_mount, inplace=True)
-    raw = to_head_frame(raw.select(0, max(int(s1), 1)), q_mount, inplace=True)
-    qs = _orient_versions(raw, rec, processed.periods, p, stop=max(int(s1), 1))
+    base = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
+    hw = processed.alignment.get("heading_window")
+    window = tuple(hw) if hw else None
+    epochs = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", drift.DriftWarning)
+        for label, model in _versions(p).items():
+            if model == p.drift_model and processed.q_head is not None:
+                epochs[label] = processed.epochs
+            elif model is not None:
+                q = chain.orient(base, processed.periods, p, model=model,
+                                 heading_window=window).q
+                epochs[label] = epoch_table(processed.recording, q, p.epoch_s)
+    return _first_hours_cached(processed, epochs, hours)
+
+
+def _first_hours_path(processed: Processed, hours: float) -> Path | None:
+    return (processed.interim_dir / f"{processed.key}.first{hours:g}h.parquet"
+            if processed.interim_dir is not None else None)
+
+
+def _window_samples(processed: Processed, hours: float) -> tuple[int, int]:
+    """Sample range of the first ``hours`` after the end of surgery."""
+    t = processed.recording.t_s
+    t0 = (pd.Timestamp(processed.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
+    s0, s1 = np.searchsorted(t, [t0, t0 + hours * 3600])
+    return int(s0), max(int(s1), 1)
+
+
+def _raw_head(processed: Processed, stop: int):
+    """The first ``stop`` samples uncalibrated, in head coordinates: the run's calibration
+    undone (``acc_raw = gain acc + offset``, ``gyr_raw = G gyr + bias``) in each mount's
+    sensor frame, then turned with that mount (as the pipeline turns the calibrated
+    recording). The free-living accelerometer fit's temperature terms, which the stored
+    calibration does not carry, stay applied (below 1 mg over the demo's temperatures)."""
+    from scipy.spatial.transform import Rotation
+
+    rec = processed.recording.select(0, stop)
+    cal = processed.calibration
+    acc = rec.acc_g.copy()
+    gyr = processed.gyr_uncorrected[:stop].copy()
+    t = rec.t_s - processed.recording.t_s[0]
+    mounts = processed.alignment.get("mounts") or [
+        {"start_s": 0.0, "q_mount": processed.alignment["q_mount"]}]
+    cuts = [0] + [int(np.searchsorted(t, m["start_s"])) for m in mounts[1:]] + [stop]
+    g = (np.diag(np.asarray(cal.gyr_gain, np.float64)) if cal.gyr_matrix is None
+         else np.asarray(cal.gyr_matrix, np.float64))
+    for m, a, b in zip(mounts, cuts[:-1], cuts[1:], strict=True):
+        if b <= a:
+            continue
+        r = Rotation.from_quat(m["q_mount"], scalar_first=True).as_matrix()
+        # head = sensor R^T -> sensor = head R; raw (sensor) -> head: raw R^T
+        a_m = (np.diag(cal.acc_gain) @ r.T).astype(np.float32)
+        g_m = (g.T @ r.T).astype(np.float32)  # row form of R G (R^T h)
+        acc[a:b] = acc[a:b] @ (r @ a_m) + (np.asarray(cal.acc_offset_g) @ r.T).astype(
+            np.float32)
+        gyr[a:b] = gyr[a:b] @ (r @ g_m) + (np.asarray(cal.gyr_bias_dps) @ r.T).astype(
+            np.float32)
+    return rec.replace(acc_g=acc, gyr_dps=gyr, history=rec.history + ("calibration undone",))
+
+
+def _first_hours_cached(processed: Processed, epochs: dict, hours: float = 3.0
+                        ) -> pd.DataFrame:
+    """The :func:`first_hours_sectors` table from the model versions' epoch tables (label
+    -> :func:`eits.epochs.epoch_table` of the whole recording) and the raw version."""
+    from eits.posture import direction_deg, thesis_direction_deg, tilt_deg
+
+    path = _first_hours_path(processed, hours)
+    if path is not None and path.exists():
+        return pd.read_parquet(path)
+    p = processed.run_params
+    s0, s1 = _window_samples(processed, hours)
+    t_start = processed.recording.t_s[min(s0, processed.recording.n_samples - 1)]
+    t_stop = t_start + hours * 3600
     cols = {}
-    for label, q in qs.items():
-        part = rec.select(0, len(q))
-        ept = epoch_table(part, q, p.epoch_s)
-        keep = ept["t_s"].to_numpy() >= (rec.t_s[int(min(s0, rec.n_samples - 1))])
+    for label in _versions(p):
+        if label in epochs:
+            ept = epochs[label]
+        else:  # raw: uncalibrated, oriented up to the end of the window
+            raw = _raw_head(processed, s1)
+            q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
+            ept = epoch_table(raw, q, p.epoch_s)
+            del raw, q
+        t = ept["t_s"].to_numpy()
+        keep = (t >= t_start) & (t < t_stop)
         up = ept.loc[keep, ["up_x", "up_y", "up_z"]].to_numpy(np.float64)
         zr = ept.loc[keep, ["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
         cols[f"{label}|tilt_deg"] = tilt_deg(up)

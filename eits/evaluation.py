@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from eits.orientation.euler import euler
-from eits.orientation.quaternion import qconj, qmul, rotate
+from eits.orientation.quaternion import qconj, qmul
 
 
 def relative_heading_deg(q: np.ndarray, anchor: np.ndarray) -> np.ndarray:
@@ -52,19 +52,32 @@ def rmse_eq6(q: np.ndarray, reference: pd.DataFrame, *, anchor: np.ndarray | Non
     than the anchor's scores 360 more. Whole turns of the anchor's own drift cannot be
     seen (its yaw stays wrapped): choose a drift-corrected anchor. Roll and pitch are the
     wrapped Euler angles (gravity bounds them). Angles are taken every ``step``-th sample
-    (20 Hz at 200 Hz) from the first sample to the last reference period.
+    (20 Hz at 200 Hz) inside the reference periods; the relative heading is unwrapped
+    along every ``20 step``-th sample (1 s at 200 Hz) from the first one on, through
+    the scored samples (a drift of less than 180 deg/s unwraps the same as on every
+    ``step``-th sample).
     """
     q = np.asarray(q)
-    end = int(reference["stop"].max()) if len(reference) else 0
-    idx = np.arange(0, min(end, len(q)), max(1, int(step)))
+    step = max(1, int(step))
+    n = len(q)
+    # the scored samples: every step-th sample of the recording inside each period
+    parts = [np.arange(-(-int(r.start) // step) * step, min(int(r.stop), n), step)
+             for r in reference.itertuples()]
+    idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
     ang = euler(q[idx]) if len(idx) else np.zeros((0, 3))
     if anchor is not None and len(idx):
-        a = np.asarray(anchor)[idx]
-        ang[:, 2] = euler(a)[:, 2] + relative_heading_deg(q[idx], a)
+        a = np.asarray(anchor)
+        # unwrapped along a 20-step grid through the recording plus the scored samples:
+        # the relative heading changes slowly (drift), so the coarser grid unwraps it
+        # exactly as every step-th sample would, at a fraction of the cost
+        end = int(idx.max()) + 1
+        grid = np.union1d(np.arange(0, end, 20 * step), idx)
+        rel = relative_heading_deg(q[grid], a[grid])
+        ang[:, 2] = euler(a[idx])[:, 2] + rel[np.searchsorted(grid, idx)]
+    bounds = np.cumsum([0] + [len(x) for x in parts])
     rows, pooled = [], []
-    for r in reference.itertuples():
-        k0, k1 = np.searchsorted(idx, [int(r.start), int(r.stop)])
-        e = ang[k0:k1]
+    for i, r in enumerate(reference.itertuples()):
+        e = ang[bounds[i]:bounds[i + 1]]
         pooled.append(e)
         rmse = np.sqrt(np.mean(e**2, axis=0)) if len(e) else np.full(3, np.nan)
         rows.append((getattr(r, "t_start_s", np.nan), *rmse, rmse.sum()))
@@ -86,23 +99,33 @@ def twist_swing(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = np.asarray(delta, dtype=np.float64)
     heading = np.degrees(2 * np.arctan2(d[:, 3], d[:, 0]))
     heading = (heading + 180.0) % 360.0 - 180.0
-    up = rotate(d, np.array([0.0, 0.0, 1.0]))
-    tilt = np.degrees(np.arccos(np.clip(up[:, 2], -1.0, 1.0)))
+    # z component of the rotated up-vector of a unit quaternion: 1 - 2 (x^2 + y^2)
+    up_z = 1.0 - 2.0 * (d[:, 1] ** 2 + d[:, 2] ** 2) / np.einsum("ij,ij->i", d, d)
+    tilt = np.degrees(np.arccos(np.clip(up_z, -1.0, 1.0)))
     return heading, tilt
 
 
+def truth_grid(t_est: np.ndarray, truth) -> tuple[np.ndarray, np.ndarray]:
+    """The estimate's sample nearest each truth time and the truth's conjugate (float64):
+    what :func:`errors_against_truth` needs of the truth, computed once for many estimates
+    of the same recording."""
+    k = np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
+    return k, qconj(np.asarray(truth.q_head, np.float64))
+
+
 def errors_against_truth(q_est: np.ndarray, t_est: np.ndarray, truth,
-                         align_s: float = 30.0) -> pd.DataFrame:
+                         align_s: float = 30.0, *, grid=None) -> pd.DataFrame:
     """Heading and tilt error over time on the truth grid (deg).
 
     The estimate is taken at the sample nearest each truth time. Heading has no absolute
     reference without a magnetometer, so each estimate's constant heading offset over the
     first ``align_s`` seconds of the worn truth is removed (the same for every method
     compared). Where the truth has no head orientation (NaN: before surgery, off the
-    head) the errors are NaN.
+    head) the errors are NaN. ``grid``: :func:`truth_grid` of ``t_est`` and ``truth``
+    (computed here if not given).
     """
-    k = np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
-    delta = qmul(np.asarray(q_est[k], np.float64), qconj(np.asarray(truth.q_head, np.float64)))
+    k, conj = grid if grid is not None else truth_grid(t_est, truth)
+    delta = qmul(np.asarray(q_est[k], np.float64), conj)
     heading, tilt = twist_swing(delta)
     # the truth is NaN where no head carries the sensor (before surgery, off the head):
     # the heading offset comes from the first align_s seconds of the worn truth
