@@ -1,13 +1,95 @@
 """Compiled one-pass reductions used by several steps (numba, cached on disk).
 
 They read float32 sample arrays and accumulate in float64 without making float64
-copies of 24 h of data.
+copies of 24 h of data; the in-place kernels (:func:`affine_inplace`,
+:func:`subtract_temp_bias`) do in one pass what numpy does in several, with the same
+float32 roundings. Every kernel releases the GIL (``nogil``), so two threads can run
+two of them, or two halves of one (:func:`run_halves`), on two cores.
+:class:`SinceStart` stands for ``t_s - t_s[0]`` without the 24 h copy.
 """
 
 from __future__ import annotations
 
+import bisect
+import threading
+
 import numpy as np
 from numba import njit
+from numba.extending import intrinsic
+
+
+class SinceStart:
+    """``t_s - t_s[0]`` (s from the first sample) without the full-size float64 copy.
+
+    Indexing and :meth:`searchsorted` give exactly what the same operations on the array
+    ``t_s - t_s[0]`` give (the subtraction is done per element, on demand).
+
+    Parameters
+    ----------
+    t_s : ndarray float64 (N,)
+        Sample times, non-decreasing.
+    """
+
+    def __init__(self, t_s: np.ndarray):
+        self.t_s = t_s
+        self.t0_s = t_s[0]
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def __getitem__(self, k):
+        return self.t_s[k] - self.t0_s
+
+    def searchsorted(self, v, side: str = "left"):
+        """``np.searchsorted(t_s - t_s[0], v, side)`` (scalar or 1-d ``v``)."""
+        find = bisect.bisect_left if side == "left" else bisect.bisect_right
+        t0 = self.t0_s
+
+        def one(x):
+            return find(self.t_s, x, key=lambda ti: ti - t0)
+
+        if np.ndim(v) == 0:
+            return np.int64(one(v))
+        return np.array([one(x) for x in np.asarray(v).ravel()], dtype=np.int64)
+
+
+def background(fn, *args):
+    """Start ``fn(*args)`` in a second thread; returns ``wait()``, which joins it and gives
+    its result (or raises its exception). For work that releases the GIL (compiled
+    ``nogil`` kernels, large numpy operations, hashing), so it runs beside the caller's."""
+    box = {}
+
+    def run():
+        try:
+            box["result"] = fn(*args)
+        except BaseException as exc:  # re-raised by wait(), in the caller's thread
+            box["error"] = exc
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+
+    def wait():
+        th.join()
+        if "error" in box:
+            raise box["error"]
+        return box["result"]
+
+    return wait
+
+
+def run_halves(fn, n: int, split=None):
+    """``fn(0, m)`` in a second thread beside ``fn(m, n)``; returns both results.
+
+    ``m`` is ``n // 2`` or ``split(n // 2)``; ``fn`` should spend its time in a ``nogil``
+    kernel so the two halves run on two cores. An exception in either half is raised.
+    """
+    m = n // 2 if split is None else int(split(n // 2))
+    wait = background(fn, 0, m)
+    try:
+        b = fn(m, n)
+    finally:
+        a = wait()
+    return a, b
 
 
 @njit(cache=True, nogil=True)
@@ -52,8 +134,9 @@ def segment_means(x, start, stop):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def segment_lines(t, x, start, stop):  # pragma: no cover - compiled
-    """Least-squares line ``x = alpha + beta * t`` per segment and column (thesis eqs. 2-4).
+def segment_lines(t, t_origin, x, start, stop):  # pragma: no cover - compiled
+    """Least-squares line ``x = alpha + beta * t`` per segment and column (thesis eqs. 2-4),
+    ``t`` counted from ``t_origin`` (the times used are ``t[r] - t_origin``).
 
     Returns alpha (m, d), beta (m, d) and the segment means (m, d); t in float64.
     """
@@ -66,11 +149,11 @@ def segment_lines(t, x, start, stop):  # pragma: no cover - compiled
         n = stop[i] - start[i]
         if n <= 0:
             continue
-        t0 = t[start[i]]
+        t0 = t[start[i]] - t_origin
         st = 0.0
         stt = 0.0
         for r in range(start[i], stop[i]):
-            u = t[r] - t0
+            u = (t[r] - t_origin) - t0
             st += u
             stt += u * u
         tm = st / n
@@ -81,7 +164,7 @@ def segment_lines(t, x, start, stop):  # pragma: no cover - compiled
             for r in range(start[i], stop[i]):
                 v = np.float64(x[r, j])
                 sx += v
-                stx += (t[r] - t0) * v
+                stx += ((t[r] - t_origin) - t0) * v
             xm = sx / n
             b = (stx - n * tm * xm) / sxx if sxx > 0.0 else 0.0
             beta[i, j] = b
@@ -91,19 +174,22 @@ def segment_lines(t, x, start, stop):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def epoch_posture(q, gyr, t, epoch_s, n_ep):  # pragma: no cover - compiled
-    """Per-epoch sums for posture: upward direction in head coordinates (third row of R),
-    head z axis in the reference frame (third column of R), angular speed, and counts.
+def epoch_posture(q, gyr, t, epoch_s, n_ep, i0, i1, last0):  # pragma: no cover - compiled
+    """Per-epoch sums for posture over samples ``i0:i1``: upward direction in head
+    coordinates (third row of R), head z axis in the reference frame (third column of R),
+    angular speed, and counts.
 
     ``q`` (n, 4) head-to-reference quaternions, ``gyr`` (n, 3) deg/s, ``t`` (n,) s; epoch
-    ``floor((t - t[0]) / epoch_s)``, kept non-decreasing and below ``n_ep``.
+    ``floor((t - t[0]) / epoch_s)``, kept non-decreasing (from ``last0``, the epoch of
+    sample ``i0 - 1``; 0 for ``i0 = 0``) and below ``n_ep``. Returns the sums, the counts and
+    the epoch of sample ``i1 - 1`` (the ``last0`` of a pass that goes on from ``i1``).
     """
     up = np.zeros((n_ep, 3))
     zr = np.zeros((n_ep, 3))
     speed = np.zeros(n_ep)
     count = np.zeros(n_ep, dtype=np.int64)
-    last = 0
-    for i in range(q.shape[0]):
+    last = last0
+    for i in range(i0, i1):
         e = np.int64((t[i] - t[0]) // epoch_s)
         if e < last:
             e = last
@@ -126,7 +212,104 @@ def epoch_posture(q, gyr, t, epoch_s, n_ep):  # pragma: no cover - compiled
         g2 = np.float64(gyr[i, 2])
         speed[e] += np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
         count[e] += 1
-    return up, zr, speed, count
+    return up, zr, speed, count, last
+
+
+@njit(cache=True, nogil=True)
+def next_epoch_start(t, i, epoch_s, n_ep):  # pragma: no cover - compiled
+    """The first sample from ``i`` on whose epoch (as :func:`epoch_posture` numbers it,
+    for non-decreasing ``t``) differs from sample ``i - 1``'s, or ``len(t)``."""
+    n = t.shape[0]
+    if i <= 0:
+        return 0
+    prev = min(np.int64((t[i - 1] - t[0]) // epoch_s), n_ep - 1)
+    while i < n and min(np.int64((t[i] - t[0]) // epoch_s), n_ep - 1) == prev:
+        i += 1
+    return i
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):  # pragma: no cover - compiled
+    """``a * b + c`` with one rounding (LLVM ``fma``), in the type of ``a``."""
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return a(a, a, a), codegen
+
+
+@njit(cache=True, nogil=True)
+def matmul3_inplace(x, m):  # pragma: no cover - compiled
+    """``x[i] = x[i] @ m`` in place for float32 ``x`` (n, 3) and ``m`` (3, 3).
+
+    Each element is ``fma(x2, m2j, fma(x1, m1j, x0 * m0j))``: the operations of the
+    OpenBLAS sgemm kernel numpy calls for ``x @ m`` (equal to the last bit on the
+    recordings of ``tests/``), in one pass without threads: numpy's BLAS starts threads
+    of its own, which on a shared 2-core machine wait for each other (0.05 s became 1-2
+    s per 24 h array under load).
+    """
+    for i in range(x.shape[0]):
+        a0 = x[i, 0]
+        a1 = x[i, 1]
+        a2 = x[i, 2]
+        for j in range(3):
+            x[i, j] = _fma(a2, m[2, j], _fma(a1, m[1, j], a0 * m[0, j]))
+
+
+@njit(cache=True, nogil=True)
+def affine_inplace(x, offset, gain):  # pragma: no cover - compiled
+    """``x[:, j] = (x[:, j] - offset[j]) / gain[j]`` in place, in the precision of ``x``
+    (with float32 ``offset`` and ``gain``: exactly numpy's ``x -= offset; x /= gain``, in
+    one pass instead of two broadcasting passes)."""
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            x[i, j] = (x[i, j] - offset[j]) / gain[j]
+
+
+@njit(cache=True, nogil=True)
+def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t,
+                       resid):  # pragma: no cover - compiled
+    """``gyr -= bias`` for the temperature models, in one pass and without the bias series.
+
+    The bias is what :func:`linear_temp_bias` writes (float32, with the same roundings)
+    given the per-sample temperature :meth:`eits.io.Recording.temp_c` (float32: the
+    block temperatures ``block_temp_c`` interpolated at the sample indices between the
+    block middles ``block_mid``, as :func:`interp_sorted`); ``gyr`` is float32 (n, 3).
+    """
+    m = knots_t.shape[0]
+    nb = block_mid.shape[0]
+    k = 0
+    jb = 0
+    for i in range(gyr.shape[0]):
+        xi = np.float64(i)
+        if xi <= block_mid[0]:
+            v = block_temp_c[0]
+        elif xi >= block_mid[nb - 1]:
+            v = block_temp_c[nb - 1]
+        else:
+            while block_mid[jb + 1] < xi:
+                jb += 1
+            f = (xi - block_mid[jb]) / (block_mid[jb + 1] - block_mid[jb])
+            v = block_temp_c[jb] + f * (block_temp_c[jb + 1] - block_temp_c[jb])
+        dtemp = np.float64(np.float32(v)) - t0c
+        ti = t[i]
+        r = -1
+        f = 0.0
+        if m > 0:
+            if ti <= knots_t[0]:
+                r = 0
+            elif ti >= knots_t[m - 1]:
+                r = m - 1
+            else:
+                while knots_t[k + 1] < ti:
+                    k += 1
+                f = (ti - knots_t[k]) / (knots_t[k + 1] - knots_t[k])
+        for j in range(3):
+            b = np.float32(c0[j] + c1[j] * dtemp)
+            if r >= 0:
+                b = np.float32(np.float64(b) + resid[r, j])
+            elif m > 0:
+                b = np.float32(np.float64(b) + (resid[k, j] + f * (resid[k + 1, j] - resid[k, j])))
+            gyr[i, j] = gyr[i, j] - b
 
 
 @njit(cache=True, nogil=True)

@@ -44,7 +44,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from eits._numeric import interp_sorted, linear_temp_bias, segment_lines
+from eits._numeric import (
+    SinceStart,
+    interp_sorted,
+    linear_temp_bias,
+    segment_lines,
+    subtract_temp_bias,
+)
 from eits.io import Recording
 from eits.stationary import block_mean_temp, temperature_slope_gls
 
@@ -107,8 +113,8 @@ def _period_fits(rec: Recording, periods: pd.DataFrame, smooth_s: float) -> pd.D
     """Least-squares line per period and axis (thesis eqs. 2-4), t in s from recording start."""
     start = periods["start"].to_numpy(np.int64)
     stop = periods["stop"].to_numpy(np.int64)
-    t = rec.t_s - rec.t_s[0]
-    alpha, beta, mean = segment_lines(t, rec.gyr_dps, start, stop)
+    t = SinceStart(rec.t_s)
+    alpha, beta, mean = segment_lines(rec.t_s, t.t0_s, rec.gyr_dps, start, stop)
     temp = block_mean_temp(rec, start, stop, smooth_s)
     cols = {"start": start, "stop": stop, "t_start_s": t[start], "t_end_s": t[stop - 1]}
     for i, ax in enumerate("xyz"):
@@ -228,18 +234,27 @@ def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
     else:  # temperature models: c0 + c1 (T - T0) [+ residual interpolated between periods]
         out = np.empty((n, 3), dtype=np.float32)
         temp = recording.temp_c(model.coef.get("temp_smooth_s", 0.0))
-        c0, c1 = np.asarray(model.coef["c0_dps"]), np.asarray(model.coef["c1_dps_per_c"])
-        t0c = float(model.coef["t0_c"])
-        knots, resid = np.zeros(0), np.zeros((0, 3))
-        if name == "temperature_interp":
-            resid = means - (c0 + np.outer(tab["temp_c"].to_numpy() - t0c, c1))
-            knots = 0.5 * (tab["t_start_s"].to_numpy() + tab["t_end_s"].to_numpy()) + t0
-        linear_temp_bias(out, temp, t, c0, c1, t0c, knots, resid)
+        linear_temp_bias(out, temp, t, *_temp_terms(recording, model))
     if name in ("linear_regression", "linear_interp"):
         for i in range(len(tab)):  # inside each period: its own line (eq. 2)
             sl = slice(int(start[i]), int(stop[i]))
             out[sl] = alpha[i] + beta[i] * (t[sl, None] - t0)
     return out
+
+
+def _temp_terms(recording: Recording, model: DriftModel) -> tuple:
+    """``c0``, ``c1``, ``T0``, the residual's knot times (device clock) and values of a
+    temperature model (no knots without the interpolated residual)."""
+    tab = model.table
+    c0, c1 = np.asarray(model.coef["c0_dps"]), np.asarray(model.coef["c1_dps_per_c"])
+    t0c = float(model.coef["t0_c"])
+    knots, resid = np.zeros(0), np.zeros((0, 3))
+    if model.name == "temperature_interp":
+        means = tab[["bias_x", "bias_y", "bias_z"]].to_numpy()
+        resid = means - (c0 + np.outer(tab["temp_c"].to_numpy() - t0c, c1))
+        knots = (0.5 * (tab["t_start_s"].to_numpy() + tab["t_end_s"].to_numpy())
+                 + float(recording.t_s[0]))
+    return c0, c1, t0c, knots, resid
 
 
 def apply(recording: Recording, model: DriftModel) -> tuple[np.ndarray, np.ndarray]:
@@ -273,6 +288,12 @@ def correct(recording: Recording, model: DriftModel, *, inplace: bool = False) -
         gyr, _ = apply(recording, model)
     else:
         gyr = recording.gyr_dps
-        gyr -= bias_series(recording, model)
+        if model.name in ("temperature", "temperature_interp") and not model.table.empty:
+            # one pass, no 24 h bias series (the same float32 values as bias_series)
+            subtract_temp_bias(gyr, recording.block_mid(),
+                               recording.block_temp_c(model.coef.get("temp_smooth_s", 0.0)),
+                               recording.t_s, *_temp_terms(recording, model))
+        else:
+            gyr -= bias_series(recording, model)
         _zero_periods(gyr, model)
     return recording.replace(gyr_dps=gyr, history=recording.history + (f"drift: {model.name}",))

@@ -70,7 +70,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from eits._numeric import epoch_posture
+from eits._numeric import epoch_posture, next_epoch_start, run_halves
 from eits.orientation import qconj, rotate
 
 #: Status of an epoch, in the order of :func:`wear_status`'s codes.
@@ -128,7 +128,7 @@ def epoch_table(rec, q_head: np.ndarray, epoch_s: float = 1.0) -> pd.DataFrame:
         raise ValueError(f"epoch_s must be positive, found {epoch_s!r}")
     t = rec.t_s
     n_ep = int((t[-1] - t[0]) // epoch_s) + 1
-    up, zr, speed, counts = epoch_posture(q_head, rec.gyr_dps, t, float(epoch_s), n_ep)
+    up, zr, speed, counts = _epoch_sums(q_head, rec.gyr_dps, t, float(epoch_s), n_ep)
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
     zr /= np.maximum(np.linalg.norm(zr, axis=1, keepdims=True), 1e-12)
     cols = {"t_s": t[0] + np.arange(n_ep) * epoch_s}
@@ -144,6 +144,26 @@ def epoch_table(rec, q_head: np.ndarray, epoch_s: float = 1.0) -> pd.DataFrame:
     df = pd.DataFrame(cols)
     df.attrs["epoch_s"] = float(epoch_s)
     return df
+
+
+def _epoch_sums(q, gyr, t, epoch_s: float, n_ep: int):
+    """:func:`eits._numeric.epoch_posture` over all samples, the two halves (split where an
+    epoch starts) on two cores. Each epoch's sums come from one half, so they are the
+    single pass's to the last bit; the second half is redone from the first's last epoch
+    should its assumed start differ (times that step back)."""
+    n = len(t)
+
+    def split(m):
+        return next_epoch_start(t, m, epoch_s, n_ep)
+
+    def part(i0, i1):
+        last0 = 0 if i0 == 0 else max(0, min(int((t[i0 - 1] - t[0]) // epoch_s), n_ep - 1))
+        return epoch_posture(q, gyr, t, epoch_s, n_ep, i0, i1, last0), last0
+
+    (a, _), (b, last0) = run_halves(part, n, split)
+    if a[4] != last0:  # times stepped back in the first half: go on from where it ended
+        b = epoch_posture(q, gyr, t, epoch_s, n_ep, split(n // 2), n, a[4])
+    return a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]
 
 
 def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.DataFrame:

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from eits._numeric import SinceStart, matmul3_inplace
 from eits.io import Recording
 from eits.orientation.quaternion import from_scipy
 from eits.stationary import StationaryParams, detect
@@ -117,11 +118,11 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
         nominal mounting).
     """
     p = params or FrameParams()
-    t = recording.t_s - recording.t_s[0]
+    t = SinceStart(recording.t_s)
     src = recording.source or "recording"
     if still_s is None:
-        k0 = int(np.searchsorted(t, max(0.0, search_from_s)))
-        head = recording.select(k0, int(np.searchsorted(t, max(0.0, search_from_s) + p.search_s)))
+        k0 = int(t.searchsorted(max(0.0, search_from_s)))
+        head = recording.select(k0, int(t.searchsorted(max(0.0, search_from_s) + p.search_s)))
         periods = detect(head, StationaryParams(min_duration_s=p.min_still_s))
         if not len(periods):
             raise AlignmentError(
@@ -131,7 +132,7 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
         first = periods.iloc[0]
         i0, i1 = k0 + int(first.start), k0 + int(first.stop)
     else:
-        i0, i1 = (int(x) for x in np.searchsorted(t, still_s))
+        i0, i1 = (int(x) for x in t.searchsorted(still_s))
         if i1 - i0 < 10:
             raise AlignmentError(f"{src}: bed calibration window {still_s} s holds no samples")
     acc = recording.acc_g[i0:i1].astype(np.float64)
@@ -146,13 +147,13 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     if nod_s is None:
         # the first motion after the still window, up to the next still pause (>= 2 s)
         j0 = i1
-        j1 = int(np.searchsorted(t, t[i1 - 1] + p.nod_search_s))
+        j1 = int(t.searchsorted(t[i1 - 1] + p.nod_search_s))
         after = detect(recording.select(j0, j1), StationaryParams(min_duration_s=2.0))
         later = after[after.start > int(1.0 * recording.fs_hz)]
         if len(later):
             j1 = j0 + int(later.start.iloc[0])
     else:
-        j0, j1 = (int(x) for x in np.searchsorted(t, nod_s))
+        j0, j1 = (int(x) for x in t.searchsorted(nod_s))
     x = None
     if j1 - j0 > 10:
         w = recording.gyr_dps[j0:j1].astype(np.float64) - bias
@@ -364,9 +365,9 @@ def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
     if info["mount_angle_deg"] > rp.max_mount_deg:
         return (f"and its motion give a mount {info['mount_angle_deg']:.0f} deg from the "
                 "nominal one (a turn, not a nod)")
-    t = rec.t_s - rec.t_s[0]
-    s0, s1 = (int(x) for x in np.searchsorted(t, info["still_window_s"]))
-    n0, n1 = (int(x) for x in np.searchsorted(t, info["nod_window_s"]))
+    t = SinceStart(rec.t_s)
+    s0, s1 = (int(x) for x in t.searchsorted(info["still_window_s"]))
+    n0, n1 = (int(x) for x in t.searchsorted(info["nod_window_s"]))
     k = max(1, int(rec.fs_hz))
     g0 = _unit(rec.acc_g[s0:s1].astype(np.float64).mean(axis=0))
     g1 = _unit(rec.acc_g[max(n0, n1 - k):n1].astype(np.float64).mean(axis=0))
@@ -382,8 +383,8 @@ def _find_bed_calibration(rec: Recording, p: FrameParams, rp: RemountParams, at_
     """The first still window from ``from_s`` to ``at_s + p.search_s`` that, with the motion
     after it, is a bed calibration (:func:`_not_a_bed_calibration`): ``(q, info)``, or a
     string saying what was found instead."""
-    t = rec.t_s - rec.t_s[0]
-    k0, k1 = (int(x) for x in np.searchsorted(t, [from_s, at_s + p.search_s]))
+    t = SinceStart(rec.t_s)
+    k0, k1 = (int(x) for x in t.searchsorted([from_s, at_s + p.search_s]))
     periods = detect(rec.select(k0, k1), StationaryParams(min_duration_s=p.min_still_s))
     if not len(periods):
         return (f"no still window of >= {p.min_still_s:g} s from {from_s:.0f} s to "
@@ -454,7 +455,7 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     """
     p = params or FrameParams()
     rp = remount_params or RemountParams()
-    t = recording.t_s - recording.t_s[0]
+    t = SinceStart(recording.t_s)
     end_s = float(t[-1])
     q0, info0 = bed_alignment(recording, p, still_s=bed_calibration_s, search_from_s=surgery_s)
     starts = sorted(float(s) for s in starts_s if surgery_s < float(s) < end_s)
@@ -463,7 +464,7 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
                         "bed calibration", True)]
     for a_s, b_s in zip(bounds[1:-1], bounds[2:], strict=True):
         prev = out[-1].q_mount
-        i0, i1 = (int(x) for x in np.searchsorted(t, [a_s, b_s]))
+        i0, i1 = (int(x) for x in t.searchsorted([a_s, b_s]))
         sub = recording.select(0, i1)  # the search must not run into the next stretch
         q, info, method, certain = None, {}, "", True
         found = _find_bed_calibration(sub, p, rp, a_s,
@@ -476,7 +477,7 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
             if info["still_window_s"][0] < a_s:  # the re-taping was noted a little late
                 a_s = float(info["still_window_s"][0])
                 out[-1].stop_s = a_s
-                i0 = int(np.searchsorted(t, a_s))
+                i0 = int(t.searchsorted(a_s))
         if q is None:
             q, est = _estimate_mount(recording, i0, i1, prev, rp)
             info.update(est)
@@ -498,26 +499,35 @@ def to_head_frame_stretches(recording: Recording, stretches: list[MountStretch],
     if not stretches:
         raise ValueError("to_head_frame_stretches: no mount stretches (mount_stretches gives "
                          "at least the first)")
-    t = recording.t_s - recording.t_s[0]
+    t = SinceStart(recording.t_s)
     out = {}
-    step = 1 << 20
-    cuts = [0] + [int(np.searchsorted(t, s.start_s)) for s in stretches[1:]] + [
+    cuts = [0] + [int(t.searchsorted(s.start_s)) for s in stretches[1:]] + [
         recording.n_samples]
     mats = [Rotation.from_quat(s.q_mount, scalar_first=True).as_matrix().astype(np.float32)
             for s in stretches]
+
     for name in ("acc_g", "gyr_dps"):
         x = getattr(recording, name)
         if x is None:
             out[name] = None
             continue
-        y = x if inplace else np.empty_like(x)
+        y = x if inplace else x.copy()
         for r, a, b in zip(mats, cuts[:-1], cuts[1:], strict=True):
-            for c0 in range(a, b, step):  # chunks: no full-size temporary
-                c1 = min(b, c0 + step)
-                y[c0:c1] = x[c0:c1] @ r.T
+            _rotate_rows(y[a:b], r)
         out[name] = y
     label = "head frame" if len(stretches) == 1 else f"head frame ({len(stretches)} mounts)"
     return recording.replace(**out, history=recording.history + (label,))
+
+
+def _rotate_rows(x: np.ndarray, r: np.ndarray) -> None:
+    """``x[i] = r x[i]`` in place (float32 rows: one compiled pass, the values of numpy's
+    ``x @ r.T``; other arrays: numpy, in chunks without a full-size temporary)."""
+    m = np.ascontiguousarray(r.T, dtype=np.float32)
+    if x.dtype == np.float32 and x.flags.c_contiguous:
+        matmul3_inplace(x, m)
+        return
+    for c0 in range(0, len(x), 1 << 20):
+        x[c0:c0 + (1 << 20)] = x[c0:c0 + (1 << 20)] @ m
 
 
 def stretch_starts(recording: Recording, times) -> list[float]:

@@ -23,6 +23,7 @@ modules.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -38,8 +39,9 @@ import numpy as np
 import pandas as pd
 
 from eits import __version__, chain, fsutil
+from eits._numeric import SinceStart, background
 from eits.calibration import SensorCalibration, apply, load_calibration
-from eits.calibration.freeliving import calibrate_from_recording
+from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
 from eits.epochs import epoch_table
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
@@ -237,7 +239,8 @@ def _arrays_after(arrays: dict, rec: Recording, q: np.ndarray) -> dict:
 # --------------------------------------------------------------------------- process
 def process(patient_id: str, *, registry=None, params: PipelineParams | None = None,
             sensors_dir: str | os.PathLike | None = None, cache: bool = True,
-            keep_arrays: bool = False, progress: bool | None = None) -> Processed:
+            keep_arrays: bool = False, progress: bool | None = None,
+            recording_sha256: str | None = None) -> Processed:
     """Run the pipeline for one registered patient (see the module docstring).
 
     Parameters
@@ -252,9 +255,10 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         (computed, never read from the cache; the result is still saved to it).
     progress : bool, optional
         tqdm progress bar; by default only on an interactive terminal (not in reports).
+    recording_sha256 : str, optional
+        :func:`eits.fsutil.file_sha256` of the recording, when the caller has just taken
+        it (a report asks :func:`is_cached` first): the file is then not hashed again.
     """
-    from tqdm import tqdm
-
     check_id(patient_id, "patient")
     reg = registry or load_registry()
     entry = reg.patient(patient_id)
@@ -262,14 +266,57 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
     p = (params or PipelineParams()).for_patient(entry)
     folder = fsutil.ensure_inside(reg.interim_dir / patient_id, reg.interim_dir, "cache")
     t_hash = time.perf_counter()
-    rec_sha = fsutil.file_sha256(entry.recording)
+    rec_sha = recording_sha256
+    if not rec_sha and cache and not keep_arrays:  # the key decides whether to compute
+        rec_sha = fsutil.file_sha256(entry.recording)
     t_hash = time.perf_counter() - t_hash
-    key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
-    if cache and not keep_arrays and (folder / f"{key}.json").exists():
-        out = _load(folder, key, entry)
-        out.interim_dir = folder
-        return out
+    if rec_sha:
+        key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
+        if cache and not keep_arrays and (folder / f"{key}.json").exists():
+            out = _load(folder, key, entry)
+            out.interim_dir = folder
+            return out
+    with _small_pages():
+        return _compute(patient_id, reg, entry, p, sensors_dir, folder, cache=cache,
+                        keep_arrays=keep_arrays, progress=progress, rec_sha=rec_sha,
+                        t_hash=t_hash)
 
+
+@contextlib.contextmanager
+def _small_pages():
+    """numpy's large arrays without ``madvise(MADV_HUGEPAGE)`` while the pipeline runs.
+
+    The pipeline touches about 1.2 GB of fresh memory. On the 2-core virtual machine of
+    ``benchmarks/RESULTS.md`` (its guest returns free memory to the host) a fresh 2 MB
+    huge page costs about 8 times what 512 ordinary pages do: 0.6 s against 0.07 s per
+    200 MB touched in a fresh process, 2-3 s of system time per run of the pipeline.
+    Only the allocation hint changes (numpy's setting is restored afterwards), never a
+    value. Without numpy's private switch (another numpy) nothing is changed.
+    """
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # pragma: no cover - numpy without the switch
+        yield
+        return
+    before = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(before)
+
+
+def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, sensors_dir: Path,
+             folder: Path, *, cache: bool, keep_arrays: bool, progress: bool | None,
+             rec_sha: str | None, t_hash: float) -> Processed:
+    """The steps of :func:`process` (its result is not in the cache, or not asked for).
+
+    Without ``rec_sha`` the recording is hashed in a second thread while it is read (the
+    hash releases the GIL; ``timings_s["hash"]`` is then the time waited for it after
+    the read).
+    """
+    from tqdm import tqdm
+
+    wait_hash = None if rec_sha else background(fsutil.file_sha256, entry.recording)
     timings: dict[str, float] = {"hash": t_hash}
     steps = ["read", "calibrate", "align", "periods", "chain", "epochs"]
     if progress is None:
@@ -288,14 +335,26 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         step("read")
-        rec = read_cwa(entry.recording)
+        try:
+            rec = read_cwa(entry.recording)
+        finally:
+            if wait_hash is not None:
+                t_wait = time.perf_counter()
+                rec_sha = wait_hash()
+                timings["hash"] += time.perf_counter() - t_wait
+        key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
         done("read")
         step("calibrate")
         cal = load_calibration(entry.sensor, sensors_dir, allow_uncalibrated=p.allow_uncalibrated)
         rec = apply(rec, cal, inplace=True)
         # the accelerometer from the recording's own still windows when the cube gave no
-        # values (thesis protocol); else the cube's values are checked against them
-        rec, cal, acc_fit = calibrate_from_recording(rec, cal)
+        # values (thesis protocol); else the cube's values are checked against them, in a
+        # second thread beside the next steps (joined after the still periods)
+        finish_check = None
+        if acc_uncalibrated(cal):
+            rec, cal, acc_fit = calibrate_from_recording(rec, cal)
+        else:
+            finish_check, n_warned = start_check(rec, cal), len(caught)
         done("calibrate")
         step("align")
         w = entry.bed_calibration_s
@@ -329,19 +388,26 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
                            "used": int(len(periods))}
         else:
             periods, period_info = still_periods(rec, p.stationary)
+        if finish_check is not None:  # its warnings go where the calibration's belong
+            n_steps = len(caught)
+            acc_fit = finish_check()
+            caught[n_warned:] = caught[n_steps:] + caught[n_warned:n_steps]
         done("periods")
         step("chain")
         arrays = _arrays_before(rec, p.array_rate_hz)
         gyr_raw = rec.gyr_dps.copy() if keep_arrays else None  # the comparison's input
-        window = tuple(int(i) for i in np.searchsorted(rec.t_s - rec.t_s[0],
-                                                        align["still_window_s"]))
+        window = tuple(int(i) for i in SinceStart(rec.t_s).searchsorted(
+            align["still_window_s"]))
         align["heading_window"] = window
         res_chain = chain.orient(rec, periods, p, inplace=True, heading_window=window)
         q, model = res_chain.q, res_chain.model
         done("chain")
         step("epochs")
-        epochs = epoch_table(rec, q, p.epoch_s)
-        arrays = _arrays_after(arrays, rec, q)
+        wait_arrays = background(_arrays_after, arrays, rec, q)  # beside the epoch table
+        try:
+            epochs = epoch_table(rec, q, p.epoch_s)
+        finally:
+            arrays = wait_arrays()
         done("epochs")
     bar.close()
     timings["total"] = sum(timings.values())
@@ -384,16 +450,19 @@ def _relative_message(msg: str, reg) -> str:
 
 
 def is_cached(patient_id: str, *, registry=None, params: PipelineParams | None = None,
-              sensors_dir: str | os.PathLike | None = None) -> bool:
+              sensors_dir: str | os.PathLike | None = None,
+              recording_sha256: str | None = None) -> bool:
     """Whether :func:`process` would read this patient's result from the cache (the key
-    of the current inputs, parameters and code is there); costs one hash of the file."""
+    of the current inputs, parameters and code is there); costs one hash of the file,
+    unless the caller gives it (``recording_sha256``, :func:`eits.fsutil.file_sha256` of
+    the recording, taken just before)."""
     check_id(patient_id, "patient")
     reg = registry or load_registry()
     entry = reg.patient(patient_id)
     sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
     p = (params or PipelineParams()).for_patient(entry)
     key = cache_key(entry, reg, p, sensors_dir=sensors_dir,
-                    recording_sha256=fsutil.file_sha256(entry.recording))
+                    recording_sha256=recording_sha256 or fsutil.file_sha256(entry.recording))
     return (reg.interim_dir / patient_id / f"{key}.json").exists()
 
 

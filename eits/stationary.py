@@ -19,13 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from eits._numeric import segment_means, window_stats
+from eits._numeric import background, segment_means, window_stats
 from eits.io import Recording
 
 PERIOD_COLUMNS = [
     "start", "stop", "t_start_s", "t_end_s", "duration_s", "gyr_x_dps", "gyr_y_dps", "gyr_z_dps",
     "temp_c", "grav_x", "grav_y", "grav_z",
 ]
+GYR_MEAN_COLUMNS = ["gyr_x_dps", "gyr_y_dps", "gyr_z_dps"]
 
 
 @dataclass(frozen=True)
@@ -89,13 +90,20 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
         (``start``, ``stop`` exclusive), times, duration, mean gyro per axis (deg/s),
         mean temperature (deg C), mean gravity direction in the sensor frame (unit).
     """
-    p = params or StationaryParams()
+    return _detect(recording, params or StationaryParams())[0]
+
+
+def _detect(recording: Recording, p: StationaryParams) -> tuple[pd.DataFrame, np.ndarray]:
+    """:func:`detect`, and the gyroscope's window means (:func:`refine` uses them)."""
     if recording.gyr_dps is None:
         raise ValueError(f"{recording.source or 'recording'}: still detection needs a gyroscope")
     fs = recording.fs_hz
     w = max(2, int(round(p.window_s * fs)))
-    gm, gs = window_stats(recording.gyr_dps, w)
-    am, as_ = window_stats(recording.acc_g, w)
+    wait = background(window_stats, recording.acc_g, w)  # beside the gyroscope's: two cores
+    try:
+        gm, gs = window_stats(recording.gyr_dps, w)
+    finally:
+        am, as_ = wait()
     still = (
         (gs.max(axis=1) < p.gyr_std_threshold_dps)
         & (np.linalg.norm(as_, axis=1) < p.acc_std_threshold_g)
@@ -109,7 +117,7 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
     w0, w1 = edges[::2], edges[1::2]
     keep = (w1 - w0) * w / fs >= p.min_duration_s
     w0, w1 = w0[keep], w1[keep]
-    return _periods_table(recording, w0 * w, w1 * w)
+    return _periods_table(recording, w0 * w, w1 * w), gm
 
 
 def still_periods(recording: Recording, params: StationaryParams | None = None,
@@ -124,16 +132,19 @@ def still_periods(recording: Recording, params: StationaryParams | None = None,
     ``too_short``, ``rejected``, ``used``).
     """
     p = params or StationaryParams()
-    found = detect(recording, p) if periods is None else periods
+    # the detection's window means and period means are reused below (the same kernels on
+    # the same samples: the same values, without a second pass over 24 h)
+    found, gm = _detect(recording, p) if periods is None else (periods, None)
     use = found[found["duration_s"] >= p.min_period_s] if len(found) else found
     info = {"detected": int(len(found)), "too_short": int(len(found) - len(use)),
             "rejected": 0}
     if len(use) > 2 * p.outlier_neighbours:
-        keep = consistent(recording, use, p)
+        bias = None if periods is not None else use[GYR_MEAN_COLUMNS].to_numpy(np.float64)
+        keep = _consistent(recording, use, p, bias)
         info["rejected"] = int((~keep).sum())
         use = use[keep]
     if len(use) and p.refine_dps > 0:
-        use = refine(recording, use, p.refine_dps, p.window_s, min_duration_s=p.min_period_s)
+        use = _refine(recording, use, p.refine_dps, p.window_s, p.min_period_s, gm)
     info["used"] = int(len(use))
     return use.reset_index(drop=True), info
 
@@ -157,10 +168,16 @@ def consistent(recording: Recording, periods: pd.DataFrame,
     on either side must stay within ``max(outlier_dps, 4 MAD)`` on every axis; the slope is
     re-fitted without the outliers found so far (three passes at most).
     """
-    p = params or StationaryParams()
+    return _consistent(recording, periods, params or StationaryParams())
+
+
+def _consistent(recording: Recording, periods: pd.DataFrame, p: StationaryParams,
+                bias: np.ndarray | None = None) -> np.ndarray:
+    """:func:`consistent`; ``bias``: the periods' mean rates when known (else computed)."""
     start = periods["start"].to_numpy(np.int64)
     stop = periods["stop"].to_numpy(np.int64)
-    bias = segment_means(recording.gyr_dps, start, stop)
+    if bias is None:
+        bias = segment_means(recording.gyr_dps, start, stop)
     temp = block_mean_temp(recording, start, stop, p.temp_smooth_s)
     t = recording.t_s
     mid = 0.5 * (t[start] + t[stop - 1])
@@ -199,11 +216,19 @@ def refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float = 0.1
     mean by more than ``max_dev_dps`` on any axis are cut out; what remains in runs of at
     least ``min_duration_s`` is kept.
     """
+    return _refine(recording, periods, max_dev_dps, window_s, min_duration_s)
+
+
+def _refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float, window_s: float,
+            min_duration_s: float, gm: np.ndarray | None = None) -> pd.DataFrame:
+    """:func:`refine`; ``gm``: the gyroscope's means over windows of ``window_s`` when known
+    (:func:`_detect`'s), else computed."""
     if not len(periods):
         return periods
     fs = recording.fs_hz
     w = max(2, int(round(window_s * fs)))
-    gm, _ = window_stats(recording.gyr_dps, w)
+    if gm is None:
+        gm, _ = window_stats(recording.gyr_dps, w)
     nw = gm.shape[0]
     w0 = np.minimum(-(-periods["start"].to_numpy(np.int64) // w), nw)
     w1 = np.minimum(periods["stop"].to_numpy(np.int64) // w, nw)
@@ -228,8 +253,11 @@ def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) ->
     stop = np.asarray(stop, dtype=np.int64)
     t = recording.t_s
     if len(start):
-        g = segment_means(recording.gyr_dps, start, stop)
-        a = segment_means(recording.acc_g, start, stop)
+        wait = background(segment_means, recording.acc_g, start, stop)  # two cores
+        try:
+            g = segment_means(recording.gyr_dps, start, stop)
+        finally:
+            a = wait()
         temp = block_mean_temp(recording, start, stop)
     else:
         g = a = np.zeros((0, 3))

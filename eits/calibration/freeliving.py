@@ -344,6 +344,13 @@ def still_windows(recording: Recording, periods: pd.DataFrame | None = None,
     p = params or FreeLivingParams()
     w = max(2, int(round(p.window_s * recording.fs_hz)))
     mean, sd = window_stats(recording.acc_g, w)
+    return _windows_table(recording, periods, p, w, mean, sd)
+
+
+def _windows_table(recording: Recording, periods: pd.DataFrame | None, p: FreeLivingParams,
+                   w: int, mean: np.ndarray, sd: np.ndarray) -> pd.DataFrame:
+    """:func:`still_windows` from the windows' statistics (``window_stats`` over ``w``
+    samples): only block metadata and times are read from ``recording``."""
     n = len(mean)
     start = np.arange(n, dtype=np.int64) * w
     norm = np.linalg.norm(mean, axis=1)
@@ -360,7 +367,11 @@ def still_windows(recording: Recording, periods: pd.DataFrame | None = None,
         keep &= inside
     mid = start + w / 2.0
     temp = np.interp(mid, recording.block_mid(), recording.block_temp_c(p.temp_smooth_s))
-    t = np.interp(mid, np.arange(recording.n_samples), recording.t_s)
+    # the times at the (fractional) middle samples: np.interp over the sample indices,
+    # given only the samples around each middle (the same two knots: the same values)
+    knots = np.unique(np.clip(np.r_[np.floor(mid), np.floor(mid) + 1], 0,
+                              recording.n_samples - 1).astype(np.int64))
+    t = np.interp(mid, knots, recording.t_s[knots])
     return pd.DataFrame({"start": start[keep], "t_s": t[keep], "ax": mean[keep, 0],
                          "ay": mean[keep, 1], "az": mean[keep, 2], "sd_g": sd[keep].max(axis=1),
                          "temp_c": temp[keep]})
@@ -501,8 +512,13 @@ def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None
         residual after stays above ``max_residual_mg``.
     """
     p = params or FreeLivingParams()
-    src = recording.source or "recording"
-    win = still_windows(recording, periods, p)
+    return _fit_windows(recording.source or "recording", still_windows(recording, periods, p),
+                        p, applied)
+
+
+def _fit_windows(src: str, win: pd.DataFrame, p: FreeLivingParams,
+                 applied: SensorCalibration | None) -> FreeLivingFit:
+    """:func:`acc_from_recording` on the still windows ``win`` (:func:`still_windows`)."""
     base = {}
     if applied is not None:
         base = {"applied_offset_g": np.asarray(applied.acc_offset_g, float),
@@ -673,3 +689,46 @@ def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
     for msg in compare_with(cal, fit):
         warnings.warn(f"{src}: {msg}", CalibrationWarning, stacklevel=2)
     return recording, cal, fit
+
+
+def start_check(recording: Recording, cal: SensorCalibration,
+                params: FreeLivingParams | None = None):
+    """The check of :func:`calibrate_from_recording` (``cal`` has accelerometer values),
+    run beside the next steps of the pipeline.
+
+    The still windows' statistics are taken from ``recording`` now (sensor frame, ``cal``
+    applied); the fit on them (a few hundred small least-squares problems, about 0.5 s
+    on a 24 h recording) runs in a second thread, so the caller may go on and change the
+    recording's samples in place. Returns ``finish()``: it waits for the fit, issues the
+    :class:`CalibrationWarning` of every disagreement (:func:`compare_with`) and returns
+    the :class:`FreeLivingFit`, which is the fit :func:`calibrate_from_recording` returns.
+
+    Raises
+    ------
+    ValueError
+        ``cal`` has no accelerometer values (:func:`acc_uncalibrated`): the fit must then
+        be applied before the next steps (:func:`calibrate_from_recording`).
+    """
+    from eits._numeric import background
+
+    if acc_uncalibrated(cal):
+        raise ValueError("start_check: the calibration has no accelerometer values; the "
+                         "recording's own fit must be applied first (calibrate_from_recording)")
+    p = params or FreeLivingParams()
+    src = recording.source or "recording"
+    w = max(2, int(round(p.window_s * recording.fs_hz)))
+    mean, sd = window_stats(recording.acc_g, w)
+    meta = recording.replace(acc_g=recording.acc_g[:0], gyr_dps=None)  # no samples kept
+
+    def fit():
+        return _fit_windows(src, _windows_table(meta, None, p, w, mean, sd), p, cal)
+
+    wait = background(fit)
+
+    def finish() -> FreeLivingFit:
+        result = wait()
+        for msg in compare_with(cal, result):
+            warnings.warn(f"{src}: {msg}", CalibrationWarning, stacklevel=2)
+        return result
+
+    return finish

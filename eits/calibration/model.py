@@ -252,20 +252,41 @@ def apply(recording: Recording, calibration: SensorCalibration, *,
             f"{recording.source}: calibration of device {calibration.device_id} applied to a "
             f"recording of device {recording.device.device_id}", UncalibratedWarning, stacklevel=2)
     acc = recording.acc_g if inplace else recording.acc_g.copy()
-    acc -= np.asarray(calibration.acc_offset_g, np.float32)
-    acc /= np.asarray(calibration.acc_gain, np.float32)
     gyr = None
     if recording.gyr_dps is not None:
         gyr = recording.gyr_dps if inplace else recording.gyr_dps.copy()
-        gyr -= np.asarray(calibration.gyr_bias_dps, np.float32)
-        if calibration.gyr_matrix is None:
-            gyr /= np.asarray(calibration.gyr_gain, np.float32)
-        else:  # gyr = G^-1 (gyr_raw - bias), in chunks (no full-size temporary)
-            inv_t = np.linalg.inv(np.asarray(calibration.gyr_matrix)).T.astype(np.float32)
-            for c0 in range(0, gyr.shape[0], 1 << 20):
-                gyr[c0 : c0 + (1 << 20)] = gyr[c0 : c0 + (1 << 20)] @ inv_t
+    # one compiled pass per array, the accelerometer's in a second thread: the float32
+    # values of ``acc -= offset; acc /= gain`` (and of ``gyr -= bias; gyr /= gain``)
+    from eits._numeric import background, matmul3_inplace  # numba only where needed
+
+    wait = background(_affine, acc, calibration.acc_offset_g, calibration.acc_gain)
+    try:
+        if gyr is not None:
+            if calibration.gyr_matrix is None:
+                _affine(gyr, calibration.gyr_bias_dps, calibration.gyr_gain)
+            else:  # gyr = G^-1 (gyr_raw - bias)
+                _affine(gyr, calibration.gyr_bias_dps, np.ones(3))
+                inv_t = np.linalg.inv(np.asarray(calibration.gyr_matrix)).T.astype(np.float32)
+                if gyr.dtype == np.float32 and gyr.flags.c_contiguous:
+                    matmul3_inplace(gyr, np.ascontiguousarray(inv_t))  # = gyr @ inv_t
+                else:
+                    for c0 in range(0, gyr.shape[0], 1 << 20):
+                        gyr[c0 : c0 + (1 << 20)] = gyr[c0 : c0 + (1 << 20)] @ inv_t
+    finally:
+        wait()
     label = "uncalibrated" if calibration.is_identity else "calibrated"
     return recording.replace(acc_g=acc, gyr_dps=gyr, history=recording.history + (label,))
+
+
+def _affine(x: np.ndarray, offset, gain) -> None:
+    """``x = (x - offset) / gain`` per column in place, in float32 (:func:`affine_inplace`)."""
+    if x.dtype != np.float32 or not x.flags.c_contiguous:  # numpy's in-place operators
+        x -= np.asarray(offset, np.float32)
+        x /= np.asarray(gain, np.float32)
+        return
+    from eits._numeric import affine_inplace  # numba only where samples are calibrated
+
+    affine_inplace(x, np.asarray(offset, np.float32), np.asarray(gain, np.float32))
 
 
 def load_calibration(device_id: int, folder: str | os.PathLike | None = None, *,

@@ -34,6 +34,7 @@ from urllib.parse import unquote_plus
 import numpy as np
 import pandas as pd
 
+from eits._numeric import run_halves
 from eits.io._consistency import REASON_TIME, BlockChecks, BlockMeta, check_blocks
 from eits.io._kernels import (
     decode_int16,
@@ -645,11 +646,22 @@ def _decode_samples(buf, pos, start, n_per, packing, light_scale, rate, seq, swa
         if axes >= 6 and swap_n:
             n_swap = np.clip(swap_n - seq[sel].astype(np.int64) * c, 0, n_per[sel])
             swapped += int(n_swap.sum())
-        decode_int16(
-            i16, pos[sel], start[sel], n_per[sel], bps // 2, 3 if axes >= 6 else 0,
-            0 if axes >= 6 else -1, acc_scale[sel], gyr_scale[sel], acc_full[sel], n_swap,
-            acc, gyr if gyr is not None else acc, clipped_acc, clipped_gyr,
-        )
+
+        def decode(k0, k1, sel=sel, n_swap=n_swap, bps=bps, axes=axes):
+            """Blocks ``sel[k0:k1]`` (they write disjoint samples); their clip counts."""
+            ca, cg = empty_counts(), empty_counts()
+            b = sel[k0:k1]
+            decode_int16(
+                i16, pos[b], start[b], n_per[b], bps // 2, 3 if axes >= 6 else 0,
+                0 if axes >= 6 else -1, acc_scale[b], gyr_scale[b], acc_full[b],
+                n_swap[k0:k1], acc, gyr if gyr is not None else acc, ca, cg,
+            )
+            return ca, cg
+
+        # two halves of the blocks on two cores (the kernel releases the GIL)
+        for ca, cg in run_halves(decode, sel.size):
+            clipped_acc += ca
+            clipped_gyr += cg
     return acc, gyr, clipped_acc, clipped_gyr, swapped, has_gyro
 
 
