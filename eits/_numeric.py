@@ -266,9 +266,10 @@ def affine_inplace(x, offset, gain):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t,
-                       resid):  # pragma: no cover - compiled
-    """``gyr -= bias`` for the temperature models, in one pass and without the bias series.
+def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t, resid, i0,
+                       i1):  # pragma: no cover - compiled
+    """``gyr[i0:i1] -= bias`` for the temperature models, in one pass and without the bias
+    series (each sample on its own: two threads may take two ranges).
 
     The bias is what :func:`linear_temp_bias` writes (float32, with the same roundings)
     given the per-sample temperature :meth:`eits.io.Recording.temp_c` (float32: the
@@ -279,7 +280,7 @@ def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t,
     nb = block_mid.shape[0]
     k = 0
     jb = 0
-    for i in range(gyr.shape[0]):
+    for i in range(i0, i1):
         xi = np.float64(i)
         if xi <= block_mid[0]:
             v = block_temp_c[0]

@@ -48,6 +48,7 @@ from eits._numeric import (
     SinceStart,
     interp_sorted,
     linear_temp_bias,
+    run_halves,
     segment_lines,
     subtract_temp_bias,
 )
@@ -114,7 +115,10 @@ def _period_fits(rec: Recording, periods: pd.DataFrame, smooth_s: float) -> pd.D
     start = periods["start"].to_numpy(np.int64)
     stop = periods["stop"].to_numpy(np.int64)
     t = SinceStart(rec.t_s)
-    alpha, beta, mean = segment_lines(rec.t_s, t.t0_s, rec.gyr_dps, start, stop)
+    # the periods in two halves on two cores (each period's line on its own)
+    halves = run_halves(lambda a, b: segment_lines(rec.t_s, t.t0_s, rec.gyr_dps, start[a:b],
+                                                   stop[a:b]), len(start))
+    alpha, beta, mean = (np.concatenate([h[i] for h in halves]) for i in range(3))
     temp = block_mean_temp(rec, start, stop, smooth_s)
     cols = {"start": start, "stop": stop, "t_start_s": t[start], "t_end_s": t[stop - 1]}
     for i, ax in enumerate("xyz"):
@@ -289,10 +293,12 @@ def correct(recording: Recording, model: DriftModel, *, inplace: bool = False) -
     else:
         gyr = recording.gyr_dps
         if model.name in ("temperature", "temperature_interp") and not model.table.empty:
-            # one pass, no 24 h bias series (the same float32 values as bias_series)
-            subtract_temp_bias(gyr, recording.block_mid(),
-                               recording.block_temp_c(model.coef.get("temp_smooth_s", 0.0)),
-                               recording.t_s, *_temp_terms(recording, model))
+            # one pass, no 24 h bias series (the same float32 values as bias_series), its
+            # two halves on two cores
+            args = (gyr, recording.block_mid(),
+                    recording.block_temp_c(model.coef.get("temp_smooth_s", 0.0)),
+                    recording.t_s, *_temp_terms(recording, model))
+            run_halves(lambda i0, i1: subtract_temp_bias(*args, i0, i1), len(gyr))
         else:
             gyr -= bias_series(recording, model)
         _zero_periods(gyr, model)

@@ -14,7 +14,8 @@ calibration file's content, the reviewed periods file's content, the run's param
 the code (a hash of the package's source files).
 
 The heavy arrays are float32 and intermediate copies are released as soon as the next
-step has them (a 24 h recording peaks well under 1.5 GB).
+step has them (a 24 h, 200 Hz recording peaks at 1.3 GB); independent work runs on two
+cores (see :func:`process`).
 
 Size: the one chain of a patient and its cache (key, save, load) belong together: the
 cache must write exactly what ``process`` returns; the steps themselves live in their
@@ -257,7 +258,18 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
         tqdm progress bar; by default only on an interactive terminal (not in reports).
     recording_sha256 : str, optional
         :func:`eits.fsutil.file_sha256` of the recording, when the caller has just taken
-        it (a report asks :func:`is_cached` first): the file is then not hashed again.
+        it (a report asks :func:`is_cached` first): the file is then not hashed again. It
+        goes into the cache key as given (a wrong value gives a wrong key).
+
+    Notes
+    -----
+    The recording is hashed first only when the cache may answer (``cache`` without
+    ``keep_arrays``, no ``recording_sha256``); otherwise it is hashed in a second thread
+    while it is read (``timings_s["hash"]`` is then the time waited for it afterwards).
+    Steps whose work is independent run two at a time on two cores (compiled kernels and
+    hashing release the GIL): the halves of the reader's decode, the accelerometer check of
+    :func:`eits.calibration.freeliving.start_check` beside the alignment and the still
+    periods, the figures' arrays beside the still periods and the epoch table.
     """
     check_id(patient_id, "patient")
     reg = registry or load_registry()
@@ -381,6 +393,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                               stacklevel=2)
         done("align")
         step("periods")
+        # the figures' rate before drift correction, beside the still periods (both only read)
+        wait_before = background(_arrays_before, rec, p.array_rate_hz)
         reviewed = getattr(entry, "periods_file", None)
         if reviewed:
             periods = read_periods(reviewed, rec)  # the reviewer's choice, taken as given
@@ -392,9 +406,9 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
             n_steps = len(caught)
             acc_fit = finish_check()
             caught[n_warned:] = caught[n_steps:] + caught[n_warned:n_steps]
+        arrays = wait_before()
         done("periods")
         step("chain")
-        arrays = _arrays_before(rec, p.array_rate_hz)
         gyr_raw = rec.gyr_dps.copy() if keep_arrays else None  # the comparison's input
         window = tuple(int(i) for i in SinceStart(rec.t_s).searchsorted(
             align["still_window_s"]))

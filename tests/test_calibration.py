@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import warnings
 
 import numpy as np
@@ -143,3 +144,45 @@ def test_sphere_fit_known_answer():
     o, g, so, sg = sphere_fit(raw)
     np.testing.assert_allclose(o, [0.03, -0.04, 0.02], atol=1e-8)
     np.testing.assert_allclose(g, [1.02, 0.97, 1.01], atol=1e-8)
+
+
+def test_apply_is_numpy_arithmetic_to_the_last_bit(cube):
+    """apply's compiled passes give numpy's float32 values: ``(x - offset) / gain`` and,
+    with the sensitivity matrix, ``(gyr - bias) @ inv(G).T``."""
+    rec, _ = cube
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = estimate_from_cube(rec).calibration
+    got = apply(rec, cal)
+    acc = rec.acc_g - np.asarray(cal.acc_offset_g, np.float32)
+    acc /= np.asarray(cal.acc_gain, np.float32)
+    gyr = rec.gyr_dps - np.asarray(cal.gyr_bias_dps, np.float32)
+    if cal.gyr_matrix is None:
+        gyr /= np.asarray(cal.gyr_gain, np.float32)
+    else:
+        gyr = gyr @ np.linalg.inv(np.asarray(cal.gyr_matrix)).T.astype(np.float32)
+    assert np.array_equal(got.acc_g, acc) and np.array_equal(got.gyr_dps, gyr)
+
+
+def test_rotation_kernel_is_numpy_matmul_to_the_last_bit():
+    from eits._numeric import matmul3_inplace
+
+    x = (np.random.default_rng(5).standard_normal((200_003, 3)) * 50).astype(np.float32)
+    m = np.linalg.qr(np.random.default_rng(6).standard_normal((3, 3)))[0].astype(np.float32)
+    y = x.copy()
+    matmul3_inplace(y, m)
+    assert np.array_equal(y, x @ m)
+
+
+def test_background_check_is_the_pipeline_check(cube):
+    """start_check (the fit in a second thread) returns what calibrate_from_recording does."""
+    from eits.calibration.freeliving import calibrate_from_recording, start_check
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = estimate_from_cube(cube[0]).calibration
+        rec = apply(cube[0], cal)
+        _, _, fit = calibrate_from_recording(rec, cal, inplace=False)
+        fit2 = start_check(rec, cal)()
+    same = [json.dumps(f.summary(), sort_keys=True, default=str) for f in (fit, fit2)]
+    assert same[0] == same[1] and fit.reason == fit2.reason

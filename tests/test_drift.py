@@ -197,3 +197,30 @@ def test_eq6_relative_heading_ignores_the_shared_motion():
 
     h = relative_heading_deg(qmul(drift_rot, motion), motion)
     assert h[-1] == pytest.approx(400.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", ["temperature", "temperature_interp", "nmni", "linear_interp"])
+def test_in_place_correction_is_the_bias_series_to_the_last_bit(name):
+    """correct(inplace) subtracts the temperature models' bias in one compiled pass (two
+    halves): the float32 values of ``gyr - bias_series``, NMNI zeros included."""
+    slope = np.array([0.03, -0.02, 0.05])
+    temps = np.linspace(22, 34, 9)
+    bias = [0.1 + slope * (tc - 22) for tc in temps]
+    rec, periods, _ = synthetic(bias, [k % 2 == 0 for k in range(9)], temp=[21.3, 34.7])
+    model = drift.fit(name, rec, periods)
+    expected, _ = drift.apply(rec, model)
+    out = drift.correct(rec.replace(gyr_dps=rec.gyr_dps.copy()), model, inplace=True)
+    assert np.array_equal(out.gyr_dps, expected)
+
+
+def test_since_start_indexes_and_searches_as_the_array():
+    from eits._numeric import SinceStart
+
+    t = 1.7e9 + np.cumsum(np.random.default_rng(3).uniform(0.004, 0.006, 50_000))
+    rel, lazy = t - t[0], SinceStart(t)
+    probe = np.r_[rel[[0, 1, 999, 49_999]], rel[77] + 1e-9, rel[78] - 1e-12, -1.0, 1e6]
+    for side in ("left", "right"):
+        assert np.array_equal(lazy.searchsorted(probe, side=side),
+                              np.searchsorted(rel, probe, side=side))
+    assert lazy.searchsorted(rel[5]) == np.searchsorted(rel, rel[5])
+    assert np.array_equal(lazy[[3, 40_000]], rel[[3, 40_000]]) and lazy[-1] == rel[-1]

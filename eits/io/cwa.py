@@ -539,7 +539,12 @@ def _segment_times(t, s0, s1, a_i, a_t, fs_block, fallback_fs):
     plausible = all(lo <= f <= hi for f in (fs_eff, fs_lo, fs_hi))
     note = ""
     if plausible:
-        if fill_times(t, s0, s1, a_i, a_t, float(fs_lo), float(fs_hi)) < 0:
+        # two halves on two cores (the interpolation of a sample does not depend on the
+        # others'); then the one comparison across the cut
+        bad = run_halves(lambda i0, i1: fill_times(t, s0 + i0, s0 + i1, a_i, a_t, float(fs_lo),
+                                                   float(fs_hi)), s1 - s0)
+        mid = s0 + (s1 - s0) // 2
+        if max(bad) < 0 and (mid in (s0, s1) or t[mid] > t[mid - 1]):
             return fs_eff, note
     # the anchors do not describe a plausible clock: evenly spaced at the nominal rate
     note = (f"samples {s0}-{s1 - 1}: the block timestamps give no plausible rate; spaced at "
