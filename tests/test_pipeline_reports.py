@@ -34,6 +34,22 @@ def test_process_and_cache(project):
     assert (project / "data" / "interim" / "p01").is_dir()
 
 
+def test_one_hash_for_is_cached_and_process(project):
+    """A caller's hash of the recording replaces the pipeline's (same key); without the
+    cache the recording is hashed while it is read, to the same key."""
+    from eits import fsutil
+    from eits.pipeline import PipelineParams, is_cached, process
+
+    fresh = PipelineParams(array_rate_hz=4.0)
+    sha = fsutil.file_sha256(load_registry().patient("p01").recording)
+    assert not is_cached("p01", params=fresh, recording_sha256=sha)
+    res = process("p01", params=fresh, progress=False, recording_sha256=sha)
+    assert is_cached("p01", params=fresh, recording_sha256=sha) and is_cached("p01",
+                                                                              params=fresh)
+    assert process("p01", params=fresh, cache=False, progress=False).key == res.key
+    assert process("p01", params=fresh, progress=False, recording_sha256=sha).from_cache
+
+
 def test_uncalibrated_sensor_is_an_error_or_a_warning(project, tmp_path):
     from eits.calibration import CalibrationError
     from eits.pipeline import PipelineParams, process
