@@ -264,7 +264,7 @@ def test_compiled_fast_math_matches_interpreted_kernels():
     q_end = off._forward.py_func(acc, gyr, t, q0, 2.0, 0.2, y0, ref)
     cw, cz = off._backward.py_func(gyr, t, q_end, 2.0, ref)
     half = -np.arctan2(cz, cw)
-    off._turn_heading.py_func(ref, np.cos(half), np.sin(half))
+    off._turn_heading.py_func(ref, np.cos(half), np.sin(half), 0, len(ref))
     assert np.abs(q - ref).max() < 1e-9
 
 

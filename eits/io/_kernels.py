@@ -168,3 +168,16 @@ def chain_pieces(run, first_e, last_e, weight, tol, candidate):  # pragma: no co
         i0 = i1
     return keep
 
+
+def warm_up() -> None:
+    """Load the decoder and time kernels from the disk cache (types as the reader calls
+    them: a read-only int16 view of the file, int64 block arrays) on empty input, so a
+    reader in a fresh process can do this beside its first, numpy-only stages."""
+    words = np.zeros(256, dtype=np.int16)
+    words.flags.writeable = False
+    none = np.zeros(0, dtype=np.int64)
+    scale = np.zeros(0)
+    out = np.zeros((0, 3), dtype=np.float32)
+    decode_int16(words, none, none, none, 6, 3, 0, scale, scale, none, none, out, out,
+                 empty_counts(), empty_counts())
+    fill_times(np.zeros(2), 0, 2, np.array([0.0, 1.0]), np.array([0.0, 0.01]), 100.0, 100.0)

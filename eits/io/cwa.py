@@ -34,13 +34,14 @@ from urllib.parse import unquote_plus
 import numpy as np
 import pandas as pd
 
-from eits._numeric import run_halves
+from eits._numeric import background, run_halves
 from eits.io._consistency import REASON_TIME, BlockChecks, BlockMeta, check_blocks
 from eits.io._kernels import (
     decode_int16,
     decode_packed,
     empty_counts,
     fill_times,
+    warm_up,
 )
 from eits.io.recording import DeviceInfo, Recording
 
@@ -762,10 +763,13 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool | None = None,
     except OSError as exc:
         raise CwaFormatError(path, None, f"cannot open the file: {exc.strerror}") from exc
     hash_result = _start_hash(raw, p.content_hash)
+    # the compiled kernels load (from numba's disk cache) beside the numpy-only stages
+    warmed = background(warm_up)
     try:
         rec = _read(path, raw, p)
     finally:
         digest = hash_result()
+        warmed()
     rec.qc["content_hash"] = digest
     return rec
 

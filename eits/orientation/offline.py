@@ -135,6 +135,7 @@ import numpy as np
 from numba import njit
 
 from eits import _strict
+from eits._numeric import run_halves
 from eits.orientation.madgwick import acc_to_q, heading_of
 from eits.orientation.quaternion import qmul
 
@@ -418,9 +419,10 @@ def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
-def _turn_heading(out, cw, sw):  # pragma: no cover - compiled
-    """``out <- (cw, 0, 0, sw) * out`` (eq. 4; a product of unit quaternions)."""
-    for k in range(out.shape[0]):
+def _turn_heading(out, cw, sw, k0, k1):  # pragma: no cover - compiled
+    """``out[k0:k1] <- (cw, 0, 0, sw) * out[k0:k1]`` (eq. 4; a product of unit
+    quaternions, each sample on its own: two threads may take two ranges)."""
+    for k in range(k0, k1):
         qw, qx, qy, qz = out[k, 0], out[k, 1], out[k, 2], out[k, 3]
         out[k, 0] = cw * qw - sw * qz
         out[k, 1] = cw * qx - sw * qy
@@ -494,6 +496,7 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
         c0w, c0z = _backward(g, tt, q_end, float(p.tau_acc_s), o)
         # eq. 4: remove the heading the correction picked up, so sample s0 keeps its heading
         half = -np.arctan2(c0z, c0w)
-        _turn_heading(o, np.cos(half), np.sin(half))
+        cw, sw = np.cos(half), np.sin(half)
+        run_halves(lambda k0, k1, o=o, cw=cw, sw=sw: _turn_heading(o, cw, sw, k0, k1), len(o))
         prev = out[s1 - 1]
     return out
