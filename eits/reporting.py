@@ -179,11 +179,14 @@ def without_paths(html: str) -> str:
 
 
 def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
-                 keep_ipynb: str | os.PathLike | None = None) -> float:
+                 keep_ipynb: str | os.PathLike | None = None,
+                 timings: dict | None = None) -> float:
     """Execute ``notebooks/<name>.py`` with ``parameters`` and write ``out_html`` atomically.
 
     A parameter the notebook does not declare is an error (nothing runs). Returns the run
-    time in seconds. Raises :class:`ReportError` if a cell fails; nothing is written then.
+    time in seconds; ``timings`` (a dict), if given, receives its parts: ``execute_s``
+    (kernel start and cells) and ``html_s`` (the HTML export). Raises :class:`ReportError`
+    if a cell fails; nothing is written then.
     """
     import jupytext
     import nbformat
@@ -211,12 +214,16 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
         try:
             pm.execute_notebook(str(in_nb), str(out_nb), parameters=parameters,
                                 kernel_name=KERNEL, cwd=str(REPO_ROOT), progress_bar=False,
-                                log_output=False)
+                                log_output=False,
+                                # the kernel's own log (its loopback-TCP notice) is not
+                                # for the reader; its errors still show
+                                extra_arguments=["--IPKernelApp.log_level=ERROR"])
         except pm.PapermillExecutionError as exc:
             raise ReportError(
                 f"notebook {src.name} failed in cell {exc.exec_count} ({exc.ename}: "
                 f"{exc.evalue}); no report written"
             ) from None
+        t_export = time.perf_counter()
         executed = nbformat.read(out_nb, as_version=4)
         for cell in executed.cells:  # library noise on stderr is not for the reader; the
             # warnings that matter are shown by the notebooks themselves
@@ -233,7 +240,10 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
         fsutil.write_text(out_html, without_paths(make_offline(body)))
         if keep_ipynb:
             fsutil.write_text(keep_ipynb, nbformat.writes(executed))
-    return time.perf_counter() - t0
+    t1 = time.perf_counter()
+    if timings is not None:
+        timings.update(execute_s=t_export - t0, html_s=t1 - t_export)
+    return t1 - t0
 
 
 # =========================================================================== patient reports
@@ -570,45 +580,58 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 from eits.simulate import Truth
 
                 truth = Truth.load(entry.truth)
+            from eits.params import PipelineParams
+
+            run_params = (params or PipelineParams()).for_patient(entry)
+            sha = fsutil.file_sha256(entry.recording)
             res = None
-            if pipeline.is_cached(patient_id, registry=reg, params=params):
-                res = pipeline.process(patient_id, registry=reg, params=params)
-            if res is None or not compare.is_cached(res, truth=truth):
-                # computed once, with the full-rate arrays the comparison needs (and saved)
+            if pipeline.is_cached(patient_id, registry=reg, params=params,
+                                  recording_sha256=sha):
                 res = pipeline.process(patient_id, registry=reg, params=params,
-                                       keep_arrays=True)
-            times["processing"] = time.perf_counter() - t0
-            rkey = report_key(res)
-            if not force and final.is_dir() and (final / MARKER).exists() and \
-                    f"report {rkey}" in (final / MARKER).read_text():
+                                       recording_sha256=sha)
+            if res is not None and not force and final.is_dir() and \
+                    (final / MARKER).exists() and \
+                    f"report {report_key(res)}" in (final / MARKER).read_text():
                 # nothing changed: the published report is of this very result and code
                 fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)
-                times["total"] = time.perf_counter() - t0
+                times["processing"] = times["total"] = time.perf_counter() - t0
                 build_patient_report.last_timings = {**times, "report is current": 0.0}
                 return final
-            nb_params = {"patient": patient_id, "key": res.key}
             with ThreadPoolExecutor(max_workers=max(jobs, 3) + 2) as pool:
+                def bench(b):  # per sensor and parameters: cached for every later patient
+                    compare.bench_scores(b, registry=reg, params=run_params)
+                    compare.bench_figures(b, registry=reg, params=run_params)
+
+                # the bench recordings need neither the patient's result nor its
+                # comparison: they run beside both (the steps between the compiled kernels
+                # are single-threaded, so two jobs keep both cores busy)
+                t_bench = time.perf_counter()
+                work = [pool.submit(bench, b) for b in compare.benches_for(entry, reg)]
+                if res is None or not compare.is_cached(res, truth=truth):
+                    # computed once, with the full-rate arrays the comparison needs (saved)
+                    res = pipeline.process(patient_id, registry=reg, params=params,
+                                           keep_arrays=True, recording_sha256=sha)
+                times["processing"] = time.perf_counter() - t0
+                rkey = report_key(res)
+                nb_params = {"patient": patient_id, "key": res.key}
+
+                parts: dict[str, dict] = {}
+
                 def nb(name):
-                    return pool.submit(run_notebook, name, nb_params, partial / f"{name}.html")
+                    parts[name] = {}
+                    return pool.submit(run_notebook, name, nb_params, partial / f"{name}.html",
+                                       timings=parts[name])
 
                 # pages 02 and 04 read only the processed result: they run while the
                 # comparison and the bench scores are computed for page 03
                 futures = {n: nb(n) for n in ("02_stationary_periods", "04_head_posture")}
                 t1 = time.perf_counter()
-
-                def bench(b):  # per sensor and parameters: cached for every later patient
-                    compare.bench_scores(b, registry=reg, params=res.run_params)
-                    compare.bench_figures(b, registry=reg, params=res.run_params)
-
-                # the bench recordings beside the patient's comparison (the steps between
-                # the compiled kernels are single-threaded: running them side by side keeps
-                # both cores busy)
-                work = [pool.submit(bench, b) for b in compare.benches_for(entry, reg)]
-                compare.comparison(res, truth=truth, registry=reg)
+                compare.comparison(res, truth=truth, registry=reg)  # and the first 3 h
                 compare.first_hours_sectors(res)
+                times["comparison"] = time.perf_counter() - t1
                 for f in work:
                     f.result()
-                times["comparison and bench scores"] = time.perf_counter() - t1
+                times["bench scores (beside the above)"] = time.perf_counter() - t_bench
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h arrays
                 futures["03_drift_correction"] = nb("03_drift_correction")
                 from eits import exports, posture
@@ -619,7 +642,9 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
                 index = build_index(res, summary, links, time.perf_counter() - t0)
                 for name, f in futures.items():
-                    times[f"notebook {name}"] = f.result()
+                    f.result()
+                    times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
+                    times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
             run_s = time.perf_counter() - t0
             fsutil.write_text(partial / "index.html", index)
             fsutil.write_text(partial / "summary.json", json.dumps(_json_safe(
