@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.collections import PolyCollection
+from matplotlib.patches import Wedge
 
 from eits.evaluation import rms
 
@@ -325,16 +326,26 @@ def _sector_pct(direction_deg, tilt_deg, sectors: int, rings_deg) -> np.ndarray:
 
 def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, annotate: bool,
                   labels: bool = True, fontsize: float = 7) -> None:
-    """Draw one sector plot's cells on a polar axes, coloured by ``val / vmax``."""
+    """Draw one sector plot's cells on a polar axes, coloured by ``val / vmax``.
+
+    Each cell is a :class:`~matplotlib.patches.Wedge` (ring ``r`` spans radii ``r`` to
+    ``r + 1``, sectors centred on ``k * 360 / sectors`` deg) given in the axes' projected
+    plane (x = r cos theta, y = r sin theta; angle 0 to the right, counter-clockwise, the
+    polar axes' default), so its arcs are drawn as they are, without the polar transform
+    of each patch on every draw; the radial limits are set here.
+    """
     sectors = val.shape[1]
     width = 2 * np.pi / sectors
     theta = np.arange(sectors) * width
     radii = np.arange(len(rings_deg) + 2)
-    cmap = plt.get_cmap("viridis")
+    colors = plt.get_cmap("viridis")(np.clip(val / vmax, 0, 1))
+    plane = ax.transProjectionAffine + ax.transAxes
+    half_deg = 180.0 / sectors
     for r in range(len(rings_deg) + 1):
-        ax.bar(theta, np.ones(sectors), width=width, bottom=radii[r],
-               color=cmap(np.clip(val[r] / vmax, 0, 1)), edgecolor="white", linewidth=0.5,
-               align="center")
+        for k, centre_deg in enumerate(np.degrees(theta)):
+            ax.add_artist(Wedge((0, 0), radii[r] + 1, centre_deg - half_deg,
+                                centre_deg + half_deg, width=1, facecolor=colors[r, k],
+                                edgecolor="white", linewidth=0.5, transform=plane))
         if annotate:
             for k in range(sectors):
                 if val[r, k] >= 0.5:
@@ -353,8 +364,8 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
         for t in ax.get_yticklabels():
             t.set_bbox({"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5})
     else:
-        ax.set_xticks(np.radians(list(lab)), [""] * len(lab))
-        ax.set_yticks(radii[1:-1], [""] * len(rings_deg))
+        ax.set_xticks([])
+        ax.set_yticks([])
     ax.set_ylim(0, radii[-1])
     ax.grid(False)
 

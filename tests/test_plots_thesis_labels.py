@@ -33,7 +33,7 @@ def brightest_angle_deg(fig) -> float:
     top = np.array(plt.get_cmap("viridis")(1.0))
     for patch in ax.patches:
         if np.allclose(patch.get_facecolor(), top):
-            return float(np.degrees(patch.get_x() + patch.get_width() / 2) % 360)
+            return float((patch.theta1 + patch.theta2) / 2 % 360)
     raise AssertionError("no sector drawn at the top of the colour scale")
 
 
