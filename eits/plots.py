@@ -6,11 +6,14 @@ time-axis helpers; split by page it would repeat them.
 
 from __future__ import annotations
 
+import functools
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.collections import PolyCollection
-from matplotlib.patches import Wedge
+from matplotlib.patches import PathPatch, Wedge
+from matplotlib.path import Path
 
 from eits.evaluation import rms
 
@@ -324,15 +327,26 @@ def _sector_pct(direction_deg, tilt_deg, sectors: int, rings_deg) -> np.ndarray:
     return 100 * h / max(h.sum(), 1)
 
 
+@functools.cache
+def _cell_paths(sectors: int, rings: int) -> tuple[tuple[Path, ...], ...]:
+    """The cells of a sector plot in the polar axes' projected plane (x = r cos theta,
+    y = r sin theta, r in rings from the centre): ``[ring][sector]``, ring ``r`` from
+    radius ``r`` to ``r + 1``, sector ``k`` centred on ``k * 360 / sectors`` deg (the
+    annular sectors of :class:`~matplotlib.patches.Wedge`, arcs exact). Shared by every
+    plot: a patch does not change its path."""
+    half_deg = 180.0 / sectors
+    return tuple(tuple(Wedge((0, 0), r + 1, c - half_deg, c + half_deg, width=1).get_path()
+                       for c in np.arange(sectors) * 2 * half_deg) for r in range(rings))
+
+
 def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, annotate: bool,
                   labels: bool = True, fontsize: float = 7) -> None:
     """Draw one sector plot's cells on a polar axes, coloured by ``val / vmax``.
 
-    Each cell is a :class:`~matplotlib.patches.Wedge` (ring ``r`` spans radii ``r`` to
-    ``r + 1``, sectors centred on ``k * 360 / sectors`` deg) given in the axes' projected
-    plane (x = r cos theta, y = r sin theta; angle 0 to the right, counter-clockwise, the
-    polar axes' default), so its arcs are drawn as they are, without the polar transform
-    of each patch on every draw; the radial limits are set here.
+    Each cell is a patch of :func:`_cell_paths` in the axes' projected plane (angle 0 to
+    the right, counter-clockwise: the polar axes' default), drawn as it is, without the
+    polar transform of each patch on every draw; the cells lie inside the disc and take
+    no part in the layout. The radial limits are set here.
     """
     sectors = val.shape[1]
     width = 2 * np.pi / sectors
@@ -340,12 +354,13 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
     radii = np.arange(len(rings_deg) + 2)
     colors = plt.get_cmap("viridis")(np.clip(val / vmax, 0, 1))
     plane = ax.transProjectionAffine + ax.transAxes
-    half_deg = 180.0 / sectors
+    cells = _cell_paths(sectors, len(rings_deg) + 1)
     for r in range(len(rings_deg) + 1):
-        for k, centre_deg in enumerate(np.degrees(theta)):
-            ax.add_artist(Wedge((0, 0), radii[r] + 1, centre_deg - half_deg,
-                                centre_deg + half_deg, width=1, facecolor=colors[r, k],
-                                edgecolor="white", linewidth=0.5, transform=plane))
+        for k in range(sectors):
+            cell = PathPatch(cells[r][k], facecolor=colors[r, k], edgecolor="white",
+                             linewidth=0.5, transform=plane)
+            cell.set_in_layout(False)
+            ax.add_artist(cell)
         if annotate:
             for k in range(sectors):
                 if val[r, k] >= 0.5:

@@ -33,7 +33,8 @@ def brightest_angle_deg(fig) -> float:
     top = np.array(plt.get_cmap("viridis")(1.0))
     for patch in ax.patches:
         if np.allclose(patch.get_facecolor(), top):
-            return float((patch.theta1 + patch.theta2) / 2 % 360)
+            x, y = patch.get_path().vertices.mean(axis=0)  # a cell is symmetric
+            return float(np.degrees(np.arctan2(y, x)) % 360)
     raise AssertionError("no sector drawn at the top of the colour scale")
 
 
