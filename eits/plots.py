@@ -279,10 +279,14 @@ def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str =
                  t0_s: float | None = None, since: str = "the start") -> plt.Figure:
     """Roll, pitch and yaw (deg, rows) over time for several versions of one recording
     (columns: e.g. raw, calibrated, corrected), as thesis figs. 5 and 10-12; the angles wrap
-    at +-180 deg as the thesis shows them (dots, so a wrap draws no vertical line)."""
+    at +-180 deg as the thesis shows them (dots, so a wrap draws no vertical line).
+
+    Every panel draws the same times over the same angle range, so the axes need not be
+    shared (laying out shared axes is costly); tick labels only at the left and the
+    bottom, as shared axes have them.
+    """
     n = len(series)
-    fig, axes = plt.subplots(3, n, figsize=(3.2 * n + 1, 6.2), sharex=True, sharey="row",
-                             squeeze=False)
+    fig, axes = plt.subplots(3, n, figsize=(3.2 * n + 1, 6.2), squeeze=False)
     h, xlabel, _ = time_axis(t_s, t0_s, since)
     for j, (name, e) in enumerate(series.items()):
         for i, ang in enumerate(("roll", "pitch", "yaw")):
@@ -294,6 +298,7 @@ def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str =
                 ax.set_ylabel(f"{ang} (deg)")
             if i == 0:
                 ax.set_title(name, fontsize=9)
+            ax.label_outer()
         axes[-1, j].set_xlabel(xlabel, fontsize=8)
     if title:
         fig.suptitle(title)
