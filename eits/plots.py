@@ -245,13 +245,26 @@ def model_colors(models) -> dict:
     return {m: cmap(i % 10) for i, m in enumerate(models)}
 
 
+def _one_y_range(axes) -> None:
+    """Give a row of axes the y range of all their data, autoscaled as ``sharey`` would,
+    with y tick labels only on the first: the look of shared axes without the cost of
+    laying out shared axes."""
+    data = [ax.dataLim.frozen() for ax in axes]
+    for ax in axes:
+        for bbox in data:
+            ax.update_datalim(bbox.get_points(), updatex=False)
+        ax.autoscale_view()
+    for ax in axes[1:]:
+        ax.label_outer()
+
+
 def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
     """Summed eq. 6 RMSE per reference period against hours from the start (thesis fig. 13),
     in sample and out of sample. Both panels draw the same list of models in the same
     colours, and ONE legend (the figure's) lists exactly that list."""
     from matplotlib.lines import Line2D
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     per = scores[scores.period.astype(str) != "all"]
     models = list(dict.fromkeys(per["model"]))
     colors = model_colors(models)
@@ -265,6 +278,7 @@ def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
         ax.set_yscale("log")
         ax.set_title(scoring)
         ax.set_xlabel("hours from the start")
+    _one_y_range(axes)
     axes[0].set_ylabel("RMSE roll + pitch + yaw (deg)")
     handles = [Line2D([], [], color=colors[m], marker="o", ms=3, label=m) for m in models]
     fig.legend(handles=handles, loc="lower center", ncols=min(len(models), 7), fontsize=8,
@@ -611,7 +625,7 @@ def rmse_benches(scores: dict[str, pd.DataFrame], scoring: str = "in-sample") ->
     from matplotlib.lines import Line2D
 
     n = max(1, len(scores))
-    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.2), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.2), squeeze=False)
     models = list(dict.fromkeys(m for s in scores.values() for m in s["model"]))
     colors = model_colors(models)
     drawn = []
@@ -626,6 +640,7 @@ def rmse_benches(scores: dict[str, pd.DataFrame], scoring: str = "in-sample") ->
         ax.set_yscale("log")
         ax.set_title(f"{bench} ({scoring})", fontsize=9)
         ax.set_xlabel("hours from the start")
+    _one_y_range(axes[0])
     axes[0, 0].set_ylabel("RMSE roll + pitch + yaw (deg)")
     shown = [m for m in models if m in drawn]
     fig.legend(handles=[Line2D([], [], color=colors[m], marker="o", ms=3, label=m)
