@@ -11,6 +11,7 @@ two of them, or two halves of one (:func:`run_halves`), on two cores.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import threading
 
 import numpy as np
@@ -363,3 +364,27 @@ def linear_temp_bias(out, temp, t, c0, c1, t0c, knots_t, resid):  # pragma: no c
             f = (ti - knots_t[k]) / (knots_t[k + 1] - knots_t[k])
             for j in range(3):
                 out[i, j] += resid[k, j] + f * (resid[k + 1, j] - resid[k, j])
+
+
+@contextlib.contextmanager
+def small_pages():
+    """numpy's large arrays without ``madvise(MADV_HUGEPAGE)`` inside the block (the pipeline,
+    a report).
+
+    The pipeline touches about 1.2 GB of fresh memory. On the 2-core virtual machine of
+    ``benchmarks/RESULTS.md`` (its guest returns free memory to the host) a fresh 2 MB
+    huge page costs about 8 times what 512 ordinary pages do: 0.6 s against 0.07 s per
+    200 MB touched in a fresh process, 2-3 s of system time per run of the pipeline.
+    Only the allocation hint changes (numpy's setting is restored afterwards), never a
+    value. Without numpy's private switch (another numpy) nothing is changed.
+    """
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # pragma: no cover - numpy without the switch
+        yield
+        return
+    before = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(before)

@@ -16,6 +16,7 @@ import pandas as pd
 
 from eits import drift
 from eits.io import Recording
+from eits.orientation.offline import turn_heading
 from eits.params import PipelineParams
 
 
@@ -60,30 +61,22 @@ def reference_heading(q: np.ndarray, window: tuple[int, int] | None) -> np.ndarr
     started (for a recording that starts on a table: the table's). Referenced to the bed
     calibration (supine, head straight: ``window`` = its samples) the thesis form's
     directions mean the same on every recording. The mean heading over the window is the
-    circular mean of the twist ``2 atan2(q_z, q_w)``; ``q`` becomes ``Rz(-h) q`` (in
-    place when it is float32). Returns ``q``.
+    circular mean of the twist ``2 atan2(q_z, q_w)``; ``q`` becomes ``Rz(-h) q``, in
+    place. Returns ``q``.
     """
     if window is None or window[1] <= window[0]:
         return q
     w = q[int(window[0]):int(window[1])].astype(np.float64)
     h = np.angle(np.mean(np.exp(1j * 2 * np.arctan2(w[:, 3], w[:, 0]))))
-    c, s = np.cos(-h / 2), np.sin(-h / 2)
-    # (c, 0, 0, s) * q: the left product with a rotation about z, in chunks (no full copy)
-    chunk = 1 << 20
-    for a in range(0, len(q), chunk):
-        b = q[a:a + chunk]
-        w0, x, y, z = (b[:, i].copy() for i in range(4))
-        b[:, 0] = c * w0 - s * z
-        b[:, 1] = c * x - s * y
-        b[:, 2] = c * y + s * x
-        b[:, 3] = c * z + s * w0
+    turn_heading(q, -h)  # (cos(h/2), 0, 0, -sin(h/2)) * q, compiled, in place
     return q
 
 
 def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None = None, *,
            model: str | None = None, inplace: bool = False, keep_bias: bool = False,
            fit_on: Recording | None = None,
-           heading_window: tuple[int, int] | None = None) -> Oriented:
+           heading_window: tuple[int, int] | None = None,
+           fits: pd.DataFrame | None = None) -> Oriented:
     """Fit the bias ``model`` (default ``params.drift_model``) on ``periods``, correct the
     gyroscope and estimate the orientation.
 
@@ -104,9 +97,13 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
     heading_window : (start, stop) sample indices, optional
         The bed calibration: the orientation's heading is 0 there
         (:func:`reference_heading`).
+    fits : DataFrame, optional
+        :func:`eits.drift.period_fits` of ``periods`` (on ``fit_on`` if given), when
+        several models are fitted on the same periods.
     """
     p = params or PipelineParams()
-    m = drift.fit(model or p.drift_model, rec if fit_on is None else fit_on, periods, p.drift)
+    m = drift.fit(model or p.drift_model, rec if fit_on is None else fit_on, periods, p.drift,
+                  fits=fits)
     if inplace:
         drift.correct(rec, m, inplace=True)
         q = orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p)

@@ -97,6 +97,7 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
         ep = processed.posture()  # the report's own windows, from the end of surgery
         windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
     epochs: dict[str, pd.DataFrame] = {}
+    fits = drift.period_fits(base, processed.periods, p.drift)  # once for every model
 
     def score(name, q, seconds, model=None):
         yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
@@ -122,12 +123,12 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
         t0 = time.perf_counter()
         if name == p.drift_model and processed.q_head is not None:
             # the run's own orientation; only the bias series is evaluated again
-            m = drift.fit(name, base, processed.periods, p.drift)
+            m = drift.fit(name, base, processed.periods, p.drift, fits=fits)
             dec = drift.bias_series(base, m)[::bias_step].copy()
             q = processed.q_head
         else:
             o = chain.orient(base, processed.periods, p, model=name, keep_bias=True,
-                             heading_window=window)
+                             heading_window=window, fits=fits)
             dec = o.bias_dps[::bias_step].copy()
             q = o.q
             del o
@@ -146,7 +147,7 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
     other_label = (f"Madgwick (beta {p.beta:g}), {p.drift_model}" if other == "madgwick"
                    else f"offline estimator, {p.drift_model}")
     jobs.append((filter_job, (other_label, lambda: chain.orient(
-        base, processed.periods, p.replace(orientation=other)).q)))
+        base, processed.periods, p.replace(orientation=other), fits=fits).q)))
     if vqf:
         jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
             base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))
@@ -289,7 +290,8 @@ def _bench_pass(recording, periods: pd.DataFrame, reference: pd.DataFrame, model
     # the yaw of every estimate is unwrapped relative to the run's own model in sample
     # (evaluation.rmse_eq6), so whole turns of drift count; that orientation is also the
     # run's model's in-sample estimate
-    anchor = chain.orient(recording, periods, p).q
+    fits = drift.period_fits(recording, periods, p.drift)  # once for every model and fold
+    anchor = chain.orient(recording, periods, p, fits=fits).q
     keep_euler(p.drift_model, anchor)
     if figure_step and (raw is None or not set(versions) - {None} <= {*models,
                                                                       p.drift_model}):
@@ -307,7 +309,7 @@ def _bench_pass(recording, periods: pd.DataFrame, reference: pd.DataFrame, model
         if name == p.drift_model:
             q = anchor
         else:
-            q = chain.orient(recording, periods, p, model=name).q
+            q = chain.orient(recording, periods, p, model=name, fits=fits).q
             keep_euler(name, q)
         r = rmse_eq6(q, reference, anchor=anchor)
         del q
@@ -326,7 +328,9 @@ def _bench_pass(recording, periods: pd.DataFrame, reference: pd.DataFrame, model
                 keep &= ~_overlaps(periods, int(r0), int(r1))
             stop = int(ref["stop"].max())
             head = recording.select(0, stop)  # orientation up to the fold's last period
-            qk = chain.orient(head, periods[keep], p, model=name, fit_on=recording).q
+            # each period's line is its own: the fold's fits are the kept rows
+            qk = chain.orient(head, periods[keep], p, model=name, fit_on=recording,
+                              fits=fits[keep].reset_index(drop=True)).q
             rk = rmse_eq6(qk, ref, anchor=anchor[:stop]).iloc[:-1]
             rk.index = fold
             rows.append(rk)

@@ -139,14 +139,32 @@ def _slope_gls(table: pd.DataFrame) -> np.ndarray:
                                  table[["bias_x", "bias_y", "bias_z"]].to_numpy(), mid)
 
 
+def period_fits(recording: Recording, periods: pd.DataFrame,
+                params: DriftParams | None = None) -> pd.DataFrame:
+    """The line of each still period and axis (thesis eqs. 2-4) with its mean bias and
+    temperature: the table every model of :func:`fit` starts from. Each period's row
+    depends on that period alone, so the rows of a subset of the periods are the subset
+    of the rows (the bench's out-of-sample folds take them so)."""
+    p = params or DriftParams()
+    return _period_fits(recording, periods, p.temp_smooth_s) if len(periods) else \
+        pd.DataFrame()
+
+
 def fit(name: str, recording: Recording, periods: pd.DataFrame,
-        params: DriftParams | None = None, *, nmni: bool = False) -> DriftModel:
-    """Fit the bias model ``name`` (one of :data:`MODELS`) on the still ``periods``."""
+        params: DriftParams | None = None, *, nmni: bool = False,
+        fits: pd.DataFrame | None = None) -> DriftModel:
+    """Fit the bias model ``name`` (one of :data:`MODELS`) on the still ``periods``.
+
+    ``fits``: :func:`period_fits` of these periods on this recording, when the caller
+    fits several models on them (computed here if not given).
+    """
     if name not in MODELS:
         raise KeyError(f"unknown drift model '{name}'; choose one of {', '.join(MODELS)}")
     p = params or DriftParams()
     use = periods
-    table = _period_fits(recording, use, p.temp_smooth_s) if len(use) else pd.DataFrame()
+    table = period_fits(recording, use, p) if fits is None else fits
+    if len(table) != len(use):
+        raise ValueError(f"fits has {len(table)} rows for {len(use)} still periods")
     m = DriftModel(name=name, periods=use, table=table,
                    zero_in_periods=name in ("nmni", "temperature_interp") or
                    (name == "temperature" and nmni))

@@ -24,7 +24,6 @@ modules.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -40,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from eits import __version__, chain, fsutil
-from eits._numeric import SinceStart, background
+from eits._numeric import SinceStart, background, small_pages
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
@@ -288,33 +287,10 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
             out = _load(folder, key, entry)
             out.interim_dir = folder
             return out
-    with _small_pages():
+    with small_pages():
         return _compute(patient_id, reg, entry, p, sensors_dir, folder, cache=cache,
                         keep_arrays=keep_arrays, progress=progress, rec_sha=rec_sha,
                         t_hash=t_hash)
-
-
-@contextlib.contextmanager
-def _small_pages():
-    """numpy's large arrays without ``madvise(MADV_HUGEPAGE)`` while the pipeline runs.
-
-    The pipeline touches about 1.2 GB of fresh memory. On the 2-core virtual machine of
-    ``benchmarks/RESULTS.md`` (its guest returns free memory to the host) a fresh 2 MB
-    huge page costs about 8 times what 512 ordinary pages do: 0.6 s against 0.07 s per
-    200 MB touched in a fresh process, 2-3 s of system time per run of the pipeline.
-    Only the allocation hint changes (numpy's setting is restored afterwards), never a
-    value. Without numpy's private switch (another numpy) nothing is changed.
-    """
-    try:
-        from numpy._core.multiarray import _set_madvise_hugepage
-    except ImportError:  # pragma: no cover - numpy without the switch
-        yield
-        return
-    before = _set_madvise_hugepage(False)
-    try:
-        yield
-    finally:
-        _set_madvise_hugepage(before)
 
 
 def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, sensors_dir: Path,

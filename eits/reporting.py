@@ -558,6 +558,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     from concurrent.futures import ThreadPoolExecutor
 
     from eits import compare, fsutil, pipeline
+    from eits._numeric import small_pages
     from eits.config import check_id, load_registry
 
     t0 = time.perf_counter()
@@ -570,7 +571,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     final = out_root / patient_id
     fsutil.ensure_inside(final, out_root, "report")
     times: dict[str, float] = {}
-    with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"):
+    with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"), \
+            small_pages():  # fresh memory in small pages (eits._numeric.small_pages)
         _recover(out_root, patient_id)
         partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
         os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)

@@ -495,8 +495,16 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
         q_end = _forward(a, g, tt, start, tau, gate, y0, o)
         c0w, c0z = _backward(g, tt, q_end, float(p.tau_acc_s), o)
         # eq. 4: remove the heading the correction picked up, so sample s0 keeps its heading
-        half = -np.arctan2(c0z, c0w)
-        cw, sw = np.cos(half), np.sin(half)
-        run_halves(lambda k0, k1, o=o, cw=cw, sw=sw: _turn_heading(o, cw, sw, k0, k1), len(o))
+        turn_heading(o, -2.0 * np.arctan2(c0z, c0w))
         prev = out[s1 - 1]
     return out
+
+
+def turn_heading(q: np.ndarray, angle_rad: float) -> np.ndarray:
+    """``q <- R_z(angle) q`` in place: the reference frame turned about its vertical, so the
+    heading of every sample (the twist ``2 atan2(q_z, q_w)``) grows by ``angle_rad``
+    exactly (eq. 4; compiled, two halves on two cores). Returns ``q``."""
+    half = 0.5 * float(angle_rad)
+    cw, sw = np.cos(half), np.sin(half)
+    run_halves(lambda k0, k1: _turn_heading(q, cw, sw, k0, k1), len(q))
+    return q
