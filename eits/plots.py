@@ -1,4 +1,6 @@
-"""Figures: each function takes data and returns a matplotlib Figure.
+"""Figures: each figure function takes data and returns a matplotlib Figure; :func:`show`
+puts one on a notebook page (drawn once), :func:`envelope_index` reduces a long trace to
+the samples its pixel columns show.
 
 Size: every figure of the reports, one function each, sharing the sector geometry and
 time-axis helpers; split by page it would repeat them.
@@ -28,6 +30,11 @@ def show(fig: plt.Figure) -> None:
 
     A figure left open at the end of a cell is drawn twice by the inline backend (pyplot's
     interactive redraw, then the PNG); displayed and closed here, it is drawn once.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        A figure of this module (or any pyplot figure); closed afterwards.
     """
     from IPython.display import display
 
