@@ -371,8 +371,8 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
 
     Each cell is a patch of :func:`_cell_paths` in the axes' projected plane (angle 0 to
     the right, counter-clockwise: the polar axes' default), drawn as it is, without the
-    polar transform of each patch on every draw; the cells lie inside the disc and take
-    no part in the layout. The radial limits are set here.
+    polar transform of each patch on every draw; the cells and their percentages lie
+    inside the disc and take no part in the layout. The radial limits are set here.
     """
     sectors = val.shape[1]
     width = 2 * np.pi / sectors
@@ -391,7 +391,7 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
             for k in range(sectors):
                 if val[r, k] >= 0.5:
                     ax.text(theta[k], radii[r] + 0.5, f"{val[r, k]:.0f}", ha="center",
-                            va="center", fontsize=fontsize - 0.5,
+                            va="center", fontsize=fontsize - 0.5, in_layout=False,
                             color="w" if val[r, k] < 0.6 * vmax else "k")
     lab = sector_labels(form)
     if labels:
