@@ -55,7 +55,8 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
     run's own model is the run's own orientation (``processed.q_head``), not a second one.
 
     The drift models run with the run's orientation estimator; the other estimator of the
-    toolkit (Madgwick, or the offline one) runs once with the run's drift model.
+    toolkit (Madgwick, or the offline one) runs once on the run's drift-corrected rate
+    (``processed.recording``, which the pipeline corrected in place).
 
     Returns
     -------
@@ -146,8 +147,9 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
     other = "madgwick" if p.orientation != "madgwick" else "offline"
     other_label = (f"Madgwick (beta {p.beta:g}), {p.drift_model}" if other == "madgwick"
                    else f"offline estimator, {p.drift_model}")
-    jobs.append((filter_job, (other_label, lambda: chain.orient(
-        base, processed.periods, p.replace(orientation=other), fits=fits).q)))
+    # on the run's own corrected rate (the pipeline corrected processed.recording in place)
+    jobs.append((filter_job, (other_label, lambda: chain.orientation(
+        rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p.replace(orientation=other)))))
     if vqf:
         jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
             base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))
