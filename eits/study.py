@@ -24,6 +24,11 @@ cohort figures (``eits study``, notebook 05).
    (:func:`eits.reporting.publish`).
 
 Every column of ``patients.csv`` is in ``docs/exports.md`` ("Study table").
+
+Size: the study level is one layer in one module (its command line is apart, in
+:mod:`eits.cli_study`): the report states, the parallel build, the table and the
+quality and cohort summaries read the same per-patient rows and keep one column contract
+(``docs/exports.md``); split, each part would import the others' row helpers.
 """
 
 from __future__ import annotations
