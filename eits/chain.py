@@ -31,7 +31,8 @@ class Oriented:
     model : DriftModel
         The fitted bias model.
     gyr_dps : ndarray float32 (N, 3) or None
-        The drift-corrected rate (None when corrected in place into the recording).
+        The drift-corrected rate (None when corrected in place into the recording; the
+        recording's own array, not a copy, for a model with nothing to subtract).
     bias_dps : ndarray float32 (N, 3) or None
         The bias series, when asked for (``keep_bias``).
     """
@@ -108,6 +109,10 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
         drift.correct(rec, m, inplace=True)
         q = orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p)
         return Oriented(q=reference_heading(q, heading_window), model=m)
+    if not keep_bias and drift.is_zero(m):  # nothing to subtract: orient the rate as it is
+        q = reference_heading(orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p),
+                              heading_window)
+        return Oriented(q=q, model=m, gyr_dps=rec.gyr_dps)
     gyr, bias = drift.apply(rec, m)
     if not keep_bias:
         del bias

@@ -128,9 +128,10 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
             dec = drift.bias_series(base, m)[::bias_step].copy()
             q = processed.q_head
         else:
-            o = chain.orient(base, processed.periods, p, model=name, keep_bias=True,
+            # "none" has no bias to show (the figure leaves it out)
+            o = chain.orient(base, processed.periods, p, model=name, keep_bias=name != "none",
                              heading_window=window, fits=fits)
-            dec = o.bias_dps[::bias_step].copy()
+            dec = None if o.bias_dps is None else o.bias_dps[::bias_step].copy()
             q = o.q
             del o
         label = "calibrated only" if name == "none" else name

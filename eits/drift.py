@@ -222,6 +222,13 @@ def _interp_into(out: np.ndarray, t: np.ndarray, knots_t: np.ndarray, values: np
         out[:, i] = col
 
 
+def is_zero(model: DriftModel) -> bool:
+    """Whether the model's bias is zero everywhere and it zeroes no period ("none", or a
+    fallback to it): its correction leaves the rate as it is."""
+    return (model.name.startswith("none") or bool(model.coef.get("fallback_none"))) and \
+        not (model.zero_in_periods and not model.table.empty)
+
+
 def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
     """The model's bias per sample (deg/s, float32, shape (N, 3))."""
     n = recording.n_samples
