@@ -215,9 +215,10 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
             pm.execute_notebook(str(in_nb), str(out_nb), parameters=parameters,
                                 kernel_name=KERNEL, cwd=str(REPO_ROOT), progress_bar=False,
                                 log_output=False,
-                                # the kernel's own log (its loopback-TCP notice) is not
-                                # for the reader; its errors still show
-                                extra_arguments=["--IPKernelApp.log_level=ERROR"])
+                                # the kernel's own log (its loopback-TCP notice, the
+                                # interrupt of a slow shutdown) is not for the reader; a
+                                # failing cell or a dead kernel is raised here all the same
+                                extra_arguments=["--IPKernelApp.log_level=CRITICAL"])
         except pm.PapermillExecutionError as exc:
             raise ReportError(
                 f"notebook {src.name} failed in cell {exc.exec_count} ({exc.ename}: "
@@ -624,9 +625,6 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                     return pool.submit(run_notebook, name, nb_params, partial / f"{name}.html",
                                        timings=parts[name])
 
-                # pages 02 and 04 read only the processed result: they run while the
-                # comparison and the bench scores are computed for page 03
-                futures = {n: nb(n) for n in ("02_stationary_periods", "04_head_posture")}
                 t1 = time.perf_counter()
                 compare.comparison(res, truth=truth, registry=reg)  # and the first 3 h
                 compare.first_hours_sectors(res)
@@ -635,7 +633,10 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                     f.result()
                 times["bench scores (beside the above)"] = time.perf_counter() - t_bench
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h arrays
-                futures["03_drift_correction"] = nb("03_drift_correction")
+                # the three pages side by side: the comparison and the bench use both cores
+                # (two models at a time), and page 03, whose cells run one after another,
+                # then has pages 02 and 04 beside it rather than an idle core
+                futures = {n: nb(n) for n in PATIENT_NOTEBOOKS}
                 from eits import exports, posture
 
                 ep = res.posture()  # the index and the exports, while the pages run
