@@ -115,7 +115,8 @@ display(wording.period_alpha_beta(cmp["alpha"], cmp["beta"], starts).style.forma
 # ## Thesis eq. 6 on the bench recordings (known starting position every hour)
 # Each reference period is scored twice: in sample, as the thesis did (the model was fitted on
 # all still periods, including that one), and out of sample (fitted without the still periods
-# overlapping it, so the model has not seen it and NMNI does not zero it). Per recording: the
+# overlapping it or every second reference period, two interleaved folds, so the model has not
+# seen it and NMNI does not zero it; its neighbours stay in the fit). Per recording: the
 # RMSE against hours from the start (thesis fig. 13), roll, pitch and yaw of the raw,
 # calibrated and corrected recording (thesis figs. 5, 10-12) and tables 1-2 for its hourly
 # reference periods.
