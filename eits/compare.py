@@ -563,8 +563,10 @@ def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataF
     on the run's still periods (the run's model is the run's own orientation: its first
     hours are those of the report's posture pages). The raw version is the uncalibrated
     recording in head coordinates (each mount as the run's), oriented up to the end of the
-    window. Cached beside the processed result; :func:`comparison` computes it on the way
-    (from the orientations it has), so the report computes no orientation twice.
+    window. Every version's heading is referenced to the bed calibration
+    (:func:`eits.chain.reference_heading`), as the report's own posture is. Cached beside
+    the processed result; :func:`comparison` computes it on the way (from the orientations
+    it has), so the report computes no orientation twice.
     """
     path = _first_hours_path(processed, hours)
     if path is not None and path.exists():
@@ -659,6 +661,11 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float = 3.0
         else:  # raw: uncalibrated, oriented up to the end of the window
             raw = _raw_head(processed, s1)
             q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
+            # heading referenced to the bed calibration, as the model versions' (and the
+            # report's own) orientations are
+            hw = processed.alignment.get("heading_window")
+            if hw and int(hw[1]) <= len(q):
+                q = chain.reference_heading(q, (int(hw[0]), int(hw[1])))
             ept = epoch_table(raw, q, p.epoch_s)
             del raw, q
         t = ept["t_s"].to_numpy()

@@ -602,13 +602,15 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 return final
             with ThreadPoolExecutor(max_workers=max(jobs, 3) + 2) as pool:
                 def bench(b):  # per sensor and parameters: cached for every later patient
+                    t_b = time.perf_counter()
                     compare.bench_scores(b, registry=reg, params=run_params)
                     compare.bench_figures(b, registry=reg, params=run_params)
+                    times[f"bench {b} (beside the rest)"] = \
+                        time.perf_counter() - t_b
 
                 # the bench recordings need neither the patient's result nor its
                 # comparison: they run beside both (the steps between the compiled kernels
                 # are single-threaded, so two jobs keep both cores busy)
-                t_bench = time.perf_counter()
                 work = [pool.submit(bench, b) for b in compare.benches_for(entry, reg)]
                 if res is None or not compare.is_cached(res, truth=truth):
                     # computed once, with the full-rate arrays the comparison needs (saved)
@@ -631,7 +633,6 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 times["comparison"] = time.perf_counter() - t1
                 for f in work:
                     f.result()
-                times["bench scores (beside the above)"] = time.perf_counter() - t_bench
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h arrays
                 # the three pages side by side: the comparison and the bench use both cores
                 # (two models at a time), and page 03, whose cells run one after another,

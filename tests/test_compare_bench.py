@@ -59,3 +59,38 @@ def test_bench_scores_and_figures_come_from_one_pass(project, monkeypatch):
     assert list(f["euler"])[:3] == ["raw", "calibrated", "linear regression"]
     # the figures' "calibrated" version is the in-sample orientation that was scored
     assert set(s.model) >= {"raw", "calibrated", "linear_regression"}
+
+
+def test_first_hours_versions_are_the_reports_own_orientations(project):
+    """The thesis figs. 14-16 table: computed on the way by the comparison or alone, the
+    same; the run's model's columns are the report's own epochs (heading referenced to the
+    bed calibration), and the raw version is not the calibrated one."""
+    import pandas as pd
+
+    from eits import compare, pipeline
+    from eits.posture import direction_deg, thesis_direction_deg, tilt_deg
+
+    res = pipeline.process("p01", keep_arrays=True, progress=False)
+    for f in res.interim_dir.glob(f"{res.key}.*"):
+        if ".cmp-" in f.name or ".first" in f.name:
+            f.unlink()
+    compare.comparison(res)
+    path = compare._first_hours_path(res, 3.0)
+    on_the_way = pd.read_parquet(path)
+    path.unlink()
+    alone = compare.first_hours_sectors(res)
+    pd.testing.assert_frame_equal(on_the_way, alone, atol=1e-9, rtol=0)
+    label = next(v for v in compare.versions_in(alone) if "this report's model" in v)
+    ep = res.epochs
+    t0 = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
+    s0 = int(np.searchsorted(res.recording.t_s, t0))
+    t_start = res.recording.t_s[s0]
+    keep = (ep["t_s"] >= t_start) & (ep["t_s"] < t_start + 3 * 3600)
+    up = ep.loc[keep, ["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+    zr = ep.loc[keep, ["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
+    n = len(alone)
+    np.testing.assert_allclose(alone[f"{label}|tilt_deg"], tilt_deg(up)[:n])
+    np.testing.assert_allclose(alone[f"{label}|direction_deg"], direction_deg(up)[:n])
+    np.testing.assert_allclose(alone[f"{label}|thesis_direction_deg"],
+                               thesis_direction_deg(zr)[:n])
+    assert not np.allclose(alone["raw|tilt_deg"], alone["calibrated|tilt_deg"])
