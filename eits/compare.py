@@ -127,6 +127,7 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
             m = drift.fit(name, base, processed.periods, p.drift, fits=fits)
             dec = drift.bias_series(base, m)[::bias_step].copy()
             q = processed.q_head
+            t0 -= processed.timings_s.get("chain", 0.0)  # its time is the pipeline's chain
         else:
             # "none" has no bias to show (the figure leaves it out)
             o = chain.orient(base, processed.periods, p, model=name, keep_bias=name != "none",
@@ -472,6 +473,14 @@ def _bench_compute(bench_id: str, registry, params, sensors_dir, cache: bool,
     return scores, _bench_figures(arrays)
 
 
+def bench_key(bench_id: str, *, registry=None, params: PipelineParams | None = None,
+              sensors_dir=None) -> str:
+    """The cache key of a bench recording's scores (content, calibration file, code,
+    reference periods and the parameters that reach it): what a report that shows them
+    depends on."""
+    return _bench_paths(bench_id, registry, params, sensors_dir, 1.0)[5].name.split(".")[0]
+
+
 def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,
                  sensors_dir=None, cache: bool = True) -> pd.DataFrame:
     """Thesis eq. 6 scores of every bias model on a registered bench recording
@@ -658,13 +667,13 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float = 3.0
     for label in _versions(p):
         if label in epochs:
             ept = epochs[label]
-        else:  # raw: uncalibrated, oriented up to the end of the window
-            raw = _raw_head(processed, s1)
-            q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
-            # heading referenced to the bed calibration, as the model versions' (and the
-            # report's own) orientations are
+        else:  # raw: uncalibrated, oriented up to the end of the window (or of the bed
+            # calibration, whose heading it is referenced to, as the model versions' and
+            # the report's own orientations are)
             hw = processed.alignment.get("heading_window")
-            if hw and int(hw[1]) <= len(q):
+            raw = _raw_head(processed, max(s1, int(hw[1]) if hw else 0))
+            q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
+            if hw:
                 q = chain.reference_heading(q, (int(hw[0]), int(hw[1])))
             ept = epoch_table(raw, q, p.epoch_s)
             del raw, q

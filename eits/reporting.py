@@ -528,14 +528,18 @@ def _recover(out_root: Path, patient_id: str) -> None:
             fsutil.remove_owned(d, out_root, REPORT_FILES, rmdir=True)
 
 
-def report_key(res) -> str:
+def report_key(res, bench_keys=()) -> str:
     """What a published report depends on beyond the processed result's key (which holds
-    the inputs, parameters and the package's code): the notebooks' sources."""
+    the inputs, parameters and the package's code): the notebooks' sources and the bench
+    recordings' results it shows (``bench_keys``: :func:`eits.compare.bench_key` of each,
+    so a changed bench recording, calibration or reference period makes it stale)."""
     import hashlib
 
     h = hashlib.sha256(res.key.encode())
     for name in PATIENT_NOTEBOOKS:
         h.update(notebook_path(name).read_bytes())
+    for k in bench_keys:
+        h.update(k.encode())
     return h.hexdigest()[:16]
 
 
@@ -592,9 +596,12 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                                   recording_sha256=sha):
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        recording_sha256=sha)
+            bench_ids = compare.benches_for(entry, reg)
+            bench_keys = [compare.bench_key(b, registry=reg, params=run_params)
+                          for b in bench_ids]
             if res is not None and not force and final.is_dir() and \
                     (final / MARKER).exists() and \
-                    f"report {report_key(res)}" in (final / MARKER).read_text():
+                    f"report {report_key(res, bench_keys)}" in (final / MARKER).read_text():
                 # nothing changed: the published report is of this very result and code
                 fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)
                 times["processing"] = times["total"] = time.perf_counter() - t0
@@ -608,16 +615,16 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                     times[f"bench {b} (beside the rest)"] = \
                         time.perf_counter() - t_b
 
-                # the bench recordings need neither the patient's result nor its
-                # comparison: they run beside both (the steps between the compiled kernels
-                # are single-threaded, so two jobs keep both cores busy)
-                work = [pool.submit(bench, b) for b in compare.benches_for(entry, reg)]
                 if res is None or not compare.is_cached(res, truth=truth):
                     # computed once, with the full-rate arrays the comparison needs (saved)
                     res = pipeline.process(patient_id, registry=reg, params=params,
                                            keep_arrays=True, recording_sha256=sha)
                 times["processing"] = time.perf_counter() - t0
-                rkey = report_key(res)
+                # the bench recordings beside the comparison (two jobs keep both cores
+                # busy), not beside the processing: warning filters are global to the
+                # process, and the pipeline records the warnings its result shows
+                work = [pool.submit(bench, b) for b in bench_ids]
+                rkey = report_key(res, bench_keys)
                 nb_params = {"patient": patient_id, "key": res.key}
 
                 parts: dict[str, dict] = {}

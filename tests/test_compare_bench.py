@@ -57,8 +57,29 @@ def test_bench_scores_and_figures_come_from_one_pass(project, monkeypatch):
     f = compare.bench_figures("b01")
     assert len(calls) == 1  # the figures were written with the scores
     assert list(f["euler"])[:3] == ["raw", "calibrated", "linear regression"]
-    # the figures' "calibrated" version is the in-sample orientation that was scored
     assert set(s.model) >= {"raw", "calibrated", "linear_regression"}
+    # each figure version is that model's in-sample orientation, every rate_hz-th second
+    from eits import chain
+    from eits.calibration import apply, load_calibration
+    from eits.config import load_registry
+    from eits.io import read_cwa
+    from eits.orientation import euler
+    from eits.params import PipelineParams
+
+    reg = load_registry()
+    b = reg.bench["b01"]
+    raw = read_cwa(b.recording)
+    rec = apply(raw, load_calibration(b.sensor, reg.sensors_dir))
+    periods, _ = still_periods(rec)
+    step = int(round(rec.fs_hz))
+    p = PipelineParams()
+    for label, model in (("calibrated", "none"), ("linear regression", "linear_regression"),
+                         (f"{p.drift_model} (this report's model)", p.drift_model)):
+        q = chain.orient(rec, periods, p, model=model).q[::step]
+        np.testing.assert_allclose(f["euler"][label], euler(q.astype(np.float64)),
+                                   atol=1e-3, err_msg=label)
+    q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)[::step]
+    np.testing.assert_allclose(f["euler"]["raw"], euler(q.astype(np.float64)), atol=1e-3)
 
 
 def test_first_hours_versions_are_the_reports_own_orientations(project):
@@ -80,17 +101,41 @@ def test_first_hours_versions_are_the_reports_own_orientations(project):
     path.unlink()
     alone = compare.first_hours_sectors(res)
     pd.testing.assert_frame_equal(on_the_way, alone, atol=1e-9, rtol=0)
-    label = next(v for v in compare.versions_in(alone) if "this report's model" in v)
-    ep = res.epochs
+    from eits import chain
+    from eits.epochs import epoch_table
+    from eits.frames import MountStretch, to_head_frame_stretches
+    from eits.io import read_cwa
+
     t0 = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
     s0 = int(np.searchsorted(res.recording.t_s, t0))
     t_start = res.recording.t_s[s0]
-    keep = (ep["t_s"] >= t_start) & (ep["t_s"] < t_start + 3 * 3600)
-    up = ep.loc[keep, ["up_x", "up_y", "up_z"]].to_numpy(np.float64)
-    zr = ep.loc[keep, ["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
+    window = tuple(res.alignment["heading_window"])
+    p = res.run_params
+    base = res.recording.replace(gyr_dps=res.gyr_uncorrected)
     n = len(alone)
-    np.testing.assert_allclose(alone[f"{label}|tilt_deg"], tilt_deg(up)[:n])
-    np.testing.assert_allclose(alone[f"{label}|direction_deg"], direction_deg(up)[:n])
-    np.testing.assert_allclose(alone[f"{label}|thesis_direction_deg"],
-                               thesis_direction_deg(zr)[:n])
+
+    def columns(rec, q):
+        ep = epoch_table(rec, q, p.epoch_s)
+        keep = (ep["t_s"] >= t_start) & (ep["t_s"] < t_start + 3 * 3600)
+        up = ep.loc[keep, ["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+        zr = ep.loc[keep, ["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
+        return tilt_deg(up)[:n], direction_deg(up)[:n], thesis_direction_deg(zr)[:n]
+
+    # the run's model, oriented again here: the report's own orientation
+    label = next(v for v in compare.versions_in(alone) if "this report's model" in v)
+    q = chain.orient(base, res.periods, p, heading_window=window).q
+    for col, want in zip(("tilt_deg", "direction_deg", "thesis_direction_deg"),
+                         columns(res.recording, q), strict=True):
+        np.testing.assert_allclose(alone[f"{label}|{col}"], want, atol=1e-4, err_msg=col)
+    # raw: the file read again, turned into head coordinates with the run's mounts
+    raw = read_cwa(res.patient.recording)
+    mounts = [MountStretch(start_s=m["start_s"], stop_s=m["stop_s"],
+                           q_mount=np.asarray(m["q_mount"]), info={}, method=m["method"],
+                           certain=m["certain"]) for m in res.alignment["mounts"]]
+    raw = to_head_frame_stretches(raw, mounts, inplace=True)
+    qr = chain.reference_heading(chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s,
+                                                   raw.segments, p), window)
+    tilt, _, _ = columns(raw, qr)
+    ok = np.isfinite(tilt)
+    np.testing.assert_allclose(alone["raw|tilt_deg"][ok], tilt[ok], atol=0.05)
     assert not np.allclose(alone["raw|tilt_deg"], alone["calibrated|tilt_deg"])
