@@ -266,6 +266,22 @@ def affine_inplace(x, offset, gain):  # pragma: no cover - compiled
             x[i, j] = (x[i, j] - offset[j]) / gain[j]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _interp_step(xi, xp, fp, j):  # pragma: no cover - compiled
+    """``interp(xi, xp, fp)`` (linear, constant beyond the ends) for queries that do not
+    decrease: the value and the cursor ``j`` (the knot at or before ``xi``), advanced from
+    the previous query's, so a pass over sorted queries walks the knots once."""
+    m = xp.shape[0]
+    if xi <= xp[0]:
+        return np.float64(fp[0]), j
+    if xi >= xp[m - 1]:
+        return np.float64(fp[m - 1]), j
+    while xp[j + 1] < xi:
+        j += 1
+    f = (xi - xp[j]) / (xp[j + 1] - xp[j])
+    return fp[j] + f * (fp[j + 1] - fp[j]), j
+
+
 @njit(cache=True, nogil=True)
 def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t, resid, i0,
                        i1):  # pragma: no cover - compiled
@@ -278,20 +294,10 @@ def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t, re
     block middles ``block_mid``, as :func:`interp_sorted`); ``gyr`` is float32 (n, 3).
     """
     m = knots_t.shape[0]
-    nb = block_mid.shape[0]
     k = 0
     jb = 0
     for i in range(i0, i1):
-        xi = np.float64(i)
-        if xi <= block_mid[0]:
-            v = block_temp_c[0]
-        elif xi >= block_mid[nb - 1]:
-            v = block_temp_c[nb - 1]
-        else:
-            while block_mid[jb + 1] < xi:
-                jb += 1
-            f = (xi - block_mid[jb]) / (block_mid[jb + 1] - block_mid[jb])
-            v = block_temp_c[jb] + f * (block_temp_c[jb + 1] - block_temp_c[jb])
+        v, jb = _interp_step(np.float64(i), block_mid, block_temp_c, jb)
         dtemp = np.float64(np.float32(v)) - t0c
         ti = t[i]
         r = -1
@@ -318,19 +324,9 @@ def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t, re
 def interp_sorted(x, xp, fp, out, add):  # pragma: no cover - compiled
     """``out[i] (+)= interp(x[i], xp, fp)`` for non-decreasing ``x``: linear, constant beyond
     the ends, one pass without temporaries (``out`` may be float32)."""
-    m = xp.shape[0]
     j = 0
     for i in range(x.shape[0]):
-        xi = x[i]
-        if xi <= xp[0]:
-            v = fp[0]
-        elif xi >= xp[m - 1]:
-            v = fp[m - 1]
-        else:
-            while xp[j + 1] < xi:
-                j += 1
-            f = (xi - xp[j]) / (xp[j + 1] - xp[j])
-            v = fp[j] + f * (fp[j + 1] - fp[j])
+        v, j = _interp_step(x[i], xp, fp, j)
         if add:
             out[i] += v
         else:

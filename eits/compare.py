@@ -43,6 +43,27 @@ from eits.pipeline import Processed, code_hash
 from eits.stationary import still_periods
 
 
+def _heading_window(processed: Processed) -> tuple[int, int] | None:
+    """The bed calibration's samples the run's heading is referenced to (or None)."""
+    hw = processed.alignment.get("heading_window")
+    return (int(hw[0]), int(hw[1])) if hw else None
+
+
+def _with_arrays(processed: Processed, registry=None) -> Processed:
+    """``processed`` with its full-rate arrays: itself, or the same result computed again
+    (``process(..., keep_arrays=True)``; an error if its inputs changed since)."""
+    if processed.recording is not None and processed.gyr_uncorrected is not None:
+        return processed
+    from eits.pipeline import process
+
+    full = process(processed.patient.id, registry=registry, params=processed.run_params,
+                   keep_arrays=True)
+    if full.key != processed.key:
+        raise ValueError(f"patient {processed.patient.id}: the inputs changed since "
+                         f"result {processed.key}; run the report again")
+    return full
+
+
 # --------------------------------------------------------------------------- patient models
 def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
                    fusion: bool = False, bias_step: int = 2000, workers: int = 2
@@ -88,8 +109,7 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
     models = list(models or drift.MODELS)
     base = rec.replace(gyr_dps=processed.gyr_uncorrected)
     n_ep = len(processed.epochs)
-    hw = processed.alignment.get("heading_window")
-    window = tuple(hw) if hw else None
+    window = _heading_window(processed)
     if truth is not None:
         from eits.posture import windows as posture_windows
 
@@ -200,15 +220,7 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     base = _comparison_base(processed, truth, vqf, bias_step)
     if base is not None and Path(f"{base}.json").exists():
         return _load_comparison(base)
-    if processed.recording is None:  # recompute the full-rate arrays of the same result
-        from eits.pipeline import process
-
-        full = process(processed.patient.id, registry=registry,
-                       params=processed.run_params, keep_arrays=True)
-        if full.key != processed.key:
-            raise ValueError(f"patient {processed.patient.id}: the inputs changed since "
-                             f"result {processed.key}; run the report again")
-        processed = full
+    processed = _with_arrays(processed, registry)
     p = processed.run_params
     versions = _versions(p)
     table, series, biases, epochs = _compare(
@@ -580,18 +592,10 @@ def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataF
     path = _first_hours_path(processed, hours)
     if path is not None and path.exists():
         return pd.read_parquet(path)
-    if processed.recording is None or processed.gyr_uncorrected is None:
-        from eits.pipeline import process  # the full-rate arrays of the same result
-
-        full = process(processed.patient.id, params=processed.run_params, keep_arrays=True)
-        if full.key != processed.key:
-            raise ValueError(f"patient {processed.patient.id}: the inputs changed since "
-                             f"result {processed.key}; run the report again")
-        processed = full
+    processed = _with_arrays(processed)
     p = processed.run_params
     base = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
-    hw = processed.alignment.get("heading_window")
-    window = tuple(hw) if hw else None
+    window = _heading_window(processed)
     epochs = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", drift.DriftWarning)
@@ -670,11 +674,10 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float = 3.0
         else:  # raw: uncalibrated, oriented up to the end of the window (or of the bed
             # calibration, whose heading it is referenced to, as the model versions' and
             # the report's own orientations are)
-            hw = processed.alignment.get("heading_window")
-            raw = _raw_head(processed, max(s1, int(hw[1]) if hw else 0))
-            q = chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p)
-            if hw:
-                q = chain.reference_heading(q, (int(hw[0]), int(hw[1])))
+            hw = _heading_window(processed)
+            raw = _raw_head(processed, max(s1, hw[1] if hw else 0))
+            q = chain.reference_heading(
+                chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p), hw)
             ept = epoch_table(raw, q, p.epoch_s)
             del raw, q
         t = ept["t_s"].to_numpy()
