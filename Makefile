@@ -58,7 +58,6 @@ calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibr
 	  --out "reports/sensors/$$(basename "$${SENSOR%.cwa}").html"
 
 report: $(STAMP) ## Patient report: make report PATIENT=<id> writes reports/<id>/index.html
-	@$(VENV)/bin/eits check-id "$$PATIENT"
 	@if [ "$$PATIENT" = "demo" ]; then $(MAKE) --no-print-directory demo-data \
 	  data/sensors/5963777.toml; fi
 	@start=$$(date +%s); $(VENV)/bin/eits report "$$PATIENT" && \

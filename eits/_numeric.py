@@ -384,3 +384,31 @@ def small_pages():
         yield
     finally:
         _set_madvise_hugepage(before)
+
+
+def reuse_freed_memory() -> bool:
+    """For a process that runs a report and exits (the ``eits`` command): large arrays come
+    from the process's heap, and the memory of a freed one serves the next.
+
+    glibc gives every array above 32 MB fresh pages of its own (``mmap``) and returns them
+    when it is freed, so each 24 h array of a report (a model's corrected rate and its
+    orientation, 200-300 MB each, dozens of them) is zeroed page by page again: measured on
+    the 2-core machine of ``benchmarks/RESULTS.md``, 3.6 s of the demo report's system
+    time, and both cores fault at once. With one malloc arena, no ``mmap`` and no trimming
+    the freed memory is reused. Only where the memory comes from changes, never a value;
+    the resident size does not shrink until the process ends, so this is not for a
+    long-lived Jupyter kernel. Call it before any thread starts. glibc only (elsewhere
+    nothing changes); returns whether it took effect.
+    """
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):  # not glibc (musl)
+        return False
+    m_trim_threshold, m_mmap_max, m_arena_max = -1, -4, -8  # <malloc.h>
+    return all(mallopt(option, value) == 1 for option, value in
+               ((m_arena_max, 1), (m_mmap_max, 0), (m_trim_threshold, 2**31 - 1)))

@@ -18,16 +18,16 @@ import sys
 import warnings
 from pathlib import Path
 
-import pandas as pd
-
-from eits.io import CwaFormatError, CwaWarning, read_cwa
-
 
 def _fmt_time(t_s: float) -> str:
+    import pandas as pd
+
     return str(pd.Timestamp(t_s, unit="s").round("ms"))
 
 
 def cmd_info(args) -> int:
+    from eits.io import CwaWarning, read_cwa
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CwaWarning)  # printed below from qc
         rec = read_cwa(args.file)
@@ -74,7 +74,10 @@ def cmd_info(args) -> int:
 
 
 def cmd_convert(args) -> int:
+    import pandas as pd
+
     from eits import fsutil
+    from eits.io import read_cwa
 
     src, out = Path(args.file), Path(args.out)
     fmt = args.format or ("csv" if out.suffix.lower() == ".csv" else "parquet")
@@ -243,13 +246,23 @@ def _message(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def main(argv: list[str] | None = None) -> int:
+def _user_errors() -> tuple:
+    """The errors a user can cause: printed as one line, exit status 2 (imported when one
+    occurred: a command that read a file has imported the reader already)."""
     from eits.config import ConfigError
     from eits.fsutil import SafetyError
+    from eits.io import CwaFormatError
 
+    return (CwaFormatError, ConfigError, SafetyError, OSError, ValueError, KeyError,
+            RuntimeError)
+
+
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    user_errors = (CwaFormatError, ConfigError, SafetyError, OSError, ValueError, KeyError,
-                   RuntimeError)
+    if args.command in ("report", "study") and argv is None:  # a process of its own
+        from eits._numeric import reuse_freed_memory
+
+        reuse_freed_memory()
     try:
         rc = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not at exit
@@ -263,8 +276,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"eits {args.command}: interrupted; outputs are unchanged or complete",
               file=sys.stderr)
         return 130
-    except user_errors as exc:
-        if args.debug:
+    except Exception as exc:
+        if args.debug or not isinstance(exc, _user_errors()):
             raise
         print(f"eits {args.command}: error: {_message(exc)}", file=sys.stderr)
         return 2

@@ -13,21 +13,6 @@ import re
 from dataclasses import MISSING, fields
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
-
-from eits.simulate import (
-    PatientParams,
-    SensorErrors,
-    make_demo,
-    make_study,
-    simulate_bench,
-    simulate_cube,
-    simulate_patient,
-    write_simulation,
-)
-from eits.simulate.truth import check_cwa_rate
-
 DEFAULT_RAW = Path("data/raw")
 ISO_LOCAL = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?")
 
@@ -70,6 +55,8 @@ def _positive(name: str, value, integer: bool = False) -> None:
 
 
 def _cmd_demo(args) -> int:
+    from eits.simulate import make_demo, make_study  # (the simulator only when asked)
+
     _positive("--hours", args.hours)
     if args.study is not None:
         if args.study < 1:
@@ -127,6 +114,8 @@ def _coerce(item: str, default, name: str):
 
 
 def _overrides(items: list[str]) -> tuple[dict, dict]:
+    from eits.simulate import PatientParams, SensorErrors
+
     p_fields = {f.name: f for f in fields(PatientParams)}
     e_fields = {f.name: f for f in fields(SensorErrors)}
     p_over, e_over = {}, {}
@@ -144,6 +133,19 @@ def _overrides(items: list[str]) -> tuple[dict, dict]:
 
 
 def _cmd_simulate(args) -> int:
+    import numpy as np
+    import pandas as pd
+
+    from eits.simulate import (
+        PatientParams,
+        SensorErrors,
+        simulate_bench,
+        simulate_cube,
+        simulate_patient,
+        write_simulation,
+    )
+    from eits.simulate.truth import check_cwa_rate
+
     _positive("--fs", args.fs)
     check_cwa_rate(args.fs, "--fs")
     if args.hours is not None:

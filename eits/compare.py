@@ -15,6 +15,7 @@ thesis figures' data) share the chain calls and the cache helpers of one layer.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import time
@@ -208,18 +209,34 @@ def is_cached(processed: Processed, *, truth=None, vqf: str | None = None,
     return base is not None and Path(f"{base}.json").exists()
 
 
+def comparison_lock(processed: Processed):
+    """The lock (a context manager) under which a patient's comparison is computed and
+    cached: :func:`comparison` in another process waits for it and then reads the cache.
+    A report holds it while it starts the page that shows the comparison."""
+    if processed.interim_dir is None:
+        return contextlib.nullcontext()
+    return fsutil.exclusive(processed.interim_dir / ".comparison.lock",
+                            f"the model comparison of patient {processed.patient.id}",
+                            wait=True)
+
+
 def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = None,
-               bias_step: int = 2000) -> dict:
+               bias_step: int = 2000, lock: bool = True) -> dict:
     """The model comparison of a processed result, cached beside it (key + settings).
 
     Returns a dict: ``table``, ``series`` (method -> error DataFrame), ``biases`` (model ->
     decimated bias), ``bias_t_s`` (their times), ``alpha``, ``beta`` (thesis tables 1-2
     of the linear regression on the run's periods). Computing it needs
-    ``processed.recording`` (``keep_arrays=True``); a cached one does not.
+    ``processed.recording`` (``keep_arrays=True``); a cached one does not. Not cached, it
+    is computed under :func:`comparison_lock` (``lock=False``: the caller holds it).
     """
     base = _comparison_base(processed, truth, vqf, bias_step)
     if base is not None and Path(f"{base}.json").exists():
         return _load_comparison(base)
+    if lock and base is not None:
+        with comparison_lock(processed):  # computed meanwhile by the process we waited for?
+            return comparison(processed, truth=truth, registry=registry, vqf=vqf,
+                              bias_step=bias_step, lock=False)
     processed = _with_arrays(processed, registry)
     p = processed.run_params
     versions = _versions(p)
@@ -449,13 +466,31 @@ def _bench_paths(bench_id: str, registry, params, sensors_dir, rate_hz: float):
             folder / f"{key(what='figures', rate_hz=rate_hz)}.figures.npz")
 
 
-def _bench_compute(bench_id: str, registry, params, sensors_dir, cache: bool,
-                   rate_hz: float) -> tuple[pd.DataFrame, dict]:
+def _bench_cached(bench_id: str, registry, params, sensors_dir, cache: bool,
+                  rate_hz: float, which: int):
+    """The scores (``which`` 0) or the figures (1) of a bench recording: from the cache,
+    or computed (both) under the bench recording's lock, so a second process that needs
+    them (a report's page beside the report computing them, two reports of one sensor)
+    waits and reads them instead of computing them again."""
+    paths = _bench_paths(bench_id, registry, params, sensors_dir, rate_hz)
+    folder, path = paths[4], paths[5 + which]
+    load = (pd.read_parquet, _load_bench_figures)[which]
+    if not cache:
+        return _bench_compute(paths, False, rate_hz)[which]
+    if path.exists():
+        return load(path)
+    with fsutil.exclusive(folder / ".bench.lock", f"bench recording {bench_id}", wait=True):
+        if path.exists():  # computed meanwhile by the process we waited for
+            return load(path)
+        return _bench_compute(paths, True, rate_hz)[which]
+
+
+def _bench_compute(paths: tuple, cache: bool, rate_hz: float) -> tuple[pd.DataFrame, dict]:
     """:func:`bench_scores` and :func:`bench_figures` of a bench recording from one
     reading and one set of orientations (each model's in-sample orientation gives both
-    its eq. 6 row and, for the figure versions, its Euler angles); both cached."""
-    reg, b, p, sensors_dir, folder, p_scores, p_fig = _bench_paths(
-        bench_id, registry, params, sensors_dir, rate_hz)
+    its eq. 6 row and, for the figure versions, its Euler angles); both cached.
+    ``paths``: :func:`_bench_paths`."""
+    reg, b, p, sensors_dir, folder, p_scores, p_fig = paths
     raw = read_cwa(b.recording)
     rec = apply(raw, load_calibration(b.sensor, sensors_dir))
     ref = reference_table(rec, b.reference_periods_min)
@@ -493,15 +528,19 @@ def bench_key(bench_id: str, *, registry=None, params: PipelineParams | None = N
     return _bench_paths(bench_id, registry, params, sensors_dir, 1.0)[5].name.split(".")[0]
 
 
+def bench_is_cached(bench_id: str, *, registry=None, params: PipelineParams | None = None,
+                    sensors_dir=None, rate_hz: float = 1.0) -> bool:
+    """Whether the scores and the figures of a bench recording are both in the cache."""
+    paths = _bench_paths(bench_id, registry, params, sensors_dir, rate_hz)
+    return paths[5].exists() and paths[6].exists()
+
+
 def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,
                  sensors_dir=None, cache: bool = True) -> pd.DataFrame:
     """Thesis eq. 6 scores of every bias model on a registered bench recording
     (:func:`score_models`), with the run's parameters, cached by content and parameters
     (computed with :func:`bench_figures`: one pass gives both)."""
-    *_, p_scores, _ = _bench_paths(bench_id, registry, params, sensors_dir, 1.0)
-    if cache and p_scores.exists():
-        return pd.read_parquet(p_scores)
-    return _bench_compute(bench_id, registry, params, sensors_dir, cache, 1.0)[0]
+    return _bench_cached(bench_id, registry, params, sensors_dir, cache, 1.0, 0)
 
 
 # --------------------------------------------------------------------------- thesis figures
@@ -552,10 +591,7 @@ def bench_figures(bench_id: str, *, registry=None, params: PipelineParams | None
         ``t_s`` (device clock, s), ``euler`` (version -> (n, 3) float32 deg), ``alpha``,
         ``beta`` (DataFrames, one row per reference period from 1), ``hours`` (duration).
     """
-    *_, p_fig = _bench_paths(bench_id, registry, params, sensors_dir, rate_hz)
-    if cache and p_fig.exists():
-        return _load_bench_figures(p_fig)
-    return _bench_compute(bench_id, registry, params, sensors_dir, cache, rate_hz)[1]
+    return _bench_cached(bench_id, registry, params, sensors_dir, cache, rate_hz, 1)
 
 
 def _load_bench_figures(path: Path) -> dict:

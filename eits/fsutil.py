@@ -98,13 +98,29 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return Path(path)
 
 
+_SHA256_SEEN: dict[tuple, str] = {}
+
+
 def file_sha256(path: str | os.PathLike, chunk_bytes: int = 1 << 22) -> str:
-    """SHA-256 of a file's content (hex), read in 4 MiB chunks."""
-    h = hashlib.sha256()
+    """SHA-256 of a file's content (hex), read in 4 MiB chunks.
+
+    Within one process a file is read once: the hash is remembered with the file's device,
+    inode, size and its modification and status-change times in ns. Any write changes the
+    status-change time (which, unlike the modification time, cannot be set back), and a
+    file replaced by another has another inode, so a changed file is always read again.
+    """
     with open(path, "rb") as f:
+        st = os.fstat(f.fileno())
+        seen = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        if seen in _SHA256_SEEN:
+            return _SHA256_SEEN[seen]
+        h = hashlib.sha256()
         while block := f.read(chunk_bytes):
             h.update(block)
-    return h.hexdigest()
+    if len(_SHA256_SEEN) > 256:
+        _SHA256_SEEN.clear()
+    _SHA256_SEEN[seen] = h.hexdigest()
+    return _SHA256_SEEN[seen]
 
 
 def remove_owned(folder: str | os.PathLike, root: str | os.PathLike,
@@ -132,12 +148,15 @@ def remove_owned(folder: str | os.PathLike, root: str | os.PathLike,
 
 
 @contextlib.contextmanager
-def exclusive(lock_file: str | os.PathLike, what: str) -> Iterator[None]:
+def exclusive(lock_file: str | os.PathLike, what: str, *, wait: bool = False
+              ) -> Iterator[None]:
     """Hold an exclusive lock on ``lock_file`` (created if needed) for the block.
 
     A second holder is refused at once with :class:`SafetyError` naming ``what`` (two runs
-    of one patient must not write the same report). The lock is released by the operating
-    system when the process ends, so a killed run leaves no stale lock.
+    of one patient must not write the same report), or with ``wait`` waits for the first
+    to finish (two processes that need the same cached result: the second reads what the
+    first wrote). The lock is released by the operating system when the process ends, so
+    a killed run leaves no stale lock.
     """
     import fcntl
 
@@ -146,7 +165,7 @@ def exclusive(lock_file: str | os.PathLike, what: str) -> Iterator[None]:
     fd = os.open(lock_file, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
         except OSError as exc:
             if exc.errno in (errno.EAGAIN, errno.EACCES):
                 raise SafetyError(f"{what} is already running in another process (lock "

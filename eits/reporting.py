@@ -249,6 +249,11 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
 
 # =========================================================================== patient reports
 PATIENT_NOTEBOOKS = ("02_stationary_periods", "03_drift_correction", "04_head_posture")
+#: The page that shows the model comparison and the bench recordings.
+DRIFT_PAGE = "03_drift_correction"
+#: Niceness of the process that computes a report's bench recordings (the patient's own
+#: chain, on the critical path of the report, comes first).
+BENCH_NICE = 0
 TITLES = {"02_stationary_periods": "Still periods", "03_drift_correction": "Drift correction",
           "04_head_posture": "Head posture"}
 
@@ -543,6 +548,20 @@ def report_key(res, bench_keys=()) -> str:
     return h.hexdigest()[:16]
 
 
+def _bench_all(bench_ids, registry, params) -> dict[str, float]:
+    """Scores and figures of each bench recording (cached); their times (the report's
+    breakdown). Runs in the report's bench process (:mod:`eits._child`)."""
+    from eits import compare
+
+    times = {}
+    for b in bench_ids:
+        t0 = time.perf_counter()
+        compare.bench_scores(b, registry=registry, params=params)
+        compare.bench_figures(b, registry=registry, params=params)
+        times[f"bench {b} (own process)"] = time.perf_counter() - t0
+    return times
+
+
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
                          *, jobs: int = 2, registry=None, params=None,
                          force: bool = False) -> Path:
@@ -562,7 +581,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     import json
     from concurrent.futures import ThreadPoolExecutor
 
-    from eits import compare, fsutil, pipeline
+    from eits import _child, compare, fsutil, pipeline
     from eits._numeric import small_pages
     from eits.config import check_id, load_registry
 
@@ -607,55 +626,57 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 times["processing"] = times["total"] = time.perf_counter() - t0
                 build_patient_report.last_timings = {**times, "report is current": 0.0}
                 return final
-            with ThreadPoolExecutor(max_workers=max(jobs, 3) + 2) as pool:
-                def bench(b):  # per sensor and parameters: cached for every later patient
-                    t_b = time.perf_counter()
-                    compare.bench_scores(b, registry=reg, params=run_params)
-                    compare.bench_figures(b, registry=reg, params=run_params)
-                    times[f"bench {b} (beside the rest)"] = \
-                        time.perf_counter() - t_b
+            # the sensor's bench recordings in a process of their own from the start (they
+            # do not depend on the patient): on the core the processing leaves idle, at a
+            # lower priority than the patient's chain, with their own warning filters
+            todo = [b for b in bench_ids if not compare.bench_is_cached(
+                b, registry=reg, params=run_params)]
+            benches = _child.Child(_bench_all, todo, reg, run_params, nice=BENCH_NICE) \
+                if todo else None
+            try:
+                with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS) + 1) as pool:
+                    if res is None or not compare.is_cached(res, truth=truth):
+                        # computed once, with the full-rate arrays the comparison needs
+                        res = pipeline.process(patient_id, registry=reg, params=params,
+                                               keep_arrays=True, recording_sha256=sha)
+                    times["processing"] = time.perf_counter() - t0
+                    rkey = report_key(res, bench_keys)
+                    nb_params = {"patient": patient_id, "key": res.key}
+                    parts: dict[str, dict] = {}
 
-                if res is None or not compare.is_cached(res, truth=truth):
-                    # computed once, with the full-rate arrays the comparison needs (saved)
-                    res = pipeline.process(patient_id, registry=reg, params=params,
-                                           keep_arrays=True, recording_sha256=sha)
-                times["processing"] = time.perf_counter() - t0
-                # the bench recordings beside the comparison (two jobs keep both cores
-                # busy), not beside the processing: warning filters are global to the
-                # process, and the pipeline records the warnings its result shows
-                work = [pool.submit(bench, b) for b in bench_ids]
-                rkey = report_key(res, bench_keys)
-                nb_params = {"patient": patient_id, "key": res.key}
+                    def nb(name):
+                        parts[name] = {}
+                        return pool.submit(run_notebook, name, nb_params,
+                                           partial / f"{name}.html", timings=parts[name])
 
-                parts: dict[str, dict] = {}
+                    t1 = time.perf_counter()
+                    futures = {}
+                    with compare.comparison_lock(res):
+                        # page 03's kernel starts and imports meanwhile; its first cell
+                        # waits for this lock, then reads the comparison
+                        futures[DRIFT_PAGE] = nb(DRIFT_PAGE)
+                        compare.comparison(res, truth=truth, registry=reg, lock=False)
+                        compare.first_hours_sectors(res)  # (and the first 3 h)
+                    times["comparison"] = time.perf_counter() - t1
+                    res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
+                    # the other pages beside page 03's cells, which run one after another
+                    futures.update({n: nb(n) for n in PATIENT_NOTEBOOKS if n != DRIFT_PAGE})
+                    from eits import exports, posture
 
-                def nb(name):
-                    parts[name] = {}
-                    return pool.submit(run_notebook, name, nb_params, partial / f"{name}.html",
-                                       timings=parts[name])
-
-                t1 = time.perf_counter()
-                compare.comparison(res, truth=truth, registry=reg)  # and the first 3 h
-                compare.first_hours_sectors(res)
-                times["comparison"] = time.perf_counter() - t1
-                for f in work:
-                    f.result()
-                res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h arrays
-                # the three pages side by side: the comparison and the bench use both cores
-                # (two models at a time), and page 03, whose cells run one after another,
-                # then has pages 02 and 04 beside it rather than an idle core
-                futures = {n: nb(n) for n in PATIENT_NOTEBOOKS}
-                from eits import exports, posture
-
-                ep = res.posture()  # the index and the exports, while the pages run
-                summary = posture.summary(ep, res.qc, gaps=res.gaps)
-                exports.write_exports(res, partial, ep=ep)  # for R, SPSS (docs/exports.md)
-                links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
-                index = build_index(res, summary, links, time.perf_counter() - t0)
-                for name, f in futures.items():
-                    f.result()
-                    times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
-                    times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
+                    ep = res.posture()  # the index and the exports, while the pages run
+                    summary = posture.summary(ep, res.qc, gaps=res.gaps)
+                    exports.write_exports(res, partial, ep=ep)  # for R, SPSS (docs/exports.md)
+                    links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
+                    index = build_index(res, summary, links, time.perf_counter() - t0)
+                    if benches is not None:
+                        times.update(benches.result())
+                    for name in PATIENT_NOTEBOOKS:
+                        futures[name].result()
+                        times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
+                        times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
+            finally:
+                if benches is not None:
+                    benches.stop()  # an error or Ctrl-C: the bench stops too
             run_s = time.perf_counter() - t0
             fsutil.write_text(partial / "index.html", index)
             fsutil.write_text(partial / "summary.json", json.dumps(_json_safe(
