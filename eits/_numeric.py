@@ -334,6 +334,50 @@ def interp_sorted(x, xp, fp, out, add):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def interp_sorted_columns(x, xp, fp_t, out):  # pragma: no cover - compiled
+    """``out[i, c] = interp(x[i], xp, fp_t[c])`` for every column ``c`` of ``out`` and
+    non-decreasing ``x`` (``fp_t``: the knot values, one row per column; the values of
+    :func:`interp_sorted` per column, in one pass over the rows)."""
+    m = xp.shape[0]
+    j = 0
+    for i in range(x.shape[0]):
+        xi = x[i]
+        if xi <= xp[0]:
+            for c in range(out.shape[1]):
+                out[i, c] = fp_t[c, 0]
+        elif xi >= xp[m - 1]:
+            for c in range(out.shape[1]):
+                out[i, c] = fp_t[c, m - 1]
+        else:  # the arithmetic of _interp_step, the fraction shared by the columns
+            while xp[j + 1] < xi:
+                j += 1
+            f = (xi - xp[j]) / (xp[j + 1] - xp[j])
+            for c in range(out.shape[1]):
+                out[i, c] = fp_t[c, j] + f * (fp_t[c, j + 1] - fp_t[c, j])
+
+
+@njit(cache=True, nogil=True)
+def period_lines(out, t, t0, start, stop, alpha, beta, idx):  # pragma: no cover - compiled
+    """``out[k, j] = alpha[i, j] + beta[i, j] (t[k] - t0)`` (float64, stored as ``out``'s
+    float32) for the samples ``k`` of period ``i`` (sample indices ``start[i]:stop[i]``):
+    each still period's own line (thesis eq. 2), the values numpy gives, in one pass.
+    ``idx``: the sample index of each row of ``out`` and ``t`` (sorted), or empty when
+    the rows are all samples. A period beyond the rows (a recording cut short, fitted on
+    the whole one) is cut to them."""
+    n = out.shape[0]
+    for i in range(start.shape[0]):
+        if idx.shape[0] == 0:
+            k0, k1 = min(max(start[i], 0), n), min(max(stop[i], 0), n)
+        else:
+            k0 = np.searchsorted(idx, start[i])
+            k1 = np.searchsorted(idx, stop[i])
+        for k in range(k0, k1):
+            dt = t[k] - t0
+            for j in range(3):
+                out[k, j] = alpha[i, j] + beta[i, j] * dt
+
+
+@njit(cache=True, nogil=True)
 def linear_temp_bias(out, temp, t, c0, c1, t0c, knots_t, resid):  # pragma: no cover
     """``out[i, j] = c0[j] + c1[j] (temp[i] - t0c) + interp(t[i], knots_t, resid[:, j])``.
 

@@ -113,9 +113,6 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
         q = reference_heading(orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p),
                               heading_window)
         return Oriented(q=q, model=m, gyr_dps=rec.gyr_dps)
-    gyr, bias = drift.apply(rec, m)
-    if not keep_bias:
-        del bias
-        bias = None
+    gyr, bias = drift.apply(rec, m) if keep_bias else (drift.corrected_rate(rec, m), None)
     q = reference_heading(orientation(rec.acc_g, gyr, rec.t_s, rec.segments, p), heading_window)
     return Oriented(q=q, model=m, gyr_dps=gyr, bias_dps=bias)

@@ -146,16 +146,15 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
         if name == p.drift_model and processed.q_head is not None:
             # the run's own orientation; only the bias series is evaluated again
             m = drift.fit(name, base, processed.periods, p.drift, fits=fits)
-            dec = drift.bias_series(base, m)[::bias_step].copy()
             q = processed.q_head
             t0 -= processed.timings_s.get("chain", 0.0)  # its time is the pipeline's chain
         else:
-            # "none" has no bias to show (the figure leaves it out)
-            o = chain.orient(base, processed.periods, p, model=name, keep_bias=name != "none",
-                             heading_window=window, fits=fits)
-            dec = None if o.bias_dps is None else o.bias_dps[::bias_step].copy()
-            q = o.q
+            o = chain.orient(base, processed.periods, p, model=name, heading_window=window,
+                             fits=fits)
+            m, q = o.model, o.q
             del o
+        # the figure's bias series only ("none" has none to show: the figure leaves it out)
+        dec = None if name == "none" else drift.bias_series(base, m, step=bias_step)
         label = "calibrated only" if name == "none" else name
         return (*score(label, q, time.perf_counter() - t0, name), name, dec)
 
@@ -224,8 +223,9 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
                bias_step: int = 2000, lock: bool = True) -> dict:
     """The model comparison of a processed result, cached beside it (key + settings).
 
-    Returns a dict: ``table``, ``series`` (method -> error DataFrame), ``biases`` (model ->
-    decimated bias), ``bias_t_s`` (their times), ``alpha``, ``beta`` (thesis tables 1-2
+    Returns a dict: ``table``, ``series`` (method -> error DataFrame: ``t_s`` and the float32
+    ``heading_err_deg``, ``tilt_err_deg``), ``biases`` (model -> decimated bias),
+    ``bias_t_s`` (their times), ``alpha``, ``beta`` (thesis tables 1-2
     of the linear regression on the run's periods). Computing it needs
     ``processed.recording`` (``keep_arrays=True``); a cached one does not. Not cached, it
     is computed under :func:`comparison_lock` (``lock=False``: the caller holds it).
@@ -248,6 +248,8 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
     lr = drift.fit("linear_regression", rec, processed.periods, processed.run_params.drift)
     alpha, beta = lr.alpha_beta()
+    series = {k: v.astype(dict.fromkeys(_SERIES_COLUMNS, np.float32))
+              for k, v in series.items()}  # as the cache keeps them
     out = {"table": table, "series": series, "biases": biases,
            "bias_t_s": rec.t_s[::bias_step].copy(), "alpha": alpha, "beta": beta}
     if base is not None:
@@ -255,30 +257,46 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     return out
 
 
+#: The error columns of a comparison's series (float32 in the cache: deg to 1e-7 relative).
+_SERIES_COLUMNS = ("heading_err_deg", "tilt_err_deg")
+
+
 def _save_comparison(base: Path, out: dict) -> None:
+    """The tables as Parquet; the bias and error series in one uncompressed ``.npz`` (the
+    error series share the truth grid's times: stored once). The ``.json`` is written
+    last: its presence means the files are complete."""
     frames = {"table": out["table"], "alpha": out["alpha"], "beta": out["beta"]}
-    for name, s in out["series"].items():
-        frames[f"series::{name}"] = s
     names = {}
     for i, (name, df) in enumerate(frames.items()):
         with fsutil.atomic_path(Path(f"{base}.{i}.parquet")) as tmp:
             df.to_parquet(tmp)
         names[name] = i
+    series = list(out["series"].items())
+    arrays = {"bias_t_s": out["bias_t_s"], **{f"b::{k}": v for k, v in out["biases"].items()}}
+    if series:
+        arrays["series_t_s"] = series[0][1]["t_s"].to_numpy(np.float64)
+        for i, (_, df) in enumerate(series):
+            if not np.array_equal(df["t_s"].to_numpy(), arrays["series_t_s"]):
+                raise ValueError("the error series of a comparison must share their times")
+            for c in _SERIES_COLUMNS:
+                arrays[f"s{i}::{c}"] = df[c].to_numpy(np.float32)
     with fsutil.atomic_path(Path(f"{base}.npz")) as tmp, open(tmp, "wb") as f:
-        np.savez(f, bias_t_s=out["bias_t_s"], **{f"b::{k}": v for k, v in out["biases"].items()})
-    fsutil.write_text(Path(f"{base}.json"), json.dumps({"frames": names}))
+        np.savez(f, **arrays)
+    fsutil.write_text(Path(f"{base}.json"), json.dumps(
+        {"frames": names, "series": [name for name, _ in series]}))
 
 
 def _load_comparison(base: Path) -> dict:
-    names = json.loads(Path(f"{base}.json").read_text())["frames"]
-    frames = {n: pd.read_parquet(f"{base}.{i}.parquet") for n, i in names.items()}
+    meta = json.loads(Path(f"{base}.json").read_text())
+    frames = {n: pd.read_parquet(f"{base}.{i}.parquet") for n, i in meta["frames"].items()}
     with np.load(f"{base}.npz") as z:
         biases = {k[3:]: z[k] for k in z.files if k.startswith("b::")}
         t = z["bias_t_s"]
+        series = {name: pd.DataFrame({"t_s": z["series_t_s"],
+                                      **{c: z[f"s{i}::{c}"] for c in _SERIES_COLUMNS}})
+                  for i, name in enumerate(meta.get("series", []))}
     return {"table": frames["table"], "alpha": frames["alpha"], "beta": frames["beta"],
-            "series": {n.split("::", 1)[1]: df for n, df in frames.items()
-                       if n.startswith("series::")},
-            "biases": biases, "bias_t_s": t}
+            "series": series, "biases": biases, "bias_t_s": t}
 
 
 # --------------------------------------------------------------------------- bench

@@ -46,8 +46,9 @@ import pandas as pd
 
 from eits._numeric import (
     SinceStart,
-    interp_sorted,
+    interp_sorted_columns,
     linear_temp_bias,
+    period_lines,
     run_halves,
     segment_lines,
     subtract_temp_bias,
@@ -203,23 +204,15 @@ def fit(name: str, recording: Recording, periods: pd.DataFrame,
     return m
 
 
-def _piecewise_constant(n: int, edges: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Per-sample values (float32, (n, 3)): ``values[j]`` on samples ``edges[j]:edges[j+1]``."""
+def _piecewise_constant(n: int, edges: np.ndarray, values: np.ndarray,
+                        idx: np.ndarray | None = None) -> np.ndarray:
+    """Per-sample values (float32, (n, 3)): ``values[j]`` on samples ``edges[j]:edges[j+1]``;
+    with ``idx`` only at those sample indices (sorted)."""
     e = np.clip(np.concatenate([[0], edges, [n]]).astype(np.int64), 0, n)
+    if idx is not None:  # the segment holding each sample: the last edge at or before it
+        return values.astype(np.float32)[np.searchsorted(e, idx, side="right") - 1]
     lengths = np.diff(e)
     return np.repeat(values.astype(np.float32), lengths, axis=0)
-
-
-def _interp_into(out: np.ndarray, t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
-                 add: bool = False) -> None:
-    """``out[:, i] (+)= interp(t, knots_t, values[:, i])``: linear, constant beyond the ends."""
-    col = np.empty(len(t), dtype=np.float32)
-    for i in range(values.shape[1]):
-        if add:
-            col[:] = out[:, i]
-        interp_sorted(t, np.asarray(knots_t, np.float64), np.asarray(values[:, i], np.float64),
-                      col, add)
-        out[:, i] = col
 
 
 def is_zero(model: DriftModel) -> bool:
@@ -229,15 +222,19 @@ def is_zero(model: DriftModel) -> bool:
         not (model.zero_in_periods and not model.table.empty)
 
 
-def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
-    """The model's bias per sample (deg/s, float32, shape (N, 3))."""
+def bias_series(recording: Recording, model: DriftModel, step: int = 1) -> np.ndarray:
+    """The model's bias per sample (deg/s, float32, shape (N, 3)); with ``step`` only every
+    ``step``-th sample (a figure's series: exactly ``bias_series(...)[::step]``, without the
+    24 h series)."""
     n = recording.n_samples
+    idx = None if step == 1 else np.arange(0, n, int(step))
+    m = n if idx is None else len(idx)
     tab = model.table
     name = model.name
     if name.startswith("none") or model.coef.get("fallback_none") or tab.empty:
-        return np.zeros((n, 3), dtype=np.float32)
-    t = recording.t_s  # knot times are shifted to it (no 24 h copy of relative times)
-    t0 = float(t[0])
+        return np.zeros((m, 3), dtype=np.float32)
+    t = recording.t_s if idx is None else recording.t_s[idx]  # knot times are shifted to it
+    t0 = float(recording.t_s[0])  # (no 24 h copy of relative times)
     start, stop = tab["start"].to_numpy(np.int64), tab["stop"].to_numpy(np.int64)
     means = tab[["bias_x", "bias_y", "bias_z"]].to_numpy()
     alpha = tab[["alpha_x", "alpha_y", "alpha_z"]].to_numpy()
@@ -248,26 +245,26 @@ def bias_series(recording: Recording, model: DriftModel) -> np.ndarray:
         vals = np.empty((2 * len(tab) + 1, 3))
         vals[0::2] = between
         vals[1::2] = means  # replaced by each period's line below
-        out = _piecewise_constant(n, np.column_stack([start, stop]).ravel(), vals)
+        out = _piecewise_constant(n, np.column_stack([start, stop]).ravel(), vals, idx)
     elif name == "linear_interp":
         # knots at both ends of every period: start_0, end_0, start_1, end_1, ...
-        out = np.empty((n, 3), dtype=np.float32)
+        out = np.empty((m, 3), dtype=np.float32)
         kt = np.column_stack([tab["t_start_s"], tab["t_end_s"]]).ravel() + t0
         kv = np.stack([alpha + beta * tab[["t_start_s"]].to_numpy(),
                        alpha + beta * tab[["t_end_s"]].to_numpy()], axis=1).reshape(-1, 3)
-        _interp_into(out, t, kt, kv)
+        interp_sorted_columns(t, np.asarray(kt, np.float64), np.ascontiguousarray(kv.T), out)
     elif name == "nmni":
         # causal: after each period, that period's mean; before the first, the first's
         vals = np.vstack([means[:1], means])
-        out = _piecewise_constant(n, stop, vals)
+        out = _piecewise_constant(n, stop, vals, idx)
     else:  # temperature models: c0 + c1 (T - T0) [+ residual interpolated between periods]
-        out = np.empty((n, 3), dtype=np.float32)
-        temp = recording.temp_c(model.coef.get("temp_smooth_s", 0.0))
+        out = np.empty((m, 3), dtype=np.float32)
+        temp = recording.temp_c(model.coef.get("temp_smooth_s", 0.0), at=idx)
         linear_temp_bias(out, temp, t, *_temp_terms(recording, model))
-    if name in ("linear_regression", "linear_interp"):
-        for i in range(len(tab)):  # inside each period: its own line (eq. 2)
-            sl = slice(int(start[i]), int(stop[i]))
-            out[sl] = alpha[i] + beta[i] * (t[sl, None] - t0)
+    if name in ("linear_regression", "linear_interp"):  # inside each period: its line (eq. 2)
+        period_lines(out, t, t0, start, stop, np.ascontiguousarray(alpha, np.float64),
+                     np.ascontiguousarray(beta, np.float64),
+                     np.zeros(0, np.int64) if idx is None else idx.astype(np.int64))
     return out
 
 
@@ -299,6 +296,17 @@ def apply(recording: Recording, model: DriftModel) -> tuple[np.ndarray, np.ndarr
     gyr = recording.gyr_dps - bias
     _zero_periods(gyr, model)
     return gyr.astype(np.float32, copy=False), bias
+
+
+def corrected_rate(recording: Recording, model: DriftModel) -> np.ndarray:
+    """``gyr - bias`` (float32 (N, 3)) as :func:`apply` gives it, without keeping the bias
+    series: a temperature model corrects a copy of the rate in one compiled pass
+    (:func:`correct`, the same float32 values; half the time of :func:`apply`)."""
+    if not (model.name in ("temperature", "temperature_interp") and not model.table.empty):
+        return apply(recording, model)[0]
+    gyr = recording.gyr_dps.copy()
+    correct(recording.replace(gyr_dps=gyr), model, inplace=True)
+    return gyr
 
 
 def _zero_periods(gyr: np.ndarray, model: DriftModel) -> None:

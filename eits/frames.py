@@ -34,7 +34,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from eits._numeric import SinceStart, matmul3_inplace
 from eits.io import Recording
@@ -117,6 +116,8 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
         removed by the orthogonalisation), ``mount_angle_deg`` (total rotation from the
         nominal mounting).
     """
+    from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
+
     p = params or FrameParams()
     t = SinceStart(recording.t_s)
     src = recording.source or "recording"
@@ -202,6 +203,8 @@ def to_head_frame(recording: Recording, q_mount: np.ndarray, *,
                   inplace: bool = False) -> Recording:
     """The recording with accelerometer and gyroscope expressed in head coordinates
     (``v_head = R(q_mount) v_sensor``); ``inplace`` overwrites the sample arrays."""
+    from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
+
     r = Rotation.from_quat(q_mount, scalar_first=True).as_matrix().astype(np.float32)
     out = {}
     step = 1 << 20
@@ -306,6 +309,8 @@ class RemountParams:
 
 
 def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
+    from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
+
     r = Rotation.from_quat(q1, scalar_first=True) * Rotation.from_quat(
         q2, scalar_first=True).inv()
     return float(np.degrees(r.magnitude()))
@@ -316,6 +321,8 @@ def _estimate_mount(recording: Recording, i0: int, i1: int, q_prev: np.ndarray,
     """Mount of a stretch without a bed calibration: z from the dominant still posture
     (assumed supine), x from the previous mount's head x projected onto the plane normal
     to z. Returns (None, info) when there is no dominant posture."""
+    from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
+
     periods = detect(recording.select(i0, i1), StationaryParams(min_duration_s=5.0))
     info: dict = {"still_periods": int(len(periods))}
     if not len(periods):
@@ -496,6 +503,8 @@ def to_head_frame_stretches(recording: Recording, stretches: list[MountStretch],
     """The recording in head coordinates, each stretch with its own mount
     (``v_head = R(q_mount_i) v_sensor``); the samples before the first stretch (before
     the end of surgery) take the first mount, as :func:`to_head_frame` does."""
+    from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
+
     if not stretches:
         raise ValueError("to_head_frame_stretches: no mount stretches (mount_stretches gives "
                          "at least the first)")

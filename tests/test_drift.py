@@ -211,6 +211,10 @@ def test_in_place_correction_is_the_bias_series_to_the_last_bit(name):
     expected, _ = drift.apply(rec, model)
     out = drift.correct(rec.replace(gyr_dps=rec.gyr_dps.copy()), model, inplace=True)
     assert np.array_equal(out.gyr_dps, expected)
+    # the chain's corrected rate without the bias series: the same values, input untouched
+    before = rec.gyr_dps.copy()
+    assert np.array_equal(drift.corrected_rate(rec, model), expected)
+    assert np.array_equal(rec.gyr_dps, before)
 
 
 def test_since_start_indexes_and_searches_as_the_array():
@@ -224,3 +228,32 @@ def test_since_start_indexes_and_searches_as_the_array():
                               np.searchsorted(rel, probe, side=side))
     assert lazy.searchsorted(rel[5]) == np.searchsorted(rel, rel[5])
     assert np.array_equal(lazy[[3, 40_000]], rel[[3, 40_000]]) and lazy[-1] == rel[-1]
+
+
+@pytest.mark.parametrize("name", drift.MODELS)
+@pytest.mark.parametrize("step", [1, 7, 1000])
+def test_bias_series_every_step_th_sample_is_the_full_series_decimated(name, step):
+    """A figure's bias series (every step-th sample) without the 24 h series: exactly the
+    full series decimated, for every model (period edges, lines, knots, temperature)."""
+    slope = np.array([0.03, -0.02, 0.05])
+    temps = np.linspace(22, 34, 9)
+    bias = [0.1 + slope * (tc - 22) for tc in temps]
+    rec, periods, _ = synthetic(bias, [k % 2 == 0 for k in range(9)], temp=[21.3, 34.7])
+    model = drift.fit(name, rec, periods)
+    full = drift.bias_series(rec, model)
+    assert np.array_equal(drift.bias_series(rec, model, step=step), full[::step])
+    assert np.ptp(full) > 0 or name == "none"  # a series that could differ
+
+
+@pytest.mark.parametrize("name", [m for m in drift.MODELS if not m.startswith("temperature")])
+def test_bias_series_of_a_recording_cut_short_is_the_full_series_cut(name):
+    """The bench's out-of-sample orientation ends at its fold's last period: the model is
+    fitted on the whole recording and its periods reach past the cut (the compiled lines
+    must stop at the cut, as numpy's slices did). (The temperature models smooth the cut
+    recording's own temperature, which differs near the cut.)"""
+    bias = [np.array([0.1, -0.2, 0.3]) + 0.01 * k for k in range(9)]
+    rec, periods, _ = synthetic(bias, [k % 2 == 0 for k in range(9)], temp=[21.3, 34.7])
+    model = drift.fit(name, rec, periods)
+    cut = int(periods["start"].iloc[4]) + 7  # inside a period
+    head = rec.select(0, cut)
+    assert np.array_equal(drift.bias_series(head, model), drift.bias_series(rec, model)[:cut])

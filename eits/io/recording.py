@@ -136,14 +136,16 @@ class Recording:
         b = self.blocks
         return b["sample_start"].to_numpy() + 0.5 * b["sample_count"].to_numpy()
 
-    def temp_c(self, smooth_s: float = 0.0) -> np.ndarray:
+    def temp_c(self, smooth_s: float = 0.0, at: np.ndarray | None = None) -> np.ndarray:
         """Temperature per sample, deg C (float32), interpolated between block middles
-        (see :meth:`block_temp_c` for ``smooth_s``)."""
+        (see :meth:`block_temp_c` for ``smooth_s``); with ``at`` only at those sample
+        indices (sorted; the same values)."""
         from eits._numeric import interp_sorted
 
-        out = np.empty(self.n_samples, dtype=np.float32)
-        interp_sorted(np.arange(self.n_samples, dtype=np.float64), self.block_mid(),
-                      self.block_temp_c(smooth_s), out, False)
+        x = np.arange(self.n_samples, dtype=np.float64) if at is None else \
+            np.asarray(at, np.float64)
+        out = np.empty(len(x), dtype=np.float32)
+        interp_sorted(x, self.block_mid(), self.block_temp_c(smooth_s), out, False)
         return out
 
     def select(self, start: int, stop: int) -> Recording:

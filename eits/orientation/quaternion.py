@@ -8,8 +8,12 @@ adapters here always pass ``scalar_first=True``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 
 def qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -69,6 +73,8 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def to_scipy(q: np.ndarray) -> Rotation:
     """scipy Rotation from scalar-first quaternions."""
+    from scipy.spatial.transform import Rotation  # (0.2 s of import: a report page needs none)
+
     return Rotation.from_quat(np.asarray(q, dtype=float), scalar_first=True)
 
 
