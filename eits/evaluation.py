@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
 from eits.orientation.euler import euler
 from eits.orientation.quaternion import qconj, qmul
@@ -105,6 +106,31 @@ def twist_swing(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return heading, tilt
 
 
+@njit(cache=True, nogil=True)
+def _twist_swing_of_product(q_est, k, conj):  # pragma: no cover - compiled
+    """:func:`twist_swing` of ``q_est[k] * conj`` (float64), one pass without the
+    intermediate quaternions (the arithmetic of :func:`eits.orientation.quaternion.qmul`
+    and :func:`twist_swing`)."""
+    n = k.shape[0]
+    heading = np.empty(n)
+    tilt = np.empty(n)
+    to_deg = 180.0 / np.pi
+    for i in range(n):
+        j = k[i]
+        pw, px, py, pz = (np.float64(q_est[j, 0]), np.float64(q_est[j, 1]),
+                          np.float64(q_est[j, 2]), np.float64(q_est[j, 3]))
+        qw, qx, qy, qz = conj[i, 0], conj[i, 1], conj[i, 2], conj[i, 3]
+        dw = pw * qw - px * qx - py * qy - pz * qz
+        dx = pw * qx + px * qw + py * qz - pz * qy
+        dy = pw * qy - px * qz + py * qw + pz * qx
+        dz = pw * qz + px * qy - py * qx + pz * qw
+        h = np.arctan2(dz, dw) * 2.0 * to_deg
+        heading[i] = (h + 180.0) % 360.0 - 180.0
+        up_z = 1.0 - 2.0 * (dx * dx + dy * dy) / (dw * dw + dx * dx + dy * dy + dz * dz)
+        tilt[i] = np.arccos(min(max(up_z, -1.0), 1.0)) * to_deg
+    return heading, tilt
+
+
 def truth_grid(t_est: np.ndarray, truth) -> tuple[np.ndarray, np.ndarray]:
     """The estimate's sample nearest each truth time and the truth's conjugate (float64):
     what :func:`errors_against_truth` needs of the truth, computed once for many estimates
@@ -125,8 +151,7 @@ def errors_against_truth(q_est: np.ndarray, t_est: np.ndarray, truth,
     (computed here if not given).
     """
     k, conj = grid if grid is not None else truth_grid(t_est, truth)
-    delta = qmul(np.asarray(q_est[k], np.float64), conj)
-    heading, tilt = twist_swing(delta)
+    heading, tilt = _twist_swing_of_product(q_est, k, conj)
     # the truth is NaN where no head carries the sensor (before surgery, off the head):
     # the heading offset comes from the first align_s seconds of the worn truth
     ok = np.isfinite(heading)

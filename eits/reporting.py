@@ -251,8 +251,9 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
 PATIENT_NOTEBOOKS = ("02_stationary_periods", "03_drift_correction", "04_head_posture")
 #: The page that shows the model comparison and the bench recordings.
 DRIFT_PAGE = "03_drift_correction"
-#: Niceness of the process that computes a report's bench recordings (the patient's own
-#: chain, on the critical path of the report, comes first).
+#: Niceness added to the process that computes a report's bench recordings. 0: page 03
+#: needs them soon after the comparison (measured: at 5 the bench finished 6 s after it
+#: and page 03 waited).
 BENCH_NICE = 0
 TITLES = {"02_stationary_periods": "Still periods", "03_drift_correction": "Drift correction",
           "04_head_posture": "Head posture"}
@@ -600,83 +601,81 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
         _recover(out_root, patient_id)
         partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
         os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)
+        benches = None
         try:
+            from eits.params import PipelineParams
+
+            run_params = (params or PipelineParams()).for_patient(entry)
+            bench_ids = compare.benches_for(entry, reg)
+            bench_keys = [compare.bench_key(b, registry=reg, params=run_params)
+                          for b in bench_ids]
+            # the sensor's bench recordings in a process of their own, first (they do not
+            # depend on the patient): on the core the processing leaves idle, with their
+            # own warning filters
+            todo = [b for b in bench_ids if not compare.bench_is_cached(
+                b, registry=reg, params=run_params)]
+            if todo:
+                benches = _child.Child(_bench_all, todo, reg, run_params, nice=BENCH_NICE)
             truth = None
             if entry.truth:
                 from eits.simulate import Truth
 
                 truth = Truth.load(entry.truth)
-            from eits.params import PipelineParams
-
-            run_params = (params or PipelineParams()).for_patient(entry)
             sha = fsutil.file_sha256(entry.recording)
             res = None
             if pipeline.is_cached(patient_id, registry=reg, params=params,
                                   recording_sha256=sha):
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        recording_sha256=sha)
-            bench_ids = compare.benches_for(entry, reg)
-            bench_keys = [compare.bench_key(b, registry=reg, params=run_params)
-                          for b in bench_ids]
             if res is not None and not force and final.is_dir() and \
                     (final / MARKER).exists() and \
                     f"report {report_key(res, bench_keys)}" in (final / MARKER).read_text():
                 # nothing changed: the published report is of this very result and code
+                # (a bench cache deleted since is computed again by the next report)
                 fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)
                 times["processing"] = times["total"] = time.perf_counter() - t0
                 build_patient_report.last_timings = {**times, "report is current": 0.0}
                 return final
-            # the sensor's bench recordings in a process of their own from the start (they
-            # do not depend on the patient): on the core the processing leaves idle, at a
-            # lower priority than the patient's chain, with their own warning filters
-            todo = [b for b in bench_ids if not compare.bench_is_cached(
-                b, registry=reg, params=run_params)]
-            benches = _child.Child(_bench_all, todo, reg, run_params, nice=BENCH_NICE) \
-                if todo else None
-            try:
-                with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS) + 1) as pool:
-                    if res is None or not compare.is_cached(res, truth=truth):
-                        # computed once, with the full-rate arrays the comparison needs
-                        res = pipeline.process(patient_id, registry=reg, params=params,
-                                               keep_arrays=True, recording_sha256=sha)
-                    times["processing"] = time.perf_counter() - t0
-                    rkey = report_key(res, bench_keys)
-                    nb_params = {"patient": patient_id, "key": res.key}
-                    parts: dict[str, dict] = {}
+            with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS) + 1) as pool:
+                if res is None or not compare.is_cached(res, truth=truth):
+                    # computed once, with the full-rate arrays the comparison needs
+                    res = pipeline.process(patient_id, registry=reg, params=params,
+                                           keep_arrays=True, recording_sha256=sha)
+                times["processing"] = time.perf_counter() - t0
+                rkey = report_key(res, bench_keys)
+                nb_params = {"patient": patient_id, "key": res.key}
+                parts: dict[str, dict] = {}
 
-                    def nb(name):
-                        parts[name] = {}
-                        return pool.submit(run_notebook, name, nb_params,
-                                           partial / f"{name}.html", timings=parts[name])
+                def nb(name):
+                    parts[name] = {}
+                    return pool.submit(run_notebook, name, nb_params,
+                                       partial / f"{name}.html", timings=parts[name])
 
-                    t1 = time.perf_counter()
-                    futures = {}
-                    with compare.comparison_lock(res):
-                        # page 03's kernel starts and imports meanwhile; its first cell
-                        # waits for this lock, then reads the comparison
-                        futures[DRIFT_PAGE] = nb(DRIFT_PAGE)
-                        compare.comparison(res, truth=truth, registry=reg, lock=False)
-                        compare.first_hours_sectors(res)  # (and the first 3 h)
-                    times["comparison"] = time.perf_counter() - t1
-                    res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
-                    # the other pages beside page 03's cells, which run one after another
-                    futures.update({n: nb(n) for n in PATIENT_NOTEBOOKS if n != DRIFT_PAGE})
-                    from eits import exports, posture
+                t1 = time.perf_counter()
+                futures = {}
+                with compare.comparison_lock(res):
+                    # page 03's kernel starts and imports meanwhile; its first cell
+                    # waits for this lock, then reads the comparison
+                    futures[DRIFT_PAGE] = nb(DRIFT_PAGE)
+                    compare.comparison(res, truth=truth, registry=reg, lock=False)
+                    compare.first_hours_sectors(res)  # (and the first 3 h)
+                times["comparison"] = time.perf_counter() - t1
+                res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
+                # the other pages beside page 03's cells, which run one after another
+                futures.update({n: nb(n) for n in PATIENT_NOTEBOOKS if n != DRIFT_PAGE})
+                from eits import exports, posture
 
-                    ep = res.posture()  # the index and the exports, while the pages run
-                    summary = posture.summary(ep, res.qc, gaps=res.gaps)
-                    exports.write_exports(res, partial, ep=ep)  # for R, SPSS (docs/exports.md)
-                    links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
-                    index = build_index(res, summary, links, time.perf_counter() - t0)
-                    if benches is not None:
-                        times.update(benches.result())
-                    for name in PATIENT_NOTEBOOKS:
-                        futures[name].result()
-                        times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
-                        times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
-            finally:
+                ep = res.posture()  # the index and the exports, while the pages run
+                summary = posture.summary(ep, res.qc, gaps=res.gaps)
+                exports.write_exports(res, partial, ep=ep)  # for R, SPSS (docs/exports.md)
+                links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
+                index = build_index(res, summary, links, time.perf_counter() - t0)
                 if benches is not None:
-                    benches.stop()  # an error or Ctrl-C: the bench stops too
+                    times.update(benches.result())
+                for name in PATIENT_NOTEBOOKS:
+                    futures[name].result()
+                    times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
+                    times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
             run_s = time.perf_counter() - t0
             fsutil.write_text(partial / "index.html", index)
             fsutil.write_text(partial / "summary.json", json.dumps(_json_safe(
@@ -689,6 +688,9 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
         except BaseException:
             fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)
             raise
+        finally:
+            if benches is not None:
+                benches.stop()  # an error, Ctrl-C or a current report: the bench stops too
     times["total"] = time.perf_counter() - t0
     build_patient_report.last_timings = times
     return final
