@@ -1,6 +1,10 @@
 """Figures: each figure function takes data and returns a matplotlib Figure; :func:`show`
-puts one on a notebook page (drawn once), :func:`envelope_index` reduces a long trace to
-the samples its pixel columns show.
+puts one on a notebook page (drawn once, :func:`png_cropped`), :func:`envelope_index`
+reduces a long trace to the samples its pixel columns show.
+
+Cost: a report's figures are laid out with fixed margins (no ``tight_layout``, which
+measures every artist, except for the sector grids, whose labels sit around polar axes),
+drawn once and made with the garbage collector paused (:func:`_gc_paused`).
 
 Size: every figure of the reports, one function each, sharing the sector geometry and
 time-axis helpers; split by page it would repeat them.
@@ -9,6 +13,7 @@ time-axis helpers; split by page it would repeat them.
 from __future__ import annotations
 
 import functools
+import gc
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -23,23 +28,114 @@ from eits.evaluation import rms
 #: two per pixel of the widest axes of the reports (12 in at 100 dpi), so every pixel
 #: column holds a whole min-to-max stroke and a dense trace draws as a solid band.
 TRACE_COLUMNS = 2400
+#: zlib level of the figures' PNG (:func:`png_cropped`): 3 compresses a report's figures
+#: in two thirds of the time of PIL's default 6, to files 3 % larger (the pixels are the
+#: same: PNG is lossless).
+PNG_COMPRESS_LEVEL = 3
 
 
+def _gc_paused(func):
+    """Run ``func`` (a figure function) with Python's cyclic garbage collector paused.
+
+    A figure is tens of thousands of small objects (ticks, lines, texts, transforms),
+    nearly all alive until the figure is closed; making them triggers collections that
+    walk every object of the process (a notebook kernel's data included): about a tenth
+    of the CPU time of the demo report's figures, for almost nothing to free (the
+    temporaries of a draw are freed by reference counting). Paused, the collector runs
+    again once the figure is made (or shown and closed: its objects then go in the first
+    collection).
+    """
+    @functools.wraps(func)
+    def paused(*args, **kwargs):
+        if not gc.isenabled():  # paused already (a figure function calling another)
+            return func(*args, **kwargs)
+        gc.disable()
+        try:
+            return func(*args, **kwargs)
+        finally:
+            gc.enable()
+    return paused
+
+
+@_gc_paused
 def show(fig: plt.Figure) -> None:
     """Show a figure in a notebook once, as PNG, and close it.
 
     A figure left open at the end of a cell is drawn twice by the inline backend (pyplot's
-    interactive redraw, then the PNG); displayed and closed here, it is drawn once.
+    interactive redraw, then the PNG); displayed and closed here, it is drawn once: by
+    :func:`png_cropped` (the PNG the inline backend would show, drawn once instead of a
+    layout pass and a draw), or, when the figure reaches its own edge, by the inline
+    backend itself (``bbox_inches='tight'`` grows the image to what lies outside).
 
     Parameters
     ----------
     fig : matplotlib.figure.Figure
         A figure of this module (or any pyplot figure); closed afterwards.
     """
-    from IPython.display import display
+    from IPython.display import Image, display
 
-    display(fig)
+    png = png_cropped(fig)
+    display(fig if png is None else Image(data=png, format="png"))
     plt.close(fig)
+
+
+def png_cropped(fig: plt.Figure, pad_in: float | None = None) -> bytes | None:
+    """The figure as PNG, drawn once at its own dpi and cropped to what is drawn plus
+    ``pad_in`` (inches; default ``savefig.pad_inches``, 0.1 in) on each side: the image
+    ``savefig(bbox_inches='tight')`` makes (the inline backend's), without its second draw.
+
+    ``bbox_inches='tight'`` draws a figure twice: once to measure every artist's extent,
+    once to render. Drawn once on the canvas, the image is cropped to its non-background
+    pixels instead (the extent of the ink, a pixel or two inside the text boxes the
+    layout measures: the same look). Nothing is clipped: a figure drawn up to its edge
+    may go on outside it, and then this returns None (show it with ``bbox_inches=
+    'tight'``), as it does for a figure without an opaque background or an Agg canvas.
+
+    The pixels are those of ``savefig``; the file is RGB (the background is opaque, so
+    every pixel is: an alpha channel would be a quarter of the data to compress, all
+    255) at zlib level :data:`PNG_COMPRESS_LEVEL`.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        Any figure; left open.
+    pad_in : float, optional
+        White margin around the drawing, in inches.
+
+    Returns
+    -------
+    bytes or None
+        The PNG, or None.
+    """
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import to_rgba
+    from PIL import Image
+
+    face = to_rgba(fig.get_facecolor())
+    if not isinstance(fig.canvas, FigureCanvasAgg) or face[3] < 1:
+        return None
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    h_px, w_px = rgba.shape[:2]
+    background = np.round(np.multiply(face, 255)).astype(np.uint8)
+    # one 32-bit word per pixel: a pixel is ink when it is not the background colour
+    ink = rgba.view(np.uint32).reshape(h_px, w_px) != background.view(np.uint32)[0]
+    rows, cols = np.flatnonzero(ink.any(axis=1)), np.flatnonzero(ink.any(axis=0))
+    if (not len(rows) or rows[0] == 0 or cols[0] == 0 or rows[-1] == h_px - 1
+            or cols[-1] == w_px - 1):  # nothing drawn, or drawn up to the edge
+        return None
+    pad_px = round((plt.rcParams["savefig.pad_inches"] if pad_in is None else pad_in)
+                   * fig.dpi)
+    drawn = rgba[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1, :3]
+    out = np.empty((drawn.shape[0] + 2 * pad_px, drawn.shape[1] + 2 * pad_px, 3), np.uint8)
+    out[...] = background[:3]
+    out[pad_px:pad_px + drawn.shape[0], pad_px:pad_px + drawn.shape[1]] = drawn
+    buf = io.BytesIO()
+    Image.fromarray(out).save(buf, format="png", dpi=(fig.dpi, fig.dpi),
+                              compress_level=PNG_COMPRESS_LEVEL)
+    return buf.getvalue()
 
 
 def envelope_index(x_s, y, columns: int = TRACE_COLUMNS) -> np.ndarray:
@@ -84,6 +180,63 @@ def envelope_index(x_s, y, columns: int = TRACE_COLUMNS) -> np.ndarray:
     return np.unique(np.concatenate(keep))
 
 
+#: Margin between a figure's edge and its outermost label, in inches: tight_layout's
+#: default pad (1.08 font sizes of 10 pt). The margins below are what tight_layout gives
+#: the report's figures, kept as numbers: laying a figure out measures every artist (it
+#: costs about as much as drawing it). The PNG is cropped to what is drawn
+#: (:func:`png_cropped`), so this pad is room for a tick label a character wider, not
+#: white space on the page.
+_PAD_IN = 0.15
+#: Height above the axes of a title of 12 pt (the default), 9 pt, 8 pt, pad included
+#: (inches, as tight_layout places them); a suptitle of 12 pt above adds _SUPTITLE_IN.
+_TITLE_IN = {12: 0.363, 9: 0.343, 8: 0.323}
+_SUPTITLE_IN = 0.32
+#: A title's height on axes without tick labels at the top (axes fraction): where
+#: matplotlib puts it, given, so that drawing does not measure the axes' tick labels to
+#: place it.
+_TITLE_Y = 1.0
+#: Below the axes: x tick labels and an x label (10 pt), pad included (inches).
+_XLABEL_IN = 0.585
+#: Below that, a figure legend of one row (8 pt) at the bottom (inches).
+_LEGEND_IN = 0.378
+#: Right of a vertical colour bar: its tick labels (up to "100") and its label (10 pt),
+#: inches.
+_CBAR_LABELS_IN = 0.57
+
+
+def _place_axes(fig: plt.Figure, *, left_in: float, right_in: float = _PAD_IN,
+               bottom_in: float = _XLABEL_IN, top_in: float = _PAD_IN,
+               wspace_in: float | None = None, hspace_in: float | None = None) -> None:
+    """Place a figure's grid of subplots by its margins and the gaps between its axes, in
+    inches (``subplots_adjust`` takes fractions of the figure and of the mean axes).
+
+    A fixed layout instead of ``tight_layout``: the margins of each figure of this module
+    are known from its labels (the tick labels' width is the one part that depends on the
+    data: each figure's margin has room for the widest the report's data give, and
+    :data:`_PAD_IN` more).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        A figure whose axes are one grid (``plt.subplots``).
+    left_in, right_in, bottom_in, top_in : float
+        Margins (inches) between the figure's edges and the grid's axes.
+    wspace_in, hspace_in : float, optional
+        Gaps (inches) between the columns and between the rows of axes.
+    """
+    w_in, h_in = fig.get_size_inches()
+    nrows, ncols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
+    gaps = {}
+    if wspace_in is not None:  # wspace: the gap over the mean axes width
+        axes_w_in = (w_in - left_in - right_in - (ncols - 1) * wspace_in) / ncols
+        gaps["wspace"] = wspace_in / axes_w_in
+    if hspace_in is not None:
+        axes_h_in = (h_in - bottom_in - top_in - (nrows - 1) * hspace_in) / nrows
+        gaps["hspace"] = hspace_in / axes_h_in
+    fig.subplots_adjust(left=left_in / w_in, right=1 - right_in / w_in,
+                        bottom=bottom_in / h_in, top=1 - top_in / h_in, **gaps)
+
+
 def time_axis(t_s, t0_s: float | None = None, since: str = "the start"
               ) -> tuple[np.ndarray, str, float]:
     """Times for a figure's x axis: hours (minutes for stretches under 2 h) from ``t0_s``
@@ -100,6 +253,7 @@ def time_axis(t_s, t0_s: float | None = None, since: str = "the start"
     return (t - t0) / div, f"{unit} {word} {since}", div
 
 
+@_gc_paused
 def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None =
                       None, *, columns: int = TRACE_COLUMNS, title: str = "",
                       t0_s: float | None = None, since: str = "the start") -> plt.Figure:
@@ -137,12 +291,13 @@ def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None
                         va="top", fontsize=8)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("angular rate (deg/s)")
-    ax.set_title(title or "gyroscope; still periods shaded")
+    ax.set_title(title or "gyroscope; still periods shaded", y=_TITLE_Y)
     ax.legend(loc="lower right", fontsize=8, ncols=4)
-    fig.tight_layout()
+    _place_axes(fig, left_in=0.79, top_in=_TITLE_IN[12])
     return fig
 
 
+@_gc_paused
 def acc_norm_residuals(poses: pd.DataFrame, offset_g, gain) -> plt.Figure:
     """|a| - 1 g of the still windows before and after accelerometer calibration (mg)."""
     a = poses[["ax", "ay", "az"]].to_numpy()
@@ -159,6 +314,7 @@ def acc_norm_residuals(poses: pd.DataFrame, offset_g, gain) -> plt.Figure:
     return fig
 
 
+@_gc_paused
 def rotation_angles(rotations: pd.DataFrame) -> plt.Figure:
     """Integrated angle minus nominal for each protocol rotation, raw and calibrated."""
     fig, ax = plt.subplots(figsize=(7, 3))
@@ -173,6 +329,7 @@ def rotation_angles(rotations: pd.DataFrame) -> plt.Figure:
     return fig
 
 
+@_gc_paused
 def period_durations(periods: pd.DataFrame) -> plt.Figure:
     """Histogram of still-period durations (log bins)."""
     fig, ax = plt.subplots(figsize=(7, 3))
@@ -183,10 +340,11 @@ def period_durations(periods: pd.DataFrame) -> plt.Figure:
         ax.set_xscale("log")
     ax.set_xlabel("still period duration (s)")
     ax.set_ylabel("periods")
-    fig.tight_layout()
+    _place_axes(fig, left_in=0.63, bottom_in=0.61)  # x tick labels 10^k: taller than digits
     return fig
 
 
+@_gc_paused
 def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2000,
                 truth: tuple | None = None, t0_s: float | None = None,
                 since: str = "the start", columns: int = TRACE_COLUMNS) -> plt.Figure:
@@ -211,10 +369,11 @@ def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2
         ax.set_ylabel(f"bias {'xyz'[i]} (deg/s)")
     axes[0].legend(fontsize=7, ncols=4)
     axes[-1].set_xlabel(xlabel)
-    fig.tight_layout()
+    _place_axes(fig, left_in=0.88, hspace_in=0.2)
     return fig
 
 
+@_gc_paused
 def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_deg",
                     columns: int = TRACE_COLUMNS, max_rms_deg: float = 30.0, *,
                     t0_s: float | None = None, since: str = "the start") -> plt.Figure:
@@ -228,7 +387,8 @@ def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_
     fig, ax = plt.subplots(figsize=(11, 3.5))
     left_out = [k for k, e in series.items() if rms(e[column]) > max_rms_deg]
     if left_out:
-        ax.set_title(f"left out (RMS > {max_rms_deg:g} deg): {', '.join(left_out)}", fontsize=8)
+        ax.set_title(f"left out (RMS > {max_rms_deg:g} deg): {', '.join(left_out)}", fontsize=8,
+                     y=_TITLE_Y)
     xlabel = "hours"
     for name, e in series.items():
         if name in left_out:
@@ -242,7 +402,7 @@ def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_
     ax.set_xlabel(xlabel)
     ax.set_ylabel(column.replace("_err_deg", " error (deg)"))
     ax.legend(fontsize=7, ncols=4)
-    fig.tight_layout()
+    _place_axes(fig, left_in=0.75, right_in=0.17, top_in=_TITLE_IN[8] if left_out else _PAD_IN)
     return fig
 
 
@@ -265,6 +425,7 @@ def _one_y_range(axes) -> None:
         ax.label_outer()
 
 
+@_gc_paused
 def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
     """Summed eq. 6 RMSE per reference period against hours from the start (thesis fig. 13),
     in sample and out of sample. Both panels draw the same list of models in the same
@@ -283,7 +444,7 @@ def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
                 ax.plot(g.t_start_s / 3600, g.sum_deg, "o-", ms=3, color=colors[name],
                         label=name)
         ax.set_yscale("log")
-        ax.set_title(scoring)
+        ax.set_title(scoring, y=_TITLE_Y)
         ax.set_xlabel("hours from the start")
     _one_y_range(axes)
     axes[0].set_ylabel("RMSE roll + pitch + yaw (deg)")
@@ -292,10 +453,12 @@ def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
                frameon=False)
     if title:
         fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.09, 1, 1))
+    _place_axes(fig, left_in=0.78, bottom_in=_LEGEND_IN + _XLABEL_IN, wspace_in=0.2,
+                top_in=_TITLE_IN[12] + (_SUPTITLE_IN if title else 0))
     return fig
 
 
+@_gc_paused
 def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "",
                  t0_s: float | None = None, since: str = "the start") -> plt.Figure:
     """Roll, pitch and yaw (deg, rows) over time for several versions of one recording
@@ -318,12 +481,13 @@ def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str =
             if j == 0:
                 ax.set_ylabel(f"{ang} (deg)")
             if i == 0:
-                ax.set_title(name, fontsize=9)
+                ax.set_title(name, fontsize=9, y=_TITLE_Y)
             ax.label_outer()
         axes[-1, j].set_xlabel(xlabel, fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    _place_axes(fig, left_in=0.84, bottom_in=0.56, wspace_in=0.2, hspace_in=0.25,
+                top_in=_TITLE_IN[9] + (_SUPTITLE_IN if title else 0))
     return fig
 
 
@@ -393,10 +557,16 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
                     ax.text(theta[k], radii[r] + 0.5, f"{val[r, k]:.0f}", ha="center",
                             va="center", fontsize=fontsize - 0.5, in_layout=False,
                             color="w" if val[r, k] < 0.6 * vmax else "k")
+    # the ring labels lie inside the disc too (and with no labels, there are no ticks):
+    # out of the layout, which then does not measure them
+    ax.yaxis.set_in_layout(False)
+    ax.xaxis.set_in_layout(labels)
+    # tick settings before the ticks: set after, each is applied to every tick made
+    ax.grid(False)
     lab = sector_labels(form)
     if labels:
-        ax.set_xticks(np.radians(list(lab)), list(lab.values()), fontsize=fontsize)
         ax.tick_params(axis="x", pad=2)
+        ax.set_xticks(np.radians(list(lab)), list(lab.values()), fontsize=fontsize)
         for angle, t in zip(lab, ax.get_xticklabels(), strict=True):  # outside the disc
             c = np.cos(np.radians(angle))
             t.set_horizontalalignment("left" if c > 0.5 else "right" if c < -0.5 else "center")
@@ -408,9 +578,9 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
         ax.set_xticks([])
         ax.set_yticks([])
     ax.set_ylim(0, radii[-1])
-    ax.grid(False)
 
 
+@_gc_paused
 def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int = 12,
                 rings_deg=(30.0, 60.0, 90.0), absolute: bool = False, ax=None,
                 title: str = "", vmax_pct: float | None = None,
@@ -451,6 +621,7 @@ def sector_max_pct(panels, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0)) -> f
                + [1e-9])
 
 
+@_gc_paused
 def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncols: int = 4,
                 vmax_pct: float | None = None, annotate: bool = True, labels: bool = True,
                 panel_in: float = 3.3, suptitle: str = "") -> plt.Figure:
@@ -476,18 +647,30 @@ def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncol
                       labels=labels, fontsize=7 if labels else 6)
         ax.set_title(title, fontsize=8, pad=12 if labels else 4)
         axes.append(ax)
-    if suptitle:
-        fig.suptitle(suptitle, fontsize=10)
+    sup = fig.suptitle(suptitle, fontsize=10) if suptitle else None
     fig.tight_layout(rect=(0, 0, 0.92, 1))
     if labels and ncols > 1:  # room for the side labels, which sit outside each disc
         fig.subplots_adjust(wspace=1.3)
-    cax = fig.add_axes((0.935, 0.2, 0.012, 0.6))
+    w_in, h_in = fig.get_size_inches()
+    cax_x_in, cax_w_in = 0.935 * w_in, 0.012 * w_in
+    need_w_in = cax_x_in + cax_w_in + _CBAR_LABELS_IN + _PAD_IN
+    if need_w_in > w_in:  # widen the figure for the colour bar's labels rather than draw
+        # past its edge, everything staying where it is in inches (the extra white space
+        # is cropped away when shown: :func:`png_cropped`)
+        grid_x0_in, grid_x1_in = fig.subplotpars.left * w_in, fig.subplotpars.right * w_in
+        fig.set_size_inches(need_w_in, h_in)
+        fig.subplots_adjust(left=grid_x0_in / need_w_in, right=grid_x1_in / need_w_in)
+        if sup is not None:
+            sup.set_x(sup.get_position()[0] * w_in / need_w_in)
+        w_in = need_w_in
+    cax = fig.add_axes((cax_x_in / w_in, 0.2, cax_w_in / w_in, 0.6))
     sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
     fig.colorbar(sm, cax=cax, label="% of the window's time in the cell")
     fig.eits_vmax_pct = vmax
     return fig
 
 
+@_gc_paused
 def sector_pair(ep_df: pd.DataFrame, title: str = "", absolute: bool = False) -> plt.Figure:
     """The thesis form and the gravity form side by side for the same epochs (one colour
     scale in % of time)."""
@@ -510,6 +693,7 @@ def window_title(ep, name: str, d: pd.DataFrame | None = None) -> str:
     return f"{text}: {amount} worn"
 
 
+@_gc_paused
 def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int = 6, *,
                      vmax_pct: float | None = None) -> plt.Figure:
     """Small multiples of sector plots, one per window (e.g. each hour), on ONE colour scale
@@ -530,6 +714,7 @@ STATUS_SHADES = {"before surgery": "#bdbdbd", "off head": "#f4a261", "excluded":
                  "after removal": "#8d8d8d"}
 
 
+@_gc_paused
 def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
     """Tilt from supine over the recording (1 s epochs, drawn as their min/max envelope per
     pixel column, :func:`envelope_index`) against hours since the end of surgery (bottom
@@ -589,7 +774,8 @@ def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
     sec.set_xlabel("clock time", fontsize=8)
     sec.tick_params(labelsize=8)
     fig.legend(loc="lower center", ncols=6, fontsize=7, frameon=False)
-    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    # above: the clock-time axis (tick labels and label); below: the legend's 0.5 in
+    _place_axes(fig, left_in=0.72, bottom_in=0.504 + _XLABEL_IN, top_in=0.504)
     return fig
 
 
@@ -600,6 +786,7 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e[::2], e[1::2]
 
 
+@_gc_paused
 def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:
     """The hourly table as a heatmap: % within each threshold, minutes upright."""
     import seaborn as sns
@@ -615,16 +802,18 @@ def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:
     return fig
 
 
+@_gc_paused
 def episode_durations(episodes: pd.DataFrame) -> plt.Figure:
     """Histogram of deviation-episode durations (min)."""
     fig, ax = plt.subplots(figsize=(6, 2.5))
     ax.hist(episodes["duration_min"], bins=20, color="tab:blue")
     ax.set_xlabel("episode duration (min)")
     ax.set_ylabel("episodes")
-    fig.tight_layout()
+    _place_axes(fig, left_in=0.54, right_in=0.2)
     return fig
 
 
+@_gc_paused
 def rmse_benches(scores: dict[str, pd.DataFrame], scoring: str = "in-sample") -> plt.Figure:
     """Thesis fig. 13 for several bench recordings side by side (one panel per recording,
     ``scores``: bench id -> :func:`eits.compare.bench_scores`), one colour per model across
@@ -645,7 +834,7 @@ def rmse_benches(scores: dict[str, pd.DataFrame], scoring: str = "in-sample") ->
                         label=name)
                 drawn.append(name)
         ax.set_yscale("log")
-        ax.set_title(f"{bench} ({scoring})", fontsize=9)
+        ax.set_title(f"{bench} ({scoring})", fontsize=9, y=_TITLE_Y)
         ax.set_xlabel("hours from the start")
     _one_y_range(axes[0])
     axes[0, 0].set_ylabel("RMSE roll + pitch + yaw (deg)")
@@ -653,5 +842,6 @@ def rmse_benches(scores: dict[str, pd.DataFrame], scoring: str = "in-sample") ->
     fig.legend(handles=[Line2D([], [], color=colors[m], marker="o", ms=3, label=m)
                         for m in shown], loc="lower center", ncols=min(len(shown), 7),
                fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.09, 1, 1))
+    _place_axes(fig, left_in=0.78, bottom_in=_LEGEND_IN + _XLABEL_IN, wspace_in=0.2,
+                top_in=_TITLE_IN[9])
     return fig
