@@ -564,7 +564,7 @@ def _bench_all(bench_ids, registry, params) -> dict[str, float]:
 
 
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
-                         *, jobs: int = 2, registry=None, params=None,
+                         *, registry=None, params=None,
                          force: bool = False) -> Path:
     """Process a patient once and write ``<out_root>/<id>/``: notebooks 02-04 and an index.
 

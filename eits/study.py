@@ -196,7 +196,7 @@ def one_line(exc: BaseException) -> str:
 
 
 # =========================================================================== running
-def _build_one(pid: str, out_root: str, registry_path: str, notebook_jobs: int = 1
+def _build_one(pid: str, out_root: str, registry_path: str
                ) -> tuple[str, str | None, float, dict]:
     """Worker: build one patient's report; return (pid, error or None, seconds, the
     report's stage timings)."""
@@ -210,7 +210,7 @@ def _build_one(pid: str, out_root: str, registry_path: str, notebook_jobs: int =
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the report shows them
-            build_patient_report(pid, out_root, jobs=notebook_jobs,
+            build_patient_report(pid, out_root,
                                  registry=load_registry(registry_path, check_files=False))
     except Exception as exc:  # noqa: BLE001 - reported in the table, the study goes on
         root = str(Path(registry_path).resolve().parent.parent)
@@ -334,9 +334,8 @@ def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, lo
     # script that lacks an `if __name__ == "__main__"` guard
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     workers = min(jobs, len(todo))
-    nb_jobs = max(1, jobs // workers)  # a lone patient's notebooks use the spare cores
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path), nb_jobs)
+        futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path))
                    for pid in todo]
         for f in as_completed(futures):
             pid, err, sec, stages = f.result()
