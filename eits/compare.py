@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import os
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -229,6 +230,8 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     of the linear regression on the run's periods). Computing it needs
     ``processed.recording`` (``keep_arrays=True``); a cached one does not. Not cached, it
     is computed under :func:`comparison_lock` (``lock=False``: the caller holds it).
+    ``truth``: a :class:`eits.simulate.Truth` or the path of its file (loaded only if the
+    comparison is computed here).
     """
     base = _comparison_base(processed, truth, vqf, bias_step)
     if base is not None and Path(f"{base}.json").exists():
@@ -237,6 +240,10 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
         with comparison_lock(processed):  # computed meanwhile by the process we waited for?
             return comparison(processed, truth=truth, registry=registry, vqf=vqf,
                               bias_step=bias_step, lock=False)
+    if isinstance(truth, str | os.PathLike):
+        from eits.simulate import Truth  # (and scipy.signal) only to compute it
+
+        truth = Truth.load(truth)
     processed = _with_arrays(processed, registry)
     p = processed.run_params
     versions = _versions(p)

@@ -616,11 +616,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 b, registry=reg, params=run_params)]
             if todo:
                 benches = _child.Child(_bench_all, todo, reg, run_params, nice=BENCH_NICE)
-            truth = None
-            if entry.truth:
-                from eits.simulate import Truth
-
-                truth = Truth.load(entry.truth)
+            truth = entry.truth or None  # its file: loaded only to compute the comparison
             sha = fsutil.file_sha256(entry.recording)
             res = None
             if pipeline.is_cached(patient_id, registry=reg, params=params,

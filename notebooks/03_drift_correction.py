@@ -35,11 +35,7 @@ from eits import compare, pipeline, plots, reporting, wording
 
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 benches = compare.benches_for(res.patient) if bench == "auto" else [b for b in [bench] if b]
-truth = res.patient.truth or None  # a cached comparison needs only to know there is one
-if truth is not None and not compare.is_cached(res, truth=truth):
-    from eits.simulate import Truth  # (and scipy.signal) only to compute the comparison
-
-    truth = Truth.load(truth)
+truth = res.patient.truth or None  # the truth's file: loaded only to compute the comparison
 cmp = compare.comparison(res, truth=truth)
 surgery_s = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
 since = "the end of surgery"
