@@ -6,6 +6,12 @@ copies of 24 h of data; the in-place kernels (:func:`affine_inplace`,
 float32 roundings. Every kernel releases the GIL (``nogil``), so two threads can run
 two of them, or two halves of one (:func:`run_halves`), on two cores.
 :class:`SinceStart` stands for ``t_s - t_s[0]`` without the 24 h copy.
+:func:`small_pages` and :func:`reuse_freed_memory` set where large arrays' memory comes
+from (never a value).
+
+Size: many small kernels of several steps (calibration, drift, epochs) and the report's
+memory settings; none is big enough for a module of its own, and split they would repeat
+the conventions above.
 """
 
 from __future__ import annotations
