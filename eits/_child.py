@@ -16,26 +16,60 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import sys
 import threading
 
 
-def _run(conn, fn, args, nice: int) -> None:  # pragma: no cover - runs in the child
+def _portable(exc: BaseException) -> Exception:
+    """What the caller raises for the child's exception: the exception itself if it
+    survives pickling, else a RuntimeError with its type and message. An exit or an
+    interrupt of the child (SIGTERM, a stray Ctrl-C) is an error of the report in the
+    caller, not an exit of the caller."""
+    if not isinstance(exc, Exception):
+        return RuntimeError(f"the report's background process was stopped "
+                            f"({type(exc).__name__}); run the report again")
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:  # noqa: BLE001 - any pickling failure: the type and message only
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+
+
+def _run(conn, fn, args, nice: int, parent: int) -> None:  # pragma: no cover - the child
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    _end_with_parent()
+    if os.getppid() != parent:  # the caller died before the line above: end now
+        os._exit(143)
+    from eits import fsutil
+
+    fsutil.close_inherited_locks()  # the caller's locks stay the caller's
     if nice:
         os.nice(nice)
     try:
         out = ("ok", fn(*args))
     except BaseException as exc:  # handed to the caller, who raises it
-        out = ("error", exc)
+        out = ("error", _portable(exc))
     try:
         conn.send(out)
-    except Exception:  # an exception that does not pickle: its type and message
-        exc = out[1]
-        conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+    except Exception as exc:  # noqa: BLE001 - a return value that does not pickle
+        conn.send(("error", RuntimeError(f"the background result does not pickle: {exc}")))
     conn.close()
+
+
+def _end_with_parent() -> None:  # pragma: no cover - runs in the child
+    """Linux: the child gets SIGTERM when the process that forked it dies (a killed
+    report leaves no orphan computing on)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 class Child:
@@ -61,7 +95,8 @@ class Child:
             return
         ctx = mp.get_context("fork")
         self._conn, send = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_run, args=(send, fn, args, nice), daemon=True)
+        self._proc = ctx.Process(target=_run, args=(send, fn, args, nice, os.getpid()),
+                                 daemon=True)
         self._proc.start()
         send.close()
 
@@ -79,7 +114,7 @@ class Child:
         else:
             try:
                 status, value = self._conn.recv()
-            except EOFError:
+            except (EOFError, OSError, pickle.UnpicklingError, TypeError):
                 self._proc.join()
                 raise RuntimeError(f"a background process of this report ended (exit code "
                                    f"{self._proc.exitcode}) before its result; run again"

@@ -221,7 +221,7 @@ def comparison_lock(processed: Processed):
 
 
 def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = None,
-               bias_step: int = 2000, lock: bool = True) -> dict:
+               bias_step: int = 2000, lock: bool = True, compute: bool = True) -> dict:
     """The model comparison of a processed result, cached beside it (key + settings).
 
     Returns a dict: ``table``, ``series`` (method -> error DataFrame: ``t_s`` and the float32
@@ -231,7 +231,8 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     ``processed.recording`` (``keep_arrays=True``); a cached one does not. Not cached, it
     is computed under :func:`comparison_lock` (``lock=False``: the caller holds it).
     ``truth``: a :class:`eits.simulate.Truth` or the path of its file (loaded only if the
-    comparison is computed here).
+    comparison is computed here). ``compute=False`` (a report's page: the report computes
+    it) waits for the lock and reads; a comparison still missing then is an error.
     """
     base = _comparison_base(processed, truth, vqf, bias_step)
     if base is not None and Path(f"{base}.json").exists():
@@ -239,7 +240,11 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     if lock and base is not None:
         with comparison_lock(processed):  # computed meanwhile by the process we waited for?
             return comparison(processed, truth=truth, registry=registry, vqf=vqf,
-                              bias_step=bias_step, lock=False)
+                              bias_step=bias_step, lock=False, compute=compute)
+    if not compute:
+        raise RuntimeError(f"patient {processed.patient.id}: the comparison of result "
+                           f"{processed.key} was not computed (the report computing it "
+                           "failed or was stopped); run the report again")
     if isinstance(truth, str | os.PathLike):
         from eits.simulate import Truth  # (and scipy.signal) only to compute it
 
@@ -492,7 +497,7 @@ def _bench_paths(bench_id: str, registry, params, sensors_dir, rate_hz: float):
 
 
 def _bench_cached(bench_id: str, registry, params, sensors_dir, cache: bool,
-                  rate_hz: float, which: int):
+                  rate_hz: float, which: int, compute: bool = True):
     """The scores (``which`` 0) or the figures (1) of a bench recording: from the cache,
     or computed (both) under the bench recording's lock, so a second process that needs
     them (a report's page beside the report computing them, two reports of one sensor)
@@ -507,6 +512,10 @@ def _bench_cached(bench_id: str, registry, params, sensors_dir, cache: bool,
     with fsutil.exclusive(folder / ".bench.lock", f"bench recording {bench_id}", wait=True):
         if path.exists():  # computed meanwhile by the process we waited for
             return load(path)
+        if not compute:
+            raise RuntimeError(f"bench recording {bench_id}: its scores were not computed "
+                               "(the report computing them failed or was stopped); run the "
+                               "report again")
         return _bench_compute(paths, True, rate_hz)[which]
 
 
@@ -561,11 +570,13 @@ def bench_is_cached(bench_id: str, *, registry=None, params: PipelineParams | No
 
 
 def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,
-                 sensors_dir=None, cache: bool = True) -> pd.DataFrame:
+                 sensors_dir=None, cache: bool = True, compute: bool = True
+                 ) -> pd.DataFrame:
     """Thesis eq. 6 scores of every bias model on a registered bench recording
     (:func:`score_models`), with the run's parameters, cached by content and parameters
-    (computed with :func:`bench_figures`: one pass gives both)."""
-    return _bench_cached(bench_id, registry, params, sensors_dir, cache, 1.0, 0)
+    (computed with :func:`bench_figures`: one pass gives both). ``compute=False`` (a
+    report's page) only waits for and reads them."""
+    return _bench_cached(bench_id, registry, params, sensors_dir, cache, 1.0, 0, compute)
 
 
 # --------------------------------------------------------------------------- thesis figures
@@ -601,14 +612,16 @@ def _alpha_beta_table(fits: pd.DataFrame, which: str) -> pd.DataFrame:
 
 
 def bench_figures(bench_id: str, *, registry=None, params: PipelineParams | None = None,
-                  sensors_dir=None, cache: bool = True, rate_hz: float = 1.0) -> dict:
+                  sensors_dir=None, cache: bool = True, rate_hz: float = 1.0,
+                  compute: bool = True) -> dict:
     """What the thesis figures of a bench recording need beyond :func:`bench_scores`:
     roll, pitch and yaw over time of the raw, calibrated, linear-regression corrected and
     the run's drift model corrected recording (thesis figs. 5, 10-12), decimated to
     ``rate_hz``, and alpha and beta of the linear regression (thesis eqs. 2-4) fitted on
     each hourly reference period (thesis tables 1-2).
 
-    Cached per bench recording (content, calibration, code, parameters, rate), atomically.
+    Cached per bench recording (content, calibration, code, parameters, rate), atomically;
+    ``compute=False`` only waits for and reads them.
 
     Returns
     -------
@@ -616,7 +629,7 @@ def bench_figures(bench_id: str, *, registry=None, params: PipelineParams | None
         ``t_s`` (device clock, s), ``euler`` (version -> (n, 3) float32 deg), ``alpha``,
         ``beta`` (DataFrames, one row per reference period from 1), ``hours`` (duration).
     """
-    return _bench_cached(bench_id, registry, params, sensors_dir, cache, rate_hz, 1)
+    return _bench_cached(bench_id, registry, params, sensors_dir, cache, rate_hz, 1, compute)
 
 
 def _load_bench_figures(path: Path) -> dict:

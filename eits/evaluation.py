@@ -106,11 +106,11 @@ def twist_swing(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return heading, tilt
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _twist_swing_of_product(q_est, k, conj):  # pragma: no cover - compiled
     """:func:`twist_swing` of ``q_est[k] * conj`` (float64), one pass without the
     intermediate quaternions (the arithmetic of :func:`eits.orientation.quaternion.qmul`
-    and :func:`twist_swing`)."""
+    and :func:`twist_swing`; a zero quaternion gives NaN, as numpy does)."""
     n = k.shape[0]
     heading = np.empty(n)
     tilt = np.empty(n)

@@ -98,29 +98,40 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return Path(path)
 
 
-_SHA256_SEEN: dict[tuple, str] = {}
+_SHA256_SEEN: dict[tuple, str] | None = None
+
+
+@contextlib.contextmanager
+def hashes_remembered() -> Iterator[None]:
+    """Inside the block (one report) a file is hashed once: :func:`file_sha256` remembers
+    each hash with the file's device, inode, size and modification and status-change
+    times (a file edited or replaced meanwhile is read again). Only for the length of a
+    run: a write through a shared memory map can change a file without changing its
+    times, so nothing is remembered across runs."""
+    global _SHA256_SEEN
+    outer = _SHA256_SEEN
+    _SHA256_SEEN = {} if outer is None else outer
+    try:
+        yield
+    finally:
+        _SHA256_SEEN = outer
 
 
 def file_sha256(path: str | os.PathLike, chunk_bytes: int = 1 << 22) -> str:
-    """SHA-256 of a file's content (hex), read in 4 MiB chunks.
-
-    Within one process a file is read once: the hash is remembered with the file's device,
-    inode, size and its modification and status-change times in ns. Any write changes the
-    status-change time (which, unlike the modification time, cannot be set back), and a
-    file replaced by another has another inode, so a changed file is always read again.
-    """
+    """SHA-256 of a file's content (hex), read in 4 MiB chunks (once per file inside
+    :func:`hashes_remembered`)."""
+    memo = _SHA256_SEEN
     with open(path, "rb") as f:
         st = os.fstat(f.fileno())
         seen = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-        if seen in _SHA256_SEEN:
-            return _SHA256_SEEN[seen]
+        if memo is not None and seen in memo:
+            return memo[seen]
         h = hashlib.sha256()
         while block := f.read(chunk_bytes):
             h.update(block)
-    if len(_SHA256_SEEN) > 256:
-        _SHA256_SEEN.clear()
-    _SHA256_SEEN[seen] = h.hexdigest()
-    return _SHA256_SEEN[seen]
+    if memo is not None:
+        memo[seen] = h.hexdigest()
+    return h.hexdigest()
 
 
 def remove_owned(folder: str | os.PathLike, root: str | os.PathLike,
@@ -163,6 +174,7 @@ def exclusive(lock_file: str | os.PathLike, what: str, *, wait: bool = False
     lock_file = Path(lock_file)
     lock_file.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(lock_file, os.O_RDWR | os.O_CREAT, 0o644)
+    _HELD_LOCKS.add(fd)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
@@ -173,4 +185,19 @@ def exclusive(lock_file: str | os.PathLike, what: str, *, wait: bool = False
             raise
         yield
     finally:
+        _HELD_LOCKS.discard(fd)
         os.close(fd)
+
+
+#: The file descriptors of the locks this process holds (:func:`exclusive`).
+_HELD_LOCKS: set[int] = set()
+
+
+def close_inherited_locks() -> None:
+    """In a forked child: close its copies of the parent's lock descriptors, so the locks
+    end with the parent alone (a lock is held while any copy of its descriptor is open;
+    closing the child's copies leaves the parent's locks held)."""
+    for fd in list(_HELD_LOCKS):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD_LOCKS.clear()

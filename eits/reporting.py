@@ -597,7 +597,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     fsutil.ensure_inside(final, out_root, "report")
     times: dict[str, float] = {}
     with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"), \
-            small_pages():  # fresh memory in small pages (eits._numeric.small_pages)
+            small_pages(), fsutil.hashes_remembered():  # (small pages: eits._numeric)
         _recover(out_root, patient_id)
         partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
         os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)

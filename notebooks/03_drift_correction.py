@@ -36,7 +36,8 @@ from eits import compare, pipeline, plots, reporting, wording
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 benches = compare.benches_for(res.patient) if bench == "auto" else [b for b in [bench] if b]
 truth = res.patient.truth or None  # the truth's file: loaded only to compute the comparison
-cmp = compare.comparison(res, truth=truth)
+compute = not key  # run by `eits report`, which computes the comparison: read it only
+cmp = compare.comparison(res, truth=truth, compute=compute)
 surgery_s = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
 since = "the end of surgery"
 display(HTML(reporting.page_header(res.patient)))
@@ -128,8 +129,8 @@ if not benches:
     display(Markdown("No bench recording of this sensor is registered."))
 all_scores, figs = {}, {}
 for b in benches:
-    scores = compare.bench_scores(b, params=res.run_params)
-    bf = compare.bench_figures(b, params=res.run_params)
+    scores = compare.bench_scores(b, params=res.run_params, compute=compute)
+    bf = compare.bench_figures(b, params=res.run_params, compute=compute)
     all_scores[b], figs[b] = scores, bf
     display(Markdown(f"### Bench recording `{b}` ({bf['hours']:.1f} h)"))
     display(wording.pooled_scores(scores).style.format("{:.3f}", na_rep="-"))

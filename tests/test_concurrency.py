@@ -98,12 +98,18 @@ def test_waiting_lock_lets_the_second_process_read_what_the_first_wrote(tmp_path
 
 
 def test_file_hash_follows_an_edit_that_keeps_size_and_mtime(tmp_path):
-    """The hash is remembered per process, keyed by the file's stat: an edit in place that
+    """Inside a run the hash is remembered, keyed by the file's stat: an edit in place that
     keeps the size and sets the modification time back is still seen (ctime)."""
     f = tmp_path / "rec.cwa"
     f.write_bytes(b"a" * 100_000)
+    with fsutil.hashes_remembered():
+        _test_edit_seen(f)
+    assert fsutil._SHA256_SEEN is None  # nothing is remembered after the run
+
+
+def _test_edit_seen(f):
     h1 = fsutil.file_sha256(f)
-    assert fsutil.file_sha256(f) == h1  # remembered
+    assert fsutil.file_sha256(f) == h1 and len(fsutil._SHA256_SEEN) == 1  # remembered
     st = os.stat(f)
     time.sleep(0.01)
     with open(f, "r+b") as fh:
@@ -144,3 +150,83 @@ def test_reuse_freed_memory_takes_effect_and_keeps_values():
 
     if platform.libc_ver()[0] == "glibc":
         assert out[0] == "True"
+
+
+def _raise_cwa(path):
+    from eits.io import CwaFormatError
+
+    raise CwaFormatError(path, 512, "block checksum mismatch")
+
+
+def _exit_143():
+    raise SystemExit(143)
+
+
+@needs_fork
+def test_child_errors_reach_the_caller_as_errors_it_can_print():
+    """A reader error crosses the pipe as itself (one line naming the file); an exit of
+    the child (SIGTERM) is a RuntimeError in the caller, not an exit of the caller."""
+    from eits.io import CwaFormatError
+
+    with pytest.raises(CwaFormatError, match=r"bench\.cwa at byte offset 512: block"):
+        _child.Child(_raise_cwa, "bench.cwa").result()
+    with pytest.raises(RuntimeError, match="background process was stopped"):
+        _child.Child(_exit_143).result()
+
+
+@needs_fork
+def test_a_killed_report_leaves_no_lock_held_by_its_child(tmp_path):
+    """The child closes its copies of the caller's locks and ends with the caller, so the
+    next run of a killed report is not refused as "already running"."""
+    lock = tmp_path / ".p.lock"
+    code = ("import time; from eits import fsutil, _child\n"
+            f"with fsutil.exclusive({str(lock)!r}, 'x'):\n"
+            "    c = _child.Child(time.sleep, 60)\n"
+            "    print(c._proc.pid, flush=True); time.sleep(60)\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    child_pid = int(p.stdout.readline())
+    with pytest.raises(fsutil.SafetyError):
+        with fsutil.exclusive(lock, "x"):
+            pass
+    p.kill()
+    p.wait()
+    deadline = time.time() + 10
+    while True:
+        try:
+            with fsutil.exclusive(lock, "x"):
+                break
+        except fsutil.SafetyError:
+            assert time.time() < deadline, "the lock is still held after the report died"
+            time.sleep(0.1)
+    if sys.platform.startswith("linux"):  # PR_SET_PDEATHSIG: the child ended too
+        assert _ended(child_pid, timeout_s=10)
+
+
+def _ended(pid: int, timeout_s: float) -> bool:
+    """Whether the process ``pid`` has ended (gone, or a zombie nobody reaped yet)."""
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                state = f.read().rsplit(")", 1)[1].split()[0]
+        except FileNotFoundError:
+            return True
+        if state in ("Z", "X"):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def test_a_page_that_only_reads_never_computes_the_comparison(tmp_path):
+    """Page 03 in a report waits for the report's comparison and reads it; when the report
+    failed or was stopped it says so at once instead of computing the 24 h comparison again
+    (and keeping the stopped report waiting for it)."""
+    from types import SimpleNamespace
+
+    from eits import compare
+
+    res = SimpleNamespace(interim_dir=tmp_path, key="0123456789abcdef",
+                          patient=SimpleNamespace(id="p01"))
+    with pytest.raises(RuntimeError, match="was not computed"):
+        compare.comparison(res, truth="truth.npz", compute=False)
+    assert (tmp_path / ".comparison.lock").exists()  # it waited for the lock first

@@ -102,6 +102,9 @@ class CwaFormatError(ValueError):
         where = f" at byte offset {offset}" if offset is not None else ""
         super().__init__(f"{self.path}{where}: {reason}")
 
+    def __reduce__(self):  # rebuilt from its fields in another process (a report's child)
+        return type(self), (self.path, self.offset, self.reason)
+
 
 class CwaWarning(UserWarning):
     """Data were skipped, dropped or corrected while reading a .cwa file."""
