@@ -37,7 +37,7 @@ def _portable(exc: BaseException) -> Exception:
         return RuntimeError(f"{type(exc).__name__}: {exc}")
 
 
-def _run(conn, fn, args, nice: int, parent: int) -> None:  # pragma: no cover - the child
+def _run(conn, fn, args, parent: int) -> None:  # pragma: no cover - the child
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     _end_with_parent()
@@ -46,8 +46,6 @@ def _run(conn, fn, args, nice: int, parent: int) -> None:  # pragma: no cover - 
     from eits import fsutil
 
     fsutil.close_inherited_locks()  # the caller's locks stay the caller's
-    if nice:
-        os.nice(nice)
     try:
         out = ("ok", fn(*args))
     except BaseException as exc:  # handed to the caller, who raises it
@@ -80,12 +78,9 @@ class Child:
     fn : callable
         Called in the child; its return value must pickle.
     args : tuple
-    nice : int
-        Added to the child's niceness, so work on the caller's critical path comes first
-        and the child takes the idle time.
     """
 
-    def __init__(self, fn, *args, nice: int = 0):
+    def __init__(self, fn, *args):
         self._thread_out: list = []
         if "fork" not in mp.get_all_start_methods():  # pragma: no cover - Windows
             self._proc = None
@@ -95,7 +90,7 @@ class Child:
             return
         ctx = mp.get_context("fork")
         self._conn, send = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_run, args=(send, fn, args, nice, os.getpid()),
+        self._proc = ctx.Process(target=_run, args=(send, fn, args, os.getpid()),
                                  daemon=True)
         self._proc.start()
         send.close()

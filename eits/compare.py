@@ -554,19 +554,13 @@ def _bench_compute(paths: tuple, cache: bool, rate_hz: float) -> tuple[pd.DataFr
     return scores, _bench_figures(arrays)
 
 
-def bench_key(bench_id: str, *, registry=None, params: PipelineParams | None = None,
-              sensors_dir=None) -> str:
+def bench_status(bench_id: str, *, registry=None, params: PipelineParams | None = None,
+                 sensors_dir=None) -> tuple[str, bool]:
     """The cache key of a bench recording's scores (content, calibration file, code,
-    reference periods and the parameters that reach it): what a report that shows them
-    depends on."""
-    return _bench_paths(bench_id, registry, params, sensors_dir, 1.0)[5].name.split(".")[0]
-
-
-def bench_is_cached(bench_id: str, *, registry=None, params: PipelineParams | None = None,
-                    sensors_dir=None, rate_hz: float = 1.0) -> bool:
-    """Whether the scores and the figures of a bench recording are both in the cache."""
-    paths = _bench_paths(bench_id, registry, params, sensors_dir, rate_hz)
-    return paths[5].exists() and paths[6].exists()
+    reference periods and the parameters that reach it: what a report that shows them
+    depends on), and whether its scores and figures are both in the cache."""
+    paths = _bench_paths(bench_id, registry, params, sensors_dir, 1.0)
+    return paths[5].name.split(".")[0], paths[5].exists() and paths[6].exists()
 
 
 def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,

@@ -300,10 +300,8 @@ def apply(recording: Recording, model: DriftModel) -> tuple[np.ndarray, np.ndarr
 
 def corrected_rate(recording: Recording, model: DriftModel) -> np.ndarray:
     """``gyr - bias`` (float32 (N, 3)) as :func:`apply` gives it, without keeping the bias
-    series: a temperature model corrects a copy of the rate in one compiled pass
-    (:func:`correct`, the same float32 values; half the time of :func:`apply`)."""
-    if not (model.name in ("temperature", "temperature_interp") and not model.table.empty):
-        return apply(recording, model)[0]
+    series: a copy of the rate corrected in place (:func:`correct`; a temperature model in
+    one compiled pass, half the time of :func:`apply`; the same float32 values)."""
     gyr = recording.gyr_dps.copy()
     correct(recording.replace(gyr_dps=gyr), model, inplace=True)
     return gyr

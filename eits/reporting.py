@@ -251,10 +251,6 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
 PATIENT_NOTEBOOKS = ("02_stationary_periods", "03_drift_correction", "04_head_posture")
 #: The page that shows the model comparison and the bench recordings.
 DRIFT_PAGE = "03_drift_correction"
-#: Niceness added to the process that computes a report's bench recordings. 0: page 03
-#: needs them soon after the comparison (measured: at 5 the bench finished 6 s after it
-#: and page 03 waited).
-BENCH_NICE = 0
 TITLES = {"02_stationary_periods": "Still periods", "03_drift_correction": "Drift correction",
           "04_head_posture": "Head posture"}
 
@@ -537,7 +533,7 @@ def _recover(out_root: Path, patient_id: str) -> None:
 def report_key(res, bench_keys=()) -> str:
     """What a published report depends on beyond the processed result's key (which holds
     the inputs, parameters and the package's code): the notebooks' sources and the bench
-    recordings' results it shows (``bench_keys``: :func:`eits.compare.bench_key` of each,
+    recordings' results it shows (``bench_keys``: :func:`eits.compare.bench_status` keys,
     so a changed bench recording, calibration or reference period makes it stale)."""
     import hashlib
 
@@ -607,15 +603,16 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
 
             run_params = (params or PipelineParams()).for_patient(entry)
             bench_ids = compare.benches_for(entry, reg)
-            bench_keys = [compare.bench_key(b, registry=reg, params=run_params)
-                          for b in bench_ids]
+            status = {b: compare.bench_status(b, registry=reg, params=run_params)
+                      for b in bench_ids}
+            bench_keys = [key for key, _ in status.values()]
             # the sensor's bench recordings in a process of their own, first (they do not
             # depend on the patient): on the core the processing leaves idle, with their
-            # own warning filters
-            todo = [b for b in bench_ids if not compare.bench_is_cached(
-                b, registry=reg, params=run_params)]
+            # own warning filters. At its own priority: niced, measured, it finished 6 s
+            # after the comparison and page 03 waited for it
+            todo = [b for b, (_, cached) in status.items() if not cached]
             if todo:
-                benches = _child.Child(_bench_all, todo, reg, run_params, nice=BENCH_NICE)
+                benches = _child.Child(_bench_all, todo, reg, run_params)
             truth = entry.truth or None  # its file: loaded only to compute the comparison
             sha = fsutil.file_sha256(entry.recording)
             res = None
@@ -632,7 +629,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 times["processing"] = times["total"] = time.perf_counter() - t0
                 build_patient_report.last_timings = {**times, "report is current": 0.0}
                 return final
-            with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS) + 1) as pool:
+            with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pool:
                 if res is None or not compare.is_cached(res, truth=truth):
                     # computed once, with the full-rate arrays the comparison needs
                     res = pipeline.process(patient_id, registry=reg, params=params,
