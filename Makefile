@@ -10,7 +10,8 @@ PATIENT ?= demo
 export PATIENT SENSOR
 
 .DEFAULT_GOAL := help
-.PHONY: help setup test lint lab clean lock bench bench-parts demo-data calibration report reports \
+.PHONY: help setup test lint lab clean lock bench bench-parts bench-clinical demo-data calibration \
+  report reports \
   study demo-study
 
 help: ## List the targets
@@ -43,6 +44,9 @@ lock: $(STAMP) ## Re-pin requirements.lock from the current environment
 
 bench: $(STAMP) ## Speed and accuracy side by side: writes benchmarks/results.json and RESULTS.md
 	$(PY) benchmarks/bench.py
+
+bench-clinical: $(STAMP) ## A living head told and found (3 seeds, every case, the demo study): RESULTS.md
+	$(PY) benchmarks/bench_clinical.py --study 20
 
 bench-parts: $(STAMP) demo-data ## The single benchmarks: reader, simulator, cube calibration, drift
 	$(PY) benchmarks/bench_read.py

@@ -174,15 +174,18 @@ def orientation_tables(quick: bool) -> list[str]:
             *[("#" + ln) if ln.startswith("## ") else ln for ln in keep]]
 
 
-def clinical_tables(quick: bool) -> list[str]:
-    """The tables of benchmarks/bench_clinical.py (real study days: worn window, off-head
-    spells, re-taping, accelerometer from the recording; 3 seeds of 24 h), in a child."""
-    args = ["--hours", "2", "--seeds", "0"] if quick else ["--hours", "24", "--seeds", "0", "1",
-                                                             "2"]
-    out = subprocess.run([sys.executable, str(HERE / "bench_clinical.py"), *args],
-                         capture_output=True, text=True, check=True).stdout
-    keep = [ln for ln in out.splitlines() if ln.startswith(("#", "|", "`")) or not ln.strip()]
-    return ["\n", *[("#" + ln) if ln.startswith("# ") else ln for ln in keep]]
+CLINICAL = ("<!-- clinical: benchmarks/bench_clinical.py -->", "<!-- /clinical -->")
+
+
+def clinical_section(out: Path) -> list[str]:
+    """The section benchmarks/bench_clinical.py wrote into ``out``/RESULTS.md (``make
+    bench-clinical``: about 20 minutes), kept as it is when this script rewrites the file."""
+    path = out / "RESULTS.md"
+    text = path.read_text() if path.exists() else ""
+    begin, end = CLINICAL
+    if begin in text and end in text:
+        return ["", text[text.index(begin):text.index(end) + len(end)]]
+    return []
 
 
 def write_results(out: Path, sp: dict, acc: pd.DataFrame, bench: pd.DataFrame, args,
@@ -252,7 +255,7 @@ def main() -> None:
         reg = make_project(Path(tmp), args.seeds, hours, bench_hours)
         sp = speed(reg, "p0", ahrs_n=2000 if args.quick else 20000)
         acc, bench = accuracy(reg, args.seeds, fusion=True)
-    orientation_md = orientation_tables(args.quick) + clinical_tables(args.quick)
+    orientation_md = orientation_tables(args.quick) + clinical_section(Path(args.out))
     write_results(Path(args.out), sp, acc, bench, args, time.perf_counter() - t0,
                   orientation_md)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -1,27 +1,31 @@
-"""Clinically true figures on real study days (issue "Clinically true figures on real study
-days").
+"""A living head on real study days: still periods, off-head spells and re-tapings found
+without being told (issue 26).
 
-Simulated study days, over seeds: the sensor on a table before surgery and in the operating
-room, an off-head spell face up on the pillow, a re-taping at a new angle followed by a bed
-calibration, the removal at the check-up and time on a table after it; the sensor is
-calibrated with the thesis cube protocol (three still poses: no accelerometer values). A
-temporary study folder (cube, patient, calibration, registry with ``sensor_removed`` and
-``remounts``) is processed twice:
+Every simulated head breathes and has a pulse (:mod:`eits.simulate.physio`). For each case
+and seed one day is simulated and processed twice by :func:`eits.pipeline.process`: *told*
+(the registry lists every off-head spell and re-taping, from the truth) and *found* (the
+registry lists neither: the toolkit must find them). Cases:
 
-- ``pipeline``: :func:`eits.pipeline.process` as it is (one mount for the whole day);
-- ``stretches``: the same steps called directly with what the pipeline does not wire in
-  yet: :func:`eits.calibration.freeliving.acc_from_recording` (applied when it is not
-  refused) and :func:`eits.frames.mount_stretches` / :func:`~eits.frames.to_head_frame_stretches`
-  (one mount per taping from the registry's ``remounts``).
+- ``breathing``: no breathing, and breathing of 0.02, 0.1 and 0.3 deg: still periods found
+  on the head and the heading error (goal: within 1.5x the error without breathing);
+- ``still_sleep``: 1-4 h of still supine sleep (only breathing and the pulse move the head):
+  worn time falsely excluded (goal: <= 2 min per night);
+- ``pillow``, ``warm_pillow``, ``table``: an off-head spell of 20-60 min on a cooling
+  pillow, a warm pillow that keeps its temperature, the bedside table, then re-taped at a
+  new angle without a bed calibration: off-head time counted as worn (goal: <= 5 min per
+  spell of >= 15 min), the re-taping found and its mount within 2 deg;
+- ``starts_on_head``: the recording starts on the head (no table time): still periods on
+  the head, a report-ready result.
 
-Figures against the truth (targets of the issue in brackets): time within 30 deg of supine
-over the true worn window (0.5 percentage points), worn-window edges (2 min), off-head spells
-of >= 10 min found and no false ones, the gravity-form sector histogram with the inner ring
-as one bin (2 % of time in another cell), each mount (2 deg), accelerometer offsets from the
-recording (3 mg).
+Every case: time within 30 deg over the counted time against the truth's worn time (goal:
+0.5 pp) and the gravity-form sector histogram with the inner ring as one cell (goal: 1 % of
+time in another cell). ``--study N`` also runs the demo study (``eits.simulate.make_study``)
+told and found.
 
-Usage: python benchmarks/bench_clinical.py [--hours 8] [--seeds 0 1 2] [--six-faces]
-Writes benchmarks/out/clinical.json.
+The default seeds (100-102) were not looked at while the thresholds were set (those used
+seeds 1, 3, 5, 11 and 12). Usage: ``python benchmarks/bench_clinical.py [--hours 10]
+[--seeds 100 101 102] [--study 0]``. Writes benchmarks/out/clinical.json and the section
+between the ``clinical`` markers of benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -38,147 +42,75 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from eits import chain, fsutil, posture
-from eits.calibration import apply, estimate_from_cube, load_calibration
-from eits.calibration.freeliving import acc_from_recording, calibrate_from_recording
+from eits import fsutil, posture
+from eits.calibration import estimate_from_cube
 from eits.config import load_registry
-from eits.epochs import epoch_table, truth_epochs
-from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
+from eits.epochs import truth_epochs
+from eits.evaluation import errors_against_truth, rms
 from eits.io import read_cwa
-from eits.orientation import qconj, rotate
-from eits.params import PipelineParams
 from eits.pipeline import process
 from eits.simulate import PatientParams, SensorErrors, Truth, simulate_cube, simulate_patient
 from eits.simulate.truth import write_simulation
-from eits.stationary import still_periods
 
-OUT = Path(__file__).parent / "out" / "clinical.json"
+HERE = Path(__file__).parent
+OUT = HERE / "out" / "clinical.json"
+RESULTS = HERE / "RESULTS.md"
 DEVICE = 7001
-START = "2026-03-02 11:30:00"
+START = "2026-03-02 20:30:00"  # the night falls inside a 10 h day
+CASES = ("breathing", "still_sleep", "pillow", "warm_pillow", "table", "starts_on_head")
+BREATHS = (None, 0.02, 0.1, 0.3)
 
 
-def day_params(hours: float) -> PatientParams:
-    """A study day of ``hours`` after the end of surgery (see the module docstring)."""
-    spells = [(0.4 * hours, 0.5)]
-    if hours >= 16:
-        spells.append((0.7 * hours, 0.25))
-    return PatientParams(duration_h=hours, start=START, pre_surgery_h=1.0, removal_h=hours,
-                         after_removal_h=0.5, off_head_spells=tuple(spells),
-                         remount_bed_calibration=True)
+def case_params(case: str, hours: float, rng: np.random.Generator,
+                breath: float | None = 0.1, calibrated: bool = False) -> PatientParams:
+    """The day of one case (module docstring); random draws from ``rng``; ``calibrated``:
+    a bed calibration (still, nod) follows a re-taping."""
+    kw = dict(duration_h=hours, start=START, pre_surgery_h=0.5, removal_h=hours,
+              after_removal_h=0.3, remount_bed_calibration=calibrated,
+              living=breath is not None, breath_amp_deg=breath)
+    if case == "still_sleep":
+        a_h = float(rng.uniform(2.6, 3.0))  # soon after 23:00
+        kw["still_sleep"] = ((a_h, float(min(rng.uniform(1.0, 4.0), hours - a_h - 1.0))),)
+        kw["living"], kw["breath_amp_deg"] = True, None  # drawn: 0.02-0.3 deg
+    elif case in ("pillow", "warm_pillow", "table"):
+        where = case.replace("_", " ")
+        length_h = float(rng.uniform(20, 60) / 60)
+        kw["off_head_spells"] = ((float(rng.uniform(1.0, max(1.0, hours - 1.5 - length_h))),
+                                  length_h, where),)
+        kw["living"], kw["breath_amp_deg"] = True, None
+    elif case == "starts_on_head":
+        kw.update(pre_surgery_h=0.5, surgery_min=40.0, living=True, breath_amp_deg=None)
+    return PatientParams(**kw)
 
 
-def build_study(root: Path, seeds, hours: float, six_faces: bool) -> tuple[Path, dict]:
-    """Cube, patients, calibration and registry in ``root``; returns the registry path and
-    the true sensor errors per seed."""
-    raw = root / "data" / "raw"
-    lines = [f'[sensors."{DEVICE + s}"]\ncube_recording = "data/raw/cube{s}.cwa"\n'
-             for s in seeds]
-    errors = {}
-    for s in seeds:
-        e = SensorErrors.random(np.random.default_rng(100 + s))
-        errors[s] = e
-        write_simulation(simulate_cube(e, seed=s, six_faces=six_faces, device_id=DEVICE + s),
-                         raw / f"cube{s}.cwa")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            cal = estimate_from_cube(read_cwa(raw / f"cube{s}.cwa")).calibration
-        cal.save(root / "data" / "sensors")
-        sim = simulate_patient(day_params(hours), e, seed=s, device_id=DEVICE + s)
-        write_simulation(sim, raw / f"p{s}.cwa")
-        st = sim.truth.states()
-        remounts = [pd.Timestamp(t, unit="s").round("s").isoformat()
-                    for t in st[(st.status == "worn") & (st["mount"] > 0)].t_start_s]
-        end = pd.Timestamp(START) + pd.Timedelta(hours=hours)
-        lines.append(f"""[patients.p{s}]
-recording = "data/raw/p{s}.cwa"
-sensor = {DEVICE + s}
-surgery_end = "{pd.Timestamp(START).isoformat()}"
-sensor_removed = "{end.isoformat()}"
-remounts = {json.dumps(remounts)}
-operated_eye = "left"
-truth = "data/raw/p{s}.truth.npz"
-""")
-    reg = root / "data" / "patients.toml"
-    reg.write_text("\n".join(lines))
-    return reg, errors
+def _iso(t: pd.Timestamp) -> str:
+    return t.round("s").isoformat()
 
 
-def with_stretches(entry, p: PipelineParams, sensors_dir: Path, changes=None):
-    """The pipeline's steps with the free-living accelerometer fit and one mount per
-    taping (what ``process`` does not wire in yet): the tapings from the registry's
-    ``remounts``, or, with ``changes``, from detected mount changes (their ``end``: where
-    the still stretch with the new mount starts)."""
-    rec = read_cwa(entry.recording)
-    cal = load_calibration(entry.sensor, sensors_dir)
-    rec = apply(rec, cal, inplace=True)
-    t_fit = time.perf_counter()
-    rec, _, fit = calibrate_from_recording(rec, cal)  # warns (ignored here) when refused
-    if fit is None:  # the cube gave accelerometer values: fit only to report it
-        fit = acc_from_recording(rec, applied=cal)
-    t_fit = time.perf_counter() - t_fit
-    surgery_s = (entry.surgery_end - pd.Timestamp(0)).total_seconds() - rec.t_s[0]
-    times = entry.remounts if changes is None else list(changes["end"])
-    stretches = mount_stretches(rec, stretch_starts(rec, times), p.frames, surgery_s,
-                                bed_calibration_s=entry.bed_calibration_s)
-    rec = to_head_frame_stretches(rec, stretches, inplace=True)
-    periods, _ = still_periods(rec, p.stationary)
-    q = chain.orient(rec, periods, p, inplace=True).q
-    df = epoch_table(rec, q, p.epoch_s)
-    ep = posture.Epochs.from_table(df, entry=entry, params=p.posture)
-    t0 = float(rec.t_s[0])
-    return ep, stretches, fit, t0, cal, t_fit
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    m = np.concatenate([[0], np.asarray(mask, int), [0]])
-    e = np.flatnonzero(np.diff(m))
-    return list(zip(e[::2], e[1::2], strict=True))
+def truth_registry(truth: Truth, pid: str, rec: str, sensor: int, p: PatientParams,
+                   told: bool, truth_file: str) -> str:
+    """A registry entry; ``told`` lists every off-head spell and re-taping of the truth."""
+    surgery = pd.Timestamp(p.start)
+    lines = [f"[patients.{pid}]", f'recording = "{rec}"', f"sensor = {sensor}",
+             f'surgery_end = "{_iso(surgery)}"',
+             f'sensor_removed = "{_iso(surgery + pd.Timedelta(hours=p.removal_h))}"',
+             'operated_eye = "left"', f'truth = "{truth_file}"']
+    if told:
+        st = truth.states()
+        off = st[st.status == "off head"]
+        if len(off):
+            spans = [(pd.Timestamp(a, unit="s"), pd.Timestamp(b, unit="s"))
+                     for a, b in zip(off.t_start_s, off.t_end_s, strict=True)]
+            lines.append("off_head = [" + ", ".join(f'["{_iso(a)}", "{_iso(b)}"]'
+                                                    for a, b in spans) + "]")
+            lines.append("remounts = [" + ", ".join(f'"{_iso(b)}"' for _, b in spans) + "]")
+    return "\n".join(lines) + "\n"
 
 
 def _sector(up: np.ndarray) -> np.ndarray:
-    """Gravity-form sector histogram with the inner ring as one bin."""
+    """Gravity-form sector histogram with the inner ring as one cell (the clinical form)."""
     h = posture.sector_histogram(posture.direction_deg(up), posture.tilt_deg(up))
     return np.concatenate([[h[0].sum()], h[1:].ravel()])
-
-
-def score(ep: posture.Epochs, truth: Truth) -> dict:
-    """Figures of one processed day against the truth (module docstring)."""
-    df = ep.df
-    tr = truth_epochs(truth, float(df["t_s"].iloc[0]), len(df))
-    true = tr["true_status"].to_numpy()
-    worn = (true == "worn") & tr["valid"].to_numpy(bool)
-    up_o = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
-    up_t = tr[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
-    tilt_o, tilt_t = posture.tilt_deg(up_o), posture.tilt_deg(up_t)
-    within_true = 100 * float(np.mean(tilt_t[worn] < 30))
-    within_ours = 100 * float(np.mean(tilt_o[worn] < 30))
-    incl = df["included"].to_numpy(bool)
-    within_reported = 100 * float(np.mean(tilt_o[incl] < 30))
-    # edges of the worn window (excluded epochs are inside it)
-    ours_worn = df["status"].astype(str).isin(["worn", "excluded"]).to_numpy()
-    e_true = np.flatnonzero(np.diff(worn.astype(int))) + 1
-    e_ours = np.flatnonzero(np.diff(ours_worn.astype(int))) + 1
-    ep_s = ep.epoch_s
-    edge_err = [float(np.min(np.abs(e_ours - k)) * ep_s) if len(e_ours) else np.inf
-                for k in e_true]
-    spurious = [int(k) for k in e_ours
-                if not len(e_true) or np.min(np.abs(e_true - k)) * ep_s > 600]
-    # off-head spells of >= 10 min
-    clock = df["clock"]
-    true_sp = [(clock.iloc[a], clock.iloc[b - 1]) for a, b in _runs(true == "off head")
-               if (b - a) * ep_s >= 600]
-    ours_sp = [(r.start, r.end) for r in ep.spells.itertuples() if r.duration_min >= 10]
-    found = sum(any(a < d and c < b for c, d in ours_sp) for a, b in true_sp)
-    false = sum(not any(a < d and c < b for a, b in true_sp) for c, d in ours_sp)
-    sect = 100 * posture.histogram_difference(_sector(up_o[worn]), _sector(up_t[worn]))
-    return {"within30_true_pct": within_true, "within30_ours_pct": within_ours,
-            "within30_diff_pp": within_ours - within_true,
-            "within30_reported_pct": within_reported,
-            "edges_true": int(len(e_true)), "edge_max_err_s": max(edge_err, default=0.0),
-            "edges_spurious": len(spurious),
-            "spells_true": len(true_sp), "spells_found": int(found),
-            "spells_false": int(false), "sector_diff_pct": sect,
-            "warnings": list(ep.warnings)}
 
 
 def _angle(q1, q2) -> float:
@@ -187,131 +119,292 @@ def _angle(q1, q2) -> float:
     return float(np.degrees(r.magnitude()))
 
 
-def mount_scores(stretches, truth: Truth, t0: float) -> list[dict]:
-    """Each estimated mount against the true one, and the head's own tilt in the still
-    window of its bed calibration (which the calibration takes for supine)."""
-    out = []
-    for k, s in enumerate(stretches):
-        row = {"method": s.method, "certain": s.certain,
-               "error_deg": _angle(s.q_mount, truth.mounts[k]) if k < len(truth.mounts)
-               else None, "head_tilt_in_calibration_deg": None}
-        w = s.info.get("still_window_s")
-        if w is not None:
-            sel = (truth.t_s >= t0 + w[0]) & (truth.t_s <= t0 + w[1])
-            q = truth.q_head[sel].astype(np.float64)
-            q = q[np.isfinite(q).all(axis=1)]
-            if len(q):
-                up = rotate(qconj(q[len(q) // 2]), np.array([0.0, 0.0, 1.0]))
-                row["head_tilt_in_calibration_deg"] = float(np.degrees(np.arccos(
-                    np.clip(up[2], -1, 1))))
-        out.append(row)
+def _z_angle(q1, q2) -> float:
+    """Angle between the head z axes (out of the forehead) of two mounts, in sensor
+    coordinates, deg: what tilt from supine depends on (a mount estimated without a nod
+    cannot see its rotation about that axis)."""
+    z1, z2 = (Rotation.from_quat(q, scalar_first=True).inv().apply([0.0, 0.0, 1.0])
+              for q in (q1, q2))
+    return float(np.degrees(np.arccos(np.clip(z1 @ z2, -1.0, 1.0))))
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    m = np.concatenate([[0], np.asarray(mask, int), [0]])
+    e = np.flatnonzero(np.diff(m))
+    return list(zip(e[::2], e[1::2], strict=True))
+
+
+def score(res, truth: Truth) -> dict:
+    """Figures of one processed day against its truth (module docstring)."""
+    ep = res.posture()
+    df = ep.df
+    ep_s = ep.epoch_s
+    tr = truth_epochs(truth, float(df["t_s"].iloc[0]), len(df), ep_s)
+    true = tr["true_status"].to_numpy().astype(str)
+    ours = df["status"].astype(str).to_numpy()
+    worn = (true == "worn") & tr["valid"].to_numpy(bool)
+    up_o = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+    up_t = tr[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+    incl = df["included"].to_numpy(bool)
+    within_true = 100 * float(np.mean(posture.tilt_deg(up_t[worn]) < 30))
+    within_ours = 100 * float(np.mean(posture.tilt_deg(up_o[incl]) < 30)) if incl.any() \
+        else float("nan")
+    sect = 100 * posture.histogram_difference(_sector(up_o[incl]), _sector(up_t[worn]))
+    worn_as_off = float(((true == "worn") & (ours == "off head")).sum() * ep_s / 60)
+    spells = []
+    for a, b in _runs(true == "off head"):
+        if (b - a) * ep_s >= 15 * 60:
+            spells.append({"true_min": (b - a) * ep_s / 60,
+                           "counted_worn_min": float((ours[a:b] == "worn").sum() * ep_s / 60)})
+    # re-tapings: a mount stretch starting within 10 min of each true one, and its error
+    st = truth.states()
+    t0 = float(truth.t0_epoch_s)
+    mounts = res.alignment["mounts"]
+    retape = []
+    for row in st[(st.status == "worn") & (st["mount"] > 0)].itertuples():
+        at = row.t_start_s - t0
+        near = [m for m in mounts[1:] if abs(m["start_s"] - at) <= 600]
+        err = _angle(near[0]["q_mount"], truth.mounts[row.mount]) if near else None
+        retape.append({"found": bool(near), "mount_error_deg": err,
+                       "z_error_deg": _z_angle(near[0]["q_mount"], truth.mounts[row.mount])
+                       if near else None,
+                       "method": near[0]["method"] if near else None})
+    first = _angle(mounts[0]["q_mount"], truth.mounts[0])
+    mid = 0.5 * (res.periods["t_start_s"] + res.periods["t_end_s"]).to_numpy()  # clock s
+    on_head = truth.status_at(mid) == "worn" if len(mid) else np.zeros(0, bool)
+    dur = res.periods["duration_s"].to_numpy()
+    out = {"within30_true_pct": within_true, "within30_ours_pct": within_ours,
+           "within30_diff_pp": within_ours - within_true, "sector_diff_pct": sect,
+           "worn_as_off_min": worn_as_off, "spells": spells, "retapings": retape,
+           "first_mount_error_deg": first, "periods_on_head": int(on_head.sum()),
+           "periods_on_head_h": float(dur[on_head].sum() / 3600),
+           "periods_off_head": int((~on_head).sum()), "review": int(len(ep.review)),
+           "drift_model": res.qc.get("drift_model")}
+    a = res.arrays
+    if "q_head" in a and not retape:  # heading: one mount (a new one has its own reference)
+        err = errors_against_truth(a["q_head"].astype(np.float64), a["t_s"], truth.worn_only())
+        out["heading_rms_deg"] = rms(err["heading_err_deg"])
+        out["tilt_rms_deg"] = rms(err["tilt_err_deg"])
     return out
+
+
+def _sensor(root: Path, seed: int) -> SensorErrors:
+    e = SensorErrors.random(np.random.default_rng(100 + seed))
+    raw = root / "data" / "raw"
+    write_simulation(simulate_cube(e, seed=seed, device_id=DEVICE + seed), raw / f"cube{seed}.cwa")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = estimate_from_cube(read_cwa(raw / f"cube{seed}.cwa")).calibration
+    cal.save(root / "data" / "sensors")
+    return e
+
+
+def run_cases(root: Path, cases, seeds, hours: float) -> list[dict]:
+    """Every case and seed, told and found."""
+    raw = root / "data" / "raw"
+    sensors = "".join(f'[sensors."{DEVICE + s}"]\ncube_recording = "data/raw/cube{s}.cwa"\n\n'
+                      for s in seeds)
+    errors = {s: _sensor(root, s) for s in seeds}
+    rows = []
+    for case in cases:
+        for s in seeds:
+            breaths = BREATHS if case == "breathing" else (0.1,)
+            spell = case in ("pillow", "warm_pillow", "table")
+            for breath, calibrated in [(b, c) for b in breaths
+                                       for c in ((False, True) if spell else (False,))]:
+                p = case_params(case, hours, np.random.default_rng([s, CASES.index(case)]),
+                                breath, calibrated)
+                sim = simulate_patient(p, errors[s], seed=s, device_id=DEVICE + s)
+                name = (f"{case}{s}_{'none' if breath is None else breath}"
+                        f"{'_cal' if calibrated else ''}").replace(".", "p")
+                write_simulation(sim, raw / f"{name}.cwa")
+                del sim
+                truth = Truth.load(raw / f"{name}.truth.npz")
+                reg_text = sensors + "".join(
+                    truth_registry(truth, f"{name}_{how}", f"data/raw/{name}.cwa", DEVICE + s,
+                                   p, how == "told", f"data/raw/{name}.truth.npz")
+                    for how in ("told", "found"))
+                reg_path = root / "data" / f"{name}.toml"
+                reg_path.write_text(reg_text)
+                reg = load_registry(reg_path)
+                for how in ("told", "found"):
+                    t = time.perf_counter()
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        res = process(f"{name}_{how}", registry=reg, cache=False,
+                                      progress=False)
+                        sc = score(res, truth)
+                    rows.append({"case": case + (" + bed cal." if calibrated else ""),
+                                 "seed": s, "breath_deg": breath, "how": how,
+                                 "run_s": time.perf_counter() - t,
+                                 "physiology": truth.params.get("physiology"), **sc})
+                    print(f"{case} seed {s} breath {breath} {how}: {rows[-1]['run_s']:.1f} s",
+                          file=sys.stderr)
+    return rows
+
+
+def run_study(root: Path, n: int, hours: float) -> list[dict]:
+    """The demo study (:func:`eits.simulate.make_study`), each patient told and found."""
+    from eits.simulate import make_study
+    from eits.simulate.demo import DEMO_DEVICE_ID
+
+    reg_path = make_study(root / "data" / "raw", n, registry=root / "data" / "study.toml",
+                          hours=hours)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        estimate_from_cube(read_cwa(root / "data" / "raw" / "demo_cube.cwa")
+                           ).calibration.save(root / "data" / "sensors")
+    base = load_registry(reg_path)
+    rows = []
+    text = f'[sensors."{DEMO_DEVICE_ID}"]\ncube_recording = "data/raw/demo_cube.cwa"\n\n'
+    for pid in base.patients:
+        e = base.patient(pid)
+        truth = Truth.load(e.truth)
+        p = PatientParams(**{k: (tuple(v) if isinstance(v, list) else v)
+                             for k, v in truth.params.items()
+                             if k in PatientParams.__dataclass_fields__})
+        for how in ("told", "found"):
+            text += truth_registry(truth, f"{pid}_{how}", base.relative(e.recording),
+                                   DEMO_DEVICE_ID, p, how == "told", base.relative(e.truth))
+            text += f"bed_calibration_s = {list(e.bed_calibration_s)}\n" \
+                if e.bed_calibration_s else ""
+    reg2 = root / "data" / "study_told_found.toml"
+    reg2.write_text(text)
+    reg = load_registry(reg2)
+    for pid in base.patients:
+        truth = Truth.load(base.patient(pid).truth)
+        for how in ("told", "found"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = process(f"{pid}_{how}", registry=reg, cache=False, progress=False)
+                rows.append({"case": "study", "seed": pid, "breath_deg": None, "how": how,
+                             "physiology": truth.params.get("physiology"),
+                             **score(res, truth)})
+            print(f"study {pid} {how}", file=sys.stderr)
+    return rows
+
+
+def _fmt(v, spec=".2f") -> str:
+    return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def table(rows: list[dict]) -> str:
+    """The results as markdown (one row per case, seed and how, then the goals)."""
+    out = ["| case | seed | breath deg | how | periods on head (h) | heading RMS deg | "
+           "worn as off min | off counted worn min (per spell) | re-taping found, mount "
+           "err deg (z axis) | within 30: truth % | diff pp | sector diff % | review |",
+           "|---|---|---:|---|---:|---:|---:|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        spells = ", ".join(f"{s['counted_worn_min']:.1f}/{s['true_min']:.0f}"
+                           for s in r["spells"]) or "-"
+        ret = ", ".join((f"yes {_fmt(x['mount_error_deg'])} (z {_fmt(x['z_error_deg'])})")
+                        if x["found"] else "no" for x in r["retapings"]) or "-"
+        b = r["breath_deg"]
+        if b is None and r["physiology"]:
+            b = r["physiology"]["breath_amp_deg"]
+        out.append(f"| {r['case']} | {r['seed']} | {_fmt(b)} | {r['how']} | "
+                   f"{r['periods_on_head']} ({r['periods_on_head_h']:.2f}) | "
+                   f"{_fmt(r.get('heading_rms_deg'))} | {r['worn_as_off_min']:.1f} | {spells} | "
+                   f"{ret} | {r['within30_true_pct']:.2f} | {r['within30_diff_pp']:+.2f} | "
+                   f"{r['sector_diff_pct']:.2f} | {r['review']} |")
+    return "\n".join(out)
+
+
+def goals(rows: list[dict]) -> str:
+    """Each goal of issue 26, told and found, over every row (worst case)."""
+    lines = ["| goal | told | found |", "|---|---|---|"]
+
+    def worst(how, f, agg=max):
+        vals = [v for r in rows if r["how"] == how for v in f(r)]
+        return agg(vals) if vals else None
+
+    checks = [
+        ("worn time falsely excluded, min per day [<= 2 per night of still sleep]",
+         lambda r: [r["worn_as_off_min"]], ".1f"),
+        ("off-head time counted as worn, min per spell >= 15 min [<= 5]",
+         lambda r: [s["counted_worn_min"] for s in r["spells"]], ".1f"),
+        ("re-tapings found [all]", lambda r: [x["found"] for x in r["retapings"]], None),
+        ("mount error of a re-taping with a bed calibration, deg [<= 2]",
+         lambda r: [x["mount_error_deg"] for x in r["retapings"]
+                    if x["mount_error_deg"] is not None and x["method"] == "bed calibration"],
+         ".2f"),
+        ("head z axis error of a re-taping without one (estimated), deg [<= 2]",
+         lambda r: [x["z_error_deg"] for x in r["retapings"]
+                    if x["z_error_deg"] is not None and x["method"] != "bed calibration"],
+         ".2f"),
+        ("|time within 30 deg - truth|, pp [<= 0.5]",
+         lambda r: [abs(r["within30_diff_pp"])], ".2f"),
+        ("clinical sector histogram, % in another cell [<= 1]",
+         lambda r: [r["sector_diff_pct"]], ".2f"),
+    ]
+    for name, f, spec in checks:
+        cells = []
+        for how in ("told", "found"):
+            if spec is None:
+                vals = [v for r in rows if r["how"] == how for v in f(r)]
+                cells.append(f"{sum(vals)}/{len(vals)}" if vals else "-")
+            else:
+                cells.append(_fmt(worst(how, f), spec))
+        lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
+    br = [r for r in rows if r["case"] == "breathing" and r["how"] == "found"]
+    if br:
+        for seed in sorted({r["seed"] for r in br}):
+            rs = {r["breath_deg"]: r for r in br if r["seed"] == seed}
+            base = rs.get(None, {}).get("heading_rms_deg")
+            txt = ", ".join(f"{b}: {_fmt(rs[b].get('heading_rms_deg'))}"
+                            f" ({_fmt(rs[b].get('heading_rms_deg') / base, '.2f')}x)"
+                            for b in BREATHS[1:] if b in rs and base)
+            lines.append(f"| heading RMS deg, seed {seed}, no breathing {_fmt(base)} "
+                         f"[<= 1.5x] | | {txt} |")
+    return "\n".join(lines)
+
+
+def write_results(path: Path, md: str) -> None:
+    """Replace the ``clinical`` section of ``path`` (RESULTS.md; added at the end if
+    absent)."""
+    begin, end = "<!-- clinical: benchmarks/bench_clinical.py -->", "<!-- /clinical -->"
+    text = path.read_text() if path.exists() else ""
+    block = f"{begin}\n{md}\n{end}"
+    if begin in text and end in text:
+        text = text[:text.index(begin)] + block + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    fsutil.write_text(path, text)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hours", type=float, default=8.0, help="hours after the end of surgery")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--six-faces", action="store_true",
-                    help="cube also rested on its six faces (accelerometer values from the cube)")
+    ap.add_argument("--hours", type=float, default=10.0, help="hours after the end of surgery")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102])
+    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    ap.add_argument("--study", type=int, default=0, help="patients of the demo study (0: none)")
+    ap.add_argument("--study-hours", type=float, default=24.0)
+    ap.add_argument("--out", type=Path, default=OUT, help="the JSON written")
+    ap.add_argument("--results", type=Path, default=RESULTS,
+                    help="the RESULTS.md whose clinical section is replaced")
     args = ap.parse_args(argv)
     t_run = time.perf_counter()
-    rows = []
     with tempfile.TemporaryDirectory(prefix="bench_clinical_") as tmp:
         root = Path(tmp)
-        t_sim = time.perf_counter()
-        reg_path, errors = build_study(root, args.seeds, args.hours, args.six_faces)
-        t_sim = time.perf_counter() - t_sim
-        reg = load_registry(reg_path)
-        p0 = PipelineParams()
-        for s in args.seeds:
-            entry = reg.patient(f"p{s}")
-            truth = Truth.load(entry.truth)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                t = time.perf_counter()
-                res = process(f"p{s}", registry=reg, cache=False, progress=False)
-                t_pipe = time.perf_counter() - t
-                ep_pipe = res.posture()
-                pipe = score(ep_pipe, truth)
-                changes = ep_pipe.mount_changes
-                del res, ep_pipe
-                t = time.perf_counter()
-                ep, stretches, fit, t0, cal, t_fit = with_stretches(entry, p0.for_patient(entry),
-                                                             reg.sensors_dir)
-                t_wired = time.perf_counter() - t
-                wired = score(ep, truth)
-                ep_d, stretches_d, *_ = with_stretches(entry, p0.for_patient(entry),
-                                                       reg.sensors_dir, changes)
-                detected = score(ep_d, truth)
-            off_err = (1000 * np.abs(fit.raw_offset_g - np.asarray(errors[s].acc_offset_g))
-                       ).tolist() if fit.ok else None
-            rows.append({"seed": s, "pipeline": pipe, "stretches": wired,
-                         "stretches_detected": detected,
-                         "mount_changes_detected": [str(x) for x in changes["end"]],
-                         "mounts": mount_scores(stretches, truth, t0),
-                         "mounts_detected": mount_scores(stretches_d, truth, t0),
-                         "acc_fit": {**fit.summary(), "offset_error_mg": off_err},
-                         "cube_acc_method": cal.acc_method,
-                         "true_acc_offset_mg": (1000 * np.asarray(errors[s].acc_offset_g)
-                                                ).tolist(),
-                         "timings_s": {"pipeline": t_pipe, "stretches": t_wired,
-                                       "acc_fit": t_fit}})
-            print(f"seed {s}: pipeline {t_pipe:.1f} s, with stretches {t_wired:.1f} s (of which "
-                  f"the accelerometer fit {t_fit:.1f} s)",
-                  file=sys.stderr)
+        rows = run_cases(root, args.cases, args.seeds, args.hours)
+        study = run_study(root, args.study, args.study_hours) if args.study else []
     run_s = time.perf_counter() - t_run
-    print_table(rows, args, run_s, t_sim)
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    fsutil.write_text(OUT, json.dumps({"hours": args.hours, "seeds": args.seeds,
-                                       "six_faces": args.six_faces, "run_s": run_s,
-                                       "simulate_s": t_sim, "rows": rows},
-                                      indent=1, default=float))
-    print(f"\nwrote {OUT.relative_to(Path(__file__).parent.parent)}")
+    md = ["## A living head (`benchmarks/bench_clinical.py`, issue 26)\n",
+          f"{args.hours:g} h days after surgery, seeds {args.seeds} (not used to set the "
+          f"thresholds), run {run_s:.0f} s. *told*: the registry lists every off-head spell "
+          "and re-taping; *found*: it lists none. Spells: counted worn / true min.\n",
+          "### Goals (worst case over every row)\n", goals(rows + study), "",
+          "### Cases\n", table(rows)]
+    if study:
+        md += ["", f"### The demo study ({args.study} patients, {args.study_hours:g} h)\n",
+               goals(study), "", table(study)]
+    text = "\n".join(md)
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fsutil.write_text(args.out, json.dumps({"args": vars(args), "run_s": run_s, "rows": rows,
+                                            "study": study}, indent=1, default=str))
+    write_results(args.results, text)
     return 0
-
-
-def print_table(rows: list[dict], args, run_s: float, t_sim: float) -> None:
-    cube = "six faces (accelerometer values)" if args.six_faces else "thesis protocol (3 poses)"
-    print(f"# Clinical study days: {args.hours:g} h after surgery, seeds {args.seeds}, cube "
-          f"{cube}; run {run_s:.0f} s (simulation {t_sim:.0f} s)\n")
-    print("`pipeline` = eits.pipeline.process (the accelerometer calibrated from the "
-          "recording, one mount per taping from the registry's remounts); `stretches` = the "
-          "same functions called directly; `detected` = the tapings taken from the mount "
-          "changes the worn window detected instead of the registry. Targets in brackets.\n")
-    print("| seed | run | within 30 deg: truth % | ours % | diff pp [0.5] | reported % | "
-          "edge max err s [120] | spurious edges | spells >=10 min found/true | false "
-          "spells | sector diff % [2] |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|")
-    for r in rows:
-        for name in ("pipeline", "stretches", "stretches_detected"):
-            x = r[name]
-            label = name.replace("stretches_", "")
-            print(f"| {r['seed']} | {label} | {x['within30_true_pct']:.2f} | "
-                  f"{x['within30_ours_pct']:.2f} | {x['within30_diff_pp']:+.2f} | "
-                  f"{x['within30_reported_pct']:.2f} | {x['edge_max_err_s']:.0f} | "
-                  f"{x['edges_spurious']} | {x['spells_found']}/{x['spells_true']} | "
-                  f"{x['spells_false']} | {x['sector_diff_pct']:.2f} |")
-    print("\n| seed | mount | method | error vs true mount deg [2] | head tilt in its "
-          "calibration deg |")
-    print("|---|---:|---|---:|---:|")
-    for r in rows:
-        for k, m in [(k, m) for k, m in enumerate(r["mounts"])] + [
-                (f"{k} (detected)", m) for k, m in enumerate(r["mounts_detected"])]:
-            tilt = m["head_tilt_in_calibration_deg"]
-            print(f"| {r['seed']} | {k} | {m['method']}{'' if m['certain'] else ' (uncertain)'} | "
-                  f"{m['error_deg']:.2f} | {'-' if tilt is None else f'{tilt:.2f}'} |")
-    print("\n| seed | cube acc | fit ok | windows | poses | unit gravity min | max | offset "
-          "error mg [3] | residual mg before / after | reason |")
-    print("|---|---|---|---:|---:|---|---|---|---|---|")
-    for r in rows:
-        f = r["acc_fit"]
-        err = "-" if f["offset_error_mg"] is None else " ".join(
-            f"{v:.2f}" for v in f["offset_error_mg"])
-        reason = f["reason"].split(": ", 1)[-1][:90]
-        print(f"| {r['seed']} | {r['cube_acc_method'][:24]} | {f['ok']} | {f['n_windows']} | "
-              f"{f['n_poses']} | {f['axis_min']} | {f['axis_max']} | {err} | "
-              f"{f['residual_mg_before']:.1f} / {f['residual_mg_after']:.1f} | {reason} |")
 
 
 if __name__ == "__main__":

@@ -59,6 +59,10 @@ from eits.stationary import block_mean_temp, temperature_slope_gls
 MODELS = ("none", "linear_regression", "linear_interp", "nmni", "temperature",
           "temperature_interp")
 GYR_COLS = ["gyr_x_dps", "gyr_y_dps", "gyr_z_dps"]
+#: Columns of :func:`period_fits` (thesis tables 1-2 and each period's mean bias).
+FIT_COLUMNS = ["start", "stop", "t_start_s", "t_end_s",
+               *(f"{k}_{ax}" for k in ("alpha", "beta", "bias") for ax in "xyz"),
+               "temp_c", "duration_s"]
 
 
 class DriftWarning(UserWarning):
@@ -148,7 +152,8 @@ def period_fits(recording: Recording, periods: pd.DataFrame,
     of the rows (the bench's out-of-sample folds take them so)."""
     p = params or DriftParams()
     return _period_fits(recording, periods, p.temp_smooth_s) if len(periods) else \
-        pd.DataFrame()
+        pd.DataFrame({c: pd.Series(dtype=np.int64 if c in ("start", "stop") else np.float64)
+                      for c in FIT_COLUMNS})
 
 
 def fit(name: str, recording: Recording, periods: pd.DataFrame,

@@ -413,7 +413,8 @@ def _find_bed_calibration(rec: Recording, p: FrameParams, rp: RemountParams, at_
 
 def mount_stretches(recording: Recording, starts_s, params: FrameParams | None = None,
                     surgery_s: float = 0.0, *, bed_calibration_s: tuple | None = None,
-                    remount_params: RemountParams | None = None) -> list[MountStretch]:
+                    remount_params: RemountParams | None = None,
+                    worn_end_s: float | None = None) -> list[MountStretch]:
     """One mount per taping: the first from the bed calibration after the end of surgery,
     one more per re-taping.
 
@@ -432,6 +433,9 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     bed_calibration_s : (start, end), optional
         The first bed calibration's still window (registry ``bed_calibration_s``).
     remount_params : RemountParams
+    worn_end_s : float, optional
+        The removal, s from the start of the recording: a mount estimated from its stretch
+        uses only the stretch's time before it (not the table after the check-up).
 
     Returns
     -------
@@ -486,7 +490,9 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
                 out[-1].stop_s = a_s
                 i0 = int(t.searchsorted(a_s))
         if q is None:
-            q, est = _estimate_mount(recording, i0, i1, prev, rp)
+            i_end = i1 if worn_end_s is None else max(i0 + 1, min(i1, int(t.searchsorted(
+                worn_end_s))))
+            q, est = _estimate_mount(recording, i0, i_end, prev, rp)
             info.update(est)
             certain = False
             if q is None:

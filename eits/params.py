@@ -17,6 +17,7 @@ from dataclasses import dataclass, fields, is_dataclass
 
 from eits.drift import MODELS, DriftParams
 from eits.frames import FrameParams
+from eits.micromotion import MicroMotionParams
 from eits.posture import PostureParams
 from eits.stationary import StationaryParams
 
@@ -29,8 +30,8 @@ class PipelineParams:
 
     Attributes
     ----------
-    stationary, drift, frames, posture : each step's parameter dataclass, with its
-        documented defaults.
+    stationary, drift, frames, micromotion, posture : each step's parameter dataclass,
+        with its documented defaults.
     drift_model : str, default "temperature_interp"
         The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
         benchmarks, where it has the smallest heading error).
@@ -54,6 +55,7 @@ class PipelineParams:
     stationary: StationaryParams = StationaryParams()
     drift: DriftParams = DriftParams()
     frames: FrameParams = FrameParams()
+    micromotion: MicroMotionParams = MicroMotionParams()
     posture: PostureParams = PostureParams()
     drift_model: str = "temperature_interp"
     orientation: str = "offline"

@@ -43,11 +43,13 @@ from eits._numeric import SinceStart, background, small_pages
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
-from eits.epochs import epoch_table
+from eits.epochs import epoch_starts, epoch_table, sensor_table
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
 from eits.io import Recording, read_cwa
+from eits.micromotion import micro_motion
 from eits.params import PipelineParams
 from eits.stationary import read_periods, still_periods, write_periods
+from eits.wear import wear_status
 
 __all__ = ["PipelineParams", "Processed", "Signals", "process", "load", "cache_key",
            "code_hash"]
@@ -356,17 +358,29 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                 f"{reg.relative(reg.path)}: [patients.{patient_id}].surgery_end "
                 f"{entry.surgery_end} is after the end of the recording ("
                 f"{pd.Timestamp(rec.t_s[-1], unit='s').round('s')}, device clock); correct it")
-        stretches = mount_stretches(rec, stretch_starts(rec, getattr(entry, "remounts", ())),
-                                    p.frames, surgery_s, bed_calibration_s=w)
+        listed = stretch_starts(rec, getattr(entry, "remounts", ()))
+        stretches = mount_stretches(rec, listed, p.frames, surgery_s, bed_calibration_s=w)
+        # micro-motion (rotation-invariant: the same in sensor and head coordinates) and
+        # the off-head spells it shows: one that ends on the head starts a new mount
+        micro = micro_motion(rec.t_s, rec.gyr_dps, rec.acc_g, rec.fs_hz,
+                             epoch_starts(rec, p.epoch_s), p.micromotion)
+        found, removal_s = _remounts_after_spells(rec, entry, p, stretches, micro)
+        if found or removal_s is not None:
+            stretches = mount_stretches(rec, sorted(listed + found), p.frames, surgery_s,
+                                        bed_calibration_s=w, worn_end_s=removal_s)
         rec = to_head_frame_stretches(rec, stretches, inplace=True)
         q_mount, align = stretches[0].q_mount, dict(stretches[0].info)
         align["method"] = stretches[0].info.get("method", stretches[0].method)
         align["mounts"] = [m.as_dict() for m in stretches]
+        align["remounts_after_spells_s"] = [float(x) for x in found]
         for m in stretches[1:]:
+            how = ("after a detected off-head spell" if any(abs(m.start_s - x) <= 300
+                                                           for x in found) else "listed")
+            m.info["start"] = how
             if not m.certain:
-                warnings.warn(f"re-taped at {m.start_s:.0f} s: no bed calibration found "
-                              f"({m.method}); the direction figures after it are less certain",
-                              stacklevel=2)
+                warnings.warn(f"re-taped at {_clock(rec, m.start_s)} ({how}): no bed "
+                              f"calibration found ({m.method}); the direction figures after "
+                              "it are less certain", stacklevel=2)
         done("align")
         step("periods")
         # the figures' rate before drift correction, beside the still periods (both only read)
@@ -395,7 +409,7 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         step("epochs")
         wait_arrays = background(_arrays_after, arrays, rec, q)  # beside the epoch table
         try:
-            epochs = epoch_table(rec, q, p.epoch_s)
+            epochs = epoch_table(rec, q, p.epoch_s, micro)
         finally:
             arrays = wait_arrays()
         done("epochs")
@@ -431,6 +445,42 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
     if cache:
         _save(folder, reg.interim_dir, key, res)
     return res
+
+
+def _clock(rec: Recording, t_rel_s: float) -> str:
+    """A time in s from the start of the recording as the device's clock time."""
+    return f"{pd.Timestamp(rec.t_s[0] + t_rel_s, unit='s'):%Y-%m-%d %H:%M:%S}"
+
+
+def _remounts_after_spells(rec: Recording, entry: PatientEntry, p: PipelineParams,
+                           stretches, micro: dict) -> tuple[list[float], float | None]:
+    """Where the sensor came back on the head after an off-head spell (registry or
+    detected on the calibrated recording, :func:`eits.wear.wear_status` on
+    :func:`eits.epochs.sensor_table`) with no registry remount near it: s from the start
+    of the recording, each the start of a new mount; and the removal (s from the start,
+    None when it is after the recording) when a stretch after a re-taping must be
+    estimated without the table time after it."""
+    cues = sensor_table(rec, p.epoch_s, [(m.start_s, m.q_mount) for m in stretches], micro)
+    wp = p.posture.wear
+    with warnings.catch_warnings():  # the report's own detection warns (posture)
+        warnings.simplefilter("ignore")
+        wr = wear_status(cues, entry.surgery_end, removed=getattr(entry, "sensor_removed", None),
+                         off_head=getattr(entry, "off_head", ()) or (),
+                         remounts=getattr(entry, "remounts", ()) or (), params=wp)
+    known = [pd.Timestamp(r) for r in getattr(entry, "remounts", ()) or ()]
+    last = pd.Timestamp(rec.t_s[-1], unit="s") - pd.Timedelta(seconds=wp.end_tolerance_s)
+    out = []
+    for end in wr.spells["end"]:
+        end = pd.Timestamp(end)
+        if end >= min(wr.removal, last):
+            continue  # the spell runs into the removal or the end: not back on the head
+        if any(abs((end - r).total_seconds()) <= wp.remount_tolerance_s for r in known):
+            continue  # the registry's remount starts that mount
+        out.append(end)
+    removal_s = stretch_starts(rec, [wr.removal])[0]
+    if not (out or len(stretches) > 1) or removal_s >= rec.duration_s:
+        removal_s = None
+    return stretch_starts(rec, out), removal_s
 
 
 def _relative_message(msg: str, reg) -> str:

@@ -779,6 +779,51 @@ def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
     return fig
 
 
+def wear_cues(ep) -> plt.Figure:
+    """Why a stretch was taken as off the head: the micro-motion of a living head over the
+    sensor's noise floor (``R``, log scale, with the ``absent`` and ``present`` thresholds
+    of :class:`eits.wear.WearParams`) and the sensor temperature, against hours since the
+    end of surgery, with the off-head spells and the stretches flagged for review shaded."""
+    d = ep.df
+    wp = ep.params.wear
+    h = d["hours_since_surgery"].to_numpy()
+    ep_h = ep.epoch_s / 3600
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(12, 4.4), sharex=True)
+    r = d["micro_motion"].to_numpy(np.float64)
+    status = d["status"].astype(str).to_numpy()
+    for ax in (a1, a2):
+        for st, c in STATUS_SHADES.items():
+            for i, (a, b) in enumerate(zip(*_runs(status == st), strict=True)):
+                ax.axvspan(h[a], h[b - 1] + ep_h, color=c, alpha=0.5, lw=0,
+                           label=(f"{st}" if i == 0 and ax is a1 else None))
+        for i, row in enumerate(ep.review.itertuples()):
+            x0 = (row.start - ep.surgery_end).total_seconds() / 3600
+            x1 = (row.end - ep.surgery_end).total_seconds() / 3600
+            ax.axvspan(x0, x1, color="#6a4c93", alpha=0.25, lw=0,
+                       label="flagged for review" if i == 0 and ax is a1 else None)
+    if np.isfinite(r).any():
+        k = envelope_index(h, r)
+        a1.plot(h[k], np.clip(r[k], 0.3, None), color="k", lw=0.5, label="micro-motion R")
+        a1.set_yscale("log")
+        a1.axhline(wp.micro_absent, color="tab:red", lw=0.8, ls="--",
+                   label=f"absent below {wp.micro_absent:g}")
+        a1.axhline(wp.micro_present, color="tab:green", lw=0.8, ls="--",
+                   label=f"a living head from {wp.micro_present:g}")
+    else:
+        a1.text(0.5, 0.5, "micro-motion not measured", transform=a1.transAxes, ha="center")
+    a1.set_ylabel("micro-motion R")
+    if "temp_c" in d:
+        t = d["temp_c"].to_numpy(np.float64)
+        k = envelope_index(h, t)
+        a2.plot(h[k], t[k], color="tab:red", lw=0.6)
+    a2.set_ylabel("temperature (degC)")
+    a2.set_xlabel("hours since the end of surgery")
+    a2.set_xlim(h[0], h[-1] + ep_h)
+    fig.legend(loc="lower center", ncols=7, fontsize=7, frameon=False)
+    _place_axes(fig, left_in=0.72, bottom_in=0.504 + _XLABEL_IN, hspace_in=0.15)
+    return fig
+
+
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start and end (exclusive) positions of the runs of True."""
     m = np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]])

@@ -40,7 +40,8 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from eits.epochs import STATUSES, WearParams, epoch_length, wear_status
+from eits.epochs import epoch_length
+from eits.wear import REVIEW_COLUMNS, STATUSES, WearParams, micro_motion, wear_status
 
 CATEGORIES = ("supine", "left side", "right side", "prone", "upright", "head down")
 QUADRANTS = ("superior", "nasal", "inferior", "temporal")
@@ -70,7 +71,7 @@ class PostureParams:
     sectors : number of angular sectors of the sector plot (12, of 30 deg, centred on the
         head axes).
     rings_deg : ring edges of the sector plot, deg ((30, 60, 90)).
-    wear : the worn-window rule and its thresholds (:class:`eits.epochs.WearParams`).
+    wear : the worn-window rule and its thresholds (:class:`eits.wear.WearParams`).
     """
 
     thresholds_deg: tuple = (15.0, 30.0, 45.0, 60.0, 90.0)
@@ -89,16 +90,6 @@ class PostureParams:
     rings_deg: tuple = (30.0, 60.0, 90.0)
     wear: WearParams = WearParams()
 
-    # read-only aliases of the former off-head parameters (now in ``wear``)
-    @property
-    def off_head_temp_c(self) -> float:
-        """Alias of ``wear.cold_c`` (degC)."""
-        return self.wear.cold_c
-
-    @property
-    def off_head_min_s(self) -> float:
-        """Alias of ``wear.min_still_s`` (s)."""
-        return self.wear.min_still_s
 
 
 # =========================================================================== per epoch
@@ -205,7 +196,8 @@ class Epochs:
         The epoch table plus ``tilt_deg``, ``direction_deg``, ``thesis_direction_deg``,
         ``category``, ``graft_quadrant`` (operated eye known), ``clock``,
         ``hours_since_surgery``, ``night`` (clock time inside the night window),
-        ``status`` (:data:`eits.epochs.STATUSES`) and ``included`` (status "worn":
+        ``micro_motion`` (:func:`eits.wear.micro_motion`, NaN where not measured),
+        ``status`` (:data:`eits.wear.STATUSES`) and ``included`` (status "worn":
         counted in the figures).
     surgery_end : Timestamp
     params : PostureParams
@@ -215,6 +207,8 @@ class Epochs:
     spells : off-head spells (``start``, ``end``, ``duration_min``, ``source``, ``reason``).
     mount_changes : detected changes of the mount (``start``, ``end``, ``jump_deg``,
         ``rotation_deg``, ``registered``).
+    review : still stretches counted as worn on mixed evidence (``start``, ``end``,
+        ``duration_min``, ``reason``; :attr:`eits.wear.WearResult.review`).
     night : the (start, end) clock times used.
     warnings : assumptions the worn window rests on (also issued as warnings).
     """
@@ -230,6 +224,7 @@ class Epochs:
     mount_changes: pd.DataFrame = field(default_factory=pd.DataFrame)
     night: tuple = ("23:00", "07:00")
     warnings: list = field(default_factory=list)
+    review: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=REVIEW_COLUMNS))
 
     @classmethod
     def from_table(cls, epochs: pd.DataFrame, surgery_end=None,
@@ -254,7 +249,7 @@ class Epochs:
             Epoch length, s; default ``epochs.attrs["epoch_s"]`` or the spacing of ``t_s``.
         removed : Timestamp, optional
             Removal time (default: the entry's ``sensor_removed``; without one the removal
-            is detected or assumed, :func:`eits.epochs.wear_status`).
+            is detected or assumed, :func:`eits.wear.wear_status`).
         off_head : sequence of (start, end), optional
             Known off-head windows (default: the entry's ``off_head``).
         remounts : sequence of Timestamps, optional
@@ -298,13 +293,15 @@ class Epochs:
         t0 = pd.Timestamp(surgery_end)
         df["hours_since_surgery"] = (clock - t0).dt.total_seconds() / 3600
         df["night"] = _night_mask(clock, night)
+        df["micro_motion"] = micro_motion(df).astype(np.float32)
         wr = wear_status(df, t0, removed=removed, off_head=off_head, remounts=remounts,
                          params=p.wear, epoch_s=ep_s, clock=clock)
         df["status"] = pd.Categorical(wr.status, categories=list(STATUSES))
         df["included"] = wr.status == "worn"
         return cls(df, t0, p, epoch_s=ep_s, removal=wr.removal,
                    removal_source=wr.removal_source, spells=wr.spells,
-                   mount_changes=wr.mount_changes, night=night, warnings=list(wr.warnings))
+                   mount_changes=wr.mount_changes, night=night, warnings=list(wr.warnings),
+                   review=wr.review)
 
     def hours(self, n_epochs) -> float:
         """Hours covered by ``n_epochs`` epochs."""
@@ -503,8 +500,39 @@ def movement(ep: Epochs) -> dict:
 
 def off_head(ep: Epochs) -> pd.DataFrame:
     """Off-head spells inside the worn window: ``start``, ``end``, ``duration_min``,
-    ``source`` ("registry" or "detected") and ``reason`` (:func:`eits.epochs.wear_status`)."""
+    ``source`` ("registry" or "detected") and ``reason`` (:func:`eits.wear.wear_status`)."""
     return ep.spells.copy()
+
+
+PLACES = ("on the head", "in the bed, off the head", "on the table")
+
+
+def period_places(periods: pd.DataFrame, ep: Epochs) -> pd.Series:
+    """Where each still period was (:data:`PLACES`), from the status of the epoch at its
+    middle: worn (or before surgery or after removal with the micro-motion of a living
+    head, as in the operating room) on the head; off the head inside the worn window in
+    the bed (a pillow, the blanket or the bedside table); otherwise on the table."""
+    if not len(periods):
+        return pd.Series([], dtype=object, name="place")
+    mid = 0.5 * (periods["t_start_s"].to_numpy(np.float64) + periods["t_end_s"].to_numpy(
+        np.float64))
+    t = ep.df["t_s"].to_numpy(np.float64)
+    k = np.clip(np.searchsorted(t, mid, side="right") - 1, 0, len(t) - 1)
+    status = ep.df["status"].astype(str).to_numpy()[k]
+    alive = micro_motion(ep.df)[k] >= ep.params.wear.micro_present
+    place = np.where(status == "off head", PLACES[1],
+                     np.where((status == "worn") | (status == "excluded") | alive, PLACES[0],
+                              PLACES[2]))
+    return pd.Series(place, index=periods.index, name="place")
+
+
+def period_place_table(periods: pd.DataFrame, ep: Epochs) -> pd.DataFrame:
+    """Still periods and their hours per place (:func:`period_places`)."""
+    place = period_places(periods, ep)
+    dur = periods["duration_s"] if len(periods) else pd.Series([], dtype=float)
+    return pd.DataFrame({"periods": [int((place == p).sum()) for p in PLACES],
+                         "hours": [float(dur[place == p].sum() / 3600) for p in PLACES]},
+                        index=pd.Index(PLACES, name="where"))
 
 
 def data_quality(ep: Epochs) -> dict:
@@ -623,6 +651,8 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
         "off_head_spells_registry": int((spells["source"] == "registry").sum())
         if len(spells) else 0,
         "mount_changes": int(len(ep.mount_changes)),
+        "wear_review_stretches": int(len(ep.review)),
+        "wear_review_min": float(ep.review["duration_min"].sum()) if len(ep.review) else 0.0,
     }
     qc = qc or {}
     if gaps is None and isinstance(qc.get("gaps"), pd.DataFrame):
@@ -651,6 +681,7 @@ EXPORT_COLUMNS = {
     "graft quadrant": "graft_quadrant",
     "angular speed (deg/s)": "speed_dps",
     "temperature (degC)": "temp_c",
+    "micro-motion R": "micro_motion",
 }
 
 

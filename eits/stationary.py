@@ -37,9 +37,10 @@ class StationaryParams:
     ----------
     window_s : float, default 0.5
         Window length, s (VQF low-pass time constant: 0.5 s).
-    gyr_std_threshold_dps : float, default 0.3
-        Largest per-axis gyro standard deviation in a still window, deg/s (3x the
-        AX6 noise of 0.1 deg/s at 200 Hz).
+    gyr_std_threshold_dps : float, default 0.4
+        Largest per-axis gyro standard deviation in a still window, deg/s (4x the AX6
+        noise of 0.1 deg/s at 200 Hz: a breath of 0.3 deg at 0.4 Hz, the deepest and
+        fastest simulated, adds up to 0.27 deg/s in a 0.5 s window).
     acc_std_threshold_g : float, default 0.01
         Largest accelerometer standard deviation (norm over axes) in a still window, g.
     gyr_abs_threshold_dps : float, default 2.0
@@ -60,16 +61,22 @@ class StationaryParams:
     outlier_neighbours : int, default 4
         Periods on each side forming the neighbourhood of that test.
     refine_dps : float, default 0.1
-        0.5 s windows of a period whose mean rate is further than this from the period's
-        median are cut out (:func:`refine`): the slow ends of a smooth turn must not be
-        integrated as zero (10 times the noise of a window mean at 200 Hz).
+        Windows of a period whose mean rate over ``refine_window_s`` is further than this
+        from the period's median are cut out (:func:`refine`): the slow ends of a smooth
+        turn (a rotation of more than ``refine_dps * refine_window_s``, 0.8 deg) must not be
+        integrated as zero, deg/s.
+    refine_window_s : float, default 8
+        The mean rate of that test is taken over this long, s: at least a breath (0.125 Hz
+        and faster), so breathing's rate, which swings by up to 0.75 deg/s for a nod of
+        0.3 deg at 0.4 Hz but returns, leaves at most ``2 * nod / refine_window_s``
+        (0.075 deg/s) in it and a living head's still periods are kept.
     temp_smooth_s : float, default 120
         Moving average of the recorded temperature for the outlier test's temperature
         term, s (it is stored in 0.29 deg C steps).
     """
 
     window_s: float = 0.5
-    gyr_std_threshold_dps: float = 0.3
+    gyr_std_threshold_dps: float = 0.4
     acc_std_threshold_g: float = 0.01
     gyr_abs_threshold_dps: float = 2.0
     min_duration_s: float = 1.5
@@ -77,6 +84,7 @@ class StationaryParams:
     outlier_dps: float = 0.03
     outlier_neighbours: int = 4
     refine_dps: float = 0.1
+    refine_window_s: float = 8.0
     temp_smooth_s: float = 120.0
 
 
@@ -144,7 +152,8 @@ def still_periods(recording: Recording, params: StationaryParams | None = None,
         info["rejected"] = int((~keep).sum())
         use = use[keep]
     if len(use) and p.refine_dps > 0:
-        use = _refine(recording, use, p.refine_dps, p.window_s, p.min_period_s, gm)
+        use = _refine(recording, use, p.refine_dps, p.window_s, p.min_period_s, gm,
+                      p.refine_window_s)
     info["used"] = int(len(use))
     return use.reset_index(drop=True), info
 
@@ -207,20 +216,37 @@ def _consistent(recording: Recording, periods: pd.DataFrame, p: StationaryParams
 
 
 def refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float = 0.1,
-           window_s: float = 0.5, min_duration_s: float = 1.5) -> pd.DataFrame:
+           window_s: float = 0.5, min_duration_s: float = 1.5,
+           mean_over_s: float = 8.0) -> pd.DataFrame:
     """Trim and split still periods where the mean rate departs from the period's bias.
 
     The absolute limit of :func:`detect` has to sit above any zero bias, so the slow start
     and end of a smooth turn (being wheeled, turning over slowly) can pass as still. Inside
-    each period the 0.5 s windows whose mean rate differs from the period's median window
-    mean by more than ``max_dev_dps`` on any axis are cut out; what remains in runs of at
-    least ``min_duration_s`` is kept.
+    each period the ``window_s`` windows whose mean rate over ``mean_over_s`` (centred, cut
+    at the period's ends) differs from the period's median of it by more than
+    ``max_dev_dps`` on any axis are cut out; what remains in runs of at least
+    ``min_duration_s`` is kept. Averaging over a breath keeps the still periods of a
+    breathing head, whose rate oscillates about the bias: the mean rate of a stretch whose
+    attitude holds is the bias.
     """
-    return _refine(recording, periods, max_dev_dps, window_s, min_duration_s)
+    return _refine(recording, periods, max_dev_dps, window_s, min_duration_s,
+                   mean_over_s=mean_over_s)
+
+
+def _moving_mean(x: np.ndarray, k: int) -> np.ndarray:
+    """Centred moving mean over ``k`` rows, the window cut at both ends (rows, float64)."""
+    n = len(x)
+    c = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    i = np.arange(n)
+    lo = np.maximum(0, i - k // 2)
+    hi = np.minimum(n, lo + k)
+    lo = np.maximum(0, hi - k)
+    return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
 def _refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float, window_s: float,
-            min_duration_s: float, gm: np.ndarray | None = None) -> pd.DataFrame:
+            min_duration_s: float, gm: np.ndarray | None = None,
+            mean_over_s: float = 8.0) -> pd.DataFrame:
     """:func:`refine`; ``gm``: the gyroscope's means over windows of ``window_s`` when known
     (:func:`_detect`'s), else computed."""
     if not len(periods):
@@ -233,11 +259,13 @@ def _refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float, win
     w0 = np.minimum(-(-periods["start"].to_numpy(np.int64) // w), nw)
     w1 = np.minimum(periods["stop"].to_numpy(np.int64) // w, nw)
     starts, stops = [], []
+    k = max(1, int(round(mean_over_s / window_s)))
     for a, b in zip(w0, w1, strict=True):  # a loop over periods, not samples
         if b <= a:
             continue
-        ref = np.median(gm[a:b], axis=0)
-        keep = (np.abs(gm[a:b] - ref) <= max_dev_dps).all(axis=1)
+        mm = _moving_mean(gm[a:b], k)
+        ref = np.median(mm, axis=0)
+        keep = (np.abs(mm - ref) <= max_dev_dps).all(axis=1)
         edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.view(np.int8), [0]])))
         starts.append(a + edges[::2])
         stops.append(a + edges[1::2])

@@ -65,7 +65,8 @@ SUMMARY_COLUMNS = (
     "episodes_longest_min", "upright_hours_flagged", "tilt_median_deg",
     "speed_median_dps", "speed_p95_dps", "position_shifts_per_h", "immobility_bouts",
     "immobility_total_h", "hours_recorded", "worn_h", "off_head_h", "off_head_spells",
-    "off_head_spells_registry", "excluded_h", "mount_changes", "gaps", "gaps_total_s",
+    "off_head_spells_registry", "excluded_h", "mount_changes", "wear_review_stretches",
+    "wear_review_min", "gaps", "gaps_total_s",
     "skipped_blocks", "clipped_samples", "surgery_end", "removal_time", "removal_source",
 )
 #: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
@@ -469,7 +470,8 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
     sensor calibration, or a drift model that fell back to no correction 10 each ("bad");
     skipped blocks, clipped samples, gaps beyond ``max_gaps_s``, off-head time beyond
     ``max_off_head_h``, an assumed removal time, drift-model fallbacks, unregistered
-    mount changes and warnings 1 each ("check"). Columns: ``patient``, ``level``
+    mount changes, warnings and stretches counted as worn on mixed evidence (for review)
+    1 each ("check"). Columns: ``patient``, ``level``
     (ok, check, bad, failed), ``score``, ``issues`` (text) and the figures they rest on.
     """
     p = params or StudyParams()
@@ -501,6 +503,9 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
                 (num(r, "drift_fallbacks") > 0,
                  f"{num(r, 'drift_fallbacks'):.0f} drift-model fallbacks"),
                 (num(r, "warnings_count") > 0, f"{num(r, 'warnings_count'):.0f} warnings"),
+                (num(r, "wear_review_stretches") > 0,
+                 f"{num(r, 'wear_review_min'):.0f} min counted as worn on mixed evidence "
+                 "(review)"),
             ]
             for hit, text in bad:
                 if hit:
@@ -522,7 +527,8 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
                     "calibration_gyr_method": r.get("calibration_gyr_method"),
                     "drift_model": r.get("drift_model"),
                     "drift_fallbacks": r.get("drift_fallbacks"),
-                    "warnings_count": r.get("warnings_count")})
+                    "warnings_count": r.get("warnings_count"),
+                    "wear_review_min": r.get("wear_review_min")})
     df = pd.DataFrame(out, columns=["patient", "level", "score", "issues", *_QUALITY_FIGURES])
     if len(df):
         df = df.sort_values(["score", "patient"], ascending=[False, True], kind="stable")
@@ -531,7 +537,7 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
 
 _QUALITY_FIGURES = ("worn_h", "hours_recorded", "gaps", "gaps_total_s", "skipped_blocks",
                     "clipped_samples", "off_head_h", "calibrated", "calibration_gyr_method",
-                    "drift_model", "drift_fallbacks", "warnings_count")
+                    "drift_model", "drift_fallbacks", "warnings_count", "wear_review_min")
 
 
 # =========================================================================== cohort figures

@@ -24,7 +24,7 @@ key = ""  # the processed result to show (set by `eits report`; empty: process o
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
-from eits import pipeline, plots, reporting, stationary
+from eits import pipeline, plots, posture, reporting, stationary
 
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 periods = res.periods
@@ -38,6 +38,14 @@ display(HTML(reporting.page_header(res.patient)))
 # %%
 display(stationary.summary(periods, res.qc["duration_s"]))
 display(Markdown(reporting.periods_note(res)))
+
+# %% [markdown]
+# Where they were: a living head is never still, so on the head a period is a stretch whose
+# attitude holds while breathing and the pulse move it (its mean rate is the bias); on the
+# table or in the bed the sensor shows only its noise.
+
+# %%
+display(posture.period_place_table(periods, res.posture()))
 
 # %% [markdown]
 # ## Periods over the gyroscope signal (the whole recording, then its first 10 minutes)

@@ -158,6 +158,22 @@ display(Markdown(
 if len(oh):
     display(oh.assign(start=oh["start"].astype(str), end=oh["end"].astype(str)).rename(
         columns={"duration_min": "duration (min)"}).round(1).set_index("start"))
+if len(ep.review):
+    display(Markdown(f"Counted as worn on mixed evidence, for review: {len(ep.review)} "
+                     f"stretch(es), {ep.review['duration_min'].sum():.0f} min"))
+    display(ep.review.assign(start=ep.review["start"].astype(str),
+                             end=ep.review["end"].astype(str)).rename(
+        columns={"duration_min": "duration (min)"}).round(1).set_index("start"))
+
+# %% [markdown]
+# Why a stretch counts as off the head: a living head shows breathing and its pulse above
+# the sensor's own noise (micro-motion R), and stays warm; a sensor on a pillow or a table
+# shows neither. A still stretch without micro-motion is off the head; one with weak
+# micro-motion needs a cold or cooling sensor or a head-down attitude as well, else it is
+# counted as worn and flagged for review.
+
+# %%
+plots.show(plots.wear_cues(ep))
 display(Markdown("\n".join(f"- **warning:** {w}" for w in [*res.warnings, *ep.warnings])
                  or "No warnings."))
 

@@ -36,6 +36,14 @@ def test_bench_quick_writes_table_and_json(tmp_path):
     assert "# Orientation estimators" in md and "Sensitivity" in md
 
 
+def test_bench_clinical_scores_told_and_found(tmp_path):
+    out = run(BENCH / "bench_clinical.py", "--hours", "3", "--seeds", "0", "--cases", "pillow",
+              "--out", tmp_path / "c.json", "--results", tmp_path / "R.md", timeout=600)
+    rows = json.loads((tmp_path / "c.json").read_text())["rows"]
+    assert {r["how"] for r in rows} == {"told", "found"} and all(r["spells"] for r in rows)
+    assert "<!-- clinical" in (tmp_path / "R.md").read_text() and "| goal |" in out
+
+
 @pytest.mark.parametrize("script, args, text", [
     ("bench_read.py", ["--hours", "0.02"], "MB/s"),
     ("bench_simulate.py", ["--hours", "0.05"], "generate"),

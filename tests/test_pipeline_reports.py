@@ -142,3 +142,27 @@ def test_non_default_parameters_reach_every_page(project):
     cols = ["heading_rms_deg", "tilt_rms_deg"]
     assert not np.allclose(mine.loc["temperature_interp", cols].astype(float),
                            theirs.loc["temperature_interp", cols].astype(float))
+
+
+def test_no_usable_still_period_still_makes_every_page_and_export(project):
+    """No still period at all: the fallback model is named on the first screen, and every
+    page and export is made (nothing raises on the empty tables)."""
+    from eits.params import PipelineParams
+    from eits.reporting import build_patient_report
+
+    p = PipelineParams.from_dict({"stationary.min_period_s": 1e9})
+    out = build_patient_report("p01", project / "reports-noperiods", params=p)
+    index = (out / "index.html").read_text()
+    first = index[:index.index("Where the head pointed")]
+    assert "fallback: none" in index and "no still period" in first
+    for page in ("02_stationary_periods.html", "03_drift_correction.html",
+                 "04_head_posture.html"):
+        html = (out / page).read_text()
+        assert "Traceback" not in html and "no still period" in html, page
+    periods = (out / "periods.csv").read_text().splitlines()
+    assert len(periods) == 1 and "t_start_s" in periods[0]  # the header, no row
+    for name in ("epochs.csv", "hourly.csv", "episodes.csv", "off_head.csv", "compliance.csv",
+                 "quality.json", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert json.loads((out / "quality.json").read_text())["drift_model"].endswith(
+        "(fallback: none)")

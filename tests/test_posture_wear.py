@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from eits import epochs as E
 from eits import posture
+from eits import wear as E
 
 START = pd.Timestamp("2026-03-02 10:00:00")  # recording start (sensor on a table)
 SURGERY_END = pd.Timestamp("2026-03-02 11:30:00")

@@ -65,31 +65,35 @@ def test_still_accelerometer_is_gravity_plus_errors(sim, sim_files):
     rec, truth = sim_files
     e = truth.errors
     still = truth.still.sort_values("stop", key=lambda s: s - truth.still.start).iloc[-5:]
-    for row in still.itertuples():
+    for row in still.itertuples():  # still but breathing: gravity sample by sample
         sl = slice(row.start, row.stop)
-        g_sensor = rotate(qconj(sim.q_sensor[row.start]), np.array([0.0, 0.0, 1.0]))
+        g_sensor = rotate(qconj(sim.q_sensor[sl]), np.array([0.0, 0.0, 1.0]))
         expected = g_sensor * np.array(e.acc_scale) + np.array(e.acc_offset_g)
         n = row.stop - row.start
         tol = 4 * e.acc_noise_g / np.sqrt(n) + 0.5 / 4096
-        np.testing.assert_allclose(rec.acc_g[sl].astype(float).mean(axis=0), expected, atol=tol)
-        assert np.std(rec.acc_g[sl], axis=0) == pytest.approx(
+        resid = rec.acc_g[sl].astype(float) - expected
+        np.testing.assert_allclose(resid.mean(axis=0), 0.0, atol=tol)
+        assert np.std(resid, axis=0) == pytest.approx(
             np.full(3, np.hypot(e.acc_noise_g, 1 / 4096 / np.sqrt(12))), rel=0.1)
 
 
-def test_sensor_errors_recovered_from_still_stretches(sim_files):
+def test_sensor_errors_recovered_from_still_stretches(sim, sim_files):
     rec, truth = sim_files
     e = truth.errors
     long = truth.still[truth.still.stop - truth.still.start > 200 * 60]
     assert len(long) >= 5
     means, temps = [], []
+    g = e.gyr_matrix()
     for row in long.itertuples():
         sl = slice(row.start + 200, row.stop - 200)
-        means.append(rec.gyr_dps[sl].astype(float).mean(axis=0))
+        # still but breathing: the measured rate less the true one is bias and noise
+        resid = rec.gyr_dps[sl].astype(float) - sim.gyr_true_dps[sl] @ g.T
+        means.append(resid.mean(axis=0))
         temps.append(np.interp(rec.t_s[sl], truth.bias_t_s, truth.temp_c).mean())
         # the mean still gyro is the true bias (white noise averages out)
         np.testing.assert_allclose(means[-1], truth.bias_at(rec.t_s[sl]).mean(axis=0),
                                    atol=0.01)
-        sd = rec.gyr_dps[sl].std(axis=0)
+        sd = resid.std(axis=0)
         expect_sd = np.hypot(e.gyr_noise_dps_per_sqrt_hz * np.sqrt(200), 1 / 32.768 / np.sqrt(12))
         np.testing.assert_allclose(sd, expect_sd, rtol=0.1)
     # bias = b0 + k (T - T_ref): least squares over the still periods

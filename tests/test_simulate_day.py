@@ -171,3 +171,32 @@ def test_spell_outside_the_wear_time_is_refused():
         simulate_patient(p, seed=1)
     with pytest.raises(TypeError):
         PatientParams(off_head_spell=((1.0, 0.5),))  # misspelt name
+
+
+def test_a_living_head_breathes_and_a_sensor_off_it_does_not():
+    from eits.simulate.physio import Physiology
+
+    p = PatientParams(duration_h=1.0, fs_hz=50.0, removal_h=1.0, after_removal_h=0.1,
+                      off_head_spells=((0.3, 0.2, "warm pillow"),), still_sleep=((0.6, 0.3),),
+                      breath_amp_deg=0.2, breath_hz=0.3)
+    sim = simulate_patient(p, seed=4, keep_full=True)
+    tr = sim.truth
+    t = sim.recording.t_s - sim.recording.t_s[0]
+    sleep = (t > 0.62 * 3600) & (t < 0.88 * 3600)
+    off = (t > 0.32 * 3600) & (t < 0.48 * 3600)
+    w = sim.gyr_true_dps
+    # breathing: the nod's rate 2 pi f A = 0.38 deg/s at its peak, on the head only
+    assert 0.15 < w[sleep, 0].std() < 0.4 and np.abs(w[off]).max() == 0.0
+    # the truth's head orientation nods by the amplitude about the still pose
+    k = (tr.t_s - tr.t_s[0] > 0.62 * 3600) & (tr.t_s - tr.t_s[0] < 0.88 * 3600)
+    ang = 2 * np.degrees(np.arctan2(tr.q_head[k, 1], tr.q_head[k, 0]))
+    assert 0.3 < np.ptp(ang - np.median(ang)) < 0.6
+    # the warm pillow keeps the sensor warm (a cooling pillow approaches the room)
+    temp = np.interp(t, tr.bias_t_s - tr.bias_t_s[0], tr.temp_c)
+    assert temp[off].min() > 29.0 and temp[off][-1] >= temp[off][0] - 0.2
+    assert tr.params["physiology"]["breath_amp_deg"] == 0.2
+    with pytest.raises(ValueError, match="breath_amp_deg"):
+        PatientParams(breath_amp_deg=5.0)
+    with pytest.raises(ValueError, match="where must be one of"):
+        PatientParams(off_head_spells=((1.0, 0.5, "sofa"),))
+    assert Physiology.draw(np.random.default_rng(0)).breath_amp_deg < 0.3

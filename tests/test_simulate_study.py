@@ -200,3 +200,23 @@ def test_truth_files_without_day_states_still_load(tmp_path):
     assert set(back.states().status) == {"worn"}
     np.testing.assert_allclose(back.mounts[0], sim.truth.q_mount)
     assert back.t0_epoch_s == pytest.approx(sim.truth.t0_epoch_s)
+
+
+def test_the_demo_study_holds_every_case_of_a_living_head(tmp_path):
+    """s01 re-taped after a pillow spell the registry does not list, s02 still sleep, s03
+    a warm pillow, s04 the bedside table, s05 a recording that starts on the head."""
+    import pandas as pd
+
+    from eits.simulate import make_study
+
+    reg = make_study(tmp_path / "raw", 5, seed=4, hours=3.0, fs_hz=25.0,
+                     registry=tmp_path / "data" / "s.toml")
+    truth = pd.read_csv(tmp_path / "raw" / "study" / "study_truth.csv").set_index("id")
+    assert truth.loc["s01", "off_head_places"].startswith("pillow")
+    assert truth.loc["s01", "noted_in_registry"] == 0
+    assert "[patients.s01]" in reg.read_text() and "off_head" not in reg.read_text().split(
+        "[patients.s01]")[1].split("[patients.s02]")[0]
+    assert isinstance(truth.loc["s02", "still_sleep_h"], str)
+    assert truth.loc["s03", "off_head_places"].startswith("warm pillow")
+    assert truth.loc["s04", "off_head_places"].startswith("table")
+    assert bool(truth.loc["s05", "starts_on_head"])

@@ -129,3 +129,24 @@ def assemble(w_rad_s, g_mat, bias_dps, noise_g, f_g, acc_scale, acc_offset_g, no
             gyr_out[i, k] = (g_mat[k, 0] * wx + g_mat[k, 1] * wy + g_mat[k, 2] * wz
                              + bias_dps[i, k] + noise_g[i, k])
             acc_out[i, k] = f_g[i, k] * acc_scale[k] + acc_offset_g[k] + noise_a[i, k]
+
+
+@njit(cache=True)
+def breathe(q_s, r_h, q_mount, on_head) -> None:
+    """``q_s[i] = q_s[i] * exp(conj(q_m) r_h q_m)`` in place for the samples on the head: a
+    small head rotation ``r_h`` (head coordinates, rad) seen by the sensor through the mount
+    in force ``q_mount[i]``; the rate and specific force follow from the orientation as
+    everywhere (finite differences, gravity in body coordinates)."""
+    for i in range(q_s.shape[0]):
+        if not on_head[i]:
+            continue
+        mw, mx, my, mz = q_mount[i, 0], -q_mount[i, 1], -q_mount[i, 2], -q_mount[i, 3]
+        vx, vy, vz = r_h[i, 0], r_h[i, 1], r_h[i, 2]
+        tx = 2.0 * (my * vz - mz * vy)
+        ty = 2.0 * (mz * vx - mx * vz)
+        tz = 2.0 * (mx * vy - my * vx)
+        ew, ex, ey, ez = _exp(vx + mw * tx + (my * tz - mz * ty),
+                              vy + mw * ty + (mz * tx - mx * tz),
+                              vz + mw * tz + (mx * ty - my * tx))
+        q_s[i, 0], q_s[i, 1], q_s[i, 2], q_s[i, 3] = _mul(q_s[i, 0], q_s[i, 1], q_s[i, 2],
+                                                          q_s[i, 3], ew, ex, ey, ez)

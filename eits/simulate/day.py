@@ -65,7 +65,7 @@ class DayStates:
         self.mounts = [] if first_mount is None else [first_mount]
         self.mount_t, self.mount_i = [0.0], [0]
         self.status_t, self.status_c = [0.0], [STATUSES.index("worn")]
-        self.off: list = []  # (start, end) off the head: room temperature
+        self.off: list = []  # (start, end, target degC or None = room, off the head)
         self.quiet: list = []  # (start, end) without small head movements
         self.vibration: list = []  # (start, end) on a table
         self.nods: list = []  # extra bed calibrations' nods
@@ -79,12 +79,20 @@ class DayStates:
         return t_off
 
     def off_head_spell(self, tr: Trajectory, p, t_on: float, heading_deg: float,
-                       rng: np.random.Generator, posture_t: list, posture_c: list) -> np.ndarray:
-        """Taken off now, face up on the pillow until ``t_on``, re-taped at a new random
-        mount with the head supine at the bed's heading, then (``p.remount_bed_calibration``)
-        a bed calibration as at the start. Returns the new supine rest pose (no heading)."""
+                       rng: np.random.Generator, posture_t: list, posture_c: list,
+                       where: str = "pillow", warm_c: float | None = None) -> np.ndarray:
+        """Taken off now and left until ``t_on`` ``where``: "pillow" (face up, cooling),
+        "warm pillow" (face up under the blanket, kept at ``warm_c``) or "table" (the
+        bedside table: flat, ``p.table_face``, room temperature, table vibration); then
+        re-taped at a new random mount with the head supine at the bed's heading, then
+        (``p.remount_bed_calibration``) a bed calibration as at the start. Returns the new
+        supine rest pose (no heading)."""
         t_off = self._taken_off(tr, "off head")
-        tr.move_to(table_pose(rng, "up", p.pillow_tilt_deg), 4.0)
+        if where == "table":
+            tr.move_to(table_pose(rng, p.table_face, 0.0), 5.0)
+            self.vibration.append((t_off + 5.0, t_on - 5.0))
+        else:
+            tr.move_to(table_pose(rng, "up", p.pillow_tilt_deg), 4.0)
         tr.hold(max(1.0, t_on - 4.0 - tr.t))
         self.mounts.append(draw_mount(rng, p.mount_max_deg))
         rest = qmul(_rot("x", rng.normal(0, 3)), _rot("y", rng.normal(0, 2)))
@@ -99,9 +107,9 @@ class DayStates:
         self.status_t.append(tr.t), self.status_c.append(STATUSES.index("worn"))
         posture_t += [t_off, tr.t]
         posture_c += [POSTURES.index("off head"), 0]
-        self.off.append((t_off, tr.t))
+        self.off.append((t_off, tr.t, warm_c if where == "warm pillow" else None))
         angle = float(np.degrees(np.linalg.norm(rotvec(self.mounts[-1]))))
-        self.rows += [{"t0_s": t_off, "t1_s": tr.t, "kind": "off_head"},
+        self.rows += [{"t0_s": t_off, "t1_s": tr.t, "kind": "off_head", "detail": where},
                       {"t0_s": tr.t - 4.0, "t1_s": tr.t, "kind": "remount", "angle_deg": angle}]
         if p.remount_bed_calibration:
             c0 = tr.t
@@ -121,7 +129,7 @@ class DayStates:
         tr.move_to(table_pose(rng, p.table_face, 0.0), 5.0)
         tr.hold(t_end + 10 - tr.t)
         posture_t.append(t_removal), posture_c.append(POSTURES.index("off head"))
-        self.off.append((t_removal, t_end + 10))
+        self.off.append((t_removal, t_end + 10, None))
         self.quiet.append((t_removal - 5.0, t_end + 10))
         self.vibration.append((t_removal + 5.0, t_end + 10))
         self.rows.append({"t0_s": t_removal, "t1_s": t_end, "kind": "table"})
@@ -202,5 +210,5 @@ def prepend_pre_surgery(scene: _Scene, p, rng: np.random.Generator) -> _Scene:
         status_times=cat([0.0], [STATUSES.index("before surgery")], scene.status_times, worn),
         vibration_bouts=([(5.0, t_tape)] if t_tape > 5 else [])
         + [(a + t_pre, b + t_pre) for a, b in scene.vibration_bouts],
-        vibration_g=p.table_vibration_g,
+        vibration_g=p.table_vibration_g, physio=scene.physio,
     )

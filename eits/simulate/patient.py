@@ -26,8 +26,12 @@ from eits.simulate.day import (
     without_overlap,
 )
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
+from eits.simulate.physio import Physiology
 from eits.simulate.scene import Trajectory, _merge, _render, _rot, _Scene
 from eits.simulate.truth import POSTURES, Simulation
+
+#: Where a sensor lies during an off-head spell (:attr:`PatientParams.off_head_spells`).
+OFF_HEAD_PLACES = ("pillow", "warm pillow", "table")
 
 
 @dataclass
@@ -72,11 +76,22 @@ class PatientParams:
         "down" or "random" (either, from the seed).
     table_vibration_g : default 0.0005. Rms accelerometer vibration on a table, g (no
         rotation).
-    off_head_spells : default () (off). ((start_h, duration_h), ...) after the end of
-        surgery: the sensor lies face up on the pillow, still, cooling to room
-        temperature (:attr:`TemperatureModel.off_tau_s`), and is then re-taped at a new
-        random mount (3 deg to ``mount_max_deg``). Spells must lie after the first bed
+    off_head_spells : default () (off). ((start_h, duration_h[, where]), ...) after the
+        end of surgery: the sensor lies still ``where``: "pillow" (the default: face up,
+        cooling to room temperature with :attr:`TemperatureModel.off_tau_s`), "warm
+        pillow" (face up under the blanket, keeping ``skin_c - 1`` degC) or "table" (the
+        bedside table: flat, room temperature, table vibration); it is then re-taped at a
+        new random mount (3 deg to ``mount_max_deg``). Spells must lie after the first bed
         calibration and before the end of wear and not overlap other spells.
+    still_sleep : default () (off). ((start_h, duration_h), ...) after the end of surgery:
+        still supine sleep, with neither turns nor small movements (only breathing and the
+        pulse move the head); the other events keep clear of it.
+    living : default True. Breathing and the pulse move the head whenever the sensor is on
+        it (:mod:`eits.simulate.physio`); False gives the perfectly still head of older
+        simulations.
+    breath_amp_deg, breath_hz, pulse_amp_deg : default None (drawn from the seed:
+        0.02-0.3 deg log-uniform, 0.15-0.4 Hz, a tenth of the breathing amplitude). The
+        breathing nod (peak, deg), its rate (Hz) and the pulse's peak rotation (deg).
     pillow_tilt_deg : default 8. Largest slant of the pillow under a face-up sensor, deg.
     remount_bed_calibration : default True. After each re-taping, a bed calibration as at
         the start (``calib_still_s`` supine still, then the nod).
@@ -113,6 +128,11 @@ class PatientParams:
     off_head_spells: tuple = ()
     pillow_tilt_deg: float = 8.0
     remount_bed_calibration: bool = True
+    still_sleep: tuple = ()
+    living: bool = True
+    breath_amp_deg: float | None = None
+    breath_hz: float | None = None
+    pulse_amp_deg: float | None = None
 
     def __post_init__(self):
         self.check()
@@ -157,15 +177,44 @@ class PatientParams:
             bad("after_removal_h", "needs removal_h (the time the sensor is taken off)")
         if self.table_face not in ("up", "down", "random"):
             bad("table_face", 'must be "up", "down" or "random"')
-        spells = self.off_head_spells
         try:
-            spells = [(float(a), float(b)) for a, b in spells]
-        except (TypeError, ValueError):
-            bad("off_head_spells", "must be a list of (start_h, duration_h) pairs")
-        for a, b in spells:
+            spells = [(float(x[0]), float(x[1]), str(x[2]) if len(x) > 2 else "pillow")
+                      for x in self.off_head_spells]
+            if any(len(x) not in (2, 3) for x in self.off_head_spells):
+                raise ValueError
+        except (TypeError, ValueError, IndexError):
+            bad("off_head_spells", "must be a list of (start_h, duration_h[, where]) items")
+        for a, b, where in spells:
             if not (math.isfinite(a) and math.isfinite(b)) or b <= 0:
                 bad("off_head_spells", f"spell ({a}, {b}): duration must be > 0 h")
+            if where not in OFF_HEAD_PLACES:
+                bad("off_head_spells", f"spell ({a}, {b}, {where!r}): where must be one of "
+                                       f"{', '.join(OFF_HEAD_PLACES)}")
         self.off_head_spells = tuple(spells)
+        try:
+            sleeps = [(float(a), float(b)) for a, b in self.still_sleep]
+        except (TypeError, ValueError):
+            bad("still_sleep", "must be a list of (start_h, duration_h) pairs")
+        if any(not (math.isfinite(a) and math.isfinite(b)) or b <= 0 for a, b in sleeps):
+            bad("still_sleep", "durations must be > 0 h")
+        self.still_sleep = tuple(sleeps)
+        for name in ("breath_amp_deg", "breath_hz", "pulse_amp_deg"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                  or not math.isfinite(v) or v < 0):
+                bad(name, "must be None (drawn) or a finite number >= 0")
+        if self.breath_amp_deg is not None and self.breath_amp_deg > 2.0:
+            bad("breath_amp_deg", "must be <= 2 deg (a breath nods the head by a fraction of a "
+                                  "degree)")
+
+    def physiology(self, rng: np.random.Generator) -> Physiology | None:
+        """The breathing and pulse of this patient (None when not ``living``): the fixed
+        values given here, the others drawn from ``rng``."""
+        if not self.living:
+            return None
+        fixed = {k: getattr(self, k) for k in ("breath_amp_deg", "breath_hz", "pulse_amp_deg")
+                 if getattr(self, k) is not None}
+        return Physiology.draw(rng, **fixed)
 
 
 def _heading(q_posture: np.ndarray, heading_deg: float) -> np.ndarray:
@@ -173,7 +222,7 @@ def _heading(q_posture: np.ndarray, heading_deg: float) -> np.ndarray:
 
 
 def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
-                   drng: np.random.Generator | None = None) -> _Scene:
+                   drng: np.random.Generator | None = None, seed: int = 0) -> _Scene:
     """The scene of a patient day. ``rng`` draws everything of the ordinary day, ``drng``
     the study-day states (so a day without them is the same as before they existed)."""
     drng = drng if drng is not None else np.random.default_rng(0)
@@ -204,13 +253,20 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
         events.append({"t0_s": float(t_start), "t1_s": float(t_end), "kind": kind, **detail})
         return True
 
-    for a_h, len_h in p.off_head_spells:  # first: the other events keep clear of them
+    for a_h, len_h, where in p.off_head_spells:  # first: the other events keep clear
         reserve = len_h * 3600 + (p.calib_s if p.remount_bed_calibration else 0.0) + 5.0
-        if not add(a_h * 3600, reserve, "off_head", t_on_s=(a_h + len_h) * 3600):
+        if not add(a_h * 3600, reserve, "off_head", t_on_s=(a_h + len_h) * 3600,
+                   where=where):
             raise ValueError(
                 f"PatientParams.off_head_spells: spell ({a_h:g} h, {len_h:g} h) must start "
                 f">= {(calib_end + 60) / 3600:.3f} h, end (with its re-taping and bed "
                 f"calibration) <= {(dur - 60) / 3600:.3f} h and keep 30 s from other spells")
+    for a_h, len_h in p.still_sleep:  # still supine sleep: nothing else happens in it
+        if not add(a_h * 3600, len_h * 3600, "still_sleep"):
+            raise ValueError(
+                f"PatientParams.still_sleep: ({a_h:g} h, {len_h:g} h) must start >= "
+                f"{(calib_end + 60) / 3600:.3f} h, end <= {(dur - 60) / 3600:.3f} h and keep "
+                "30 s from off-head spells")
     add(p.checkup_h * 3600, p.checkup_min * 60, "checkup")
     add(dur - 20 * 60, 15 * 60, "checkup")
     for h in p.meal_clock_h:
@@ -245,6 +301,7 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
     events.sort(key=lambda e: e["t0_s"])
 
     # ------------------------------------------------------------ trajectory
+    tm = TemperatureModel()
     tr = Trajectory()
     heading = 0.0
     posture_t, posture_c = [0.0], [0]
@@ -267,8 +324,12 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
         if gap > 0:
             tr.hold(gap)
         kind = e["kind"]
-        if kind == "off_head":  # taken off, face up on the pillow, re-taped at a new angle
-            rest = day.off_head_spell(tr, p, e["t_on_s"], heading, drng, posture_t, posture_c)
+        if kind == "off_head":  # taken off, left on the pillow or table, re-taped
+            rest = day.off_head_spell(tr, p, e["t_on_s"], heading, drng, posture_t, posture_c,
+                                      where=e["where"], warm_c=tm.skin_c - 1.0)
+            continue
+        if kind == "still_sleep":  # lying still: the trajectory holds, no fidgets
+            day.quiet.append((e["t0_s"], e["t1_s"]))
             continue
         if kind == "bed_move":
             heading += e["heading_change_deg"]
@@ -323,7 +384,6 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
     amp_t = np.arange(0.0, dur + 3600, 3600.0)
     amp_v = np.where([is_night(x) for x in amp_t], 0.8 * DEG, 2.0 * DEG)
     # temperature targets on a 1 min grid: skin, blanket at night, cooler while upright
-    tm = TemperatureModel()
     tt = np.arange(0.0, dur + 60.0, 60.0)
     tv = tm.skin_c + tm.night_delta_c * np.array([is_night(x) for x in tt], dtype=float)
     for a_s, b_s in upright:
@@ -334,16 +394,17 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
     if removed:  # taken off at the check-up; on a table until read out
         day.removal(tr, p, dur, end, drng, posture_t, posture_c)
     if day.off:  # off the head: room temperature, approached with the off-head time constant
-        tau = (np.array([0.0]), np.array([tm.tau_s]))
+        tau = (np.array([0.0]), np.array([tm.tau_s]))  # (a warm pillow keeps its own level)
         target = (tt, tv)
-        for a_s, b_s in day.off:
-            target = set_interval(*target, a_s, b_s, tm.room_c)
-            tau = set_interval(*tau, a_s, b_s, tm.off_tau_s)
+        for a_s, b_s, warm_c in day.off:
+            target = set_interval(*target, a_s, b_s, tm.room_c if warm_c is None else warm_c)
+            tau = set_interval(*tau, a_s, b_s, tm.off_tau_s if warm_c is None else tm.tau_s)
         (tt, tv), temp_tau = target, tau
+    if day.quiet:
         fidget = without_overlap(_merge(fidget), day.quiet)
     rows = day.rows + [e for e in events if e["kind"] != "off_head"]  # spells: own rows
     events_df = pd.DataFrame(rows, columns=["t0_s", "t1_s", "kind", "angle_deg",
-                                            "heading_change_deg"])
+                                            "heading_change_deg", "detail"])
     events_df = events_df.sort_values("t0_s", kind="stable").reset_index(drop=True)
     scene = _Scene(
         traj=tr.arrays(), duration_s=end, fs_hz=p.fs_hz, t0_epoch=t0_epoch,
@@ -355,8 +416,10 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
         posture_times=(np.asarray(posture_t), np.asarray(posture_c)), events=events_df,
         kind="patient", device_id=device_id, params=asdict(p), temp_tau=temp_tau,
         mounts=np.asarray(day.mounts), vibration_bouts=day.vibration,
-        vibration_g=p.table_vibration_g,
+        vibration_g=p.table_vibration_g, physio=p.physiology(np.random.default_rng([seed, 2])),
     )
+    if scene.physio is not None:
+        scene.params["physiology"] = asdict(scene.physio)
     if len(day.mount_t) > 1:
         scene.mount_times = (np.asarray(day.mount_t), np.asarray(day.mount_i))
         scene.status_times = (np.asarray(day.status_t), np.asarray(day.status_c))
@@ -395,5 +458,5 @@ def simulate_patient(
     params = params or PatientParams()
     params.check()
     errors = errors or SensorErrors.random(rng)
-    scene = _patient_scene(params, rng, device_id, np.random.default_rng([seed, 1]))
+    scene = _patient_scene(params, rng, device_id, np.random.default_rng([seed, 1]), seed)
     return _render(scene, errors, rng, keep_full, truth_fs_hz)

@@ -21,6 +21,7 @@ from eits.orientation.quaternion import from_rotvec, qconj, qmul, rotate, rotvec
 from eits.simulate._kernels import (
     assemble,
     body_rate,
+    breathe,
     catmull_rom,
     expmap_mul,
     mul_right,
@@ -28,6 +29,7 @@ from eits.simulate._kernels import (
     to_body,
 )
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
+from eits.simulate.physio import Physiology
 from eits.simulate.truth import STATUSES, Simulation, Truth
 
 _CHUNK = 1 << 20
@@ -144,6 +146,7 @@ class _Scene:
     status_times: tuple | None = None  # (times, codes into STATUSES)
     vibration_bouts: list = field(default_factory=list)  # (start, end) on a table
     vibration_g: float = 0.0  # rms accelerometer vibration in those bouts, g
+    physio: Physiology | None = None  # breathing and pulse while on the head (patients)
 
     def nods(self) -> list:
         if self.nod is None:
@@ -227,10 +230,17 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
             q_s[dyn] = mul_right(q_head_dyn, np.asarray(scene.q_mount, np.float64))
         else:
             q_s[dyn] = mul_rows(q_head_dyn, mount_at(tr[dyn])[0])
+        alive = np.zeros(tr.size, dtype=bool)
+        if scene.physio is not None:  # a living head: breathing and pulse (head frame)
+            q_m, alive = mount_at(tr)
+            breathe(q_s, scene.physio.rotation(tr)[0], q_m, alive)
         w = np.zeros((m, 3))
         nxt = min(tr.size - 1, m)
         need = np.zeros(m, dtype=bool)
-        need[:nxt] = dyn[:nxt] | dyn[1 : nxt + 1] | (seg[:nxt] != seg[1 : nxt + 1])
+        moving = dyn | alive
+        turn = np.zeros(m, dtype=bool)  # a movement (not breathing): not still in the truth
+        turn[:nxt] = dyn[:nxt] | dyn[1 : nxt + 1] | (seg[:nxt] != seg[1 : nxt + 1])
+        need[:nxt] = turn[:nxt] | alive[:nxt] | alive[1 : nxt + 1]
         if need.any():
             i = np.flatnonzero(need)
             w[i] = body_rate(q_s, tr, i)
@@ -238,9 +248,11 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
             w[m - 1] = w[m - 2]
         q_s = q_s[:m]
         dyn = dyn[:m]
+        moving = moving[:m]
         f_s = fs_static[seg[:m]]
-        lin = _linear_acc(scene, tr[:m][dyn])
-        f_s[dyn] = to_body(q_s[dyn], up + lin)
+        lin = np.zeros((m, 3))
+        lin[dyn] = _linear_acc(scene, tr[:m][dyn])
+        f_s[moving] = to_body(q_s[moving], up + lin[moving])
         tm = tr[:m]
         b = np.stack([np.interp(tm, grid, bias[:, i]) for i in range(3)], axis=1)
         noise_g = rng.normal(0, sd_g, (m, 3))
@@ -252,13 +264,13 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
             on = (k >= 0) & (tm < vib[np.clip(k, 0, None), 1])
             if on.any():
                 acc[c0:c1][on] += rng.normal(0, scene.vibration_g, (int(on.sum()), 3))
-        still[c0:c1] = ~dyn & ~need
+        still[c0:c1] = ~dyn & ~turn
         sel = truth_idx[(truth_idx >= c0) & (truth_idx < c1)]
         if scene.mount_times is None:
             q_truth[np.searchsorted(truth_idx, sel)] = qmul(q_s[sel - c0], qconj(scene.q_mount))
         else:  # no head orientation while the sensor is off the head: NaN
             q_m, on_head = mount_at(tr[sel - c0])
-            q_h = qmul(q_s[sel - c0], qconj(q_m))
+            q_h = qmul(q_s[sel - c0], qconj(q_m))  # the breathing head's orientation
             q_h[~on_head] = np.nan
             q_truth[np.searchsorted(truth_idx, sel)] = q_h
         if keep_full:

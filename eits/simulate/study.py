@@ -4,9 +4,11 @@ Each patient's day is a real study day (:class:`~eits.simulate.patient.PatientPa
 the sensor on a table before surgery, taped on in the operating room, worn ``hours``,
 removed at the check-up and left on a table until read out. Patients differ in
 compliance: a propensity ``c`` in [0, 1] (Beta distributed) sets how often and how long
-they turn to the side or prone; some have off-head spells (face up on the pillow, then
-re-taped at a new angle), some of which the nursing record notes (registry ``off_head``
-and ``remounts``); one recording has a corrupt stretch of blocks (zeroed and garbage
+they turn to the side or prone; every head breathes and has a pulse; some have off-head
+spells (on a cooling pillow, a warm pillow or the bedside table, then re-taped at a new
+angle), some of which the nursing record notes (registry ``off_head`` and ``remounts``),
+some still supine sleep, some recordings start on the head (:data:`CASE_PATIENTS` makes
+sure each case is there); one recording has a corrupt stretch of blocks (zeroed and garbage
 bytes) that the reader must skip. The outcome ``graft_detachment`` is drawn with a
 logistic probability that rises as the *realised* early compliance (fraction of the worn
 first 3 h with the head within ``compliant_tilt_deg`` of supine, from the truth) falls::
@@ -61,6 +63,14 @@ class StudyParams:
     corrupt_blocks : default (2, 3). Zeroed, then garbage blocks (random bytes after the
         block type, failing the checksum) in the corrupt recording (the last patient), at
         40 % of the file.
+    off_head_places : where a sensor lies during a spell
+        (:data:`eits.simulate.patient.OFF_HEAD_PLACES`), drawn uniformly.
+    still_sleep_prob, still_sleep_h : default 0.4, (1, 4). Chance of still supine sleep
+        soon after lights out (only breathing and the pulse move the head) and its range, h.
+    on_head_start_prob : default 0.2. Chance that the recording starts on the head (the
+        sensor taped on before it was started: no table time before surgery).
+
+    Patients s01-s05 always show one case each (:data:`CASE_PATIENTS`).
     """
 
     first_surgery: str = "2026-04-01 10:00:00"
@@ -79,6 +89,10 @@ class StudyParams:
     age_bands: tuple = ("50-59", "60-69", "70-79", "80-89")
     age_probs: tuple = (0.15, 0.35, 0.35, 0.15)
     corrupt_blocks: tuple = (2, 3)
+    off_head_places: tuple = ("pillow", "warm pillow", "table")
+    still_sleep_prob: float = 0.4
+    still_sleep_h: tuple = (1.0, 4.0)
+    on_head_start_prob: float = 0.2
 
 
 def corrupt_blocks(path: Path, first_block: int, n_zero: int, n_garbage: int,
@@ -95,37 +109,63 @@ def corrupt_blocks(path: Path, first_block: int, n_zero: int, n_garbage: int,
             f.write(rng.integers(0, 256, BLOCK_BYTES - 4, dtype=np.uint8).tobytes())
 
 
+#: Patients that always show one case of a living head's study day (issue 26), by index:
+#: an off-head spell on the pillow whose re-taping the registry does not list (s01), still
+#: supine sleep (s02), a warm pillow (s03), the bedside table (s04) and a recording that
+#: starts on the head, without table time (s05).
+CASE_PATIENTS = {0: "pillow", 1: "still sleep", 2: "warm pillow", 3: "table", 4: "on head"}
+
+
 def _patient_params(rng: np.random.Generator, sp: StudyParams, i: int, hours: float,
-                    fs_hz: float) -> tuple[PatientParams, float]:
+                    fs_hz: float) -> tuple[PatientParams, float, bool]:
+    """The day of patient ``i``, its compliance propensity and whether its off-head spells
+    must be left out of the registry (the re-taping is to be found)."""
     c = float(rng.beta(*sp.compliance_beta))
     lax = 1.0 - c
     end = pd.Timestamp(sp.first_surgery).normalize() + pd.Timedelta(days=i) + pd.Timedelta(
         minutes=round(rng.uniform(*sp.surgery_clock_h) * 60))
+    case = CASE_PATIENTS.get(i)
     spells = []
-    if i == 0 or rng.random() < sp.off_head_prob:
-        calib_s = PatientParams().calib_s
+    calib_s = PatientParams().calib_s
+    if case in ("pillow", "warm pillow", "table") or (case is None
+                                                     and rng.random() < sp.off_head_prob):
         lo = max(0.15 * hours, (calib_s + 120) / 3600)  # after the first bed calibration
         hi = min(0.8 * hours, hours - (calib_s + 120) / 3600)  # room for re-taping after
-        for _ in range(1 + int(rng.random() < 0.3)):
+        for k in range(1 + int(rng.random() < 0.3)):
             length_h = min(rng.uniform(*sp.off_head_min) / 60, 0.1 * hours)
             if hi - lo <= length_h:
                 break
             start_h = rng.uniform(lo, hi - length_h)
-            if all(start_h + length_h + 0.1 < a or start_h > a + b + 0.1 for a, b in spells):
-                spells.append((round(start_h, 4), round(length_h, 4)))
+            where = case if case and k == 0 else str(rng.choice(sp.off_head_places))
+            if all(start_h + length_h + 0.1 < a or start_h > a + b + 0.1 for a, b, _ in spells):
+                spells.append((round(start_h, 4), round(length_h, 4), where))
+    sleep = ()
+    if case == "still sleep" or (case is None and rng.random() < sp.still_sleep_prob):
+        clock_h = end.hour + end.minute / 60
+        a_h = (23.5 - clock_h) % 24 + float(rng.uniform(0.0, 1.0))  # soon after lights out
+        length_h = float(rng.uniform(*sp.still_sleep_h))
+        if case == "still sleep" and a_h + length_h >= hours - 1:  # a short study: by day
+            a_h, length_h = 0.3 * hours, min(length_h, 0.3 * hours)
+        if a_h + length_h < hours - 1 and all(a_h + length_h + 0.2 < a or a_h > a + b + 0.2
+                                              for a, b, _ in spells):
+            sleep = ((round(a_h, 4), round(length_h, 4)),)
+    pre_h = float(rng.uniform(*sp.pre_surgery_h))
+    surgery_min = float(rng.uniform(25, 60))
+    if case == "on head" or (case is None and rng.random() < sp.on_head_start_prob):
+        surgery_min = max(surgery_min, pre_h * 60 + 1)  # taped on before the recording
     p = PatientParams(
         duration_h=hours, fs_hz=fs_hz, start=end.isoformat(sep=" "),
-        pre_surgery_h=float(rng.uniform(*sp.pre_surgery_h)),
-        surgery_min=float(rng.uniform(25, 60)), removal_h=hours,
+        pre_surgery_h=pre_h, surgery_min=surgery_min, removal_h=hours,
         after_removal_h=float(rng.uniform(*sp.after_removal_h)),
-        off_head_spells=tuple(sorted(spells)),
-        remount_bed_calibration=bool(rng.random() < sp.remount_calibration_prob),
+        off_head_spells=tuple(sorted(spells)), still_sleep=sleep,
+        remount_bed_calibration=bool(case != "pillow"
+                                     and rng.random() < sp.remount_calibration_prob),
         side_turns_per_h_day=0.3 + 3.0 * lax, side_turns_per_h_night=0.2 + 1.5 * lax,
         side_turn_median_s=120.0 + 1500.0 * lax, side_turn_deg=(30.0, 60.0 + 30.0 * lax),
         prone_prob=0.02 + 0.2 * lax, toilet_visits=2 + int(round(4 * lax)),
         fidget_per_h_day=10.0 + 20.0 * lax,
     )
-    return p, c
+    return p, c, case == "pillow"
 
 
 def early_compliance(sim: Simulation, p: PatientParams, tilt_deg: float) -> float:
@@ -213,7 +253,7 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     rows = []
     for i in range(n):
         pid = f"s{i + 1:02d}"
-        p, c = _patient_params(rng, sp, i, hours, fs_hz)
+        p, c, unlisted = _patient_params(rng, sp, i, hours, fs_hz)
         sim = simulate_patient(p, errors, seed=seed * 1000 + i + 1, device_id=DEMO_DEVICE_ID)
         damage, bad = None, ""
         if i == corrupt_i:
@@ -251,10 +291,11 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
             f"bed_calibration_s = [{t_pre + 1:.1f}, {t_pre + p.calib_still_s - 1:.1f}]",
             f'truth = "{rel(truth)}"',
         ]
-        noted = [s for s in p.off_head_spells if rng.random() < sp.noted_prob]
+        noted = [s for s in p.off_head_spells if rng.random() < sp.noted_prob
+                 and not unlisted]
         if noted:
             spans = [(surgery_end + pd.Timedelta(hours=a), surgery_end + pd.Timedelta(hours=a + b))
-                     for a, b in noted]
+                     for a, b, _ in noted]
             lines.append("off_head = [" + ", ".join(f'["{_iso(a)}", "{_iso(b)}"]'
                                                     for a, b in spans) + "]")
             lines.append("remounts = [" + ", ".join(f'"{_iso(b)}"' for _, b in spans) + "]")
@@ -266,7 +307,10 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
         rows.append({"id": pid, "compliance_propensity": round(c, 4),
                      "early_compliance_true": round(ec, 4), "detachment_prob": round(prob, 4),
                      "graft_detachment": detach, "rebubbling": rebubble,
-                     "off_head_spells_h": ";".join(f"{a:g}+{b:g}" for a, b in p.off_head_spells),
+                     "off_head_spells_h": ";".join(f"{a:g}+{b:g}" for a, b, _ in p.off_head_spells),
+                     "off_head_places": ";".join(w for _, _, w in p.off_head_spells),
+                     "still_sleep_h": ";".join(f"{a:g}+{b:g}" for a, b in p.still_sleep),
+                     "starts_on_head": p.surgery_min >= p.pre_surgery_h * 60,
                      "noted_in_registry": len(noted), "corrupt_blocks": bad})
     _atomic_text(folder / "study_truth.csv", pd.DataFrame(rows).to_csv(index=False))
     _atomic_text(registry, "\n".join(lines))

@@ -49,8 +49,9 @@ class Truth:
         coordinates), ``mounts[0]``.
     bias_t_s, bias_dps : true gyroscope bias (sensor frame) on a 1 s grid.
     temp_c : true sensor temperature on the 1 s grid.
-    still : DataFrame of truly motionless intervals (``start``, ``stop`` sample index,
-        ``t_start_s``, ``t_end_s``).
+    still : DataFrame of still intervals (``start``, ``stop`` sample index,
+        ``t_start_s``, ``t_end_s``): no movement but, on a living head, breathing and the
+        pulse (:mod:`eits.simulate.physio`).
     posture : scheduled posture label on the 1 s grid (codes into :data:`POSTURES`).
     events : the schedule (DataFrame: t0_s, t1_s in s from the start of the recording,
         kind, detail).

@@ -1,0 +1,161 @@
+"""Micro-motion of a living head against the sensor's own noise floor.
+
+A head is never still: breathing nods it by a fraction of a degree at 0.15-0.4 Hz and the
+pulse moves it at the heart rate; a sensor on a pillow or a table shows only its noise. The
+cue is spectral. The rate (and the accelerometer) is averaged over blocks to about 20 Hz
+(block means of white noise stay white, so the noise floor stays flat), then in windows of
+``window_s`` (linear trend removed, Hann taper) the periodogram summed over the three axes
+(independent of the mount) is smoothed over ``smooth_bins`` bins. The statistic of a band
+is its largest smoothed bin over the mean of the floor band::
+
+    R_band = max_{f in band} P_s(f) / mean_{f in floor} P(f)
+
+The floor band (4-8 Hz) holds no head motion of a person lying in bed, so it measures the
+sensor's own noise in the same window and at the same temperature; with noise only
+``R`` is about 2 (the largest of ~30 bins), and breathing of 0.02 deg at 0.25 Hz already
+gives tens (its power sits in a few bins). Breathing and the pulse are narrow lines, so
+a peak over the floor is what distinguishes them from noise, 1/f noise included.
+Method and thresholds: docs/methods.md ("Off the head").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MicroMotionParams:
+    """Parameters of :func:`micro_motion`.
+
+    Attributes
+    ----------
+    rate_hz : float, default 20
+        Rate the signals are averaged down to, Hz (block means; at most the sample rate).
+    window_s : float, default 60
+        Window of one spectrum, s (frequency resolution 1 / window_s).
+    hop_s : float, default 15
+        Step between windows, s (each epoch takes the window centred nearest).
+    breath_hz : (float, float), default (0.1, 0.6)
+        Band of breathing, Hz (6-36 breaths per minute).
+    pulse_hz : (float, float), default (0.7, 2.5)
+        Band of the pulse, Hz (42-150 beats per minute).
+    floor_hz : (float, float), default (4, 8)
+        Band of the noise floor, Hz: above breathing, the pulse and its first harmonics
+        (clipped to 0.4-0.8 of the Nyquist rate of slow recordings).
+    smooth_bins : int, default 3
+        Bins averaged around each bin before the peak is taken (a breathing rate that
+        wanders within a window spreads over a few bins).
+    """
+
+    rate_hz: float = 20.0
+    window_s: float = 60.0
+    hop_s: float = 15.0
+    breath_hz: tuple = (0.1, 0.6)
+    pulse_hz: tuple = (0.7, 2.5)
+    floor_hz: tuple = (4.0, 8.0)
+    smooth_bins: int = 3
+
+
+def _block_means(x: np.ndarray, w: int) -> np.ndarray:
+    """Means of consecutive blocks of ``w`` rows (float64), the last partial block dropped;
+    in chunks, so no full-rate float64 copy is made."""
+    m = len(x) // w
+    out = np.empty((m, x.shape[1]))
+    rows = max(1, (1 << 20) // w)
+    for a in range(0, m, rows):
+        b = min(m, a + rows)
+        out[a:b] = x[a * w:b * w].reshape(b - a, w, x.shape[1]).mean(axis=1, dtype=np.float64)
+    return out
+
+
+def _bands(fs_d: float, p: MicroMotionParams):
+    nyq = 0.5 * fs_d
+    lo, hi = p.floor_hz
+    if hi > 0.8 * nyq:  # a slow recording: the floor just below its Nyquist rate
+        lo, hi = 0.4 * nyq, 0.8 * nyq
+    pulse = (p.pulse_hz[0], min(p.pulse_hz[1], 0.95 * lo))
+    return (lo, hi), tuple(p.breath_hz), pulse
+
+
+def _window_stats(x: np.ndarray, fs_d: float, n_win: int, starts: np.ndarray,
+                  p: MicroMotionParams) -> np.ndarray:
+    """(len(starts), 2): breathing- and pulse-band statistics of the windows of ``x``
+    (n, 3) starting at ``starts``."""
+    from scipy.ndimage import uniform_filter1d  # here: a report page imports no scipy
+
+    floor, breath, pulse = _bands(fs_d, p)
+    f = np.fft.rfftfreq(n_win, 1.0 / fs_d)
+    taper = np.hanning(n_win)
+    u = np.linspace(-1.0, 1.0, n_win)
+    basis = np.vstack([np.ones(n_win), u]).T  # mean and linear trend
+    proj = np.linalg.pinv(basis)
+    sel_floor = (f >= floor[0]) & (f <= floor[1])
+    k = max(1, int(p.smooth_bins))
+    out = np.full((len(starts), 2), np.nan)
+    step = 256
+    for c0 in range(0, len(starts), step):  # windows in batches
+        idx = starts[c0:c0 + step, None] + np.arange(n_win)[None, :]
+        seg = x[idx]  # (b, n_win, 3)
+        seg = seg - np.einsum("wk,bkc->bwc", basis, np.einsum("kw,bwc->bkc", proj, seg))
+        spec = np.abs(np.fft.rfft(seg * taper[None, :, None], axis=1)) ** 2
+        power = spec.sum(axis=2)  # summed over the axes: independent of the mount
+        ref = power[:, sel_floor].mean(axis=1)
+        smooth = uniform_filter1d(power, k, axis=1, mode="nearest")
+        for j, (lo, hi) in enumerate((breath, pulse)):
+            sel = (f >= lo) & (f <= hi)
+            if sel.any() and hi > lo:
+                out[c0:c0 + step, j] = smooth[:, sel].max(axis=1) / np.maximum(ref, 1e-30)
+    return out
+
+
+def micro_motion(t_s: np.ndarray, gyr_dps: np.ndarray | None, acc_g: np.ndarray,
+                 fs_hz: float, epoch_t_s: np.ndarray,
+                 params: MicroMotionParams | None = None) -> dict[str, np.ndarray]:
+    """Micro-motion statistics per epoch (see the module docstring).
+
+    Parameters
+    ----------
+    t_s : (n,) sample times, s; gyr_dps : (n, 3) rate, deg/s, or None (no gyroscope);
+    acc_g : (n, 3) accelerometer, g; fs_hz : nominal sample rate, Hz;
+    epoch_t_s : (m,) epoch start times, s (the epoch table's ``t_s``).
+
+    Returns
+    -------
+    dict of (m,) float32 arrays: ``micro_gyr_breath``, ``micro_gyr_pulse`` (NaN without a
+    gyroscope), ``micro_acc_breath``, ``micro_acc_pulse``: each the ratio ``R`` of its band
+    in the window centred nearest the epoch's middle (NaN where no full window fits).
+    """
+    p = params or MicroMotionParams()
+    w = max(1, int(round(fs_hz / p.rate_hz)))
+    fs_d = fs_hz / w
+    n_win = int(round(p.window_s * fs_d))
+    hop = max(1, int(round(p.hop_s * fs_d)))
+    m = len(epoch_t_s)
+    names = ("micro_gyr_breath", "micro_gyr_pulse", "micro_acc_breath", "micro_acc_pulse")
+    out = {k: np.full(m, np.nan, np.float32) for k in names}
+    n_d = len(t_s) // w
+    if n_d < n_win or m == 0:
+        return out
+    t_d = t_s[: n_d * w: w] + 0.5 * (w - 1) / fs_hz  # block centres
+    starts = np.arange(0, n_d - n_win + 1, hop)
+    centre = t_d[starts + n_win // 2]
+    # each epoch: the window whose centre is nearest its middle
+    mid = np.asarray(epoch_t_s, np.float64) + 0.5 * (np.median(np.diff(epoch_t_s))
+                                                     if m > 1 else 1.0)
+    j = np.clip(np.searchsorted(centre, mid), 1, len(centre) - 1) if len(centre) > 1 else \
+        np.zeros(m, np.int64)
+    if len(centre) > 1:
+        j = np.where(np.abs(centre[j - 1] - mid) <= np.abs(centre[j] - mid), j - 1, j)
+    half = 0.5 * p.window_s
+    covered = (mid >= centre[0] - half) & (mid <= centre[-1] + half)
+    for name, x in (("gyr", gyr_dps), ("acc", acc_g)):
+        if x is None:
+            continue
+        stats = _window_stats(_block_means(x, w), fs_d, n_win, starts, p)
+        for c, band in enumerate(("breath", "pulse")):
+            v = stats[j, c].astype(np.float32)
+            v[~covered] = np.nan
+            out[f"micro_{name}_{band}"] = v
+    return out
