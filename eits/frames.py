@@ -31,7 +31,8 @@ analysis; a re-taped mount is a bed calibration found later.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -63,6 +64,14 @@ class FrameParams:
         How long after the still window a nod may start, s.
     nod_min_deg : float, default 5
         Smallest nod (peak to peak about its axis) that fixes head x, deg.
+    clock_search_s : float, default 7200
+        When no bed calibration passes the checks of a re-taping's
+        (:class:`RemountParams`) in the ``search_s`` after the registered end of surgery,
+        one is searched this long before it, s: a device clock or a surgery time that is
+        off (a daylight-saving change) moves the calibration before the registered time.
+    late_s : float, default 600
+        A bed calibration found this long or more after the registered end of surgery, or
+        any time before it, gives a warning to check the clock and ``surgery_end``, s.
     """
 
     axis_map: tuple = ("x", "y", "z")
@@ -70,6 +79,8 @@ class FrameParams:
     min_still_s: float = 20.0
     nod_search_s: float = 120.0
     nod_min_deg: float = 5.0
+    clock_search_s: float = 7200.0
+    late_s: float = 600.0
 
 
 def _axis(spec: str) -> np.ndarray:
@@ -411,6 +422,54 @@ def _find_bed_calibration(rec: Recording, p: FrameParams, rp: RemountParams, at_
     return "; ".join(seen)
 
 
+def first_bed_calibration(recording: Recording, p: FrameParams, rp: RemountParams,
+                          surgery_s: float) -> tuple[np.ndarray, dict]:
+    """The bed calibration after the end of surgery, checked as a re-taping's is
+    (:func:`_not_a_bed_calibration`: a nod that returns, about a horizontal axis, a
+    plausible mount): searched from ``surgery_s`` for ``p.search_s``, else in the
+    ``p.clock_search_s`` before it (a clock that is off); one found before the registered
+    end of surgery or ``p.late_s`` after it gives a warning naming both times. Without any
+    the first still window after surgery is used as :func:`bed_alignment` does, with a
+    warning."""
+    src = recording.source or "recording"
+    t0 = float(recording.t_s[0])
+
+    def clock(x):
+        import pandas as pd
+
+        return f"{pd.Timestamp(t0 + x, unit='s'):%Y-%m-%d %H:%M:%S}"
+
+    s0 = max(0.0, float(surgery_s))
+    found = _find_bed_calibration(recording, p, rp, s0, s0)
+    if isinstance(found, str) and p.clock_search_s > 0 and s0 > 0:
+        early = max(0.0, s0 - p.clock_search_s)
+        sub = recording.select(0, int(SinceStart(recording.t_s).searchsorted(s0)))
+        found_early = _find_bed_calibration(sub, p, replace(rp, max_candidates=100),
+                                            s0 - p.search_s, early)
+        if not isinstance(found_early, str):
+            found = found_early
+    if isinstance(found, str):
+        q, info = bed_alignment(recording, p, search_from_s=s0)
+        info["checks"] = f"no bed calibration passed the checks: {found}"
+        warnings.warn(f"{src}: no bed calibration (still, then a nod that returns) after the "
+                      f"end of surgery at {clock(s0)} passed the checks; the first still "
+                      f"window at {clock(info['still_window_s'][0])} is taken for supine "
+                      f"({info['method']}); check surgery_end and the device clock, or give "
+                      "bed_calibration_s", stacklevel=3)
+        return q, info
+    q, info = found
+    at = float(info["still_window_s"][0])
+    if at < s0 or at - s0 >= p.late_s:
+        when = (f"{(s0 - at) / 60:.0f} min before" if at < s0 else
+                f"{(at - s0) / 60:.0f} min after")
+        warnings.warn(f"{src}: the bed calibration is at {clock(at)}, {when} the registered end "
+                      f"of surgery ({clock(s0)}): check surgery_end and the device clock (a "
+                      "daylight-saving change or a clock set wrong moves every registry time)",
+                      stacklevel=3)
+        info["clock_check"] = f"{(at - s0) / 60:+.0f} min from surgery_end"
+    return q, info
+
+
 def mount_stretches(recording: Recording, starts_s, params: FrameParams | None = None,
                     surgery_s: float = 0.0, *, bed_calibration_s: tuple | None = None,
                     remount_params: RemountParams | None = None,
@@ -468,7 +527,10 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     rp = remount_params or RemountParams()
     t = SinceStart(recording.t_s)
     end_s = float(t[-1])
-    q0, info0 = bed_alignment(recording, p, still_s=bed_calibration_s, search_from_s=surgery_s)
+    if bed_calibration_s is not None:  # the registry's window: taken as given
+        q0, info0 = bed_alignment(recording, p, still_s=bed_calibration_s)
+    else:
+        q0, info0 = first_bed_calibration(recording, p, rp, surgery_s)
     starts = sorted(float(s) for s in starts_s if surgery_s < float(s) < end_s)
     bounds = [max(0.0, float(surgery_s)), *starts, end_s]
     out = [MountStretch(bounds[0], bounds[1], q0, {**info0, "angle_to_previous_deg": None},

@@ -16,6 +16,7 @@ import typing
 from dataclasses import dataclass, fields, is_dataclass
 
 from eits.drift import MODELS, DriftParams
+from eits.faults import FaultParams
 from eits.frames import FrameParams
 from eits.micromotion import MicroMotionParams
 from eits.posture import PostureParams
@@ -30,8 +31,8 @@ class PipelineParams:
 
     Attributes
     ----------
-    stationary, drift, frames, micromotion, posture : each step's parameter dataclass,
-        with its documented defaults.
+    stationary, drift, frames, micromotion, faults, posture : each step's parameter
+        dataclass, with its documented defaults.
     drift_model : str, default "temperature_interp"
         The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
         benchmarks, where it has the smallest heading error).
@@ -56,6 +57,7 @@ class PipelineParams:
     drift: DriftParams = DriftParams()
     frames: FrameParams = FrameParams()
     micromotion: MicroMotionParams = MicroMotionParams()
+    faults: FaultParams = FaultParams()
     posture: PostureParams = PostureParams()
     drift_model: str = "temperature_interp"
     orientation: str = "offline"

@@ -44,6 +44,7 @@ from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
 from eits.epochs import epoch_starts, epoch_table, sensor_table
+from eits.faults import FAULTS, Faults, find_faults
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
 from eits.io import Recording, read_cwa
 from eits.micromotion import micro_motion
@@ -333,6 +334,7 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                 rec_sha = wait_hash()
                 timings["hash"] += time.perf_counter() - t_wait
         key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
+        faults = _find_faults(rec, p)
         done("read")
         step("calibrate")
         cal = load_calibration(entry.sensor, sensors_dir, allow_uncalibrated=p.allow_uncalibrated)
@@ -358,6 +360,12 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                 f"{reg.relative(reg.path)}: [patients.{patient_id}].surgery_end "
                 f"{entry.surgery_end} is after the end of the recording ("
                 f"{pd.Timestamp(rec.t_s[-1], unit='s').round('s')}, device clock); correct it")
+        if surgery_s < 0:
+            warnings.warn(f"{reg.relative(reg.path)}: [patients.{patient_id}].surgery_end "
+                          f"{entry.surgery_end} is {-surgery_s / 60:.0f} min before the "
+                          f"recording starts ({_clock(rec, 0.0)}, device clock): that time "
+                          "after surgery was not recorded; check surgery_end and the device "
+                          "clock", stacklevel=2)
         listed = stretch_starts(rec, getattr(entry, "remounts", ()))
         stretches = mount_stretches(rec, listed, p.frames, surgery_s, bed_calibration_s=w)
         # micro-motion (rotation-invariant: the same in sensor and head coordinates) and
@@ -392,6 +400,10 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                            "used": int(len(periods))}
         else:
             periods, period_info = still_periods(rec, p.stationary)
+        if len(periods) and len(faults.stretches):  # a stuck gyroscope looks still
+            bad = faults.overlaps(periods["start"].to_numpy(), periods["stop"].to_numpy())
+            periods = periods[~bad].reset_index(drop=True)
+            period_info = {**period_info, "faulty": int(bad.sum()), "used": int(len(periods))}
         if finish_check is not None:  # its warnings go where the calibration's belong
             n_steps = len(caught)
             acc_fit = finish_check()
@@ -410,6 +422,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         wait_arrays = background(_arrays_after, arrays, rec, q)  # beside the epoch table
         try:
             epochs = epoch_table(rec, q, p.epoch_s, micro)
+            epochs["fault"] = faults.epoch_bits(rec.t_s, epochs["t_s"].to_numpy())
+            epochs["valid"] &= epochs["fault"].to_numpy() == 0
         finally:
             arrays = wait_arrays()
         done("epochs")
@@ -445,6 +459,32 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
     if cache:
         _save(folder, reg.interim_dir, key, res)
     return res
+
+
+def _find_faults(rec: Recording, p: PipelineParams) -> Faults:
+    """The recording's sensor faults (:mod:`eits.faults`), each kind with a warning; an
+    impossible block temperature is replaced by its valid neighbours' (the drift model and
+    the off-head cues read temperature; the epochs that hold it are excluded anyway)."""
+    found = find_faults(rec, p.faults)
+    if not len(found.stretches):
+        return found
+    st = found.stretches
+    for bit, name in FAULTS.items():
+        sel = st[(st["bits"] & bit).astype(bool)]
+        if len(sel):
+            n = int((sel["stop"] - sel["start"]).sum())
+            first = _clock(rec, float(rec.t_s[int(sel["start"].iloc[0])] - rec.t_s[0]))
+            warnings.warn(f"{rec.source or 'recording'}: {name}: {n / rec.fs_hz / 60:.1f} min "
+                          f"from {first} ({len(sel)} stretch(es)); those epochs are excluded",
+                          stacklevel=2)
+    temp = rec.blocks["temp_c"].to_numpy(np.float64)
+    lo, hi = p.faults.temp_range_c
+    ok = np.isfinite(temp) & (temp >= lo) & (temp <= hi)
+    if not ok.all():
+        fixed = np.interp(np.arange(len(temp)), np.flatnonzero(ok), temp[ok]) if ok.any() \
+            else np.full(len(temp), 25.0)
+        rec.blocks["temp_c"] = fixed.astype(rec.blocks["temp_c"].dtype)
+    return found
 
 
 def _clock(rec: Recording, t_rel_s: float) -> str:

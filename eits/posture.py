@@ -598,6 +598,16 @@ def json_safe(x):
     return x
 
 
+def _fault_summary(ep: Epochs) -> dict:
+    """Minutes of epochs with a sensor fault (:mod:`eits.faults`) and what they were."""
+    from eits.faults import describe
+
+    bits = ep.df["fault"].to_numpy() if "fault" in ep.df else np.zeros(0, np.int8)
+    kinds = describe(bits, ep.epoch_s)
+    return {"fault_min": float(np.count_nonzero(bits) * ep.epoch_s / 60),
+            "faults": "; ".join(f"{k} {v:.1f} min" for k, v in kinds.items()) or None}
+
+
 def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = None) -> dict:
     """Headline figures of a patient: a flat, JSON-safe dict (every key in docs/summary.md).
 
@@ -651,6 +661,7 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
         "off_head_spells_registry": int((spells["source"] == "registry").sum())
         if len(spells) else 0,
         "mount_changes": int(len(ep.mount_changes)),
+        **_fault_summary(ep),
         "wear_review_stretches": int(len(ep.review)),
         "wear_review_min": float(ep.review["duration_min"].sum()) if len(ep.review) else 0.0,
     }
@@ -682,6 +693,7 @@ EXPORT_COLUMNS = {
     "angular speed (deg/s)": "speed_dps",
     "temperature (degC)": "temp_c",
     "micro-motion R": "micro_motion",
+    "sensor fault": "fault",
 }
 
 
@@ -699,6 +711,11 @@ def export_epochs(ep: Epochs) -> pd.DataFrame:
                          if col in d else None)
         elif col == "status":
             out[name] = d[col].astype(str)
+        elif col == "fault":
+            from eits.faults import FAULTS
+
+            bits = d[col].to_numpy(np.int64) if col in d else np.zeros(len(d), np.int64)
+            out[name] = ["; ".join(v for b, v in FAULTS.items() if x & b) for x in bits]
         elif col not in d:
             out[name] = np.nan
         else:

@@ -416,6 +416,9 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
         ("gaps", f"{len(res.gaps)} ({res.gaps['duration_s'].clip(lower=0).sum():.1f} s)"),
         ("skipped blocks", qc.get("n_blocks_skipped", 0)),
         ("clipped samples (acc / gyro)", f"{clipped_acc} / {clipped_gyr}"),
+        ("sensor faults (excluded)", summary.get("faults") or "none"),
+        ("counted as worn, for review", f"{s['wear_review_min']:.0f} min in "
+                                        f"{s['wear_review_stretches']} stretch(es)"),
         ("probably off the head", f"{s['off_head_min']:.0f} min in {s['off_head_spells']} "
                                   "spell(s)"),
         ("sensor calibration", "applied" if qc.get("calibrated") else "NONE"),

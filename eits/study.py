@@ -65,7 +65,8 @@ SUMMARY_COLUMNS = (
     "episodes_longest_min", "upright_hours_flagged", "tilt_median_deg",
     "speed_median_dps", "speed_p95_dps", "position_shifts_per_h", "immobility_bouts",
     "immobility_total_h", "hours_recorded", "worn_h", "off_head_h", "off_head_spells",
-    "off_head_spells_registry", "excluded_h", "mount_changes", "wear_review_stretches",
+    "off_head_spells_registry", "excluded_h", "mount_changes", "fault_min", "faults",
+    "wear_review_stretches",
     "wear_review_min", "gaps", "gaps_total_s",
     "skipped_blocks", "clipped_samples", "surgery_end", "removal_time", "removal_source",
 )
@@ -503,6 +504,8 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
                 (num(r, "drift_fallbacks") > 0,
                  f"{num(r, 'drift_fallbacks'):.0f} drift-model fallbacks"),
                 (num(r, "warnings_count") > 0, f"{num(r, 'warnings_count'):.0f} warnings"),
+                (num(r, "fault_min") > 0,
+                 f"sensor faults excluded: {r.get('faults') or ''}"),
                 (num(r, "wear_review_stretches") > 0,
                  f"{num(r, 'wear_review_min'):.0f} min counted as worn on mixed evidence "
                  "(review)"),
@@ -528,7 +531,8 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
                     "drift_model": r.get("drift_model"),
                     "drift_fallbacks": r.get("drift_fallbacks"),
                     "warnings_count": r.get("warnings_count"),
-                    "wear_review_min": r.get("wear_review_min")})
+                    "wear_review_min": r.get("wear_review_min"),
+                    "fault_min": r.get("fault_min")})
     df = pd.DataFrame(out, columns=["patient", "level", "score", "issues", *_QUALITY_FIGURES])
     if len(df):
         df = df.sort_values(["score", "patient"], ascending=[False, True], kind="stable")
@@ -537,7 +541,8 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
 
 _QUALITY_FIGURES = ("worn_h", "hours_recorded", "gaps", "gaps_total_s", "skipped_blocks",
                     "clipped_samples", "off_head_h", "calibrated", "calibration_gyr_method",
-                    "drift_model", "drift_fallbacks", "warnings_count", "wear_review_min")
+                    "drift_model", "drift_fallbacks", "warnings_count", "wear_review_min",
+                    "fault_min")
 
 
 # =========================================================================== cohort figures

@@ -81,3 +81,45 @@ reference_periods_min = [[0, 5], [60, 65]]
         os.environ["EITS_REGISTRY"] = old
 
 
+
+
+def simulated_folder(root: Path, params, *, seed: int = 9, device: int = 4323,
+                     mutate=None, entry: str = "", surgery_end=None) -> Path:
+    """A study folder in ``root``: a cube and the calibration of sensor ``device``, one
+    simulated patient ``p`` (``params``: a PatientParams, surgery end = its ``start``
+    unless ``surgery_end`` is given, removal at ``removal_h``), its recording changed by ``mutate(recording)`` before it is
+    written (a sensor fault, say); ``entry`` adds lines to the patient's entry. Returns
+    the registry path."""
+    import pandas as pd
+
+    from eits.calibration import estimate_from_cube
+    from eits.io import read_cwa
+    from eits.simulate import SensorErrors, simulate_cube, simulate_patient, write_simulation
+
+    raw = root / "data" / "raw"
+    e = SensorErrors.random(np.random.default_rng(seed + 1))
+    write_simulation(simulate_cube(e, seed=seed + 2, device_id=device), raw / "cube.cwa")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        estimate_from_cube(read_cwa(raw / "cube.cwa")).calibration.save(root / "data" / "sensors")
+    sim = simulate_patient(params, e, seed=seed, device_id=device)
+    if mutate is not None:
+        mutate(sim.recording)
+    write_simulation(sim, raw / "p.cwa")
+    end = pd.Timestamp(params.start) + pd.Timedelta(hours=params.removal_h or params.duration_h)
+    start = pd.Timestamp(surgery_end or params.start)
+    reg = root / "data" / "patients.toml"
+    reg.write_text(f"""
+[sensors."{device}"]
+cube_recording = "data/raw/cube.cwa"
+
+[patients.p]
+recording = "data/raw/p.cwa"
+sensor = {device}
+surgery_end = "{start.isoformat()}"
+sensor_removed = "{end.isoformat()}"
+operated_eye = "right"
+truth = "data/raw/p.truth.npz"
+{entry}
+""")
+    return reg

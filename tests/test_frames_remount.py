@@ -164,7 +164,8 @@ def test_registry_times_and_edge_cases(retaped):
     # no re-taping: one stretch, the same mount as bed_alignment
     only = mount_stretches(rec, [])
     q, _ = bed_alignment(rec)
-    assert len(only) == 1 and angle_deg(only[0].q_mount, q) < 1e-9
+    # the same window, found as a checked calibration (its edges to the sample)
+    assert len(only) == 1 and angle_deg(only[0].q_mount, q) < 1e-3
     # re-tapings before the end of surgery or after the recording are ignored
     assert len(mount_stretches(rec, [-5.0, 1e9])) == 1
     with pytest.raises(ValueError, match="no mount stretches"):

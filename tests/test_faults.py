@@ -1,0 +1,92 @@
+"""Sensor faults (eits.faults): a dead axis, a stuck gyroscope, clipping and impossible
+temperatures are found, their epochs excluded with the reason, shown in QC."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import simulated_folder
+
+from eits.faults import FAULTS, describe, find_faults
+
+START = "2026-03-02 14:00:00"
+
+
+def _day():
+    from eits.simulate import PatientParams
+
+    return PatientParams(duration_h=3.0, start=START, pre_surgery_h=0.2, surgery_min=10.0,
+                         removal_h=3.0, fs_hz=50.0, breath_amp_deg=0.1)
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    """An hour of a dead accelerometer x axis, 10 min of a gyroscope stuck at zero, two
+    minutes of impossible temperatures."""
+    from eits.config import load_registry
+    from eits.pipeline import process
+
+    def mutate(rec):
+        t = rec.t_s - rec.t_s[0]
+        h = 3600 * 0.2  # the end of surgery, s from the start
+        rec.acc_g[(t >= h + 3600) & (t < h + 7200), 0] = 0.0
+        rec.gyr_dps[(t >= h + 8000) & (t < h + 8600)] = 0.0
+        mid = rec.block_mid() / rec.fs_hz
+        rec.blocks.loc[(mid >= h + 9000) & (mid < h + 9120), "temp_c"] = 120.0
+
+    root = tmp_path_factory.mktemp("faults")
+    reg = load_registry(simulated_folder(root, _day(), mutate=mutate))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = process("p", registry=reg, cache=False, progress=False)
+        ep = res.posture()
+    return res, ep, [str(c.message) for c in caught] + res.warnings
+
+
+def test_each_fault_is_found_and_its_epochs_excluded(faulty):
+    res, ep, msgs = faulty
+    d = ep.df
+    h = d["hours_since_surgery"].to_numpy()
+    dead = (h >= 1.0 + 1 / 60) & (h < 2.0 - 1 / 60)
+    assert (d.loc[dead, "status"] == "excluded").all()
+    assert ((d["fault"].to_numpy() & 1) > 0)[dead].all()
+    stuck = (h >= 8000 / 3600 + 0.01) & (h < 8600 / 3600 - 0.01)
+    assert (d.loc[stuck, "status"] == "excluded").all()
+    s = res.summary()
+    assert s["fault_min"] == pytest.approx(60 + 10 + 2, abs=3)
+    for name in ("accelerometer stuck", "gyroscope stuck", "temperature out of range"):
+        assert name in s["faults"] and any(name in m for m in msgs)
+    # no false mount change from the dead axis, and no still period on the stuck gyroscope
+    assert not any("mount changed" in m for m in msgs)
+    t0 = float(d["t_s"].iloc[0]) - 3600 * float(h[0])
+    p = res.periods
+    assert not ((p["t_end_s"] > t0 + 8000) & (p["t_start_s"] < t0 + 8600)).any()
+    assert res.qc["periods"].get("faulty", 0) >= 1
+    # the drift model never saw 120 degC
+    assert res.model_table["temp_c"].max() < 60
+
+
+def test_the_exported_epochs_name_the_fault(faulty):
+    from eits.posture import export_epochs
+
+    _, ep, _ = faulty
+    out = export_epochs(ep)
+    assert "accelerometer stuck" in set(out["sensor fault"])
+    assert (out.loc[out["sensor fault"] != "", "status"] == "excluded").all()
+
+
+def test_clipping_and_a_clean_recording():
+    from eits.simulate import PatientParams, simulate_patient
+
+    sim = simulate_patient(PatientParams(duration_h=0.3, fs_hz=25.0), seed=1)
+    rec = sim.recording
+    assert not len(find_faults(rec).stretches)  # a working sensor: nothing
+    rec.gyr_dps[100:103, 2] = rec.device.gyr_range_dps  # full scale
+    f = find_faults(rec)
+    assert list(f.stretches["bits"]) == [8] and f.stretches["start"].iloc[0] == 100
+    bits = f.epoch_bits(rec.t_s, rec.t_s[0] + np.arange(int(rec.duration_s)))
+    assert describe(bits, 1.0) == {FAULTS[8]: pytest.approx(1 / 60)}
+    assert pd.Series(bits).astype(bool).sum() == 1
