@@ -206,7 +206,23 @@ def is_cached(processed: Processed, *, truth=None, vqf: str | None = None,
               bias_step: int = 2000) -> bool:
     """Whether :func:`comparison` of this result is in the cache."""
     base = _comparison_base(processed, truth, vqf, bias_step)
-    return base is not None and Path(f"{base}.json").exists()
+    return base is not None and _comparison_intact(base)
+
+
+def _comparison_intact(base: Path) -> bool:
+    """Whether a cached comparison is complete and unchanged since it was written: each of
+    its files is in the folder's manifest with its content's SHA-256 (an edited cache is
+    computed again, never shown)."""
+    meta = Path(f"{base}.json")
+    if not meta.exists():
+        return False
+    names = [meta, Path(f"{base}.npz"), *(Path(f"{base}.{i}.parquet") for i in range(3))]
+    if all(fsutil.is_owned(f) for f in names):
+        return True
+    warnings.warn(f"the cached model comparison {meta.name} was changed after it was "
+                  "written (its SHA-256 differs from the manifest); it is computed again",
+                  stacklevel=3)
+    return False
 
 
 def comparison_lock(processed: Processed):
@@ -235,7 +251,7 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     it) waits for the lock and reads; a comparison still missing then is an error.
     """
     base = _comparison_base(processed, truth, vqf, bias_step)
-    if base is not None and Path(f"{base}.json").exists():
+    if base is not None and _comparison_intact(base):
         return _load_comparison(base)
     if lock and base is not None:
         with comparison_lock(processed):  # computed meanwhile by the process we waited for?
@@ -274,13 +290,14 @@ _SERIES_COLUMNS = ("heading_err_deg", "tilt_err_deg")
 
 
 def _save_comparison(base: Path, out: dict) -> None:
+    group = "cache:" + base.name.split(".")[0]  # deleted with the result's key
     """The tables as Parquet; the bias and error series in one uncompressed ``.npz`` (the
     error series share the truth grid's times: stored once). The ``.json`` is written
     last: its presence means the files are complete."""
     frames = {"table": out["table"], "alpha": out["alpha"], "beta": out["beta"]}
     names = {}
     for i, (name, df) in enumerate(frames.items()):
-        with fsutil.atomic_path(Path(f"{base}.{i}.parquet")) as tmp:
+        with fsutil.atomic_path(Path(f"{base}.{i}.parquet"), owned=group) as tmp:
             df.to_parquet(tmp)
         names[name] = i
     series = list(out["series"].items())
@@ -292,10 +309,10 @@ def _save_comparison(base: Path, out: dict) -> None:
                 raise ValueError("the error series of a comparison must share their times")
             for c in _SERIES_COLUMNS:
                 arrays[f"s{i}::{c}"] = df[c].to_numpy(np.float32)
-    with fsutil.atomic_path(Path(f"{base}.npz")) as tmp, open(tmp, "wb") as f:
+    with fsutil.atomic_path(Path(f"{base}.npz"), owned=group) as tmp, open(tmp, "wb") as f:
         np.savez(f, **arrays)
     fsutil.write_text(Path(f"{base}.json"), json.dumps(
-        {"frames": names, "series": [name for name, _ in series]}))
+        {"frames": names, "series": [name for name, _ in series]}), owned=group)
 
 
 def _load_comparison(base: Path) -> dict:
@@ -542,15 +559,13 @@ def _bench_compute(paths: tuple, cache: bool, rate_hz: float) -> tuple[pd.DataFr
               **{f"e::{i}": e for i, e in enumerate(eul.values())}}
     if cache:
         folder.mkdir(parents=True, exist_ok=True)
-        with fsutil.atomic_path(p_scores) as tmp:
+        with fsutil.atomic_path(p_scores, owned="bench scores") as tmp:
             scores.to_parquet(tmp)
-        with fsutil.atomic_path(p_fig) as tmp, open(tmp, "wb") as f:
+        with fsutil.atomic_path(p_fig, owned="bench figures") as tmp, open(tmp, "wb") as f:
             np.savez(f, **arrays)
-        for pattern, path in (("????????????????.scores.parquet", p_scores),
-                              ("????????????????.figures.npz", p_fig)):
-            for old in folder.glob(pattern):
-                if old != path:
-                    fsutil.remove_owned(folder, reg.interim_dir, [old.name])
+        # earlier results of this bench recording: only what the manifest says we wrote
+        fsutil.remove_owned(folder, reg.interim_dir, groups=["bench scores", "bench figures"],
+                            keep=[p_scores.name, p_fig.name])
     return scores, _bench_figures(arrays)
 
 
@@ -758,7 +773,7 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float = 3.0
     n = min(len(v) for v in cols.values())
     out = pd.DataFrame({k: v[:n] for k, v in cols.items()})
     if path is not None:
-        with fsutil.atomic_path(path) as tmp:
+        with fsutil.atomic_path(path, owned=f"cache:{processed.key}") as tmp:
             out.to_parquet(tmp)
     return out
 

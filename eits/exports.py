@@ -141,10 +141,27 @@ def tables(res, ep: posture.Epochs | None = None) -> dict:
     }
 
 
+#: A text cell starting with one of these is a formula to a spreadsheet (CSV injection).
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def as_text_cell(v):
+    """A text value a spreadsheet shows as text: one starting with ``= + - @``, a tab or a
+    carriage return gets a leading ``'`` (OWASP's advice for CSV files); other values as
+    they are."""
+    if isinstance(v, str) and v.startswith(_FORMULA_START):
+        return "'" + v
+    return v
+
+
 def _for_csv(df: pd.DataFrame) -> pd.DataFrame:
-    """Booleans as 1/0 (SPSS reads them as numbers); everything else unchanged."""
+    """Booleans as 1/0 (SPSS reads them as numbers); text that a spreadsheet would take
+    for a formula prefixed with ``'`` (:func:`as_text_cell`); everything else unchanged."""
     out = df.copy()
     for c in out.columns:
+        if (out[c].dtype == object or pd.api.types.is_string_dtype(out[c].dtype)) and \
+                out[c].map(lambda v: isinstance(v, str) and v.startswith(_FORMULA_START)).any():
+            out[c] = out[c].map(as_text_cell)
         if out[c].dtype == bool:
             out[c] = out[c].astype(np.int8)
         elif isinstance(out[c].dtype, pd.BooleanDtype):
@@ -158,14 +175,14 @@ def _for_csv(df: pd.DataFrame) -> pd.DataFrame:
 _TIME_FMT = "%Y-%m-%d %H:%M:%S.%f"
 
 
-def _write_csv(df: pd.DataFrame, path: Path) -> None:
-    with fsutil.atomic_path(path) as tmp:
+def _write_csv(df: pd.DataFrame, path: Path, owned: str | None = None) -> None:
+    with fsutil.atomic_path(path, owned=owned) as tmp:
         _for_csv(df).to_csv(tmp, index=False, float_format="%.6f", date_format=_TIME_FMT,
                             lineterminator="\n")
 
 
-def write_exports(res, folder: str | os.PathLike, *, ep: posture.Epochs | None = None
-                  ) -> list[Path]:
+def write_exports(res, folder: str | os.PathLike, *, ep: posture.Epochs | None = None,
+                  owned: str | None = "report") -> list[Path]:
     """Write a patient's exports into ``folder`` (atomically, fixed names).
 
     Parameters
@@ -189,14 +206,15 @@ def write_exports(res, folder: str | os.PathLike, *, ep: posture.Epochs | None =
     for name, table in tables(res, ep).items():
         path = folder / name
         if name.endswith(".json"):
-            fsutil.write_text(path, json.dumps(table, indent=1, allow_nan=False))
+            fsutil.write_text(path, json.dumps(table, indent=1, allow_nan=False),
+                              owned=owned)
         elif name.endswith(".parquet"):
             df = table.copy()
             df.attrs = {}
-            with fsutil.atomic_path(path) as tmp:
+            with fsutil.atomic_path(path, owned=owned) as tmp:
                 df.to_parquet(tmp, index=False)
         else:
-            _write_csv(table, path)
+            _write_csv(table, path, owned=owned)
         written.append(path)
     return written
 

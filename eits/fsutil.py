@@ -6,10 +6,14 @@ What the toolkit promises about files (README, "What the toolkit promises"):
   :func:`os.replace`, so an interrupted run (Ctrl-C, a full disk) leaves either the old
   file or the complete new one, never a partial file that looks complete;
 - nothing is deleted outside the folders the toolkit owns (``reports/<id>/`` and
-  ``data/interim/<id>/``), and inside them only files it wrote itself
-  (:func:`remove_owned` takes the names or patterns of those files);
+  ``data/interim/<id>/``), and inside them only the files its own manifest says it wrote,
+  unchanged since: every owned write (``atomic_path(..., owned=GROUP)``) first records the
+  file's name, SHA-256 and group in ``.eits-manifest.json`` beside it (written atomically,
+  under a lock), and :func:`remove_owned` deletes only files listed there whose content
+  still has the recorded hash; never by name pattern;
 - raw files are never written: :func:`refuse_raw` is called before every write whose
-  destination a user chooses;
+  destination a user chooses, and :func:`check_output` before every file a command creates
+  (raw data, a registered recording, a registry, an existing file without ``--force``);
 - one run per patient at a time (:func:`exclusive`).
 """
 
@@ -17,9 +21,10 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import fnmatch
 import hashlib
+import json
 import os
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -51,12 +56,16 @@ def refuse_raw(path: str | os.PathLike, raw_dir: str | os.PathLike, what: str) -
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike, *, suffix: str | None = None,
+                owned: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically.
 
     On any exception, KeyboardInterrupt included, the temporary file is removed and
     ``path`` is left as it was. The temporary name keeps ``path``'s suffix (writers such
-    as ``DataFrame.to_parquet`` or ``write_cwa`` may look at it).
+    as ``DataFrame.to_parquet`` or ``write_cwa`` may look at it). With ``owned`` (a group
+    name, e.g. ``"cache:<key>"``) the file's SHA-256 is recorded in the folder's manifest
+    (:func:`record_owned`) before the rename, so the toolkit may later replace or delete
+    it (:func:`remove_owned`) while its content is unchanged.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -68,10 +77,17 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterat
     # replaces, or the ordinary mode under the process's umask
     mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
     try:
-        yield tmp
-        if tmp.exists():
-            os.chmod(tmp, mode)
-        os.replace(tmp, path)
+        try:
+            yield tmp
+            if tmp.exists():
+                os.chmod(tmp, mode)
+            if owned is not None:
+                record_owned(path, file_sha256(tmp), owned)
+            os.replace(tmp, path)
+        except OSError as exc:  # name the output, not its temporary file
+            if exc.filename not in (None, str(tmp)) or exc.errno is None:
+                raise
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
@@ -84,18 +100,36 @@ def _umask() -> int:
     return mask
 
 
-def write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
+def write_text(path: str | os.PathLike, text: str, *, owned: str | None = None) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (``owned``: :func:`atomic_path`)."""
+    with atomic_path(path, owned=owned) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return Path(path)
 
 
-def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically."""
-    with atomic_path(path) as tmp:
+def write_bytes(path: str | os.PathLike, data: bytes, *, owned: str | None = None) -> Path:
+    """Write ``data`` to ``path`` atomically (``owned``: :func:`atomic_path`)."""
+    with atomic_path(path, owned=owned) as tmp:
         tmp.write_bytes(data)
     return Path(path)
+
+
+def regular_file(path: str | os.PathLike, what: str = "file") -> Path:
+    """``path`` if it is a regular file (symlinks followed); else a one-line error naming
+    it: a FIFO, a device (``/dev/zero``) or a folder would hang or never end a read."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise FileNotFoundError(errno.ENOENT, "No such file or directory", str(path)) from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO (named pipe)"
+                if stat.S_ISFIFO(st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode)
+                or stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode)
+                else "not a regular file")
+        raise SafetyError(f"{what} {path} is {kind}, not a regular file; give the path of "
+                          "a file")
+    return path
 
 
 _SHA256_SEEN: dict[tuple, str] | None = None
@@ -121,6 +155,7 @@ def file_sha256(path: str | os.PathLike, chunk_bytes: int = 1 << 22) -> str:
     """SHA-256 of a file's content (hex), read in 4 MiB chunks (once per file inside
     :func:`hashes_remembered`)."""
     memo = _SHA256_SEEN
+    regular_file(path)  # a FIFO or /dev/zero would block or never end
     with open(path, "rb") as f:
         st = os.fstat(f.fileno())
         seen = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
@@ -134,28 +169,148 @@ def file_sha256(path: str | os.PathLike, chunk_bytes: int = 1 << 22) -> str:
     return h.hexdigest()
 
 
-def remove_owned(folder: str | os.PathLike, root: str | os.PathLike,
-                 patterns: Iterable[str], *, rmdir: bool = False) -> list[Path]:
-    """Delete the files in ``folder`` whose names match ``patterns`` (fnmatch), nothing else.
+#: The manifest of the files the toolkit wrote into a folder (name -> sha256, group).
+MANIFEST = ".eits-manifest.json"
+_MANIFEST_LOCK = ".eits-manifest.lock"
 
-    ``folder`` must lie strictly below ``root`` (checked after resolving symlinks). Sub-
-    folders and files that match no pattern are left alone. With ``rmdir`` the folder is
-    removed too if it is then empty. Returns the deleted paths.
+
+def owned_files(folder: str | os.PathLike) -> dict[str, dict]:
+    """The folder's manifest: file name -> ``{"sha256": ..., "group": ...}`` of every file
+    the toolkit recorded writing there (empty when there is none or it is unreadable)."""
+    f = Path(folder) / MANIFEST
+    try:
+        if not f.is_file() or f.is_symlink():
+            return {}
+        files = json.loads(f.read_text(encoding="utf-8")).get("files", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return {k: v for k, v in files.items() if isinstance(v, dict) and "sha256" in v
+            and "/" not in k and k not in (MANIFEST, _MANIFEST_LOCK)}
+
+
+def _write_manifest(folder: Path, files: dict) -> None:
+    path = folder / MANIFEST
+    if not files:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()  # our own file: the manifest of nothing
+        return
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps({"written_by": "eits", "files": files}, indent=1,
+                                  sort_keys=True), encoding="utf-8")
+
+
+@contextlib.contextmanager
+def _manifest(folder: Path) -> Iterator[dict]:
+    """The folder's manifest to change, under its lock; written back atomically."""
+    with exclusive(folder / _MANIFEST_LOCK, f"the manifest of {folder.name}", wait=True):
+        files = owned_files(folder)
+        before = json.dumps(files, sort_keys=True)
+        yield files
+        if json.dumps(files, sort_keys=True) != before:
+            _write_manifest(folder, files)
+
+
+def record_owned(path: str | os.PathLike, sha256: str, group: str) -> None:
+    """Record in the manifest beside ``path`` that the toolkit wrote it (``sha256`` of
+    its content, ``group``: what it belongs to, e.g. ``"cache:<key>"``)."""
+    path = Path(path)
+    with _manifest(path.parent) as files:
+        files[path.name] = {"sha256": sha256, "group": group}
+
+
+def is_owned(path: str | os.PathLike, *, group: str | None = None) -> bool:
+    """Whether the toolkit wrote ``path`` (listed in its folder's manifest, in ``group``
+    if given) and its content is unchanged since (same SHA-256; a regular file, not a
+    symlink)."""
+    path = Path(path)
+    entry = owned_files(path.parent).get(path.name)
+    if entry is None or (group is not None and entry.get("group") != group):
+        return False
+    try:
+        if path.is_symlink() or not path.is_file():
+            return False
+        return file_sha256(path) == entry["sha256"]
+    except OSError:
+        return False
+
+
+def changed_owned(folder: str | os.PathLike, *, group: str | None = None) -> list[str]:
+    """Files of the manifest (of ``group``) that are missing or whose content is not what
+    the toolkit wrote (edited, replaced); empty when all are intact."""
+    folder = Path(folder)
+    return [name for name, e in sorted(owned_files(folder).items())
+            if (group is None or e.get("group") == group)
+            and not is_owned(folder / name, group=e.get("group"))]
+
+
+def remove_owned(folder: str | os.PathLike, root: str | os.PathLike, *,
+                 groups: Iterable[str] | None = None, keep: Iterable[str] = (),
+                 rmdir: bool = False) -> list[Path]:
+    """Delete the files the manifest of ``folder`` lists (of ``groups``, all when None;
+    not the names in ``keep``) whose content is still what the toolkit wrote.
+
+    ``folder`` must lie strictly below ``root`` (checked after resolving symlinks). A
+    listed file a person edited or replaced since is left alone and forgotten (it is no
+    longer the toolkit's); files the manifest does not list, and sub-folders, are never
+    touched. With ``rmdir`` the folder is removed too if it is then empty. Returns the
+    deleted paths.
     """
     folder = ensure_inside(folder, root, "delete")
-    patterns = list(patterns)
-    removed = []
-    if not folder.is_dir():
+    removed: list[Path] = []
+    if not folder.is_dir() or folder.is_symlink():
         return removed
-    for f in folder.iterdir():
-        if f.is_file() and not f.is_symlink() and any(fnmatch.fnmatch(f.name, p)
-                                                      for p in patterns):
-            f.unlink()
-            removed.append(f)
+    groups = None if groups is None else set(groups)
+    keep = set(keep)
+    with _manifest(folder) as files:
+        for name, e in list(files.items()):
+            if name in keep or (groups is not None and e.get("group") not in groups):
+                continue
+            f = folder / name
+            if is_owned(f, group=e.get("group")):
+                f.unlink()
+                removed.append(f)
+            del files[name]  # deleted, gone, or no longer ours
+    if not owned_files(folder):  # nothing of ours left: the manifest's lock goes too
+        lock = folder / _MANIFEST_LOCK
+        with contextlib.suppress(OSError):
+            if lock.is_file() and not lock.is_symlink() and lock.stat().st_size == 0:
+                lock.unlink()
     if rmdir:
         with contextlib.suppress(OSError):
             folder.rmdir()  # only when empty
     return removed
+
+
+def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
+                 raw_dirs: Iterable[str | os.PathLike] = (),
+                 protected: Iterable[str | os.PathLike] = (),
+                 own_group: str | None = None) -> Path:
+    """Raise :class:`SafetyError` (one line naming ``what``, the path and the fix) unless
+    the toolkit may write ``path``; the one check of every command that creates files.
+
+    Refused: a path in ``protected`` (registered recordings, a registry) and anything inside
+    a folder of ``raw_dirs`` (raw data are never written), always; an existing file (or a
+    folder) unless ``force``. Except: a file the toolkit itself wrote in ``own_group``
+    (listed in its folder's manifest, unchanged since: e.g. the demo files ``eits demo``
+    wrote) may be written again.
+    """
+    path = Path(path)
+    if own_group is not None and is_owned(path, group=own_group):
+        return path
+    resolved = path.resolve()
+    for p in protected:
+        if Path(p).resolve() == resolved:
+            raise SafetyError(f"{what}: {path} is a registered recording or registry; it is "
+                              "never overwritten: choose another output path")
+    for raw in raw_dirs:
+        if inside(path, raw):
+            raise SafetyError(f"{what}: {path} is inside the raw-data folder {raw}, which is "
+                              "never written; choose another output path")
+    if path.is_dir():
+        raise IsADirectoryError(f"{what}: {path} is a folder; give a file name")
+    if (path.exists() or path.is_symlink()) and not force:
+        raise FileExistsError(f"{what}: {path} exists; pass --force to replace it")
+    return path
 
 
 @contextlib.contextmanager
@@ -173,7 +328,13 @@ def exclusive(lock_file: str | os.PathLike, what: str, *, wait: bool = False
 
     lock_file = Path(lock_file)
     lock_file.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(lock_file, os.O_RDWR | os.O_CREAT, 0o644)
+    try:  # never through a symlink: a dangling one would create its target anywhere
+        fd = os.open(lock_file, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise SafetyError(f"{what}: the lock file {lock_file} is a symlink; remove it "
+                              "(the toolkit makes its own)") from None
+        raise
     _HELD_LOCKS.add(fd)
     try:
         try:

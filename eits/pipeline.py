@@ -52,10 +52,14 @@ from eits.stationary import read_periods, still_periods, write_periods
 __all__ = ["PipelineParams", "Processed", "Signals", "process", "load", "cache_key",
            "code_hash"]
 
-#: Files of a patient's cache folder the pipeline writes (and so may delete): the cached
-#: results of a key, and the detected periods written for review.
-CACHE_FILES = ("????????????????.*", "periods_for_review.csv", ".lock")
+#: The detected periods written for review into a patient's cache folder. Every file the
+#: pipeline writes there is in the folder's manifest (:func:`eits.fsutil.record_owned`):
+#: the files of a key in group ``cache:<key>``, this one in ``review``; only those are
+#: ever replaced or deleted.
 REVIEW_FILE = "periods_for_review.csv"
+#: The files of one key's result (``<key>.<name>``), the ``.json`` last.
+KEY_FILES = ("epochs.parquet", "periods.parquet", "model.parquet", "gaps.parquet",
+             "skipped.parquet", "arrays.npz", "json")
 
 
 @dataclass
@@ -283,7 +287,7 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
     t_hash = time.perf_counter() - t_hash
     if rec_sha:
         key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
-        if cache and not keep_arrays and (folder / f"{key}.json").exists():
+        if cache and not keep_arrays and _intact(folder, key, warn=True):
             out = _load(folder, key, entry)
             out.interim_dir = folder
             return out
@@ -453,7 +457,23 @@ def is_cached(patient_id: str, *, registry=None, params: PipelineParams | None =
     p = (params or PipelineParams()).for_patient(entry)
     key = cache_key(entry, reg, p, sensors_dir=sensors_dir,
                     recording_sha256=recording_sha256 or fsutil.file_sha256(entry.recording))
-    return (reg.interim_dir / patient_id / f"{key}.json").exists()
+    return _intact(reg.interim_dir / patient_id, key)
+
+
+def _intact(folder: Path, key: str, *, warn: bool = False) -> bool:
+    """Whether the cached result ``key`` is complete and unchanged since it was written:
+    each of its files is in the folder's manifest (group ``cache:<key>``) with its
+    content's SHA-256. A result edited after it was written is never used: with ``warn``
+    a warning says so (it is then computed again)."""
+    if not (folder / f"{key}.json").exists():
+        return False
+    bad = [n for n in KEY_FILES if not fsutil.is_owned(folder / f"{key}.{n}",
+                                                        group=f"cache:{key}")]
+    if bad and warn:
+        warnings.warn(f"the cached result {key} in {folder.name}/ was changed after it was "
+                      f"written ({', '.join(f'{key}.{n}' for n in bad)}: SHA-256 differs "
+                      "from the manifest); it is computed again", stacklevel=3)
+    return not bad
 
 
 def load(patient_id: str, key: str, *, registry=None) -> Processed:
@@ -469,6 +489,11 @@ def load(patient_id: str, key: str, *, registry=None) -> Processed:
     if not (folder / f"{key}.json").exists():
         raise FileNotFoundError(f"no cached result {key} for patient {patient_id} in "
                                 f"{reg.relative(folder)}; run `eits report {patient_id}`")
+    if not _intact(folder, key):
+        raise RuntimeError(f"the cached result {key} of patient {patient_id} in "
+                           f"{reg.relative(folder)} was changed after it was written (its "
+                           f"SHA-256 differs from the manifest); run `eits report "
+                           f"{patient_id}` to compute it again")
     out = _load(folder, key, entry)
     out.interim_dir = folder
     return out
@@ -477,48 +502,47 @@ def load(patient_id: str, key: str, *, registry=None) -> Processed:
 # --------------------------------------------------------------------------- cache files
 def _save(folder: Path, interim_root: Path, key: str, res: Processed) -> None:
     folder.mkdir(parents=True, exist_ok=True)
+    group = f"cache:{key}"
     tables = {"epochs": res.epochs, "periods": res.periods, "model": res.model_table,
               "gaps": res.gaps, "skipped": res.skipped_blocks}
     for name, df in tables.items():
-        with fsutil.atomic_path(folder / f"{key}.{name}.parquet") as tmp:
+        with fsutil.atomic_path(folder / f"{key}.{name}.parquet", owned=group) as tmp:
             df.to_parquet(tmp)
-    with fsutil.atomic_path(folder / f"{key}.arrays.npz") as tmp:
+    with fsutil.atomic_path(folder / f"{key}.arrays.npz", owned=group) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **res.arrays)
     meta = {"key": key, "calibration": res.calibration.to_toml(), "alignment": res.alignment,
             "qc": res.qc, "warnings": res.warnings, "timings_s": res.timings_s,
             "inputs": res.inputs, "params": res.params,
             "epoch_s": res.epochs.attrs.get("epoch_s", 1.0)}
-    review = folder / REVIEW_FILE
-    meta["review_sha256"] = _write_review(review, res)
+    _write_review(folder / REVIEW_FILE, res)
     # the .json is written last: its presence means the key's files are complete
-    fsutil.write_text(folder / f"{key}.json", json.dumps(meta, default=_json_default, indent=1))
-    keep = {f"{key}.{n}" for n in ("json", "arrays.npz", *(f"{t}.parquet" for t in tables))}
-    old = [f for f in folder.glob("????????????????.*") if f.name not in keep]
-    for f in old:  # earlier keys' results, written by this function
-        fsutil.remove_owned(folder, interim_root, [f.name])
+    fsutil.write_text(folder / f"{key}.json", json.dumps(meta, default=_json_default, indent=1),
+                      owned=group)
+    # earlier keys' results: only the files the manifest lists as written for them
+    # (and unchanged since), never by name
+    others = {e["group"] for e in fsutil.owned_files(folder).values()
+              if str(e.get("group", "")).startswith("cache:") and e["group"] != group}
+    if others:
+        fsutil.remove_owned(folder, interim_root, groups=others)
 
 
-def _write_review(path: Path, res: Processed) -> str:
+def _write_review(path: Path, res: Processed) -> None:
     """Write the periods for review unless a person edited the file since we wrote it.
 
-    The sha256 of what we last wrote is kept in the previous key's metadata; a file that
-    differs from it was edited and is left alone (a warning says where the new one is).
+    The file is rewritten only while the folder's manifest says the toolkit wrote it and
+    its content is unchanged; an edited file is left alone (a warning says where the new
+    one is), and a file the toolkit never wrote there is never touched.
     """
-    last = None
-    for meta in sorted(path.parent.glob("????????????????.json")):
-        with_hash = json.loads(meta.read_text()).get("review_sha256")
-        last = with_hash or last
-    if path.exists() and last is not None and fsutil.file_sha256(path) != last:
-        res.warnings.append(f"{path.name} was edited after it was written; it is kept. Copy "
-                            "it outside data/interim and set the registry's periods_file to "
-                            "use it")
-        return last
-    if path.exists() and last is None:
-        return ""  # a file we did not write: keep it
-    with fsutil.atomic_path(path) as tmp:
+    if path.exists() or path.is_symlink():
+        if not fsutil.is_owned(path, group="review"):
+            if REVIEW_FILE in fsutil.owned_files(path.parent):  # ours once, edited since
+                res.warnings.append(
+                    f"{path.name} was edited after it was written; it is kept. Copy it "
+                    "outside data/interim and set the registry's periods_file to use it")
+            return
+    with fsutil.atomic_path(path, owned="review") as tmp:
         write_periods(res.periods, tmp)
-    return fsutil.file_sha256(path)
 
 
 def _json_default(x):

@@ -14,7 +14,6 @@ from __future__ import annotations
 import ast
 import datetime as _dt
 import os
-import re
 import subprocess
 import tempfile
 import time
@@ -85,37 +84,34 @@ class Shown(dict):
 
 
 def periods_note(res) -> str:
-    """Where the still periods of a result come from and where the review copy is."""
+    """Where the still periods of a result come from and where the review copy is (for a
+    Markdown cell: every value from data escaped, file names as ``<code>``)."""
+    from eits.safehtml import code, md
+
     info = res.qc.get("periods", {})
     if info.get("reviewed_file"):
-        return (f"These are the reviewed periods of `{info['reviewed_file']}` (registry "
-                f"`periods_file`), used as given: {info['used']} periods.")
-    return (f"{info.get('detected', '?')} periods detected; {info.get('too_short', 0)} shorter "
-            f"than the minimum and {info.get('rejected', 0)} inconsistent with their "
-            f"neighbours (slow turns) were left out: {info.get('used', len(res.periods))} "
-            f"used. They are written to `data/interim/{res.patient.id}/periods_for_review.csv`;"
-            " copy the file outside `data/interim`, edit it, and set the registry's "
-            "`periods_file` to use the reviewed periods instead.")
-
-
-_SCRIPT = re.compile(r"<script\b[^>]*>.*?</script>", re.I | re.S)
-_EXTERNAL = [
-    re.compile(r"<link[^>]*\bhref\s*=\s*[\"']?(?:https?:)?//[^>]*>", re.I),
-    re.compile(r"@import\s+url\([\"']?(?:https?:)?//[^)]*\)\s*;?", re.I),
-    re.compile(r"@font-face\s*{[^}]*url\([\"']?(?:https?:)?//[^}]*}", re.I),
-]
+        return (f"These are the reviewed periods of {code(info['reviewed_file'])} (registry "
+                f"`periods_file`), used as given: {md(info['used'])} periods.")
+    return (f"{md(info.get('detected', '?'))} periods detected; "
+            f"{md(info.get('too_short', 0))} shorter than the minimum and "
+            f"{md(info.get('rejected', 0))} inconsistent with their neighbours (slow turns) "
+            f"were left out: {md(info.get('used', len(res.periods)))} used. They are written "
+            f"to {code(f'data/interim/{res.patient.id}/periods_for_review.csv')}; copy the "
+            "file outside `data/interim`, edit it, and set the registry's `periods_file` to "
+            "use the reviewed periods instead.")
 
 
 def make_offline(html: str) -> str:
-    """A static page: no scripts at all, and no stylesheet, import or font from the network.
+    """A static page: sanitised (:func:`eits.safehtml.sanitise_page`: no script, event
+    handler or script URL, no frame, object or form, nothing from the network) under a
+    Content-Security-Policy that forbids script.
 
     The reports hold text, tables and embedded PNG figures, so nothing needs a script
     (nbconvert's template would otherwise load MathJax and mermaid from a CDN).
     """
-    html = _SCRIPT.sub("", html)
-    for rx in _EXTERNAL:
-        html = rx.sub("", html)
-    return html
+    from eits.safehtml import sanitise_page
+
+    return sanitise_page(html)
 
 
 def notebook_path(name: str) -> Path:
@@ -180,13 +176,14 @@ def without_paths(html: str) -> str:
 
 def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
                  keep_ipynb: str | os.PathLike | None = None,
-                 timings: dict | None = None) -> float:
+                 timings: dict | None = None, owned: str | None = None) -> float:
     """Execute ``notebooks/<name>.py`` with ``parameters`` and write ``out_html`` atomically.
 
     A parameter the notebook does not declare is an error (nothing runs). Returns the run
     time in seconds; ``timings`` (a dict), if given, receives its parts: ``execute_s``
-    (kernel start and cells) and ``html_s`` (the HTML export). Raises :class:`ReportError`
-    if a cell fails; nothing is written then.
+    (kernel start and cells) and ``html_s`` (the HTML export). ``owned``: the manifest
+    group the page is recorded in (:func:`eits.fsutil.atomic_path`; a report's pages).
+    Raises :class:`ReportError` if a cell fails; nothing is written then.
     """
     import jupytext
     import nbformat
@@ -238,7 +235,7 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
         body, _ = exporter.from_notebook_node(executed)
         if "@media print" not in body:  # every page prints (A4 and Letter)
             body = body.replace("</head>", f"<style>{print_css()}</style></head>", 1)
-        fsutil.write_text(out_html, without_paths(make_offline(body)))
+        fsutil.write_text(out_html, make_offline(without_paths(body)), owned=owned)
         if keep_ipynb:
             fsutil.write_text(keep_ipynb, nbformat.writes(executed))
     t1 = time.perf_counter()
@@ -438,7 +435,9 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
                           for k in range(0, len(rows), third))
     sim_html = f'<div class="sim">{esc(sim)}</div>' if sim else ""
     title = f"EITS head-posture report: {esc(entry.id)}" + (" (simulated)" if sim else "")
-    return f"""<!DOCTYPE html><html><head><meta charset="utf-8">
+    from eits.safehtml import sanitise_page
+
+    return sanitise_page(f"""<!DOCTYPE html><html><head><meta charset="utf-8">
 <title>{title}</title><style>{_CSS}</style></head><body>
 <h1>{title}</h1>{sim_html}{_table(facts)}
 <p class="big">{s['compliance_all_pct']:.1f} % of {s['worn_h']:.1f} h worn within
@@ -466,15 +465,13 @@ the head (chin down = head forward, as when sitting up). Each cell: % of the wor
 <section class="keep"><h2>Pages</h2>{link_html}</section>
 <section class="keep"><h2>Provenance</h2>{_table(prov, cls="prov")}</section>
 <h3>Parameters</h3><div class="two">{params_html}</div>
-</body></html>"""
+</body></html>""", title=html.unescape(title))
 
 
-#: Files a report run writes into ``reports/<id>/`` (the only ones it ever deletes there).
 MARKER = ".eits-report"
-REPORT_FILES = ("index.html", "[0-9][0-9]_*.html", "summary.json", MARKER, "epochs.csv",
-                "epochs.parquet", "hourly.csv", "episodes.csv", "off_head.csv",
-                "compliance.csv", "periods.csv", "quality.json", "patients.csv", "failed.json",
-                "provenance.json", ".eits-study")
+#: The manifest group of the files a report run writes (every one of them, pages,
+#: exports, summary, marker): the only files a report run replaces or deletes.
+OWNED = "report"
 
 
 def _json_safe(x):
@@ -487,17 +484,21 @@ def _json_safe(x):
 def publish(partial: Path, final: Path, out_root: Path) -> None:
     """Put the complete report folder ``partial`` in place of ``final``.
 
-    The old report is renamed aside, the new one renamed in, then the old one's files
-    (only those a report run writes, :data:`REPORT_FILES`) are deleted; anything else a
-    person put in the old folder is moved into the new one. An interruption between the
-    two renames leaves the old report in ``.<id>.old-*``, which the next run restores.
+    The old report is renamed aside, the new one renamed in, then the old one's files that
+    its manifest says a report run wrote (unchanged since, :func:`eits.fsutil.remove_owned`)
+    are deleted; anything else in the old folder (a person's file, or one of ours a person
+    edited) is moved into the new one, under its own name or, when the new report has a
+    file of that name, as ``kept-<name>``. An interruption between the two renames leaves
+    the old report in ``.<id>.old-*``, which the next run restores.
     """
+    import contextlib
+
     from eits import fsutil
 
     fsutil.ensure_inside(partial, out_root, "report")
     fsutil.ensure_inside(final, out_root, "report")
     old = None
-    if final.exists():
+    if final.exists() or final.is_symlink():
         if not final.is_dir() or final.is_symlink():
             raise fsutil.SafetyError(f"{final} is not a report folder; move it away")
         old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=out_root))
@@ -505,29 +506,81 @@ def publish(partial: Path, final: Path, out_root: Path) -> None:
         os.replace(final, old)
     os.replace(partial, final)
     if old is not None:
-        fsutil.remove_owned(old, out_root, REPORT_FILES)
-        for f in old.iterdir():  # not ours: keep it, in the new report folder
-            target = final / f.name
-            if not target.exists():
-                os.replace(f, target)
-        import contextlib
-
+        _keep_the_rest(old, final, out_root)
         with contextlib.suppress(OSError):
             old.rmdir()
 
 
+def _keep_the_rest(old: Path, final: Path, out_root: Path) -> None:
+    """Delete the old folder's own files (manifest), move everything else into ``final``."""
+    from eits import fsutil
+
+    fsutil.remove_owned(old, out_root)
+    for f in sorted(old.iterdir()):  # not ours: keep it, in the new report folder
+        target = final / f.name
+        n = 0
+        while target.exists() or target.is_symlink():
+            n += 1
+            target = final / (f"kept-{f.name}" if n == 1 else f"kept{n}-{f.name}")
+        os.replace(f, target)
+
+
 def _recover(out_root: Path, patient_id: str) -> None:
-    """Clean up after an interrupted run: restore an old report renamed aside, and delete
-    the files of unfinished temporary folders (only files a report run writes)."""
+    """Clean up after an interrupted run: restore an old report renamed aside (a real
+    folder only, never a symlink), and delete the files of unfinished temporary folders
+    that their manifests say a report run wrote; a person's file there is moved into the
+    report folder."""
+    import contextlib
+
     from eits import fsutil
 
     final = out_root / patient_id
-    olds = sorted(out_root.glob(f".{patient_id}.old-*"))
-    if not final.exists() and olds:
+    olds = sorted(d for d in out_root.glob(f".{patient_id}.old-*")
+                  if d.is_dir() and not d.is_symlink())
+    if not (final.exists() or final.is_symlink()) and olds:
         os.replace(olds.pop(), final)
     for d in [*olds, *out_root.glob(f".{patient_id}.partial-*")]:
         if d.is_dir() and not d.is_symlink():
-            fsutil.remove_owned(d, out_root, REPORT_FILES, rmdir=True)
+            fsutil.remove_owned(d, out_root)
+            if d.name.startswith(f".{patient_id}.old-") and final.is_dir() \
+                    and not final.is_symlink():
+                _keep_the_rest(d, final, out_root)
+            with contextlib.suppress(OSError):
+                d.rmdir()
+
+
+def is_current(folder: Path, rkey: str) -> bool:
+    """Whether the published report in ``folder`` is of report key ``rkey`` and whole: its
+    marker names the key, and every page, the summary and the exports the manifest lists
+    are there with the content the report run wrote."""
+    from eits import exports, fsutil
+
+    if not folder.is_dir() or folder.is_symlink():
+        return False
+    listed = fsutil.owned_files(folder)
+    need = {"index.html", "summary.json", MARKER, *(f"{n}.html" for n in PATIENT_NOTEBOOKS),
+            *exports.EXPORT_FILES}
+    if not need <= set(listed) or fsutil.changed_owned(folder, group=OWNED):
+        return False
+    try:
+        return f"report {rkey}" in (folder / MARKER).read_text()
+    except OSError:
+        return False
+
+
+def _import_page_libraries() -> None:
+    """Import what the page threads and the index's figures import (IPython through
+    papermill and nbconvert, pyplot), here in the calling thread and before the threads
+    start: two threads importing IPython at once see it half initialised
+    (``AttributeError: partially initialized module 'IPython'``), as pyplot looks at a
+    loaded IPython when it makes its first figure."""
+    import IPython  # noqa: F401
+    import jupytext  # noqa: F401
+    import matplotlib.pyplot  # noqa: F401
+    import nbconvert  # noqa: F401
+    import nbformat  # noqa: F401
+    import papermill  # noqa: F401
+    from nbconvert import HTMLExporter  # noqa: F401
 
 
 def report_key(res, bench_keys=()) -> str:
@@ -561,7 +614,7 @@ def _bench_all(bench_ids, registry, params) -> dict[str, float]:
 
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
                          *, registry=None, params=None,
-                         force: bool = False) -> Path:
+                         force: bool = False, wait: bool = False) -> Path:
     """Process a patient once and write ``<out_root>/<id>/``: notebooks 02-04 and an index.
 
     The id is checked (:func:`eits.config.check_id`) and looked up in the registry before
@@ -573,7 +626,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     it is kept as it is unless ``force`` (``eits report --force``).
     ``params`` (:class:`eits.params.PipelineParams`) reach every step and page: the
     pages read the result of exactly these parameters by its key. Raises
-    :class:`ReportError` naming the failing cell.
+    :class:`ReportError` naming the failing cell. With ``wait`` a report of the same
+    patient running in another process is waited for (a study), not refused.
     """
     import json
     from concurrent.futures import ThreadPoolExecutor
@@ -584,6 +638,11 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
 
     t0 = time.perf_counter()
     check_id(patient_id, "patient")
+    from eits.study import STUDY_DIR
+
+    if patient_id == STUDY_DIR:
+        raise ReportError(f"'{STUDY_DIR}' is the study folder reports/{STUDY_DIR}/, not a "
+                          "patient: run `eits study` for it")
     reg = registry or load_registry()
     entry = reg.patient(patient_id)  # an unknown id stops here, before anything is touched
     out_root = Path(out_root) if out_root else reg.root / "reports"
@@ -592,7 +651,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     final = out_root / patient_id
     fsutil.ensure_inside(final, out_root, "report")
     times: dict[str, float] = {}
-    with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"), \
+    with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}",
+                          wait=wait), \
             small_pages(), fsutil.hashes_remembered():  # (small pages: eits._numeric)
         _recover(out_root, patient_id)
         partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
@@ -620,15 +680,16 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                                   recording_sha256=sha):
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        recording_sha256=sha)
-            if res is not None and not force and final.is_dir() and \
-                    (final / MARKER).exists() and \
-                    f"report {report_key(res, bench_keys)}" in (final / MARKER).read_text():
-                # nothing changed: the published report is of this very result and code
-                # (a bench cache deleted since is computed again by the next report)
-                fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)
+            if res is not None and not force and is_current(final, report_key(res,
+                                                                              bench_keys)):
+                # nothing changed: the published report is of this very result and code,
+                # and whole (a bench cache deleted since is computed again by the next
+                # report)
+                fsutil.remove_owned(partial, out_root, rmdir=True)
                 times["processing"] = times["total"] = time.perf_counter() - t0
                 build_patient_report.last_timings = {**times, "report is current": 0.0}
                 return final
+            _import_page_libraries()  # before the page threads (no import race)
             with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pool:
                 if res is None or not compare.is_cached(res, truth=truth):
                     # computed once, with the full-rate arrays the comparison needs
@@ -642,7 +703,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 def nb(name):
                     parts[name] = {}
                     return pool.submit(run_notebook, name, nb_params,
-                                       partial / f"{name}.html", timings=parts[name])
+                                       partial / f"{name}.html", timings=parts[name],
+                                       owned=OWNED)
 
                 t1 = time.perf_counter()
                 futures = {}
@@ -660,7 +722,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
 
                 ep = res.posture()  # the index and the exports, while the pages run
                 summary = posture.summary(ep, res.qc, gaps=res.gaps)
-                exports.write_exports(res, partial, ep=ep)  # for R, SPSS (docs/exports.md)
+                exports.write_exports(res, partial, ep=ep, owned=OWNED)  # R, SPSS
                 links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
                 index = build_index(res, summary, links, time.perf_counter() - t0)
                 if benches is not None:
@@ -670,16 +732,16 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                     times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
                     times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
             run_s = time.perf_counter() - t0
-            fsutil.write_text(partial / "index.html", index)
+            fsutil.write_text(partial / "index.html", index, owned=OWNED)
             fsutil.write_text(partial / "summary.json", json.dumps(_json_safe(
                 {"patient": patient_id, "key": res.key, **summary,
                  "processing_s": times["processing"], "report_s": run_s}),
-                indent=1, allow_nan=False))
+                indent=1, allow_nan=False), owned=OWNED)
             fsutil.write_text(partial / MARKER, f"eits report of {patient_id}, key {res.key}, "
-                                                f"report {rkey}\n")
+                                                f"report {rkey}\n", owned=OWNED)
             publish(partial, final, out_root)
         except BaseException:
-            fsutil.remove_owned(partial, out_root, REPORT_FILES, rmdir=True)
+            fsutil.remove_owned(partial, out_root, rmdir=True)
             raise
         finally:
             if benches is not None:

@@ -53,9 +53,11 @@ __all__ = ["StudyParams", "Cohort", "current_key", "report_state", "plan", "run_
 
 #: Name of the study folder inside the reports folder (no patient may have this id).
 STUDY_DIR = "study"
-#: Files a study run writes into ``reports/study/`` (the only ones it deletes there).
+#: Files a study run writes into ``reports/study/``, each recorded in the folder's manifest
+#: (group :data:`OWNED`); only those are ever replaced or deleted.
 STUDY_FILES = ("index.html", "patients.csv", "failed.json", "provenance.json",
                ".eits-study")
+OWNED = "study"
 _MARKER = ".eits-study"
 
 #: Columns of ``patients.csv`` copied from each patient's ``summary.json`` (same name).
@@ -148,13 +150,30 @@ def _read_json(path: Path) -> dict | None:
         return None
 
 
-def report_state(pid: str, reports_dir: str | os.PathLike, key: str) -> str:
+def report_state(pid: str, reports_dir: str | os.PathLike, key: str,
+                 interim_dir: str | os.PathLike | None = None) -> str:
     """"missing" (no readable ``reports/<pid>/summary.json``), "stale" (its key differs
-    from ``key``) or "current"."""
-    s = _read_json(Path(reports_dir) / pid / "summary.json")
+    from ``key``, a page or export is missing or changed since the report wrote it, or the
+    result ``key`` is not in the store ``interim_dir/<pid>/``) or "current"."""
+    from eits import pipeline
+    from eits.reporting import OWNED as REPORT
+
+    folder = Path(reports_dir) / pid
+    s = _read_json(folder / "summary.json")
     if s is None:
         return "missing"
-    return "current" if s.get("key") == key else "stale"
+    if s.get("key") != key or fsutil.changed_owned(folder, group=REPORT) or \
+            "index.html" not in fsutil.owned_files(folder):
+        return "stale"
+    if interim_dir is not None and not pipeline._intact(Path(interim_dir) / pid, key):
+        return "stale"
+    return "current"
+
+
+def _is_error(v) -> bool:
+    """Whether a plan's ``error`` cell holds an error (a non-empty string; None and NaN
+    are no error)."""
+    return isinstance(v, str) and bool(v.strip())
 
 
 def plan(registry=None, reports_dir: str | os.PathLike | None = None, *,
@@ -174,10 +193,9 @@ def plan(registry=None, reports_dir: str | os.PathLike | None = None, *,
             sha = fsutil.file_sha256(reg.patients[pid].recording)
             key = current_key(pid, registry=reg, recording_sha256=sha)
         except Exception as exc:  # noqa: BLE001 - any failure is the patient's row
-            root = str(reg.root)
             return {"patient": pid, "recording_sha256": None, "key": None, "state": "failed",
-                    "error": one_line(exc).replace(root + os.sep, "").replace(root, ".")}
-        state = report_state(pid, reports_dir, key)
+                    "error": _private(one_line(exc), reg)}
+        state = report_state(pid, reports_dir, key, reg.interim_dir)
         err = None
         if state != "current" and not retry_failed and failed.get(pid, {}).get("key") == key:
             state, err = "failed before", failed[pid].get("error")
@@ -186,7 +204,9 @@ def plan(registry=None, reports_dir: str | os.PathLike | None = None, *,
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         rows = list(pool.map(one, list(reg.patients)))
-    return pd.DataFrame(rows, columns=["patient", "recording_sha256", "key", "state", "error"])
+    # object columns: None stays None (a string column would make it NaN, which is true)
+    return pd.DataFrame(rows, columns=["patient", "recording_sha256", "key", "state", "error"],
+                        dtype=object)
 
 
 def one_line(exc: BaseException) -> str:
@@ -201,6 +221,7 @@ def _build_one(pid: str, out_root: str, registry_path: str
     """Worker: build one patient's report; return (pid, error or None, seconds, the
     report's stage timings)."""
     import warnings
+    from types import SimpleNamespace
 
     from eits.config import load_registry
     from eits.reporting import build_patient_report
@@ -210,12 +231,12 @@ def _build_one(pid: str, out_root: str, registry_path: str
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the report shows them
-            build_patient_report(pid, out_root,
+            # a report of this patient running elsewhere: wait for it, then find it current
+            build_patient_report(pid, out_root, wait=True,
                                  registry=load_registry(registry_path, check_files=False))
     except Exception as exc:  # noqa: BLE001 - reported in the table, the study goes on
-        root = str(Path(registry_path).resolve().parent.parent)
-        msg = one_line(exc).replace(root + os.sep, "").replace(root, ".")  # privacy
-        return pid, msg, time.perf_counter() - t0, {}
+        reg = SimpleNamespace(root=Path(registry_path).resolve().parent.parent)
+        return pid, _private(one_line(exc), reg), time.perf_counter() - t0, {}
     return (pid, None, time.perf_counter() - t0,
             dict(getattr(build_patient_report, "last_timings", {})))
 
@@ -275,7 +296,7 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
         run = StudyRun(folder=final, plan=pl)
         run.timings_s["plan (hash recordings)"] = time.perf_counter() - t0
         todo = pl.loc[pl.state.isin(["missing", "stale"]), "patient"].tolist()
-        errors = {r.patient: r.error for r in pl.itertuples() if r.error}
+        errors = {r.patient: r.error for r in pl.itertuples() if _is_error(r.error)}
         t1 = time.perf_counter()
         if todo:
             _build_all(todo, out_root, reg, p.jobs, run, progress, log)
@@ -287,23 +308,25 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
         fail_json = {pid: {"key": keys.get(pid), "error": err} for pid, err in errors.items()}
         table = patients_table(reg, out_root, errors=errors,
                                checksums=dict(zip(pl.patient, pl.recording_sha256,
-                                                  strict=True)))
+                                                  strict=True)), keys=keys)
         run.table = table
         partial = Path(tempfile.mkdtemp(prefix=f".{STUDY_DIR}.partial-", dir=out_root))
+        os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)
         try:
-            write_table(table, partial / "patients.csv")
-            fsutil.write_text(partial / "failed.json", json.dumps(fail_json, indent=1))
+            write_table(table, partial / "patients.csv", owned=OWNED)
+            fsutil.write_text(partial / "failed.json",
+                              json.dumps(fail_json, indent=1, allow_nan=False), owned=OWNED)
             fsutil.write_text(partial / "provenance.json",
-                              json.dumps(provenance(reg, p, table), indent=1))
+                              json.dumps(provenance(reg, p, table), indent=1), owned=OWNED)
             run.timings_s["study table"] = time.perf_counter() - t2
             t3 = time.perf_counter()
             run_notebook("05_study", {"study_dir": str(partial), "reports_dir": str(out_root)},
-                         partial / "index.html")
+                         partial / "index.html", owned=OWNED)
             run.timings_s["notebook 05_study"] = time.perf_counter() - t3
-            fsutil.write_text(partial / _MARKER, "eits study report\n")
+            fsutil.write_text(partial / _MARKER, "eits study report\n", owned=OWNED)
             publish(partial, final, out_root)
         except BaseException:
-            fsutil.remove_owned(partial, out_root, STUDY_FILES, rmdir=True)
+            fsutil.remove_owned(partial, out_root, rmdir=True)
             raise
         _recover(out_root)  # the old study folder, renamed aside by publish
     run.timings_s["total"] = time.perf_counter() - t0
@@ -313,13 +336,9 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
 def _recover(out_root: Path) -> None:
     """Restore an old study folder left aside by an interrupted publish; delete the files
     (only those a study run writes) of old and unfinished temporary study folders."""
-    final = out_root / STUDY_DIR
-    olds = sorted(out_root.glob(f".{STUDY_DIR}.old-*"))
-    if not final.exists() and olds:
-        os.replace(olds.pop(), final)
-    for d in [*olds, *out_root.glob(f".{STUDY_DIR}.partial-*")]:
-        if d.is_dir() and not d.is_symlink():
-            fsutil.remove_owned(d, out_root, STUDY_FILES, rmdir=True)
+    from eits.reporting import _recover as recover
+
+    recover(out_root, STUDY_DIR)
 
 
 def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, log) -> None:
@@ -334,48 +353,100 @@ def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, lo
     # script that lacks an `if __name__ == "__main__"` guard
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     workers = min(jobs, len(todo))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path))
-                   for pid in todo]
-        for f in as_completed(futures):
-            pid, err, sec, stages = f.result()
-            if err:
-                run.errors[pid] = err
-            else:
-                run.built[pid] = sec
-                run.report_timings_s[pid] = stages
-            bar.update(1)
-            bar.set_postfix_str(pid)
-            if log:
-                log(f"{pid}: {'FAILED: ' + err if err else 'report built'} ({sec:.0f} s)")
+    # a pipe whose write end only this process holds: when it ends, however it ends
+    # (kill -9 too), the workers read end-of-file and end at once (_worker_init)
+    alive_r, alive_w = os.pipe()
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                 initializer=_worker_init,
+                                 initargs=(alive_r, alive_w)) as pool:
+            _collect(pool, todo, out_root, reg, run, bar, log)
+    finally:
+        os.close(alive_r)
+        os.close(alive_w)
     bar.close()
 
 
+def _worker_init(alive_r: int, alive_w: int) -> None:
+    """In each pool worker: close the copies of the caller's locks (the study lock is
+    held by the caller alone) and of the pipe's write end, then watch the read end in a
+    thread: end-of-file means the caller ended, and the worker ends with it (a killed
+    study leaves no worker building and holding its patient's lock)."""
+    import threading
+
+    fsutil.close_inherited_locks()
+    try:
+        os.close(alive_w)
+    except OSError:  # spawn: not inherited
+        pass
+
+    def watch():
+        try:
+            while os.read(alive_r, 1):
+                pass
+        except OSError:
+            pass
+        os._exit(1)
+
+    threading.Thread(target=watch, name="eits-study-parent", daemon=True).start()
+
+
+def _collect(pool, todo, out_root: Path, reg, run: StudyRun, bar, log) -> None:
+    """Submit every patient to the pool and record each result as it comes."""
+    futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path)) for pid in todo]
+    for f in as_completed(futures):
+        pid, err, sec, stages = f.result()
+        if err:
+            run.errors[pid] = err
+        else:
+            run.built[pid] = sec
+            run.report_timings_s[pid] = stages
+        bar.update(1)
+        bar.set_postfix_str(pid)
+        if log:
+            log(f"{pid}: {'FAILED: ' + err if err else 'report built'} ({sec:.0f} s)")
+
+
 # =========================================================================== the table
-def _patient_exports(pid: str, folder: Path, summary: dict, registry) -> dict:
-    """``quality.json``, ``hourly.csv`` and ``episodes.csv`` of a report folder; when a
-    report predates the exports, the same tables computed from its cached result."""
-    need = ("quality.json", "hourly.csv", "episodes.csv")
-    if all((folder / n).exists() for n in need):
-        return {"quality": _read_json(folder / "quality.json"),
-                "hourly": exports.read_csv(folder / "hourly.csv"),
-                "episodes": exports.read_csv(folder / "episodes.csv")}
+def _stored(pid: str, key: str | None, registry):
+    """A patient's processed result ``key`` from the store (``data/interim/<pid>/``),
+    its files checked against the manifest (:func:`eits.pipeline.load`)."""
     from eits import pipeline
 
-    res = pipeline.load(pid, summary["key"], registry=registry)
-    t = exports.tables(res)
-    return {"quality": t["quality.json"], "hourly": t["hourly.csv"],
-            "episodes": t["episodes.csv"]}
+    if not key:
+        raise FileNotFoundError(f"{pid}: no processed result; run `eits report {pid}`")
+    return pipeline.load(pid, key, registry=registry)
 
 
-def patient_row(pid: str, reports_dir: Path, registry) -> dict:
-    """One patient's row of the study table from its report folder (see
-    :data:`SUMMARY_COLUMNS`, :data:`QUALITY_COLUMNS`); raises if the report is missing."""
+def _patient_exports(res, ep=None) -> dict:
+    """``quality``, ``hourly`` and ``episodes`` of a processed result (the tables of its
+    report's exports, :func:`eits.exports.tables`, computed from the store)."""
+    from eits import posture
+
+    ep = ep if ep is not None else res.posture()
+    return {"quality": exports.quality(res, ep), "hourly": posture.hourly(ep),
+            "episodes": posture.episodes(ep)}
+
+
+def patient_row(pid: str, reports_dir: Path, registry, key: str | None = None) -> dict:
+    """One patient's row of the study table (see :data:`SUMMARY_COLUMNS`,
+    :data:`QUALITY_COLUMNS`) from its processed result ``key`` in the store, never from a
+    page's output (an edited ``summary.json`` cannot reach the study); raises if the
+    report or the result is missing. ``key`` defaults to the key of the report's
+    ``summary.json``."""
     folder = reports_dir / pid
-    s = _read_json(folder / "summary.json")
-    if s is None:
-        raise FileNotFoundError(f"{pid}: no report ({registry.relative(folder)}/summary.json)")
-    ex = _patient_exports(pid, folder, s, registry)
+    if key is None:
+        s = _read_json(folder / "summary.json")
+        if s is None:
+            raise FileNotFoundError(f"{pid}: no report ({registry.relative(folder)}/"
+                                    "summary.json)")
+        key = s.get("key")
+    from eits import posture
+
+    res = _stored(pid, key, registry)
+    ep = res.posture()
+    s = posture.summary(ep, res.qc, gaps=res.gaps)
+    ex = _patient_exports(res, ep)
     row = {c: s.get(c) for c in SUMMARY_COLUMNS}
     eps = ex["episodes"]
     if len(eps):
@@ -390,8 +461,8 @@ def patient_row(pid: str, reports_dir: Path, registry) -> dict:
     row["upright_min"] = float(hr["minutes upright"].sum()) if len(hr) else 0.0
     q = ex["quality"] or {}
     row.update({c: q.get(c) for c in QUALITY_COLUMNS})
-    row["key"] = s.get("key")
-    return row
+    row["key"] = key
+    return {k: posture.json_safe(v) for k, v in row.items()}
 
 
 #: The first columns of the study table, in order (the rest follow).
@@ -399,12 +470,15 @@ LEAD_COLUMNS = ("patient", "status", "error", "report")
 
 
 def patients_table(registry=None, reports_dir: str | os.PathLike | None = None, *,
-                   errors: dict | None = None, checksums: dict | None = None) -> pd.DataFrame:
+                   errors: dict | None = None, checksums: dict | None = None,
+                   keys: dict | None = None) -> pd.DataFrame:
     """One row per registered patient (columns in docs/exports.md, "Study table").
 
     ``errors`` (patient -> one-line error) marks patients whose report failed: their row
     holds the error and the outcomes only. ``checksums`` (patient -> recording SHA-256)
-    fills ``recording_sha256``.
+    fills ``recording_sha256``. ``keys`` (patient -> the processed result's key, the
+    plan's) says which stored result each row is read from (default: the key of each
+    report's ``summary.json``).
     """
     reg = _registry(registry)
     reports_dir = Path(reports_dir) if reports_dir else reg.root / "reports"
@@ -417,9 +491,9 @@ def patients_table(registry=None, reports_dir: str | os.PathLike | None = None, 
             row.update(status="failed", error=errors[pid], report=None)
         else:
             try:
-                row.update(patient_row(pid, reports_dir, reg))
+                row.update(patient_row(pid, reports_dir, reg, (keys or {}).get(pid)))
             except Exception as exc:  # noqa: BLE001 - an unreadable report is a failed row
-                row.update(status="failed", error=one_line(exc), report=None)
+                row.update(status="failed", error=_private(one_line(exc), reg), report=None)
         row["recording_sha256"] = (checksums or {}).get(pid)
         study = entry.study or {}
         for k in OUTCOME_KEYS:
@@ -447,10 +521,22 @@ def _typed_columns(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
-def write_table(table: pd.DataFrame, path: Path) -> Path:
-    """Write the study table as CSV (the export conventions of :mod:`eits.exports`)."""
-    exports._write_csv(table, path)
+def write_table(table: pd.DataFrame, path: Path, owned: str | None = None) -> Path:
+    """Write the study table as CSV (the export conventions of :mod:`eits.exports`: text a
+    spreadsheet would take for a formula starts with ``'``)."""
+    exports._write_csv(table, path, owned=owned)
     return path
+
+
+def _private(msg: str, reg) -> str:
+    """A message with the study folder's path as ``.`` and the home folder as ``~``
+    (privacy: an absolute path names the machine's user)."""
+    root = str(reg.root)
+    msg = msg.replace(root + os.sep, "").replace(root, ".")
+    home = os.path.expanduser("~")
+    if home not in ("", "/", "~"):
+        msg = msg.replace(home + os.sep, "~" + os.sep).replace(home, "~")
+    return msg
 
 
 def read_table(path: str | os.PathLike) -> pd.DataFrame:
@@ -580,23 +666,6 @@ def outcome_groups(table: pd.DataFrame, outcome: str = "graft_detachment") -> pd
     return pd.DataFrame(rows, columns=columns)
 
 
-def sector_epochs(pid: str, folder: Path, summary_key: str | None, registry) -> pd.DataFrame:
-    """Direction of tilt and tilt from supine of a patient's included epochs (gravity
-    form), from its ``epochs.parquet`` (or its cached result)."""
-    cols = ["included", "direction of tilt (deg)", "tilt from supine (deg)"]
-    f = folder / "epochs.parquet"
-    if f.exists():
-        d = pd.read_parquet(f, columns=cols)
-    else:
-        from eits import pipeline, posture
-
-        res = pipeline.load(pid, summary_key, registry=registry)
-        d = posture.export_epochs(res.posture())[cols]
-    d = d[d["included"].astype(bool)]
-    return pd.DataFrame({"direction_deg": d[cols[1]].to_numpy(float),
-                         "tilt_deg": d[cols[2]].to_numpy(float)})
-
-
 @dataclass
 class Cohort:
     """What the study page shows (:func:`load_cohort`)."""
@@ -614,22 +683,24 @@ class Cohort:
 def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
                 registry=None) -> Cohort:
     """Everything the study page shows, from ``patients.csv`` and ``provenance.json`` in
-    ``study_dir`` and the patients' report folders in ``reports_dir``."""
+    ``study_dir`` and each patient's processed result in the store (by the key of its
+    row; ``reports_dir`` is kept for the notebook's parameters)."""
     study_dir, reports_dir = Path(study_dir), Path(reports_dir)
     reg = _registry(registry)
     table = read_table(study_dir / "patients.csv")
     prov = _read_json(study_dir / "provenance.json") or {}
     p = StudyParams(**prov.get("study_params", {}))
     headline = float(prov.get("headline_deg", 30.0))
+    from eits import posture
+
     hourlies, sectors = {}, []
-    for r in table[table["status"] == "ok"].itertuples():
-        folder = reports_dir / r.patient
-        if (folder / "hourly.csv").exists():
-            hourlies[r.patient] = exports.read_csv(folder / "hourly.csv")
-        else:
-            s = _read_json(folder / "summary.json") or {}
-            hourlies[r.patient] = _patient_exports(r.patient, folder, s, reg)["hourly"]
-        sectors.append(sector_epochs(r.patient, folder, r.key, reg))
+    for r in table[table["status"] == "ok"].itertuples():  # from the store, by the row's key
+        ep = _stored(r.patient, r.key, reg).posture()
+        hourlies[r.patient] = posture.hourly(ep)
+        d = posture.export_epochs(ep)
+        d = d[d["included"].astype(bool)]
+        sectors.append(pd.DataFrame({"direction_deg": d["direction of tilt (deg)"].to_numpy(
+            float), "tilt_deg": d["tilt from supine (deg)"].to_numpy(float)}))
     sec = pd.concat(sectors, ignore_index=True) if sectors else pd.DataFrame(
         {"direction_deg": [], "tilt_deg": []})
     return Cohort(table=table, quality=quality_overview(table, p),
@@ -771,12 +842,15 @@ PAGE_COLUMNS = ("patient", "status", "error", "report", "compliance_all_pct",
 def table_html(table: pd.DataFrame, columns=PAGE_COLUMNS) -> str:
     """The study table's main columns as HTML, each patient's report a link (values
     rounded to 0.1)."""
-    import html
+    from eits.safehtml import esc
 
-    shown = table[[c for c in columns if c in table]].copy()
-    shown["report"] = [f'<a href="{html.escape(r)}">report</a>' if isinstance(r, str) else ""
-                       for r in shown["report"]]
-    return shown.set_index("patient").round(1).to_html(escape=False, na_rep="")
+    shown = table[[c for c in columns if c in table]].copy().round(1)
+    for c in shown.columns:  # every text from data escaped here, where it is rendered
+        if shown[c].dtype == object or pd.api.types.is_string_dtype(shown[c].dtype):
+            shown[c] = shown[c].map(lambda v: esc(v) if isinstance(v, str) else v)
+    shown["report"] = [f'<a href="{r}">report</a>' if isinstance(r, str) else ""
+                       for r in shown["report"]]  # (escaped above)
+    return shown.set_index("patient").to_html(escape=False, na_rep="")
 
 
 def hourly_shown(hourly: pd.DataFrame) -> pd.DataFrame:

@@ -24,9 +24,9 @@ protocol = ""  # empty: the registry's cube_protocol (else the thesis one); or t
 save = False  # write data/sensors/<device_id>.toml; only make calibration passes True
 
 # %%
-from IPython.display import Markdown, display
+from IPython.display import HTML, Markdown, display
 
-from eits import calibration, plots, reporting
+from eits import calibration, plots, reporting, safehtml
 
 run = calibration.run_calibration(sensor, protocol=protocol, save=save)
 cal = run.result.calibration
@@ -75,4 +75,4 @@ fig = plots.acc_norm_residuals(run.result.poses, cal.acc_offset_g, cal.acc_gain)
 # ## Warnings
 
 # %%
-display(Markdown("\n".join(f"- **warning:** {w}" for w in run.warnings) or "None."))
+display(HTML(safehtml.warnings_html(run.warnings)))

@@ -24,7 +24,7 @@ key = ""  # the processed result to show (set by `eits report`; empty: process o
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
-from eits import pipeline, plots, reporting, stationary
+from eits import pipeline, plots, reporting, safehtml, stationary
 
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 periods = res.periods
@@ -61,7 +61,7 @@ plots.show(plots.period_durations(periods))
 # ## Warnings
 
 # %%
-display(Markdown("\n".join(f"- **warning:** {w}" for w in res.warnings) or "None."))
+display(HTML(safehtml.warnings_html(res.warnings)))
 
 # %% [markdown]
 # ## Provenance

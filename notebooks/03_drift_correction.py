@@ -31,7 +31,7 @@ bench = "auto"  # bench recordings for eq. 6 ("auto": every one of the sensor; e
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
-from eits import compare, pipeline, plots, reporting, wording
+from eits import compare, pipeline, plots, reporting, safehtml, wording
 
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
 benches = compare.benches_for(res.patient) if bench == "auto" else [b for b in [bench] if b]
@@ -171,7 +171,7 @@ else:
 # periods on either side; inside still periods the rate is integrated as zero (NMNI).
 
 # %%
-display(Markdown("\n".join(f"- **warning:** {w}" for w in res.warnings) or "No warnings."))
+display(HTML(safehtml.warnings_html(res.warnings, none="No warnings.")))
 
 # %% [markdown]
 # ## Provenance

@@ -26,7 +26,7 @@ key = ""  # the processed result to show (set by `eits report`; empty: process o
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
-from eits import pipeline, plots, posture, reporting, wording
+from eits import pipeline, plots, posture, reporting, safehtml, wording
 
 pd.set_option("display.max_colwidth", None)  # definitions are read in full
 res = pipeline.load(patient, key) if key else pipeline.process(patient)
@@ -154,12 +154,11 @@ display(Markdown(
     f"{sum(res.qc.get('clipped_gyr') or [0])}\n"
     f"- off the head: {oh['duration_min'].sum():.0f} min in {len(oh)} spell(s)\n"
     f"- sensor calibration: {'applied' if res.qc.get('calibrated') else 'NONE (warning)'}\n"
-    f"- drift model: {res.qc.get('drift_model')}"))
+    f"- drift model: {safehtml.md(res.qc.get('drift_model'))}"))
 if len(oh):
     display(oh.assign(start=oh["start"].astype(str), end=oh["end"].astype(str)).rename(
         columns={"duration_min": "duration (min)"}).round(1).set_index("start"))
-display(Markdown("\n".join(f"- **warning:** {w}" for w in [*res.warnings, *ep.warnings])
-                 or "No warnings."))
+display(HTML(safehtml.warnings_html([*res.warnings, *ep.warnings], none="No warnings.")))
 
 # %% [markdown]
 # ## Provenance

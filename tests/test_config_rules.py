@@ -49,7 +49,8 @@ def fails(tmp_path: Path, text: str, *patterns: str) -> str:
 # ---------------------------------------------------------------------------- ids
 
 @pytest.mark.parametrize("bad", ["../x", "../raw", "a/b", "a\\b", ".", "..", ".hidden", "",
-                                 "p 01", "pé", "p01\n", "x" * 65, "/abs", "p01;rm"])
+                                 "p 01", "pé", "p01\n", "x" * 65, "/abs", "p01;rm", "-p01",
+                                 "--force"])
 def test_check_id_refuses_unsafe_ids(bad):
     with pytest.raises(ConfigError, match=r"patient id .*ids may only contain letters, digits"):
         check_id(bad)
@@ -65,7 +66,8 @@ def test_check_id_message_and_kinds():
     with pytest.raises(ConfigError) as info:
         check_id("../x")
     assert str(info.value).startswith(
-        "patient id '../x': ids may only contain letters, digits, '-', '_' and '.' (not leading)")
+        "patient id '../x': ids may only contain letters, digits, '-', '_' and '.' ('-' and '.' "
+        "not leading)")
     with pytest.raises(ConfigError, match=r"^bench id 'a/b'"):
         check_id("a/b", "bench")
     assert check_id("5963777", "sensor") == "5963777"

@@ -48,23 +48,31 @@ def test_unknown_patient_is_refused_before_anything_is_written(project, capsys):
     assert sorted(str(p) for p in project.rglob("*")) == before
 
 
-def test_remove_owned_deletes_only_matching_files_inside_the_root(tmp_path):
+def test_remove_owned_deletes_only_what_the_manifest_lists_unchanged(tmp_path):
     root = tmp_path / "interim"
     folder = root / "p1"
     folder.mkdir(parents=True)
-    (folder / "0123456789abcdef.json").write_text("{}")
+    fsutil.write_text(folder / "0123456789abcdef.json", "{}", owned="cache:0123456789abcdef")
+    fsutil.write_text(folder / "fedcba9876543210.json", "{}", owned="cache:fedcba9876543210")
+    (folder / "abcdefghijklmnop.json").write_text("a person's file, a 16-character stem")
     (folder / "notes.txt").write_text("a person's file")
     (folder / "sub").mkdir()
-    removed = fsutil.remove_owned(folder, root, ["????????????????.*"], rmdir=True)
+    (folder / "fedcba9876543210.json").write_text('{"edited": 1}')  # ours, edited since
+    manifest = json.loads((folder / fsutil.MANIFEST).read_text())
+    assert set(manifest["files"]) == {"0123456789abcdef.json", "fedcba9876543210.json"}
+    removed = fsutil.remove_owned(folder, root, rmdir=True)
     assert [p.name for p in removed] == ["0123456789abcdef.json"]
-    assert (folder / "notes.txt").exists() and (folder / "sub").is_dir()
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "abcdefghijklmnop.json", "fedcba9876543210.json", "notes.txt", "sub"]
+    assert (folder / "fedcba9876543210.json").read_text() == '{"edited": 1}'
+    assert fsutil.owned_files(folder) == {}  # the edited file is no longer ours
     for outside in (root, tmp_path, root / ".." / "elsewhere"):
         with pytest.raises(fsutil.SafetyError, match="not inside"):
-            fsutil.remove_owned(outside, root, ["*"])
+            fsutil.remove_owned(outside, root)
     link = root / "link"
     link.symlink_to(tmp_path)  # a symlink out of the owned folder is followed and refused
     with pytest.raises(fsutil.SafetyError):
-        fsutil.remove_owned(link, root, ["*"])
+        fsutil.remove_owned(link, root)
 
 
 def test_cache_rebuild_keeps_files_it_did_not_write(project):

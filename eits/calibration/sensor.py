@@ -65,7 +65,10 @@ class Verdict:
     reasons: tuple
 
     def markdown(self) -> str:
-        return f"**Verdict: {self.level}.** " + " ".join(self.reasons)
+        """The verdict for a Markdown cell (the reasons, which may quote data, escaped)."""
+        from eits.safehtml import md
+
+        return f"**Verdict: {md(self.level)}.** " + " ".join(md(r) for r in self.reasons)
 
 
 def assess(result: CubeResult, params: VerdictParams | None = None) -> Verdict:
@@ -155,11 +158,14 @@ class CalibrationRun:
             "off-axis (deg)": r["off_axis_deg"]})
 
     def summary_markdown(self) -> str:
+        from eits.safehtml import code, md
+
         cal = self.result.calibration
-        lines = [f"Protocol: {cal.protocol} ({self.protocol_source}).",
-                 f"Gyroscope: {cal.gyr_method}.", f"Accelerometer: {cal.acc_method}."]
+        lines = [f"Protocol: {md(cal.protocol)} ({md(self.protocol_source)}).",
+                 f"Gyroscope: {md(cal.gyr_method)}.", f"Accelerometer: {md(cal.acc_method)}."]
         if self.path is not None:
-            lines.append(f"Written to `{self.rel(self.path)}`, sha256 `{self.sha256}`.")
+            lines.append(f"Written to {code(self.rel(self.path))}, sha256 "
+                         f"{code(self.sha256)}.")
         else:
             lines.append(f"Not saved (`save = False`); `make calibration "
                          f"SENSOR={cal.device_id}` writes `data/sensors/{cal.device_id}.toml`.")

@@ -10,7 +10,7 @@ value and the fix. Every key, its type, unit and default is documented in
 Ids
 ---
 Patient and bench ids name folders (``data/interim/<id>/``, ``reports/<id>/``), so
-they follow one pattern, :data:`ID_PATTERN` = ``^[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}$``:
+they follow one pattern, :data:`ID_PATTERN` = ``^[A-Za-z0-9_][A-Za-z0-9._-]{0,63}$``:
 1 to 64 ASCII letters, digits, ``-``, ``_`` and ``.``, not starting with ``.``; no
 spaces, no path separators, no other characters (so never ``.``, ``..`` or
 ``../raw``). Patient and bench ids must differ from each other. Sensor ids are the

@@ -19,7 +19,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent.parent
 DEFAULT_REGISTRY = Path(os.environ.get("EITS_REGISTRY", REPO_ROOT / "data" / "patients.toml"))
 
 #: The pattern of patient and bench ids (see the module docstring).
-ID_PATTERN = r"^[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}$"
+ID_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,63}$"
 #: The pattern of sensor (device) ids: a decimal integer.
 SENSOR_ID_PATTERN = r"^[0-9]{1,10}$"
 _ID_RE = re.compile(ID_PATTERN[1:-1])
@@ -93,8 +93,8 @@ def check_id(value: str, kind: str = "patient") -> str:
     if not isinstance(value, str) or not _ID_RE.fullmatch(value):
         raise ConfigError(
             f"{kind} id {value!r}: ids may only contain letters, digits, '-', '_' and '.' "
-            "(not leading), 1 to 64 characters, no spaces, path separators or other "
-            f"characters (pattern {ID_PATTERN}); rename it, e.g. 'p01'")
+            "('-' and '.' not leading), 1 to 64 characters, no spaces, path separators or "
+            f"other characters (pattern {ID_PATTERN}); rename it, e.g. 'p01'")
     return value
 
 

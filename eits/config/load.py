@@ -78,6 +78,9 @@ def _path(where: str, key: str, value, root: Path, check: bool) -> Path:
         hint = ("run `make demo-data` to generate it" if "demo" in p.name
                 else "put the file there or correct the path")
         raise ConfigError(f"{where}.{key}: file {p} does not exist; {hint}")
+    if p.exists() and not p.is_file():  # a FIFO or a device would hang every read
+        raise ConfigError(f"{where}.{key}: {p} is not a regular file (a folder, FIFO or "
+                          "device); give the path of a file")
     return p
 
 
@@ -324,10 +327,16 @@ def load_registry(path: str | Path | None = None, *, check_files: bool = True) -
     path = Path(path) if path else Path(os.environ.get("EITS_REGISTRY", DEFAULT_REGISTRY))
     if not path.exists():
         raise ConfigError(f"registry {path} does not exist; copy the demo data/patients.toml")
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    if not path.is_file():  # /dev/zero or a FIFO would never end (or hang) the read
+        raise ConfigError(f"registry {path} is not a regular file (a folder, FIFO or "
+                          "device); point EITS_REGISTRY at a patients.toml file")
+    try:  # utf-8-sig: a byte-order mark that an editor added is not a TOML error
+        raw = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML for a registry: arrays or tables nested "
+                          "too deeply; a registry needs at most a few levels") from None
     root = path.resolve().parent.parent
     unknown = set(raw) - {"sensors", "patients", "bench"}
     if unknown:
