@@ -25,12 +25,24 @@ def _fmt_time(t_s: float) -> str:
     return str(pd.Timestamp(t_s, unit="s").round("ms"))
 
 
+def _read(path):
+    """:func:`eits.io.read_cwa` of a regular file, a lack of memory as one line naming it."""
+    from eits import fsutil
+    from eits.io import read_cwa
+
+    fsutil.regular_file(path, "recording")  # /dev/zero is not an empty recording
+    try:
+        return read_cwa(path)
+    except MemoryError as exc:
+        raise fsutil.out_of_memory(path, exc) from None
+
+
 def cmd_info(args) -> int:
-    from eits.io import CwaWarning, read_cwa
+    from eits.io import CwaWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CwaWarning)  # printed below from qc
-        rec = read_cwa(args.file)
+        rec = _read(args.file)
     d, qc = rec.device, rec.qc
     gyr = f"+-{d.gyr_range_dps:g} deg/s" if d.gyr_range_dps else "off"
     lines = [
@@ -77,20 +89,15 @@ def cmd_convert(args) -> int:
     import pandas as pd
 
     from eits import fsutil
-    from eits.io import read_cwa
+    from eits.config import output_rules
 
     src, out = Path(args.file), Path(args.out)
     fmt = args.format or ("csv" if out.suffix.lower() == ".csv" else "parquet")
     if out.exists() and src.exists() and out.resolve() == src.resolve():
         raise ValueError(f"convert: OUT {out} is the input file; choose another output path")
-    raw_dir = _raw_dir()
-    if raw_dir is not None:
-        fsutil.refuse_raw(out, raw_dir, "convert OUT")
-    if out.is_dir():
-        raise IsADirectoryError(f"convert: OUT {out} is a folder; give a file name")
-    if out.exists() and not args.force:
-        raise FileExistsError(f"convert: OUT {out} exists; pass --force to replace it")
-    rec = read_cwa(src)
+    # the one check of every writer: raw data, registered files, an existing OUT
+    fsutil.check_output(out, "convert OUT", force=args.force, **output_rules())
+    rec = _read(src)
     cols = {"t_s": rec.t_s}
     for i, ax in enumerate("xyz"):
         cols[f"acc_{ax}_g"] = rec.acc_g[:, i]
@@ -276,6 +283,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"eits {args.command}: interrupted; outputs are unchanged or complete",
               file=sys.stderr)
         return 130
+    except MemoryError as exc:  # numpy's _ArrayMemoryError too: one line, not a traceback
+        if args.debug:
+            raise
+        from eits.fsutil import out_of_memory
+
+        msg = str(exc) if type(exc).__name__ == "OutOfMemory" else str(out_of_memory(None, exc))
+        print(f"eits {args.command}: error: {msg}", file=sys.stderr)
+        return 2
     except Exception as exc:
         if args.debug or not isinstance(exc, _user_errors()):
             raise

@@ -1,8 +1,13 @@
 """``eits simulate`` and ``eits demo``: simulated recordings from the command line.
 
 Bad arguments raise ValueError with a one-line message naming the argument (the CLI's
-``main`` prints it, no traceback). Files go to ``data/raw/`` (git-ignored) unless told
-otherwise and are written atomically (:func:`eits.simulate.write_simulation`).
+``main`` prints it, no traceback); every argument and every output is checked before
+anything is simulated. ``eits simulate`` writes to ``data/simulated/`` unless told
+otherwise and never into raw data, over a registered recording or registry, or over an
+existing file without ``--force`` (:func:`eits.fsutil.check_output`, the check of
+``eits convert``); ``eits demo`` writes the demo files into ``data/raw/`` and rewrites only
+files it wrote itself (their folder's manifest). Files are written atomically
+(:func:`eits.simulate.write_simulation`).
 """
 
 from __future__ import annotations
@@ -14,6 +19,14 @@ from dataclasses import MISSING, fields
 from pathlib import Path
 
 DEFAULT_RAW = Path("data/raw")
+#: Where ``eits simulate`` writes without an OUT (not raw data: nothing but the demo
+#: writes into data/raw).
+DEFAULT_SIMULATED = Path("data/simulated")
+#: The longest recording simulated, h (an AX6 holds about 10 days at 200 Hz; a study day
+#: is 24 h).
+MAX_HOURS = 240.0
+#: Device ids a .cwa header holds (16 bits, and 16 more for ids above 65535).
+MAX_DEVICE_ID = 0xFFFFFFFF
 ISO_LOCAL = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?")
 
 
@@ -23,7 +36,7 @@ def add_cli(sub) -> None:
     s.add_argument("kind", choices=["patient", "cube", "bench"])
     s.add_argument("out", nargs="?", default=None,
                    help="output .cwa path; the truth goes beside it (default: "
-                        "data/raw/sim_<kind>_<seed>.cwa)")
+                        "data/simulated/sim_<kind>_<seed>.cwa; never in data/raw)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--device-id", type=int, default=0x5B0001)
     s.add_argument("--hours", type=float, help="duration (patient: 24, bench: 7 whole hours)")
@@ -33,6 +46,8 @@ def add_cli(sub) -> None:
                    help="a PatientParams or SensorErrors field (JSON value), e.g. "
                         "--set gyr_bias_dps=[0.1,0.2,0.3] --set side_turns_per_h_day=2 "
                         "--set off_head_spells=[[5,0.5]]")
+    s.add_argument("--force", action="store_true",
+                   help="replace an existing OUT (never raw data or a registered recording)")
     s.set_defaults(func=_cmd_simulate)
     d = sub.add_parser("demo", help="write the demo sensor's cube, bench and patient recordings, "
                                     "or with --study N a simulated study of N patients")
@@ -44,31 +59,37 @@ def add_cli(sub) -> None:
     d.add_argument("--seed", type=int, default=0, help="seed of the study (--study)")
     d.add_argument("--registry", default=None,
                    help="study registry to write (default: RAW_DIR/../study/patients.toml)")
+    d.add_argument("--force", action="store_true",
+                   help="replace existing files that are not raw data, a registered "
+                        "recording or a registry (the demo's own files are always rewritten)")
     d.set_defaults(func=_cmd_demo)
 
 
-def _positive(name: str, value, integer: bool = False) -> None:
+def _positive(name: str, value, integer: bool = False, most: float | None = None) -> None:
     if value is None or not math.isfinite(value) or value <= 0 or (
-            integer and float(value) != int(value)):
+            integer and float(value) != int(value)) or (most is not None and value > most):
         kind = "a whole number" if integer else "a number"
-        raise ValueError(f"{name} {value}: must be {kind} > 0")
+        upto = f" and at most {most:g}" if most is not None else ""
+        raise ValueError(f"{name} {value:g}: must be {kind} > 0{upto}")
 
 
 def _cmd_demo(args) -> int:
     from eits.simulate import make_demo, make_study  # (the simulator only when asked)
 
-    _positive("--hours", args.hours)
+    _positive("--hours", args.hours, most=MAX_HOURS)
+    if not args.raw_dir.strip():
+        raise ValueError("--raw-dir '': give the raw-data folder, e.g. data/raw")
     if args.study is not None:
         if args.study < 1:
             raise ValueError(f"--study {args.study}: the number of patients must be >= 1")
         reg = make_study(args.raw_dir, args.study, args.seed, hours=args.hours,
-                         registry=args.registry)
+                         registry=args.registry, force=args.force)
         print(f"wrote {args.study} study recordings to {Path(args.raw_dir) / 'study'} and {reg}")
         return 0
     if args.registry is not None:
         raise ValueError("--registry: only with --study N (the demo's registry is "
                          "data/patients.toml)")
-    for path in make_demo(args.raw_dir, hours=args.hours):
+    for path in make_demo(args.raw_dir, hours=args.hours, force=args.force):
         print(f"wrote {path}")
     return 0
 
@@ -136,6 +157,8 @@ def _cmd_simulate(args) -> int:
     import numpy as np
     import pandas as pd
 
+    from eits import fsutil
+    from eits.config import output_rules
     from eits.simulate import (
         PatientParams,
         SensorErrors,
@@ -144,12 +167,21 @@ def _cmd_simulate(args) -> int:
         simulate_patient,
         write_simulation,
     )
-    from eits.simulate.truth import check_cwa_rate
+    from eits.simulate.truth import check_cwa_rate, truth_path_for
 
     _positive("--fs", args.fs)
     check_cwa_rate(args.fs, "--fs")
     if args.hours is not None:
-        _positive("--hours", args.hours, integer=args.kind == "bench")
+        _positive("--hours", args.hours, integer=args.kind == "bench", most=MAX_HOURS)
+    if not 0 <= args.device_id <= MAX_DEVICE_ID:
+        raise ValueError(f"--device-id {args.device_id}: a .cwa device id is a whole number "
+                         f"from 0 to {MAX_DEVICE_ID}")
+    out = Path(args.out) if args.out else DEFAULT_SIMULATED / f"sim_{args.kind}_{args.seed}.cwa"
+    if out.suffix.lower() != ".cwa":
+        raise ValueError(f"simulate OUT {out}: give a .cwa file name")
+    rules = output_rules()
+    for f in (out, truth_path_for(out)):  # before anything is simulated
+        fsutil.check_output(f, "simulate OUT", force=args.force, **rules)
     if args.start is not None:
         if not ISO_LOCAL.fullmatch(args.start):
             raise ValueError(f"--start {args.start}: not a local date-time; write it as ISO "
@@ -162,6 +194,10 @@ def _cmd_simulate(args) -> int:
     if p_over and args.kind != "patient":
         raise ValueError(f"--set {', '.join(p_over)}: PatientParams fields apply to "
                          "`eits simulate patient` only")
+    fs_err = e_over.get("fs_rel_error")
+    if fs_err is not None and not -0.5 < fs_err < 0.5:
+        raise ValueError(f"--set fs_rel_error={fs_err:g}: the relative error of the sample "
+                         "rate must lie between -0.5 and 0.5 (real files: -0.01 to -0.025)")
     rng = np.random.default_rng(args.seed + 7)
     errors = SensorErrors.random(rng, **e_over)
     start = {"start": args.start} if args.start else {}
@@ -173,14 +209,17 @@ def _cmd_simulate(args) -> int:
             p.check()
         except ValueError as exc:
             raise ValueError(f"--set/--hours: {exc}") from None
-        sim = simulate_patient(p, errors, seed=args.seed, device_id=args.device_id)
+        try:
+            sim = simulate_patient(p, errors, seed=args.seed, device_id=args.device_id)
+        except (ZeroDivisionError, OverflowError, FloatingPointError) as exc:
+            raise ValueError(f"--set/--hours: these values cannot be simulated ({exc}); "
+                             "choose values like the defaults") from None
     elif args.kind == "cube":
         sim = simulate_cube(errors, seed=args.seed, device_id=args.device_id, fs_hz=args.fs,
                             **start)
     else:
         sim = simulate_bench(errors, seed=args.seed, device_id=args.device_id, fs_hz=args.fs,
                              hours=int(args.hours or 7), **start)
-    out = args.out or DEFAULT_RAW / f"sim_{args.kind}_{args.seed}.cwa"
     cwa, truth = write_simulation(sim, out)
     print(f"wrote {cwa} ({sim.recording.n_samples} samples) and {truth}")
     return 0

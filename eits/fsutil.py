@@ -34,6 +34,23 @@ class SafetyError(RuntimeError):
     """A requested write or delete would touch something the toolkit does not own."""
 
 
+class OutOfMemory(MemoryError):
+    """Not enough memory for a recording: the message names it and the memory needed."""
+
+
+def out_of_memory(path: str | os.PathLike | None, exc: BaseException) -> OutOfMemory:
+    """A :class:`MemoryError` (numpy's ``_ArrayMemoryError`` says how much it asked for) as
+    one line naming the recording, the memory needed and the fix."""
+    need = ""
+    nbytes = getattr(exc, "_total_size", None)
+    if isinstance(nbytes, int | float) and nbytes > 0:
+        need = f" (an array of {nbytes / 2**30:.2f} GiB could not be allocated)"
+    what = f"{path}: " if path is not None else ""
+    return OutOfMemory(f"{what}not enough memory to process this recording{need}; close "
+                       "other programs, run one patient at a time (--jobs 1) or use a "
+                       "machine with more memory")
+
+
 def inside(path: str | os.PathLike, root: str | os.PathLike) -> bool:
     """Whether ``path`` resolves to ``root`` or to something below it (symlinks followed)."""
     p, r = Path(path).resolve(), Path(root).resolve()
@@ -281,34 +298,45 @@ def remove_owned(folder: str | os.PathLike, root: str | os.PathLike, *,
     return removed
 
 
+def raw_folders(path: str | os.PathLike) -> list[Path]:
+    """The ``data/raw`` folders on the way to ``path`` (an ancestor named ``raw`` inside
+    one named ``data``): raw data, whatever registry is in force."""
+    p = Path(os.path.abspath(path))
+    return [a for a in p.parents if a.name == "raw" and a.parent.name == "data"]
+
+
 def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
                  raw_dirs: Iterable[str | os.PathLike] = (),
                  protected: Iterable[str | os.PathLike] = (),
-                 own_group: str | None = None) -> Path:
-    """Raise :class:`SafetyError` (one line naming ``what``, the path and the fix) unless
-    the toolkit may write ``path``; the one check of every command that creates files.
+                 own_group: str | None = None, new_in_raw: bool = False) -> Path:
+    """Raise (one line naming ``what``, the path and the fix) unless the toolkit may write
+    ``path``: the one check of every command that creates files (``eits convert``,
+    ``eits simulate``, ``eits demo``).
 
-    Refused: a path in ``protected`` (registered recordings, a registry) and anything inside
-    a folder of ``raw_dirs`` (raw data are never written), always; an existing file (or a
-    folder) unless ``force``. Except: a file the toolkit itself wrote in ``own_group``
-    (listed in its folder's manifest, unchanged since: e.g. the demo files ``eits demo``
-    wrote) may be written again.
+    Refused always: a path in ``protected`` (the registry and the files it names: see
+    :func:`eits.config.output_rules`), and anything inside a folder of ``raw_dirs`` or a
+    ``data/raw`` folder (raw data are never written; with ``new_in_raw``, the demo's case,
+    a new file there is allowed, an existing one never). Refused unless ``force``: an
+    existing file. A folder is never an output. Allowed whatever the rest: a file the
+    toolkit itself wrote in ``own_group`` (listed in its folder's manifest and unchanged
+    since, e.g. the demo files ``eits demo`` wrote).
     """
     path = Path(path)
     if own_group is not None and is_owned(path, group=own_group):
         return path
     resolved = path.resolve()
+    exists = path.exists() or path.is_symlink()
     for p in protected:
         if Path(p).resolve() == resolved:
-            raise SafetyError(f"{what}: {path} is a registered recording or registry; it is "
-                              "never overwritten: choose another output path")
-    for raw in raw_dirs:
-        if inside(path, raw):
+            raise SafetyError(f"{what}: {path} is a registered recording or registry file, "
+                              "never overwritten; choose another output path")
+    for raw in [*raw_dirs, *raw_folders(path)]:
+        if inside(path, raw) and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is inside the raw-data folder {raw}, which is "
                               "never written; choose another output path")
     if path.is_dir():
         raise IsADirectoryError(f"{what}: {path} is a folder; give a file name")
-    if (path.exists() or path.is_symlink()) and not force:
+    if exists and not force:
         raise FileExistsError(f"{what}: {path} exists; pass --force to replace it")
     return path
 

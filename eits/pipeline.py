@@ -291,10 +291,15 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
             out = _load(folder, key, entry)
             out.interim_dir = folder
             return out
-    with small_pages():
-        return _compute(patient_id, reg, entry, p, sensors_dir, folder, cache=cache,
-                        keep_arrays=keep_arrays, progress=progress, rec_sha=rec_sha,
-                        t_hash=t_hash)
+    try:
+        with small_pages():
+            return _compute(patient_id, reg, entry, p, sensors_dir, folder, cache=cache,
+                            keep_arrays=keep_arrays, progress=progress, rec_sha=rec_sha,
+                            t_hash=t_hash)
+    except fsutil.OutOfMemory:
+        raise
+    except MemoryError as exc:  # one line naming the recording and the memory asked for
+        raise fsutil.out_of_memory(reg.relative(entry.recording), exc) from None
 
 
 def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, sensors_dir: Path,

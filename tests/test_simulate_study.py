@@ -168,15 +168,18 @@ def test_cli_errors_are_one_line(argv, text, capsys, tmp_path, monkeypatch):
     assert not list(tmp_path.rglob("*.cwa"))
 
 
-def test_cli_study_and_simulate_default_to_data_raw(tmp_path, monkeypatch, capsys):
+def test_cli_study_defaults_to_data_raw_and_simulate_to_data_simulated(tmp_path, monkeypatch,
+                                                                       capsys):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
     assert main(["demo", "--study", "1", "--hours", "0.1", "--seed", "3"]) == 0
     assert (tmp_path / "data" / "raw" / "study" / "s01.cwa").exists()
     assert (tmp_path / "data" / "study" / "patients.toml").exists()
     assert main(["simulate", "patient", "--hours", "0.05", "--fs", "25",
                  "--set", "off_head_spells=[]"]) == 0
-    assert (tmp_path / "data" / "raw" / "sim_patient_0.cwa").exists()
-    assert (tmp_path / "data" / "raw" / "sim_patient_0.truth.npz").exists()
+    assert (tmp_path / "data" / "simulated" / "sim_patient_0.cwa").exists()
+    assert (tmp_path / "data" / "simulated" / "sim_patient_0.truth.npz").exists()
+    assert not (tmp_path / "data" / "raw" / "sim_patient_0.cwa").exists()
 
 
 def test_registry_beside_data_reuses_the_repository_layout(tmp_path):

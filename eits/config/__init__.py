@@ -46,8 +46,8 @@ from eits.config.entries import (
     SensorEntry,
     check_id,
 )
-from eits.config.load import load_registry
+from eits.config.load import load_registry, output_rules
 
 __all__ = ["CUBE_PROTOCOLS", "DEFAULT_REGISTRY", "DEFAULT_WEAR_H", "ID_PATTERN", "REPO_ROOT",
            "SENSOR_ID_PATTERN", "BenchEntry", "ConfigError", "PatientEntry", "Registry",
-           "SensorEntry", "check_id", "load_registry"]
+           "SensorEntry", "check_id", "load_registry", "output_rules"]

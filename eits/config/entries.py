@@ -282,6 +282,17 @@ class Registry:
             )
         return self.patients[pid]
 
+    def files(self) -> list[Path]:
+        """The registry file and every file it names (recordings, truth files, reviewed
+        periods, cube recordings): what no writer of the toolkit ever replaces."""
+        out = [self.path]
+        for e in [*self.patients.values(), *self.bench.values(), *self.sensors.values()]:
+            for name in ("recording", "truth", "periods_file", "cube_recording"):
+                v = getattr(e, name, None)
+                if isinstance(v, Path):
+                    out.append(v)
+        return out
+
     def sensor(self, device_id: int) -> SensorEntry:
         if device_id not in self.sensors:
             raise ConfigError(

@@ -377,3 +377,15 @@ def load_registry(path: str | Path | None = None, *, check_files: bool = True) -
             raise ConfigError(f"{path}: {entry.id} uses sensor {entry.sensor}, which has no "
                               f'[sensors."{entry.sensor}"] table')
     return reg
+
+
+def output_rules(registry=None) -> dict:
+    """What a command that creates files must not write (keywords of
+    :func:`eits.fsutil.check_output`): ``protected``, the registry and every file it
+    names, and ``raw_dirs``, its raw-data folder; with no readable registry, none (the
+    ``data/raw`` folders on an output's path are refused all the same)."""
+    try:
+        reg = registry or load_registry(check_files=False)
+    except (ConfigError, OSError):
+        return {"protected": (), "raw_dirs": ()}
+    return {"protected": tuple(reg.files()), "raw_dirs": (reg.raw_dir,)}

@@ -31,9 +31,50 @@ def demo_patient_params(hours: float = 24.0, pre_surgery_h: float = 1.5,
                          removal_h=hours, after_removal_h=after_removal_h, **overrides)
 
 
+#: The manifest group of the files ``eits demo`` writes (the only files it rewrites).
+DEMO_GROUP = "demo"
+
+
+def demo_file_ok(path: Path, *, force: bool = False) -> None:
+    """Raise unless ``eits demo`` may write ``path`` (and its truth file): a new file, or
+    one the toolkit wrote as a demo file (listed in the folder's manifest, unchanged; or,
+    written before manifests existed, a .cwa whose header says "EITS simulation", with its
+    truth file). Never a foreign file in a raw-data folder, a registered file other than
+    a demo file, or another existing file unless ``force``."""
+    from eits import fsutil
+    from eits.config import output_rules
+    from eits.simulate.truth import truth_path_for
+
+    truth = truth_path_for(path)
+    legacy = _legacy_demo(path)
+    rules = output_rules()
+    for f in (path, truth):
+        if legacy and (f.exists() and not fsutil.owned_files(f.parent).get(f.name)):
+            continue  # a demo file of an earlier version (no manifest yet)
+        fsutil.check_output(f, "eits demo", force=force, new_in_raw=True,
+                            own_group=DEMO_GROUP, raw_dirs=rules["raw_dirs"],
+                            protected=rules["protected"])
+
+
+def _legacy_demo(path: Path) -> bool:
+    """Whether ``path`` is a simulated .cwa of the toolkit (header annotation "EITS
+    simulation"), written before the demo files were recorded in a manifest."""
+    from eits.io.cwa import _parse_annotation
+
+    try:
+        if path.is_symlink() or not path.is_file():
+            return False
+        with open(path, "rb") as f:
+            head = f.read(512)
+        return len(head) == 512 and head[:2] == b"MD" and \
+            _parse_annotation(head[64:512]).get("_c") == "EITS simulation"
+    except (OSError, ValueError):
+        return False
+
+
 def make_demo(raw_dir: str | os.PathLike, *, hours: float = 24.0, bench_hours: int = 7,
               bench2_hours: int = 8, pre_surgery_h: float = 1.5,
-              after_removal_h: float = 0.5) -> list:
+              after_removal_h: float = 0.5, force: bool = False) -> list:
     """Write the demo sensor's cube recording, two bench recordings and the demo patient.
 
     All share one sensor (the same error parameters, device id :data:`DEMO_DEVICE_ID`), as
@@ -43,20 +84,33 @@ def make_demo(raw_dir: str | os.PathLike, *, hours: float = 24.0, bench_hours: i
     ``demo_bench.cwa`` (``bench_hours``), ``demo_bench2.cwa`` (``bench2_hours``; 0: not
     written), ``demo.cwa`` (:func:`demo_patient_params`: the recording starts
     ``pre_surgery_h`` before the end of surgery, the sensor is removed ``hours`` after it
-    and lies on a table for ``after_removal_h``).
+    and lies on a table for ``after_removal_h``). Every argument and every target is
+    checked (:func:`demo_file_ok`) before anything is simulated or written; the files are
+    recorded in the folder's manifest (group :data:`DEMO_GROUP`), so a later ``eits demo``
+    may write them again and nothing else.
     """
     raw_dir = Path(raw_dir)
+    if not str(raw_dir).strip():
+        raise ValueError("--raw-dir '': give the raw-data folder, e.g. data/raw")
+    params = demo_patient_params(hours, pre_surgery_h, after_removal_h)
+    params.check()  # before anything is written
+    names = ["demo_cube.cwa", "demo_bench.cwa", *(["demo_bench2.cwa"] if bench2_hours else []),
+             "demo.cwa"]
+    for name in names:
+        demo_file_ok(raw_dir / name, force=force)
     errors = SensorErrors.random(np.random.default_rng(DEMO_SEED))
     out = []
+    kw = {"owned": DEMO_GROUP}
     out += write_simulation(simulate_cube(errors, seed=DEMO_SEED + 1, device_id=DEMO_DEVICE_ID),
-                            raw_dir / "demo_cube.cwa")
+                            raw_dir / "demo_cube.cwa", **kw)
     out += write_simulation(simulate_bench(errors, hours=bench_hours, seed=DEMO_SEED + 2,
-                                           device_id=DEMO_DEVICE_ID), raw_dir / "demo_bench.cwa")
+                                           device_id=DEMO_DEVICE_ID), raw_dir / "demo_bench.cwa",
+                            **kw)
     if bench2_hours:
         out += write_simulation(simulate_bench(errors, hours=bench2_hours, seed=DEMO_SEED + 4,
                                                device_id=DEMO_DEVICE_ID, start=DEMO_BENCH2_START),
-                                raw_dir / "demo_bench2.cwa")
-    params = demo_patient_params(hours, pre_surgery_h, after_removal_h)
+                                raw_dir / "demo_bench2.cwa", **kw)
     out += write_simulation(simulate_patient(params, errors, seed=DEMO_SEED + 3,
-                                             device_id=DEMO_DEVICE_ID), raw_dir / "demo.cwa")
+                                             device_id=DEMO_DEVICE_ID), raw_dir / "demo.cwa",
+                            **kw)
     return out

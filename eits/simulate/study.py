@@ -31,7 +31,7 @@ import pandas as pd
 from eits.io.cwa import BLOCK_BYTES, HEADER_BYTES
 from eits.orientation.quaternion import rotate
 from eits.simulate.cube import simulate_cube
-from eits.simulate.demo import DEMO_DEVICE_ID, DEMO_SEED
+from eits.simulate.demo import DEMO_DEVICE_ID, DEMO_GROUP, DEMO_SEED, demo_file_ok
 from eits.simulate.errors import SensorErrors
 from eits.simulate.patient import PatientParams, simulate_patient
 from eits.simulate.truth import Simulation, check_cwa_rate, write_simulation
@@ -144,19 +144,9 @@ def _iso(t: pd.Timestamp) -> str:
     return t.strftime("%Y-%m-%dT%H:%M:%S")
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: float = 24.0,
                registry: str | os.PathLike | None = None, fs_hz: float = 200.0,
-               params: StudyParams | None = None) -> Path:
+               params: StudyParams | None = None, force: bool = False) -> Path:
     """Simulate a study of ``n`` patients (see the module docstring) and write its registry.
 
     Parameters
@@ -177,6 +167,14 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     fs_hz : float
         Nominal sample rate, Hz (a .cwa rate, 3200 / 2^k: ..., 25, 50, 100, 200).
     params : StudyParams
+    force : bool
+        Replace existing files that are not the toolkit's own demo files (never raw data,
+        a registered recording or a registry).
+
+    Every argument and every target is checked before anything is simulated or written:
+    the recordings and the study truth may replace only demo files the toolkit wrote
+    (manifest group ``demo``); an existing registry is never replaced (unless it is the
+    one an earlier ``make_study`` wrote, unchanged).
 
     Returns
     -------
@@ -196,11 +194,36 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     def rel(path: Path) -> str:
         return Path(os.path.relpath(path.resolve(), root)).as_posix()
 
-    errors = SensorErrors.random(np.random.default_rng(DEMO_SEED))  # the demo sensor
+    if not str(raw_dir).strip():
+        raise ValueError("make_study: raw_dir '': give the raw-data folder, e.g. data/raw")
+    _first, _ = _patient_params(np.random.default_rng([seed, 7]), sp, 0, hours, fs_hz)
+    try:
+        _first.check()  # before anything is written
+    except ValueError as exc:
+        raise ValueError(f"make_study: hours = {hours!r}: {exc}") from None
+    from eits import fsutil
+    from eits.config import output_rules
+
+    rules = output_rules()
+    if (registry.exists() or registry.is_symlink()) and not fsutil.is_owned(
+            registry, group=DEMO_GROUP):
+        raise fsutil.SafetyError(f"make_study: the registry {registry} exists and was not "
+                                 "written by eits demo; it is never replaced: choose another "
+                                 "--registry path")
+    fsutil.check_output(registry, "make_study", protected=[
+        p for p in rules["protected"] if Path(p).resolve() != registry.resolve()],
+        raw_dirs=rules["raw_dirs"], own_group=DEMO_GROUP, force=force)
     cube = raw_dir / "demo_cube.cwa"
+    targets = [folder / f"s{i + 1:02d}.cwa" for i in range(n)]
+    for f in [*targets, folder / "study_truth.csv"]:
+        demo_file_ok(f, force=force) if f.suffix == ".cwa" else fsutil.check_output(
+            f, "make_study", force=force, new_in_raw=True, own_group=DEMO_GROUP,
+            raw_dirs=rules["raw_dirs"], protected=rules["protected"])
+    errors = SensorErrors.random(np.random.default_rng(DEMO_SEED))  # the demo sensor
     if not cube.exists():  # the same recording as make_demo writes
+        demo_file_ok(cube, force=force)
         write_simulation(simulate_cube(errors, seed=DEMO_SEED + 1, device_id=DEMO_DEVICE_ID),
-                         cube)
+                         cube, owned=DEMO_GROUP)
     rng = np.random.default_rng([seed, 7])
     corrupt_i = n - 1
     lines = [
@@ -232,7 +255,8 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
                 corrupt_blocks(tmp, k0, nz, ng, drng)
 
             bad = f"{k0}-{k0 + nz + ng - 1}"
-        cwa, truth = write_simulation(sim, folder / f"{pid}.cwa", damage=damage)
+        cwa, truth = write_simulation(sim, folder / f"{pid}.cwa", damage=damage,
+                                      owned=DEMO_GROUP)
         ec = early_compliance(sim, p, sp.compliant_tilt_deg)
         prob = 1 / (1 + np.exp(-(sp.detach_logit0 + sp.detach_logit_slope
                                  * (1 - (ec if np.isfinite(ec) else c)))))
@@ -268,6 +292,7 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
                      "graft_detachment": detach, "rebubbling": rebubble,
                      "off_head_spells_h": ";".join(f"{a:g}+{b:g}" for a, b in p.off_head_spells),
                      "noted_in_registry": len(noted), "corrupt_blocks": bad})
-    _atomic_text(folder / "study_truth.csv", pd.DataFrame(rows).to_csv(index=False))
-    _atomic_text(registry, "\n".join(lines))
+    fsutil.write_text(folder / "study_truth.csv", pd.DataFrame(rows).to_csv(index=False),
+                      owned=DEMO_GROUP)
+    fsutil.write_text(registry, "\n".join(lines), owned=DEMO_GROUP)
     return registry

@@ -201,28 +201,28 @@ class Simulation:
 
 
 def write_simulation(sim: Simulation, path: str | os.PathLike, *,
-                     damage: Callable[[Path], None] | None = None) -> tuple[Path, Path]:
+                     damage: Callable[[Path], None] | None = None,
+                     owned: str | None = None) -> tuple[Path, Path]:
     """Write ``path`` (.cwa) and ``<path stem>.truth.npz`` beside it, atomically: each goes
     to a temporary name in the same folder first and is then renamed over the target, so an
     interruption leaves either the old files or complete new ones, never a partial file.
 
+    The caller checks first that both may be written (:func:`eits.fsutil.check_output`:
+    ``eits simulate`` and ``eits demo`` never replace raw data, a registered recording or
+    an existing file without ``--force``). ``owned``: the manifest group both files are
+    recorded in (``"demo"``: the demo files, which ``eits demo`` may write again).
     ``damage``, if given, is called with the temporary .cwa path before the rename (a
     simulated corrupt stretch, see :func:`eits.simulate.study.corrupt_blocks`)."""
+    from eits import fsutil
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     truth_path = truth_path_for(path)
-    tmp_cwa = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp_truth = truth_path.with_name(f".{truth_path.name}.{os.getpid()}.tmp")
-    try:
+    with fsutil.atomic_path(truth_path, suffix=".tmp", owned=owned) as tmp_truth:
+        sim.truth.save(tmp_truth)
+    with fsutil.atomic_path(path, suffix=".cwa.tmp", owned=owned) as tmp_cwa:
         write_cwa(sim.recording, tmp_cwa)
         if damage is not None:
             damage(tmp_cwa)
-        sim.truth.save(tmp_truth)
-        os.replace(tmp_truth, truth_path)
-        os.replace(tmp_cwa, path)
-    finally:
-        for tmp in (tmp_cwa, tmp_truth):
-            tmp.unlink(missing_ok=True)
     return path, truth_path
 
 
