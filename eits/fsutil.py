@@ -102,7 +102,7 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None,
                 record_owned(path, file_sha256(tmp), owned)
             os.replace(tmp, path)
         except OSError as exc:  # name the output, not its temporary file
-            if exc.filename not in (None, str(tmp)) or exc.errno is None:
+            if exc.filename is None or str(exc.filename) != str(tmp) or exc.errno is None:
                 raise
             raise OSError(exc.errno, exc.strerror, str(path)) from None
     except BaseException:
@@ -138,7 +138,8 @@ def regular_file(path: str | os.PathLike, what: str = "file") -> Path:
     try:
         st = os.stat(path)
     except FileNotFoundError:
-        raise FileNotFoundError(errno.ENOENT, "No such file or directory", str(path)) from None
+        raise FileNotFoundError(f"{what} {path} does not exist; check the path (in the "
+                                "registry or on the command line)") from None
     if not stat.S_ISREG(st.st_mode):
         kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO (named pipe)"
                 if stat.S_ISFIFO(st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode)

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from eits import study
+from eits import fsutil, study
 from eits.config import load_registry
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -75,7 +75,9 @@ def test_first_run_builds_every_report_and_the_study_page(sim_study):
     for pid in ids:
         assert (root / "reports" / pid / "index.html").exists()
     out = root / "reports" / "study"
-    assert sorted(p.name for p in out.iterdir()) == sorted(study.STUDY_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [*study.STUDY_FILES, ".eits-manifest.json", ".eits-manifest.lock"])
+    assert set(fsutil.owned_files(out)) == set(study.STUDY_FILES)  # all of them recorded
     assert not list((root / "reports").glob(".study.*-*"))  # no temporary folder left
 
 
@@ -209,3 +211,135 @@ def test_exports_in_the_report_folder_give_the_same_row(sim_study, tmp_path):
             assert from_files[k] == pytest.approx(v, abs=1e-5), k
         else:
             assert from_files[k] == v, k
+
+
+# --------------------------------------------------------------------------- issue 28
+HOSTILE = "x<img src=x onerror=alert(11)>.cwa"
+
+
+def _sub_registry(root: Path, name: str, keep: list[str], extra: str = "") -> Path:
+    """A registry beside the study's with only the patients ``keep`` (and ``extra``)."""
+    import tomllib
+
+    import tomli_w
+
+    raw = tomllib.loads((root / "data" / "patients.toml").read_text())
+    raw["patients"] = {k: v for k, v in raw["patients"].items() if k in keep}
+    path = root / "data" / name
+    path.write_text(tomli_w.dumps(raw) + extra)
+    return path
+
+
+def _cli_study(registry: Path, out: Path, *args, timeout=600):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "eits.cli", "study", "--out", str(out),
+                           "--no-progress", *args], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "EITS_REGISTRY": str(registry)})
+
+
+def test_one_missing_recording_fails_only_its_row(sim_study):
+    """One missing recording (named with a tag) among three: only its row fails, on the
+    command line, the page and failed.json; the page carries no live tag; a person's files
+    in reports/study/ survive the next run."""
+    from test_hostile import has_csp, live_script
+
+    root, reg, run, _ = sim_study
+    registry = _sub_registry(root, "patients_missing.toml", ["s01", "s02"], f"""
+[patients.xa]
+recording = "data/raw/{HOSTILE}"
+sensor = 5963777
+surgery_end = "2026-04-01T10:00:00"
+""")
+    out = root / "reports-missing"
+    out.mkdir()
+    for pid in ("s01", "s02"):  # current reports (their manifests come along)
+        shutil.copytree(root / "reports" / pid, out / pid)
+    p = _cli_study(registry, out)
+    assert p.returncode == 0, p.stderr
+    failed_lines = [line for line in p.stdout.splitlines() if "FAILED" in line]
+    assert len(failed_lines) == 1 and failed_lines[0].strip().startswith("xa: FAILED: ")
+    assert "nan" not in p.stdout.lower().replace("nanosec", "")
+    assert "patients: 2 current, 1 failed" in p.stdout
+    failed = json.loads((out / "study" / "failed.json").read_text())
+    assert set(failed) == {"xa"} and HOSTILE in failed["xa"]["error"]
+    page = (out / "study" / "index.html").read_text()
+    assert "3 patients</strong>: 2 with a report, 1 failed" in page
+    assert live_script(page) == [] and has_csp(page)
+    assert "x&lt;img src=x onerror=alert(11)&gt;.cwa" in page
+    t = pd.read_csv(out / "study" / "patients.csv").set_index("patient")
+    assert list(t["status"]) == ["ok", "ok", "failed"]
+    mine = {"index_old.html": "<p>mine</p>", "notes.txt": "mine", "patients_v1.csv": "a\n",
+            "patients.csv.bak": "b\n"}
+    for name, text in mine.items():
+        (out / "study" / name).write_text(text)
+    p = _cli_study(registry, out)
+    assert p.returncode == 0, p.stderr
+    for name, text in mine.items():
+        assert (out / "study" / name).read_text() == text, name
+
+
+def test_the_study_reads_results_from_the_store_not_a_page(sim_study, tmp_path):
+    root, reg, run, _ = sim_study
+    shutil.copytree(root / "reports" / "s01", tmp_path / "s01")
+    s = json.loads((tmp_path / "s01" / "summary.json").read_text())
+    true = s["compliance_all_pct"]
+    s["compliance_all_pct"] = 99.9
+    (tmp_path / "s01" / "summary.json").write_text(json.dumps(s))
+    row = study.patient_row("s01", tmp_path, reg, s["key"])
+    assert row["compliance_all_pct"] == pytest.approx(true) and true != 99.9
+    assert study.report_state("s01", tmp_path, s["key"], reg.interim_dir) == "stale"
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the workers")
+def test_a_killed_study_leaves_no_worker_and_the_next_run_proceeds(sim_study, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from test_concurrency import _ended
+
+    root, reg, run, _ = sim_study
+    registry = _sub_registry(root, "patients_kill.toml", ["s01"])
+    out = tmp_path / "reports"
+    proc = subprocess.Popen([sys.executable, "-m", "eits.cli", "study", "--jobs", "1", "--out",
+                             str(out), "--no-progress"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL,
+                            env={**os.environ, "EITS_REGISTRY": str(registry)})
+    deadline = time.time() + 120
+    while not list(out.glob(".s01.partial-*")):  # a worker is building the report
+        assert time.time() < deadline and proc.poll() is None, "the study never started"
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    t0 = time.time()
+    while True:  # the study lock is free within seconds
+        try:
+            with fsutil.exclusive(out / ".study.lock", "a study run"):
+                break
+        except fsutil.SafetyError:
+            assert time.time() - t0 < 5, "the study lock is still held after the kill"
+            time.sleep(0.05)
+    for w in workers:
+        assert _ended(w, timeout_s=5), f"worker {w} goes on after the study was killed"
+    p = _cli_study(registry, out, "--jobs", "1")  # the next run proceeds and finishes
+    assert p.returncode == 0, p.stderr
+    assert (out / "s01" / "index.html").exists() and (out / "study" / "index.html").exists()
+    assert not list(out.glob(".s01.partial-*"))

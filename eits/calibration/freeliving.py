@@ -84,6 +84,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -670,7 +671,7 @@ def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
     fit : FreeLivingFit or None
         None when ``cal`` has accelerometer values and ``compare`` is off.
     """
-    src = recording.source or "recording"
+    src = Path(recording.source).name if recording.source else "recording"  # no folder
     if acc_uncalibrated(cal):
         fit = acc_from_recording(recording, periods, params, applied=cal)
         if not fit.ok:
@@ -715,7 +716,7 @@ def start_check(recording: Recording, cal: SensorCalibration,
         raise ValueError("start_check: the calibration has no accelerometer values; the "
                          "recording's own fit must be applied first (calibrate_from_recording)")
     p = params or FreeLivingParams()
-    src = recording.source or "recording"
+    src = Path(recording.source).name if recording.source else "recording"  # no folder
     w = max(2, int(round(p.window_s * recording.fs_hz)))
     mean, sd = window_stats(recording.acc_g, w)
     meta = recording.replace(acc_g=recording.acc_g[:0], gyr_dps=None)  # no samples kept

@@ -1,0 +1,395 @@
+"""What a hostile user tries (issue 28): writers over raw data and registries, script from
+data in the pages, a person's files in the toolkit's folders, an edited cache, FIFOs and
+devices as inputs, memory errors, and the messages of odd arguments."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from html.parser import HTMLParser
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from eits import fsutil
+from eits.cli import main
+
+HOSTILE = "x<img src=x onerror=alert(11)>.cwa"
+
+
+class _Tags(HTMLParser):
+    """Every start tag of a page with its attributes, as a browser would parse them."""
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.tags: list[tuple[str, dict]] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def live_script(page: str) -> list[str]:
+    """What in ``page`` could run script: script/frame/object tags, event handlers,
+    script URLs, images from anywhere but a data: URI."""
+    p = _Tags()
+    p.feed(page)
+    bad = []
+    for tag, attrs in p.tags:
+        if tag in ("script", "iframe", "object", "embed", "frame", "base", "form", "svg"):
+            bad.append(tag)
+        for k, v in attrs.items():
+            v = (v or "").strip().lower()
+            if k.startswith("on") or "javascript:" in v or k == "srcdoc":
+                bad.append(f"{tag} {k}={v}")
+            if tag == "img" and k == "src" and not v.startswith("data:image/"):
+                bad.append(f"img src={v}")
+            if tag == "a" and k == "href" and v.startswith("data:"):
+                bad.append(f"a href={v}")
+    return bad
+
+
+def has_csp(page: str) -> bool:
+    p = _Tags()
+    p.feed(page)
+    return any(t == "meta" and a.get("http-equiv", "").lower() == "content-security-policy"
+               and "script-src 'none'" in a.get("content", "") for t, a in p.tags)
+
+
+# =========================================================================== sanitiser
+@pytest.mark.parametrize("payload", [
+    "<scr<script>/</script>ipt>alert(1)</script>",
+    '<a href="javascript:alert(1)">x</a>', '<a href=" JaVaScRiPt:alert(1)">x</a>',
+    '<iframe srcdoc="<script>alert(1)</script>"></iframe>',
+    "<img src=x onerror=alert(11)>", "<svg onload=alert(1)>",
+    '<a href="data:text/html,<script>alert(1)</script>">d</a>',
+    '<math><mtext><table><mglyph><style><img src=x onerror=alert(1)>',
+    '<meta http-equiv="refresh" content="0;url=javascript:alert(1)">',
+    '<object data="x"></object><embed src="x">', '<form><button formaction="javascript:1">',
+])
+def test_make_offline_leaves_nothing_that_runs(payload):
+    from eits.reporting import make_offline
+
+    page = ("<!DOCTYPE html><html><head><title>t</title><style>p{color:red}</style>"
+            '<script src="https://cdn.example/x.js"></script></head><body class="jp-Notebook">'
+            f'<p>before</p>{payload}<img src="data:image/png;base64,iVBORw0KGgo="><p>after</p>'
+            "</body></html>")
+    out = make_offline(page)
+    assert live_script(out) == [], out
+    assert "<script" not in out.lower() and "alert(1)</script>" not in out
+    assert has_csp(out) and "<style>p{color:red}</style>" in out  # the page's own style
+    assert "before" in out  # (an unclosed payload may take what follows it)
+
+
+def test_markdown_and_code_escaping():
+    from eits import safehtml
+
+    md = safehtml.md(f"{HOSTILE} [a](javascript:x) **b** `c`")
+    assert "<" not in md and "](" not in md.replace("\\]\\(", "") and "\\*\\*" in md
+    assert safehtml.code("a`b<i>") == "<code>a`b&lt;i&gt;</code>"
+    assert "&lt;img" in safehtml.warnings_html([HOSTILE])
+
+
+# =========================================================================== pages
+@pytest.fixture(scope="module")
+def hostile(project, tmp_path_factory):
+    """A registry beside the project's with patient hx: a copy of p01 named HOSTILE with one
+    bad block (the reader's warning quotes the name), and a reviewed periods file whose
+    name has a backtick and a tag."""
+    from eits.config import load_registry
+    from eits.pipeline import process
+
+    raw = project / "data" / "raw"
+    data = bytearray((raw / "p01.cwa").read_bytes())
+    off = 1024 + 512 * 40 + 30  # a data block's samples: its checksum fails
+    data[off:off + 8] = bytes(8) if data[off:off + 8] != bytes(8) else b"\xff" * 8
+    (raw / HOSTILE).write_bytes(bytes(data))
+    periods = process("p01", progress=False).periods
+    reviewed = project / "data" / "reviewed"
+    reviewed.mkdir(exist_ok=True)
+    pname = "p`x<img src=x onerror=alert(12)>`.csv"
+    periods[["t_start_s", "t_end_s"]].iloc[2:-2].to_csv(reviewed / pname, index=False,
+                                                      float_format="%.6f")
+    text = (project / "data" / "patients.toml").read_text()
+    reg_path = project / "data" / "patients_hostile.toml"
+    reg_path.write_text(text + f'''
+[patients.hx]
+recording = "data/raw/{HOSTILE}"
+sensor = 4321
+surgery_end = "2026-03-02T22:40:00"
+operated_eye = "left"
+periods_file = "data/reviewed/{pname}"
+notes = "<script>alert(3)</script>"
+''')
+    return load_registry(reg_path)
+
+
+def test_pages_from_a_hostile_file_name_carry_no_live_tag(project, hostile, monkeypatch):
+    from eits.reporting import build_patient_report
+
+    monkeypatch.setenv("EITS_REGISTRY", str(hostile.path))  # the pages' kernels read it
+    out = build_patient_report("hx", project / "reports-hostile", registry=hostile)
+    pages = {p.name: p.read_text() for p in out.glob("*.html")}
+    assert len(pages) == 4
+    for name, page in pages.items():
+        assert live_script(page) == [], name
+        assert has_csp(page), name
+    # the name and the reader's warning are shown, as text
+    warned = [n for n, p in pages.items() if "checksum" in p and "x&lt;img src=x" in p]
+    assert {"02_stationary_periods.html", "03_drift_correction.html",
+            "04_head_posture.html", "index.html"} <= set(warned)
+    assert "p`x&lt;img src=x onerror=alert(12)&gt;`.csv" in pages["02_stationary_periods.html"]
+
+
+# =========================================================================== ownership
+PERSON_INTERIM = {"reviewed_periods.csv": "t_start_s,t_end_s\n", "my_notes_for_p01.txt": "mine",
+                  "abcdefghijklmnop.json": '{"mine": 1}', "0123456789abcdef.epochs.parquet": "x",
+                  ".lock": "", "periods_for_review.csv.bak": "mine"}
+PERSON_REPORT = {"01_review_notes.html": "<p>mine</p>", "99_second_opinion.html": "<p>2nd</p>",
+                 "patients.csv": "a,b\n", "failed.json": "{}", "provenance.json": "{}",
+                 ".eits-study": "mine", "notes.txt": "mine", "quality.json.orig": "{}"}
+
+
+def test_a_persons_files_survive_every_report(project):
+    from eits.params import PipelineParams
+    from eits.reporting import build_patient_report
+
+    interim = project / "data" / "interim" / "p01"
+    reports = project / "reports-owned"
+    build_patient_report("p01", reports)
+    for folder, files in ((interim, PERSON_INTERIM), (reports / "p01", PERSON_REPORT)):
+        for name, text in files.items():
+            (folder / name).write_text(text)
+    keys_before = {f.name for f in interim.glob("*.json") if not f.name.startswith(".")}
+    build_patient_report("p01", reports, force=True)  # the report published again
+    build_patient_report("p01", reports, params=PipelineParams(drift_model="nmni"))  # new key
+    for folder, files in ((interim, PERSON_INTERIM), (reports / "p01", PERSON_REPORT)):
+        for name, text in files.items():
+            assert (folder / name).read_text() == text, (folder, name)
+    # the earlier keys' files went (the manifest listed them); all that is left of ours is
+    # in the manifest, all the rest is the person's
+    owned = fsutil.owned_files(interim)
+    rest = {n for n in os.listdir(interim) if n not in owned} - set(PERSON_INTERIM)
+    assert rest <= {fsutil.MANIFEST, ".eits-manifest.lock", ".comparison.lock"}, rest
+    assert len({e["group"] for e in owned.values() if e["group"].startswith("cache:")}) == 1
+    assert not (keys_before - {"abcdefghijklmnop.json"}) & set(os.listdir(interim))
+    assert not list(reports.glob(".p01.*-*"))  # no temporary folder left
+    assert (reports / "p01" / "index.html").exists()
+
+
+def test_an_edited_cache_is_computed_again_never_used(project):
+    from eits.pipeline import load, process
+
+    res = process("p01", progress=False)
+    f = project / "data" / "interim" / "p01" / f"{res.key}.epochs.parquet"
+    edited = pd.read_parquet(f)
+    edited["up_z"] = -edited["up_z"]  # the head now face down
+    edited.to_parquet(f)
+    with pytest.raises(RuntimeError, match="changed after it was written"):
+        load("p01", res.key)
+    with pytest.warns(UserWarning, match="changed after it was written"):
+        again = process("p01", progress=False)
+    assert not again.from_cache and again.key == res.key
+    np.testing.assert_array_equal(again.epochs["up_z"], res.epochs["up_z"])
+    assert load("p01", res.key).from_cache  # the rewritten cache is whole again
+
+
+def test_a_report_missing_a_page_is_not_current(project):
+    from eits.reporting import build_patient_report
+
+    reports = project / "reports-current"
+    out = build_patient_report("p01", reports)
+    t = (out / "04_head_posture.html").stat().st_mtime_ns
+    build_patient_report("p01", reports)
+    assert (out / "04_head_posture.html").stat().st_mtime_ns == t  # current: kept
+    (out / "04_head_posture.html").unlink()
+    (out / "index.html").write_text("edited")
+    build_patient_report("p01", reports)
+    assert (out / "04_head_posture.html").exists()
+    assert "EITS head-posture report" in (out / "index.html").read_text()
+    assert (out / "kept-index.html").read_text() == "edited"  # the edit is not lost
+
+
+def test_recover_never_moves_a_symlink_into_place(project, tmp_path):
+    from eits.reporting import _recover
+
+    out = tmp_path / "reports"
+    out.mkdir()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (out / ".p01.old-abc").symlink_to(elsewhere)
+    _recover(out, "p01")
+    assert not (out / "p01").exists() and (out / ".p01.old-abc").is_symlink()
+
+
+def test_a_dangling_lock_symlink_creates_nothing(tmp_path):
+    target = tmp_path / "somewhere" / "created"
+    (tmp_path / "somewhere").mkdir()
+    (tmp_path / ".p01.lock").symlink_to(target)
+    with pytest.raises(fsutil.SafetyError, match="symlink"):
+        with fsutil.exclusive(tmp_path / ".p01.lock", "a report of patient p01"):
+            pass
+    assert not target.exists()
+
+
+# =========================================================================== writers
+def test_simulate_never_replaces_raw_data_a_registered_file_or_an_existing_one(
+        project, tmp_path, capsys):
+    raw = project / "data" / "raw"
+    rec = raw / "p01.cwa"
+    before = fsutil.file_sha256(rec)
+    args = ["--hours", "0.01", "--fs", "25", "--set", "off_head_spells=[]"]
+    for out, said in ((rec, "registered"), (raw / "new.cwa", "raw-data folder"),
+                      (project / "data" / "patients.toml", ".cwa file name")):
+        assert main(["simulate", "patient", str(out), *args]) == 2
+        err = capsys.readouterr().err
+        assert said in err and err.count("\n") == 1, err
+    assert main(["simulate", "patient", str(rec), *args, "--force"]) == 2  # never, --force too
+    assert "registered" in capsys.readouterr().err
+    other = tmp_path / "other" / "data" / "raw" / "x.cwa"  # any data/raw folder
+    assert main(["simulate", "patient", str(other), *args]) == 2
+    assert "raw-data folder" in capsys.readouterr().err
+    mine = tmp_path / "sim.cwa"
+    mine.write_text("a person's file")
+    assert main(["simulate", "patient", str(mine), *args]) == 2
+    assert "--force" in capsys.readouterr().err and mine.read_text() == "a person's file"
+    assert main(["simulate", "patient", str(mine), *args, "--force"]) == 0
+    assert fsutil.file_sha256(rec) == before and not (raw / "new.cwa").exists()
+    assert not other.exists()
+
+
+def test_demo_rewrites_its_own_files_never_a_foreign_one(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
+    raw = tmp_path / "data" / "raw"
+    argv = ["demo", "--study", "1", "--hours", "0.1", "--seed", "3", "--raw-dir", str(raw),
+            "--registry", str(tmp_path / "data" / "study.toml")]
+    assert main(argv) == 0
+    first = fsutil.file_sha256(raw / "study" / "s01.cwa")
+    assert main([*argv[:6], "4", *argv[7:]]) == 0  # the demo's own files: rewritten
+    assert fsutil.file_sha256(raw / "study" / "s01.cwa") != first
+    (raw / "study" / "s01.cwa").write_bytes(b"a person's recording")  # now foreign
+    assert main(argv) == 2
+    assert "raw-data folder" in capsys.readouterr().err
+    assert main([*argv, "--force"]) == 2  # raw data: never
+    assert (raw / "study" / "s01.cwa").read_bytes() == b"a person's recording"
+    reg = tmp_path / "data" / "patients.toml"
+    reg.write_text("# the study's registry\n")
+    assert main([*argv[:-1], str(reg)]) == 2
+    assert "registry" in capsys.readouterr().err and reg.read_text() == "# the study's registry\n"
+    assert main(["demo", "--hours", "0.01", "--raw-dir", str(tmp_path / "d")]) == 2
+    assert not (tmp_path / "d").exists()  # refused before anything was written
+    assert main(["demo", "--raw-dir", ""]) == 2
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["simulate", "patient", "o.cwa", "--hours", "1e308"], "--hours 1e+308"),
+    (["simulate", "patient", "o.cwa", "--hours", "0.05", "--set", "fs_rel_error=-1"],
+     "fs_rel_error"),
+    (["simulate", "cube", "o.cwa", "--device-id", "-1"], "--device-id -1"),
+    (["report", "study"], "not a patient"),
+    (["report", "--", "-p01"], "not leading"),
+])
+def test_odd_arguments_are_one_line(argv, said, tmp_path, monkeypatch, project, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert said in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert not list(tmp_path.iterdir())
+
+
+# =========================================================================== inputs
+def test_fifo_and_devices_are_one_line_errors_not_a_hang(project, tmp_path):
+    fifo = tmp_path / "periods.csv"
+    os.mkfifo(fifo)
+    reg = tmp_path / "data" / "patients.toml"
+    reg.parent.mkdir()
+    text = (project / "data" / "patients.toml").read_text().replace(
+        'recording = "data/raw/p01.cwa"', f'recording = "{project}/data/raw/p01.cwa"')
+    reg.write_text(text.replace('surgery_end = "2026-03-02T22:40:00"',
+                                f'surgery_end = "2026-03-02T22:40:00"\nperiods_file = "{fifo}"'))
+    env = {**os.environ}
+    for registry, args, said in ((str(reg), ["report", "p01"], "not a regular file"),
+                                 ("/dev/zero", ["study"], "not a regular file"),
+                                 (str(reg), ["info", "/dev/zero"], "a device")):
+        env["EITS_REGISTRY"] = registry
+        t0 = time.time()
+        p = subprocess.run([sys.executable, "-m", "eits.cli", *args], capture_output=True,
+                           text=True, timeout=120, env=env)
+        assert p.returncode == 2 and said in p.stderr and p.stderr.count("\n") == 1, p.stderr
+        assert time.time() - t0 < 60
+
+
+def test_registry_with_a_bom_or_deep_nesting_is_one_clear_error(project, tmp_path):
+    from eits.config import ConfigError, load_registry
+
+    f = tmp_path / "data" / "patients.toml"
+    f.parent.mkdir()
+    f.write_bytes(b"\xef\xbb\xbf" + (project / "data" / "patients.toml").read_bytes())
+    assert "p01" in load_registry(f, check_files=False).patients  # a BOM is no error
+    f.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        load_registry(f)
+
+
+def test_memory_error_is_one_line_naming_the_recording(project, monkeypatch, capsys):
+    from numpy._core._exceptions import _ArrayMemoryError
+
+    from eits import pipeline
+
+    def short(*a, **k):
+        raise _ArrayMemoryError((200_000_000, 3), np.dtype(np.float32))
+
+    monkeypatch.setattr(pipeline, "read_cwa", short)
+    monkeypatch.setattr(pipeline, "_intact", lambda *a, **k: False)  # not from the cache
+    assert main(["report", "p01", "--out", str(project / "reports-mem")]) == 2
+    err = capsys.readouterr().err
+    assert "data/raw/p01.cwa" in err and "2.24 GiB" in err and err.count("\n") == 1, err
+
+
+def test_privacy_of_the_freeliving_reason(project):
+    from eits.pipeline import process
+
+    res = process("p01", progress=False)
+    text = json.dumps(res.qc)
+    assert str(project) not in text and os.path.expanduser("~") + os.sep not in text
+
+
+def test_os_errors_name_the_output_not_its_temporary_file(tmp_path, monkeypatch):
+    import errno
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, "No space left on device", src)
+
+    monkeypatch.setattr(os, "replace", full)
+    with pytest.raises(OSError) as info:
+        fsutil.write_text(tmp_path / "out.txt", "x")
+    assert info.value.filename == str(tmp_path / "out.txt")
+
+
+def test_outcome_notes_that_look_like_formulas_are_text_in_csv(tmp_path):
+    from eits import exports
+
+    df = pd.DataFrame({"study_outcome_notes": ["=HYPERLINK(\"x\")", "+1", "plain", None],
+                       "compliance_all_pct": [-3.0, 1.0, 2.0, 3.0]})
+    exports._write_csv(df, tmp_path / "t.csv")
+    back = pd.read_csv(tmp_path / "t.csv")
+    assert list(back["study_outcome_notes"][:3]) == ["'=HYPERLINK(\"x\")", "'+1", "plain"]
+    assert back["compliance_all_pct"][0] == -3.0  # numbers stay numbers
+
+
+def test_import_of_the_page_libraries_before_threads(tmp_path):
+    """The index's first pyplot figure and the page threads' imports of IPython raced
+    (AttributeError: partially initialized module 'IPython'): the report imports them in
+    its own thread first, so the threads find them whole."""
+    code = ("import sys\nfrom eits import reporting\nreporting._import_page_libraries()\n"
+            "import IPython, matplotlib.pyplot\n"
+            "assert hasattr(sys.modules['IPython'], 'get_ipython')\n"
+            "assert 'papermill' in sys.modules and 'nbconvert' in sys.modules\nprint('ok')")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert p.stdout.strip() == "ok", p.stderr
+
