@@ -317,7 +317,8 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
     Refused always: a path in ``protected`` (the registry and the files it names: see
     :func:`eits.config.output_rules`), and anything inside a folder of ``raw_dirs`` or a
     ``data/raw`` folder (raw data are never written; with ``new_in_raw``, the demo's case,
-    a new file there is allowed, an existing one never). Refused unless ``force``: an
+    a file that does not exist yet is allowed there and may be a registered one, as the
+    demo registry names the demo files; an existing one never). Refused unless ``force``: an
     existing file. A folder is never an output. Allowed whatever the rest: a file the
     toolkit itself wrote in ``own_group`` (listed in its folder's manifest and unchanged
     since, e.g. the demo files ``eits demo`` wrote).
@@ -328,7 +329,7 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
     resolved = path.resolve()
     exists = path.exists() or path.is_symlink()
     for p in protected:
-        if Path(p).resolve() == resolved:
+        if Path(p).resolve() == resolved and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is a registered recording or registry file, "
                               "never overwritten; choose another output path")
     for raw in [*raw_dirs, *raw_folders(path)]:

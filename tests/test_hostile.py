@@ -305,12 +305,10 @@ def test_odd_arguments_are_one_line(argv, said, tmp_path, monkeypatch, project, 
 def test_fifo_and_devices_are_one_line_errors_not_a_hang(project, tmp_path):
     fifo = tmp_path / "periods.csv"
     os.mkfifo(fifo)
-    reg = tmp_path / "data" / "patients.toml"
-    reg.parent.mkdir()
-    text = (project / "data" / "patients.toml").read_text().replace(
-        'recording = "data/raw/p01.cwa"', f'recording = "{project}/data/raw/p01.cwa"')
-    reg.write_text(text.replace('surgery_end = "2026-03-02T22:40:00"',
-                                f'surgery_end = "2026-03-02T22:40:00"\nperiods_file = "{fifo}"'))
+    reg = project / "data" / "patients_fifo.toml"
+    reg.write_text((project / "data" / "patients.toml").read_text().replace(
+        'surgery_end = "2026-03-02T22:40:00"',
+        f'surgery_end = "2026-03-02T22:40:00"\nperiods_file = "{fifo}"'))
     env = {**os.environ}
     for registry, args, said in ((str(reg), ["report", "p01"], "not a regular file"),
                                  ("/dev/zero", ["study"], "not a regular file"),
@@ -344,7 +342,7 @@ def test_memory_error_is_one_line_naming_the_recording(project, monkeypatch, cap
         raise _ArrayMemoryError((200_000_000, 3), np.dtype(np.float32))
 
     monkeypatch.setattr(pipeline, "read_cwa", short)
-    monkeypatch.setattr(pipeline, "_intact", lambda *a, **k: False)  # not from the cache
+    monkeypatch.setattr(pipeline, "is_cached", lambda *a, **k: False)  # computed now
     assert main(["report", "p01", "--out", str(project / "reports-mem")]) == 2
     err = capsys.readouterr().err
     assert "data/raw/p01.cwa" in err and "2.24 GiB" in err and err.count("\n") == 1, err
