@@ -469,6 +469,8 @@ the head (chin down = head forward, as when sitting up). Each cell: % of the wor
 
 
 MARKER = ".eits-report"
+#: Name of the study folder inside the reports folder (no patient may have this id).
+STUDY_DIR = "study"
 #: The manifest group of the files a report run writes (every one of them, pages,
 #: exports, summary, marker): the only files a report run replaces or deletes.
 OWNED = "report"
@@ -638,8 +640,6 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
 
     t0 = time.perf_counter()
     check_id(patient_id, "patient")
-    from eits.study import STUDY_DIR
-
     if patient_id == STUDY_DIR:
         raise ReportError(f"'{STUDY_DIR}' is the study folder reports/{STUDY_DIR}/, not a "
                           "patient: run `eits study` for it")

@@ -31,7 +31,10 @@ CSP_POLICY = ("default-src 'none'; script-src 'none'; object-src 'none'; frame-s
               "form-action 'none'")
 CSP = f'<meta http-equiv="Content-Security-Policy" content="{CSP_POLICY}">'
 
-_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]()#+\-.!|~>])")
+#: Markdown punctuation that makes emphasis, code, links, images, tables or strike-through
+#: anywhere in a line (``( ) + - . #`` do so only at its start, handled apart).
+_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]!|~])")
+_MD_LINE_START = re.compile(r"^(\s*)([#+\-=]|\d+(?=[.)]))")
 
 
 def esc(text) -> str:
@@ -43,8 +46,10 @@ def md(text) -> str:
     """Text (any value, as ``str``) for Markdown: HTML special characters as entities and
     Markdown punctuation backslash-escaped, on one line, so the text is shown as it is and
     makes no tag, link, emphasis, list or code span."""
-    s = " ".join(str(text).split())
-    return _MD_SPECIAL.sub(r"\\\1", esc(s))
+    s = _MD_SPECIAL.sub(r"\\\1", esc(" ".join(str(text).split())))
+    # no heading or list either: "\\#", "\\-", "1\\." (a digit takes no backslash)
+    return _MD_LINE_START.sub(lambda m: m[1] + (m[2] + "\\" if m[2][0].isdigit() else
+                                               "\\" + m[2]), s)
 
 
 def code(text) -> str:

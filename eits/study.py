@@ -46,13 +46,12 @@ import numpy as np
 import pandas as pd
 
 from eits import exports, fsutil
+from eits.reporting import STUDY_DIR  # the study folder's name (no patient may have it)
 
 __all__ = ["StudyParams", "Cohort", "current_key", "report_state", "plan", "run_study",
            "patients_table", "quality_overview", "cohort_hourly", "outcome_groups",
            "load_cohort", "provenance", "STUDY_FILES", "STUDY_DIR"]
 
-#: Name of the study folder inside the reports folder (no patient may have this id).
-STUDY_DIR = "study"
 #: Files a study run writes into ``reports/study/``, each recorded in the folder's manifest
 #: (group :data:`OWNED`); only those are ever replaced or deleted.
 STUDY_FILES = ("index.html", "patients.csv", "failed.json", "provenance.json",

@@ -10,7 +10,8 @@ PKG = Path(__file__).resolve().parent.parent / "eits"
 
 #: Layers from the bottom; a module may import only its own layer or those below.
 LAYERS = [
-    {"eits", "eits._numeric", "eits._child", "eits._strict", "eits.fsutil", "eits.io", "eits.orientation", "eits.config"},
+    {"eits", "eits._numeric", "eits._child", "eits._strict", "eits.fsutil", "eits.io", "eits.orientation", "eits.config",
+     "eits.safehtml"},
     {"eits.stationary"},
     {"eits.calibration", "eits.frames", "eits.drift"},
     {"eits.simulate"},

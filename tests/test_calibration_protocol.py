@@ -144,7 +144,7 @@ def test_run_takes_the_registry_protocol_and_saves_only_when_asked(cube):
     assert run.path == root / "data" / "sensors" / f"{DEVICE}.toml"
     assert run.sha256 == file_sha256(run.path)
     text = run.summary_markdown()
-    assert f"`data/sensors/{DEVICE}.toml`, sha256 `{run.sha256}`" in text
+    assert f"<code>data/sensors/{DEVICE}.toml</code>, sha256 <code>{run.sha256}</code>" in text
     assert "Protocol: thesis (z +360 deg" in text and str(root) not in text
     assert load_calibration(DEVICE, root / "data" / "sensors").protocol.startswith("thesis")
     table = run.turns_table()

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from eits import exports, pipeline, posture
+from eits import exports, fsutil, pipeline, posture
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
@@ -44,7 +44,9 @@ def written(project, tmp_path_factory):
 def test_writes_exactly_the_fixed_files(written):
     res, ep, folder, files = written
     assert [f.name for f in files] == list(exports.EXPORT_FILES)
-    assert sorted(p.name for p in folder.iterdir()) == sorted(exports.EXPORT_FILES)  # no temp
+    assert sorted(p.name for p in folder.iterdir()) == sorted(  # no temporary file
+        [*exports.EXPORT_FILES, fsutil.MANIFEST, ".eits-manifest.lock"])
+    assert set(fsutil.owned_files(folder)) == set(exports.EXPORT_FILES)  # each one recorded
 
 
 def test_every_column_of_every_file_is_documented(written):

@@ -88,7 +88,8 @@ def test_markdown_and_code_escaping():
     from eits import safehtml
 
     md = safehtml.md(f"{HOSTILE} [a](javascript:x) **b** `c`")
-    assert "<" not in md and "](" not in md.replace("\\]\\(", "") and "\\*\\*" in md
+    assert "<" not in md and "\\[a\\](" in md and "\\*\\*b" in md and "\\`c" in md
+    assert safehtml.md("1. x") == "1\\. x" and safehtml.md("# h") == "\\# h"
     assert safehtml.code("a`b<i>") == "<code>a`b&lt;i&gt;</code>"
     assert "&lt;img" in safehtml.warnings_html([HOSTILE])
 
@@ -169,6 +170,8 @@ def test_a_persons_files_survive_every_report(project):
     for folder, files in ((interim, PERSON_INTERIM), (reports / "p01", PERSON_REPORT)):
         for name, text in files.items():
             assert (folder / name).read_text() == text, (folder, name)
+    for name in PERSON_INTERIM:  # (the shared project's cache folder as the others expect it)
+        (interim / name).unlink()
     # the earlier keys' files went (the manifest listed them); all that is left of ours is
     # in the manifest, all the rest is the person's
     owned = fsutil.owned_files(interim)

@@ -41,4 +41,6 @@ def test_make_offline_strips_network_resources():
     html = ('<script src="https://cdn.x/require.js"></script><script>import("https://a")'
             '</script><link rel="stylesheet" href="https://fonts.x/css"><p>ok</p>')
     out = make_offline(html)
-    assert out == "<p>ok</p>"
+    assert out.count("<p>ok</p>") == 1
+    assert "<script" not in out and "<link" not in out and "https://" not in out
+    assert 'http-equiv="Content-Security-Policy"' in out and "script-src 'none'" in out

@@ -513,8 +513,8 @@ def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None
         residual after stays above ``max_residual_mg``.
     """
     p = params or FreeLivingParams()
-    return _fit_windows(recording.source or "recording", still_windows(recording, periods, p),
-                        p, applied)
+    src = Path(recording.source).name if recording.source else "recording"  # no folder
+    return _fit_windows(src, still_windows(recording, periods, p), p, applied)
 
 
 def _fit_windows(src: str, win: pd.DataFrame, p: FreeLivingParams,
