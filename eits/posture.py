@@ -90,6 +90,25 @@ class PostureParams:
     rings_deg: tuple = (30.0, 60.0, 90.0)
     wear: WearParams = WearParams()
 
+    def __post_init__(self):
+        def angle(name, v, lo=0.0):
+            if not (isinstance(v, (int, float)) and lo < v <= 180):
+                raise ValueError(f"posture.{name} = {v!r}: an angle above {lo:g} and at most "
+                                 "180 deg")
+
+        angle("headline_deg", self.headline_deg)
+        for v in (*self.thresholds_deg, *self.rings_deg):
+            angle("thresholds_deg / rings_deg", v)
+        angle("graft_min_tilt_deg", self.graft_min_tilt_deg, lo=-1e-9)
+        angle("shift_deg", self.shift_deg)
+        angle("immobility_deg", self.immobility_deg)
+        for name in ("first_hours", "episode_min_s", "immobility_min_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 < v < 1e7):
+                raise ValueError(f"posture.{name} = {v!r}: must be > 0")
+        if not (isinstance(self.sectors, int) and 1 <= self.sectors <= 360):
+            raise ValueError(f"posture.sectors = {self.sectors!r}: an integer from 1 to 360")
+
 
 
 # =========================================================================== per epoch

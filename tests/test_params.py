@@ -55,3 +55,14 @@ def test_wrong_types_are_refused(bad):
 
 def test_ints_for_floats_are_fine():
     assert PipelineParams.from_dict({"epoch_s": 2}).epoch_s == 2.0
+
+
+@pytest.mark.parametrize("setting, name", [
+    ({"epoch_s": 1e308}, "epoch_s"), ({"epoch_s": 0.0}, "epoch_s"),
+    ({"posture.headline_deg": -30.0}, "headline_deg"),
+    ({"posture.thresholds_deg": [15.0, 400.0]}, "thresholds_deg"),
+    ({"posture.first_hours": 0.0}, "first_hours"), ({"posture.sectors": 0}, "sectors"),
+])
+def test_impossible_values_are_refused_with_their_name(setting, name):
+    with pytest.raises(ValueError, match=name):
+        PipelineParams.from_dict(setting)
