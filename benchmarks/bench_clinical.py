@@ -7,7 +7,9 @@ and seed one day is simulated and processed twice by :func:`eits.pipeline.proces
 registry lists neither: the toolkit must find them). Cases:
 
 - ``breathing``: no breathing, and breathing of 0.02, 0.1 and 0.3 deg: still periods found
-  on the head and the heading error (goal: within 1.5x the error without breathing);
+  on the head and the heading error (goal: within 1.5x the error without breathing; a head
+  without breathing has no micro-motion and reads as off the head, so that baseline is
+  processed with the off-head cue switched off);
 - ``still_sleep``: 1-4 h of still supine sleep (only breathing and the pulse move the head):
   worn time falsely excluded (goal: <= 2 min per night);
 - ``pillow``, ``warm_pillow``, ``table``: an off-head spell of 20-60 min on a cooling
@@ -48,6 +50,7 @@ from eits.config import load_registry
 from eits.epochs import truth_epochs
 from eits.evaluation import errors_against_truth, rms
 from eits.io import read_cwa
+from eits.params import PipelineParams
 from eits.pipeline import process
 from eits.simulate import PatientParams, SensorErrors, Truth, simulate_cube, simulate_patient
 from eits.simulate.truth import write_simulation
@@ -57,6 +60,8 @@ OUT = HERE / "out" / "clinical.json"
 RESULTS = HERE / "RESULTS.md"
 DEVICE = 7001
 START = "2026-03-02 20:30:00"  # the night falls inside a 10 h day
+NO_CUE = PipelineParams.from_dict({"posture.wear.micro_absent": 0.0,
+                                   "posture.wear.micro_present": 0.0})
 CASES = ("breathing", "still_sleep", "pillow", "warm_pillow", "table", "starts_on_head")
 BREATHS = (None, 0.02, 0.1, 0.3)
 
@@ -227,12 +232,15 @@ def run_cases(root: Path, cases, seeds, hours: float) -> list[dict]:
                 reg_path = root / "data" / f"{name}.toml"
                 reg_path.write_text(reg_text)
                 reg = load_registry(reg_path)
+                # a head without breathing has no micro-motion, so it reads as off the head:
+                # its heading (the baseline) is taken with the off-head cue switched off
+                params = NO_CUE if breath is None and case == "breathing" else None
                 for how in ("told", "found"):
                     t = time.perf_counter()
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
                         res = process(f"{name}_{how}", registry=reg, cache=False,
-                                      progress=False)
+                                      progress=False, params=params)
                         sc = score(res, truth)
                     rows.append({"case": case + (" + bed cal." if calibrated else ""),
                                  "seed": s, "breath_deg": breath, "how": how,
@@ -311,11 +319,14 @@ def table(rows: list[dict]) -> str:
 
 
 def goals(rows: list[dict]) -> str:
-    """Each goal of issue 26, told and found, over every row (worst case)."""
+    """Each goal of issue 26, told and found, over every row of a living head (worst case;
+    the head without breathing is only the heading baseline)."""
     lines = ["| goal | told | found |", "|---|---|---|"]
 
+    living = [r for r in rows if not (r["case"] == "breathing" and r["breath_deg"] is None)]
+
     def worst(how, f, agg=max):
-        vals = [v for r in rows if r["how"] == how for v in f(r)]
+        vals = [v for r in living if r["how"] == how for v in f(r)]
         return agg(vals) if vals else None
 
     checks = [
@@ -341,7 +352,7 @@ def goals(rows: list[dict]) -> str:
         cells = []
         for how in ("told", "found"):
             if spec is None:
-                vals = [v for r in rows if r["how"] == how for v in f(r)]
+                vals = [v for r in living if r["how"] == how for v in f(r)]
                 cells.append(f"{sum(vals)}/{len(vals)}" if vals else "-")
             else:
                 cells.append(_fmt(worst(how, f), spec))

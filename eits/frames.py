@@ -344,7 +344,11 @@ def _estimate_mount(recording: Recording, i0: int, i1: int, q_prev: np.ndarray,
     cos = np.cos(np.radians(rp.supine_cluster_deg))
     close = (g @ g.T) > cos
     density = close.astype(float) @ w
-    k = int(np.argmax(density))
+    r_prev = Rotation.from_quat(q_prev, scalar_first=True).as_matrix()  # rows: head axes
+    # a re-taping turns the mount by less than max_mount_deg: supine is near the previous
+    # mount's head z (a patient who lay mostly on a side would otherwise give that side)
+    near = (g @ r_prev[2]) > np.cos(np.radians(rp.max_mount_deg))
+    k = int(np.argmax(np.where(near, density, -1.0))) if near.any() else int(np.argmax(density))
     member = close[k]
     z = _unit((g[member] * w[member, None]).sum(axis=0))
     member = (g @ z) > cos  # re-centred cluster
@@ -357,7 +361,6 @@ def _estimate_mount(recording: Recording, i0: int, i1: int, q_prev: np.ndarray,
     if share < rp.min_supine_share:
         return None, {**info, "reason": f"the densest still posture holds {100 * share:.0f} % "
                                         f"of the still time (< {100 * rp.min_supine_share:.0f} %)"}
-    r_prev = Rotation.from_quat(q_prev, scalar_first=True).as_matrix()  # rows: head axes
     x = r_prev[0] - (r_prev[0] @ z) * z
     if np.linalg.norm(x) < 0.3:
         x = r_prev[1] - (r_prev[1] @ z) * z
@@ -514,7 +517,9 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
 
     - head z: the dominant still posture's gravity direction, assumed supine (the patient
       is told to lie face up): the duration-weighted mean direction of the still periods
-      within ``supine_cluster_deg`` of the densest direction;
+      within ``supine_cluster_deg`` of the densest direction among those within
+      ``max_mount_deg`` of the previous mount's head z (a re-taping turns the mount by
+      less than that);
     - head x: the previous mount's head x (in sensor coordinates) made orthogonal to the
       new z (the sensor is re-taped the same way round; the rotation about z is not
       observed);

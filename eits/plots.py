@@ -802,9 +802,11 @@ def wear_cues(ep) -> plt.Figure:
             ax.axvspan(x0, x1, color="#6a4c93", alpha=0.25, lw=0,
                        label="flagged for review" if i == 0 and ax is a1 else None)
     if np.isfinite(r).any():
+        r = np.clip(r, 0.5, 1000.0)  # the thresholds are what matters: 1000 and more is alive
         k = envelope_index(h, r)
-        a1.plot(h[k], np.clip(r[k], 0.3, None), color="k", lw=0.5, label="micro-motion R")
+        a1.plot(h[k], r[k], color="k", lw=0.5, label="micro-motion R (to 1000)")
         a1.set_yscale("log")
+        a1.set_ylim(0.5, 1500.0)
         a1.axhline(wp.micro_absent, color="tab:red", lw=0.8, ls="--",
                    label=f"absent below {wp.micro_absent:g}")
         a1.axhline(wp.micro_present, color="tab:green", lw=0.8, ls="--",

@@ -550,7 +550,8 @@ def period_place_table(periods: pd.DataFrame, ep: Epochs) -> pd.DataFrame:
     place = period_places(periods, ep)
     dur = periods["duration_s"] if len(periods) else pd.Series([], dtype=float)
     return pd.DataFrame({"periods": [int((place == p).sum()) for p in PLACES],
-                         "hours": [float(dur[place == p].sum() / 3600) for p in PLACES]},
+                         "hours": [round(float(dur[place == p].sum() / 3600), 2)
+                                   for p in PLACES]},
                         index=pd.Index(PLACES, name="where"))
 
 
