@@ -6,18 +6,14 @@ copies of 24 h of data; the in-place kernels (:func:`affine_inplace`,
 float32 roundings. Every kernel releases the GIL (``nogil``), so two threads can run
 two of them, or two halves of one (:func:`run_halves`), on two cores.
 :class:`SinceStart` stands for ``t_s - t_s[0]`` without the 24 h copy.
-:func:`small_pages` and :func:`reuse_freed_memory` set where large arrays' memory comes
-from (never a value).
 
-Size: many small kernels of several steps (calibration, drift, epochs) and the report's
-memory settings; none is big enough for a module of its own, and split they would repeat
-the conventions above.
+Size: many small kernels of several steps (calibration, drift, epochs); none is big enough
+for a module of its own, and split they would repeat the conventions above.
 """
 
 from __future__ import annotations
 
 import bisect
-import contextlib
 import threading
 
 import numpy as np
@@ -410,55 +406,3 @@ def linear_temp_bias(out, temp, t, c0, c1, t0c, knots_t, resid):  # pragma: no c
             f = (ti - knots_t[k]) / (knots_t[k + 1] - knots_t[k])
             for j in range(3):
                 out[i, j] += resid[k, j] + f * (resid[k + 1, j] - resid[k, j])
-
-
-@contextlib.contextmanager
-def small_pages():
-    """numpy's large arrays without ``madvise(MADV_HUGEPAGE)`` inside the block (the pipeline,
-    a report).
-
-    The pipeline touches about 1.2 GB of fresh memory. On the 2-core virtual machine of
-    ``benchmarks/RESULTS.md`` (its guest returns free memory to the host) a fresh 2 MB
-    huge page costs about 8 times what 512 ordinary pages do: 0.6 s against 0.07 s per
-    200 MB touched in a fresh process, 2-3 s of system time per run of the pipeline.
-    Only the allocation hint changes (numpy's setting is restored afterwards), never a
-    value. Without numpy's private switch (another numpy) nothing is changed.
-    """
-    try:
-        from numpy._core.multiarray import _set_madvise_hugepage
-    except ImportError:  # pragma: no cover - numpy without the switch
-        yield
-        return
-    before = _set_madvise_hugepage(False)
-    try:
-        yield
-    finally:
-        _set_madvise_hugepage(before)
-
-
-def reuse_freed_memory() -> bool:
-    """For a process that runs a report and exits (the ``eits`` command): large arrays come
-    from the process's heap, and the memory of a freed one serves the next.
-
-    glibc gives every array above 32 MB fresh pages of its own (``mmap``) and returns them
-    when it is freed, so each 24 h array of a report (a model's corrected rate and its
-    orientation, 200-300 MB each, dozens of them) is zeroed page by page again: measured on
-    the 2-core machine of ``benchmarks/RESULTS.md``, 3.6 s of the demo report's system
-    time, and both cores fault at once. With one malloc arena, no ``mmap`` and no trimming
-    the freed memory is reused. Only where the memory comes from changes, never a value;
-    the resident size does not shrink until the process ends, so this is not for a
-    long-lived Jupyter kernel. Call it before any thread starts. glibc only (elsewhere
-    nothing changes); returns whether it took effect.
-    """
-    import ctypes
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        mallopt = ctypes.CDLL("libc.so.6").mallopt
-    except (OSError, AttributeError):  # not glibc (musl)
-        return False
-    m_trim_threshold, m_mmap_max, m_arena_max = -1, -4, -8  # <malloc.h>
-    return all(mallopt(option, value) == 1 for option, value in
-               ((m_arena_max, 1), (m_mmap_max, 0), (m_trim_threshold, 2**31 - 1)))

@@ -266,10 +266,6 @@ def _user_errors() -> tuple:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("report", "study") and argv is None:  # a process of its own
-        from eits._numeric import reuse_freed_memory
-
-        reuse_freed_memory()
     try:
         rc = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not at exit

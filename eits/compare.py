@@ -15,7 +15,6 @@ thesis figures' data) share the chain calls and the cache helpers of one layer.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -225,38 +224,22 @@ def _comparison_intact(base: Path) -> bool:
     return False
 
 
-def comparison_lock(processed: Processed):
-    """The lock (a context manager) under which a patient's comparison is computed and
-    cached: :func:`comparison` in another process waits for it and then reads the cache.
-    A report holds it while it starts the page that shows the comparison."""
-    if processed.interim_dir is None:
-        return contextlib.nullcontext()
-    return fsutil.exclusive(processed.interim_dir / ".comparison.lock",
-                            f"the model comparison of patient {processed.patient.id}",
-                            wait=True)
-
-
 def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = None,
-               bias_step: int = 2000, lock: bool = True, compute: bool = True) -> dict:
+               bias_step: int = 2000, compute: bool = True) -> dict:
     """The model comparison of a processed result, cached beside it (key + settings).
 
     Returns a dict: ``table``, ``series`` (method -> error DataFrame: ``t_s`` and the float32
     ``heading_err_deg``, ``tilt_err_deg``), ``biases`` (model -> decimated bias),
     ``bias_t_s`` (their times), ``alpha``, ``beta`` (thesis tables 1-2
     of the linear regression on the run's periods). Computing it needs
-    ``processed.recording`` (``keep_arrays=True``); a cached one does not. Not cached, it
-    is computed under :func:`comparison_lock` (``lock=False``: the caller holds it).
+    ``processed.recording`` (``keep_arrays=True``); a cached one does not.
     ``truth``: a :class:`eits.simulate.Truth` or the path of its file (loaded only if the
-    comparison is computed here). ``compute=False`` (a report's page: the report computes
-    it) waits for the lock and reads; a comparison still missing then is an error.
+    comparison is computed here). ``compute=False`` (a report's page: the report computed
+    it before the page started) only reads; a comparison missing then is an error.
     """
     base = _comparison_base(processed, truth, vqf, bias_step)
     if base is not None and _comparison_intact(base):
         return _load_comparison(base)
-    if lock and base is not None:
-        with comparison_lock(processed):  # computed meanwhile by the process we waited for?
-            return comparison(processed, truth=truth, registry=registry, vqf=vqf,
-                              bias_step=bias_step, lock=False, compute=compute)
     if not compute:
         raise RuntimeError(f"patient {processed.patient.id}: the comparison of result "
                            f"{processed.key} was not computed (the report computing it "
@@ -515,25 +498,22 @@ def _bench_paths(bench_id: str, registry, params, sensors_dir, rate_hz: float):
 
 def _bench_cached(bench_id: str, registry, params, sensors_dir, cache: bool,
                   rate_hz: float, which: int, compute: bool = True):
-    """The scores (``which`` 0) or the figures (1) of a bench recording: from the cache,
-    or computed (both) under the bench recording's lock, so a second process that needs
-    them (a report's page beside the report computing them, two reports of one sensor)
-    waits and reads them instead of computing them again."""
+    """The scores (``which`` 0) or the figures (1) of a bench recording: from the cache, or
+    computed (both, written atomically: two processes that compute them at once write the
+    same files). ``compute=False`` (a report's page, which only reads) raises when they
+    are not stored."""
     paths = _bench_paths(bench_id, registry, params, sensors_dir, rate_hz)
-    folder, path = paths[4], paths[5 + which]
+    path = paths[5 + which]
     load = (pd.read_parquet, _load_bench_figures)[which]
     if not cache:
         return _bench_compute(paths, False, rate_hz)[which]
     if path.exists():
         return load(path)
-    with fsutil.exclusive(folder / ".bench.lock", f"bench recording {bench_id}", wait=True):
-        if path.exists():  # computed meanwhile by the process we waited for
-            return load(path)
-        if not compute:
-            raise RuntimeError(f"bench recording {bench_id}: its scores were not computed "
-                               "(the report computing them failed or was stopped); run the "
-                               "report again")
-        return _bench_compute(paths, True, rate_hz)[which]
+    if not compute:
+        raise RuntimeError(f"bench recording {bench_id}: its scores are not stored (the "
+                           "report computing them failed or was stopped); run the report "
+                           "again")
+    return _bench_compute(paths, True, rate_hz)[which]
 
 
 def _bench_compute(paths: tuple, cache: bool, rate_hz: float) -> tuple[pd.DataFrame, dict]:
@@ -584,7 +564,7 @@ def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None 
     """Thesis eq. 6 scores of every bias model on a registered bench recording
     (:func:`score_models`), with the run's parameters, cached by content and parameters
     (computed with :func:`bench_figures`: one pass gives both). ``compute=False`` (a
-    report's page) only waits for and reads them."""
+    report's page) only reads them."""
     return _bench_cached(bench_id, registry, params, sensors_dir, cache, 1.0, 0, compute)
 
 
@@ -630,7 +610,7 @@ def bench_figures(bench_id: str, *, registry=None, params: PipelineParams | None
     each hourly reference period (thesis tables 1-2).
 
     Cached per bench recording (content, calibration, code, parameters, rate), atomically;
-    ``compute=False`` only waits for and reads them.
+    ``compute=False`` only reads them.
 
     Returns
     -------

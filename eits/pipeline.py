@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from eits import __version__, chain, fsutil
-from eits._numeric import SinceStart, background, small_pages
+from eits._numeric import SinceStart, background
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
@@ -124,6 +124,7 @@ class Processed:
     q_head: np.ndarray | None = None
     gyr_uncorrected: np.ndarray | None = None
     interim_dir: Path | None = None
+    registry: object = None  # the registry it was read with (:func:`result`), not stored
 
     @property
     def run_params(self) -> PipelineParams:
@@ -295,10 +296,9 @@ def process(patient_id: str, *, registry=None, params: PipelineParams | None = N
             out.interim_dir = folder
             return out
     try:
-        with small_pages():
-            return _compute(patient_id, reg, entry, p, sensors_dir, folder, cache=cache,
-                            keep_arrays=keep_arrays, progress=progress, rec_sha=rec_sha,
-                            t_hash=t_hash)
+        return _compute(patient_id, reg, entry, p, sensors_dir, folder, cache=cache,
+                        keep_arrays=keep_arrays, progress=progress, rec_sha=rec_sha,
+                        t_hash=t_hash)
     except fsutil.OutOfMemory:
         raise
     except MemoryError as exc:  # one line naming the recording and the memory asked for
@@ -569,6 +569,19 @@ def _intact(folder: Path, key: str, *, warn: bool = False) -> bool:
                       f"written ({', '.join(f'{key}.{n}' for n in bad)}: SHA-256 differs "
                       "from the manifest); it is computed again", stacklevel=3)
     return not bad
+
+
+def result(patient_id: str, key: str = "", registry: str | os.PathLike = "") -> Processed:
+    """What a report page shows: the stored result ``key`` of the patient (``eits report``
+    computes it before the pages start and passes its key and the registry's path), or,
+    with no key (a notebook opened by hand), the patient processed now (or read from the
+    cache). ``registry``: the registry's path (empty: the default,
+    :func:`eits.config.load_registry`). The registry is kept as ``registry`` of the
+    result, for the page's other reads."""
+    reg = load_registry(registry or None, check_files=bool(not key))
+    res = load(patient_id, key, registry=reg) if key else process(patient_id, registry=reg)
+    res.registry = reg
+    return res
 
 
 def load(patient_id: str, key: str, *, registry=None) -> Processed:

@@ -13,7 +13,6 @@ time-axis helpers; split by page it would repeat them.
 from __future__ import annotations
 
 import functools
-import gc
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -34,30 +33,8 @@ TRACE_COLUMNS = 2400
 PNG_COMPRESS_LEVEL = 3
 
 
-def _gc_paused(func):
-    """Run ``func`` (a figure function) with Python's cyclic garbage collector paused.
-
-    A figure is tens of thousands of small objects (ticks, lines, texts, transforms),
-    nearly all alive until the figure is closed; making them triggers collections that
-    walk every object of the process (a notebook kernel's data included): about a tenth
-    of the CPU time of the demo report's figures, for almost nothing to free (the
-    temporaries of a draw are freed by reference counting). Paused, the collector runs
-    again once the figure is made (or shown and closed: its objects then go in the first
-    collection).
-    """
-    @functools.wraps(func)
-    def paused(*args, **kwargs):
-        if not gc.isenabled():  # paused already (a figure function calling another)
-            return func(*args, **kwargs)
-        gc.disable()
-        try:
-            return func(*args, **kwargs)
-        finally:
-            gc.enable()
-    return paused
 
 
-@_gc_paused
 def show(fig: plt.Figure) -> None:
     """Show a figure in a notebook once, as PNG, and close it.
 
@@ -253,7 +230,6 @@ def time_axis(t_s, t0_s: float | None = None, since: str = "the start"
     return (t - t0) / div, f"{unit} {word} {since}", div
 
 
-@_gc_paused
 def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None =
                       None, *, columns: int = TRACE_COLUMNS, title: str = "",
                       t0_s: float | None = None, since: str = "the start") -> plt.Figure:
@@ -297,7 +273,6 @@ def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None
     return fig
 
 
-@_gc_paused
 def acc_norm_residuals(poses: pd.DataFrame, offset_g, gain) -> plt.Figure:
     """|a| - 1 g of the still windows before and after accelerometer calibration (mg)."""
     a = poses[["ax", "ay", "az"]].to_numpy()
@@ -314,7 +289,6 @@ def acc_norm_residuals(poses: pd.DataFrame, offset_g, gain) -> plt.Figure:
     return fig
 
 
-@_gc_paused
 def rotation_angles(rotations: pd.DataFrame) -> plt.Figure:
     """Integrated angle minus nominal for each protocol rotation, raw and calibrated."""
     fig, ax = plt.subplots(figsize=(7, 3))
@@ -329,7 +303,6 @@ def rotation_angles(rotations: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-@_gc_paused
 def period_durations(periods: pd.DataFrame) -> plt.Figure:
     """Histogram of still-period durations (log bins)."""
     fig, ax = plt.subplots(figsize=(7, 3))
@@ -344,7 +317,6 @@ def period_durations(periods: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-@_gc_paused
 def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2000,
                 truth: tuple | None = None, t0_s: float | None = None,
                 since: str = "the start", columns: int = TRACE_COLUMNS) -> plt.Figure:
@@ -373,7 +345,6 @@ def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2
     return fig
 
 
-@_gc_paused
 def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_deg",
                     columns: int = TRACE_COLUMNS, max_rms_deg: float = 30.0, *,
                     t0_s: float | None = None, since: str = "the start") -> plt.Figure:
@@ -425,7 +396,6 @@ def _one_y_range(axes) -> None:
         ax.label_outer()
 
 
-@_gc_paused
 def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
     """Summed eq. 6 RMSE per reference period against hours from the start (thesis fig. 13),
     in sample and out of sample. Both panels draw the same list of models in the same
@@ -458,7 +428,6 @@ def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
     return fig
 
 
-@_gc_paused
 def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "",
                  t0_s: float | None = None, since: str = "the start") -> plt.Figure:
     """Roll, pitch and yaw (deg, rows) over time for several versions of one recording
@@ -580,7 +549,6 @@ def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, ann
     ax.set_ylim(0, radii[-1])
 
 
-@_gc_paused
 def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int = 12,
                 rings_deg=(30.0, 60.0, 90.0), absolute: bool = False, ax=None,
                 title: str = "", vmax_pct: float | None = None,
@@ -621,7 +589,6 @@ def sector_max_pct(panels, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0)) -> f
                + [1e-9])
 
 
-@_gc_paused
 def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncols: int = 4,
                 vmax_pct: float | None = None, annotate: bool = True, labels: bool = True,
                 panel_in: float = 3.3, suptitle: str = "") -> plt.Figure:
@@ -670,7 +637,6 @@ def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncol
     return fig
 
 
-@_gc_paused
 def sector_pair(ep_df: pd.DataFrame, title: str = "", absolute: bool = False) -> plt.Figure:
     """The thesis form and the gravity form side by side for the same epochs (one colour
     scale in % of time)."""
@@ -693,7 +659,6 @@ def window_title(ep, name: str, d: pd.DataFrame | None = None) -> str:
     return f"{text}: {amount} worn"
 
 
-@_gc_paused
 def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int = 6, *,
                      vmax_pct: float | None = None) -> plt.Figure:
     """Small multiples of sector plots, one per window (e.g. each hour), on ONE colour scale
@@ -714,7 +679,6 @@ STATUS_SHADES = {"before surgery": "#bdbdbd", "off head": "#f4a261", "excluded":
                  "after removal": "#8d8d8d"}
 
 
-@_gc_paused
 def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
     """Tilt from supine over the recording (1 s epochs, drawn as their min/max envelope per
     pixel column, :func:`envelope_index`) against hours since the end of surgery (bottom
@@ -833,7 +797,6 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e[::2], e[1::2]
 
 
-@_gc_paused
 def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:
     """The hourly table as a heatmap: % within each threshold, minutes upright."""
     import seaborn as sns
@@ -849,7 +812,6 @@ def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-@_gc_paused
 def episode_durations(episodes: pd.DataFrame) -> plt.Figure:
     """Histogram of deviation-episode durations (min)."""
     fig, ax = plt.subplots(figsize=(6, 2.5))
@@ -860,7 +822,6 @@ def episode_durations(episodes: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-@_gc_paused
 def rmse_benches(scores: dict[str, pd.DataFrame], scoring: str = "in-sample") -> plt.Figure:
     """Thesis fig. 13 for several bench recordings side by side (one panel per recording,
     ``scores``: bench id -> :func:`eits.compare.bench_scores`), one colour per model across

@@ -603,17 +603,19 @@ def report_key(res, bench_keys=()) -> str:
     return h.hexdigest()[:16]
 
 
-def _bench_all(bench_ids, registry, params) -> dict[str, float]:
-    """Scores and figures of each bench recording (cached); their times (the report's
-    breakdown). Runs in the report's bench process (:mod:`eits._child`)."""
+def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
+    """Scores and figures of each bench recording (stored); their times (the report's
+    breakdown). Runs in a worker process of the report (:mod:`eits.workers`)."""
     from eits import compare
+    from eits.config import load_registry
 
+    registry = load_registry(registry_path, check_files=False)
     times = {}
     for b in bench_ids:
         t0 = time.perf_counter()
         compare.bench_scores(b, registry=registry, params=params)
         compare.bench_figures(b, registry=registry, params=params)
-        times[f"bench {b} (own process)"] = time.perf_counter() - t0
+        times[f"bench {b} (worker process)"] = time.perf_counter() - t0
     return times
 
 
@@ -637,8 +639,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     import json
     from concurrent.futures import ThreadPoolExecutor
 
-    from eits import _child, compare, fsutil, pipeline
-    from eits._numeric import small_pages
+    from eits import compare, exports, fsutil, pipeline, posture, workers
     from eits.config import check_id, load_registry
 
     t0 = time.perf_counter()
@@ -655,12 +656,10 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     fsutil.ensure_inside(final, out_root, "report")
     times: dict[str, float] = {}
     with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}",
-                          wait=wait), \
-            small_pages(), fsutil.hashes_remembered():  # (small pages: eits._numeric)
+                          wait=wait), fsutil.hashes_remembered():
         _recover(out_root, patient_id)
         partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
         os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)
-        benches = None
         try:
             from eits.params import PipelineParams
 
@@ -669,13 +668,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             status = {b: compare.bench_status(b, registry=reg, params=run_params)
                       for b in bench_ids}
             bench_keys = [key for key, _ in status.values()]
-            # the sensor's bench recordings in a process of their own, first (they do not
-            # depend on the patient): on the core the processing leaves idle, with their
-            # own warning filters. At its own priority: niced, measured, it finished 6 s
-            # after the comparison and page 03 waited for it
             todo = [b for b, (_, cached) in status.items() if not cached]
-            if todo:
-                benches = _child.Child(_bench_all, todo, reg, run_params)
             truth = entry.truth or None  # its file: loaded only to compute the comparison
             sha = fsutil.file_sha256(entry.recording)
             res = None
@@ -686,55 +679,56 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             if res is not None and not force and is_current(final, report_key(res,
                                                                               bench_keys)):
                 # nothing changed: the published report is of this very result and code,
-                # and whole (a bench cache deleted since is computed again by the next
-                # report)
+                # and whole
                 fsutil.remove_owned(partial, out_root, rmdir=True)
                 times["processing"] = times["total"] = time.perf_counter() - t0
                 build_patient_report.last_timings = {**times, "report is current": 0.0}
                 return final
             _import_page_libraries()  # before the page threads (no import race)
-            with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pool:
+            parts: dict[str, dict] = {n: {} for n in PATIENT_NOTEBOOKS}
+            futures = {}
+            # compute, then render: each page starts once the results it reads are stored
+            # (pages 02 and 04 read the processed result, page 03 the comparison and the
+            # bench recordings too); the sensor's bench recordings, which do not depend on
+            # the patient, are computed in a worker process beside the patient's stages
+            with workers.process_pool(1) as bench_pool, \
+                    ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pages:
+                bench = (bench_pool.submit(_bench_all, todo, str(reg.path), run_params)
+                         if todo else None)
                 if res is None or not compare.is_cached(res, truth=truth):
-                    # computed once, with the full-rate arrays the comparison needs
                     res = pipeline.process(patient_id, registry=reg, params=params,
                                            keep_arrays=True, recording_sha256=sha)
                 times["processing"] = time.perf_counter() - t0
-                rkey = report_key(res, bench_keys)
-                nb_params = {"patient": patient_id, "key": res.key}
-                parts: dict[str, dict] = {}
+                nb_params = {"patient": patient_id, "key": res.key,
+                             "registry": str(reg.path)}
 
-                def nb(name):
-                    parts[name] = {}
-                    return pool.submit(run_notebook, name, nb_params,
-                                       partial / f"{name}.html", timings=parts[name],
-                                       owned=OWNED)
+                def page(name):
+                    futures[name] = pages.submit(run_notebook, name, nb_params,
+                                                 partial / f"{name}.html",
+                                                 timings=parts[name], owned=OWNED)
 
+                for name in PATIENT_NOTEBOOKS:
+                    if name != DRIFT_PAGE:
+                        page(name)
                 t1 = time.perf_counter()
-                futures = {}
-                with compare.comparison_lock(res):
-                    # page 03's kernel starts and imports meanwhile; its first cell
-                    # waits for this lock, then reads the comparison
-                    futures[DRIFT_PAGE] = nb(DRIFT_PAGE)
-                    compare.comparison(res, truth=truth, registry=reg, lock=False)
-                    compare.first_hours_sectors(res)  # (and the first 3 h)
+                compare.comparison(res, truth=truth, registry=reg)
+                compare.first_hours_sectors(res)  # (and the first 3 h)
                 times["comparison"] = time.perf_counter() - t1
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
-                # the other pages beside page 03's cells, which run one after another
-                futures.update({n: nb(n) for n in PATIENT_NOTEBOOKS if n != DRIFT_PAGE})
-                from eits import exports, posture
-
+                if bench is not None:
+                    times.update(bench.result())
+                page(DRIFT_PAGE)
                 ep = res.posture()  # the index and the exports, while the pages run
                 summary = posture.summary(ep, res.qc, gaps=res.gaps)
                 exports.write_exports(res, partial, ep=ep, owned=OWNED)  # R, SPSS
                 links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
-                index = build_index(res, summary, links, time.perf_counter() - t0)
-                if benches is not None:
-                    times.update(benches.result())
                 for name in PATIENT_NOTEBOOKS:
                     futures[name].result()
                     times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
                     times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
+            rkey = report_key(res, bench_keys)
             run_s = time.perf_counter() - t0
+            index = build_index(res, summary, links, run_s)
             fsutil.write_text(partial / "index.html", index, owned=OWNED)
             fsutil.write_text(partial / "summary.json", json.dumps(_json_safe(
                 {"patient": patient_id, "key": res.key, **summary,
@@ -746,9 +740,6 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
         except BaseException:
             fsutil.remove_owned(partial, out_root, rmdir=True)
             raise
-        finally:
-            if benches is not None:
-                benches.stop()  # an error, Ctrl-C or a current report: the bench stops too
     times["total"] = time.perf_counter() - t0
     build_patient_report.last_timings = times
     return final

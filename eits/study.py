@@ -38,7 +38,7 @@ import os
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -227,7 +227,6 @@ def _build_one(pid: str, out_root: str, registry_path: str
     from eits.config import load_registry
     from eits.reporting import build_patient_report
 
-    os.environ["EITS_REGISTRY"] = registry_path  # the notebooks' kernels read it
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
@@ -343,53 +342,16 @@ def _recover(out_root: Path) -> None:
 
 
 def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, log) -> None:
-    import multiprocessing as mp
-
     from tqdm import tqdm
+
+    from eits.workers import process_pool
 
     if progress is None:
         progress = sys.stderr.isatty()
     bar = tqdm(total=len(todo), desc="patients", unit="patient", disable=not progress)
-    # fork: a worker needs nothing of the caller's state, and spawn would re-run a calling
-    # script that lacks an `if __name__ == "__main__"` guard
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    workers = min(jobs, len(todo))
-    # a pipe whose write end only this process holds: when it ends, however it ends
-    # (kill -9 too), the workers read end-of-file and end at once (_worker_init)
-    alive_r, alive_w = os.pipe()
-    try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                 initializer=_worker_init,
-                                 initargs=(alive_r, alive_w)) as pool:
-            _collect(pool, todo, out_root, reg, run, bar, log)
-    finally:
-        os.close(alive_r)
-        os.close(alive_w)
+    with process_pool(min(jobs, len(todo))) as pool:  # workers end with this process
+        _collect(pool, todo, out_root, reg, run, bar, log)
     bar.close()
-
-
-def _worker_init(alive_r: int, alive_w: int) -> None:
-    """In each pool worker: close the copies of the caller's locks (the study lock is
-    held by the caller alone) and of the pipe's write end, then watch the read end in a
-    thread: end-of-file means the caller ended, and the worker ends with it (a killed
-    study leaves no worker building and holding its patient's lock)."""
-    import threading
-
-    fsutil.close_inherited_locks()
-    try:
-        os.close(alive_w)
-    except OSError:  # spawn: not inherited
-        pass
-
-    def watch():
-        try:
-            while os.read(alive_r, 1):
-                pass
-        except OSError:
-            pass
-        os._exit(1)
-
-    threading.Thread(target=watch, name="eits-study-parent", daemon=True).start()
 
 
 def _collect(pool, todo, out_root: Path, reg, run: StudyRun, bar, log) -> None:

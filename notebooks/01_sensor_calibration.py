@@ -22,13 +22,15 @@
 sensor = "5963777"  # device id registered in data/patients.toml, or a cube .cwa path
 protocol = ""  # empty: the registry's cube_protocol (else the thesis one); or thesis, full_turns
 save = False  # write data/sensors/<device_id>.toml; only make calibration passes True
+registry = ""  # the registry's path (empty: data/patients.toml)
 
 # %%
 from IPython.display import HTML, Markdown, display
 
-from eits import calibration, plots, reporting, safehtml
+from eits import calibration, config, plots, reporting, safehtml
 
-run = calibration.run_calibration(sensor, protocol=protocol, save=save)
+run = calibration.run_calibration(sensor, protocol=protocol, save=save,
+                                  registry=config.load_registry(registry or None))
 cal = run.result.calibration
 display(Markdown(run.verdict.markdown()))
 display(reporting.provenance({"sensor": run.sensor, "protocol": protocol or "(registry)",

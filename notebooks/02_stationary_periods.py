@@ -19,6 +19,7 @@
 # %% tags=["parameters"]
 patient = "demo"
 key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
+registry = ""  # the registry's path (set by `eits report`; empty: data/patients.toml)
 
 # %%
 import pandas as pd
@@ -26,7 +27,7 @@ from IPython.display import HTML, Markdown, display
 
 from eits import pipeline, plots, posture, reporting, safehtml, stationary
 
-res = pipeline.load(patient, key) if key else pipeline.process(patient)
+res = pipeline.result(patient, key, registry)
 periods = res.periods
 sig = res.signals()
 surgery_s = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()

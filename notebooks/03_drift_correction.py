@@ -25,6 +25,7 @@
 # %% tags=["parameters"]
 patient = "demo"
 key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
+registry = ""  # the registry's path (set by `eits report`; empty: data/patients.toml)
 bench = "auto"  # bench recordings for eq. 6 ("auto": every one of the sensor; empty: none)
 
 # %%
@@ -33,11 +34,12 @@ from IPython.display import HTML, Markdown, display
 
 from eits import compare, pipeline, plots, reporting, safehtml, wording
 
-res = pipeline.load(patient, key) if key else pipeline.process(patient)
-benches = compare.benches_for(res.patient) if bench == "auto" else [b for b in [bench] if b]
+res = pipeline.result(patient, key, registry)
+benches = (compare.benches_for(res.patient, res.registry) if bench == "auto"
+           else [b for b in [bench] if b])
 truth = res.patient.truth or None  # the truth's file: loaded only to compute the comparison
-compute = not key  # run by `eits report`, which computes the comparison: read it only
-cmp = compare.comparison(res, truth=truth, compute=compute)
+compute = not key  # `eits report` computed it before this page started: read it only
+cmp = compare.comparison(res, truth=truth, registry=res.registry, compute=compute)
 surgery_s = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
 since = "the end of surgery"
 display(HTML(reporting.page_header(res.patient)))
@@ -129,8 +131,10 @@ if not benches:
     display(Markdown("No bench recording of this sensor is registered."))
 all_scores, figs = {}, {}
 for b in benches:
-    scores = compare.bench_scores(b, params=res.run_params, compute=compute)
-    bf = compare.bench_figures(b, params=res.run_params, compute=compute)
+    scores = compare.bench_scores(b, registry=res.registry, params=res.run_params,
+                                  compute=compute)
+    bf = compare.bench_figures(b, registry=res.registry, params=res.run_params,
+                               compute=compute)
     all_scores[b], figs[b] = scores, bf
     display(Markdown(f"### Bench recording `{b}` ({bf['hours']:.1f} h)"))
     display(wording.pooled_scores(scores).style.format("{:.3f}", na_rep="-"))

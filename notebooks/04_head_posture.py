@@ -21,6 +21,7 @@
 # %% tags=["parameters"]
 patient = "demo"
 key = ""  # the processed result to show (set by `eits report`; empty: process or load now)
+registry = ""  # the registry's path (set by `eits report`; empty: data/patients.toml)
 
 # %%
 import pandas as pd
@@ -29,7 +30,7 @@ from IPython.display import HTML, Markdown, display
 from eits import pipeline, plots, posture, reporting, safehtml, wording
 
 pd.set_option("display.max_colwidth", None)  # definitions are read in full
-res = pipeline.load(patient, key) if key else pipeline.process(patient)
+res = pipeline.result(patient, key, registry)
 ep = res.posture()
 s = reporting.Shown(posture.summary(ep, res.qc, gaps=res.gaps))
 display(HTML(reporting.page_header(res.patient)))

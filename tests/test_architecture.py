@@ -10,9 +10,9 @@ PKG = Path(__file__).resolve().parent.parent / "eits"
 
 #: Layers from the bottom; a module may import only its own layer or those below.
 LAYERS = [
-    {"eits", "eits._numeric", "eits._child", "eits._strict", "eits.fsutil", "eits.io", "eits.orientation", "eits.config",
+    {"eits", "eits._numeric", "eits._strict", "eits.fsutil", "eits.io", "eits.orientation", "eits.config",
      "eits.safehtml", "eits.micromotion"},
-    {"eits.faults"},
+    {"eits.faults", "eits.workers"},
     {"eits.stationary"},
     {"eits.calibration", "eits.frames", "eits.drift"},
     {"eits.simulate"},

@@ -312,7 +312,7 @@ def test_a_killed_study_leaves_no_worker_and_the_next_run_proceeds(sim_study, tm
     import sys
     import time
 
-    from test_concurrency import _ended
+    from test_workers import _ended
 
     root, reg, run, _ = sim_study
     registry = _sub_registry(root, "patients_kill.toml", ["s01"])

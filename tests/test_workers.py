@@ -1,19 +1,17 @@
-"""How a report shares work between processes: the bench recordings in a forked child
-(:mod:`eits._child`), a cached result computed once under a lock while a second process
-waits for it (:func:`eits.fsutil.exclusive` with ``wait``), a file hashed once per process,
-and the ``eits`` command's memory and import settings."""
+"""How work is shared between processes: a pool whose workers end with their caller
+(:mod:`eits.workers`), the report's lock (:func:`eits.fsutil.exclusive`), a file hashed
+once per process, and the ``eits`` command's light start."""
 
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
 
 import pytest
 
-from eits import _child, fsutil
+from eits import fsutil, workers
 
 
 def _value(x):
@@ -24,55 +22,26 @@ def _fails(msg):
     raise FileNotFoundError(msg)
 
 
-def _sleeps(path):
-    with fsutil.atomic_path(path) as tmp:
-        tmp.write_text("partial")
-        time.sleep(60)
-
-
 needs_fork = pytest.mark.skipif(sys.platform == "win32", reason="fork is POSIX only")
 
 
-@needs_fork
-def test_child_returns_its_value_from_another_process():
-    c = _child.Child(_value, 21)
-    out = c.result()
-    assert out["x"] == 42 and out["pid"] != os.getpid()
+def test_a_pool_worker_returns_values_and_exceptions():
+    with workers.process_pool(1) as pool:
+        out = pool.submit(_value, 21).result()
+        assert out["x"] == 42 and out["pid"] != os.getpid()
+        from eits.io import CwaFormatError  # a reader error reaches the caller as itself
+
+        with pytest.raises(CwaFormatError, match=r"bench\.cwa at byte offset 512: block"):
+            pool.submit(_raise_cwa, "bench.cwa").result()
 
 
-@needs_fork
-def test_child_raises_its_exception_in_the_caller():
-    c = _child.Child(_fails, "no such bench file")
-    with pytest.raises(FileNotFoundError, match="no such bench file"):
-        c.result()
-
-
-@needs_fork
-def test_stopped_child_ends_and_leaves_no_temporary_file(tmp_path):
-    """Stopped (an error or Ctrl-C in the report), the child's own finally blocks run: an
-    atomic output it was writing is neither published nor left as a temporary."""
-    target = tmp_path / "scores.parquet"
-    c = _child.Child(_sleeps, target)
-    deadline = time.time() + 30
-    while not any(tmp_path.iterdir()) and time.time() < deadline:
-        time.sleep(0.05)
-    assert any(tmp_path.iterdir())  # the temporary exists while it "writes"
-    c.stop(timeout_s=10)
-    assert c._proc.exitcode is not None
-    assert list(tmp_path.iterdir()) == []
-
-
-@needs_fork
-def test_child_ignores_ctrl_c_the_caller_stops_it():
-    """Ctrl-C reaches the whole process group; the child goes on until the caller stops
-    it (so it cannot print a traceback of its own)."""
-    c = _child.Child(time.sleep, 60)
-    time.sleep(0.5)
-    os.kill(c._proc.pid, signal.SIGINT)
-    time.sleep(0.5)
-    assert c._proc.is_alive()
-    c.stop()
-    assert not c._proc.is_alive()
+def test_an_error_in_the_caller_ends_the_workers_at_once():
+    t0 = time.perf_counter()
+    with pytest.raises(KeyError), workers.process_pool(1) as pool:
+        pool.submit(time.sleep, 60)
+        time.sleep(0.5)
+        raise KeyError("boom")
+    assert time.perf_counter() - t0 < 20  # not the minute the task asked for
 
 
 def test_waiting_lock_lets_the_second_process_read_what_the_first_wrote(tmp_path):
@@ -135,56 +104,24 @@ def test_eits_command_starts_without_the_heavy_libraries():
     assert out == ""
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
-def test_reuse_freed_memory_takes_effect_and_keeps_values():
-    code = ("import numpy as np; from eits._numeric import reuse_freed_memory\n"
-            "ok = reuse_freed_memory()\n"
-            "a = np.arange(50_000_000, dtype=np.float32); s = float(a[::1000].sum()); del a\n"
-            "b = np.ones(50_000_000, dtype=np.float32)\n"
-            "print(ok, s == float(np.arange(0, 50_000_000, 1000, dtype=np.float32).sum()), "
-            "b.sum() == 50_000_000)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, check=True).stdout.split()
-    assert out[1:] == ["True", "True"]
-    import platform
-
-    if platform.libc_ver()[0] == "glibc":
-        assert out[0] == "True"
-
-
 def _raise_cwa(path):
     from eits.io import CwaFormatError
 
     raise CwaFormatError(path, 512, "block checksum mismatch")
 
 
-def _exit_143():
-    raise SystemExit(143)
-
-
 @needs_fork
-def test_child_errors_reach_the_caller_as_errors_it_can_print():
-    """A reader error crosses the pipe as itself (one line naming the file); an exit of
-    the child (SIGTERM) is a RuntimeError in the caller, not an exit of the caller."""
-    from eits.io import CwaFormatError
-
-    with pytest.raises(CwaFormatError, match=r"bench\.cwa at byte offset 512: block"):
-        _child.Child(_raise_cwa, "bench.cwa").result()
-    with pytest.raises(RuntimeError, match="background process was stopped"):
-        _child.Child(_exit_143).result()
-
-
-@needs_fork
-def test_a_killed_report_leaves_no_lock_held_by_its_child(tmp_path):
-    """The child closes its copies of the caller's locks and ends with the caller, so the
-    next run of a killed report is not refused as "already running"."""
+def test_a_killed_report_leaves_no_lock_and_no_worker(tmp_path):
+    """Pool workers close their copies of the caller's locks and end with the caller (a
+    pipe only the caller writes), so the next run of a killed report is not refused as
+    "already running" and no worker goes on computing."""
     lock = tmp_path / ".p.lock"
-    code = ("import time; from eits import fsutil, _child\n"
-            f"with fsutil.exclusive({str(lock)!r}, 'x'):\n"
-            "    c = _child.Child(time.sleep, 60)\n"
-            "    print(c._proc.pid, flush=True); time.sleep(60)\n")
+    code = ("import os, time; from eits import fsutil, workers\n"
+            f"with fsutil.exclusive({str(lock)!r}, 'x'), workers.process_pool(1) as pool:\n"
+            "    f = pool.submit(os.getpid); print(f.result(), flush=True)\n"
+            "    pool.submit(time.sleep, 60); time.sleep(60)\n")
     p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    child_pid = int(p.stdout.readline())
+    worker_pid = int(p.stdout.readline())
     with pytest.raises(fsutil.SafetyError):
         with fsutil.exclusive(lock, "x"):
             pass
@@ -198,8 +135,7 @@ def test_a_killed_report_leaves_no_lock_held_by_its_child(tmp_path):
         except fsutil.SafetyError:
             assert time.time() < deadline, "the lock is still held after the report died"
             time.sleep(0.1)
-    if sys.platform.startswith("linux"):  # PR_SET_PDEATHSIG: the child ended too
-        assert _ended(child_pid, timeout_s=10)
+    assert _ended(worker_pid, timeout_s=10)
 
 
 def _ended(pid: int, timeout_s: float) -> bool:
@@ -218,15 +154,16 @@ def _ended(pid: int, timeout_s: float) -> bool:
 
 
 def test_a_page_that_only_reads_never_computes_the_comparison(tmp_path):
-    """Page 03 in a report waits for the report's comparison and reads it; when the report
-    failed or was stopped it says so at once instead of computing the 24 h comparison again
-    (and keeping the stopped report waiting for it)."""
+    """Page 03 in a report reads the comparison the report stored before the page
+    started; when it is missing (the report failed) it says so at once, waiting for
+    nothing and computing nothing."""
     from types import SimpleNamespace
 
     from eits import compare
 
     res = SimpleNamespace(interim_dir=tmp_path, key="0123456789abcdef",
                           patient=SimpleNamespace(id="p01"))
+    t0 = time.perf_counter()
     with pytest.raises(RuntimeError, match="was not computed"):
         compare.comparison(res, truth="truth.npz", compute=False)
-    assert (tmp_path / ".comparison.lock").exists()  # it waited for the lock first
+    assert time.perf_counter() - t0 < 5 and not list(tmp_path.glob("*.lock"))
