@@ -15,7 +15,6 @@ thesis figures' data) share the chain calls and the cache helpers of one layer.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -40,8 +39,9 @@ from eits.evaluation import (
 )
 from eits.io import read_cwa
 from eits.params import PipelineParams
-from eits.pipeline import Processed, code_hash
+from eits.pipeline import Processed
 from eits.stationary import still_periods
+from eits.store import stage_key
 
 
 def _heading_window(processed: Processed) -> tuple[int, int] | None:
@@ -196,8 +196,8 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
 def _comparison_base(processed: Processed, truth, vqf, bias_step) -> Path | None:
     if processed.interim_dir is None:
         return None
-    tag = hashlib.sha256(json.dumps({"key": processed.key, "vqf": vqf, "step": bias_step,
-                                     "truth": truth is not None}).encode()).hexdigest()[:8]
+    tag = stage_key("comparison", result=processed.key, vqf=vqf, step=bias_step,
+                    truth=truth is not None)[:8]
     return processed.interim_dir / f"{processed.key}.cmp-{tag}"
 
 
@@ -459,9 +459,13 @@ def score_models(recording, periods: pd.DataFrame, reference: pd.DataFrame, mode
     return scores
 
 
-#: The parameters a bench result depends on (the bench is scored in the sensor frame; the
-#: patient's posture, epochs and mount do not reach it).
-_BENCH_PARAMS = ("stationary", "drift", "drift_model", "orientation", "beta")
+def bench_params(p: PipelineParams) -> PipelineParams:
+    """The settings a bench recording's scores and figures are computed with, and keyed by:
+    the run's still periods, drift model and orientation settings, every other group at
+    its default (the bench is scored in the sensor frame; the patient's epochs, posture and
+    mount never reach it, so a change there keeps the bench's stored results)."""
+    return PipelineParams(stationary=p.stationary, drift=p.drift, drift_model=p.drift_model,
+                          orientation=p.orientation, beta=p.beta)
 
 
 def _bench_paths(bench_id: str, registry, params, sensors_dir, rate_hz: float):
@@ -477,23 +481,20 @@ def _bench_paths(bench_id: str, registry, params, sensors_dir, rate_hz: float):
         raise KeyError(f"{reg.relative(reg.path)}: no bench recording '{bench_id}'; "
                        f"registered: {sorted(reg.bench)}")
     b = reg.bench[bench_id]
-    p = params or PipelineParams()
+    p = bench_params(params or PipelineParams())
     sensors_dir = Path(sensors_dir) if sensors_dir else reg.sensors_dir
     cal_path = sensors_dir / f"{b.sensor}.toml"
-    pd_ = p.to_dict()
-    base = {"input": fsutil.file_sha256(b.recording), "code": code_hash(),
+    base = {"input": fsutil.file_sha256(b.recording),
             "calibration": cal_path.read_text() if cal_path.exists() else "none",
-            "reference": b.reference_periods_min,
-            "params": {k: pd_[k] for k in _BENCH_PARAMS}}
+            "reference": b.reference_periods_min, "params": p.to_dict()}
 
-    def key(**extra):
-        return hashlib.sha256(json.dumps({**extra, **base}, sort_keys=True,
-                                         default=str).encode()).hexdigest()[:16]
+    def key(what, **extra):
+        return stage_key(f"bench {what}", **base, **extra)
 
     folder = fsutil.ensure_inside(reg.interim_dir / bench_id, reg.interim_dir, "cache")
     return (reg, b, p, sensors_dir, folder,
-            folder / f"{key(what='scores')}.scores.parquet",
-            folder / f"{key(what='figures', rate_hz=rate_hz)}.figures.npz")
+            folder / f"{key('scores')}.scores.parquet",
+            folder / f"{key('figures', rate_hz=rate_hz)}.figures.npz")
 
 
 def _bench_cached(bench_id: str, registry, params, sensors_dir, cache: bool,

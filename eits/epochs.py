@@ -167,8 +167,8 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
     consecutive truth quaternions, ``2 arccos|q_i . q_i+1| / dt``), ``valid`` (the epoch
     has truth samples with a head orientation: the truth is NaN off the head),
     ``temp_c`` (true sensor temperature at the epoch start), and
-    ``true_status`` when the truth carries a per-second status (``truth.status``, codes
-    into :data:`eits.simulate.truth.STATUSES`, or labels). ``attrs["epoch_s"]`` is the epoch length.
+    ``true_status`` when the truth carries a per-second status (``truth.status_at``, or
+    ``truth.status`` as labels). ``attrs["epoch_s"]`` is the epoch length.
     """
     if not epoch_s > 0:
         raise ValueError(f"epoch_s must be positive, found {epoch_s!r}")
@@ -202,13 +202,13 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
         cols["temp_c"] = np.interp(cols["t_s"], grid, temp)
     status = getattr(truth, "status", None)
     if status is not None and len(grid) == len(status):
-        lab = np.asarray(status)
-        if lab.dtype.kind in "iu":  # the simulator's own code order
-            from eits.simulate.truth import STATUSES as codes
-
-            lab = np.asarray(codes, dtype=object)[lab]
-        idx = np.clip(np.searchsorted(grid, cols["t_s"], side="right") - 1, 0, len(grid) - 1)
-        cols["true_status"] = lab[idx]
+        if hasattr(truth, "status_at"):  # the truth's labels (its own code order)
+            cols["true_status"] = np.asarray(truth.status_at(cols["t_s"]), dtype=object)
+        else:
+            lab = np.asarray(status)
+            idx = np.clip(np.searchsorted(grid, cols["t_s"], side="right") - 1, 0,
+                          len(grid) - 1)
+            cols["true_status"] = lab[idx]
     df = pd.DataFrame(cols)
     df.attrs["epoch_s"] = float(epoch_s)
     return df

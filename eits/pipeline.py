@@ -25,8 +25,6 @@ modules.
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
 import json
 import os
 import sys
@@ -38,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from eits import __version__, chain, fsutil
+from eits import chain, fsutil
 from eits._numeric import SinceStart, background
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
@@ -50,6 +48,7 @@ from eits.io import Recording, read_cwa
 from eits.micromotion import micro_motion
 from eits.params import PipelineParams
 from eits.stationary import read_periods, still_periods, write_periods
+from eits.store import code_hash, stage_key
 from eits.wear import wear_status
 
 __all__ = ["PipelineParams", "Processed", "Signals", "process", "load", "cache_key",
@@ -167,18 +166,6 @@ class Signals:
 
 
 # --------------------------------------------------------------------------- cache key
-@functools.lru_cache(maxsize=4)
-def code_hash(root: Path | None = None) -> str:
-    """SHA-256 (16 hex digits) of the package's source files (``root``: the package folder)
-    and version: any code change is a new key."""
-    root = Path(root) if root else Path(__file__).resolve().parent
-    h = hashlib.sha256(__version__.encode())
-    for f in sorted(root.rglob("*.py")):
-        h.update(str(f.relative_to(root)).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def _entry_for_key(entry: PatientEntry, reg) -> dict:
     """The registry entry's keys that can change a result (not notes or study outcomes)."""
     d = {}
@@ -195,16 +182,11 @@ def cache_key(entry: PatientEntry, reg, params: PipelineParams, *,
     """The cache key of a patient's result (see the module docstring)."""
     cal_path = sensors_dir / f"{entry.sensor}.toml"
     periods_file = getattr(entry, "periods_file", None)
-    blob = {
-        "recording": recording_sha256,
-        "entry": _entry_for_key(entry, reg),
-        "calibration": cal_path.read_text() if cal_path.exists() else "none",
-        "periods_file": fsutil.file_sha256(periods_file) if periods_file else "none",
-        "params": params.to_dict(),
-        "code": code_hash(),
-    }
-    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()
-                          ).hexdigest()[:16]
+    return stage_key(
+        "process", recording=recording_sha256, entry=_entry_for_key(entry, reg),
+        calibration=cal_path.read_text() if cal_path.exists() else "none",
+        periods_file=fsutil.file_sha256(periods_file) if periods_file else "none",
+        params=params.to_dict())
 
 
 def _plain_qc(qc: dict) -> dict:

@@ -593,14 +593,11 @@ def report_key(res, bench_keys=()) -> str:
     the inputs, parameters and the package's code): the notebooks' sources and the bench
     recordings' results it shows (``bench_keys``: :func:`eits.compare.bench_status` keys,
     so a changed bench recording, calibration or reference period makes it stale)."""
-    import hashlib
+    from eits.fsutil import file_sha256
+    from eits.store import stage_key
 
-    h = hashlib.sha256(res.key.encode())
-    for name in PATIENT_NOTEBOOKS:
-        h.update(notebook_path(name).read_bytes())
-    for k in bench_keys:
-        h.update(k.encode())
-    return h.hexdigest()[:16]
+    return stage_key("report", result=res.key, benches=list(bench_keys),
+                     notebooks=[file_sha256(notebook_path(n)) for n in PATIENT_NOTEBOOKS])
 
 
 def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:

@@ -4,6 +4,7 @@ or inside a function) and the import graph has no cycles."""
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parent.parent / "eits"
@@ -12,13 +13,13 @@ PKG = Path(__file__).resolve().parent.parent / "eits"
 LAYERS = [
     {"eits", "eits._numeric", "eits._strict", "eits.fsutil", "eits.io", "eits.orientation", "eits.config",
      "eits.safehtml", "eits.micromotion"},
-    {"eits.faults", "eits.workers"},
+    {"eits.faults", "eits.workers", "eits.store"},
     {"eits.stationary"},
     {"eits.calibration", "eits.frames", "eits.drift"},
-    {"eits.simulate"},
     {"eits.epochs"},
     {"eits.wear"},
     {"eits.posture"},
+    {"eits.simulate"},  # above every production step: none imports it
     {"eits.evaluation", "eits.plots", "eits.params"},
     {"eits.chain"},
     {"eits.pipeline"},
@@ -87,3 +88,30 @@ def test_import_graph_has_no_cycles():
 
     for m in graph:
         visit(m, [])
+
+
+def test_one_cache_key_recipe():
+    """Stage keys are made by eits.store.stage_key alone: no other module hashes JSON into
+    a key of its own (issue 23: four recipes had grown)."""
+    import re
+
+    pattern = re.compile(r"sha256\(\s*json\.dumps")
+    own = [f.relative_to(PKG).as_posix() for f in PKG.rglob("*.py")
+           if f.name != "store.py" and pattern.search(f.read_text())]
+    assert own == []
+
+
+def test_no_production_module_imports_the_simulator():
+    """The simulator sits above the steps it imitates: only the simulator itself, the
+    command line and the comparison of a simulated patient with its truth may import it."""
+    allowed = {"eits.simulate", "eits.cli", "eits.cli_simulate", "eits.compare"}
+    users = {m for m, deps in imports().items() if "eits.simulate" in deps}
+    assert users <= allowed, sorted(users - allowed)
+
+
+def test_no_upper_module_forks_or_tunes_the_allocator():
+    """Parallel work goes through concurrent.futures (eits.workers); no module sets malloc
+    options, numpy's hugepage switch or pauses the garbage collector."""
+    bad = re.compile(r"mallopt|_set_madvise_hugepage|gc\.disable\(|os\.fork\(|PR_SET_PDEATHSIG")
+    hits = [f.relative_to(PKG).as_posix() for f in PKG.rglob("*.py") if bad.search(f.read_text())]
+    assert hits == []
