@@ -104,6 +104,7 @@ demo-data: $(DEMO_FILES) ## Simulate the demo sensor's cube and bench recordings
 $(DEMO_FILES) &: $(STAMP) $(wildcard eits/simulate/*.py)
 	$(VENV)/bin/eits demo --raw-dir data/raw
 
-clean: ## Remove the environment, caches and generated reports (never data/raw)
-	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis reports benchmarks/out
+clean: ## Remove the environment, caches and the reports the toolkit wrote (a person's files stay)
+	@if [ -x $(VENV)/bin/eits ]; then $(VENV)/bin/eits clean; fi
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis benchmarks/out
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -115,16 +115,6 @@ def cmd_convert(args) -> int:
     return 0
 
 
-def _raw_dir() -> Path | None:
-    """The study's raw-data folder (never written), or None without a registry."""
-    from eits.config import ConfigError, load_registry
-
-    try:
-        return load_registry(check_files=False).root / "data" / "raw"
-    except ConfigError:
-        return None
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="eits", description=__doc__.splitlines()[0])
     p.add_argument("--debug", action="store_true", help="show the traceback of an error")
@@ -138,10 +128,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--format", choices=["parquet", "csv"], help="default: from the suffix")
     s.add_argument("--force", action="store_true", help="replace an existing OUT")
     s.set_defaults(func=cmd_convert)
+    s = sub.add_parser("clean", help="delete the reports and cached results the toolkit "
+                                      "wrote (only files its manifests list, unchanged)")
+    s.set_defaults(func=cmd_clean)
     s = sub.add_parser("notebook", help="run a notebook with papermill into an HTML report")
     s.add_argument("name", help="notebook name in notebooks/, without .py")
     s.add_argument("--out", required=True, help="HTML file to write")
     s.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE")
+    s.add_argument("--force", action="store_true",
+                   help="replace an existing --out file the toolkit did not write")
     s.set_defaults(func=cmd_notebook)
     s = sub.add_parser("report", help="write reports/<patient>/ (notebooks 02-04 and an index)")
     s.add_argument("patient")
@@ -215,6 +210,30 @@ def cmd_check_id(args) -> int:
     return 0
 
 
+def cmd_clean(args) -> int:
+    """Every folder under ``reports/`` and ``data/interim/`` with a manifest loses the files
+    the manifest lists and that are unchanged; a person's files stay, and so do folders
+    that still hold any."""
+    from eits import fsutil
+    from eits.config import load_registry
+
+    reg = load_registry(check_files=False)
+    n = 0
+    for top in (reg.root / "reports", reg.root / "data" / "interim"):
+        if not top.is_dir() or top.is_symlink():
+            continue
+        manifests = sorted(top.rglob(fsutil.MANIFEST), key=lambda m: -len(m.parts))
+        for m in manifests:  # deepest first, so an emptied folder can go
+            n += len(fsutil.remove_owned(m.parent, reg.root, rmdir=True))
+    print(f"removed {n} file(s) the toolkit wrote; every other file is kept")
+    return 0
+
+
+#: The manifest group of the pages ``eits notebook`` writes (the only files it rewrites
+#: without --force).
+NOTEBOOK_PAGES = "notebook page"
+
+
 def cmd_notebook(args) -> int:
     from eits import fsutil
     from eits.reporting import run_notebook
@@ -225,10 +244,13 @@ def cmd_notebook(args) -> int:
         if not sep or not key:
             raise ValueError(f"--param {item}: expected KEY=VALUE")
         params[key] = value
-    raw_dir = _raw_dir()
-    if raw_dir is not None:
-        fsutil.refuse_raw(args.out, raw_dir, "--out")
-    seconds = run_notebook(args.name, params, args.out)
+    from eits.config import output_rules
+
+    # the registry, the files it names and raw data never; another existing file only
+    # with --force, unless it is a page this command wrote before (its manifest)
+    out = fsutil.check_output(Path(args.out).absolute(), "notebook --out", force=args.force,
+                              own_group=NOTEBOOK_PAGES, **output_rules())
+    seconds = run_notebook(args.name, params, out, owned=NOTEBOOK_PAGES)
     print(f"wrote {args.out} ({seconds:.1f} s)")
     return 0
 

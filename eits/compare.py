@@ -508,13 +508,26 @@ def _bench_cached(bench_id: str, registry, params, sensors_dir, cache: bool,
     load = (pd.read_parquet, _load_bench_figures)[which]
     if not cache:
         return _bench_compute(paths, False, rate_hz)[which]
-    if path.exists():
+    if _bench_intact(path):
         return load(path)
     if not compute:
         raise RuntimeError(f"bench recording {bench_id}: its scores are not stored (the "
                            "report computing them failed or was stopped); run the report "
                            "again")
     return _bench_compute(paths, True, rate_hz)[which]
+
+
+def _bench_intact(path: Path) -> bool:
+    """Whether a stored bench result is there and is what the toolkit wrote (its SHA-256
+    in the folder's manifest); an edited one warns and is computed again, never shown."""
+    if not path.exists():
+        return False
+    if fsutil.is_owned(path):
+        return True
+    warnings.warn(f"the stored bench result {path.name} was changed after it was written "
+                  "(its SHA-256 differs from the manifest); it is computed again",
+                  stacklevel=3)
+    return False
 
 
 def _bench_compute(paths: tuple, cache: bool, rate_hz: float) -> tuple[pd.DataFrame, dict]:
@@ -556,7 +569,7 @@ def bench_status(bench_id: str, *, registry=None, params: PipelineParams | None 
     reference periods and the parameters that reach it: what a report that shows them
     depends on), and whether its scores and figures are both in the cache."""
     paths = _bench_paths(bench_id, registry, params, sensors_dir, 1.0)
-    return paths[5].name.split(".")[0], paths[5].exists() and paths[6].exists()
+    return paths[5].name.split(".")[0], all(fsutil.is_owned(f) for f in paths[5:7])
 
 
 def bench_scores(bench_id: str, *, registry=None, params: PipelineParams | None = None,

@@ -1,7 +1,13 @@
 """Sensor faults: stuck or dead channels, clipping and impossible temperatures.
 
-A channel that does not change at all over ``stuck_window_s`` is stuck (a dead axis reads a
-constant, often zero): a working MEMS axis always shows its noise, several counts at rest.
+A channel whose scatter over ``stuck_window_s`` falls far below the sensor's own noise floor
+is stuck or dead (a dead axis reads a constant, or flickers by a count): a working MEMS axis
+always shows its noise, several counts at rest. The floor is the median over the
+recording's still windows of the median axis's scatter (rest: noise, and a head's
+breathing), so one dead axis, or a channel frozen for less than half the still time, does
+not move it. At rest the accelerometer reads 1 g: a still window whose magnitude is off by
+``acc_norm_tolerance_g`` has a dead or broken axis (a dead axis that reads noise shows so
+wherever gravity has a part along it).
 A sample at full scale is clipped: the true value was larger and the orientation integrated
 through it is wrong. A temperature outside ``temp_range_c`` cannot come from a sensor on a
 person or a table (the AX6's operating range is -20 to +60 degC). The epochs that hold such
@@ -19,8 +25,8 @@ import pandas as pd
 from eits._numeric import window_stats
 
 #: Fault bits of an epoch (:func:`epoch_faults`), in reporting order.
-FAULTS = {1: "accelerometer stuck", 2: "gyroscope stuck", 4: "accelerometer clipped",
-          8: "gyroscope clipped", 16: "temperature out of range"}
+FAULTS = {1: "accelerometer stuck or dead", 2: "gyroscope stuck or dead",
+          4: "accelerometer clipped", 8: "gyroscope clipped", 16: "temperature out of range"}
 
 
 @dataclass(frozen=True)
@@ -30,7 +36,15 @@ class FaultParams:
     Attributes
     ----------
     stuck_window_s : float, default 10
-        A channel whose every sample is the same over a window this long is stuck, s.
+        Window of the stuck test, s.
+    stuck_ratio : float, default 0.35
+        An axis whose scatter in a window is below this share of the noise floor (module
+        docstring) is stuck or dead there (a working axis's noise stays within a factor of
+        two of the floor; a dead axis that flickers by one count of an AX6 at +-2000 deg/s
+        reads 0.3 of it).
+    acc_norm_tolerance_g : float, default 0.2
+        A still window whose accelerometer magnitude differs from 1 g by more than this
+        has a broken axis, g (an uncalibrated AX6 reads within 0.1 g of 1 g at rest).
     temp_range_c : (float, float), default (-20, 60)
         Temperatures a working sensor can report, degC (the AX6's operating range).
     clip_fraction : float, default 0.9999
@@ -38,8 +52,22 @@ class FaultParams:
     """
 
     stuck_window_s: float = 10.0
+    stuck_ratio: float = 0.35
+    acc_norm_tolerance_g: float = 0.2
     temp_range_c: tuple = (-20.0, 60.0)
     clip_fraction: float = 0.9999
+
+    def __post_init__(self):
+        for name, lo, hi in (("stuck_window_s", 0.5, 3600.0), ("stuck_ratio", 0.0, 1.0),
+                             ("acc_norm_tolerance_g", 0.01, 1.0), ("clip_fraction", 0.5, 1.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and lo < v <= hi):
+                raise ValueError(f"faults.{name} = {v!r}: must be above {lo:g} and at most "
+                                 f"{hi:g}")
+        lo, hi = self.temp_range_c
+        if not lo < hi:
+            raise ValueError(f"faults.temp_range_c = {self.temp_range_c!r}: (low, high), "
+                             "low below high")
 
 
 @dataclass
@@ -83,12 +111,24 @@ def describe(bits: np.ndarray, epoch_s: float) -> dict[str, float]:
     return out
 
 
-def _stuck(x: np.ndarray, w: int) -> np.ndarray:
-    """Windows of ``w`` samples in which some axis of ``x`` never changes."""
+def _stuck(x: np.ndarray, w: int, ratio: float, still_sd: float, moving_sd: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Windows of ``w`` samples in which some axis of ``x`` is stuck or dead (module
+    docstring), the windows' means and which windows are still.
+
+    The noise floor comes from the still windows (every axis's scatter under ``still_sd``):
+    a recording without rest has none, and then only an axis that never changes while the
+    others scatter by ``moving_sd`` or more counts."""
     if x is None or len(x) < w:
-        return np.zeros(0, dtype=bool)
-    _, sd = window_stats(x, w)
-    return (sd == 0).any(axis=1) | ~np.isfinite(sd).all(axis=1)
+        return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    mean, sd = window_stats(x, w)
+    mid = np.median(sd, axis=1)
+    bad = ~np.isfinite(sd).all(axis=1) | ((sd == 0).any(axis=1) & (mid > moving_sd))
+    still = np.isfinite(sd).all(axis=1) & (sd < still_sd).all(axis=1)
+    quiet = mid[still & (mid > 0)]
+    if len(quiet) >= 20:  # a floor to compare with: ten minutes of rest at least
+        bad |= (sd < ratio * float(np.median(quiet))).any(axis=1)
+    return bad, mean, still
 
 
 def find_faults(recording, params: FaultParams | None = None) -> Faults:
@@ -106,9 +146,15 @@ def find_faults(recording, params: FaultParams | None = None) -> Faults:
         for a, b in zip(e[::2], e[1::2], strict=True):
             rows.append((int(a) * scale, min(n, int(b) * scale), bits))
 
-    add_runs(_stuck(rec.acc_g, w), 1, w)
+    # still: an accelerometer scatter under 10 mg, a gyroscope's under 0.5 deg/s (a
+    # breathing head's included); moving: 5 mg and 0.05 deg/s, a few counts
+    acc_bad, acc_mean, acc_still = _stuck(rec.acc_g, w, p.stuck_ratio, 0.01, 0.005)
+    if len(acc_mean):  # at rest the accelerometer reads 1 g
+        norm = np.linalg.norm(acc_mean, axis=1)
+        acc_bad |= acc_still & (np.abs(norm - 1.0) > p.acc_norm_tolerance_g)
+    add_runs(acc_bad, 1, w)
     if rec.gyr_dps is not None:
-        add_runs(_stuck(rec.gyr_dps, w), 2, w)
+        add_runs(_stuck(rec.gyr_dps, w, p.stuck_ratio, 0.5, 0.05)[0], 2, w)
     dev = rec.device
     for x, full, bits in ((rec.acc_g, getattr(dev, "acc_range_g", None), 4),
                           (rec.gyr_dps, getattr(dev, "gyr_range_dps", None), 8)):

@@ -67,8 +67,9 @@ class FrameParams:
     clock_search_s : float, default 7200
         When no bed calibration passes the checks of a re-taping's
         (:class:`RemountParams`) in the ``search_s`` after the registered end of surgery,
-        one is searched this long before it, s: a device clock or a surgery time that is
-        off (a daylight-saving change) moves the calibration before the registered time.
+        one is searched this long after it, then this long before it, s: a device clock or
+        a surgery time that is off (a daylight-saving change) moves the calibration away
+        from the registered time.
     late_s : float, default 600
         A bed calibration found this long or more after the registered end of surgery, or
         any time before it, gives a warning to check the clock and ``surgery_end``, s.
@@ -444,6 +445,11 @@ def first_bed_calibration(recording: Recording, p: FrameParams, rp: RemountParam
 
     s0 = max(0.0, float(surgery_s))
     found = _find_bed_calibration(recording, p, rp, s0, s0)
+    if isinstance(found, str) and p.clock_search_s > p.search_s:  # a clock behind the ward's
+        later = _find_bed_calibration(recording, p, replace(rp, max_candidates=100),
+                                      s0 + p.clock_search_s - p.search_s, s0 + p.search_s)
+        if not isinstance(later, str):
+            found = later
     if isinstance(found, str) and p.clock_search_s > 0 and s0 > 0:
         early = max(0.0, s0 - p.clock_search_s)
         sub = recording.select(0, int(SinceStart(recording.t_s).searchsorted(s0)))

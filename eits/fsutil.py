@@ -72,6 +72,25 @@ def refuse_raw(path: str | os.PathLike, raw_dir: str | os.PathLike, what: str) -
                           "never written; choose another output path")
 
 
+def refuse_reserved(folder: str | os.PathLike, study_root: str | os.PathLike,
+                    what: str) -> None:
+    """Raise :class:`SafetyError` if ``folder`` (an output folder the toolkit fills and
+    replaces, a report's) is, holds or lies in a folder of the study that it must never
+    replace: ``data/`` with the raw data, the registry and the sensor files, and any
+    ``data/raw`` (symlinks followed)."""
+    f = Path(folder).resolve()
+    data = Path(study_root).resolve() / "data"
+    reserved = [data, data / "raw", data / "sensors", data / "interim"]
+    for r in reserved:
+        if f == r or f in r.parents or (r != data and r in f.parents):
+            raise SafetyError(f"{what}: {folder} would replace or lie in {r}, which a report "
+                              "never touches; choose another output folder")
+    holds_raw = f.is_dir() and f.name == "data" and (f / "raw").is_dir()
+    if raw_folders(f) or holds_raw or (f / "data" / "raw").is_dir():
+        raise SafetyError(f"{what}: {folder} is or holds a data/raw folder, which is never "
+                          "written; choose another output folder")
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, *, suffix: str | None = None,
                 owned: str | None = None) -> Iterator[Path]:
@@ -324,15 +343,18 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
     since, e.g. the demo files ``eits demo`` wrote).
     """
     path = Path(path)
-    if own_group is not None and is_owned(path, group=own_group):
-        return path
-    resolved = path.resolve()
+    resolved = path.resolve()  # symlinks followed: a link into data/raw is data/raw
     exists = path.exists() or path.is_symlink()
+    if exists and path.exists() and not path.is_dir() and not path.is_file():
+        raise SafetyError(f"{what}: {path} is a device, FIFO or socket, never replaced by a "
+                          "file (not even with --force); choose another output path")
     for p in protected:
         if Path(p).resolve() == resolved and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is a registered recording or registry file, "
                               "never overwritten; choose another output path")
-    for raw in [*raw_dirs, *raw_folders(path)]:
+    if own_group is not None and is_owned(resolved, group=own_group):
+        return path
+    for raw in [*raw_dirs, *raw_folders(path), *raw_folders(resolved)]:
         if inside(path, raw) and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is inside the raw-data folder {raw}, which is "
                               "never written; choose another output path")

@@ -316,6 +316,11 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
     cal_path = sensors_dir / f"{entry.sensor}.toml"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        # a library's notices (an unclosed event loop of papermill's in this process, a
+        # deprecation) are not the recording's: only the steps' own warnings are kept
+        for noise in (ResourceWarning, DeprecationWarning, PendingDeprecationWarning,
+                      FutureWarning):
+            warnings.simplefilter("ignore", noise)
         step("read")
         try:
             rec = read_cwa(entry.recording)

@@ -84,21 +84,24 @@ class Shown(dict):
 
 
 def periods_note(res) -> str:
-    """Where the still periods of a result come from and where the review copy is (for a
-    Markdown cell: every value from data escaped, file names as ``<code>``)."""
-    from eits.safehtml import code, md
+    """Where the still periods of a result come from and where the review copy is, as an
+    HTML paragraph (not Markdown: text from data between tags would still be read as
+    Markdown links); every value from data escaped."""
+    from eits.safehtml import code, esc
 
     info = res.qc.get("periods", {})
     if info.get("reviewed_file"):
-        return (f"These are the reviewed periods of {code(info['reviewed_file'])} (registry "
-                f"`periods_file`), used as given: {md(info['used'])} periods.")
-    return (f"{md(info.get('detected', '?'))} periods detected; "
-            f"{md(info.get('too_short', 0))} shorter than the minimum and "
-            f"{md(info.get('rejected', 0))} inconsistent with their neighbours (slow turns) "
-            f"were left out: {md(info.get('used', len(res.periods)))} used. They are written "
-            f"to {code(f'data/interim/{res.patient.id}/periods_for_review.csv')}; copy the "
-            "file outside `data/interim`, edit it, and set the registry's `periods_file` to "
-            "use the reviewed periods instead.")
+        return (f"<p>These are the reviewed periods of {code(info['reviewed_file'])} (registry "
+                f"<code>periods_file</code>), used as given: {esc(info['used'])} periods.</p>")
+    faulty = (f", {esc(info['faulty'])} touching a sensor fault" if info.get("faulty") else "")
+    return (f"<p>{esc(info.get('detected', '?'))} periods detected; "
+            f"{esc(info.get('too_short', 0))} shorter than the minimum and "
+            f"{esc(info.get('rejected', 0))} inconsistent with their neighbours (slow turns)"
+            f"{faulty} were left out: {esc(info.get('used', len(res.periods)))} used (trimming "
+            "may split a period in two). They are written to "
+            f"{code(f'data/interim/{res.patient.id}/periods_for_review.csv')}; copy the file "
+            "outside <code>data/interim</code>, edit it, and set the registry's "
+            "<code>periods_file</code> to use the reviewed periods instead.</p>")
 
 
 def make_offline(html: str) -> str:
@@ -209,8 +212,10 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
         out_nb = Path(tmp) / f"{name}.out.ipynb"
         nbformat.write(nb, in_nb)
         try:
+            # no cwd: papermill would chdir the whole process, and three pages run at once
+            # (the kernel starts in this process's folder; every path it gets is absolute)
             pm.execute_notebook(str(in_nb), str(out_nb), parameters=parameters,
-                                kernel_name=KERNEL, cwd=str(REPO_ROOT), progress_bar=False,
+                                kernel_name=KERNEL, progress_bar=False,
                                 log_output=False,
                                 # the kernel's own log (its loopback-TCP notice, the
                                 # interrupt of a slow shutdown) is not for the reader; a
@@ -644,13 +649,22 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     if patient_id == STUDY_DIR:
         raise ReportError(f"'{STUDY_DIR}' is the study folder reports/{STUDY_DIR}/, not a "
                           "patient: run `eits study` for it")
-    reg = registry or load_registry()
+    # another patient's missing file does not stop this one's report (the study's rows)
+    reg = registry or load_registry(check_files=False)
     entry = reg.patient(patient_id)  # an unknown id stops here, before anything is touched
-    out_root = Path(out_root) if out_root else reg.root / "reports"
+    for key in ("recording", "periods_file", "truth"):
+        f = getattr(entry, key, None)
+        if f is not None and not Path(f).is_file():
+            from eits.config import ConfigError
+
+            raise ConfigError(f"{reg.relative(reg.path)}: [patients.{patient_id}].{key}: "
+                              f"file {reg.relative(f)} does not exist or is not a file")
+    out_root = Path(out_root).absolute() if out_root else reg.root / "reports"
     fsutil.refuse_raw(out_root, reg.root / "data" / "raw", "report folder")
     out_root.mkdir(parents=True, exist_ok=True)
     final = out_root / patient_id
     fsutil.ensure_inside(final, out_root, "report")
+    fsutil.refuse_reserved(final, reg.root, f"the report of {patient_id}")
     times: dict[str, float] = {}
     with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}",
                           wait=wait), fsutil.hashes_remembered():

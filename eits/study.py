@@ -283,11 +283,12 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
     if STUDY_DIR in reg.patients:
         raise ConfigError(f"{reg.relative(reg.path)}: patient id '{STUDY_DIR}' is the name of "
                           "the study folder reports/study/; rename the patient")
-    out_root = Path(out_root) if out_root else reg.root / "reports"
+    out_root = Path(out_root).absolute() if out_root else reg.root / "reports"
     fsutil.refuse_raw(out_root, reg.raw_dir, "report folder")
     out_root.mkdir(parents=True, exist_ok=True)
     final = out_root / STUDY_DIR
     fsutil.ensure_inside(final, out_root, "study report")
+    fsutil.refuse_reserved(final, reg.root, "the study report")
     t0 = time.perf_counter()
     with fsutil.exclusive(out_root / f".{STUDY_DIR}.lock", "a study run"):
         _recover(out_root)

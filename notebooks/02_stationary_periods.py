@@ -23,7 +23,7 @@ registry = ""  # the registry's path (set by `eits report`; empty: data/patients
 
 # %%
 import pandas as pd
-from IPython.display import HTML, Markdown, display
+from IPython.display import HTML, display
 
 from eits import pipeline, plots, posture, reporting, safehtml, stationary
 
@@ -38,7 +38,7 @@ display(HTML(reporting.page_header(res.patient)))
 
 # %%
 display(stationary.summary(periods, res.qc["duration_s"]))
-display(Markdown(reporting.periods_note(res)))
+display(HTML(reporting.periods_note(res)))
 
 # %% [markdown]
 # Where they were: a living head is never still, so on the head a period is a stretch whose

@@ -74,7 +74,7 @@ def test_the_exported_epochs_name_the_fault(faulty):
 
     _, ep, _ = faulty
     out = export_epochs(ep)
-    assert "accelerometer stuck" in set(out["sensor fault"])
+    assert "accelerometer stuck or dead" in set(out["sensor fault"])
     assert (out.loc[out["sensor fault"] != "", "status"] == "excluded").all()
 
 
@@ -90,3 +90,66 @@ def test_clipping_and_a_clean_recording():
     bits = f.epoch_bits(rec.t_s, rec.t_s[0] + np.arange(int(rec.duration_s)))
     assert describe(bits, 1.0) == {FAULTS[8]: pytest.approx(1 / 60)}
     assert pd.Series(bits).astype(bool).sum() == 1
+
+
+@pytest.fixture(scope="module")
+def read_back(tmp_path_factory):
+    """A 3 h day at 50 Hz written as a .cwa and read back (quantised like a real file)."""
+    from eits.io import read_cwa
+    from eits.simulate import simulate_patient, write_simulation
+
+    path = tmp_path_factory.mktemp("rb") / "p.cwa"
+    write_simulation(simulate_patient(_day(), seed=2), path)
+    return read_cwa(path)
+
+
+def _toggle(n):
+    return (np.arange(n) % 2).astype(np.float32)
+
+
+@pytest.mark.parametrize("case, bit", [
+    ("accelerometer x dead, flickering by a count", 1),
+    ("accelerometer x reading 3 mg of noise", 1),
+    ("whole accelerometer frozen, flickering by a count", 1),
+    ("gyroscope dead, flickering by a count", 2),
+])
+def test_a_dead_channel_that_flickers_or_reads_noise_is_found(read_back, case, bit):
+    """A dead axis need not read an exact constant (issue 28's second hostile pass)."""
+    rec = read_back.replace(acc_g=read_back.acc_g.copy(), gyr_dps=read_back.gyr_dps.copy())
+    t = rec.t_s - rec.t_s[0]
+    sel = (t >= 3600 * 1.2) & (t < 3600 * 1.7)  # 30 min, worn
+    if case.startswith("accelerometer x reading"):  # through the turns to a side
+        sel = (t >= 3600 * 0.5) & (t < 3600 * 3.0)
+    n = int(sel.sum())
+    lsb_g, lsb_dps = 1 / 4096, rec.device.gyr_range_dps / 32768
+    rng = np.random.default_rng(0)
+    if case.startswith("accelerometer x dead"):
+        rec.acc_g[sel, 0] = lsb_g * _toggle(n)
+    elif case.startswith("accelerometer x reading"):
+        rec.acc_g[sel, 0] = rng.normal(0, 0.003, n)
+    elif case.startswith("whole accelerometer"):
+        rec.acc_g[sel] = rec.acc_g[sel][0] + lsb_g * _toggle(n)[:, None]
+    else:
+        rec.gyr_dps[sel] = lsb_dps * _toggle(n)[:, None]
+    st = find_faults(rec).stretches
+    bits = np.zeros(rec.n_samples, np.int8)
+    for a, b, x in st.itertuples(index=False):
+        bits[a:b] |= x
+    where = sel.copy()
+    if case.startswith("accelerometer x reading"):
+        # an axis reading noise about zero looks like a horizontal one: it shows where
+        # gravity has a part along it (which is where it changes the tilt), at rest
+        gx = pd.Series(read_back.acc_g[:, 0]).rolling(500, center=True).mean().abs()
+        where &= (gx > 0.4).to_numpy()
+        assert where.sum() > 0.05 * sel.sum()
+    assert ((bits[where] & bit) > 0).mean() > 0.8, case  # most of the fault found
+    assert ((bits[~sel] & bit) > 0).mean() < 0.01, case  # and nearly nothing else
+
+
+def test_real_recordings_show_no_fault_but_their_clipping(real):
+    from eits.io import read_cwa
+
+    for name in ("ax3_sample.cwa", "ax3_testfile.cwa", "ax6_sample.cwa"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            assert not len(find_faults(read_cwa(real(name))).stretches), name

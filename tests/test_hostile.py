@@ -394,3 +394,130 @@ def test_import_of_the_page_libraries_before_threads(tmp_path):
                        timeout=120)
     assert p.stdout.strip() == "ok", p.stderr
 
+
+
+# ------------------------------------------------- the second hostile pass (issue 28)
+def test_pages_never_move_the_working_folder_and_get_absolute_paths(project, tmp_path,
+                                                                     monkeypatch):
+    """papermill's ``cwd`` chdirs the whole process and three pages run at once, which left
+    a report in the repository's folder and sent a relative --out or EITS_REGISTRY to
+    another study's files: no cwd, and every path the pages get is absolute."""
+    import papermill
+
+    from eits import reporting
+
+    seen = []
+    real = papermill.execute_notebook
+
+    def spy(*args, **kwargs):
+        seen.append((kwargs.get("cwd"), dict(kwargs.get("parameters") or {})))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(papermill, "execute_notebook", spy)
+    monkeypatch.chdir(tmp_path)
+    out = reporting.build_patient_report("p01", "rel-reports", force=True)
+    assert os.getcwd() == str(tmp_path)
+    assert out == tmp_path / "rel-reports" / "p01" and (out / "index.html").exists()
+    assert len(seen) == 3 and all(cwd is None for cwd, _ in seen)
+    assert all(os.path.isabs(p["registry"]) for _, p in seen)
+
+
+def test_a_report_folder_never_replaces_the_data_folders(project, tmp_path):
+    root = project
+    for folder in (root / "data" / "raw", root / "data", root, root / "data" / "sensors",
+                   root / "data" / "raw" / "x", root / "data" / "interim"):
+        with pytest.raises(fsutil.SafetyError, match="never"):
+            fsutil.refuse_reserved(folder, root, "report")
+    other = tmp_path / "other" / "data"
+    (other / "raw").mkdir(parents=True)
+    with pytest.raises(fsutil.SafetyError, match="data/raw"):
+        fsutil.refuse_reserved(other, root, "report")  # another study's data folder
+    fsutil.refuse_reserved(root / "reports" / "p01", root, "report")  # fine
+
+
+def test_notebook_out_never_replaces_the_registry_or_a_foreign_file(project, tmp_path,
+                                                                    capsys):
+    reg = project / "data" / "patients.toml"
+    before = reg.read_bytes()
+    assert main(["notebook", "01_sensor_calibration", "-p", "sensor=4321",
+                 "--out", str(reg)]) == 2
+    assert "registered" in capsys.readouterr().err and reg.read_bytes() == before
+    mine = tmp_path / "notes.html"
+    mine.write_text("a person's page")
+    assert main(["notebook", "01_sensor_calibration", "-p", "sensor=4321",
+                 "--out", str(mine)]) == 2
+    assert "--force" in capsys.readouterr().err and mine.read_text() == "a person's page"
+
+
+def test_a_symlink_into_raw_data_is_raw_data(project, tmp_path, capsys, monkeypatch):
+    """Another study's raw data, reached through a link, with no registry of that study in
+    force: still raw data (the check reads the resolved path)."""
+    monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
+    raw = project / "data" / "raw"
+    link = tmp_path / "lnk"
+    link.symlink_to(raw)
+    before = fsutil.file_sha256(raw / "p01.cwa")
+    args = ["--hours", "0.01", "--fs", "25", "--set", "off_head_spells=[]"]
+    for target in (link / "p01.cwa", link / "new.cwa"):
+        assert main(["simulate", "patient", str(target), *args, "--force"]) == 2
+        assert "raw" in capsys.readouterr().err
+    assert fsutil.file_sha256(raw / "p01.cwa") == before and not (raw / "new.cwa").exists()
+
+
+def test_force_never_replaces_a_fifo_or_device(tmp_path, capsys):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    src = __import__("conftest").real_file("ax3_testfile.cwa")
+    assert main(["convert", str(src), str(fifo), "--format", "csv", "--force"]) == 2
+    assert "FIFO" in capsys.readouterr().err
+    assert fifo.exists() and not fifo.is_file()
+
+
+def test_the_study_registry_target_must_be_a_registry(tmp_path, monkeypatch, capsys):
+    """--registry pointing at a recording eits demo wrote (it is owned) is refused: only a
+    registry make_study wrote is replaced."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
+    raw = tmp_path / "data" / "raw"
+    argv = ["demo", "--study", "1", "--hours", "0.1", "--seed", "3", "--raw-dir", str(raw),
+            "--registry"]
+    assert main([*argv, str(tmp_path / "data" / "study.toml")]) == 0
+    cube = raw / "demo_cube.cwa"
+    before = fsutil.file_sha256(cube)
+    assert main([*argv, str(cube)]) == 2
+    assert ".toml" in capsys.readouterr().err and fsutil.file_sha256(cube) == before
+    # a simulated recording that is not a demo file by its name is not the demo's to rewrite
+    assert not __import__("eits.simulate.demo", fromlist=["x"])._legacy_demo(
+        raw / "study" / "s01.cwa")
+
+
+def test_eits_clean_deletes_only_what_the_toolkit_wrote(project, tmp_path, monkeypatch):
+    from eits.reporting import build_patient_report
+
+    out = build_patient_report("p01")
+    mine = out / "my_notes_p1.txt"
+    mine.write_text("keep me")
+    (project / "reports" / "study").mkdir(exist_ok=True)
+    second = project / "reports" / "study" / "second_opinion.html"
+    second.write_text("keep me too")
+    assert main(["clean"]) == 0
+    assert mine.read_text() == "keep me" and second.read_text() == "keep me too"
+    assert not (out / "index.html").exists()  # the toolkit's own page is gone
+    makefile = (__import__("pathlib").Path(__file__).parent.parent / "Makefile").read_text()
+    recipe = makefile.split("\nclean:")[1].split("\n\n")[0].splitlines()[1:]
+    removed = [w for ln in recipe if ln.strip().startswith("rm -rf") for w in ln.split()[2:]]
+    assert "eits clean" in "\n".join(recipe) and "reports" not in removed  # make clean
+
+
+def test_an_edited_bench_result_is_computed_again_never_shown(project):
+    from eits import compare
+
+    scores = compare.bench_scores("b01")
+    path = next((project / "data" / "interim" / "b01").glob("*.scores.parquet"))
+    forged = scores.copy()
+    forged[forged.select_dtypes("number").columns] = 123.456
+    forged.to_parquet(path)
+    with pytest.warns(UserWarning, match="changed after it was written"):
+        again = compare.bench_scores("b01")
+    num = again.select_dtypes("number")
+    assert not (num == 123.456).all().all()

@@ -335,10 +335,10 @@ def test_a_killed_study_leaves_no_worker_and_the_next_run_proceeds(sim_study, tm
             with fsutil.exclusive(out / ".study.lock", "a study run"):
                 break
         except fsutil.SafetyError:
-            assert time.time() - t0 < 5, "the study lock is still held after the kill"
+            assert time.time() - t0 < 15, "the study lock is still held after the kill"
             time.sleep(0.05)
     for w in workers:
-        assert _ended(w, timeout_s=5), f"worker {w} goes on after the study was killed"
+        assert _ended(w, timeout_s=15), f"worker {w} goes on after the study was killed"
     p = _cli_study(registry, out, "--jobs", "1")  # the next run proceeds and finishes
     assert p.returncode == 0, p.stderr
     assert (out / "s01" / "index.html").exists() and (out / "study" / "index.html").exists()

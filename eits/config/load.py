@@ -324,7 +324,10 @@ def load_registry(path: str | Path | None = None, *, check_files: bool = True) -
     ConfigError
         On the first problem, naming the file, the entry, the key, the value and the fix.
     """
-    path = Path(path) if path else Path(os.environ.get("EITS_REGISTRY", DEFAULT_REGISTRY))
+    # absolute at once: the study folder is fixed by the registry, not by where a later
+    # step happens to run
+    path = (Path(path) if path else Path(os.environ.get("EITS_REGISTRY", DEFAULT_REGISTRY))
+            ).absolute()
     if not path.exists():
         raise ConfigError(f"registry {path} does not exist; copy the demo data/patients.toml")
     if not path.is_file():  # /dev/zero or a FIFO would never end (or hang) the read
@@ -365,6 +368,14 @@ def load_registry(path: str | Path | None = None, *, check_files: bool = True) -
             cube_protocol=(_cube_protocol(where, t["cube_protocol"])
                            if "cube_protocol" in t else None),
         )
+    folded: dict[str, str] = {}  # ids are folder names: p01 and P01 share one elsewhere
+    for kind, table in (("patients", raw.get("patients", {})), ("bench", raw.get("bench", {}))):
+        for i in table:
+            other = folded.setdefault(str(i).casefold(), str(i))
+            if other != str(i):
+                raise ConfigError(f"{path}: [{kind}.{_key(i)}]: id {i!r} differs from {other!r} "
+                                  "only in case; on a case-insensitive disk both would use one "
+                                  "folder, so rename one of them")
     for pid, t in raw.get("patients", {}).items():
         reg.patients[pid] = _patient(path, root, pid, t, check_files)
     for bid, t in raw.get("bench", {}).items():

@@ -56,11 +56,19 @@ def demo_file_ok(path: Path, *, force: bool = False) -> None:
                             protected=rules["protected"])
 
 
+#: The demo files ``eits demo`` writes into the raw folder (only these may be demo files
+#: of a version that kept no manifest).
+DEMO_NAMES = ("demo.cwa", "demo_cube.cwa", "demo_bench.cwa", "demo_bench2.cwa")
+
+
 def _legacy_demo(path: Path) -> bool:
-    """Whether ``path`` is a simulated .cwa of the toolkit (header annotation "EITS
-    simulation"), written before the demo files were recorded in a manifest."""
+    """Whether ``path`` is one of :data:`DEMO_NAMES` written by the toolkit before the demo
+    files were recorded in a manifest (a simulated .cwa, header annotation "EITS
+    simulation"). Any other simulated file (a study's, one a person registered) is not."""
     from eits.io.cwa import _parse_annotation
 
+    if path.name not in DEMO_NAMES:
+        return False
     try:
         if path.is_symlink() or not path.is_file():
             return False

@@ -109,6 +109,9 @@ def corrupt_blocks(path: Path, first_block: int, n_zero: int, n_garbage: int,
             f.write(rng.integers(0, 256, BLOCK_BYTES - 4, dtype=np.uint8).tobytes())
 
 
+#: The manifest group of a registry ``make_study`` wrote (the only registry it replaces).
+STUDY_REGISTRY_GROUP = "demo registry"
+
 #: Patients that always show one case of a living head's study day (issue 26), by index:
 #: an off-head spell on the pillow whose re-taping the registry does not list (s01), still
 #: supine sleep (s02), a warm pillow (s03), the bedside table (s04) and a recording that
@@ -245,14 +248,16 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     from eits.config import output_rules
 
     rules = output_rules()
+    if registry.suffix != ".toml":
+        raise fsutil.SafetyError(f"make_study: the registry {registry} must be a .toml file")
     if (registry.exists() or registry.is_symlink()) and not fsutil.is_owned(
-            registry, group=DEMO_GROUP):
+            registry, group=STUDY_REGISTRY_GROUP):
         raise fsutil.SafetyError(f"make_study: the registry {registry} exists and was not "
                                  "written by eits demo; it is never replaced: choose another "
                                  "--registry path")
     fsutil.check_output(registry, "make_study", protected=[
         p for p in rules["protected"] if Path(p).resolve() != registry.resolve()],
-        raw_dirs=rules["raw_dirs"], own_group=DEMO_GROUP, force=force)
+        raw_dirs=rules["raw_dirs"], own_group=STUDY_REGISTRY_GROUP, force=force)
     cube = raw_dir / "demo_cube.cwa"
     targets = [folder / f"s{i + 1:02d}.cwa" for i in range(n)]
     for f in [*targets, folder / "study_truth.csv"]:
@@ -338,5 +343,5 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
                      "noted_in_registry": len(noted), "corrupt_blocks": bad})
     fsutil.write_text(folder / "study_truth.csv", pd.DataFrame(rows).to_csv(index=False),
                       owned=DEMO_GROUP)
-    fsutil.write_text(registry, "\n".join(lines), owned=DEMO_GROUP)
+    fsutil.write_text(registry, "\n".join(lines), owned=STUDY_REGISTRY_GROUP)
     return registry
