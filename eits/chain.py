@@ -49,7 +49,8 @@ def orientation(acc_g: np.ndarray, gyr_dps: np.ndarray, t_s: np.ndarray, segment
     if params.orientation == "offline":
         from eits.orientation import offline_orientation
 
-        return offline_orientation(acc_g, gyr_dps, t_s, segments, out_dtype=np.float32)
+        return offline_orientation(acc_g, gyr_dps, t_s, segments, params.offline,
+                                   out_dtype=np.float32)
     from eits.orientation.madgwick import madgwick_recording
 
     return madgwick_recording(acc_g, gyr_dps, t_s, segments, params.beta, out_dtype=np.float32)

@@ -464,8 +464,9 @@ def bench_params(p: PipelineParams) -> PipelineParams:
     the run's still periods, drift model and orientation settings, every other group at
     its default (the bench is scored in the sensor frame; the patient's epochs, posture and
     mount never reach it, so a change there keeps the bench's stored results)."""
-    return PipelineParams(stationary=p.stationary, drift=p.drift, drift_model=p.drift_model,
-                          orientation=p.orientation, beta=p.beta)
+    return PipelineParams(read=p.read, stationary=p.stationary, drift=p.drift,
+                          drift_model=p.drift_model, orientation=p.orientation, beta=p.beta,
+                          offline=p.offline)
 
 
 def _bench_paths(bench_id: str, registry, params, sensors_dir, rate_hz: float):
@@ -536,7 +537,7 @@ def _bench_compute(paths: tuple, cache: bool, rate_hz: float) -> tuple[pd.DataFr
     its eq. 6 row and, for the figure versions, its Euler angles); both cached.
     ``paths``: :func:`_bench_paths`."""
     reg, b, p, sensors_dir, folder, p_scores, p_fig = paths
-    raw = read_cwa(b.recording)
+    raw = read_cwa(b.recording, params=p.read)
     rec = apply(raw, load_calibration(b.sensor, sensors_dir))
     ref = reference_table(rec, b.reference_periods_min)
     periods, _ = still_periods(rec, p.stationary)
@@ -650,8 +651,9 @@ def _bench_figures(a: dict) -> dict:
             "hours": float(a["hours"])}
 
 
-def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataFrame:
-    """The first ``hours`` after the end of surgery of a patient in each version of the
+def first_hours_sectors(processed: Processed, *, hours: float | None = None) -> pd.DataFrame:
+    """The first ``hours`` (default: the run's ``posture.first_hours``, the in-hospital
+    window of the posture pages) after the end of surgery of a patient in each version of the
     recording (:data:`FIGURE_VERSIONS`: raw, calibrated, linear regression, the run's model),
     for the thesis figs. 14-16: per epoch and version, the tilt from supine and the
     thesis-form and gravity-form directions (columns ``"<version>|tilt_deg"``,
@@ -666,6 +668,8 @@ def first_hours_sectors(processed: Processed, *, hours: float = 3.0) -> pd.DataF
     the processed result; :func:`comparison` computes it on the way (from the orientations
     it has), so the report computes no orientation twice.
     """
+    if hours is None:
+        hours = processed.run_params.posture.first_hours
     path = _first_hours_path(processed, hours)
     if path is not None and path.exists():
         return pd.read_parquet(path)
@@ -731,11 +735,14 @@ def _raw_head(processed: Processed, stop: int):
     return rec.replace(acc_g=acc, gyr_dps=gyr, history=rec.history + ("calibration undone",))
 
 
-def _first_hours_cached(processed: Processed, epochs: dict, hours: float = 3.0
+def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None = None
                         ) -> pd.DataFrame:
     """The :func:`first_hours_sectors` table from the model versions' epoch tables (label
     -> :func:`eits.epochs.epoch_table` of the whole recording) and the raw version."""
     from eits.posture import direction_deg, thesis_direction_deg, tilt_deg
+
+    if hours is None:
+        hours = processed.run_params.posture.first_hours
 
     path = _first_hours_path(processed, hours)
     if path is not None and path.exists():

@@ -15,10 +15,13 @@ import dataclasses
 import typing
 from dataclasses import dataclass, fields, is_dataclass
 
+from eits.calibration.freeliving import FreeLivingParams
 from eits.drift import MODELS, DriftParams
 from eits.faults import FaultParams
-from eits.frames import FrameParams
+from eits.frames import FrameParams, RemountParams
+from eits.io.cwa import ReadParams
 from eits.micromotion import MicroMotionParams
+from eits.orientation.offline import OfflineParams
 from eits.posture import PostureParams
 from eits.stationary import StationaryParams
 
@@ -31,8 +34,14 @@ class PipelineParams:
 
     Attributes
     ----------
-    stationary, drift, frames, micromotion, faults, posture : each step's parameter
-        dataclass, with its documented defaults.
+    read, faults, freeliving, frames, remount, stationary, drift, offline, micromotion,
+    posture : each step's parameter dataclass, with its documented defaults: the
+        reader's tolerances (:class:`eits.io.cwa.ReadParams`), the sensor faults, the
+        accelerometer from the recording (:class:`eits.calibration.freeliving.
+        FreeLivingParams`), the bed calibration and the re-tapings' mounts, the still
+        periods, the drift models, the default orientation estimator
+        (:class:`eits.orientation.offline.OfflineParams`), the micro-motion and the posture
+        figures with the worn window (``posture.wear``).
     drift_model : str, default "temperature_interp"
         The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
         benchmarks, where it has the smallest heading error).
@@ -53,11 +62,15 @@ class PipelineParams:
         span hours; 10 Hz is finer than any plot shows).
     """
 
+    read: ReadParams = ReadParams()
+    faults: FaultParams = FaultParams()
+    freeliving: FreeLivingParams = FreeLivingParams()
+    frames: FrameParams = FrameParams()
+    remount: RemountParams = RemountParams()
     stationary: StationaryParams = StationaryParams()
     drift: DriftParams = DriftParams()
-    frames: FrameParams = FrameParams()
+    offline: OfflineParams = OfflineParams()
     micromotion: MicroMotionParams = MicroMotionParams()
-    faults: FaultParams = FaultParams()
     posture: PostureParams = PostureParams()
     drift_model: str = "temperature_interp"
     orientation: str = "offline"

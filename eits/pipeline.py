@@ -323,7 +323,7 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
             warnings.simplefilter("ignore", noise)
         step("read")
         try:
-            rec = read_cwa(entry.recording)
+            rec = read_cwa(entry.recording, params=p.read)
         finally:
             if wait_hash is not None:
                 t_wait = time.perf_counter()
@@ -340,9 +340,9 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         # second thread beside the next steps (joined after the still periods)
         finish_check = None
         if acc_uncalibrated(cal):
-            rec, cal, acc_fit = calibrate_from_recording(rec, cal)
+            rec, cal, acc_fit = calibrate_from_recording(rec, cal, p.freeliving)
         else:
-            finish_check, n_warned = start_check(rec, cal), len(caught)
+            finish_check, n_warned = start_check(rec, cal, p.freeliving), len(caught)
         done("calibrate")
         step("align")
         w = entry.bed_calibration_s
@@ -363,7 +363,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                           "after surgery was not recorded; check surgery_end and the device "
                           "clock", stacklevel=2)
         listed = stretch_starts(rec, getattr(entry, "remounts", ()))
-        stretches = mount_stretches(rec, listed, p.frames, surgery_s, bed_calibration_s=w)
+        stretches = mount_stretches(rec, listed, p.frames, surgery_s, bed_calibration_s=w,
+                                    remount_params=p.remount)
         # micro-motion (rotation-invariant: the same in sensor and head coordinates) and
         # the off-head spells it shows: one that ends on the head starts a new mount
         micro = micro_motion(rec.t_s, rec.gyr_dps, rec.acc_g, rec.fs_hz,
@@ -371,7 +372,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         found, removal_s = _remounts_after_spells(rec, entry, p, stretches, micro)
         if found or removal_s is not None:
             stretches = mount_stretches(rec, sorted(listed + found), p.frames, surgery_s,
-                                        bed_calibration_s=w, worn_end_s=removal_s)
+                                        bed_calibration_s=w, worn_end_s=removal_s,
+                                        remount_params=p.remount)
         rec = to_head_frame_stretches(rec, stretches, inplace=True)
         q_mount, align = stretches[0].q_mount, dict(stretches[0].info)
         align["method"] = stretches[0].info.get("method", stretches[0].method)

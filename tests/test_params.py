@@ -66,3 +66,71 @@ def test_ints_for_floats_are_fine():
 def test_impossible_values_are_refused_with_their_name(setting, name):
     with pytest.raises(ValueError, match=name):
         PipelineParams.from_dict(setting)
+
+
+def _changed(default):
+    """Values other than ``default`` to try for a setting (the first valid one is used)."""
+    import dataclasses  # noqa: F401
+
+    if isinstance(default, bool):
+        return [not default]
+    if isinstance(default, int):
+        return [default + 1, max(1, default - 1)]
+    if isinstance(default, float):
+        return [default * 0.9 if default else 0.1, default * 1.1 + 0.01, default * 0.5]
+    if isinstance(default, tuple):
+        if all(isinstance(x, float) for x in default) and default:
+            return [tuple(x * 0.9 for x in default), tuple(x * 1.1 for x in default)]
+        if default and all(isinstance(x, str) for x in default):
+            return [tuple(reversed(default)), ("y", "x", "z")]
+    if isinstance(default, str):
+        return {"temperature_interp": ["nmni"], "offline": ["madgwick"], "auto": ["off"],
+                "range": ["ggir"]}.get(default, [])
+    if default is None:
+        return ["sha256"]
+    return []
+
+
+def test_every_setting_reaches_the_stage_key_and_the_provenance(project):
+    """Each leaf of the settings tree, set through ``--set`` as the command line does,
+    changes the processing's key and shows in the provenance rows (issue 23)."""
+    import dataclasses
+
+    from eits.cli import _run_params
+    from eits.config import load_registry
+    from eits.pipeline import cache_key
+
+    reg = load_registry()
+    entry = reg.patient("p01")
+    base = PipelineParams().for_patient(entry)
+
+    def key(p):
+        return cache_key(entry, reg, p.for_patient(entry), sensors_dir=reg.sensors_dir,
+                         recording_sha256="0" * 64)
+
+    def leaves(obj, prefix=""):
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if dataclasses.is_dataclass(v):
+                yield from leaves(v, f"{prefix}{f.name}.")
+            else:
+                yield f"{prefix}{f.name}", v
+
+    k0, rows0 = key(base), dict(base.rows())
+    untried = []
+    for name, default in leaves(base):
+        if name == "posture.night":  # the patient entry's night wins (for_patient)
+            continue
+        for v in _changed(default):
+            import json
+
+            try:
+                p = _run_params([f"{name}={json.dumps(v)}"])
+            except (ValueError, KeyError):
+                continue
+            assert key(p) != k0, name
+            assert dict(p.rows())[name] != rows0[name], name
+            break
+        else:
+            untried.append(name)
+    assert not untried, f"no valid other value tried for {untried}"
