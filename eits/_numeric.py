@@ -406,3 +406,10 @@ def linear_temp_bias(out, temp, t, c0, c1, t0c, knots_t, resid):  # pragma: no c
             f = (ti - knots_t[k]) / (knots_t[k + 1] - knots_t[k])
             for j in range(3):
                 out[i, j] += resid[k, j] + f * (resid[k + 1, j] - resid[k, j])
+
+
+def runs(mask) -> tuple[np.ndarray, np.ndarray]:
+    """Start and stop (exclusive) indices of the runs of True in ``mask``."""
+    m = np.concatenate([[0], np.asarray(mask).astype(np.int8), [0]])
+    e = np.flatnonzero(np.diff(m))
+    return e[::2], e[1::2]

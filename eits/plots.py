@@ -21,6 +21,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.patches import PathPatch, Wedge
 from matplotlib.path import Path
 
+from eits._numeric import runs
 from eits.evaluation import rms
 
 #: Pixel columns a time series is reduced to before it is drawn (:func:`envelope_index`):
@@ -318,12 +319,11 @@ def period_durations(periods: pd.DataFrame) -> plt.Figure:
 
 
 def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2000,
-                truth: tuple | None = None, t0_s: float | None = None,
-                since: str = "the start", columns: int = TRACE_COLUMNS) -> plt.Figure:
+                t0_s: float | None = None, since: str = "the start",
+                columns: int = TRACE_COLUMNS) -> plt.Figure:
     """Bias series of several models per axis over the recording (deg/s against hours
     from ``t0_s``, :func:`time_axis`), every ``step``-th sample, each drawn as its min/max
-    envelope at ``columns`` pixel columns (:func:`envelope_index`). ``truth`` is (hours
-    from the first time, bias)."""
+    envelope at ``columns`` pixel columns (:func:`envelope_index`)."""
     fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
     z = float(t_s[0]) if t0_s is None else float(t0_s)
     _, xlabel, div = time_axis(t_s, z, since)
@@ -332,11 +332,6 @@ def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2
         for i, ax in enumerate(axes):
             k = envelope_index(t_step_s, b[::step, i], columns)
             ax.plot((t_step_s[k] - z) / div, b[::step, i][k], lw=0.8, label=name)
-    if truth is not None:
-        th, tb = truth
-        shift = (float(t_s[0]) - z) / div
-        for i, ax in enumerate(axes):
-            ax.plot(np.asarray(th) * 3600 / div + shift, tb[:, i], "k--", lw=0.8, label="truth")
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"bias {'xyz'[i]} (deg/s)")
     axes[0].legend(fontsize=7, ncols=4)
@@ -707,12 +702,12 @@ def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
         if hi < top:
             ax.axhline(hi, color=colors[k + 1], lw=0.6)
     night = d["night"].to_numpy(bool)
-    for i, (a, b) in enumerate(zip(*_runs(night), strict=True)):
+    for i, (a, b) in enumerate(zip(*runs(night), strict=True)):
         ax.axvspan(h[a], h[b - 1] + ep_h, ymin=0.95, ymax=1.0, color="#8fa8cc", lw=0,
                    label=f"night ({ep.night[0]}-{ep.night[1]})" if i == 0 else None)
     status = d["status"].astype(str).to_numpy()
     for st, c in STATUS_SHADES.items():
-        for i, (a, b) in enumerate(zip(*_runs(status == st), strict=True)):
+        for i, (a, b) in enumerate(zip(*runs(status == st), strict=True)):
             ax.axvspan(h[a], h[b - 1] + ep_h, ymax=0.95, color=c, alpha=0.55, lw=0,
                        label=f"{st} (not counted)" if i == 0 else None)
     for y_deg, style in ((np.where(inc, tilt, np.nan), {"color": "k",
@@ -757,7 +752,7 @@ def wear_cues(ep) -> plt.Figure:
     status = d["status"].astype(str).to_numpy()
     for ax in (a1, a2):
         for st, c in STATUS_SHADES.items():
-            for i, (a, b) in enumerate(zip(*_runs(status == st), strict=True)):
+            for i, (a, b) in enumerate(zip(*runs(status == st), strict=True)):
                 ax.axvspan(h[a], h[b - 1] + ep_h, color=c, alpha=0.5, lw=0,
                            label=(f"{st}" if i == 0 and ax is a1 else None))
         for i, row in enumerate(ep.review.itertuples()):
@@ -789,27 +784,6 @@ def wear_cues(ep) -> plt.Figure:
     _place_axes(fig, left_in=0.72, bottom_in=0.504 + _XLABEL_IN, hspace_in=0.15)
     return fig
 
-
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end (exclusive) positions of the runs of True."""
-    m = np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]])
-    e = np.flatnonzero(np.diff(m))
-    return e[::2], e[1::2]
-
-
-def hourly_heatmap(hourly: pd.DataFrame) -> plt.Figure:
-    """The hourly table as a heatmap: % within each threshold, minutes upright."""
-    import seaborn as sns
-
-    cols = [c for c in hourly.columns if c.startswith("within")] + ["minutes upright"]
-    data = hourly.set_index("hour")[cols].T
-    fig, ax = plt.subplots(figsize=(12, 2.8))
-    sns.heatmap(data, ax=ax, cmap="viridis", annot=True, fmt=".0f", annot_kws={"fontsize": 6},
-                cbar=False)
-    ax.set_xlabel("hour since the end of surgery")
-    ax.set_ylabel("")
-    fig.tight_layout()
-    return fig
 
 
 def episode_durations(episodes: pd.DataFrame) -> plt.Figure:

@@ -40,6 +40,7 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
+from eits._numeric import runs
 from eits.epochs import epoch_length
 from eits.wear import REVIEW_COLUMNS, STATUSES, WearParams, micro_motion, wear_status
 
@@ -162,10 +163,6 @@ def graft_quadrant(up: np.ndarray, eye: str) -> np.ndarray:
 
 
 # =========================================================================== helpers
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    m = np.concatenate([[0], mask.astype(np.int8), [0]])
-    e = np.flatnonzero(np.diff(m))
-    return e[::2], e[1::2]
 
 
 @njit(cache=True)
@@ -430,7 +427,7 @@ def episodes(ep: Epochs, threshold_deg: float | None = None) -> pd.DataFrame:
     thr = p.headline_deg if threshold_deg is None else threshold_deg
     d = ep.df
     out = (d["tilt_deg"].to_numpy() >= thr) & d["included"].to_numpy(bool)
-    s, e = _runs(out)
+    s, e = runs(out)
     if len(s) > 1:  # merge runs separated by short returns below the threshold
         join = (s[1:] - e[:-1]) * ep.epoch_s < p.episode_merge_s
         s = np.concatenate([s[:1], s[1:][~join]])
@@ -468,7 +465,7 @@ def _bouts_in_included(ep: Epochs, limit_deg: float) -> tuple[np.ndarray, np.nda
     up = d[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
     cos = np.cos(np.radians(limit_deg))
     starts, ends = [], []
-    for a, b in zip(*_runs(d["included"].to_numpy(bool)), strict=True):
+    for a, b in zip(*runs(d["included"].to_numpy(bool)), strict=True):
         st = _greedy_bouts(np.ascontiguousarray(up[a:b]), cos) + a
         starts.append(st)
         ends.append(np.append(st[1:], b))
@@ -484,7 +481,7 @@ def position_shifts(ep: Epochs) -> np.ndarray:
     d = ep.df
     starts, _ = _bouts_in_included(ep, ep.params.shift_deg)
     run_start = np.zeros(len(d) + 1, dtype=bool)  # a bout that starts a run is no shift
-    run_start[_runs(d["included"].to_numpy(bool))[0]] = True
+    run_start[runs(d["included"].to_numpy(bool))[0]] = True
     keep = ~run_start[starts]
     return d.index.to_numpy()[starts[keep]]
 

@@ -61,6 +61,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from eits._numeric import runs
 from eits.epochs import epoch_length
 
 #: Status of an epoch, in the order of :func:`wear_status`'s codes.
@@ -206,13 +207,6 @@ class WearResult:
     mount_changes: pd.DataFrame
     warnings: list
     review: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=REVIEW_COLUMNS))
-
-
-def runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and stop (exclusive) indices of the runs of True in ``mask``."""
-    m = np.concatenate([[0], np.asarray(mask).astype(np.int8), [0]])
-    e = np.flatnonzero(np.diff(m))
-    return e[::2], e[1::2]
 
 
 def micro_motion(df: pd.DataFrame) -> np.ndarray:

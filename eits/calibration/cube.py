@@ -157,7 +157,7 @@ def estimate_from_cube(
 
     # ------------------------------------------------------------------ accelerometer
     poses = _still_poses(recording, periods)
-    n_distinct = _distinct(poses[["ax", "ay", "az"]].to_numpy(), p.pose_separation_deg)
+    n_distinct = distinct_directions(poses[["ax", "ay", "az"]].to_numpy(), p.pose_separation_deg)
     if known is not None:
         offset, a_gain = np.asarray(known.acc_offset_g), np.asarray(known.acc_gain)
         off_sd, gain_sd = np.asarray(known.acc_offset_spread_g), np.asarray(known.acc_gain_spread)
@@ -367,12 +367,13 @@ def _still_poses(rec: Recording, periods: pd.DataFrame, window_s: float = 1.0) -
     return pd.DataFrame(a, columns=["ax", "ay", "az", "n"])
 
 
-def _distinct(a: np.ndarray, sep_deg: float) -> int:
-    """Number of gravity directions more than ``sep_deg`` apart (greedy clustering)."""
+def distinct_directions(a: np.ndarray, sep_deg: float, max_points: int = 2000) -> int:
+    """Number of directions of the rows of ``a`` more than ``sep_deg`` apart (greedy
+    clustering over at most about ``max_points`` of them, evenly spaced)."""
     u = a / np.linalg.norm(a, axis=1, keepdims=True)
     centres: list[np.ndarray] = []
     cos = np.cos(np.radians(sep_deg))
-    for v in u[:: max(1, len(u) // 2000)]:
+    for v in u[:: max(1, len(u) // max_points)]:
         if all(np.dot(v, c) < cos for c in centres):
             centres.append(v)
     return len(centres)

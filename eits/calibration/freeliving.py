@@ -91,6 +91,7 @@ import pandas as pd
 
 from eits import _strict
 from eits._numeric import window_stats
+from eits.calibration.cube import distinct_directions
 from eits.calibration.model import SensorCalibration
 from eits.calibration.validate import CalibrationWarning, UncalibratedWarning
 from eits.io import Recording
@@ -378,16 +379,6 @@ def _windows_table(recording: Recording, periods: pd.DataFrame | None, p: FreeLi
                          "temp_c": temp[keep]})
 
 
-def _distinct(u: np.ndarray, sep_deg: float) -> int:
-    """Number of directions more than ``sep_deg`` apart (greedy clustering)."""
-    centres: list[np.ndarray] = []
-    cos = np.cos(np.radians(sep_deg))
-    for v in u[:: max(1, len(u) // 3000)]:
-        if all(np.dot(v, c) < cos for c in centres):
-            centres.append(v)
-    return len(centres)
-
-
 def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray):
     """Weighted least squares: coefficients and their standard errors."""
     sw = np.sqrt(w)[:, None]
@@ -531,7 +522,7 @@ def _fit_windows(src: str, win: pd.DataFrame, p: FreeLivingParams,
                              f"needs {p.min_windows}", n_windows=n, windows=win, **base)
     u = a / np.linalg.norm(a, axis=1, keepdims=True)
     lo, hi = u.min(axis=0), u.max(axis=0)
-    n_poses = _distinct(u, p.pose_separation_deg)
+    n_poses = distinct_directions(u, p.pose_separation_deg, 3000)
     before = float(1000 * np.sqrt(np.mean((np.linalg.norm(a, axis=1) - 1.0) ** 2)))
     common = dict(n_windows=n, n_poses=n_poses, axis_min=lo, axis_max=hi,
                   residual_mg_before=before, windows=win, **base)

@@ -1,6 +1,6 @@
 """Vectorised unit-quaternion helpers.
 
-Convention (ALGORITHMS.md): scalar-first ``(w, x, y, z)``, arrays of shape (N, 4) or
+Convention (docs/conventions.md): scalar-first ``(w, x, y, z)``, arrays of shape (N, 4) or
 (4,); ``q`` rotates body (head or sensor) coordinates into the reference frame,
 ``v_ref = q * v_body * q^-1``. scipy's Rotation is scalar-last by default: the
 adapters here always pass ``scalar_first=True``.

@@ -30,7 +30,7 @@ Sensor model (per axis, :class:`SensorErrors`, :mod:`eits.simulate.errors`)::
 with ``M`` the axis misalignment (identity plus small off-diagonal terms), ``b_rw`` a
 random walk, white noises ``n``, and the result quantised to AX6 counts (±8 g,
 ±1000 deg/s) with clipping at full scale when the file is written. The true sample
-rate is a little off nominal and drifts slowly. Conventions follow ALGORITHMS.md:
+rate is a little off nominal and drifts slowly. Conventions follow docs/conventions.md:
 quaternions scalar-first, head (or sensor) to reference; reference z up.
 
 Everything is deterministic for a seed and vectorised (processed in chunks of
