@@ -23,4 +23,6 @@ def test_heading_is_zero_over_the_window_and_tilt_unchanged():
     assert h == pytest.approx(0.0, abs=1e-3)
     up_after = rotate(qconj(out.astype(np.float64)), np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(up_after, up_before, atol=1e-5)  # the gravity form is the same
-    assert reference_heading(q.copy(), None) is not None
+    # without a window (no bed calibration found) the orientation is returned as it is
+    np.testing.assert_array_equal(reference_heading(q.copy(), None), q)
+    assert abs(np.degrees(2 * np.arctan2(q[0, 3], q[0, 0]))) > 60  # which had a heading

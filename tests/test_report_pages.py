@@ -79,8 +79,9 @@ def test_page_03_has_the_thesis_figures_and_page_04_the_gravity_form(report):
     for text in ("thesis figs. 14-16", "Bench recording <code>b01</code>", "Table 1 (b01)",
                  "Table 2 (b01)", "thesis figs. 5, 10-12", "reference period"):
         assert text in p03, text
-    assert "thesis form (head z on the reference xy plane" not in p04  # moved to page 03
-    assert "Sector plots (gravity form)" in p04
+    # the thesis form's sector plots are on page 03 only: page 04's are the gravity form's
+    assert "thesis form" in p03 and "Sector plots (gravity form)" in p04
+    assert p04.count("data:image/png") > 3
     assert "supine (face up)" in p04 and "defined as" in p04
 
 
