@@ -115,3 +115,15 @@ def test_no_upper_module_forks_or_tunes_the_allocator():
     bad = re.compile(r"mallopt|_set_madvise_hugepage|gc\.disable\(|os\.fork\(|PR_SET_PDEATHSIG")
     hits = [f.relative_to(PKG).as_posix() for f in PKG.rglob("*.py") if bad.search(f.read_text())]
     assert hits == []
+
+
+def test_tests_mirror_the_package():
+    """The tests of a sub-package live in the folder of its name (tests/io/ for eits.io),
+    so a module's test is found in one hop."""
+    tests = Path(__file__).parent
+    folders = [d.name for d in tests.iterdir() if d.is_dir() and d.name not in ("data",)
+               and not d.name.startswith((".", "__"))]
+    assert sorted(folders) == sorted(f for f in folders if (PKG / f).is_dir())
+    for sub in ("io", "calibration", "orientation", "simulate", "config"):
+        assert (tests / sub).is_dir(), sub
+        assert not list(tests.glob(f"test_{sub}_*.py")), f"flat tests of eits.{sub} left"

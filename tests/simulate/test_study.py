@@ -17,7 +17,7 @@ from eits.simulate import PatientParams, Truth, make_demo, make_study, simulate_
 from eits.simulate.demo import DEMO_DEVICE_ID, demo_patient_params
 from eits.simulate.truth import write_simulation
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 N = 3
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from eits.config import BenchEntry, PatientEntry, SensorEntry, load_registry
 
-DOCS = Path(__file__).resolve().parent.parent / "docs"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 pytestmark = pytest.mark.skipif(not (DOCS / "registry.md").exists(), reason="no docs/registry.md")
 
 

@@ -20,7 +20,7 @@ from eits.orientation import (
 )
 from eits.orientation.madgwick import madgwick_recording
 
-BROAD = Path(__file__).parents[2] / "shared" / "data" / "broad-dev"
+BROAD = Path(__file__).parents[3] / "shared" / "data" / "broad-dev"
 Z = np.array([0.0, 0.0, 1.0])
 FS = 200.0
 

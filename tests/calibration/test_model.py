@@ -130,7 +130,7 @@ def test_save_refuses_values_out_of_limits_and_writes_nothing(tmp_path):
 def test_limits_are_the_documented_ones():
     assert (LIMITS.acc_offset_max_g, LIMITS.gain_min, LIMITS.gain_max,
             LIMITS.gyr_bias_max_dps) == (0.5, 0.8, 1.2, 50.0)
-    readme = (Path(__file__).parents[1] / "data" / "sensors" / "README.md").read_text()
+    readme = (Path(__file__).parents[2] / "data" / "sensors" / "README.md").read_text()
     for text in ("0.5 g", "0.8", "1.2", "50 deg/s", f"{LIMITS.matrix_rotation_max_deg:g} deg"):
         assert text in readme
     with pytest.raises(CalibrationError, match="where.toml"):
