@@ -58,7 +58,7 @@ SENSOR ?= 5963777
 
 calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibration SENSOR=<device id or .cwa>
 	@if [ "$$SENSOR" = "5963777" ]; then $(MAKE) --no-print-directory demo-data; fi
-	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor="$$SENSOR" -p save=True \
+	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor="$$SENSOR" -p save=True --force \
 	  --out "reports/sensors/$$(basename "$${SENSOR%.cwa}").html"
 
 report: $(STAMP) ## Patient report: make report PATIENT=<id> writes reports/<id>/index.html
@@ -93,7 +93,7 @@ $(STUDY_DIR)/data/patients.toml: | $(STAMP)
 	$(VENV)/bin/eits demo --study $(STUDY_N) --raw-dir $(STUDY_DIR)/data/raw --registry $@
 
 $(STUDY_DIR)/data/sensors/5963777.toml: $(STUDY_DIR)/data/patients.toml
-	EITS_REGISTRY=$< $(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=5963777 \
+	EITS_REGISTRY=$< $(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=5963777 --force \
 	  -p save=True --out $(STUDY_DIR)/reports/sensors/5963777.html
 
 DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa \

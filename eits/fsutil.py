@@ -348,12 +348,12 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
     if exists and path.exists() and not path.is_dir() and not path.is_file():
         raise SafetyError(f"{what}: {path} is a device, FIFO or socket, never replaced by a "
                           "file (not even with --force); choose another output path")
+    if own_group is not None and is_owned(resolved, group=own_group):
+        return path  # the toolkit's own file of this group (a demo file the registry names)
     for p in protected:
         if Path(p).resolve() == resolved and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is a registered recording or registry file, "
                               "never overwritten; choose another output path")
-    if own_group is not None and is_owned(resolved, group=own_group):
-        return path
     for raw in [*raw_dirs, *raw_folders(path), *raw_folders(resolved)]:
         if inside(path, raw) and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is inside the raw-data folder {raw}, which is "

@@ -521,3 +521,22 @@ def test_an_edited_bench_result_is_computed_again_never_shown(project):
         again = compare.bench_scores("b01")
     num = again.select_dtypes("number")
     assert not (num == 123.456).all().all()
+
+
+def test_demo_rewrites_its_files_that_the_registry_in_force_names(tmp_path, monkeypatch):
+    """`make demo-data` with the repository's registry in force (it names the demo files):
+    the demo's own files are rewritten, as they were before any check existed."""
+    from eits.simulate import make_demo
+
+    raw = tmp_path / "data" / "raw"
+    make_demo(raw, hours=0.1, bench_hours=1, bench2_hours=0, pre_surgery_h=0.05,
+              after_removal_h=0.0)
+    (tmp_path / "data" / "patients.toml").write_text(
+        '[sensors."5963777"]\ncube_recording = "data/raw/demo_cube.cwa"\n\n[patients.demo]\n'
+        'recording = "data/raw/demo.cwa"\nsensor = 5963777\n'
+        'surgery_end = "2026-03-02T11:30:00"\n')
+    monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "data" / "patients.toml"))
+    before = fsutil.file_sha256(raw / "demo.cwa")
+    make_demo(raw, hours=0.12, bench_hours=1, bench2_hours=0, pre_surgery_h=0.05,
+              after_removal_h=0.0)
+    assert fsutil.file_sha256(raw / "demo.cwa") != before
