@@ -59,15 +59,13 @@ class MicroMotionParams:
 
 
 def _block_means(x: np.ndarray, w: int) -> np.ndarray:
-    """Means of consecutive blocks of ``w`` rows (float64), the last partial block dropped;
-    in chunks, so no full-rate float64 copy is made."""
+    """Means of consecutive blocks of ``w`` rows (float64), the last partial block dropped
+    (one compiled pass, :func:`eits._numeric.segment_means`: no full-rate copy)."""
+    from eits._numeric import segment_means
+
     m = len(x) // w
-    out = np.empty((m, x.shape[1]))
-    rows = max(1, (1 << 20) // w)
-    for a in range(0, m, rows):
-        b = min(m, a + rows)
-        out[a:b] = x[a * w:b * w].reshape(b - a, w, x.shape[1]).mean(axis=1, dtype=np.float64)
-    return out
+    start = np.arange(m, dtype=np.int64) * w
+    return segment_means(x, start, start + w)
 
 
 def _bands(fs_d: float, p: MicroMotionParams):
@@ -83,24 +81,27 @@ def _window_stats(x: np.ndarray, fs_d: float, n_win: int, starts: np.ndarray,
                   p: MicroMotionParams) -> np.ndarray:
     """(len(starts), 2): breathing- and pulse-band statistics of the windows of ``x``
     (n, 3) starting at ``starts``."""
-    from scipy.ndimage import uniform_filter1d  # here: a report page imports no scipy
+    from scipy import fft  # here: a report page imports no scipy
+    from scipy.ndimage import uniform_filter1d
 
     floor, breath, pulse = _bands(fs_d, p)
     f = np.fft.rfftfreq(n_win, 1.0 / fs_d)
-    taper = np.hanning(n_win)
+    taper = np.hanning(n_win).astype(np.float32)
     u = np.linspace(-1.0, 1.0, n_win)
-    basis = np.vstack([np.ones(n_win), u]).T  # mean and linear trend
-    proj = np.linalg.pinv(basis)
+    basis = np.vstack([np.ones(n_win), u]).T.astype(np.float32)  # mean and linear trend
+    proj = np.linalg.pinv(basis.astype(np.float64)).astype(np.float32)
     sel_floor = (f >= floor[0]) & (f <= floor[1])
     k = max(1, int(p.smooth_bins))
     out = np.full((len(starts), 2), np.nan)
     step = 256
+    xs = np.ascontiguousarray(x, dtype=np.float32)
     for c0 in range(0, len(starts), step):  # windows in batches
         idx = starts[c0:c0 + step, None] + np.arange(n_win)[None, :]
-        seg = x[idx]  # (b, n_win, 3)
-        seg = seg - np.einsum("wk,bkc->bwc", basis, np.einsum("kw,bwc->bkc", proj, seg))
-        spec = np.abs(np.fft.rfft(seg * taper[None, :, None], axis=1)) ** 2
-        power = spec.sum(axis=2)  # summed over the axes: independent of the mount
+        seg = xs[idx]  # (b, n_win, 3)
+        seg -= basis @ (proj @ seg)  # each window's mean and linear trend removed
+        seg *= taper[None, :, None]
+        spec = fft.rfft(seg, axis=1, workers=2)
+        power = (spec.real ** 2 + spec.imag ** 2).sum(axis=2, dtype=np.float64)  # any mount
         ref = power[:, sel_floor].mean(axis=1)
         smooth = uniform_filter1d(power, k, axis=1, mode="nearest")
         for j, (lo, hi) in enumerate((breath, pulse)):
