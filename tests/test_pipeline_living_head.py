@@ -8,58 +8,29 @@ import warnings
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import simulated_folder
 from scipy.spatial.transform import Rotation
 
-DEVICE = 4322
 SURGERY = "2026-03-02 20:00:00"
 
 
 @pytest.fixture(scope="module")
 def living(tmp_path_factory):
-    from eits.calibration import estimate_from_cube
     from eits.config import load_registry
-    from eits.io import read_cwa
-    from eits.simulate import (
-        PatientParams,
-        SensorErrors,
-        Truth,
-        simulate_cube,
-        simulate_patient,
-        write_simulation,
-    )
+    from eits.pipeline import process
+    from eits.simulate import PatientParams, Truth
 
     root = tmp_path_factory.mktemp("living")
-    raw = root / "data" / "raw"
-    e = SensorErrors.random(np.random.default_rng(8))
-    write_simulation(simulate_cube(e, seed=4, device_id=DEVICE), raw / "cube.cwa")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        estimate_from_cube(read_cwa(raw / "cube.cwa")).calibration.save(root / "data" / "sensors")
     p = PatientParams(duration_h=3.0, start=SURGERY, pre_surgery_h=0.3, surgery_min=30.0,
                       removal_h=3.0, off_head_spells=((1.2, 0.5, "warm pillow"),),
                       remount_bed_calibration=False, breath_amp_deg=0.15, breath_hz=0.25)
-    write_simulation(simulate_patient(p, e, seed=9, device_id=DEVICE), raw / "p.cwa")
-    end = pd.Timestamp(SURGERY) + pd.Timedelta(hours=3)
-    (root / "data" / "patients.toml").write_text(f"""
-[sensors."{DEVICE}"]
-cube_recording = "data/raw/cube.cwa"
-
-[patients.p]
-recording = "data/raw/p.cwa"
-sensor = {DEVICE}
-surgery_end = "{SURGERY.replace(' ', 'T')}"
-sensor_removed = "{end.isoformat()}"
-operated_eye = "right"
-truth = "data/raw/p.truth.npz"
-""")
-    reg = load_registry(root / "data" / "patients.toml")
-    from eits.pipeline import process
-
+    reg = load_registry(simulated_folder(root, p, seed=9, device=4322))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = process("p", registry=reg, cache=False, progress=False)
         ep = res.posture()
-    return res, ep, Truth.load(raw / "p.truth.npz"), [str(c.message) for c in caught]
+    truth = Truth.load(root / "data" / "raw" / "p.truth.npz")
+    return res, ep, truth, [str(c.message) for c in caught]
 
 
 def test_still_periods_are_found_on_the_breathing_head(living):
