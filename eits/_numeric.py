@@ -119,6 +119,35 @@ def window_stats(x, w):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def window_norm_stats(x, w):  # pragma: no cover - compiled
+    """Mean and standard deviation of the Euclidean norm of each row of ``x`` (n, d) over
+    consecutive windows of ``w`` rows: a rotation-invariant level, without an (n,) array."""
+    nw = x.shape[0] // w
+    d = x.shape[1]
+    mean = np.empty(nw)
+    std = np.empty(nw)
+    for k in range(nw):
+        s = 0.0
+        ss = 0.0
+        base = -1.0
+        for i in range(k * w, (k + 1) * w):
+            q = 0.0
+            for j in range(d):
+                q += np.float64(x[i, j]) * np.float64(x[i, j])
+            v = np.sqrt(q)
+            if base < 0.0:
+                base = v  # shifted sums, as in window_stats
+            v -= base
+            s += v
+            ss += v * v
+        m = s / w
+        mean[k] = base + m
+        var = ss / w - m * m
+        std[k] = np.sqrt(var) if var > 0.0 else 0.0
+    return mean, std
+
+
+@njit(cache=True, nogil=True)
 def segment_means(x, start, stop):  # pragma: no cover - compiled
     """Mean of ``x[start[i]:stop[i]]`` (rows) for each i, float64 (m, d)."""
     m = start.shape[0]

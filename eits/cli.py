@@ -211,21 +211,39 @@ def cmd_check_id(args) -> int:
 
 
 def cmd_clean(args) -> int:
-    """Every folder under ``reports/`` and ``data/interim/`` with a manifest loses the files
-    the manifest lists and that are unchanged; a person's files stay, and so do folders
-    that still hold any."""
+    """The toolkit's own folders lose the files their manifests list and that are
+    unchanged: ``reports/<id>`` and ``data/interim/<id>`` of the registered patients and
+    benches, ``reports/study`` and ``reports/sensors``; nothing else (a copied report
+    folder, its manifest with it, is a person's). A person's files stay, and so do folders
+    that still hold any; a patient whose report is being built, or the study while it
+    runs, is left alone (its lock)."""
+    import contextlib
+
     from eits import fsutil
     from eits.config import load_registry
+    from eits.reporting import STUDY_DIR
 
     reg = load_registry(check_files=False)
-    n = 0
-    for top in (reg.root / "reports", reg.root / "data" / "interim"):
-        if not top.is_dir() or top.is_symlink():
+    reports, interim = reg.root / "reports", reg.interim_dir
+    owned = {pid: [reports / pid, interim / pid] for pid in reg.patients}
+    owned |= {bid: [interim / bid] for bid in reg.bench}
+    owned[STUDY_DIR] = [reports / STUDY_DIR]
+    owned["sensors"] = [reports / "sensors"]
+    n, busy = 0, []
+    for name, folders in owned.items():
+        folders = [f for f in folders if f.is_dir() and not f.is_symlink()]
+        if not folders:
             continue
-        manifests = sorted(top.rglob(fsutil.MANIFEST), key=lambda m: -len(m.parts))
-        for m in manifests:  # deepest first, so an emptied folder can go
-            n += len(fsutil.remove_owned(m.parent, reg.root, rmdir=True))
-    print(f"removed {n} file(s) the toolkit wrote; every other file is kept")
+        lock = (contextlib.nullcontext() if name not in (*reg.patients, STUDY_DIR)
+                else fsutil.exclusive(reports / f".{name}.lock", name))
+        try:
+            with lock:
+                for f in folders:
+                    n += len(fsutil.remove_owned(f, reg.root, rmdir=True))
+        except fsutil.SafetyError:
+            busy.append(name)
+    print(f"removed {n} file(s) the toolkit wrote; every other file is kept"
+          + (f"; left alone while they run: {', '.join(busy)}" if busy else ""))
     return 0
 
 

@@ -671,8 +671,8 @@ def first_hours_sectors(processed: Processed, *, hours: float | None = None) -> 
     if hours is None:
         hours = processed.run_params.posture.first_hours
     path = _first_hours_path(processed, hours)
-    if path is not None and path.exists():
-        return pd.read_parquet(path)
+    if path is not None and fsutil.is_owned(path, group=f"cache:{processed.key}"):
+        return pd.read_parquet(path)  # as written (an edited file is computed again)
     processed = _with_arrays(processed)
     p = processed.run_params
     base = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
@@ -745,8 +745,8 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None 
         hours = processed.run_params.posture.first_hours
 
     path = _first_hours_path(processed, hours)
-    if path is not None and path.exists():
-        return pd.read_parquet(path)
+    if path is not None and fsutil.is_owned(path, group=f"cache:{processed.key}"):
+        return pd.read_parquet(path)  # as written (an edited file is computed again)
     p = processed.run_params
     s0, s1 = _window_samples(processed, hours)
     t_start = processed.recording.t_s[min(s0, processed.recording.n_samples - 1)]

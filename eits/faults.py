@@ -5,9 +5,12 @@ is stuck or dead (a dead axis reads a constant, or flickers by a count): a worki
 always shows its noise, several counts at rest. The floor is the median over the
 recording's still windows of the median axis's scatter (rest: noise, and a head's
 breathing), so one dead axis, or a channel frozen for less than half the still time, does
-not move it. At rest the accelerometer reads 1 g: a still window whose magnitude is off by
-``acc_norm_tolerance_g`` has a dead or broken axis (a dead axis that reads noise shows so
-wherever gravity has a part along it).
+not move it. The magnitude of the acceleration, sample by sample, is 1 g plus the head's
+own acceleration, whatever its attitude, and over ``stuck_window_s`` of ordinary head
+motion (not only at rest) its mean stays within a few mg of 1 g: a window whose mean
+magnitude is off by ``acc_norm_tolerance_g`` while its scatter stays under
+``acc_norm_scatter_g`` has a dead or broken axis (a dead axis that reads noise shows so
+wherever gravity has a part along it: |a| = sqrt(1 - g_x^2)).
 A sample at full scale is clipped: the true value was larger and the orientation integrated
 through it is wrong. A temperature outside ``temp_range_c`` cannot come from a sensor on a
 person or a table (the AX6's operating range is -20 to +60 degC). The epochs that hold such
@@ -22,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from eits._numeric import window_stats
+from eits._numeric import window_norm_stats, window_stats
 
 #: Fault bits of an epoch (:func:`epoch_faults`), in reporting order.
 FAULTS = {1: "accelerometer stuck or dead", 2: "gyroscope stuck or dead",
@@ -45,6 +48,10 @@ class FaultParams:
     acc_norm_tolerance_g : float, default 0.2
         A still window whose accelerometer magnitude differs from 1 g by more than this
         has a broken axis, g (an uncalibrated AX6 reads within 0.1 g of 1 g at rest).
+    acc_norm_scatter_g : float, default 0.1
+        The magnitude test holds in windows whose magnitude scatters by less than this, g:
+        rest, breathing, turning and talking, not walking or a fall, whose own
+        accelerations move the mean.
     temp_range_c : (float, float), default (-20, 60)
         Temperatures a working sensor can report, degC (the AX6's operating range).
     clip_fraction : float, default 0.9999
@@ -54,12 +61,14 @@ class FaultParams:
     stuck_window_s: float = 10.0
     stuck_ratio: float = 0.35
     acc_norm_tolerance_g: float = 0.2
+    acc_norm_scatter_g: float = 0.1
     temp_range_c: tuple = (-20.0, 60.0)
     clip_fraction: float = 0.9999
 
     def __post_init__(self):
         for name, lo, hi in (("stuck_window_s", 0.5, 3600.0), ("stuck_ratio", 0.0, 1.0),
-                             ("acc_norm_tolerance_g", 0.01, 1.0), ("clip_fraction", 0.5, 1.0)):
+                             ("acc_norm_tolerance_g", 0.01, 1.0),
+                             ("acc_norm_scatter_g", 0.0, 1.0), ("clip_fraction", 0.5, 1.0)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and lo < v <= hi):
                 raise ValueError(f"faults.{name} = {v!r}: must be above {lo:g} and at most "
@@ -112,23 +121,23 @@ def describe(bits: np.ndarray, epoch_s: float) -> dict[str, float]:
 
 
 def _stuck(x: np.ndarray, w: int, ratio: float, still_sd: float, moving_sd: float
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           ) -> np.ndarray:
     """Windows of ``w`` samples in which some axis of ``x`` is stuck or dead (module
-    docstring), the windows' means and which windows are still.
+    docstring).
 
     The noise floor comes from the still windows (every axis's scatter under ``still_sd``):
     a recording without rest has none, and then only an axis that never changes while the
     others scatter by ``moving_sd`` or more counts."""
     if x is None or len(x) < w:
-        return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros(0, dtype=bool)
-    mean, sd = window_stats(x, w)
+        return np.zeros(0, dtype=bool)
+    sd = window_stats(x, w)[1]
     mid = np.median(sd, axis=1)
     bad = ~np.isfinite(sd).all(axis=1) | ((sd == 0).any(axis=1) & (mid > moving_sd))
     still = np.isfinite(sd).all(axis=1) & (sd < still_sd).all(axis=1)
     quiet = mid[still & (mid > 0)]
     if len(quiet) >= 20:  # a floor to compare with: ten minutes of rest at least
         bad |= (sd < ratio * float(np.median(quiet))).any(axis=1)
-    return bad, mean, still
+    return bad
 
 
 def find_faults(recording, params: FaultParams | None = None) -> Faults:
@@ -148,13 +157,14 @@ def find_faults(recording, params: FaultParams | None = None) -> Faults:
 
     # still: an accelerometer scatter under 10 mg, a gyroscope's under 0.5 deg/s (a
     # breathing head's included); moving: 5 mg and 0.05 deg/s, a few counts
-    acc_bad, acc_mean, acc_still = _stuck(rec.acc_g, w, p.stuck_ratio, 0.01, 0.005)
-    if len(acc_mean):  # at rest the accelerometer reads 1 g
-        norm = np.linalg.norm(acc_mean, axis=1)
-        acc_bad |= acc_still & (np.abs(norm - 1.0) > p.acc_norm_tolerance_g)
+    acc_bad = _stuck(rec.acc_g, w, p.stuck_ratio, 0.01, 0.005)
+    if len(acc_bad):  # the magnitude is 1 g at any attitude (module docstring)
+        level_g, scatter_g = window_norm_stats(rec.acc_g, w)
+        acc_bad |= ((scatter_g < p.acc_norm_scatter_g)
+                    & (np.abs(level_g - 1.0) > p.acc_norm_tolerance_g))
     add_runs(acc_bad, 1, w)
     if rec.gyr_dps is not None:
-        add_runs(_stuck(rec.gyr_dps, w, p.stuck_ratio, 0.5, 0.05)[0], 2, w)
+        add_runs(_stuck(rec.gyr_dps, w, p.stuck_ratio, 0.5, 0.05), 2, w)
     dev = rec.device
     for x, full, bits in ((rec.acc_g, getattr(dev, "acc_range_g", None), 4),
                           (rec.gyr_dps, getattr(dev, "gyr_range_dps", None), 8)):

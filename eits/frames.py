@@ -467,16 +467,33 @@ def first_bed_calibration(recording: Recording, p: FrameParams, rp: RemountParam
                       "bed_calibration_s", stacklevel=3)
         return q, info
     q, info = found
-    at = float(info["still_window_s"][0])
-    if at < s0 or at - s0 >= p.late_s:
-        when = (f"{(s0 - at) / 60:.0f} min before" if at < s0 else
-                f"{(at - s0) / 60:.0f} min after")
-        warnings.warn(f"{src}: the bed calibration is at {clock(at)}, {when} the registered end "
-                      f"of surgery ({clock(s0)}): check surgery_end and the device clock (a "
-                      "daylight-saving change or a clock set wrong moves every registry time)",
-                      stacklevel=3)
-        info["clock_check"] = f"{(at - s0) / 60:+.0f} min from surgery_end"
+    _check_clock(recording, p, s0, info)
     return q, info
+
+
+def _check_clock(recording: Recording, p: FrameParams, surgery_s: float, info: dict,
+                 source: str = "the bed calibration") -> None:
+    """Warn, and note in ``info``, when the bed calibration (found or registered) starts
+    before the registered end of surgery or ``p.late_s`` or more after it: the device clock
+    or ``surgery_end`` is off (a daylight-saving change, a clock set wrong), and every time
+    measured from the end of surgery with it."""
+    import pandas as pd
+
+    at, s0 = float(info["still_window_s"][0]), max(0.0, float(surgery_s))
+    if s0 <= at < s0 + p.late_s:
+        return
+    t0 = float(recording.t_s[0])
+
+    def clock(x):
+        return f"{pd.Timestamp(t0 + x, unit='s'):%Y-%m-%d %H:%M:%S}"
+
+    when = (f"{(s0 - at) / 60:.0f} min before" if at < s0 else
+            f"{(at - s0) / 60:.0f} min after")
+    warnings.warn(f"{recording.source or 'recording'}: {source} is at {clock(at)}, {when} the "
+                  f"registered end of surgery ({clock(s0)}): check surgery_end and the device "
+                  "clock (a daylight-saving change or a clock set wrong moves every registry "
+                  "time)", stacklevel=4)
+    info["clock_check"] = f"{(at - s0) / 60:+.0f} min from surgery_end"
 
 
 def mount_stretches(recording: Recording, starts_s, params: FrameParams | None = None,
@@ -540,6 +557,8 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     end_s = float(t[-1])
     if bed_calibration_s is not None:  # the registry's window: taken as given
         q0, info0 = bed_alignment(recording, p, still_s=bed_calibration_s)
+        _check_clock(recording, p, surgery_s, info0,
+                     f"the registered bed calibration (bed_calibration_s {list(bed_calibration_s)})")
     else:
         q0, info0 = first_bed_calibration(recording, p, rp, surgery_s)
     starts = sorted(float(s) for s in starts_s if surgery_s < float(s) < end_s)

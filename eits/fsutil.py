@@ -86,9 +86,17 @@ def refuse_reserved(folder: str | os.PathLike, study_root: str | os.PathLike,
             raise SafetyError(f"{what}: {folder} would replace or lie in {r}, which a report "
                               "never touches; choose another output folder")
     holds_raw = f.is_dir() and f.name == "data" and (f / "raw").is_dir()
-    if raw_folders(f) or holds_raw or (f / "data" / "raw").is_dir():
+    is_raw = f.name == "raw" and f.parent.name == "data"
+    if raw_folders(f) or is_raw or holds_raw or (f / "data" / "raw").is_dir():
         raise SafetyError(f"{what}: {folder} is or holds a data/raw folder, which is never "
                           "written; choose another output folder")
+    if f.is_dir():  # a folder with a person's recordings or a registry is no report's
+        owned = owned_files(f)
+        data = sorted(x.name for x in f.iterdir() if x.suffix.lower() in RAW_SUFFIXES
+                      and x.name not in owned)
+        if data:
+            raise SafetyError(f"{what}: {folder} holds {data[0]!r}, a recording or registry "
+                              "the toolkit did not write; choose another output folder")
 
 
 @contextlib.contextmanager
@@ -205,6 +213,9 @@ def file_sha256(path: str | os.PathLike, chunk_bytes: int = 1 << 22) -> str:
         memo[seen] = h.hexdigest()
     return h.hexdigest()
 
+
+#: Suffixes of recordings and registries: a folder holding one is never a report folder.
+RAW_SUFFIXES = (".cwa", ".gt3x", ".bin", ".toml")
 
 #: The manifest of the files the toolkit wrote into a folder (name -> sha256, group).
 MANIFEST = ".eits-manifest.json"

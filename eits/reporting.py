@@ -535,6 +535,15 @@ def _keep_the_rest(old: Path, final: Path, out_root: Path) -> None:
         os.replace(f, target)
 
 
+def _temporary(out_root: Path, patient_id: str, kind: str) -> list[Path]:
+    """The temporary folders ``.<id>.<kind>-XXXXXXXX`` of this patient's runs (mkdtemp's
+    eight characters exactly: the id ``a`` never takes those of ``a.partial-x``)."""
+    import re
+
+    name = re.compile(rf"\.{re.escape(patient_id)}\.{kind}-[a-z0-9_]{{8}}")
+    return [d for d in out_root.glob(f".{patient_id}.{kind}-*") if name.fullmatch(d.name)]
+
+
 def _recover(out_root: Path, patient_id: str) -> None:
     """Clean up after an interrupted run: restore an old report renamed aside (a real
     folder only, never a symlink), and delete the files of unfinished temporary folders
@@ -545,11 +554,11 @@ def _recover(out_root: Path, patient_id: str) -> None:
     from eits import fsutil
 
     final = out_root / patient_id
-    olds = sorted(d for d in out_root.glob(f".{patient_id}.old-*")
+    olds = sorted(d for d in _temporary(out_root, patient_id, "old")
                   if d.is_dir() and not d.is_symlink())
     if not (final.exists() or final.is_symlink()) and olds:
         os.replace(olds.pop(), final)
-    for d in [*olds, *out_root.glob(f".{patient_id}.partial-*")]:
+    for d in [*olds, *_temporary(out_root, patient_id, "partial")]:
         if d.is_dir() and not d.is_symlink():
             fsutil.remove_owned(d, out_root)
             if d.name.startswith(f".{patient_id}.old-") and final.is_dir() \
@@ -661,10 +670,10 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                               f"file {reg.relative(f)} does not exist or is not a file")
     out_root = Path(out_root).absolute() if out_root else reg.root / "reports"
     fsutil.refuse_raw(out_root, reg.root / "data" / "raw", "report folder")
-    out_root.mkdir(parents=True, exist_ok=True)
     final = out_root / patient_id
     fsutil.ensure_inside(final, out_root, "report")
     fsutil.refuse_reserved(final, reg.root, f"the report of {patient_id}")
+    out_root.mkdir(parents=True, exist_ok=True)  # after the checks: nothing made if refused
     times: dict[str, float] = {}
     with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}",
                           wait=wait), fsutil.hashes_remembered():

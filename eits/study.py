@@ -285,10 +285,10 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
                           "the study folder reports/study/; rename the patient")
     out_root = Path(out_root).absolute() if out_root else reg.root / "reports"
     fsutil.refuse_raw(out_root, reg.raw_dir, "report folder")
-    out_root.mkdir(parents=True, exist_ok=True)
     final = out_root / STUDY_DIR
     fsutil.ensure_inside(final, out_root, "study report")
     fsutil.refuse_reserved(final, reg.root, "the study report")
+    out_root.mkdir(parents=True, exist_ok=True)  # after the checks: nothing made if refused
     t0 = time.perf_counter()
     with fsutil.exclusive(out_root / f".{STUDY_DIR}.lock", "a study run"):
         _recover(out_root)

@@ -30,7 +30,8 @@ from IPython.display import HTML, Markdown, display
 from eits import calibration, config, plots, reporting, safehtml
 
 run = calibration.run_calibration(sensor, protocol=protocol, save=save,
-                                  registry=config.load_registry(registry or None))
+                                  registry=config.load_registry(registry or None,
+                                                                check_files=False))
 cal = run.result.calibration
 display(Markdown(run.verdict.markdown()))
 display(reporting.provenance({"sensor": run.sensor, "protocol": protocol or "(registry)",

@@ -153,3 +153,30 @@ def test_real_recordings_show_no_fault_but_their_clipping(real):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             assert not len(find_faults(read_cwa(real(name))).stretches), name
+
+
+@pytest.mark.parametrize("dead", [True, False])
+def test_a_dead_axis_is_found_while_the_head_moves(read_back, dead):
+    """Third hostile pass: the magnitude test held only at rest, so an axis reading noise
+    went unseen while the head moved. Half an hour of a head nodding by 6 deg at 0.5 Hz
+    with the x axis near vertical (0.8 g along it): with x dead (3 mg of noise) nearly all
+    of it is found; with x working, none of it (motion alone is not a fault)."""
+    rec = read_back.replace(acc_g=read_back.acc_g.copy(), gyr_dps=read_back.gyr_dps.copy())
+    t = rec.t_s - rec.t_s[0]
+    sel = (t >= 3600 * 1.2) & (t < 3600 * 1.7)
+    n = int(sel.sum())
+    rng = np.random.default_rng(1)
+    nod = np.radians(6.0) * np.sin(2 * np.pi * 0.5 * t[sel]) + np.arcsin(0.8)
+    g = np.stack([np.sin(nod), np.zeros(n), np.cos(nod)], axis=1)
+    g += rng.normal(0, 0.003, (n, 3))
+    if dead:
+        g[:, 0] = rng.normal(0, 0.003, n)
+    rec.acc_g[sel] = g.astype(rec.acc_g.dtype)
+    st = find_faults(rec).stretches
+    bits = np.zeros(rec.n_samples, np.int8)
+    for a, b, x in st.itertuples(index=False):
+        bits[a:b] |= x
+    assert (np.std(g[:, 2]) > 0.05)  # the head moves: no window of it is still
+    found = ((bits[sel] & 1) > 0).mean()
+    assert found > 0.9 if dead else found == 0
+    assert ((bits[~sel] & 1) > 0).mean() < 0.01

@@ -433,6 +433,12 @@ def test_a_report_folder_never_replaces_the_data_folders(project, tmp_path):
     with pytest.raises(fsutil.SafetyError, match="data/raw"):
         fsutil.refuse_reserved(other, root, "report")  # another study's data folder
     fsutil.refuse_reserved(root / "reports" / "p01", root, "report")  # fine
+    for name in ("raw", "cwa-copies"):  # a patient 'raw' with --out <other study>/data
+        target = tmp_path / "other" / "data" / name
+        target.mkdir(exist_ok=True)
+        (target / "x1.CWA").write_bytes(b"MD")
+        with pytest.raises(fsutil.SafetyError, match="data/raw|did not write"):
+            fsutil.refuse_reserved(target, root, "report")
 
 
 def test_notebook_out_never_replaces_the_registry_or_a_foreign_file(project, tmp_path,
@@ -540,3 +546,95 @@ def test_demo_rewrites_its_files_that_the_registry_in_force_names(tmp_path, monk
     make_demo(raw, hours=0.12, bench_hours=1, bench2_hours=0, pre_surgery_h=0.05,
               after_removal_h=0.0)
     assert fsutil.file_sha256(raw / "demo.cwa") != before
+
+
+def test_a_patient_named_raw_never_reports_into_another_studys_raw_folder(project, tmp_path,
+                                                                         monkeypatch, capsys):
+    """Third hostile pass: ``eits report raw --out <other study>/data`` published the report
+    in place of the other study's data/raw, its recordings moved into it."""
+    reg = tmp_path / "mine" / "data" / "patients.toml"
+    reg.parent.mkdir(parents=True)
+    src = (project / "data" / "patients.toml").read_text()
+    raw = project / "data" / "raw"
+    reg.write_text(src.replace("[patients.p01]", "[patients.raw]")
+                   .replace('"data/raw/', f'"{raw}/'))
+    other = tmp_path / "other" / "data"
+    (other / "raw").mkdir(parents=True)
+    (other / "raw" / "o1.cwa").write_bytes(b"MD" + bytes(510))
+    before = sorted(str(p) for p in (tmp_path / "other").rglob("*"))
+    monkeypatch.setenv("EITS_REGISTRY", str(reg))
+    assert main(["report", "raw", "--out", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert "data/raw" in err and err.count("\n") == 1
+    assert sorted(str(p) for p in (tmp_path / "other").rglob("*")) == before
+
+
+def test_eits_clean_keeps_a_copied_report_and_a_running_one(project, capsys):
+    """Third hostile pass: a copy of a report folder (its manifest copied with it) was
+    emptied by ``eits clean``, and a report being built lost its files under it."""
+    import shutil
+
+    from eits.reporting import build_patient_report
+
+    out = build_patient_report("p01")
+    copy = out.parent / "p01-before-review"
+    shutil.copytree(out, copy)
+    names = sorted(p.name for p in copy.iterdir())
+    with fsutil.exclusive(out.parent / ".p01.lock", "a report of patient p01"):
+        assert main(["clean"]) == 0  # p01's report runs: left alone
+    assert "left alone while they run: p01" in capsys.readouterr().out
+    assert (out / "index.html").exists()
+    assert main(["clean"]) == 0
+    assert not (out / "index.html").exists()
+    assert sorted(p.name for p in copy.iterdir()) == names  # a person's copy: all kept
+    shutil.rmtree(copy)
+
+
+def test_recovering_patient_a_never_touches_patient_a_partial_x(tmp_path):
+    """Third hostile pass: ``.a.partial-*`` also matched the running folders of the valid
+    id ``a.partial-x``, whose files the recovery of ``a`` deleted."""
+    from eits.reporting import _recover
+
+    out = tmp_path / "reports"
+    theirs = out / ".a.partial-x.partial-abcd1234"
+    mine = out / ".a.partial-efgh5678"
+    for d in (theirs, mine):
+        d.mkdir(parents=True)
+        fsutil.write_text(d / "index.html", "<p>page</p>", owned="report")
+    _recover(out, "a")
+    assert (theirs / "index.html").exists()
+    assert not (mine / "index.html").exists()
+
+
+def test_a_broken_registry_never_lifts_the_protection_of_raw_data(tmp_path, monkeypatch,
+                                                                  capsys):
+    """Third hostile pass: with a registry that does not parse (a typo while it is edited)
+    the writers lost every rule but the data/raw-on-the-path one."""
+    from eits.config import output_rules
+
+    reg = tmp_path / "study" / "patients.toml"
+    (tmp_path / "study" / "raw").mkdir(parents=True)
+    reg.write_text("[patients.p1\\nrecording = ")  # does not parse
+    monkeypatch.setenv("EITS_REGISTRY", str(reg))
+    rules = output_rules()
+    assert rules["protected"] == (reg,) and rules["raw_dirs"] == (tmp_path / "study" / "raw",)
+    before = reg.read_bytes()
+    assert main(["simulate", "patient", str(tmp_path / "study" / "raw" / "x.cwa"),
+                 "--hours", "0.01"]) == 2
+    assert main(["convert", str(reg), str(reg)]) == 2
+    assert reg.read_bytes() == before and not (tmp_path / "study" / "raw" / "x.cwa").exists()
+
+
+def test_an_edited_first_hours_table_is_computed_again(project):
+    """Third hostile pass: the first-hours table was read back whatever its content."""
+    from eits import compare
+    from eits.pipeline import process
+
+    res = process("p01", progress=False)
+    table = compare.first_hours_sectors(res)
+    path = compare._first_hours_path(res, res.run_params.posture.first_hours)
+    edited = table.copy()
+    edited.iloc[:, 0] = 99.0
+    edited.to_parquet(path)
+    again = compare.first_hours_sectors(res)
+    pd.testing.assert_frame_equal(again, table)

@@ -393,10 +393,17 @@ def load_registry(path: str | Path | None = None, *, check_files: bool = True) -
 def output_rules(registry=None) -> dict:
     """What a command that creates files must not write (keywords of
     :func:`eits.fsutil.check_output`): ``protected``, the registry and every file it
-    names, and ``raw_dirs``, its raw-data folder; with no readable registry, none (the
-    ``data/raw`` folders on an output's path are refused all the same)."""
-    try:
-        reg = registry or load_registry(check_files=False)
-    except (ConfigError, OSError):
-        return {"protected": (), "raw_dirs": ()}
+    names, and ``raw_dirs``, its raw-data folder; with a registry that cannot be read (a
+    typo while it is edited), the registry file itself and the ``data/raw`` beside it, so
+    a broken registry never lifts the protection of what it stands for (the ``data/raw``
+    folders on an output's path are refused all the same)."""
+    if registry is not None and not isinstance(registry, (str, os.PathLike)):
+        reg = registry
+    else:
+        try:
+            reg = load_registry(registry, check_files=False)
+        except (ConfigError, OSError):
+            path = Path(registry or os.environ.get("EITS_REGISTRY", DEFAULT_REGISTRY))
+            path = path.absolute()
+            return {"protected": (path,), "raw_dirs": (path.parent / "raw",)}
     return {"protected": tuple(reg.files()), "raw_dirs": (reg.raw_dir,)}
