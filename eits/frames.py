@@ -557,8 +557,9 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     end_s = float(t[-1])
     if bed_calibration_s is not None:  # the registry's window: taken as given
         q0, info0 = bed_alignment(recording, p, still_s=bed_calibration_s)
+        w = list(bed_calibration_s)
         _check_clock(recording, p, surgery_s, info0,
-                     f"the registered bed calibration (bed_calibration_s {list(bed_calibration_s)})")
+                     f"the registered bed calibration (bed_calibration_s {w})")
     else:
         q0, info0 = first_bed_calibration(recording, p, rp, surgery_s)
     starts = sorted(float(s) for s in starts_s if surgery_s < float(s) < end_s)
