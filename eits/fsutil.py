@@ -34,6 +34,10 @@ class SafetyError(RuntimeError):
     """A requested write or delete would touch something the toolkit does not own."""
 
 
+class Busy(SafetyError):
+    """The lock of :func:`exclusive` is held by another process (a run of the same thing)."""
+
+
 class OutOfMemory(MemoryError):
     """Not enough memory for a recording: the message names it and the memory needed."""
 
@@ -381,7 +385,7 @@ def exclusive(lock_file: str | os.PathLike, what: str, *, wait: bool = False
               ) -> Iterator[None]:
     """Hold an exclusive lock on ``lock_file`` (created if needed) for the block.
 
-    A second holder is refused at once with :class:`SafetyError` naming ``what`` (two runs
+    A second holder is refused at once with :class:`Busy` naming ``what`` (two runs
     of one patient must not write the same report), or with ``wait`` waits for the first
     to finish (two processes that need the same cached result: the second reads what the
     first wrote). The lock is released by the operating system when the process ends, so
@@ -404,7 +408,7 @@ def exclusive(lock_file: str | os.PathLike, what: str, *, wait: bool = False
             fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
         except OSError as exc:
             if exc.errno in (errno.EAGAIN, errno.EACCES):
-                raise SafetyError(f"{what} is already running in another process (lock "
+                raise Busy(f"{what} is already running in another process (lock "
                                   f"{lock_file.name}); wait for it to finish") from None
             raise
         yield

@@ -632,7 +632,7 @@ def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
 
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
                          *, registry=None, params=None,
-                         force: bool = False, wait: bool = False) -> Path:
+                         force: bool = False) -> Path:
     """Process a patient once and write ``<out_root>/<id>/``: notebooks 02-04 and an index.
 
     The id is checked (:func:`eits.config.check_id`) and looked up in the registry before
@@ -644,8 +644,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     it is kept as it is unless ``force`` (``eits report --force``).
     ``params`` (:class:`eits.params.PipelineParams`) reach every step and page: the
     pages read the result of exactly these parameters by its key. Raises
-    :class:`ReportError` naming the failing cell. With ``wait`` a report of the same
-    patient running in another process is waited for (a study), not refused.
+    :class:`ReportError` naming the failing cell; a report of the same patient running
+    in another process, with :class:`eits.fsutil.Busy` (never waited for).
     """
     import json
     from concurrent.futures import ThreadPoolExecutor
@@ -675,8 +675,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     fsutil.refuse_reserved(final, reg.root, f"the report of {patient_id}")
     out_root.mkdir(parents=True, exist_ok=True)  # after the checks: nothing made if refused
     times: dict[str, float] = {}
-    with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}",
-                          wait=wait), fsutil.hashes_remembered():
+    with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"), \
+            fsutil.hashes_remembered():
         _recover(out_root, patient_id)
         partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
         os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)

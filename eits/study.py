@@ -218,9 +218,10 @@ def one_line(exc: BaseException) -> str:
 
 # =========================================================================== running
 def _build_one(pid: str, out_root: str, registry_path: str
-               ) -> tuple[str, str | None, float, dict]:
+               ) -> tuple[str, str | None, float, dict, bool]:
     """Worker: build one patient's report; return (pid, error or None, seconds, the
-    report's stage timings)."""
+    report's stage timings, whether another process was building it: never waited for,
+    the patient is left to the next study run)."""
     import warnings
     from types import SimpleNamespace
 
@@ -231,14 +232,16 @@ def _build_one(pid: str, out_root: str, registry_path: str
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the report shows them
-            # a report of this patient running elsewhere: wait for it, then find it current
-            build_patient_report(pid, out_root, wait=True,
+            build_patient_report(pid, out_root,
                                  registry=load_registry(registry_path, check_files=False))
+    except fsutil.Busy as exc:  # built elsewhere now: not waited for, not a failure
+        return (pid, f"{one_line(exc)}; run the study again when it ends",
+                time.perf_counter() - t0, {}, True)
     except Exception as exc:  # noqa: BLE001 - reported in the table, the study goes on
         reg = SimpleNamespace(root=Path(registry_path).resolve().parent.parent)
-        return pid, _private(one_line(exc), reg), time.perf_counter() - t0, {}
+        return pid, _private(one_line(exc), reg), time.perf_counter() - t0, {}, False
     return (pid, None, time.perf_counter() - t0,
-            dict(getattr(build_patient_report, "last_timings", {})))
+            dict(getattr(build_patient_report, "last_timings", {})), False)
 
 
 @dataclass
@@ -249,6 +252,7 @@ class StudyRun:
     plan: pd.DataFrame
     built: dict = field(default_factory=dict)      # pid -> seconds
     errors: dict = field(default_factory=dict)     # pid -> one-line error
+    busy: set = field(default_factory=set)         # pids a report elsewhere was building
     timings_s: dict = field(default_factory=dict)  # stage -> seconds
     report_timings_s: dict = field(default_factory=dict)  # pid -> the report's stages
     table: pd.DataFrame | None = None
@@ -306,7 +310,8 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
         run.timings_s["patient reports"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         keys = dict(zip(pl.patient, pl.key, strict=True))
-        fail_json = {pid: {"key": keys.get(pid), "error": err} for pid, err in errors.items()}
+        fail_json = {pid: {"key": keys.get(pid), "error": err}  # busy: tried again next run
+                     for pid, err in errors.items() if pid not in run.busy}
         table = patients_table(reg, out_root, errors=errors,
                                checksums=dict(zip(pl.patient, pl.recording_sha256,
                                                   strict=True)), keys=keys)
@@ -359,7 +364,9 @@ def _collect(pool, todo, out_root: Path, reg, run: StudyRun, bar, log) -> None:
     """Submit every patient to the pool and record each result as it comes."""
     futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path)) for pid in todo]
     for f in as_completed(futures):
-        pid, err, sec, stages = f.result()
+        pid, err, sec, stages, busy = f.result()
+        if busy:
+            run.busy.add(pid)
         if err:
             run.errors[pid] = err
         else:

@@ -117,6 +117,16 @@ def test_no_upper_module_forks_or_tunes_the_allocator():
     assert hits == []
 
 
+def test_no_module_waits_on_a_lock_but_the_manifest():
+    """A report or study never waits for another process (a busy lock is refused,
+    fsutil.Busy); only a folder's manifest, held for a few milliseconds, is waited for."""
+    waits = re.compile(r"wait=True")
+    hits = [f.relative_to(PKG).as_posix() for f in PKG.rglob("*.py")
+            if waits.search(f.read_text())]
+    assert hits == ["fsutil.py"]
+    assert "wait=True" in (PKG / "fsutil.py").read_text().split("def _manifest")[1][:400]
+
+
 def test_tests_mirror_the_package():
     """The tests of a sub-package live in the folder of its name (tests/io/ for eits.io),
     so a module's test is found in one hop."""

@@ -343,3 +343,19 @@ def test_a_killed_study_leaves_no_worker_and_the_next_run_proceeds(sim_study, tm
     assert p.returncode == 0, p.stderr
     assert (out / "s01" / "index.html").exists() and (out / "study" / "index.html").exists()
     assert not list(out.glob(".s01.partial-*"))
+
+
+def test_a_report_running_elsewhere_is_not_waited_for(sim_study, tmp_path):
+    """The study never waits on a patient's lock (issue 23): a patient whose report
+    another process is building is a row saying so, left out of failed.json, and built by
+    the next run."""
+    root, _, _, _ = sim_study
+    reg = load_registry(_sub_registry(root, "busy.toml", ["s01"]))
+    out = tmp_path / "reports"
+    out.mkdir()
+    with fsutil.exclusive(out / ".s01.lock", "a report of patient s01"):
+        first = study.run_study(reg, out_root=out, progress=False)
+    assert "already running" in first.errors["s01"] and first.busy == {"s01"}
+    assert json.loads((out / "study" / "failed.json").read_text()) == {}
+    second = study.run_study(reg, out_root=out, progress=False)
+    assert not second.errors and "s01" in second.built
