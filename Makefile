@@ -6,8 +6,11 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 KERNEL := eits
 PATIENT ?= demo
-# ids reach the shell through the environment ("$$PATIENT"), never pasted into a command line
-export PATIENT SENSOR
+# ids and settings reach the shell through the environment ("$$PATIENT"), never pasted
+# into a command line; SET="drift_model=nmni stationary.outlier_dps=0.05" gives each as --set
+SET ?=
+export PATIENT SENSOR SET
+SETS := set -f; sets=(); for s in $$SET; do sets+=(--set "$$s"); done
 
 .DEFAULT_GOAL := help
 .PHONY: help setup test lint lab clean lock bench bench-parts bench-clinical demo-data calibration \
@@ -61,10 +64,10 @@ calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibr
 	$(VENV)/bin/eits notebook 01_sensor_calibration -p sensor="$$SENSOR" -p save=True --force \
 	  --out "reports/sensors/$$(basename "$${SENSOR%.cwa}").html"
 
-report: $(STAMP) ## Patient report: make report PATIENT=<id> writes reports/<id>/index.html
+report: $(STAMP) ## Patient report: make report PATIENT=<id> [SET="name=value ..."] writes reports/<id>/
 	@if [ "$$PATIENT" = "demo" ]; then $(MAKE) --no-print-directory demo-data \
 	  data/sensors/5963777.toml; fi
-	@start=$$(date +%s); $(VENV)/bin/eits report "$$PATIENT" && \
+	@$(SETS); start=$$(date +%s); $(VENV)/bin/eits report "$$PATIENT" "$${sets[@]}" && \
 	  echo "make report PATIENT=$$PATIENT: $$(( $$(date +%s) - start )) s"
 
 data/sensors/5963777.toml: data/raw/demo_cube.cwa
@@ -84,7 +87,7 @@ export JOBS
 study: $(STAMP) ## Every registered patient's report (missing or stale only, JOBS at once) and reports/study/
 	@if [ -z "$$EITS_REGISTRY" ]; then $(MAKE) --no-print-directory demo-data \
 	  data/sensors/5963777.toml; fi
-	@start=$$(date +%s); $(VENV)/bin/eits study --jobs "$$JOBS" && \
+	@$(SETS); start=$$(date +%s); $(VENV)/bin/eits study --jobs "$$JOBS" "$${sets[@]}" && \
 	  echo "make study: $$(( $$(date +%s) - start )) s"
 
 demo-study: $(STUDY_DIR)/data/sensors/5963777.toml ## Simulate STUDY_N (20) 24 h patients in data/demo-study/ and calibrate their sensor

@@ -6,9 +6,6 @@ copies of 24 h of data; the in-place kernels (:func:`affine_inplace`,
 float32 roundings. Every kernel releases the GIL (``nogil``), so two threads can run
 two of them, or two halves of one (:func:`run_halves`), on two cores.
 :class:`SinceStart` stands for ``t_s - t_s[0]`` without the 24 h copy.
-
-Size: many small kernels of several steps (calibration, drift, epochs); none is big enough
-for a module of its own, and split they would repeat the conventions above.
 """
 
 from __future__ import annotations

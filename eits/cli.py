@@ -165,34 +165,18 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_report(args) -> int:
     import time
 
+    from eits.params import PipelineParams
     from eits.reporting import build_patient_report
 
     t0 = time.perf_counter()
-    out = build_patient_report(args.patient, args.out, params=_run_params(args.sets),
+    out = build_patient_report(args.patient, args.out,
+                               params=PipelineParams.from_assignments(args.sets),
                                force=args.force)
     times = getattr(build_patient_report, "last_timings", {})
     for name, sec in times.items():
         print(f"  {name:<40s} {sec:6.1f} s")
     print(f"wrote {out}/index.html in {time.perf_counter() - t0:.1f} s")
     return 0
-
-
-def _run_params(items: list[str]):
-    """``--set NAME=VALUE`` items as PipelineParams (values as JSON, else text)."""
-    import json
-
-    from eits.params import PipelineParams
-
-    d = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set {item}: expected NAME=VALUE")
-        try:
-            d[key] = json.loads(value)
-        except json.JSONDecodeError:
-            d[key] = value
-    return PipelineParams.from_dict(d) if d else None
 
 
 def cmd_patients(args) -> int:

@@ -24,6 +24,7 @@ def _jobs(text: str) -> int:
 def cmd_study(args) -> int:
     from eits import fsutil
     from eits.config import load_registry
+    from eits.params import PipelineParams
     from eits.study import StudyParams, run_study
 
     t0 = time.perf_counter()
@@ -33,7 +34,8 @@ def cmd_study(args) -> int:
         fsutil.refuse_raw(args.out, reg.raw_dir, "--out")
     params = StudyParams(jobs=jobs, retry_failed=args.retry_failed)
     progress = False if args.no_progress else None
-    run = run_study(reg, args.out, params, progress=progress, log=print)
+    run = run_study(reg, args.out, params, run_params=PipelineParams.from_assignments(args.sets),
+                    progress=progress, log=print)
     counts = run.plan["state"].value_counts().to_dict()
     print("patients: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
     for pid, err in sorted(run.errors.items()):
@@ -54,5 +56,8 @@ def add_cli(sub) -> None:
                    help="reports folder (default: reports/ of the study folder)")
     s.add_argument("--retry-failed", action="store_true",
                    help="build again the reports that failed before with the same inputs")
+    s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="sets",
+                   help="a run parameter of every patient's report, as for eits report "
+                        "(--set drift_model=nmni --set stationary.outlier_dps=0.05)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_study)

@@ -20,16 +20,21 @@ from eits.orientation import qconj, rotate
 
 # =========================================================================== epoch tables
 def epoch_length(df: pd.DataFrame, epoch_s: float | None = None) -> float:
-    """The epoch length of a table: ``df.attrs["epoch_s"]``, else the spacing of ``t_s``.
+    """The epoch length of a table: ``df.attrs["epoch_s"]``, else the spacing of ``t_s``,
+    else the ``epoch_s`` given; never a guess.
 
-    Raises ValueError if a given ``epoch_s`` disagrees with the table's own.
+    Raises ValueError if a given ``epoch_s`` disagrees with the table's own, or if there is
+    none to be had (a table of one epoch without ``attrs``, and no ``epoch_s``).
     """
     own = df.attrs.get("epoch_s")
     if own is None and "t_s" in df and len(df) > 1:
         own = float(np.median(np.diff(df["t_s"].to_numpy(np.float64))))
     if epoch_s is not None and own is not None and not np.isclose(own, epoch_s, rtol=1e-6):
         raise ValueError(f"epoch table has {own:g} s epochs, but epoch_s={epoch_s:g} was given")
-    out = float(epoch_s if epoch_s is not None else own if own is not None else 1.0)
+    if epoch_s is None and own is None:
+        raise ValueError("epoch table without its epoch length (attrs['epoch_s']) and with "
+                         "fewer than two epochs to measure it: give epoch_s")
+    out = float(epoch_s if epoch_s is not None else own)
     if not out > 0:
         raise ValueError(f"epoch length must be positive, found {out!r}")
     return out

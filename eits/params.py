@@ -15,6 +15,7 @@ import dataclasses
 import typing
 from dataclasses import dataclass, fields, is_dataclass
 
+from eits._strict import typed
 from eits.calibration.freeliving import FreeLivingParams
 from eits.drift import MODELS, DriftParams
 from eits.faults import FaultParams
@@ -100,6 +101,24 @@ class PipelineParams:
         """Build from a nested or dotted mapping; unknown names raise KeyError."""
         return _build(cls, _nest(d or {}), "PipelineParams")
 
+    @classmethod
+    def from_assignments(cls, items) -> PipelineParams | None:
+        """From ``NAME=VALUE`` texts (``eits report --set``, ``eits study --set``, ``make
+        report SET=...``): a dotted name, a value read as JSON, else as text; None for
+        none. A malformed item raises ValueError, an unknown name KeyError."""
+        import json
+
+        d = {}
+        for item in items:
+            key, sep, value = str(item).partition("=")
+            if not sep or not key:
+                raise ValueError(f"--set {item}: expected NAME=VALUE")
+            try:
+                d[key] = json.loads(value)
+            except json.JSONDecodeError:
+                d[key] = value
+        return cls.from_dict(d) if d else None
+
     def replace(self, **changes) -> PipelineParams:
         """A copy with ``changes`` (nested dicts or dotted keys as in :meth:`from_dict`)."""
         return _build(type(self), _merge(self.to_dict(), _nest(changes)), "PipelineParams")
@@ -177,28 +196,6 @@ def _build(cls, d: dict, where: str):
                 raise KeyError(f"{where}.{f.name}: expected a group of parameters, found {v!r}")
             v = _build(hint, v, f"{where}.{f.name}")
         else:
-            v = _typed(f"{where}.{f.name}", v, getattr(cls, f.name, None))
+            v = typed(f"{where}.{f.name}", v, getattr(cls, f.name, None))
         kwargs[f.name] = v
     return cls(**kwargs)
-
-
-def _typed(name: str, v, default):
-    """``v`` checked against the type of the parameter's default (never coerced)."""
-    if default is None:
-        return v
-    if isinstance(default, bool):
-        ok = isinstance(v, bool)
-    elif isinstance(default, int | float):
-        ok = isinstance(v, int | float) and not isinstance(v, bool)
-        v = type(default)(v) if ok and (isinstance(default, float) or float(v).is_integer()) \
-            else v
-        ok = ok and isinstance(v, type(default))
-    elif isinstance(default, tuple):
-        ok = isinstance(v, list | tuple)
-        v = tuple(v) if ok else v
-    else:
-        ok = isinstance(v, type(default))
-    if not ok:
-        raise ValueError(f"{name}: expected {type(default).__name__} like {default!r}, "
-                         f"found {v!r}")
-    return v

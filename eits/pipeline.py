@@ -41,7 +41,7 @@ from eits._numeric import SinceStart, background
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
-from eits.epochs import epoch_starts, epoch_table, sensor_table
+from eits.epochs import epoch_length, epoch_starts, epoch_table, sensor_table
 from eits.faults import FAULTS, Faults, find_faults
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
 from eits.io import Recording, read_cwa
@@ -611,7 +611,7 @@ def _save(folder: Path, interim_root: Path, key: str, res: Processed) -> None:
     meta = {"key": key, "calibration": res.calibration.to_toml(), "alignment": res.alignment,
             "qc": res.qc, "warnings": res.warnings, "timings_s": res.timings_s,
             "inputs": res.inputs, "params": res.params,
-            "epoch_s": res.epochs.attrs.get("epoch_s", 1.0)}
+            "epoch_s": epoch_length(res.epochs)}
     _write_review(folder / REVIEW_FILE, res)
     # the .json is written last: its presence means the key's files are complete
     fsutil.write_text(folder / f"{key}.json", json.dumps(meta, default=_json_default, indent=1),
@@ -655,7 +655,7 @@ def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
     with np.load(folder / f"{key}.arrays.npz") as z:
         arrays = {k: z[k] for k in z.files}
     epochs = pd.read_parquet(folder / f"{key}.epochs.parquet")
-    epochs.attrs["epoch_s"] = meta.get("epoch_s", 1.0)
+    epochs.attrs["epoch_s"] = float(meta["epoch_s"])  # written with every result
     return Processed(
         patient=entry, key=key, epochs=epochs,
         periods=pd.read_parquet(folder / f"{key}.periods.parquet"),

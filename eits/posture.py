@@ -238,7 +238,7 @@ class Epochs:
     spells: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(
         columns=["start", "end", "duration_min", "source", "reason"]))
     mount_changes: pd.DataFrame = field(default_factory=pd.DataFrame)
-    night: tuple = ("23:00", "07:00")
+    night: tuple = field(default_factory=lambda: PostureParams.night)
     warnings: list = field(default_factory=list)
     review: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=REVIEW_COLUMNS))
 

@@ -51,6 +51,9 @@ detected off-head spell that ends on the head starts a new mount
 (:func:`eits.pipeline.process` searches a bed calibration after it).
 
 Thresholds and their sources: docs/methods.md ("Off the head").
+
+Size: the worn window is one decision over the cues of each still stretch; its rules
+read one another's results (a removal ends the spells, a spell starts a remount).
 """
 
 from __future__ import annotations

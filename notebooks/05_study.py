@@ -23,11 +23,11 @@ reports_dir = "reports"  # the reports folder holding each patient's reports/<id
 # %%
 from IPython.display import HTML, Markdown, display
 
-from eits import study
+from eits.study import page
 
-c = study.load_cohort(study_dir, reports_dir)
+c = page.load_cohort(study_dir, reports_dir)
 t = c.table
-display(Markdown(study.counts_text(t)))
+display(Markdown(page.counts_text(t)))
 
 # %% [markdown]
 # ## Data quality, worst first
@@ -37,7 +37,7 @@ display(Markdown(study.counts_text(t)))
 # warnings), *ok*. The thresholds are the study parameters in the provenance below.
 
 # %%
-display(HTML(study.quality_shown(c.quality).to_html()))
+display(HTML(page.quality_shown(c.quality).to_html()))
 
 # %% [markdown]
 # ## Patients
@@ -46,13 +46,13 @@ display(HTML(study.quality_shown(c.quality).to_html()))
 # quality, movement, calibration, outcomes, checksums).
 
 # %%
-display(HTML(study.table_html(t)))
+display(HTML(page.table_html(t)))
 
 # %% [markdown]
 # ## Compliance per patient
 
 # %%
-fig = study.fig_compliance(t, c.headline_deg)
+fig = page.fig_compliance(t, c.headline_deg)
 
 # %% [markdown]
 # ## The cohort hour by hour
@@ -60,8 +60,8 @@ fig = study.fig_compliance(t, c.headline_deg)
 # the number of patients with worn time in the hour.
 
 # %%
-fig = study.fig_hourly(c.hourly, c.headline_deg)
-display(HTML(study.hourly_shown(c.hourly).to_html()))
+fig = page.fig_hourly(c.hourly, c.headline_deg)
+display(HTML(page.hourly_shown(c.hourly).to_html()))
 
 # %% [markdown]
 # ## Where the heads pointed
@@ -69,18 +69,18 @@ display(HTML(study.hourly_shown(c.hourly).to_html()))
 # patients' worn epochs pooled, in % of the pooled time.
 
 # %%
-fig = study.fig_sector(c.sectors)
+fig = page.fig_sector(c.sectors)
 
 # %% [markdown]
 # ## Compliance by outcome
 # Descriptive only: the numbers of patients in each group are in the labels; no test is made.
 
 # %%
-fig = study.fig_outcome(t, c.params.outcome)
+fig = page.fig_outcome(t, c.params.outcome)
 display(c.outcome.set_index("group").round(1))
 
 # %% [markdown]
 # ## Provenance
 
 # %%
-display(HTML(study.provenance_html(c.provenance)))
+display(HTML(page.provenance_html(c.provenance)))

@@ -134,6 +134,7 @@ def test_tests_mirror_the_package():
     folders = [d.name for d in tests.iterdir() if d.is_dir() and d.name not in ("data",)
                and not d.name.startswith((".", "__"))]
     assert sorted(folders) == sorted(f for f in folders if (PKG / f).is_dir())
-    for sub in ("io", "calibration", "orientation", "simulate", "config"):
+    for sub in ("io", "calibration", "orientation", "simulate", "config", "study", "compare",
+                "reporting", "plots"):
         assert (tests / sub).is_dir(), sub
         assert not list(tests.glob(f"test_{sub}_*.py")), f"flat tests of eits.{sub} left"

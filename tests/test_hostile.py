@@ -217,7 +217,7 @@ def test_a_report_missing_a_page_is_not_current(project):
 
 
 def test_recover_never_moves_a_symlink_into_place(project, tmp_path):
-    from eits.reporting import _recover
+    from eits.reporting.publish import _recover
 
     out = tmp_path / "reports"
     out.mkdir()
@@ -593,7 +593,7 @@ def test_eits_clean_keeps_a_copied_report_and_a_running_one(project, capsys):
 def test_recovering_patient_a_never_touches_patient_a_partial_x(tmp_path):
     """Third hostile pass: ``.a.partial-*`` also matched the running folders of the valid
     id ``a.partial-x``, whose files the recovery of ``a`` deleted."""
-    from eits.reporting import _recover
+    from eits.reporting.publish import _recover
 
     out = tmp_path / "reports"
     theirs = out / ".a.partial-x.partial-abcd1234"
@@ -632,7 +632,7 @@ def test_an_edited_first_hours_table_is_computed_again(project):
 
     res = process("p01", progress=False)
     table = compare.first_hours_sectors(res)
-    path = compare._first_hours_path(res, res.run_params.posture.first_hours)
+    path = compare.first_hours._first_hours_path(res, res.run_params.posture.first_hours)
     edited = table.copy()
     edited.iloc[:, 0] = 99.0
     edited.to_parquet(path)

@@ -96,8 +96,8 @@ def test_every_setting_reaches_the_stage_key_and_the_provenance(project):
     changes the processing's key and shows in the provenance rows (issue 23)."""
     import dataclasses
 
-    from eits.cli import _run_params
     from eits.config import load_registry
+    from eits.params import PipelineParams
     from eits.pipeline import cache_key
 
     reg = load_registry()
@@ -125,7 +125,7 @@ def test_every_setting_reaches_the_stage_key_and_the_provenance(project):
             import json
 
             try:
-                p = _run_params([f"{name}={json.dumps(v)}"])
+                p = PipelineParams.from_assignments([f"{name}={json.dumps(v)}"])
             except (ValueError, KeyError):
                 continue
             assert key(p) != k0, name

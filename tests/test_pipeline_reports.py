@@ -100,7 +100,7 @@ def test_failed_report_leaves_nothing_complete(project, monkeypatch):
         raise reporting.ReportError(f"notebook {name}.py failed in cell 3 (ValueError: x)")
 
     before = {f.name: f.read_bytes() for f in good.iterdir()}
-    monkeypatch.setattr(reporting, "run_notebook", boom)
+    monkeypatch.setattr(reporting.build, "run_notebook", boom)  # where the report calls it
     # nothing changed: the published report is current and kept without running a page
     assert reporting.build_patient_report("p01", project / "reports2") == good
     assert "report is current" in reporting.build_patient_report.last_timings
@@ -134,8 +134,9 @@ def test_non_default_parameters_reach_every_page(project):
     truth = Truth.load(res.patient.truth)
     mine = compare.comparison(res, truth=truth)["table"].set_index("method")
     full = process("p01", params=p, keep_arrays=True, progress=False)
-    o = compare.chain.orient(full.recording.replace(gyr_dps=full.gyr_uncorrected),
-                             full.periods, p)
+    from eits import chain
+
+    o = chain.orient(full.recording.replace(gyr_dps=full.gyr_uncorrected), full.periods, p)
     np.testing.assert_allclose(o.q, full.q_head, atol=1e-6)  # the page's model = the run's
     theirs = compare.comparison(process("p01", keep_arrays=True, progress=False),
                                 truth=truth)["table"].set_index("method")

@@ -226,13 +226,34 @@ def test_undeclared_notebook_parameter_is_an_error(project, tmp_path, capsys):
     assert "no notebook" in capsys.readouterr().err
 
 
-def test_typed_notebook_parameters():
-    from eits.reporting import ReportError, _typed
+def test_one_coercer_for_settings_and_notebook_parameters():
+    """``eits._strict.typed`` is the one coercer (issue 23): command-line text read as the
+    default's type, never a silent change, no NaN or inf (third hostile pass: ``--set
+    epoch_s=NaN`` went through)."""
+    from eits._strict import typed
+    from eits.params import PipelineParams
 
-    assert _typed("save", "False", True) is False and _typed("save", "true", False) is True
-    assert _typed("sensor", "0042", "5963777") == "0042"  # strings stay strings
-    with pytest.raises(ReportError, match="expected True or False"):
-        _typed("save", "maybe", True)
+    assert typed("save", "False", True) is False and typed("save", "true", False) is True
+    assert typed("sensor", "0042", "5963777") == "0042"  # strings stay strings
+    assert typed("sensor", "4321", 5963777) == 4321 and typed("x", "2", 1.5) == 2.0
+    assert typed("night", '["22:00", "06:00"]', ("23:00", "07:00")) == ("22:00", "06:00")
+    for name, value, default, match in (("save", "maybe", True, "True or False"),
+                                        ("n", "2.5", 3, "expected int"),
+                                        ("n", True, 3, "expected int"),
+                                        ("x", "NaN", 1.0, "finite"),
+                                        ("x", float("inf"), 1.0, "finite")):
+        with pytest.raises(ValueError, match=match):
+            typed(name, value, default)
+    for item in ("epoch_s=NaN", "stationary.outlier_dps=Infinity"):
+        with pytest.raises(ValueError, match="finite"):
+            PipelineParams.from_assignments([item])
+
+
+def test_a_bad_notebook_parameter_is_a_report_error():
+    from eits.reporting import ReportError, run_notebook
+
+    with pytest.raises(ReportError, match="True or False"):
+        run_notebook("01_sensor_calibration", {"save": "maybe"}, "/nonexistent/x.html")
 
 
 # --------------------------------------------------------------------------- errors

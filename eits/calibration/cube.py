@@ -6,9 +6,6 @@ gyroscope bias; every turn gives the gyroscope gain (thesis eq. 1); the turns' a
 by the accelerometer give the full sensitivity matrix; all still poses give the
 accelerometer offset and gain by a sphere fit (van Hees et al. 2014,
 doi:10.1152/japplphysiol.00421.2014, as in GGIR's autocalibration).
-
-Size: one estimator (pauses, turns, gains, the sensitivity matrix and the sphere fit share
-the same pause and turn tables); splitting it would pass those tables between modules.
 """
 
 from __future__ import annotations

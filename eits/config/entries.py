@@ -142,8 +142,10 @@ class PatientEntry:
         no zone).
     operated_eye : str or None, default None
         Key ``operated_eye``: ``"left"`` or ``"right"``.
-    night : (str, str), default ("23:00", "07:00")
-        Key ``night``: start and end clock times of the night window, strict ``"HH:MM"``.
+    night : (str, str), optional
+        Key ``night``: start and end clock times of the night window, strict ``"HH:MM"``;
+        None (not given): the run's ``posture.night`` (:class:`eits.posture.PostureParams`,
+        the one default).
     bed_calibration_s : (float, float) or None, default None
         Key ``bed_calibration_s``: [start, end] of the supine bed calibration, s from the
         start of the recording, 0 <= start < end. None: found automatically.
@@ -177,7 +179,7 @@ class PatientEntry:
     sensor: int
     surgery_end: pd.Timestamp
     operated_eye: str | None = None
-    night: tuple[str, str] = ("23:00", "07:00")
+    night: tuple[str, str] | None = None
     bed_calibration_s: tuple[float, float] | None = None
     truth: Path | None = None
     notes: str = ""

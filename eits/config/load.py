@@ -277,7 +277,7 @@ def _patient(path: Path, root: Path, pid, t, check_files: bool) -> PatientEntry:
         id=pid, recording=_path(where, "recording", t["recording"], root, check_files),
         sensor=_device(f"{where}.sensor", t["sensor"]),
         surgery_end=surgery_end, operated_eye=eye,
-        night=_clock(where, "night", t.get("night", ["23:00", "07:00"])),
+        night=_clock(where, "night", t["night"]) if "night" in t else None,
         bed_calibration_s=(_interval(where, "bed_calibration_s", bc, "seconds from the start")
                            if bc is not None else None),
         truth=_path(where, "truth", t["truth"], root, check_files) if "truth" in t else None,

@@ -37,7 +37,10 @@ def test_committed_demo_registry_is_valid():
 def test_good_registry(tmp_path):
     reg = load_registry(write(tmp_path, GOOD))
     p = reg.patient("p01")
-    assert p.operated_eye == "left" and p.night == ("23:00", "07:00")
+    assert p.operated_eye == "left" and p.night is None  # not given: the run's own
+    from eits.params import PipelineParams
+
+    assert PipelineParams().for_patient(p).posture.night == ("23:00", "07:00")
     assert p.recording == tmp_path / "data" / "raw" / "p01.cwa"
 
 

@@ -16,8 +16,9 @@ import pytest
 
 from eits import fsutil, study
 from eits.config import load_registry
+from eits.study import settings, table
 
-DOCS = Path(__file__).resolve().parent.parent / "docs"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 N = 3
 
 
@@ -102,7 +103,7 @@ def test_patients_csv_equals_each_summary_json(sim_study):
     for pid in [f"s{i:02d}" for i in range(1, N + 1)]:
         s = json.loads((root / "reports" / pid / "summary.json").read_text())
         assert t.loc[pid, "key"] == s["key"]
-        for c in study.SUMMARY_COLUMNS:
+        for c in settings.SUMMARY_COLUMNS:
             v, ref = t.loc[pid, c], s[c]
             if ref is None:
                 assert pd.isna(v), (pid, c)
@@ -200,11 +201,11 @@ def test_exports_in_the_report_folder_give_the_same_row(sim_study, tmp_path):
     shutil.copytree(root / "reports" / "s01", tmp_path / "s01")
     for name in exports.EXPORT_FILES:
         (tmp_path / "s01" / name).unlink(missing_ok=True)
-    from_cache = study.patient_row("s01", tmp_path, reg)
+    from_cache = table.patient_row("s01", tmp_path, reg)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         exports.write_exports(pipeline.load("s01", s["key"], registry=reg), tmp_path / "s01")
-    from_files = study.patient_row("s01", tmp_path, reg)
+    from_files = table.patient_row("s01", tmp_path, reg)
     assert from_files.keys() == from_cache.keys()
     for k, v in from_cache.items():
         if isinstance(v, float):
@@ -287,7 +288,7 @@ def test_the_study_reads_results_from_the_store_not_a_page(sim_study, tmp_path):
     true = s["compliance_all_pct"]
     s["compliance_all_pct"] = 99.9
     (tmp_path / "s01" / "summary.json").write_text(json.dumps(s))
-    row = study.patient_row("s01", tmp_path, reg, s["key"])
+    row = table.patient_row("s01", tmp_path, reg, s["key"])
     assert row["compliance_all_pct"] == pytest.approx(true) and true != 99.9
     assert study.report_state("s01", tmp_path, s["key"], reg.interim_dir) == "stale"
 
@@ -359,3 +360,46 @@ def test_a_report_running_elsewhere_is_not_waited_for(sim_study, tmp_path):
     assert json.loads((out / "study" / "failed.json").read_text()) == {}
     second = study.run_study(reg, out_root=out, progress=False)
     assert not second.errors and "s01" in second.built
+
+
+def test_the_study_runs_the_settings_it_is_given_and_says_so(sim_study, tmp_path):
+    """``eits study --set`` takes the names of ``eits report --set``; every report is
+    built with them (its key) and the study's provenance shows them (issue 23)."""
+    from eits.cli import main
+    from eits.params import PipelineParams
+
+    root, _, _, _ = sim_study
+    reg_path = _sub_registry(root, "set.toml", ["s01"])
+    out = tmp_path / "reports"
+    old = os.environ["EITS_REGISTRY"]
+    os.environ["EITS_REGISTRY"] = str(reg_path)
+    try:
+        assert main(["study", "--out", str(out), "--no-progress",
+                     "--set", "drift_model=nmni", "--set", "stationary.outlier_dps=0.05"]) == 0
+    finally:
+        os.environ["EITS_REGISTRY"] = old
+    prov = json.loads((out / "study" / "provenance.json").read_text())
+    assert prov["pipeline_params"]["drift_model"] == "nmni"
+    assert prov["pipeline_params"]["stationary.outlier_dps"] == "0.05"
+    p = PipelineParams.from_assignments(["drift_model=nmni", "stationary.outlier_dps=0.05"])
+    reg = load_registry(reg_path)
+    key = json.loads((out / "s01" / "summary.json").read_text())["key"]
+    assert key == study.current_key("s01", registry=reg, params=p)
+    assert key != study.current_key("s01", registry=reg)
+
+
+def test_make_passes_each_set_item_as_one_argument_and_runs_none(tmp_path):
+    """``make report SET="a=1 b=..."``: each item one ``--set`` argument, nothing in it run
+    by the shell (the Makefile's SETS snippet, evaluated as make runs it)."""
+    import subprocess
+
+    makefile = (Path(__file__).resolve().parents[2] / "Makefile").read_text()
+    line = next(ln for ln in makefile.splitlines() if ln.startswith("SETS := "))
+    snippet = line.split(":=", 1)[1].strip().replace("$$", "$")
+    marker = tmp_path / "ran"
+    env = {**os.environ, "SET": f"drift_model=nmni x=$(touch {marker}) y=*"}
+    got = subprocess.run(["bash", "-c", snippet + '; printf "%s\\n" "${sets[@]}"'],
+                         capture_output=True, text=True, env=env, cwd=tmp_path).stdout
+    assert got.splitlines() == ["--set", "drift_model=nmni", "--set", "x=$(touch",
+                                "--set", f"{marker})", "--set", "y=*"]
+    assert not marker.exists()

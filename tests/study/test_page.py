@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from eits import study
+from eits.study import page
 
 
 def _row(pid, **kw):
@@ -43,7 +44,7 @@ def test_quality_overview_puts_the_worst_first():
     assert strict.set_index("patient").loc["ok1", "level"] == "bad"
     empty = study.quality_overview(t.iloc[:0])  # a registry without patients
     assert not len(empty) and list(empty.columns) == list(q.columns)
-    assert study.quality_shown(empty).empty
+    assert page.quality_shown(empty).empty
 
 
 def test_cohort_hourly_median_and_quartiles():
@@ -109,11 +110,11 @@ def test_figures_draw_with_data_and_empty():
                                       study_graft_detachment=True)])
     h = study.cohort_hourly({"a": pd.DataFrame({"hour": [0], "within 30 deg (%)": [5.0]})})
     sec = pd.DataFrame({"direction_deg": [0.0, 90.0], "tilt_deg": [10.0, 40.0]})
-    for fig in (study.fig_compliance(t), study.fig_hourly(h), study.fig_sector(sec),
-                study.fig_outcome(t)):
+    for fig in (page.fig_compliance(t), page.fig_hourly(h), page.fig_sector(sec),
+                page.fig_outcome(t)):
         assert fig.axes
         plt.close(fig)
-    fig = study.fig_outcome(t.assign(status="failed"))
+    fig = page.fig_outcome(t.assign(status="failed"))
     plt.close(fig)
-    html = study.table_html(t.assign(report=["../a/index.html", None]))
+    html = page.table_html(t.assign(report=["../a/index.html", None]))
     assert 'href="../a/index.html"' in html and html.count("<a ") == 1

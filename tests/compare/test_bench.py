@@ -17,7 +17,7 @@ def test_out_of_sample_folds_leave_out_what_they_score():
     overlap it (and the rest of its fold), so NMNI no longer zeroes it; interleaved folds
     keep its neighbours in the fit."""
     from eits import chain
-    from eits.compare import _folds
+    from eits.compare.bench import _folds
     from eits.evaluation import rmse_eq6
     from eits.params import PipelineParams
 
@@ -48,8 +48,8 @@ def test_bench_scores_and_figures_come_from_one_pass(project, monkeypatch):
     from eits import compare
 
     calls = []
-    real = compare._bench_pass
-    monkeypatch.setattr(compare, "_bench_pass",
+    real = compare.bench._bench_pass
+    monkeypatch.setattr(compare.bench, "_bench_pass",
                         lambda *a, **k: calls.append(1) or real(*a, **k))
     for f in (project / "data" / "interim" / "b01").glob("*"):
         f.unlink()
@@ -96,7 +96,7 @@ def test_first_hours_versions_are_the_reports_own_orientations(project):
         if ".cmp-" in f.name or ".first" in f.name:
             f.unlink()
     compare.comparison(res)
-    path = compare._first_hours_path(res, 3.0)
+    path = compare.first_hours._first_hours_path(res, 3.0)
     on_the_way = pd.read_parquet(path)
     path.unlink()
     alone = compare.first_hours_sectors(res)

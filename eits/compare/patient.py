@@ -1,0 +1,276 @@
+"""Every bias model (and VQF, Fusion) on a patient's recording, through the one chain
+(:func:`eits.chain.orient`) with the run's settings: only the bias model differs. Cached
+beside the processed result (:func:`comparison`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from eits import chain, drift, fsutil
+from eits.compare.first_hours import _first_hours_cached
+from eits.compare.versions import _heading_window, _versions, _with_arrays
+from eits.epochs import epoch_table, truth_epochs
+from eits.evaluation import (
+    errors_against_truth,
+    rms,
+    sector_differences,
+    truth_grid,
+)
+from eits.pipeline import Processed
+from eits.store import stage_key
+
+
+def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
+                   fusion: bool = False, bias_step: int = 2000, workers: int = 2
+                   ) -> tuple[pd.DataFrame, dict, dict]:
+    """Every bias model (and VQF / Fusion) on a processed patient's recording.
+
+    ``processed`` must come from ``process(..., keep_arrays=True)`` (the full-rate
+    head-frame recording and its rate before drift correction). Each model runs the chain
+    with the run's parameters (``processed.params``) on the periods the run used; the
+    run's own model is the run's own orientation (``processed.q_head``), not a second one.
+
+    The drift models run with the run's orientation estimator; the other estimator of the
+    toolkit (Madgwick, or the offline one) runs once on the run's drift-corrected rate
+    (``processed.recording``, which the pipeline corrected in place).
+
+    Returns
+    -------
+    table : DataFrame
+        Per method: ``heading_rms_deg`` and ``tilt_rms_deg`` against the truth (simulated
+        patients only, else NaN), ``yaw_span_deg`` (range of the unwrapped yaw: a drift
+        indicator that needs no truth), ``seconds``, and the sector-histogram differences
+        per window (:func:`eits.posture.windows`: the worn window, first 3 h and hours
+        3-24 from the end of surgery) and form.
+    series : dict
+        Method -> DataFrame of errors over time (truth available) for the figures.
+    biases : dict
+        Model -> its bias series, every ``bias_step``-th sample (deg/s), for the figures.
+    """
+    return _compare(processed, models, truth=truth, vqf=vqf, fusion=fusion,
+                    bias_step=bias_step, workers=workers)[:3]
+
+
+def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
+             fusion: bool = False, bias_step: int = 2000, workers: int = 2,
+             keep_epochs: tuple[str, ...] = ()):
+    """:func:`compare_models`, plus the epoch tables of the models in ``keep_epochs``."""
+    from eits.orientation.adapters import fusion_orientation, vqf_orientation
+
+    rec = processed.recording
+    if rec is None or processed.gyr_uncorrected is None:
+        raise ValueError("compare_models needs process(..., keep_arrays=True)")
+    p = processed.run_params
+    models = list(models or drift.MODELS)
+    base = rec.replace(gyr_dps=processed.gyr_uncorrected)
+    n_ep = len(processed.epochs)
+    window = _heading_window(processed)
+    if truth is not None:
+        from eits.posture import windows as posture_windows
+
+        tru_ep = truth_epochs(truth, rec.t_s[0], n_ep, p.epoch_s)
+        grid = truth_grid(rec.t_s, truth)  # once for every method
+        ep = processed.posture()  # the report's own windows, from the end of surgery
+        windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
+    epochs: dict[str, pd.DataFrame] = {}
+    fits = drift.period_fits(base, processed.periods, p.drift)  # once for every model
+
+    def score(name, q, seconds, model=None):
+        yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
+        row = {"method": name, "yaw_span_deg": float(np.degrees(np.ptp(yaw))),
+               "seconds": seconds, "heading_rms_deg": np.nan, "tilt_rms_deg": np.nan}
+        err = None
+        ept = None
+        if truth is not None or model in keep_epochs:
+            ept = processed.epochs if model == p.drift_model else epoch_table(rec, q,
+                                                                               p.epoch_s)
+        if model in keep_epochs:
+            epochs[model] = ept
+        if truth is not None:
+            err = errors_against_truth(q, rec.t_s, truth, grid=grid)
+            row.update(heading_rms_deg=rms(err.heading_err_deg),
+                       tilt_rms_deg=rms(err.tilt_err_deg))
+            diffs = sector_differences(ept, tru_ep, windows)
+            for (w, form), v in diffs.items():
+                row[f"sector_diff_{form}_{w}_pct"] = v
+        return name, row, err
+
+    def model_job(name):
+        t0 = time.perf_counter()
+        if name == p.drift_model and processed.q_head is not None:
+            # the run's own orientation; only the bias series is evaluated again
+            m = drift.fit(name, base, processed.periods, p.drift, fits=fits)
+            q = processed.q_head
+            t0 -= processed.timings_s.get("chain", 0.0)  # its time is the pipeline's chain
+        else:
+            o = chain.orient(base, processed.periods, p, model=name, heading_window=window,
+                             fits=fits)
+            m, q = o.model, o.q
+            del o
+        # the figure's bias series only ("none" has none to show: the figure leaves it out)
+        dec = None if name == "none" else drift.bias_series(base, m, step=bias_step)
+        label = "calibrated only" if name == "none" else name
+        return (*score(label, q, time.perf_counter() - t0, name), name, dec)
+
+    def filter_job(label, fn):
+        t0 = time.perf_counter()
+        q = chain.reference_heading(fn(), window)
+        return (*score(label, q, time.perf_counter() - t0), None, None)
+
+    jobs = [(model_job, (name,)) for name in models]
+    # the other estimator of the toolkit, with the run's drift model (Madgwick is the
+    # thesis's filter; the offline estimator the default)
+    other = "madgwick" if p.orientation != "madgwick" else "offline"
+    other_label = (f"Madgwick (beta {p.beta:g}), {p.drift_model}" if other == "madgwick"
+                   else f"offline estimator, {p.drift_model}")
+    # on the run's own corrected rate (the pipeline corrected processed.recording in place)
+    jobs.append((filter_job, (other_label, lambda: chain.orientation(
+        rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p.replace(orientation=other)))))
+    if vqf:
+        jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
+            base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))
+    if fusion:
+        jobs.append((filter_job, ("Fusion", lambda: fusion_orientation(
+            base.acc_g, base.gyr_dps, base.t_s))))
+    # two at a time: the compiled kernels and numpy release the GIL (rows keep their order;
+    # the "seconds" of each are then wall-clock under that sharing)
+    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
+        warnings.simplefilter("ignore", drift.DriftWarning)
+        results = [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
+    rows, series, biases = [], {}, {}
+    for label, row, err, name, dec in results:
+        rows.append(row)
+        if err is not None:
+            series[label] = err
+        if name not in (None, "none"):
+            biases[name] = dec
+    return pd.DataFrame(rows), series, biases, epochs
+
+
+def _comparison_base(processed: Processed, truth, vqf, bias_step) -> Path | None:
+    if processed.interim_dir is None:
+        return None
+    tag = stage_key("comparison", result=processed.key, vqf=vqf, step=bias_step,
+                    truth=truth is not None)[:8]
+    return processed.interim_dir / f"{processed.key}.cmp-{tag}"
+
+
+def is_cached(processed: Processed, *, truth=None, vqf: str | None = None,
+              bias_step: int = 2000) -> bool:
+    """Whether :func:`comparison` of this result is in the cache."""
+    base = _comparison_base(processed, truth, vqf, bias_step)
+    return base is not None and _comparison_intact(base)
+
+
+def _comparison_intact(base: Path) -> bool:
+    """Whether a cached comparison is complete and unchanged since it was written: each of
+    its files is in the folder's manifest with its content's SHA-256 (an edited cache is
+    computed again, never shown)."""
+    meta = Path(f"{base}.json")
+    if not meta.exists():
+        return False
+    names = [meta, Path(f"{base}.npz"), *(Path(f"{base}.{i}.parquet") for i in range(3))]
+    if all(fsutil.is_owned(f) for f in names):
+        return True
+    warnings.warn(f"the cached model comparison {meta.name} was changed after it was "
+                  "written (its SHA-256 differs from the manifest); it is computed again",
+                  stacklevel=3)
+    return False
+
+
+def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = None,
+               bias_step: int = 2000, compute: bool = True) -> dict:
+    """The model comparison of a processed result, cached beside it (key + settings).
+
+    Returns a dict: ``table``, ``series`` (method -> error DataFrame: ``t_s`` and the float32
+    ``heading_err_deg``, ``tilt_err_deg``), ``biases`` (model -> decimated bias),
+    ``bias_t_s`` (their times), ``alpha``, ``beta`` (thesis tables 1-2
+    of the linear regression on the run's periods). Computing it needs
+    ``processed.recording`` (``keep_arrays=True``); a cached one does not.
+    ``truth``: a :class:`eits.simulate.Truth` or the path of its file (loaded only if the
+    comparison is computed here). ``compute=False`` (a report's page: the report computed
+    it before the page started) only reads; a comparison missing then is an error.
+    """
+    base = _comparison_base(processed, truth, vqf, bias_step)
+    if base is not None and _comparison_intact(base):
+        return _load_comparison(base)
+    if not compute:
+        raise RuntimeError(f"patient {processed.patient.id}: the comparison of result "
+                           f"{processed.key} was not computed (the report computing it "
+                           "failed or was stopped); run the report again")
+    if isinstance(truth, str | os.PathLike):
+        from eits.simulate import Truth  # (and scipy.signal) only to compute it
+
+        truth = Truth.load(truth)
+    processed = _with_arrays(processed, registry)
+    p = processed.run_params
+    versions = _versions(p)
+    table, series, biases, epochs = _compare(
+        processed, truth=truth, vqf=vqf, bias_step=bias_step,
+        keep_epochs=tuple(m for m in versions.values() if m is not None))
+    _first_hours_cached(processed, {label: epochs[m] for label, m in versions.items()
+                                    if m is not None})
+    rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
+    lr = drift.fit("linear_regression", rec, processed.periods, processed.run_params.drift)
+    alpha, beta = lr.alpha_beta()
+    series = {k: v.astype(dict.fromkeys(_SERIES_COLUMNS, np.float32))
+              for k, v in series.items()}  # as the cache keeps them
+    out = {"table": table, "series": series, "biases": biases,
+           "bias_t_s": rec.t_s[::bias_step].copy(), "alpha": alpha, "beta": beta}
+    if base is not None:
+        _save_comparison(base, out)
+    return out
+
+
+#: The error columns of a comparison's series (float32 in the cache: deg to 1e-7 relative).
+_SERIES_COLUMNS = ("heading_err_deg", "tilt_err_deg")
+
+
+def _save_comparison(base: Path, out: dict) -> None:
+    group = "cache:" + base.name.split(".")[0]  # deleted with the result's key
+    """The tables as Parquet; the bias and error series in one uncompressed ``.npz`` (the
+    error series share the truth grid's times: stored once). The ``.json`` is written
+    last: its presence means the files are complete."""
+    frames = {"table": out["table"], "alpha": out["alpha"], "beta": out["beta"]}
+    names = {}
+    for i, (name, df) in enumerate(frames.items()):
+        with fsutil.atomic_path(Path(f"{base}.{i}.parquet"), owned=group) as tmp:
+            df.to_parquet(tmp)
+        names[name] = i
+    series = list(out["series"].items())
+    arrays = {"bias_t_s": out["bias_t_s"], **{f"b::{k}": v for k, v in out["biases"].items()}}
+    if series:
+        arrays["series_t_s"] = series[0][1]["t_s"].to_numpy(np.float64)
+        for i, (_, df) in enumerate(series):
+            if not np.array_equal(df["t_s"].to_numpy(), arrays["series_t_s"]):
+                raise ValueError("the error series of a comparison must share their times")
+            for c in _SERIES_COLUMNS:
+                arrays[f"s{i}::{c}"] = df[c].to_numpy(np.float32)
+    with fsutil.atomic_path(Path(f"{base}.npz"), owned=group) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+    fsutil.write_text(Path(f"{base}.json"), json.dumps(
+        {"frames": names, "series": [name for name, _ in series]}), owned=group)
+
+
+def _load_comparison(base: Path) -> dict:
+    meta = json.loads(Path(f"{base}.json").read_text())
+    frames = {n: pd.read_parquet(f"{base}.{i}.parquet") for n, i in meta["frames"].items()}
+    with np.load(f"{base}.npz") as z:
+        biases = {k[3:]: z[k] for k in z.files if k.startswith("b::")}
+        t = z["bias_t_s"]
+        series = {name: pd.DataFrame({"t_s": z["series_t_s"],
+                                      **{c: z[f"s{i}::{c}"] for c in _SERIES_COLUMNS}})
+                  for i, name in enumerate(meta.get("series", []))}
+    return {"table": frames["table"], "alpha": frames["alpha"], "beta": frames["beta"],
+            "series": series, "biases": biases, "bias_t_s": t}
+
+
+# --------------------------------------------------------------------------- bench

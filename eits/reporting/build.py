@@ -1,0 +1,201 @@
+"""A patient's report (``eits report``): compute, then render. The patient's result, the
+model comparison and the bench recordings of its sensor are computed (or found in the
+store) first; then the pages render from the stored results in parallel and only read;
+the folder is published whole."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from eits.reporting.index import DRIFT_PAGE, PATIENT_NOTEBOOKS, TITLES, build_index
+from eits.reporting.publish import (
+    MARKER,
+    OWNED,
+    STUDY_DIR,
+    _json_safe,
+    _recover,
+    is_current,
+    publish,
+)
+from eits.reporting.runner import ReportError, notebook_path, run_notebook
+
+
+def _import_page_libraries() -> None:
+    """Import what the page threads and the index's figures import (IPython through
+    papermill and nbconvert, pyplot), here in the calling thread and before the threads
+    start: two threads importing IPython at once see it half initialised
+    (``AttributeError: partially initialized module 'IPython'``), as pyplot looks at a
+    loaded IPython when it makes its first figure."""
+    import IPython  # noqa: F401
+    import jupytext  # noqa: F401
+    import matplotlib.pyplot  # noqa: F401
+    import nbconvert  # noqa: F401
+    import nbformat  # noqa: F401
+    import papermill  # noqa: F401
+    from nbconvert import HTMLExporter  # noqa: F401
+
+
+def report_key(res, bench_keys=()) -> str:
+    """What a published report depends on beyond the processed result's key (which holds
+    the inputs, parameters and the package's code): the notebooks' sources and the bench
+    recordings' results it shows (``bench_keys``: :func:`eits.compare.bench_status` keys,
+    so a changed bench recording, calibration or reference period makes it stale)."""
+    from eits.fsutil import file_sha256
+    from eits.store import stage_key
+
+    return stage_key("report", result=res.key, benches=list(bench_keys),
+                     notebooks=[file_sha256(notebook_path(n)) for n in PATIENT_NOTEBOOKS])
+
+
+def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
+    """Scores and figures of each bench recording (stored); their times (the report's
+    breakdown). Runs in a worker process of the report (:mod:`eits.workers`)."""
+    from eits import compare
+    from eits.config import load_registry
+
+    registry = load_registry(registry_path, check_files=False)
+    times = {}
+    for b in bench_ids:
+        t0 = time.perf_counter()
+        compare.bench_scores(b, registry=registry, params=params)
+        compare.bench_figures(b, registry=registry, params=params)
+        times[f"bench {b} (worker process)"] = time.perf_counter() - t0
+    return times
+
+
+def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
+                         *, registry=None, params=None,
+                         force: bool = False) -> Path:
+    """Process a patient once and write ``<out_root>/<id>/``: notebooks 02-04 and an index.
+
+    The id is checked (:func:`eits.config.check_id`) and looked up in the registry before
+    anything is written. One run per patient at a time (a lock). The pipeline and the model
+    comparison run once, here; every page reads that one cached result by its key. The
+    report is assembled in a temporary folder of its own and published only when every
+    page succeeded (:func:`publish`): a failure or Ctrl-C leaves the previous report as it
+    was. A published report of the same processed result, code and notebooks is current:
+    it is kept as it is unless ``force`` (``eits report --force``).
+    ``params`` (:class:`eits.params.PipelineParams`) reach every step and page: the
+    pages read the result of exactly these parameters by its key. Raises
+    :class:`ReportError` naming the failing cell; a report of the same patient running
+    in another process, with :class:`eits.fsutil.Busy` (never waited for).
+    """
+    import json
+    from concurrent.futures import ThreadPoolExecutor
+
+    from eits import compare, exports, fsutil, pipeline, posture, workers
+    from eits.config import check_id, load_registry
+
+    t0 = time.perf_counter()
+    check_id(patient_id, "patient")
+    if patient_id == STUDY_DIR:
+        raise ReportError(f"'{STUDY_DIR}' is the study folder reports/{STUDY_DIR}/, not a "
+                          "patient: run `eits study` for it")
+    # another patient's missing file does not stop this one's report (the study's rows)
+    reg = registry or load_registry(check_files=False)
+    entry = reg.patient(patient_id)  # an unknown id stops here, before anything is touched
+    for key in ("recording", "periods_file", "truth"):
+        f = getattr(entry, key, None)
+        if f is not None and not Path(f).is_file():
+            from eits.config import ConfigError
+
+            raise ConfigError(f"{reg.relative(reg.path)}: [patients.{patient_id}].{key}: "
+                              f"file {reg.relative(f)} does not exist or is not a file")
+    out_root = Path(out_root).absolute() if out_root else reg.root / "reports"
+    fsutil.refuse_raw(out_root, reg.root / "data" / "raw", "report folder")
+    final = out_root / patient_id
+    fsutil.ensure_inside(final, out_root, "report")
+    fsutil.refuse_reserved(final, reg.root, f"the report of {patient_id}")
+    out_root.mkdir(parents=True, exist_ok=True)  # after the checks: nothing made if refused
+    times: dict[str, float] = {}
+    with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"), \
+            fsutil.hashes_remembered():
+        _recover(out_root, patient_id)
+        partial = Path(tempfile.mkdtemp(prefix=f".{patient_id}.partial-", dir=out_root))
+        os.chmod(partial, 0o777 & ~fsutil._umask())  # mkdtemp's folder is private (0700)
+        try:
+            from eits.params import PipelineParams
+
+            run_params = (params or PipelineParams()).for_patient(entry)
+            bench_ids = compare.benches_for(entry, reg)
+            status = {b: compare.bench_status(b, registry=reg, params=run_params)
+                      for b in bench_ids}
+            bench_keys = [key for key, _ in status.values()]
+            todo = [b for b, (_, cached) in status.items() if not cached]
+            truth = entry.truth or None  # its file: loaded only to compute the comparison
+            sha = fsutil.file_sha256(entry.recording)
+            res = None
+            if pipeline.is_cached(patient_id, registry=reg, params=params,
+                                  recording_sha256=sha):
+                res = pipeline.process(patient_id, registry=reg, params=params,
+                                       recording_sha256=sha)
+            if res is not None and not force and is_current(final, report_key(res,
+                                                                              bench_keys)):
+                # nothing changed: the published report is of this very result and code,
+                # and whole
+                fsutil.remove_owned(partial, out_root, rmdir=True)
+                times["processing"] = times["total"] = time.perf_counter() - t0
+                build_patient_report.last_timings = {**times, "report is current": 0.0}
+                return final
+            _import_page_libraries()  # before the page threads (no import race)
+            parts: dict[str, dict] = {n: {} for n in PATIENT_NOTEBOOKS}
+            futures = {}
+            # compute, then render: each page starts once the results it reads are stored
+            # (pages 02 and 04 read the processed result, page 03 the comparison and the
+            # bench recordings too); the sensor's bench recordings, which do not depend on
+            # the patient, are computed in a worker process beside the patient's stages
+            with workers.process_pool(1) as bench_pool, \
+                    ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pages:
+                bench = (bench_pool.submit(_bench_all, todo, str(reg.path), run_params)
+                         if todo else None)
+                if res is None or not compare.is_cached(res, truth=truth):
+                    res = pipeline.process(patient_id, registry=reg, params=params,
+                                           keep_arrays=True, recording_sha256=sha)
+                times["processing"] = time.perf_counter() - t0
+                nb_params = {"patient": patient_id, "key": res.key,
+                             "registry": str(reg.path)}
+
+                def page(name):
+                    futures[name] = pages.submit(run_notebook, name, nb_params,
+                                                 partial / f"{name}.html",
+                                                 timings=parts[name], owned=OWNED)
+
+                for name in PATIENT_NOTEBOOKS:
+                    if name != DRIFT_PAGE:
+                        page(name)
+                t1 = time.perf_counter()
+                compare.comparison(res, truth=truth, registry=reg)
+                compare.first_hours_sectors(res)  # (and the first 3 h)
+                times["comparison"] = time.perf_counter() - t1
+                res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
+                if bench is not None:
+                    times.update(bench.result())
+                page(DRIFT_PAGE)
+                ep = res.posture()  # the index and the exports, while the pages run
+                summary = posture.summary(ep, res.qc, gaps=res.gaps)
+                exports.write_exports(res, partial, ep=ep, owned=OWNED)  # R, SPSS
+                links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
+                for name in PATIENT_NOTEBOOKS:
+                    futures[name].result()
+                    times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
+                    times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
+            rkey = report_key(res, bench_keys)
+            run_s = time.perf_counter() - t0
+            index = build_index(res, summary, links, run_s)
+            fsutil.write_text(partial / "index.html", index, owned=OWNED)
+            fsutil.write_text(partial / "summary.json", json.dumps(_json_safe(
+                {"patient": patient_id, "key": res.key, **summary,
+                 "processing_s": times["processing"], "report_s": run_s}),
+                indent=1, allow_nan=False), owned=OWNED)
+            fsutil.write_text(partial / MARKER, f"eits report of {patient_id}, key {res.key}, "
+                                                f"report {rkey}\n", owned=OWNED)
+            publish(partial, final, out_root)
+        except BaseException:
+            fsutil.remove_owned(partial, out_root, rmdir=True)
+            raise
+    times["total"] = time.perf_counter() - t0
+    build_patient_report.last_timings = times
+    return final

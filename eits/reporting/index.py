@@ -1,0 +1,218 @@
+"""The patient index page (``reports/<id>/index.html``): the four questions a reader
+brings answered from the stored result, with its CSS, print stylesheet and table helpers
+(the notebook pages share :func:`page_header` and :func:`print_css`)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+
+import numpy as np
+import pandas as pd
+
+from eits import __version__
+from eits.reporting.runner import _PRINT_CSS, Shown, git_commit
+
+# =========================================================================== patient reports
+PATIENT_NOTEBOOKS = ("02_stationary_periods", "03_drift_correction", "04_head_posture")
+#: The page that shows the model comparison and the bench recordings.
+DRIFT_PAGE = "03_drift_correction"
+TITLES = {"02_stationary_periods": "Still periods", "03_drift_correction": "Drift correction",
+          "04_head_posture": "Head posture"}
+
+_CSS = """body{font-family:sans-serif;max-width:62em;margin:2em auto;color:#222;line-height:1.35}
+table{border-collapse:collapse;margin:.4em 0}td,th{padding:.25em .8em;
+border-bottom:1px solid #ddd;text-align:left;vertical-align:top}th{background:#f3f3f3}
+td.num{text-align:right}.warn{background:#fff3cd;padding:.5em;margin:.3em 0}
+.sim{background:#e8f0fe;border-left:.4em solid #3d5a80;padding:.5em .8em;margin:.5em 0;
+font-weight:bold}.big{font-size:1.6em;font-weight:bold}.read{font-size:1.1em;margin:.4em 0}
+.two{display:flex;gap:1.5em;align-items:flex-start;flex-wrap:wrap}.small{font-size:.85em;
+color:#555}.prov td,.prov th{font-size:.72em;padding:.1em .4em}
+""" + _PRINT_CSS
+
+
+def page_header(entry) -> str:
+    """The HTML a notebook page shows first: the print style and, for a simulated
+    recording, the "SIMULATED" note (:func:`eits.wording.simulated_note`)."""
+    import html
+
+    from eits.wording import simulated_note
+
+    note = simulated_note(entry)
+    return (f"<style>{_PRINT_CSS}\n.sim{{background:#e8f0fe;border-left:.4em solid #3d5a80;"
+            f"padding:.5em .8em;margin:.5em 0;font-weight:bold}}</style>"
+            + (f'<div class="sim">{html.escape(note)}</div>' if note else ""))
+
+
+def _table(rows, *, header=None, cls: str = "") -> str:
+    """An HTML table of (item, value, ...) rows (escaped); ``header`` names the columns. A
+    DataFrame is shown with its index as the first column."""
+    import html
+
+    if isinstance(rows, pd.DataFrame):
+        df = rows
+        header = [df.index.name or "", *map(str, df.columns)]
+        rows = [(i, *r) for i, r in zip(df.index, df.itertuples(index=False), strict=True)]
+    c = f' class="{cls}"' if cls else ""
+    head = ("<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>"
+            if header else "")
+
+    def cell(v, first):
+        if isinstance(v, bool | np.bool_) or str(v) in ("True", "False"):
+            v = "yes" if str(v) == "True" else "no"
+        if first:
+            return f"<th>{html.escape(str(v))}</th>"
+        num = header is not None and isinstance(v, int | float | np.integer | np.floating)
+        text = f"{v:g}" if isinstance(v, float | np.floating) else str(v)
+        return f'<td class="num">{html.escape(text)}</td>' if num else \
+            f"<td>{html.escape(text)}</td>"
+
+    body = "".join("<tr>" + "".join(cell(v, i == 0) for i, v in enumerate(r)) + "</tr>"
+                   for r in rows)
+    return f"<table{c}>{head}{body}</table>"
+
+
+def html_table(rows, header=None) -> str:
+    """(item, value, ...) rows or a DataFrame as a plain HTML table (for notebook pages)."""
+    return _table(rows, header=header)
+
+
+def _png(fig, dpi: int = 90) -> str:
+    """A figure as an embedded PNG data URI (the figure is closed)."""
+    import base64
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+def _short(sha: str) -> str:
+    return sha[:16] if isinstance(sha, str) and len(sha) > 16 else str(sha)
+
+
+def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
+                sensor_report: str | None = None, top_episodes: int = 8) -> str:
+    """The report's index.html, the page a clinician opens (read in a minute).
+
+    From the top: the patient facts (simulated or not, operated eye, end of surgery, the
+    removal and where it comes from), the headline figure, warnings; where the head
+    pointed (the gravity-form sector plot in % of worn time, a sentence reading it, the
+    graft-support table of the operated eye); when it strayed (the longest deviation
+    episodes); the 24 h timeline; the compliance figures and data quality; links to every
+    page and to the sensor's calibration report; a short provenance.
+
+    Parameters
+    ----------
+    res : Processed
+    summary : dict  (:meth:`eits.pipeline.Processed.summary`)
+    links : dict  page title -> file name (relative to the index)
+    run_s : float  the report's run time, s
+    sensor_report : str, optional
+        Link to the sensor's calibration report (default ``../sensors/<device id>.html``,
+        written by ``make calibration``).
+    top_episodes : int
+        How many of the longest deviation episodes to list.
+    """
+    import html
+
+    from eits import plots, wording
+
+    ep = res.posture()
+    s = Shown(summary)
+    entry = res.patient
+    esc = html.escape
+    facts = wording.patient_facts(entry, ep)
+    sim = wording.simulated_note(entry)
+    d_all = ep.window("all")
+    sector_img = _png(plots.sector_plot(
+        d_all["direction_deg"], d_all["tilt_deg"], absolute=True, sectors=ep.params.sectors,
+        rings_deg=ep.params.rings_deg, title=plots.window_title(ep, "all", d_all)))
+    reading = wording.sector_reading(ep)
+    graft = wording.graft_table(ep, eye=getattr(entry, "operated_eye", None))
+    graft_html = (_table(graft) if graft is not None else
+                  "<p>Operated eye not in the registry (<code>operated_eye</code>): no graft "
+                  "table.</p>")
+    eps = wording.episodes_table(ep, longest=top_episodes)
+    eps_html = (_table(eps) if len(eps) else "<p>No deviation episode.</p>")
+    timeline = _png(plots.tilt_timeline(ep), dpi=80)
+    head = [
+        (f"within {s['headline_deg']:g} deg of supine, all", f"{s['compliance_all_pct']:.1f} %"),
+        ("first 3 h", f"{s['compliance_first_pct']:.1f} %"),
+        ("hours 3-24", f"{s['compliance_rest_pct']:.1f} %"),
+        ("day / night", f"{s['compliance_day_pct']:.1f} % / {s['compliance_night_pct']:.1f} %"),
+        ("deviation episodes (>= 1 min)", f"{s['episodes']}, {s['episodes_total_min']:.0f} min "
+                                          f"in total, longest {s['episodes_longest_min']:.1f} min"),
+        ("hours with > 10 min upright", s["upright_hours_flagged"]),
+        ("median tilt", f"{s['tilt_median_deg']:.1f} deg"),
+        ("position shifts per hour", f"{s['position_shifts_per_h']:.1f}"),
+    ]
+    qc = res.qc
+    clipped_acc = sum(qc.get("clipped_acc") or [0])
+    clipped_gyr = sum(qc.get("clipped_gyr") or [0])
+    quality = [
+        ("recorded", f"{s['hours_recorded']:.1f} h at {qc.get('fs_hz', 0):.2f} Hz"),
+        ("worn and counted", f"{s['worn_h']:.1f} h (before surgery {s['before_surgery_h']:.1f} h,"
+                             f" after removal {s['after_removal_h']:.1f} h, off the head "
+                             f"{s['off_head_h']:.1f} h, excluded {s['excluded_h']:.2f} h)"),
+        ("gaps", f"{len(res.gaps)} ({res.gaps['duration_s'].clip(lower=0).sum():.1f} s)"),
+        ("skipped blocks", qc.get("n_blocks_skipped", 0)),
+        ("clipped samples (acc / gyro)", f"{clipped_acc} / {clipped_gyr}"),
+        ("sensor faults (excluded)", summary.get("faults") or "none"),
+        ("counted as worn, for review", f"{s['wear_review_min']:.0f} min in "
+                                        f"{s['wear_review_stretches']} stretch(es)"),
+        ("probably off the head", f"{s['off_head_min']:.0f} min in {s['off_head_spells']} "
+                                  "spell(s)"),
+        ("sensor calibration", "applied" if qc.get("calibrated") else "NONE"),
+        ("drift model", qc.get("drift_model")),
+    ]
+    device = qc.get("device_id") or entry.sensor
+    sensor_report = sensor_report or f"../sensors/{device}.html"
+    all_links = {**links, f"Sensor {device}: calibration report": sensor_report}
+    link_html = "<ul>" + "".join(f'<li><a href="{esc(f)}">{esc(t)}</a></li>'
+                                 for t, f in all_links.items()) + "</ul>"
+    prov = [("eits version", __version__), ("git commit", git_commit()),
+            ("processed result (cache key)", res.key), ("report run time", f"{run_s:.1f} s"),
+            ("generated", _dt.datetime.now().replace(microsecond=0).isoformat())]
+    prov += [(f"input sha256: {k}", _short(v)) for k, v in res.inputs.items()]
+    warn = "".join(f'<div class="warn">warning: {esc(w)}</div>'
+                   for w in [*res.warnings, *ep.warnings])
+    rows = res.run_params.rows()
+    third = -(-len(rows) // 3)
+    params_html = "".join(_table(rows[k:k + third], header=["parameter", "value"], cls="prov")
+                          for k in range(0, len(rows), third))
+    sim_html = f'<div class="sim">{esc(sim)}</div>' if sim else ""
+    title = f"EITS head-posture report: {esc(entry.id)}" + (" (simulated)" if sim else "")
+    from eits.safehtml import sanitise_page
+
+    return sanitise_page(f"""<!DOCTYPE html><html><head><meta charset="utf-8">
+<title>{title}</title><style>{_CSS}</style></head><body>
+<h1>{title}</h1>{sim_html}{_table(facts)}
+<p class="big">{s['compliance_all_pct']:.1f} % of {s['worn_h']:.1f} h worn within
+{s['headline_deg']:g} deg of supine</p>
+{warn}<h2>Where the head pointed</h2>
+<p class="read">{esc(reading)}</p>
+<div class="two keep"><img alt="sector plot, gravity form, % of worn time" src="{sector_img}"
+ style="width:24em;max-width:100%">
+<div><h3>Graft support, {esc(str(getattr(entry, 'operated_eye', None) or 'unknown'))} eye</h3>
+<p class="small">The air bubble rises to the highest point of the anterior chamber; the lowest
+part of the graft is unsupported. Time each graft quadrant was unsupported by the bubble.</p>
+{graft_html}</div></div>
+<p class="small">Sector plot (gravity form): rings are the tilt from supine (&lt; 30, 30-60,
+60-90, &gt; 90 deg); the twelve sectors the direction of tilt, named by the lowest side of
+the head (chin down = head forward, as when sitting up). Each cell: % of the worn time.</p>
+<section class="keep"><h2>When it strayed</h2>
+<p>{s['episodes']} deviation episodes (beyond {s['headline_deg']:g} deg for 1 min or more),
+{s['episodes_total_min']:.0f} min in total; the longest
+{len(eps)}, longest first:</p>
+{eps_html}</section>
+<section class="keep"><h2>Tilt over 24 hours</h2>
+<img alt="tilt timeline" src="{timeline}" width="100%"></section>
+<section class="keep"><h2>Headline figures</h2>{_table(head)}</section>
+<section class="keep"><h2>Data quality</h2>{_table(quality)}</section>
+<section class="keep"><h2>Pages</h2>{link_html}</section>
+<section class="keep"><h2>Provenance</h2>{_table(prov, cls="prov")}</section>
+<h3>Parameters</h3><div class="two">{params_html}</div>
+</body></html>""", title=html.unescape(title))

@@ -1,0 +1,69 @@
+"""What a study run reads and writes: its settings, its files and the columns of
+``patients.csv`` (each documented in ``docs/exports.md``, "Study table")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: Files a study run writes into ``reports/study/``, each recorded in the folder's manifest
+#: (group :data:`OWNED`); only those are ever replaced or deleted.
+STUDY_FILES = ("index.html", "patients.csv", "failed.json", "provenance.json",
+               ".eits-study")
+OWNED = "study"
+_MARKER = ".eits-study"
+
+#: Columns of ``patients.csv`` copied from each patient's ``summary.json`` (same name).
+SUMMARY_COLUMNS = (
+    "compliance_all_pct", "compliance_first_pct", "compliance_rest_pct",
+    "compliance_day_pct", "compliance_night_pct", "episodes", "episodes_total_min",
+    "episodes_longest_min", "upright_hours_flagged", "tilt_median_deg",
+    "speed_median_dps", "speed_p95_dps", "position_shifts_per_h", "immobility_bouts",
+    "immobility_total_h", "hours_recorded", "worn_h", "off_head_h", "off_head_spells",
+    "off_head_spells_registry", "excluded_h", "mount_changes", "fault_min", "faults",
+    "wear_review_stretches",
+    "wear_review_min", "gaps", "gaps_total_s",
+    "skipped_blocks", "clipped_samples", "surgery_end", "removal_time", "removal_source",
+)
+#: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
+QUALITY_COLUMNS = ("calibrated", "calibration_gyr_method", "calibration_acc_method",
+                   "drift_model", "drift_fallbacks", "warnings_count")
+#: Outcome keys of the registry's ``[patients.<id>.study]`` table, as ``study_<key>``.
+OUTCOME_KEYS = ("graft_detachment", "rebubbling", "outcome_notes", "age_band", "sex", "eye")
+
+
+@dataclass(frozen=True)
+class StudyParams:
+    """Parameters of a study run and its data-quality flags.
+
+    Attributes
+    ----------
+    jobs : int, default 2
+        Patients processed at once (processes, not threads).
+    retry_failed : bool, default False
+        Build again the reports of patients that failed with the same key before.
+    cohort_hours : int, default 24
+        Hours since surgery shown in the cohort's hourly compliance figure.
+    outcome : str, default "graft_detachment"
+        Registry study key that groups patients in the compliance-by-outcome figure.
+    min_worn_h : float, default 12
+        Less worn time than this is a severe data-quality issue, h.
+    max_off_head_h : float, default 1
+        More off-head time than this is a data-quality issue, h.
+    max_gaps_s : float, default 60
+        More time in gaps than this is a data-quality issue, s.
+    """
+
+    jobs: int = 2
+    retry_failed: bool = False
+    cohort_hours: int = 24
+    outcome: str = "graft_detachment"
+    min_worn_h: float = 12.0
+    max_off_head_h: float = 1.0
+    max_gaps_s: float = 60.0
+
+    def __post_init__(self):
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
+            raise ValueError(f"StudyParams.jobs = {self.jobs!r}: give a whole number >= 1")
+        if self.outcome not in OUTCOME_KEYS and not self.outcome.startswith("cov_"):
+            raise ValueError(f"StudyParams.outcome = {self.outcome!r}: choose one of "
+                             f"{list(OUTCOME_KEYS)} or cov_<covariate>")
