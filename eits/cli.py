@@ -214,6 +214,10 @@ def cmd_clean(args) -> int:
     owned[STUDY_DIR] = [reports / STUDY_DIR]
     owned["sensors"] = [reports / "sensors"]
     n, busy = 0, []
+    if reports.is_dir() and not reports.is_symlink():  # what killed runs left
+        from eits.reporting.publish import recover_all
+
+        busy += recover_all(reports, reg.patients)
     for name, folders in owned.items():
         folders = [f for f in folders if f.is_dir() and not f.is_symlink()]
         if not folders:
@@ -227,7 +231,7 @@ def cmd_clean(args) -> int:
         except fsutil.SafetyError:
             busy.append(name)
     print(f"removed {n} file(s) the toolkit wrote; every other file is kept"
-          + (f"; left alone while they run: {', '.join(busy)}" if busy else ""))
+          + (f"; left alone while they run: {', '.join(sorted(set(busy)))}" if busy else ""))
     return 0
 
 

@@ -14,7 +14,8 @@ wherever gravity has a part along it: |a| = sqrt(1 - g_x^2)).
 A sample at full scale is clipped: the true value was larger and the orientation integrated
 through it is wrong. A temperature outside ``temp_range_c`` cannot come from a sensor on a
 person or a table (the AX6's operating range is -20 to +60 degC). The epochs that hold such
-samples are *excluded* (:mod:`eits.wear`), each with its reason, never counted as
+samples are *excluded* (:mod:`eits.wear`), each with its reason (a format that records
+no temperature, NaN, has none to check), never counted as
 compliant or not; still periods that touch a fault are not used for the drift model.
 """
 
@@ -177,7 +178,7 @@ def find_faults(recording, params: FaultParams | None = None) -> Faults:
                 rows.append((int(seg[0]), int(seg[-1]) + 1, bits))
     temp = rec.blocks["temp_c"].to_numpy(np.float64)
     lo, hi = p.temp_range_c
-    bad = ~np.isfinite(temp) | (temp < lo) | (temp > hi)
+    bad = np.isfinite(temp) & ((temp < lo) | (temp > hi))  # NaN: a format without one
     if bad.any():
         s0 = rec.blocks["sample_start"].to_numpy(np.int64)
         cnt = rec.blocks["sample_count"].to_numpy(np.int64)

@@ -94,6 +94,12 @@ def refuse_reserved(folder: str | os.PathLike, study_root: str | os.PathLike,
     if raw_folders(f) or is_raw or holds_raw or (f / "data" / "raw").is_dir():
         raise SafetyError(f"{what}: {folder} is or holds a data/raw folder, which is never "
                           "written; choose another output folder")
+    for a in (f, *f.parents):  # any study's data/interim, data/sensors, or data/ itself
+        if (a.name in STUDY_DATA_FOLDERS and a.parent.name == "data") or (
+                a.name == "data" and any((a / n).is_dir() for n in STUDY_DATA_FOLDERS)):
+            raise SafetyError(f"{what}: {folder} would replace or lie in {a}, a study's data "
+                              "folder, which a report never touches; choose another output "
+                              "folder")
     if f.is_dir():  # a folder with a person's recordings or a registry is no report's
         owned = owned_files(f)
         data = sorted(x.name for x in f.iterdir() if x.suffix.lower() in RAW_SUFFIXES
@@ -218,6 +224,8 @@ def file_sha256(path: str | os.PathLike, chunk_bytes: int = 1 << 22) -> str:
     return h.hexdigest()
 
 
+#: The folders of a study's ``data/`` that the toolkit never replaces (any study's).
+STUDY_DATA_FOLDERS = ("raw", "interim", "sensors")
 #: Suffixes of recordings and registries: a folder holding one is never a report folder.
 RAW_SUFFIXES = (".cwa", ".gt3x", ".bin", ".toml")
 
@@ -333,6 +341,26 @@ def remove_owned(folder: str | os.PathLike, root: str | os.PathLike, *,
     return removed
 
 
+def looks_like_registry(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a TOML file with a ``[patients]`` or ``[sensors]`` table (a
+    study's registry, this study's or another's). Reads at most 1 MB."""
+    import tomllib
+
+    path = Path(path)
+    if path.suffix.lower() != ".toml":
+        return False
+    try:
+        with open(path, "rb") as f:
+            text = f.read(1 << 20)
+    except OSError:
+        return False
+    try:
+        doc = tomllib.loads(text.decode("utf-8-sig"))
+    except (ValueError, UnicodeDecodeError):  # a registry with a typo is still one
+        return b"[patients." in text or b"[sensors." in text
+    return isinstance(doc.get("patients"), dict) or isinstance(doc.get("sensors"), dict)
+
+
 def raw_folders(path: str | os.PathLike) -> list[Path]:
     """The ``data/raw`` folders on the way to ``path`` (an ancestor named ``raw`` inside
     one named ``data``): raw data, whatever registry is in force."""
@@ -343,7 +371,8 @@ def raw_folders(path: str | os.PathLike) -> list[Path]:
 def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
                  raw_dirs: Iterable[str | os.PathLike] = (),
                  protected: Iterable[str | os.PathLike] = (),
-                 own_group: str | None = None, new_in_raw: bool = False) -> Path:
+                 own_group: str | None = None, new_in_raw: bool = False,
+                 registry_broken: bool = False) -> Path:
     """Raise (one line naming ``what``, the path and the fix) unless the toolkit may write
     ``path``: the one check of every command that creates files (``eits convert``,
     ``eits simulate``, ``eits demo``).
@@ -353,7 +382,10 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
     ``data/raw`` folder (raw data are never written; with ``new_in_raw``, the demo's case,
     a file that does not exist yet is allowed there and may be a registered one, as the
     demo registry names the demo files; an existing one never). Refused unless ``force``: an
-    existing file. A folder is never an output. Allowed whatever the rest: a file the
+    existing file. Refused even with ``force``: any study's registry
+    (:func:`looks_like_registry`), and an existing file while ``registry_broken`` (the
+    registry in force does not parse: what it protects is unknown). A folder is never an
+    output. Allowed whatever the rest: a file the
     toolkit itself wrote in ``own_group`` (listed in its folder's manifest and unchanged
     since, e.g. the demo files ``eits demo`` wrote).
     """
@@ -373,6 +405,13 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
         if inside(path, raw) and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is inside the raw-data folder {raw}, which is "
                               "never written; choose another output path")
+    if exists and path.is_file() and looks_like_registry(resolved):
+        raise SafetyError(f"{what}: {path} is a study's registry (patients or sensors "
+                          "tables), never overwritten, not even with --force; choose another "
+                          "output path")
+    if exists and force and registry_broken:
+        raise SafetyError(f"{what}: the registry does not parse, so the files it protects "
+                          f"are unknown; fix it before replacing {path} with --force")
     if path.is_dir():
         raise IsADirectoryError(f"{what}: {path} is a folder; give a file name")
     if exists and not force:

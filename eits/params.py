@@ -12,6 +12,7 @@ patient's registry entry (:meth:`PipelineParams.for_patient`).
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, fields, is_dataclass
 
@@ -92,6 +93,13 @@ class PipelineParams:
         if not 0 < self.array_rate_hz <= 1000:
             raise ValueError(f"array_rate_hz = {self.array_rate_hz!r}: must be > 0 and at most "
                              "1000 Hz")
+        for name, v in _numeric_leaves(self):  # one rule for every number of the tree
+            if not math.isfinite(v):
+                raise ValueError(f"{name} = {v!r}: must be a finite number")
+            if v < 0 and name not in SIGNED:
+                raise ValueError(f"{name} = {v!r}: must not be negative")
+            if v == 0 and name.endswith(POSITIVE_SUFFIXES):
+                raise ValueError(f"{name} = {v!r}: a window, rate or duration must be > 0")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -141,6 +149,26 @@ class PipelineParams:
                     out.append((f"{prefix}{f.name}", _fmt(v)))
         walk("", self)
         return out
+
+
+#: Settings that may be negative (a temperature, a direction's component); every other
+#: number of the tree is >= 0 (a threshold, a count, a time), and those whose names end
+#: in :data:`POSITIVE_SUFFIXES` (windows, rates) > 0 (a smoothing or search of 0 s is off).
+SIGNED = frozenset({"faults.temp_range_c", "posture.wear.head_down_up_y"})
+POSITIVE_SUFFIXES = ("window_s", "_hz", "hop_s")
+
+
+def _numeric_leaves(obj, prefix: str = ""):
+    """(dotted name, number) of every numeric setting below ``obj`` (tuples item by item;
+    flags are not numbers)."""
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        name = f"{prefix}{f.name}"
+        if is_dataclass(v):
+            yield from _numeric_leaves(v, f"{name}.")
+        for x in (v if isinstance(v, tuple) else (v,)):
+            if isinstance(x, int | float) and not isinstance(x, bool):
+                yield name, float(x)
 
 
 def _fmt(v) -> str:

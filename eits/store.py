@@ -19,11 +19,11 @@ from eits import __version__
 
 @functools.lru_cache(maxsize=4)
 def code_hash(root: Path | None = None) -> str:
-    """SHA-256 (16 hex digits) of the package's source files (``root``: the package folder)
-    and version: any code change is a new key."""
+    """SHA-256 (16 hex digits) of the package's source files and page templates (``root``:
+    the package folder) and version: any code change is a new key."""
     root = Path(root) if root else Path(__file__).resolve().parent
     h = hashlib.sha256(__version__.encode())
-    for f in sorted(root.rglob("*.py")):
+    for f in sorted([*root.rglob("*.py"), *root.rglob("*.j2")]):  # code and templates
         h.update(str(f.relative_to(root)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]

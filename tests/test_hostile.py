@@ -293,7 +293,7 @@ def test_demo_rewrites_its_own_files_never_a_foreign_one(tmp_path, monkeypatch, 
     (["simulate", "patient", "o.cwa", "--hours", "0.05", "--set", "fs_rel_error=-1"],
      "fs_rel_error"),
     (["simulate", "cube", "o.cwa", "--device-id", "-1"], "--device-id -1"),
-    (["report", "study"], "not a patient"),
+    (["report", "study"], "names the folder reports/study/"),
     (["report", "--", "-p01"], "not leading"),
 ])
 def test_odd_arguments_are_one_line(argv, said, tmp_path, monkeypatch, project, capsys):
@@ -386,8 +386,8 @@ def test_import_of_the_page_libraries_before_threads(tmp_path):
     """The index's first pyplot figure and the page threads' imports of IPython raced
     (AttributeError: partially initialized module 'IPython'): the report imports them in
     its own thread first, so the threads find them whole."""
-    code = ("import sys\nfrom eits import reporting\nreporting._import_page_libraries()\n"
-            "import IPython, matplotlib.pyplot\n"
+    code = ("import sys\nfrom eits.reporting.build import _import_page_libraries\n"
+            "_import_page_libraries()\nimport IPython, matplotlib.pyplot\n"
             "assert hasattr(sys.modules['IPython'], 'get_ipython')\n"
             "assert 'papermill' in sys.modules and 'nbconvert' in sys.modules\nprint('ok')")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -437,7 +437,7 @@ def test_a_report_folder_never_replaces_the_data_folders(project, tmp_path):
         target = tmp_path / "other" / "data" / name
         target.mkdir(exist_ok=True)
         (target / "x1.CWA").write_bytes(b"MD")
-        with pytest.raises(fsutil.SafetyError, match="data/raw|did not write"):
+        with pytest.raises(fsutil.SafetyError, match="data/raw|did not write|data folder"):
             fsutil.refuse_reserved(target, root, "report")
 
 
@@ -638,3 +638,106 @@ def test_an_edited_first_hours_table_is_computed_again(project):
     edited.to_parquet(path)
     again = compare.first_hours_sectors(res)
     pd.testing.assert_frame_equal(again, table)
+
+
+# ------------------------------------------------- the fourth hostile pass (issue 28)
+def test_a_report_never_goes_into_another_studys_data_folders(project, tmp_path):
+    """M1: --out <other study>/data/interim, /data/sensors or /data was accepted (and a
+    matching id replaced that study's cache folder)."""
+    other = tmp_path / "other" / "data"
+    for sub in ("raw", "interim", "sensors"):
+        (other / sub).mkdir(parents=True)
+    for target in (other / "interim" / "p01", other / "sensors" / "p01", other / "p01",
+                   other):
+        with pytest.raises(fsutil.SafetyError, match="data folder|data/raw"):
+            fsutil.refuse_reserved(target, project, "report")
+    fsutil.refuse_reserved(tmp_path / "other" / "reports" / "p01", project, "report")
+
+
+def test_no_writer_replaces_a_registry_even_with_force(project, tmp_path, capsys):
+    """M2: eits convert ... <other study>/data/patients.toml --force replaced it; with a
+    broken registry in force, --force replaced files it protects."""
+    other = tmp_path / "other" / "data" / "patients.toml"
+    other.parent.mkdir(parents=True)
+    other.write_text('[patients.x]\nrecording = "data/raw/x.cwa"\n')
+    before = other.read_bytes()
+    src = str(project / "data" / "raw" / "p01.cwa")
+    assert main(["convert", src, str(other), "--force", "--format", "csv"]) == 2
+    assert "registry" in capsys.readouterr().err and other.read_bytes() == before
+    broken = other.with_name("typo.toml")
+    broken.write_text("[sensors.\n")  # a registry mid-edit: still one
+    assert fsutil.looks_like_registry(broken) and not fsutil.looks_like_registry(src)
+    mine = tmp_path / "mine.csv"
+    mine.write_text("mine")
+    with pytest.raises(fsutil.SafetyError, match="does not parse"):
+        fsutil.check_output(mine, "convert OUT", force=True, registry_broken=True)
+    assert mine.read_text() == "mine"
+
+
+def test_a_hand_edited_calibration_is_never_replaced_silently(tmp_path):
+    """M3: saving a calibration replaced a hand-edited data/sensors/<id>.toml."""
+    from eits.calibration import estimate_from_cube
+    from eits.io import read_cwa
+    from eits.simulate import SensorErrors, simulate_cube, write_simulation
+
+    write_simulation(simulate_cube(SensorErrors.random(np.random.default_rng(3)), seed=4,
+                                   device_id=77), tmp_path / "cube.cwa")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = estimate_from_cube(read_cwa(tmp_path / "cube.cwa")).calibration
+    path = cal.save(tmp_path / "sensors")
+    assert cal.save(tmp_path / "sensors") == path  # ours, unchanged: replaced
+    path.write_text(path.read_text() + "# checked by hand\n")
+    with pytest.raises(FileExistsError, match="did not write, or edited since"):
+        cal.save(tmp_path / "sensors")
+    assert path.read_text().endswith("# checked by hand\n")
+    cal.save(tmp_path / "sensors", force=True)
+    assert not path.read_text().endswith("# checked by hand\n")
+
+
+@pytest.mark.parametrize("pid", ["sensors", "Study", "SENSORS"])
+def test_the_toolkits_own_folder_names_are_no_ids(pid):
+    """M4: a patient 'sensors' took over reports/sensors/ (the calibration pages)."""
+    from eits.config import ConfigError, check_id
+
+    with pytest.raises(ConfigError, match="names the folder reports/"):
+        check_id(pid)
+
+
+def test_a_registry_time_outside_2000_2099_is_one_line(tmp_path):
+    """M5: surgery_end 1700-01-01 crashed 30 s later with an int64 overflow."""
+    from eits.config import ConfigError, load_registry
+
+    reg = tmp_path / "data" / "patients.toml"
+    reg.parent.mkdir(parents=True)
+    for year in ("1700", "9999"):
+        reg.write_text(f'[patients.p1]\nrecording = "data/raw/p1.cwa"\nsensor = 1\n'
+                       f'surgery_end = "{year}-01-01T00:00:00"\n')
+        with pytest.raises(ConfigError, match="outside 2000-2099"):
+            load_registry(reg, check_files=False)
+
+
+def test_a_page_another_command_wrote_makes_the_report_stale(project, tmp_path):
+    """L1: a notebook page written with --force over reports/p01/index.html left the report
+    'current' for good."""
+    from eits.reporting import build_patient_report
+    from eits.reporting.publish import is_current
+
+    out = build_patient_report("p01", tmp_path / "reports")
+    key = (out / ".eits-report").read_text().split("report ", 1)[1].split()[0]
+    assert is_current(out, key)
+    fsutil.write_text(out / "index.html", "<p>another page</p>", owned="notebook page")
+    assert not is_current(out, key)
+
+
+def test_the_study_and_clean_remove_what_killed_reports_left(project, tmp_path, capsys):
+    """L5: after kill -9 of a study, .<id>.partial-* folders stayed for good."""
+    reports = project / "reports"
+    reports.mkdir(exist_ok=True)
+    left = reports / ".p01.partial-abcd1234"
+    left.mkdir()
+    fsutil.write_text(left / "index.html", "<p>half</p>", owned="report")
+    assert main(["clean"]) == 0
+    assert not left.exists()

@@ -134,3 +134,25 @@ def test_every_setting_reaches_the_stage_key_and_the_provenance(project):
         else:
             untried.append(name)
     assert not untried, f"no valid other value tried for {untried}"
+
+
+@pytest.mark.parametrize("item, match", [
+    ("beta=-5", "beta = -5.0: must not be negative"),
+    ("beta=NaN", "expected a finite number"),
+    ("stationary.outlier_dps=Infinity", "expected a finite number"),
+    ("stationary.outlier_dps=-1", "must not be negative"),
+    ("micromotion.window_s=0", "must be > 0"),
+])
+def test_a_setting_out_of_range_is_one_line_before_anything_runs(project, item, match,
+                                                                   capsys):
+    """Fourth hostile pass: --set beta=NaN or -5 published a 0 % compliance report."""
+    from eits.cli import main
+
+    before = sorted(str(p) for p in (project / "reports").rglob("*")) \
+        if (project / "reports").exists() else []
+    assert main(["report", "p01", "--set", item]) == 2
+    err = capsys.readouterr().err
+    assert match in err and err.count("\n") == 1
+    after = sorted(str(p) for p in (project / "reports").rglob("*")) \
+        if (project / "reports").exists() else []
+    assert after == before

@@ -47,6 +47,9 @@ from eits.calibration.validate import (
 from eits.fsutil import file_sha256  # noqa: F401  (the one hash; re-exported)
 from eits.io import Recording
 
+#: The manifest group of the calibration files :meth:`SensorCalibration.save` writes.
+CALIBRATION_GROUP = "calibration"
+
 
 @dataclass
 class SensorCalibration:
@@ -112,17 +115,25 @@ class SensorCalibration:
         }
         return "# EITS sensor calibration (eits.calibration)\n" + tomli_w.dumps(doc)
 
-    def save(self, folder: str | os.PathLike | None = None) -> Path:
-        """Write ``<folder>/<device_id>.toml`` atomically (temporary file + os.replace).
+    def save(self, folder: str | os.PathLike | None = None, *, force: bool = False) -> Path:
+        """Write ``<folder>/<device_id>.toml`` atomically (temporary file + os.replace),
+        recorded in the folder's manifest.
 
         ``folder`` defaults to the registry's ``sensors_dir``. The values are checked
         first (:func:`check_values`): a file that :func:`load_calibration` would refuse
-        is never written.
+        is never written. An existing file is replaced only when the toolkit wrote it and
+        nobody edited it since (a hand-edited calibration is a person's), or with
+        ``force``; otherwise FileExistsError says so.
         """
         folder = Path(folder) if folder is not None else default_sensors_dir()
         path = folder / f"{self.device_id}.toml"
         check_values(self, str(path))
-        fsutil.write_text(path, self.to_toml())
+        if (path.exists() or path.is_symlink()) and not force and \
+                not fsutil.is_owned(path, group=CALIBRATION_GROUP):
+            raise FileExistsError(
+                f"{path}: a calibration the toolkit did not write, or edited since; move it "
+                "away (or save with force) to write the new one")
+        fsutil.write_text(path, self.to_toml(), owned=CALIBRATION_GROUP)
         return path
 
     @classmethod

@@ -20,6 +20,8 @@ DEFAULT_REGISTRY = Path(os.environ.get("EITS_REGISTRY", REPO_ROOT / "data" / "pa
 
 #: The pattern of patient and bench ids (see the module docstring).
 ID_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,63}$"
+#: Ids that name the toolkit's own folders of ``reports/`` (any case): never a patient's.
+RESERVED_IDS = {"study": "the study page", "sensors": "the sensors' calibration pages"}
 #: The pattern of sensor (device) ids: a decimal integer.
 SENSOR_ID_PATTERN = r"^[0-9]{1,10}$"
 _ID_RE = re.compile(ID_PATTERN[1:-1])
@@ -95,6 +97,9 @@ def check_id(value: str, kind: str = "patient") -> str:
             f"{kind} id {value!r}: ids may only contain letters, digits, '-', '_' and '.' "
             "('-' and '.' not leading), 1 to 64 characters, no spaces, path separators or "
             f"other characters (pattern {ID_PATTERN}); rename it, e.g. 'p01'")
+    if value.lower() in RESERVED_IDS:
+        raise ConfigError(f"{kind} id {value!r} names the folder reports/{value.lower()}/ "
+                          f"({RESERVED_IDS[value.lower()]}); rename it, e.g. 'p01'")
     return value
 
 

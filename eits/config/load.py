@@ -91,7 +91,7 @@ def _time(where: str, key: str, value) -> pd.Timestamp:
         if value.tzinfo is not None:
             raise ConfigError(f"{where}.{key}: a time-zone offset ({value.isoformat()}) is "
                               f"refused; {_ZONE_HINT}")
-        return pd.Timestamp(value)
+        return _in_range(where, key, pd.Timestamp(value))
     if isinstance(value, dt.date | dt.time):
         raise ConfigError(bad + "a date and a clock time are both needed; " + _ISO_HINT)
     if not isinstance(value, str):
@@ -111,7 +111,19 @@ def _time(where: str, key: str, value) -> pd.Timestamp:
     out = pd.Timestamp(ts)
     if frac:
         out += pd.Timedelta(int(frac.ljust(9, "0")), unit="ns")
-    return out
+    return _in_range(where, key, out)
+
+
+#: Registry times outside these years are typing errors (and beyond pandas' int64 span,
+#: 1677-2262, arithmetic would overflow): AX3/AX6 clocks run 2000-2063.
+_YEARS = (2000, 2100)
+
+
+def _in_range(where: str, key: str, ts: pd.Timestamp) -> pd.Timestamp:
+    if not _YEARS[0] <= ts.year < _YEARS[1]:
+        raise ConfigError(f"{where}.{key}: {ts.isoformat()} is outside {_YEARS[0]}-"
+                          f"{_YEARS[1] - 1}; correct the year")
+    return ts
 
 
 def _times(where: str, key: str, value) -> list[pd.Timestamp]:
@@ -263,12 +275,22 @@ def _patient(path: Path, root: Path, pid, t, check_files: bool) -> PatientEntry:
     if "periods_file" in t:
         periods_file = _path(where, "periods_file", t["periods_file"], root, check_files)
         real = periods_file.resolve()
-        for folder, what in (("interim", "the cache folder, which is deleted and rewritten"),
-                             ("raw", "the raw-data folder, which is never written")):
-            if real.is_relative_to((root / "data" / folder).resolve()):
+        for folder, what in ((("data", "interim"), "the cache folder, which is deleted and "
+                                                    "rewritten"),
+                             (("data", "raw"), "the raw-data folder, which is never written"),
+                             (("reports",), "the reports folder, whose files are replaced by "
+                                            "every run")):
+            if real.is_relative_to(root.joinpath(*folder).resolve()):
                 raise ConfigError(
-                    f"{where}.periods_file: {t['periods_file']!r} lies in data/{folder}/, "
+                    f"{where}.periods_file: {t['periods_file']!r} lies in {'/'.join(folder)}/, "
                     f"{what}; copy the reviewed CSV elsewhere, e.g. data/reviewed/{pid}.csv")
+        from eits import fsutil
+
+        if real.name in fsutil.owned_files(real.parent):  # an export, wherever it lies
+            raise ConfigError(
+                f"{where}.periods_file: {t['periods_file']!r} is a file the toolkit wrote (its "
+                "folder's manifest lists it) and replaces on the next run; copy the reviewed "
+                f"CSV elsewhere, e.g. data/reviewed/{pid}.csv")
         if periods_file.suffix.lower() != ".csv":
             raise ConfigError(f"{where}.periods_file: {t['periods_file']!r} is not a .csv file; "
                               "give the reviewed still-periods CSV")
@@ -405,5 +427,7 @@ def output_rules(registry=None) -> dict:
         except (ConfigError, OSError):
             path = Path(registry or os.environ.get("EITS_REGISTRY", DEFAULT_REGISTRY))
             path = path.absolute()
-            return {"protected": (path,), "raw_dirs": (path.parent / "raw",)}
-    return {"protected": tuple(reg.files()), "raw_dirs": (reg.raw_dir,)}
+            return {"protected": (path,), "raw_dirs": (path.parent / "raw",),
+                    "registry_broken": path.exists()}
+    return {"protected": tuple(reg.files()), "raw_dirs": (reg.raw_dir,),
+            "registry_broken": False}

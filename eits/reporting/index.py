@@ -116,14 +116,12 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     top_episodes : int
         How many of the longest deviation episodes to list.
     """
-    import html
 
     from eits import plots, wording
 
     ep = res.posture()
     s = Shown(summary)
     entry = res.patient
-    esc = html.escape
     facts = wording.patient_facts(entry, ep)
     sim = wording.simulated_note(entry)
     d_all = ep.window("all")
@@ -132,11 +130,7 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
         rings_deg=ep.params.rings_deg, title=plots.window_title(ep, "all", d_all)))
     reading = wording.sector_reading(ep)
     graft = wording.graft_table(ep, eye=getattr(entry, "operated_eye", None))
-    graft_html = (_table(graft) if graft is not None else
-                  "<p>Operated eye not in the registry (<code>operated_eye</code>): no graft "
-                  "table.</p>")
     eps = wording.episodes_table(ep, longest=top_episodes)
-    eps_html = (_table(eps) if len(eps) else "<p>No deviation episode.</p>")
     timeline = _png(plots.tilt_timeline(ep), dpi=80)
     head = [
         (f"within {s['headline_deg']:g} deg of supine, all", f"{s['compliance_all_pct']:.1f} %"),
@@ -170,49 +164,43 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     ]
     device = qc.get("device_id") or entry.sensor
     sensor_report = sensor_report or f"../sensors/{device}.html"
-    all_links = {**links, f"Sensor {device}: calibration report": sensor_report}
-    link_html = "<ul>" + "".join(f'<li><a href="{esc(f)}">{esc(t)}</a></li>'
-                                 for t, f in all_links.items()) + "</ul>"
     prov = [("eits version", __version__), ("git commit", git_commit()),
             ("processed result (cache key)", res.key), ("report run time", f"{run_s:.1f} s"),
             ("generated", _dt.datetime.now().replace(microsecond=0).isoformat())]
     prov += [(f"input sha256: {k}", _short(v)) for k, v in res.inputs.items()]
-    warn = "".join(f'<div class="warn">warning: {esc(w)}</div>'
-                   for w in [*res.warnings, *ep.warnings])
     rows = res.run_params.rows()
     third = -(-len(rows) // 3)
-    params_html = "".join(_table(rows[k:k + third], header=["parameter", "value"], cls="prov")
-                          for k in range(0, len(rows), third))
-    sim_html = f'<div class="sim">{esc(sim)}</div>' if sim else ""
-    title = f"EITS head-posture report: {esc(entry.id)}" + (" (simulated)" if sim else "")
+    title = f"EITS head-posture report: {entry.id}" + (" (simulated)" if sim else "")
+    from markupsafe import Markup
+
     from eits.safehtml import sanitise_page
 
-    return sanitise_page(f"""<!DOCTYPE html><html><head><meta charset="utf-8">
-<title>{title}</title><style>{_CSS}</style></head><body>
-<h1>{title}</h1>{sim_html}{_table(facts)}
-<p class="big">{s['compliance_all_pct']:.1f} % of {s['worn_h']:.1f} h worn within
-{s['headline_deg']:g} deg of supine</p>
-{warn}<h2>Where the head pointed</h2>
-<p class="read">{esc(reading)}</p>
-<div class="two keep"><img alt="sector plot, gravity form, % of worn time" src="{sector_img}"
- style="width:24em;max-width:100%">
-<div><h3>Graft support, {esc(str(getattr(entry, 'operated_eye', None) or 'unknown'))} eye</h3>
-<p class="small">The air bubble rises to the highest point of the anterior chamber; the lowest
-part of the graft is unsupported. Time each graft quadrant was unsupported by the bubble.</p>
-{graft_html}</div></div>
-<p class="small">Sector plot (gravity form): rings are the tilt from supine (&lt; 30, 30-60,
-60-90, &gt; 90 deg); the twelve sectors the direction of tilt, named by the lowest side of
-the head (chin down = head forward, as when sitting up). Each cell: % of the worn time.</p>
-<section class="keep"><h2>When it strayed</h2>
-<p>{s['episodes']} deviation episodes (beyond {s['headline_deg']:g} deg for 1 min or more),
-{s['episodes_total_min']:.0f} min in total; the longest
-{len(eps)}, longest first:</p>
-{eps_html}</section>
-<section class="keep"><h2>Tilt over 24 hours</h2>
-<img alt="tilt timeline" src="{timeline}" width="100%"></section>
-<section class="keep"><h2>Headline figures</h2>{_table(head)}</section>
-<section class="keep"><h2>Data quality</h2>{_table(quality)}</section>
-<section class="keep"><h2>Pages</h2>{link_html}</section>
-<section class="keep"><h2>Provenance</h2>{_table(prov, cls="prov")}</section>
-<h3>Parameters</h3><div class="two">{params_html}</div>
-</body></html>""", title=html.unescape(title))
+    page = _template("index.html.j2").render(
+        title=title, css=Markup(_CSS), sim=sim, facts=Markup(_table(facts)), s=s,
+        warnings=[*res.warnings, *ep.warnings], reading=reading, sector_img=sector_img,
+        eye=str(getattr(entry, "operated_eye", None) or "unknown"),
+        graft=Markup(_table(graft)) if graft is not None else None,
+        n_episodes=len(eps), episodes=Markup(_table(eps)), timeline=timeline,
+        headline=Markup(_table(head)), quality=Markup(_table(quality)),
+        links=[*links.items(), (f"Sensor {device}: calibration report", sensor_report)],
+        provenance=Markup(_table(prov, cls="prov")),
+        parameters=[Markup(_table(rows[k:k + third], header=["parameter", "value"],
+                                  cls="prov")) for k in range(0, len(rows), third)])
+    return sanitise_page(page, title=title)
+
+
+def _template(name: str):
+    """A page template of ``eits/reporting/templates`` (Jinja2, every value escaped unless
+    it is markup the code made, e.g. a table of :func:`_table`)."""
+    import jinja2
+
+    env = _ENV.get("env")
+    if env is None:
+        env = _ENV["env"] = jinja2.Environment(
+            loader=jinja2.PackageLoader("eits.reporting", "templates"),
+            autoescape=True, undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+        env.filters["num"] = lambda v, spec: format(v, spec)  # n/a for None (Shown)
+    return env.get_template(name)
+
+
+_ENV: dict = {}

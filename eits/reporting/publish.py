@@ -102,6 +102,24 @@ def _recover(out_root: Path, patient_id: str) -> None:
                 d.rmdir()
 
 
+def recover_all(out_root: Path, ids) -> list[str]:
+    """:func:`_recover` for each of ``ids`` whose report is not being built now (its lock
+    is free; a busy one is left to its run): the temporary folders a killed run left.
+    Returns the ids left alone."""
+    from eits import fsutil
+
+    busy = []
+    for pid in ids:
+        if not any(_temporary(out_root, pid, k) for k in ("old", "partial")):
+            continue
+        try:
+            with fsutil.exclusive(out_root / f".{pid}.lock", f"a report of patient {pid}"):
+                _recover(out_root, pid)
+        except fsutil.Busy:
+            busy.append(pid)
+    return busy
+
+
 def is_current(folder: Path, rkey: str) -> bool:
     """Whether the published report in ``folder`` is of report key ``rkey`` and whole: its
     marker names the key, and every page, the summary and the exports the manifest lists
@@ -113,7 +131,8 @@ def is_current(folder: Path, rkey: str) -> bool:
     listed = fsutil.owned_files(folder)
     need = {"index.html", "summary.json", MARKER, *(f"{n}.html" for n in PATIENT_NOTEBOOKS),
             *exports.EXPORT_FILES}
-    if not need <= set(listed) or fsutil.changed_owned(folder, group=OWNED):
+    if not need <= set(listed) or fsutil.changed_owned(folder, group=OWNED) or \
+            any(listed[n].get("group") != OWNED for n in need):  # another command's page
         return False
     try:
         return f"report {rkey}" in (folder / MARKER).read_text()

@@ -191,7 +191,7 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
     out_root.mkdir(parents=True, exist_ok=True)  # after the checks: nothing made if refused
     t0 = time.perf_counter()
     with fsutil.exclusive(out_root / f".{STUDY_DIR}.lock", "a study run"):
-        _recover(out_root)
+        _recover(out_root, reg.patients)
         failed = _read_json(final / "failed.json") or {}
         pl = plan(reg, out_root, failed=failed, retry_failed=p.retry_failed, jobs=p.jobs,
                   run_params=run_params)
@@ -237,12 +237,15 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
     return run
 
 
-def _recover(out_root: Path) -> None:
+def _recover(out_root: Path, patients=()) -> None:
     """Restore an old study folder left aside by an interrupted publish; delete the files
-    (only those a study run writes) of old and unfinished temporary study folders."""
+    (only those a study run writes) of old and unfinished temporary study folders, and
+    those of the ``patients``' reports a killed study left (each under its lock)."""
     from eits.reporting.publish import _recover as recover
+    from eits.reporting.publish import recover_all
 
     recover(out_root, STUDY_DIR)
+    recover_all(out_root, patients)
 
 
 def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, log,

@@ -122,7 +122,11 @@ def test_save_refuses_values_out_of_limits_and_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
     good = SensorCalibration.known(42, acc_offset_g=(0.01, 0.0, 0.0))
     path = good.save(tmp_path)
-    assert [p.name for p in tmp_path.iterdir()] == ["42.toml"]  # no temporary file left
+    from eits import fsutil
+
+    names = sorted(p.name for p in tmp_path.iterdir())  # no temporary file left
+    assert names == sorted(["42.toml", fsutil.MANIFEST, ".eits-manifest.lock"])
+    assert fsutil.is_owned(path, group="calibration")  # recorded: a later save may replace
     assert load_calibration(42, tmp_path).acc_offset_g == (0.01, 0.0, 0.0)
     assert path == tmp_path / "42.toml"
 

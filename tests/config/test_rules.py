@@ -268,6 +268,23 @@ def test_periods_file_errors(tmp_path, value, pattern):
           r"\[patients\.p01\]\.periods_file: ", pattern)
 
 
+def test_periods_file_in_a_report_or_written_by_the_toolkit_is_refused(tmp_path):
+    """Fourth hostile pass: a periods_file naming a report's export was deleted by eits
+    clean, or replaced by the next report (the reviewer's edit moved aside)."""
+    from eits import fsutil
+
+    (tmp_path / "reports" / "p1").mkdir(parents=True)
+    (tmp_path / "reports" / "p1" / "periods.csv").write_text("t_start_s,t_end_s\n")
+    fails(tmp_path, SENSOR + PATIENT + 'periods_file = "reports/p1/periods.csv"\n',
+          r"lies in reports/")
+    out = tmp_path / "elsewhere" / "p1"  # a report written with --out
+    out.mkdir(parents=True)
+    fsutil.write_text(out / "periods.csv", "t_start_s,t_end_s\n", owned="report")
+    (out / "periods.csv").write_text("t_start_s,t_end_s\n1,2\n")  # edited since
+    fails(tmp_path, SENSOR + PATIENT + f'periods_file = "{out / "periods.csv"}"\n',
+          r"a file the toolkit wrote")
+
+
 def test_periods_file_symlink_into_interim_refused(tmp_path):
     (tmp_path / "data" / "interim").mkdir(parents=True)
     (tmp_path / "data" / "interim" / "x.csv").write_text("t_start_s,t_end_s\n")
