@@ -9,6 +9,7 @@ from eits.io.dispatch import (
     detect_format,
     read_recording,
 )
+from eits.io.geneactiv import read_geneactiv
 from eits.io.gt3x import read_gt3x
 from eits.io.omgui import read_omgui_csv
 from eits.io.recording import DeviceInfo, Recording
@@ -16,5 +17,5 @@ from eits.io.recording import DeviceInfo, Recording
 __all__ = [
     "CwaFormatError", "CwaWarning", "DeviceInfo", "MissingExtraError", "ReadParams",
     "Recording", "RecordingFormatError", "RecordingWarning", "content_hash", "detect_format",
-    "read_cwa", "read_gt3x", "read_omgui_csv", "read_recording", "write_cwa",
+    "read_cwa", "read_geneactiv", "read_gt3x", "read_omgui_csv", "read_recording", "write_cwa",
 ]
