@@ -393,7 +393,6 @@ def _read_log(path: str, log: np.ndarray, info: _Info, params: ReadParams | None
         msgs.append(f"info.txt says {info.fs_hz:g} Hz, the PARAMETERS record {fs:g} Hz: "
                     "the record is used")
         info.fs_hz = fs
-    scale = scale or _default_scale(path, info.serial)
 
     is_act = good & ((typ == ACTIVITY) | (typ == ACTIVITY2)) & (size > 1)
     if not is_act.any() and (good & (typ == ACTIVITY3)).any():
@@ -401,6 +400,7 @@ def _read_log(path: str, log: np.ndarray, info: _Info, params: ReadParams | None
                       "which ActiGraph's public format does not document and only pygt3x "
                       "(GPL-3.0) decodes")
         return _read_pygt3x(path, params, fill)
+    scale = scale or _default_scale(path, info.serial)
     if (good & np.isin(typ, IMU_TYPES)).any():
         msgs.append("IMU records (gyroscope, magnetometer) are not read: gyr_dps is None")
     act = np.flatnonzero(is_act)
