@@ -146,8 +146,7 @@ def read_recording(path: str | os.PathLike, params: ReadParams | None = None) ->
         raise RecordingFormatError(
             path, None, f"not a recording format eits reads (by its content); accepted: "
             f"{ACCEPTED}")
-    if fmt is not None and hinted is not None and fmt != hinted and \
-            suffix not in FORMATS[fmt][0]:
+    if fmt is not None and hinted is not None and fmt != hinted:
         warnings.warn(f"{path}: named {suffix} but its content is a {FORMATS[fmt][1]}; read "
                       "as that", RecordingWarning, stacklevel=2)
     return _reader(fmt or hinted)(path, params)
