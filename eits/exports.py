@@ -9,8 +9,16 @@ described in ONE data dictionary, ``docs/exports.md``.
 
 CSV conventions (so a file loads without reading this code): UTF-8, comma separated,
 a header row, decimal point ``.``, booleans 1 (true) and 0 (false), missing values empty,
-date-times ``YYYY-MM-DD HH:MM:SS.ffffff`` on the sensor's local clock. The Parquet epoch table
-holds the same columns with their native types (booleans, timestamps).
+date-times ``YYYY-MM-DD HH:MM:SS.ffffff`` on the sensor's local clock; with a study time
+zone (registry ``[study] timezone``) the right local time in ISO 8601 with its offset,
+``YYYY-MM-DDTHH:MM:SS.ffffff+HH:MM``, so the hour the clocks change is neither lost nor
+doubled. The Parquet epoch table holds the same columns with their native types
+(booleans, timestamps, zone-aware with a study time zone).
+
+:func:`deidentified` gives the same tables for a statistician outside the hospital: times
+as hours since the end of surgery, no calendar date, clock time, device serial, file
+name or free text (docs/exports.md, "De-identified export"); :func:`check_deidentified`
+refuses a file that still holds one.
 
 Every file is written atomically (:func:`eits.fsutil.atomic_path`: a temporary file in
 the same folder, then :func:`os.replace`).
@@ -18,8 +26,10 @@ the same folder, then :func:`os.replace`).
 
 from __future__ import annotations
 
+import io
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +38,8 @@ import pandas as pd
 from eits import fsutil, posture
 
 __all__ = ["EXPORT_FILES", "FILES", "PERIOD_EXPORT_COLUMNS", "quality", "tables",
-           "write_exports", "drift_fallbacks"]
+           "write_exports", "drift_fallbacks", "deidentified", "check_deidentified",
+           "export_bytes"]
 
 #: Export file name -> what it holds (the section of docs/exports.md describing it).
 FILES = {
@@ -123,10 +134,8 @@ def _periods(periods: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index(drop=True)
 
 
-def tables(res, ep: posture.Epochs | None = None) -> dict:
-    """Every export of a processed result, in memory: file name -> DataFrame (the two
-    epoch files share one table) or, for ``quality.json``, a dict."""
-    ep = ep if ep is not None else res.posture()
+def _device_tables(res, ep: posture.Epochs) -> dict:
+    """The exports with every date-time on the device clock."""
     epochs = posture.export_epochs(ep)
     comp = posture.compliance(ep)
     comp.index.name = "window"
@@ -139,6 +148,151 @@ def tables(res, ep: posture.Epochs | None = None) -> dict:
         "periods.csv": _periods(res.periods),
         "quality.json": quality(res, ep),
     }
+
+
+#: The date-time columns of each export (device clock in memory, right local time written).
+TIME_COLUMNS = {"epochs.csv": ("time",), "episodes.csv": ("start",),
+                "off_head.csv": ("start", "end"), "periods.csv": ("start", "end")}
+
+
+def _first_clock(ep: posture.Epochs) -> pd.Series:
+    """Device-clock time of the first included epoch of each hour since surgery (the
+    hourly table's ``clock``), indexed by the hour."""
+    d = ep.df[ep.df["included"]]
+    return d["clock"].groupby(np.floor(d["hours_since_surgery"]).astype(int)).first()
+
+
+def tables(res, ep: posture.Epochs | None = None) -> dict:
+    """Every export of a processed result, in memory: file name -> DataFrame (the two
+    epoch files share one table) or, for ``quality.json``, a dict. Date-times are the
+    right local time (:meth:`eits.config.PatientEntry.local`: zone-aware with a study time
+    zone, corrected by ``clock_offset_s``); the device clock's own when the registry gives
+    neither."""
+    ep = ep if ep is not None else res.posture()
+    out = _device_tables(res, ep)
+    entry = res.patient
+    if getattr(entry, "clock", None) is None:
+        return out
+    for name, cols in TIME_COLUMNS.items():
+        df = out[name]
+        for c in cols:
+            df[c] = entry.local(pd.to_datetime(df[c]))
+    hr = out["hourly.csv"]
+    if len(hr):
+        first = entry.local(_first_clock(ep))
+        hr["clock"] = first.reindex(hr["hour"].to_numpy()).dt.strftime("%H:%M").to_numpy()
+    return out
+
+
+# =========================================================================== de-identified
+#: ``quality.json`` keys a de-identified export leaves out (ids, serial, dates, file
+#: names, free text) and the one it adds instead of the reviewed file's name.
+DEIDENTIFIED_DROPPED_QUALITY = ("key", "device_id", "calibration_date",
+                                "periods_reviewed_file", "warnings")
+
+
+def _hours_since(times, surgery_end: pd.Timestamp) -> np.ndarray:
+    """Device-clock times as hours since the end of surgery."""
+    t = pd.to_datetime(pd.Series(times))
+    return ((t - surgery_end).dt.total_seconds() / 3600).to_numpy(np.float64)
+
+
+def deidentified(res, ep: posture.Epochs | None = None, *, code: str,
+                 hour_of_day: bool = True) -> dict:
+    """The exports of :func:`tables` for use outside the hospital (docs/exports.md,
+    "De-identified export"): every date-time as hours since the end of surgery, no
+    calendar date or clock time (with ``hour_of_day`` the local clock hour 0-23 stays, as
+    ``hour of day`` in the epoch and hourly tables), the patient as ``code``, no cache key,
+    device serial, calibration date, file name or warning text.
+    """
+    ep = ep if ep is not None else res.posture()
+    out = _device_tables(res, ep)
+    t0 = pd.Timestamp(ep.surgery_end)
+    entry = res.patient
+
+    def local_hour(times) -> np.ndarray:
+        local = entry.local(pd.to_datetime(pd.Series(times)))
+        return local.dt.hour.to_numpy(np.int8)
+
+    epochs = out["epochs.csv"].drop(columns=["time"])
+    if hour_of_day:
+        at = epochs.columns.get_loc("hours since surgery (h)") + 1
+        epochs.insert(at, "hour of day", local_hour(ep.df["clock"].to_numpy()))
+    hr = out["hourly.csv"].drop(columns=["clock"], errors="ignore")
+    if hour_of_day:
+        first = _first_clock(ep).reindex(hr["hour"].to_numpy()) if len(hr) else []
+        hr.insert(1 if len(hr.columns) else 0, "hour of day",
+                  local_hour(np.asarray(first, dtype="datetime64[ns]")))
+    spells = out["off_head.csv"]
+    spells = pd.DataFrame({"start_hours_since_surgery": _hours_since(spells["start"], t0),
+                           "end_hours_since_surgery": _hours_since(spells["end"], t0),
+                           **{c: spells[c].to_numpy() for c in ("duration_min", "source",
+                                                                 "reason")}})
+    periods = out["periods.csv"]
+    periods = pd.DataFrame({"start_hours_since_surgery": _hours_since(periods["start"], t0),
+                            "end_hours_since_surgery": _hours_since(periods["end"], t0),
+                            **{c: periods[c].to_numpy() for c in periods.columns
+                               if c not in ("start", "end", "t_start_s", "t_end_s")}})
+    q = {k: v for k, v in out["quality.json"].items() if k not in DEIDENTIFIED_DROPPED_QUALITY}
+    q["patient"] = code
+    q["periods_reviewed"] = out["quality.json"].get("periods_reviewed_file") is not None
+    return {"epochs.csv": epochs, "epochs.parquet": epochs, "hourly.csv": hr,
+            "episodes.csv": out["episodes.csv"].drop(columns=["start"]),
+            "off_head.csv": spells, "compliance.csv": out["compliance.csv"],
+            "periods.csv": periods, "quality.json": q}
+
+
+#: What no de-identified file may hold: a calendar date (ISO, day-first or month-first)
+#: or a clock time.
+_IDENTIFYING = {
+    "a calendar date": re.compile(r"\d{4}-\d{1,2}-\d{1,2}|\b\d{1,2}[/.-]\d{1,2}[/.-]\d{2,4}\b"),
+    "a clock time": re.compile(r"\b\d{1,2}:\d{2}\b"),
+}
+
+
+def _strings(table) -> list[str]:
+    """The column names and text cells of a table (keys and text values of a dict)."""
+    if isinstance(table, dict):
+        return [str(k) for k in table] + [v for v in table.values() if isinstance(v, str)]
+    out = [str(c) for c in table.columns]
+    for c in table.columns:
+        if table[c].dtype == object or pd.api.types.is_string_dtype(table[c].dtype):
+            out += [v for v in table[c].dropna().unique() if isinstance(v, str)]
+    return out
+
+
+def check_deidentified(name: str, table, words=()) -> None:
+    """Raise ValueError naming ``name`` if a de-identified export file (a DataFrame, or
+    the dict of ``quality.json``) holds a calendar date or a clock time anywhere in its
+    written form, or one of ``words`` (the study's patient ids, device serials, annotation
+    texts) as a whole word in a column name or a text cell."""
+    text = export_bytes(name.replace(".parquet", ".csv"), table).decode("utf-8")
+    for what, pattern in _IDENTIFYING.items():
+        m = pattern.search(text)
+        if m:
+            raise ValueError(f"de-identified {name} holds {what} ({m.group(0)!r}); nothing "
+                             "identifying may leave in it: remove the registry value that "
+                             "carries it (a covariate, say)")
+    cells = _strings(table)
+    for w in {str(w).strip() for w in words} - {""}:
+        word = re.compile(rf"(?<![\w.-]){re.escape(w)}(?![\w-]|\.\w)")
+        if any(word.search(c) for c in cells):
+            raise ValueError(f"de-identified {name} holds the identifier {w!r}; nothing "
+                             "identifying may leave in it")
+
+
+def export_bytes(name: str, table) -> bytes:
+    """One export file's content (the conventions of :func:`write_exports`)."""
+    if name.endswith(".json"):
+        return json.dumps(table, indent=1, allow_nan=False).encode("utf-8")
+    if name.endswith(".parquet"):
+        df = table.copy()
+        df.attrs = {}
+        buf = io.BytesIO()
+        df.to_parquet(buf, index=False)
+        return buf.getvalue()
+    return _for_csv(table).to_csv(index=False, float_format="%.6f", date_format=_TIME_FMT,
+                                  lineterminator="\n").encode("utf-8")
 
 
 #: A text cell starting with one of these is a formula to a spreadsheet (CSV injection).
@@ -159,6 +313,10 @@ def _for_csv(df: pd.DataFrame) -> pd.DataFrame:
     for a formula prefixed with ``'`` (:func:`as_text_cell`); everything else unchanged."""
     out = df.copy()
     for c in out.columns:
+        if isinstance(out[c].dtype, pd.DatetimeTZDtype):  # ISO 8601 with the offset
+            iso = out[c].dt.strftime("%Y-%m-%dT%H:%M:%S.%f%z")
+            out[c] = iso.str.slice(0, -2) + ":" + iso.str.slice(-2)
+            continue
         if (out[c].dtype == object or pd.api.types.is_string_dtype(out[c].dtype)) and \
                 out[c].map(lambda v: isinstance(v, str) and v.startswith(_FORMULA_START)).any():
             out[c] = out[c].map(as_text_cell)
@@ -220,11 +378,13 @@ def write_exports(res, folder: str | os.PathLike, *, ep: posture.Epochs | None =
 
 
 def read_csv(path: str | os.PathLike, time_columns=("time", "start", "end")) -> pd.DataFrame:
-    """Read an export CSV back (date-time columns parsed), as a user would in pandas."""
+    """Read an export CSV back (date-time columns parsed), as a user would in pandas; times
+    written with their offset come back as UTC (``tz_convert`` gives local time)."""
     df = pd.read_csv(path)
     for c in time_columns:
         if c in df and not pd.api.types.is_datetime64_any_dtype(df[c]) and (
                 pd.api.types.is_string_dtype(df[c]) or df[c].isna().all()):
-            df[c] = pd.to_datetime(df[c], format="ISO8601")
+            aware = df[c].dropna().astype(str).str.contains(r"[+-]\d{2}:\d{2}$").any()
+            df[c] = pd.to_datetime(df[c], format="ISO8601", utc=bool(aware))
     return df
 

@@ -330,6 +330,7 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                 rec_sha = wait_hash()
                 timings["hash"] += time.perf_counter() - t_wait
         key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
+        entry = entry.on_device_clock(float(rec.t_s[0]))  # the registry's times, device clock
         faults = _find_faults(rec, p)
         done("read")
         step("calibrate")
@@ -657,7 +658,7 @@ def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
     epochs = pd.read_parquet(folder / f"{key}.epochs.parquet")
     epochs.attrs["epoch_s"] = float(meta["epoch_s"])  # written with every result
     return Processed(
-        patient=entry, key=key, epochs=epochs,
+        patient=entry.on_device_clock(float(epochs["t_s"].iloc[0])), key=key, epochs=epochs,
         periods=pd.read_parquet(folder / f"{key}.periods.parquet"),
         model_table=pd.read_parquet(folder / f"{key}.model.parquet"),
         calibration=SensorCalibration.from_toml(meta["calibration"]),

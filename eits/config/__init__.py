@@ -20,10 +20,16 @@ an id given on the command line.
 
 Times
 -----
-Clock times are the sensor's local clock, without a time zone: ISO 8601
-``YYYY-MM-DDTHH:MM[:SS]`` strings (``"2026-03-02T11:30:00"``) or TOML local
-date-times (``2026-03-02T11:30:00`` unquoted). Day-first or month-first dates
-(``"02/03/2026"``) and time-zone offsets (``Z``, ``+01:00``) are refused.
+Clock times are ISO 8601 ``YYYY-MM-DDTHH:MM[:SS]`` strings (``"2026-03-02T11:30:00"``)
+or TOML local date-times (``2026-03-02T11:30:00`` unquoted); day-first or month-first
+dates (``"02/03/2026"``) are refused. Without a ``[study] timezone`` they are the
+sensor's local clock, and a time-zone offset (``Z``, ``+01:00``) is refused. With one
+(``"Europe/Amsterdam"``) they are the ward's wall clock in that zone, resolved at load
+to one instant each (:mod:`eits.config.clock`: a time the zone skips is refused, one it
+shows twice needs ``{ time = "...", fold = 0 or 1 }`` or an offset) and converted to
+the device clock when the recording's start is known
+(:meth:`PatientEntry.on_device_clock`). ``clock_offset_s`` corrects a device clock
+known to be wrong. docs/registry.md, "Times", has the rules and an example.
 
 Paths
 -----
@@ -36,6 +42,7 @@ from eits.config.entries import (
     CUBE_PROTOCOLS,
     DEFAULT_REGISTRY,
     DEFAULT_WEAR_H,
+    DERIVED_FIELDS,
     ID_PATTERN,
     REPO_ROOT,
     SENSOR_ID_PATTERN,
@@ -44,10 +51,12 @@ from eits.config.entries import (
     PatientEntry,
     Registry,
     SensorEntry,
+    StudyEntry,
     check_id,
 )
 from eits.config.load import load_registry, output_rules
 
-__all__ = ["CUBE_PROTOCOLS", "DEFAULT_REGISTRY", "DEFAULT_WEAR_H", "ID_PATTERN", "REPO_ROOT",
-           "SENSOR_ID_PATTERN", "BenchEntry", "ConfigError", "PatientEntry", "Registry",
-           "SensorEntry", "check_id", "load_registry", "output_rules"]
+__all__ = ["CUBE_PROTOCOLS", "DEFAULT_REGISTRY", "DEFAULT_WEAR_H", "DERIVED_FIELDS",
+           "ID_PATTERN", "REPO_ROOT", "SENSOR_ID_PATTERN", "BenchEntry", "ConfigError",
+           "PatientEntry", "Registry", "SensorEntry", "StudyEntry", "check_id",
+           "load_registry", "output_rules"]

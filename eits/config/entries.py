@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pandas as pd
@@ -50,7 +50,13 @@ _ISO_HINT = ("write an ISO 8601 local clock time YYYY-MM-DDTHH:MM[:SS], e.g. "
              "\"2026-03-02T11:30:00\" (or a TOML local date-time); day-first or month-first "
              "dates like \"02/03/2026\" are refused")
 _ZONE_HINT = ("the sensor clock is local time without a zone; write the local clock time "
-              "without 'Z' or an offset, e.g. \"2026-03-02T11:30:00\"")
+              "without 'Z' or an offset, e.g. \"2026-03-02T11:30:00\" (or set [study] "
+              "timezone: then a time may carry its offset)")
+#: Fields of :class:`PatientEntry` that are no keys of a patient's table: ``timezone`` is
+#: the ``[study]`` table's, ``clock`` is set by :meth:`PatientEntry.on_device_clock`.
+DERIVED_FIELDS = ("timezone", "clock")
+#: The study key file (patient id -> code of the de-identified exports), beside the registry.
+STUDY_KEY_FILE = "study_key.csv"
 
 
 class ConfigError(ValueError):
@@ -125,6 +131,34 @@ class SensorEntry:
 
 
 @dataclass(frozen=True)
+class StudyEntry:
+    """The study, ``[study]`` (optional): how its times are written and exported.
+
+    Attributes
+    ----------
+    timezone : str or None, default None
+        Key ``timezone``: the IANA time zone the registry's times are written in
+        (``"Europe/Amsterdam"``): the ward's wall clock, which follows daylight saving.
+        None: every registry time is the device clock's own (no conversion).
+    device_clock : str or None, default None
+        Key ``device_clock``: the UTC offset ``"+HH:MM"`` every device clock was set to at
+        configuration (a study that always configures in standard time or UTC); needs
+        ``timezone``. None: the zone's offset at each recording's start.
+    deidentify : bool, default False
+        Key ``deidentify``: ``eits study`` also writes the de-identified export (as
+        ``eits study --deidentify``).
+    hour_of_day : bool, default True
+        Key ``hour_of_day``: the de-identified export keeps an ``hour of day`` column (local
+        clock hour, 0-23) in the epoch and hourly tables; false leaves it out.
+    """
+
+    timezone: str | None = None
+    device_clock: str | None = None
+    deidentify: bool = False
+    hour_of_day: bool = True
+
+
+@dataclass(frozen=True)
 class PatientEntry:
     """A patient, ``[patients.<id>]`` (pseudonymised id only).
 
@@ -165,6 +199,20 @@ class PatientEntry:
     periods_file : Path or None, default None
         Key ``periods_file``: a reviewed still-periods CSV (columns ``t_start_s``,
         ``t_end_s``); not inside ``data/interim/`` (the cache) or ``data/raw/``.
+    device_clock : str or None, default None
+        Key ``device_clock``: the UTC offset ``"+HH:MM"`` this device's clock was set to at
+        configuration; needs ``[study] timezone``. None: the ``[study]`` table's
+        ``device_clock``, else the zone's offset at the recording's start.
+    clock_offset_s : float, default 0
+        Key ``clock_offset_s``: how far the device clock was ahead of the right time, s
+        (negative: behind); every registry time of the entry is moved by it onto the
+        device clock, and exports show the right time.
+    timezone : str or None
+        The ``[study]`` table's ``timezone`` (not a patient key): with one, the times
+        above are zone-aware instants until :meth:`on_device_clock`.
+    clock : DeviceClock or None
+        Attribute ``clock``, set by :meth:`on_device_clock` (not a registry key): the
+        device clock the times were converted to; None while they are the registry's.
     study : dict, default {}
         Table ``[patients.<id>.study]``, the study variables, only the keys given:
         ``graft_detachment`` (bool), ``rebubbling`` (bool), ``outcome_notes`` (str),
@@ -188,6 +236,35 @@ class PatientEntry:
     remounts: tuple[pd.Timestamp, ...] = ()
     periods_file: Path | None = None
     study: dict = field(default_factory=dict, hash=False)
+    device_clock: str | None = None
+    clock_offset_s: float = 0.0
+    timezone: str | None = None
+    clock: object = None  # DeviceClock, set by on_device_clock
+
+    def on_device_clock(self, start_s: float) -> PatientEntry:
+        """This entry with every registry time (``surgery_end``, ``sensor_removed``,
+        ``off_head``, ``remounts``) as a naive time on the recording's device clock, the
+        recording starting at ``start_s`` (s since 1970, device clock); ``clock`` says how
+        (:class:`eits.config.clock.DeviceClock`). The entry itself when there is nothing
+        to convert (no ``[study] timezone``, no ``clock_offset_s``) or it was converted."""
+        from eits.config.clock import DeviceClock
+
+        if self.clock is not None or (self.timezone is None and not self.clock_offset_s):
+            return self
+        clock = DeviceClock.at_start(self.timezone, self.device_clock, self.clock_offset_s,
+                                     start_s)
+        on = clock.to_device
+        return replace(
+            self, surgery_end=on(self.surgery_end),
+            sensor_removed=None if self.sensor_removed is None else on(self.sensor_removed),
+            off_head=tuple((on(a), on(b)) for a, b in self.off_head),
+            remounts=tuple(on(t) for t in self.remounts), clock=clock)
+
+    def local(self, device_times):
+        """Device-clock times (a Timestamp or a datetime Series) as the right local times:
+        zone-aware in the study zone after :meth:`on_device_clock` with a zone, shifted
+        by ``clock_offset_s`` without one; unchanged when nothing was converted."""
+        return device_times if self.clock is None else self.clock.to_local(device_times)
 
     @property
     def removed(self) -> pd.Timestamp:
@@ -239,6 +316,7 @@ class Registry:
     sensors: dict[int, SensorEntry] = field(default_factory=dict)
     patients: dict[str, PatientEntry] = field(default_factory=dict)
     bench: dict[str, BenchEntry] = field(default_factory=dict)
+    study: StudyEntry = field(default_factory=StudyEntry)
 
     @property
     def root(self) -> Path:
@@ -257,6 +335,12 @@ class Registry:
     def raw_dir(self) -> Path:
         """``<root>/data/raw``: the raw recordings (never written)."""
         return self.root / "data" / "raw"
+
+    @property
+    def key_file(self) -> Path:
+        """``<root>/data/study_key.csv``: each patient id's code in the de-identified
+        exports; it stays in the study folder (never in an export)."""
+        return self.root / "data" / STUDY_KEY_FILE
 
     def relative(self, path: str | os.PathLike) -> str:
         """``path`` as shown in reports and metadata: relative to :attr:`root`, posix form.
@@ -286,8 +370,9 @@ class Registry:
 
     def files(self) -> list[Path]:
         """The registry file and every file it names (recordings, truth files, reviewed
-        periods, cube recordings): what no writer of the toolkit ever replaces."""
-        out = [self.path]
+        periods, cube recordings) and the study key file: what no writer of the toolkit
+        ever replaces (the study run only adds codes to the key file)."""
+        out = [self.path, self.key_file]
         for e in [*self.patients.values(), *self.bench.values(), *self.sensors.values()]:
             for name in ("recording", "truth", "periods_file", "cube_recording"):
                 v = getattr(e, name, None)

@@ -24,11 +24,13 @@ from eits.config.entries import (
     _ZONE_RE,
     CUBE_PROTOCOLS,
     DEFAULT_REGISTRY,
+    DERIVED_FIELDS,
     BenchEntry,
     ConfigError,
     PatientEntry,
     Registry,
     SensorEntry,
+    StudyEntry,
     check_id,
 )
 
@@ -39,13 +41,17 @@ def _key(k) -> str:
 
 
 def _allowed(cls) -> set[str]:
-    return {f.name for f in fields(cls)} - {"id", "device_id"}
+    derived = DERIVED_FIELDS if cls is PatientEntry else ()
+    return {f.name for f in fields(cls)} - {"id", "device_id", *derived}
 
 
 def _check(where: str, table, cls, required: set[str]) -> None:
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: expected a table of keys, found {table!r}")
     unknown = set(table) - _allowed(cls)
+    if "timezone" in unknown and cls is not StudyEntry:
+        raise ConfigError(f"{where}.timezone: the time zone is the study's; write it once in "
+                          "the [study] table, timezone = \"Europe/Amsterdam\"")
     if unknown:
         raise ConfigError(
             f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_allowed(cls))}"
@@ -84,22 +90,37 @@ def _path(where: str, key: str, value, root: Path, check: bool) -> Path:
     return p
 
 
-def _time(where: str, key: str, value) -> pd.Timestamp:
-    """A local clock time: ISO 8601 string or TOML local date-time, never a zone."""
+_OFFSET_SUFFIX_RE = re.compile(r"(.*?)\s*(?:([Zz])|([+-])(\d{2}):?(\d{2})?)")
+
+
+def _wall_time(where: str, key: str, value, offsets: bool
+               ) -> tuple[dt.datetime, pd.Timedelta, float | None]:
+    """A written clock time as (naive whole-second datetime, sub-second part, UTC offset
+    in s or None); an offset only where ``offsets`` allows one (a study time zone)."""
     bad = f"{where}.{key}: not a date-time ({value!r}); "
     if isinstance(value, dt.datetime):
-        if value.tzinfo is not None:
+        off = value.utcoffset()
+        if off is not None and not offsets:
             raise ConfigError(f"{where}.{key}: a time-zone offset ({value.isoformat()}) is "
                               f"refused; {_ZONE_HINT}")
-        return pd.Timestamp(value)
+        naive = value.replace(tzinfo=None)
+        return (naive.replace(microsecond=0), pd.Timedelta(microseconds=naive.microsecond),
+                None if off is None else off.total_seconds())
     if isinstance(value, dt.date | dt.time):
         raise ConfigError(bad + "a date and a clock time are both needed; " + _ISO_HINT)
     if not isinstance(value, str):
         raise ConfigError(bad + _ISO_HINT)
-    s = value.strip()
+    s, off = value.strip(), None
     if _ZONE_RE.fullmatch(s):
-        raise ConfigError(f"{where}.{key}: a time-zone offset ({value!r}) is refused; "
-                          f"{_ZONE_HINT}")
+        m = _OFFSET_SUFFIX_RE.fullmatch(s)
+        if not offsets:
+            raise ConfigError(f"{where}.{key}: a time-zone offset ({value!r}) is refused; "
+                              f"{_ZONE_HINT}")
+        if m is None:
+            raise ConfigError(f"{where}.{key}: write the offset as +HH:MM (or Z), e.g. "
+                              f"\"2026-10-25T02:30:00+01:00\", found {value!r}")
+        s, z, sign, hh, mm = m.groups()
+        off = 0.0 if z else (1 if sign == "+" else -1) * (3600.0 * int(hh) + 60 * int(mm or 0))
     m = _DATETIME_RE.fullmatch(s)
     if not m:
         raise ConfigError(bad + _ISO_HINT)
@@ -108,17 +129,43 @@ def _time(where: str, key: str, value) -> pd.Timestamp:
         ts = dt.datetime(int(y), int(mo), int(d), int(h), int(mi), int(sec or 0))
     except ValueError as exc:
         raise ConfigError(bad + f"{exc}; " + _ISO_HINT) from exc
-    out = pd.Timestamp(ts)
-    if frac:
-        out += pd.Timedelta(int(frac.ljust(9, "0")), unit="ns")
-    return out
+    return ts, pd.Timedelta(int(frac.ljust(9, "0")) if frac else 0, unit="ns"), off
 
 
-def _times(where: str, key: str, value) -> list[pd.Timestamp]:
+def _time(where: str, key: str, value, zone=None) -> pd.Timestamp:
+    """A clock time: ISO 8601 string or TOML local date-time. Without a study ``zone``,
+    the device's local clock, never with a zone (a naive Timestamp). With one, a wall-clock
+    time of the zone resolved to one instant (:func:`eits.config.clock.in_zone`; a
+    zone-aware Timestamp): an offset may be written, or ``{ time = "...", fold = 0 }``."""
+    fold = None
+    if isinstance(value, dict):
+        if zone is None:
+            raise ConfigError(f"{where}.{key}: {{ time, fold }} is for a time that happens "
+                              "twice in the [study] timezone, and there is none; write the "
+                              "time as a string, e.g. \"2026-03-02T11:30:00\"")
+        if set(value) != {"time", "fold"} or not (
+                isinstance(value["fold"], int) and not isinstance(value["fold"], bool)
+                and value["fold"] in (0, 1)):
+            raise ConfigError(f"{where}.{key}: expected {{ time = \"YYYY-MM-DDTHH:MM\", "
+                              f"fold = 0 or 1 }} (fold 0: the first of a time shown twice, "
+                              f"1: the second), found {value!r}")
+        fold, value = value["fold"], value["time"]
+    naive, frac, off = _wall_time(where, key, value, offsets=zone is not None)
+    if fold is not None and off is not None:
+        raise ConfigError(f"{where}.{key}: {value!r} has an offset and a fold; either says "
+                          "which of a time shown twice is meant: give one of them")
+    if zone is None:
+        return pd.Timestamp(naive) + frac
+    from eits.config.clock import in_zone
+
+    return in_zone(f"{where}.{key}", value, naive, zone, fold=fold, offset_s=off) + frac
+
+
+def _times(where: str, key: str, value, zone=None) -> list[pd.Timestamp]:
     if not isinstance(value, list):
         raise ConfigError(f"{where}.{key}: expected a list of local clock times, found "
                           f"{value!r}; e.g. {key} = [\"2026-03-02T15:00:00\"]")
-    return [_time(where, f"{key}[{i}]", v) for i, v in enumerate(value)]
+    return [_time(where, f"{key}[{i}]", v, zone) for i, v in enumerate(value)]
 
 
 def _clock(where: str, key: str, value) -> tuple[str, str]:
@@ -222,20 +269,71 @@ def _study(where: str, table, operated_eye: str | None) -> dict:
     return out
 
 
-def _patient(path: Path, root: Path, pid, t, check_files: bool) -> PatientEntry:
+def _study_settings(path: Path, t) -> StudyEntry:
+    """The ``[study]`` table."""
+    from eits.config import clock
+
+    where = f"{path}: [study]"
+    _check(where, t, StudyEntry, set())
+    tz = t.get("timezone")
+    if tz is not None:
+        clock.zone(f"{where}.timezone", tz)
+    dev = t.get("device_clock")
+    if dev is not None:
+        if tz is None:
+            raise ConfigError(f"{where}.device_clock: {dev!r} needs the study's timezone (the "
+                              "zone the registry's times are written in); add timezone = "
+                              "\"Europe/Amsterdam\" or remove device_clock")
+        clock.utc_offset(f"{where}.device_clock", dev)
+    for k in ("deidentify", "hour_of_day"):
+        if k in t and not isinstance(t[k], bool):
+            raise ConfigError(f"{where}.{k}: expected true or false, found {t[k]!r}")
+    return StudyEntry(timezone=tz, device_clock=dev, deidentify=t.get("deidentify", False),
+                      hour_of_day=t.get("hour_of_day", True))
+
+
+def _device_clock(where: str, t, study: StudyEntry) -> tuple[str | None, float]:
+    """A patient's ``device_clock`` (its own or the study's) and ``clock_offset_s``."""
+    from eits.config import clock
+
+    dev = study.device_clock
+    if "device_clock" in t:
+        if study.timezone is None:
+            raise ConfigError(f"{where}.device_clock: {t['device_clock']!r} needs the "
+                              "study's timezone (the zone the registry's times are written "
+                              "in); add [study] timezone = \"Europe/Amsterdam\" or remove "
+                              "device_clock")
+        dev = clock.utc_offset(f"{where}.device_clock", t["device_clock"])
+    off = t.get("clock_offset_s", 0.0)
+    if not _is_num(off):
+        raise ConfigError(f"{where}.clock_offset_s: expected a number of seconds (how far "
+                          f"the device clock was ahead of the right time, negative when "
+                          f"behind), found {off!r}; e.g. clock_offset_s = 300")
+    return dev, float(off)
+
+
+def _patient(path: Path, root: Path, pid, t, check_files: bool,
+             study: StudyEntry | None = None) -> PatientEntry:
     where = f"{path}: [patients.{_key(pid)}]"
     try:
         check_id(pid, "patient")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     _check(where, t, PatientEntry, {"recording", "sensor", "surgery_end"})
+    study = study or StudyEntry()
     eye = t.get("operated_eye")
     if eye is not None and eye not in ("left", "right"):
         raise ConfigError(f"{where}.operated_eye: expected \"left\" or \"right\", found {eye!r}")
-    surgery_end = _time(where, "surgery_end", t["surgery_end"])
+    device_clock, clock_offset_s = _device_clock(where, t, study)
+    zone = None
+    if study.timezone is not None:
+        from eits.config.clock import zone as _zone
+
+        zone = _zone(f"{path}: [study].timezone", study.timezone)
+    surgery_end = _time(where, "surgery_end", t["surgery_end"], zone)
     removed = None
     if "sensor_removed" in t:
-        removed = _time(where, "sensor_removed", t["sensor_removed"])
+        removed = _time(where, "sensor_removed", t["sensor_removed"], zone)
         if removed <= surgery_end:
             raise ConfigError(f"{where}.sensor_removed: {t['sensor_removed']!r} is not after "
                               f"surgery_end ({surgery_end.isoformat()}); correct either time")
@@ -248,7 +346,7 @@ def _patient(path: Path, root: Path, pid, t, check_files: bool) -> PatientEntry:
         if not (isinstance(iv, list) and len(iv) == 2):
             raise ConfigError(f"{where}.off_head[{i}]: expected [start, end] local clock times, "
                               f"found {iv!r}; e.g. [\"2026-03-02T15:00\", \"2026-03-02T15:20\"]")
-        a, b = (_time(where, f"off_head[{i}]", v) for v in iv)
+        a, b = (_time(where, f"off_head[{i}]", v, zone) for v in iv)
         if not a < b:
             raise ConfigError(f"{where}.off_head[{i}]: start {iv[0]!r} is not before end "
                               f"{iv[1]!r}")
@@ -258,7 +356,7 @@ def _patient(path: Path, root: Path, pid, t, check_files: bool) -> PatientEntry:
         if a1 < b0:
             raise ConfigError(f"{where}.off_head: [{a0.isoformat()}, {b0.isoformat()}] and "
                               f"[{a1.isoformat()}, {b1.isoformat()}] overlap; merge them")
-    remounts = sorted(_times(where, "remounts", t.get("remounts", [])))
+    remounts = sorted(_times(where, "remounts", t.get("remounts", []), zone))
     periods_file = None
     if "periods_file" in t:
         periods_file = _path(where, "periods_file", t["periods_file"], root, check_files)
@@ -284,6 +382,7 @@ def _patient(path: Path, root: Path, pid, t, check_files: bool) -> PatientEntry:
         notes=_str(where, "notes", t.get("notes", "")),
         sensor_removed=removed, off_head=tuple(off_head), remounts=tuple(remounts),
         periods_file=periods_file, study=_study(where, t.get("study", {}), eye),
+        device_clock=device_clock, clock_offset_s=clock_offset_s, timezone=study.timezone,
     )
 
 
@@ -341,15 +440,15 @@ def load_registry(path: str | Path | None = None, *, check_files: bool = True) -
         raise ConfigError(f"{path}: not valid TOML for a registry: arrays or tables nested "
                           "too deeply; a registry needs at most a few levels") from None
     root = path.resolve().parent.parent
-    unknown = set(raw) - {"sensors", "patients", "bench"}
+    unknown = set(raw) - {"sensors", "patients", "bench", "study"}
     if unknown:
-        raise ConfigError(f"{path}: unknown table(s) {sorted(unknown)}; allowed: sensors, "
-                          "patients, bench")
-    for name in ("sensors", "patients", "bench"):
+        raise ConfigError(f"{path}: unknown table(s) {sorted(unknown)}; allowed: study, "
+                          "sensors, patients, bench")
+    for name in ("study", "sensors", "patients", "bench"):
         if not isinstance(raw.get(name, {}), dict):
             raise ConfigError(f"{path}: {name} must be tables like [{name}.<id>], found "
                               f"{name} = {raw[name]!r}")
-    reg = Registry(path=path)
+    reg = Registry(path=path, study=_study_settings(path, raw.get("study", {})))
     for key, t in raw.get("sensors", {}).items():
         where = f"{path}: [sensors.{_key(key)}]"
         try:
@@ -377,7 +476,7 @@ def load_registry(path: str | Path | None = None, *, check_files: bool = True) -
                                   "only in case; on a case-insensitive disk both would use one "
                                   "folder, so rename one of them")
     for pid, t in raw.get("patients", {}).items():
-        reg.patients[pid] = _patient(path, root, pid, t, check_files)
+        reg.patients[pid] = _patient(path, root, pid, t, check_files, reg.study)
     for bid, t in raw.get("bench", {}).items():
         if bid in reg.patients:
             raise ConfigError(f"{path}: [bench.{_key(bid)}]: id {bid!r} is also a patient id; "

@@ -10,7 +10,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from eits.config import BenchEntry, PatientEntry, SensorEntry, load_registry
+from eits.config import (
+    DERIVED_FIELDS,
+    BenchEntry,
+    PatientEntry,
+    SensorEntry,
+    StudyEntry,
+    load_registry,
+)
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 pytestmark = pytest.mark.skipif(not (DOCS / "registry.md").exists(), reason="no docs/registry.md")
@@ -27,17 +34,20 @@ def test_registry_example_loads(tmp_path):
     path.write_text(block, encoding="utf-8")
     reg = load_registry(path, check_files=False)
     p = reg.patient("p01")
-    assert p.removed == pd.Timestamp("2026-03-03T10:45") and not p.removed_is_default
+    assert reg.study.timezone == "Europe/Amsterdam"
+    assert p.removed == pd.Timestamp("2026-03-03T10:45", tz="Europe/Amsterdam")
+    assert not p.removed_is_default
     assert p.study["covariates"]["pseudophakic"] is True
     assert reg.sensors[5963777].cube_protocol[0] == ("z", 360.0)
     assert reg.relative(p.periods_file) == "data/reviewed/p01_periods.csv"
 
 
-@pytest.mark.parametrize("cls", [SensorEntry, PatientEntry, BenchEntry])
+@pytest.mark.parametrize("cls", [SensorEntry, PatientEntry, BenchEntry, StudyEntry])
 def test_every_key_documented(cls):
     doc = registry_doc()
     keys = {f.name for f in fields(cls)} - {"id", "device_id", "study"}
-    missing = [k for k in keys if f"| `{k}` |" not in doc]
+    derived = set(DERIVED_FIELDS) if cls is PatientEntry else set()
+    missing = [k for k in keys - derived if f"| `{k}` |" not in doc]
     assert not missing, f"docs/registry.md lacks a table row for {missing}"
     for k in keys:
         assert f"``{k}``" in cls.__doc__, f"{cls.__name__} docstring does not document {k}"
