@@ -79,8 +79,11 @@ def cmd_info(args) -> int:
         lines.append(f"header conflict {c}")
     if qc["truncated_bytes"]:
         lines.append(f"truncated       {qc['truncated_bytes']} bytes dropped at the end")
-    if d.annotations:
+    if d.annotations and args.annotations:
         lines.append(f"annotation      {d.annotations}")
+    elif d.annotations:  # OmGui users fill them with names: shown only when asked for
+        lines.append(f"annotation      {len(d.annotations)} field(s), not shown (they may name "
+                     "the patient); --annotations shows them")
     print("\n".join(lines))
     return 0
 
@@ -121,6 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("info", help="print what a .cwa file holds")
     s.add_argument("file")
+    s.add_argument("--annotations", action="store_true",
+                   help="also print the header's annotation (OmGui's metadata fields, "
+                        "which may hold names); never copied into a report or an export")
     s.set_defaults(func=cmd_info)
     s = sub.add_parser("convert", help="write a .cwa file as Parquet or CSV")
     s.add_argument("file")
