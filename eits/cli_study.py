@@ -32,7 +32,8 @@ def cmd_study(args) -> int:
     reg = load_registry(check_files=False)
     if args.out is not None:
         fsutil.refuse_raw(args.out, reg.raw_dir, "--out")
-    params = StudyParams(jobs=jobs, retry_failed=args.retry_failed)
+    params = StudyParams(jobs=jobs, retry_failed=args.retry_failed,
+                         deidentify=args.deidentify)
     progress = False if args.no_progress else None
     run = run_study(reg, args.out, params, run_params=PipelineParams.from_assignments(args.sets),
                     progress=progress, log=print)
@@ -43,6 +44,9 @@ def cmd_study(args) -> int:
     for name, sec in run.timings_s.items():
         print(f"  {name:<40s} {sec:6.1f} s")
     print(f"wrote {run.folder}/index.html and patients.csv in {time.perf_counter() - t0:.1f} s")
+    if run.deidentified is not None:
+        print(f"wrote {run.deidentified}: the de-identified export to hand out; the codes' "
+              f"key, {reg.relative(reg.key_file)}, stays in the study folder")
     return 0
 
 
@@ -59,5 +63,10 @@ def add_cli(sub) -> None:
     s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="sets",
                    help="a run parameter of every patient's report, as for eits report "
                         "(--set drift_model=nmni --set stationary.outlier_dps=0.05)")
+    s.add_argument("--deidentify", action="store_true",
+                   help="also write reports/study/deidentified.zip: exports and patients.csv "
+                        "with times as hours since surgery, no dates, clock times, serials "
+                        "or ids (patients as codes of data/study_key.csv); the registry's "
+                        "[study] deidentify = true does the same")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_study)

@@ -16,11 +16,12 @@ import pandas as pd
 
 from eits import fsutil
 from eits.reporting import STUDY_DIR  # the study folder's name (no patient may have it)
-from eits.study.settings import _MARKER, OWNED, StudyParams
+from eits.study.settings import _MARKER, DEIDENTIFIED_FILE, OWNED, StudyParams
 from eits.study.table import (
     _private,
     _read_json,
     _registry,
+    deidentified_table,
     one_line,
     patients_table,
     write_table,
@@ -148,6 +149,7 @@ class StudyRun:
     timings_s: dict = field(default_factory=dict)  # stage -> seconds
     report_timings_s: dict = field(default_factory=dict)  # pid -> the report's stages
     table: pd.DataFrame | None = None
+    deidentified: Path | None = None  # the de-identified export, when written
 
 
 def run_study(registry=None, out_root: str | os.PathLike | None = None,
@@ -223,6 +225,11 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
                               json.dumps(provenance(reg, p, table, run_params), indent=1),
                               owned=OWNED)
             run.timings_s["study table"] = time.perf_counter() - t2
+            if p.deidentify or reg.study.deidentify:
+                t4 = time.perf_counter()
+                run.deidentified = final / write_deidentified(
+                    partial / DEIDENTIFIED_FILE, reg, table, keys).name
+                run.timings_s["de-identified export"] = time.perf_counter() - t4
             t3 = time.perf_counter()
             run_notebook("05_study", {"study_dir": str(partial), "reports_dir": str(out_root)},
                          partial / "index.html", owned=OWNED)
@@ -235,6 +242,56 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
         _recover(out_root)  # the old study folder, renamed aside by publish
     run.timings_s["total"] = time.perf_counter() - t0
     return run
+
+
+#: The modification time every member of the de-identified export carries (a zip entry
+#: needs one; the real one would date the export).
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def write_deidentified(path: Path, registry, table: pd.DataFrame, keys: dict) -> Path:
+    """Write the de-identified export ``path`` (a zip file, atomically, owned by the
+    study run): ``patients.csv`` (:func:`~eits.study.table.deidentified_table`) and, for
+    each patient whose report is current, ``<code>/<export>`` as
+    :func:`eits.exports.deidentified` gives it from the stored result ``keys[pid]``.
+    The codes come from the study key file (:func:`eits.config.study_key.study_codes`),
+    which stays in the study folder. Every member is checked before it is written
+    (:func:`eits.exports.check_deidentified`: no date, clock time, patient id or device
+    serial); a ValueError names the one that is not, and no file is left."""
+    import warnings
+    import zipfile
+
+    from eits import exports, pipeline
+    from eits.config.study_key import study_codes
+
+    reg = registry
+    codes = study_codes(reg, list(table["patient"]))
+    words = [pid for pid in reg.patients if len(pid) >= 3]
+    words += [str(d) for d in reg.sensors if len(str(d)) >= 3]
+    with fsutil.atomic_path(path, owned=OWNED) as tmp, zipfile.ZipFile(
+            tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+
+        def add(name: str, t) -> None:  # checked first: a failed check leaves no file
+            exports.check_deidentified(name, t, words)
+            info = zipfile.ZipInfo(name, date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, exports.export_bytes(name.rsplit("/", 1)[-1], t))
+
+        add("patients.csv", deidentified_table(table, codes))
+        for r in table.itertuples():  # one patient in memory at a time
+            if r.status != "ok":
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the patient's report shows them
+                res = pipeline.load(r.patient, keys[r.patient], registry=reg)
+                ep = res.posture()
+            dev = res.qc.get("device_id")
+            if dev is not None and len(str(dev)) >= 3:
+                words.append(str(dev))
+            for name, t in exports.deidentified(res, ep, code=codes[r.patient],
+                                                hour_of_day=reg.study.hour_of_day).items():
+                add(f"{codes[r.patient]}/{name}", t)
+    return path
 
 
 def _recover(out_root: Path) -> None:

@@ -11,6 +11,10 @@ STUDY_FILES = ("index.html", "patients.csv", "failed.json", "provenance.json",
                ".eits-study")
 OWNED = "study"
 _MARKER = ".eits-study"
+#: The de-identified export a study run writes into ``reports/study/`` with ``deidentify``
+#: (``eits study --deidentify``, registry ``[study] deidentify = true``): one file to hand
+#: out (docs/exports.md, "De-identified export").
+DEIDENTIFIED_FILE = "deidentified.zip"
 
 #: Columns of ``patients.csv`` copied from each patient's ``summary.json`` (same name).
 SUMMARY_COLUMNS = (
@@ -51,6 +55,9 @@ class StudyParams:
         More off-head time than this is a data-quality issue, h.
     max_gaps_s : float, default 60
         More time in gaps than this is a data-quality issue, s.
+    deidentify : bool, default False
+        Also write the de-identified export :data:`DEIDENTIFIED_FILE` (so does the
+        registry's ``[study] deidentify = true``).
     """
 
     jobs: int = 2
@@ -60,6 +67,7 @@ class StudyParams:
     min_worn_h: float = 12.0
     max_off_head_h: float = 1.0
     max_gaps_s: float = 60.0
+    deidentify: bool = False
 
     def __post_init__(self):
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:

@@ -76,11 +76,21 @@ def patient_row(pid: str, reports_dir: Path, registry, key: str | None = None) -
     s = posture.summary(ep, res.qc, gaps=res.gaps)
     ex = _patient_exports(res, ep)
     row = {c: s.get(c) for c in SUMMARY_COLUMNS}
+    local = res.patient.local  # the right local time (a study time zone, clock_offset_s)
+    if getattr(res.patient, "clock", None) is not None:
+        row["surgery_end"] = local(pd.Timestamp(ep.surgery_end)).isoformat()
+        row["removal_time"] = (local(pd.Timestamp(ep.removal)).isoformat()
+                               if ep.removal is not None else None)
+    row["removal_hours_since_surgery"] = (
+        (ep.removal - ep.surgery_end).total_seconds() / 3600 if ep.removal is not None
+        else None)
     eps = ex["episodes"]
     if len(eps):
         i = int(eps["duration_min"].to_numpy().argmax())
-        row["episodes_longest_start"] = pd.Timestamp(eps["start"].iloc[i]).round(
-            "ms").isoformat()
+        # rounded on the device clock: an aware time rounds in wall time, which fails in
+        # the hour the clocks repeat
+        row["episodes_longest_start"] = local(pd.Timestamp(eps["start"].iloc[i]).round(
+            "ms")).isoformat()
         row["episodes_longest_hours_since_surgery"] = float(eps["hours_since_surgery"].iloc[i])
     else:
         row["episodes_longest_start"] = None
@@ -129,8 +139,9 @@ def patients_table(registry=None, reports_dir: str | os.PathLike | None = None, 
         for k, v in (study.get("covariates") or {}).items():
             row[f"cov_{k}"] = v
         rows.append(row)
-    cols = [*LEAD_COLUMNS, *SUMMARY_COLUMNS, "episodes_longest_start",
-            "episodes_longest_hours_since_surgery", "upright_min", *QUALITY_COLUMNS, "key",
+    cols = [*LEAD_COLUMNS, *SUMMARY_COLUMNS, "removal_hours_since_surgery",
+            "episodes_longest_start", "episodes_longest_hours_since_surgery", "upright_min",
+            *QUALITY_COLUMNS, "key",
             "recording_sha256", *(f"study_{k}" for k in OUTCOME_KEYS)]
     extra = sorted({c for r in rows for c in r} - set(cols))
     return _typed_columns(pd.DataFrame(rows, columns=[*cols, *extra]))
@@ -154,6 +165,21 @@ def write_table(table: pd.DataFrame, path: Path, owned: str | None = None) -> Pa
     spreadsheet would take for a formula starts with ``'``)."""
     exports._write_csv(table, path, owned=owned)
     return path
+
+
+#: Columns of ``patients.csv`` a de-identified export leaves out: links, errors, keys and
+#: checksums (they name files and ids), calendar dates and clock times, free text.
+DEIDENTIFIED_DROPPED = ("report", "error", "key", "recording_sha256", "surgery_end",
+                        "removal_time", "episodes_longest_start", "study_outcome_notes")
+
+
+def deidentified_table(table: pd.DataFrame, codes: dict) -> pd.DataFrame:
+    """The study table for use outside the hospital: each patient as its code
+    (``codes``: id -> code, :func:`eits.config.study_key.study_codes`), in the codes'
+    order, without :data:`DEIDENTIFIED_DROPPED` (times stay as hours since surgery)."""
+    out = table.drop(columns=[c for c in DEIDENTIFIED_DROPPED if c in table])
+    out["patient"] = out["patient"].map(codes)
+    return out.sort_values("patient", kind="stable").reset_index(drop=True)
 
 
 def _private(msg: str, reg) -> str:
