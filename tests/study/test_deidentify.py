@@ -174,3 +174,22 @@ def test_a_covariate_holding_a_date_stops_the_export():
                                    ["EITS-017"])
     exports.check_deidentified("x.csv", pd.DataFrame({"n": [7318264.5], "t": ["worn"]}),
                                [str(DEVICE)])  # a number is no serial; text is checked
+
+
+def test_the_registry_setting_writes_it_and_a_run_without_it_leaves_none(deid):
+    """[study] deidentify = true does what --deidentify does; a later run without either
+    deletes the old zip with the old study folder's files (no stale export stays)."""
+    from eits import study
+
+    root, reg, _, _ = deid
+    text = reg.path.read_text()
+    zipped = root / "reports" / "study" / "deidentified.zip"
+    try:
+        reg.path.write_text(text.replace("[study]\n", "[study]\ndeidentify = true\n"))
+        zipped.unlink()
+        run = study.run_study(load_registry(reg.path, check_files=False), progress=False)
+        assert run.deidentified == zipped and zipped.exists() and not run.built
+    finally:
+        reg.path.write_text(text)
+    study.run_study(load_registry(reg.path, check_files=False), progress=False)
+    assert not zipped.exists()
