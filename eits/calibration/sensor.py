@@ -222,7 +222,7 @@ def run_calibration(sensor: str | int, *, protocol="", save: bool = False, regis
     calibration page lists them) rather than printed.
     """
     from eits.config import ConfigError
-    from eits.io import read_cwa
+    from eits.io import read_recording
 
     save = as_flag(save, "save")
     text = str(sensor)
@@ -255,7 +255,7 @@ def run_calibration(sensor: str | int, *, protocol="", save: bool = False, regis
         hint = "run `make demo-data`" if "demo" in cube.name else "check the path"
         raise CalibrationError(f"cube recording {display_path(cube, root)} does not exist; "
                                f"{hint}")
-    rec = read_cwa(cube)
+    rec = read_recording(cube)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = estimate_from_cube(rec, params, protocol=turns)

@@ -19,7 +19,7 @@ from eits.evaluation import (
     reference_table,
     rmse_eq6,
 )
-from eits.io import read_cwa
+from eits.io import read_recording
 from eits.params import PipelineParams
 from eits.stationary import still_periods
 from eits.store import stage_key
@@ -250,7 +250,7 @@ def _bench_compute(paths: tuple, cache: bool, rate_hz: float) -> tuple[pd.DataFr
     its eq. 6 row and, for the figure versions, its Euler angles); both cached.
     ``paths``: :func:`_bench_paths`."""
     reg, b, p, sensors_dir, folder, p_scores, p_fig = paths
-    raw = read_cwa(b.recording, params=p.read)
+    raw = read_recording(b.recording, params=p.read)
     rec = apply(raw, load_calibration(b.sensor, sensors_dir))
     ref = reference_table(rec, b.reference_periods_min)
     periods, _ = still_periods(rec, p.stationary)
