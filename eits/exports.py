@@ -119,6 +119,7 @@ def quality(res, ep: posture.Epochs | None = None) -> dict:
         "truncated_bytes": qc.get("truncated_bytes"),
         "clipped_acc": sum(qc.get("clipped_acc") or [0]) if "clipped_acc" in qc else None,
         "clipped_gyr": sum(qc.get("clipped_gyr") or [0]) if "clipped_gyr" in qc else None,
+        "protocol_mismatch": qc.get("protocol_mismatch"),
         "warnings_count": len(texts),
         "warnings": " | ".join(" ".join(str(w).split()) for w in texts),
     }

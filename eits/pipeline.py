@@ -186,6 +186,7 @@ def cache_key(entry: PatientEntry, reg, params: PipelineParams, *,
         "process", recording=recording_sha256, entry=_entry_for_key(entry, reg),
         calibration=cal_path.read_text() if cal_path.exists() else "none",
         periods_file=fsutil.file_sha256(periods_file) if periods_file else "none",
+        protocol=getattr(getattr(reg, "study", None), "protocol", None) or {},
         params=params.to_dict())
 
 
@@ -331,6 +332,15 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                 timings["hash"] += time.perf_counter() - t_wait
         key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
         entry = entry.on_device_clock(float(rec.t_s[0]))  # the registry's times, device clock
+        protocol = getattr(getattr(reg, "study", None), "protocol", None) or {}
+        if protocol:  # the recording's settings against the study's
+            from eits.config.protocol import protocol_mismatches
+
+            differ = protocol_mismatches(protocol, rec.device, rec.gyr_dps is not None)
+            rec.qc["protocol_mismatch"] = "; ".join(differ)
+            if differ:
+                warnings.warn(f"{rec.source or 'recording'}: the recording's settings differ "
+                              f"from the study's protocol: {'; '.join(differ)}", stacklevel=2)
         faults = _find_faults(rec, p)
         done("read")
         step("calibrate")

@@ -308,7 +308,10 @@ class Epochs:
         df["clock"] = clock
         t0 = pd.Timestamp(surgery_end)
         df["hours_since_surgery"] = (clock - t0).dt.total_seconds() / 3600
-        df["night"] = _night_mask(clock, night)
+        # the night is the ward's: on the local clock when the registry's times were
+        # converted from a study time zone (a daylight-saving night is an hour off else)
+        local = entry.local(clock) if hasattr(entry, "local") else clock
+        df["night"] = _night_mask(local, night)
         df["micro_motion"] = micro_motion(df).astype(np.float32)
         wr = wear_status(df, t0, removed=removed, off_head=off_head, remounts=remounts,
                          params=p.wear, epoch_s=ep_s, clock=clock)

@@ -275,3 +275,16 @@ def test_autumn_exports_show_the_repeated_hour_twice_with_two_offsets(autumn, tm
     spells = pd.read_csv(tmp_path / "off_head.csv")
     assert list(spells[["start", "end"]].iloc[0]) == ["2026-10-25T02:30:00.000000+02:00",
                                                      "2026-10-25T02:15:00.000000+01:00"]
+
+
+def test_the_night_window_is_the_wards_clock_across_the_spring_change(tmp_path):
+    """The night is matched on the local clock (after a study time zone's conversion), not
+    on the device's, which stays in winter time after 02:00 that night."""
+    res, ep, _, _ = _wear(tmp_path, "2026-03-29 00:00:00", {
+        "sensor_removed": '"2026-03-29T05:00:00"', "night": '["01:00", "03:30"]'})
+    d = ep.df
+    dev = d["clock"]  # the device clock: 03:30 local is 02:30 on it
+    at = lambda hm: (dev.dt.strftime("%H:%M") == hm).to_numpy()  # noqa: E731
+    assert d.loc[at("02:15"), "night"].all()      # 03:15 local: night
+    assert not d.loc[at("02:45"), "night"].any()  # 03:45 local: day
+    assert d.loc[at("00:30"), "night"].sum() == 0  # 00:30 local: before the night

@@ -155,12 +155,17 @@ class StudyEntry:
     hour_of_day : bool, default True
         Key ``hour_of_day``: the de-identified export keeps an ``hour of day`` column (local
         clock hour, 0-23) in the epoch and hourly tables; false leaves it out.
+    protocol : dict, default {}
+        Table ``[study.protocol]`` (key ``protocol``): the settings every recording should have
+        (``device``, ``fs_hz``, ``acc_range_g``, ``gyroscope``, ``gyr_range_dps``; each
+        optional, :mod:`eits.config.protocol`), compared with each recording's header.
     """
 
     timezone: str | None = None
     device_clock: str | None = None
     deidentify: bool = False
     hour_of_day: bool = True
+    protocol: dict = field(default_factory=dict, hash=False)
 
 
 @dataclass(frozen=True)

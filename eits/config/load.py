@@ -301,8 +301,11 @@ def _study_settings(path: Path, t) -> StudyEntry:
     for k in ("deidentify", "hour_of_day"):
         if k in t and not isinstance(t[k], bool):
             raise ConfigError(f"{where}.{k}: expected true or false, found {t[k]!r}")
+    from eits.config.protocol import check_protocol
+
+    protocol = check_protocol(f"{where}.protocol", t["protocol"]) if "protocol" in t else {}
     return StudyEntry(timezone=tz, device_clock=dev, deidentify=t.get("deidentify", False),
-                      hour_of_day=t.get("hour_of_day", True))
+                      hour_of_day=t.get("hour_of_day", True), protocol=protocol)
 
 
 def _device_clock(where: str, t, study: StudyEntry) -> tuple[str | None, float]:

@@ -30,7 +30,7 @@ SUMMARY_COLUMNS = (
 )
 #: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
 QUALITY_COLUMNS = ("calibrated", "calibration_gyr_method", "calibration_acc_method",
-                   "drift_model", "drift_fallbacks", "warnings_count")
+                   "drift_model", "drift_fallbacks", "protocol_mismatch", "warnings_count")
 #: Outcome keys of the registry's ``[patients.<id>.study]`` table, as ``study_<key>``.
 OUTCOME_KEYS = ("graft_detachment", "rebubbling", "outcome_notes", "age_band", "sex", "eye")
 

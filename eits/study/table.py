@@ -209,9 +209,10 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
     sensor calibration, or a drift model that fell back to no correction 10 each ("bad");
     skipped blocks, clipped samples, gaps beyond ``max_gaps_s``, off-head time beyond
     ``max_off_head_h``, an assumed removal time, drift-model fallbacks, unregistered
-    mount changes, warnings and stretches counted as worn on mixed evidence (for review)
-    1 each ("check"). Columns: ``patient``, ``level``
-    (ok, check, bad, failed), ``score``, ``issues`` (text) and the figures they rest on.
+    mount changes, settings that differ from ``[study.protocol]``, warnings and stretches
+    counted as worn on mixed evidence (for review) 1 each ("check"). Columns:
+    ``patient``, ``level`` (ok, check, bad, failed), ``score``, ``issues`` (text) and the
+    figures they rest on.
     """
     p = params or StudyParams()
     out = []
@@ -244,6 +245,8 @@ def quality_overview(table: pd.DataFrame, params: StudyParams | None = None) -> 
                 (num(r, "warnings_count") > 0, f"{num(r, 'warnings_count'):.0f} warnings"),
                 (num(r, "fault_min") > 0,
                  f"sensor faults excluded: {r.get('faults') or ''}"),
+                (isinstance(r.get("protocol_mismatch"), str) and bool(r["protocol_mismatch"]),
+                 f"settings differ from the protocol: {r.get('protocol_mismatch')}"),
                 (num(r, "wear_review_stretches") > 0,
                  f"{num(r, 'wear_review_min'):.0f} min counted as worn on mixed evidence "
                  "(review)"),
