@@ -243,12 +243,39 @@ def deidentified(res, ep: posture.Epochs | None = None, *, code: str,
             "periods.csv": periods, "quality.json": q}
 
 
-#: What no de-identified file may hold: a calendar date (ISO, day-first or month-first)
-#: or a clock time.
+_MONTHS = (r"(?:jan|feb|m[aä]r|mrt|apr|ma[iy]|mei|jun|jul|aug|sep|o[ck]t|nov|de[cz])"
+           r"[a-zäé]*\.?")
+#: What no de-identified file may hold: a calendar date (year first or last, with '-',
+#: '/' or '.', or a month's name in English, Dutch or German) or a clock time.
 _IDENTIFYING = {
-    "a calendar date": re.compile(r"\d{4}-\d{1,2}-\d{1,2}|\b\d{1,2}[/.-]\d{1,2}[/.-]\d{2,4}\b"),
-    "a clock time": re.compile(r"\b\d{1,2}:\d{2}\b"),
+    "a calendar date": re.compile(
+        r"\b\d{4}[/.-]\d{1,2}[/.-]\d{1,2}\b|\b\d{1,2}[/.-]\d{1,2}[/.-]\d{2,4}\b"
+        rf"|\b\d{{1,2}}\.?\s*{_MONTHS}\s*(?:\d{{2,4}})?\b|\b{_MONTHS}\s+\d{{1,2}},?\s+\d{{2,4}}\b",
+        re.IGNORECASE),
+    "a clock time": re.compile(r"\b\d{1,2}:\d{2}\b|\b\d{1,2}h\d{2}\b"),
 }
+#: A number that is a date written without separators (YYYYMMDD) or a Unix time (s or
+#: ms, 1998-2039): in a value the registry gave (a covariate), it identifies.
+_COMPACT_DATE = re.compile(r"(?:19|20)\d{2}(?:0[1-9]|1[0-2])(?:0[1-9]|[12]\d|3[01])")
+
+
+def _registry_value_identifies(v, words: set[str]) -> str | None:
+    """Why a value the registry gave (a covariate or study column) identifies, or None:
+    a compact date, a Unix time, or an id or serial, whether text or number."""
+    if isinstance(v, bool) or v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return None
+    if isinstance(v, int | float | np.integer | np.floating):
+        x = float(v)
+        text = f"{int(x)}" if x.is_integer() else f"{x:g}"
+        if 9e8 <= abs(x) <= 2.2e9 or 9e11 <= abs(x) <= 2.2e12:
+            return f"a Unix time ({text})"
+    else:
+        text = str(v).strip()
+    if _COMPACT_DATE.fullmatch(text):
+        return f"a calendar date ({text!r})"
+    if text in words:
+        return f"the identifier {text!r}"
+    return None
 
 
 def _strings(table) -> list[str]:
@@ -274,8 +301,17 @@ def check_deidentified(name: str, table, words=()) -> None:
             raise ValueError(f"de-identified {name} holds {what} ({m.group(0)!r}); nothing "
                              "identifying may leave in it: remove the registry value that "
                              "carries it (a covariate, say)")
+    words_set = {str(w).strip() for w in words} - {""}
+    if isinstance(table, pd.DataFrame):  # what the registry gave, number or text
+        for c in [c for c in table.columns if str(c).startswith(("cov_", "study_"))]:
+            for v in table[c].dropna().unique():
+                why = _registry_value_identifies(v, words_set)
+                if why:
+                    raise ValueError(f"de-identified {name} holds {why} in {c}; nothing "
+                                     "identifying may leave in it: remove or recode that "
+                                     "registry value")
     cells = _strings(table)
-    for w in {str(w).strip() for w in words} - {""}:
+    for w in words_set:
         word = re.compile(rf"(?<![\w.-]){re.escape(w)}(?![\w-]|\.\w)")
         if any(word.search(c) for c in cells):
             raise ValueError(f"de-identified {name} holds the identifier {w!r}; nothing "

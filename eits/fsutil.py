@@ -405,6 +405,13 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
         if inside(path, raw) and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is inside the raw-data folder {raw}, which is "
                               "never written; choose another output path")
+    for a in resolved.parents:  # any study's sensor calibrations
+        if a.name == "sensors" and a.parent.name == "data":
+            raise SafetyError(f"{what}: {path} is inside {a}, a study's sensor calibrations, "
+                              "written only by the calibration; choose another output path")
+    if resolved.name == "study_key.csv" and (exists or resolved.parent.name == "data"):
+        raise SafetyError(f"{what}: {path} is a study's key file (patients to codes), never "
+                          "overwritten; choose another output path")
     if exists and path.is_file() and looks_like_registry(resolved):
         raise SafetyError(f"{what}: {path} is a study's registry (patients or sensors "
                           "tables), never overwritten, not even with --force; choose another "

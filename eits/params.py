@@ -88,8 +88,8 @@ class PipelineParams:
         if self.orientation not in ORIENTATION_METHODS:
             raise KeyError(f"orientation '{self.orientation}': choose one of "
                            f"{', '.join(ORIENTATION_METHODS)}")
-        if not 0 < self.epoch_s <= 3600:
-            raise ValueError(f"epoch_s = {self.epoch_s!r}: an epoch is > 0 and at most 3600 s")
+        if not 0.1 <= self.epoch_s <= 3600:
+            raise ValueError(f"epoch_s = {self.epoch_s!r}: an epoch is 0.1 to 3600 s")
         if not 0 < self.array_rate_hz <= 1000:
             raise ValueError(f"array_rate_hz = {self.array_rate_hz!r}: must be > 0 and at most "
                              "1000 Hz")

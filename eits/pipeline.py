@@ -184,7 +184,8 @@ def cache_key(entry: PatientEntry, reg, params: PipelineParams, *,
     periods_file = getattr(entry, "periods_file", None)
     return stage_key(
         "process", recording=recording_sha256, entry=_entry_for_key(entry, reg),
-        calibration=cal_path.read_text() if cal_path.exists() else "none",
+        calibration=(fsutil.regular_file(cal_path, "sensor calibration").read_text()
+                     if cal_path.exists() else "none"),
         periods_file=fsutil.file_sha256(periods_file) if periods_file else "none",
         protocol=getattr(getattr(reg, "study", None), "protocol", None) or {},
         params=params.to_dict())

@@ -109,6 +109,14 @@ class PostureParams:
                 raise ValueError(f"posture.{name} = {v!r}: must be > 0")
         if not (isinstance(self.sectors, int) and 1 <= self.sectors <= 360):
             raise ValueError(f"posture.sectors = {self.sectors!r}: an integer from 1 to 360")
+        if self.headline_deg not in self.thresholds_deg:
+            raise ValueError(f"posture.thresholds_deg = {self.thresholds_deg!r}: must hold the "
+                             f"headline angle posture.headline_deg = {self.headline_deg:g}")
+        n0, n1 = (_clock_hours("posture.night", x) for x in self.night) \
+            if len(self.night) == 2 else (None, None)
+        if n0 is None or n0 == n1:
+            raise ValueError(f"posture.night = {self.night!r}: two different clock times "
+                             "\"HH:MM\", e.g. (\"23:00\", \"07:00\")")
 
 
 

@@ -741,3 +741,49 @@ def test_the_study_and_clean_remove_what_killed_reports_left(project, tmp_path, 
     fsutil.write_text(left / "index.html", "<p>half</p>", owned="report")
     assert main(["clean"]) == 0
     assert not left.exists()
+
+
+# ------------------------------------------------- the fifth hostile pass (issue 28)
+def test_a_fifo_as_the_sensor_calibration_is_one_line_never_a_hang(tmp_path):
+    """M1: a FIFO at data/sensors/<id>.toml hung eits report and eits study."""
+    import os
+
+    from eits.calibration import load_calibration
+
+    sensors = tmp_path / "sensors"
+    sensors.mkdir()
+    os.mkfifo(sensors / "77.toml")
+    with pytest.raises(fsutil.SafetyError, match="FIFO"):
+        load_calibration(77, sensors)
+
+
+def test_no_writer_touches_a_studys_sensor_files_or_key_file(tmp_path):
+    """M3: eits convert ... data/sensors/<id>.toml --force and ... data/study_key.csv
+    --force replaced a calibration and another study's key file."""
+    data = tmp_path / "other" / "data"
+    (data / "sensors").mkdir(parents=True)
+    for f, match in ((data / "sensors" / "5963777.toml", "sensor calibrations"),
+                     (data / "sensors" / "new.cwa", "sensor calibrations"),
+                     (data / "study_key.csv", "key file")):
+        if f.suffix != ".cwa":
+            f.write_text("mine")
+        with pytest.raises(fsutil.SafetyError, match=match):
+            fsutil.check_output(f, "convert OUT", force=True)
+
+
+def test_two_runs_never_hand_out_two_codes_for_one_patient(tmp_path):
+    """M4: two studies assigning codes at once each kept their own; the second is refused
+    while the first holds the key file's lock, and then reads the first's codes."""
+    from types import SimpleNamespace
+
+    from eits.config.study_key import study_codes
+
+    reg = SimpleNamespace(key_file=tmp_path / "data" / "study_key.csv", root=tmp_path,
+                          relative=lambda p: str(p))
+    reg.key_file.parent.mkdir(parents=True)
+    lock = reg.key_file.with_name(".study_key.csv.lock")
+    with fsutil.exclusive(lock, "a run assigning study codes"):
+        with pytest.raises(fsutil.Busy):
+            study_codes(reg, ["s01"])
+    first = study_codes(reg, ["s01", "s02"])
+    assert study_codes(reg, ["s02", "s01"]) == {"s02": first["s02"], "s01": first["s01"]}

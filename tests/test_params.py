@@ -80,7 +80,8 @@ def _changed(default):
         return [default * 0.9 if default else 0.1, default * 1.1 + 0.01, default * 0.5]
     if isinstance(default, tuple):
         if all(isinstance(x, float) for x in default) and default:
-            return [tuple(x * 0.9 for x in default), tuple(x * 1.1 for x in default)]
+            return [tuple(x * 0.9 for x in default), tuple(x * 1.1 for x in default),
+                    default[:-1]]  # (thresholds must keep the headline angle)
         if default and all(isinstance(x, str) for x in default):
             return [tuple(reversed(default)), ("y", "x", "z")]
     if isinstance(default, str):
@@ -142,6 +143,9 @@ def test_every_setting_reaches_the_stage_key_and_the_provenance(project):
     ("stationary.outlier_dps=Infinity", "expected a finite number"),
     ("stationary.outlier_dps=-1", "must not be negative"),
     ("micromotion.window_s=0", "must be > 0"),
+    ('posture.night=["07:00", "07:00"]', "two different clock times"),
+    ("posture.thresholds_deg=[]", "must hold the headline angle"),
+    ("epoch_s=1e-9", "an epoch is 0.1 to 3600 s"),
 ])
 def test_a_setting_out_of_range_is_one_line_before_anything_runs(project, item, match,
                                                                    capsys):

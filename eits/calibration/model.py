@@ -330,6 +330,7 @@ def load_calibration(device_id: int, folder: str | os.PathLike | None = None, *,
             raise CalibrationError(msg)
         warnings.warn(msg + "; going on UNCALIBRATED", UncalibratedWarning, stacklevel=2)
         return SensorCalibration(device_id=device_id, notes="uncalibrated (no calibration file)")
+    fsutil.regular_file(path, "sensor calibration")  # a FIFO would hang the read
     cal = SensorCalibration.from_toml(path.read_text(), where=str(path))
     if cal.device_id != int(device_id):
         raise CalibrationError(

@@ -51,12 +51,18 @@ def read_key(reg) -> dict[str, str]:
 
 def study_codes(reg, ids) -> dict[str, str]:
     """The code of each patient id in ``ids``: from the study key file, and for an id not
-    in it a new random code, added to the file (written atomically) before it is used."""
+    in it a new random code, added to the file (written atomically) before it is used.
+    Two runs handing out codes at once would each keep their own: new codes are given
+    under the key file's lock (a second run is refused, :class:`eits.fsutil.Busy`), from
+    the file read again under it."""
     key = read_key(reg)
-    new = [pid for pid in ids if pid not in key]
-    if new:
+    if all(pid in key for pid in ids):
+        return {pid: key[pid] for pid in ids}
+    with fsutil.exclusive(reg.key_file.with_name(f".{reg.key_file.name}.lock"),
+                          "a run assigning study codes"):
+        key = read_key(reg)
         used = set(key.values())
-        for pid in new:
+        for pid in [pid for pid in ids if pid not in key]:
             code = ""
             while not code or code in used:
                 code = "S-" + "".join(secrets.choice(CODE_ALPHABET) for _ in range(6))

@@ -149,7 +149,12 @@ def read_recording(path: str | os.PathLike, params: ReadParams | None = None) ->
     if fmt is not None and hinted is not None and fmt != hinted:
         warnings.warn(f"{path}: named {suffix} but its content is a {FORMATS[fmt][1]}; read "
                       "as that", RecordingWarning, stacklevel=2)
-    return _reader(fmt or hinted)(path, params)
+    try:
+        return _reader(fmt or hinted)(path, params)
+    except (OverflowError, ZeroDivisionError, FloatingPointError) as exc:  # a header's
+        # numbers beyond reason (Number of Pages: inf): one line, never a traceback
+        raise RecordingFormatError(path, None, f"a value in the file is out of range "
+                                   f"({type(exc).__name__}: {exc}); is it damaged?") from None
 
 
 def _reader(fmt: str):

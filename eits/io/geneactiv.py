@@ -128,8 +128,9 @@ def read_geneactiv(path: str | os.PathLike, *, params: ReadParams | None = None)
     except (KeyError, ValueError):
         raise RecordingFormatError(path, None, "the header's Calibration Data (x/y/z gain and "
                                    "offset) is missing or not numeric") from None
-    if (gain == 0).any():
-        raise RecordingFormatError(path, None, f"the header's calibration gain is 0 ({gain})")
+    if (gain == 0).any() or not (np.isfinite(gain).all() and np.isfinite(offset).all()):
+        raise RecordingFormatError(path, None, f"the header's calibration gain {gain} or "
+                                   f"offset {offset} is 0 or not a finite number")
     lux_per_count = (_number(head.get("Lux")) or 0.0) / (_number(head.get("Volts")) or 1.0)
     fs_nominal = _number(head.get("Measurement Frequency"))
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -266,6 +267,32 @@ def _device(info: _Info, scale: float, layout: str) -> DeviceInfo:
     )
 
 
+#: The largest archive member read, bytes (a GT9X's 4 GB memory holds less than this
+#: uncompressed at its rates), and the largest ratio of a member's size to its compressed
+#: size for one over 16 MiB (accelerometer records compress a few times; a zip bomb,
+#: a thousand): both refuse a hostile archive before it is read.
+MAX_MEMBER_BYTES = 2 << 30
+MAX_RATIO = 200
+
+
+def _member(z: zipfile.ZipFile, path: str, name: str, limit: int) -> bytes:
+    """The bytes of archive member ``name``, refused (one line) when it is larger than
+    ``limit`` or compressed suspiciously well; read so that a size the archive misstates
+    never takes more than ``limit`` bytes of memory."""
+    info = z.getinfo(name)
+    ratio = info.file_size / max(1, info.compress_size)
+    if info.file_size > limit or (info.file_size > 16 << 20 and ratio > MAX_RATIO):
+        raise RecordingFormatError(
+            path, None, f"{name} in the archive is {info.file_size / 2**20:.0f} MiB "
+            f"({ratio:.0f}x its compressed size): no .gt3x holds that; refused unread")
+    with z.open(name) as f:
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise RecordingFormatError(path, None, f"{name} in the archive is larger than it "
+                                   "says; refused")
+    return data
+
+
 def read_gt3x(path: str | os.PathLike, *, params: ReadParams | None = None,
               fill_idle_sleep: bool = False, backend: str = "eits") -> Recording:
     """Read an ActiGraph ``.gt3x`` file.
@@ -312,20 +339,24 @@ def read_gt3x(path: str | os.PathLike, *, params: ReadParams | None = None,
             if "info.txt" not in names:
                 raise RecordingFormatError(path, None, "a zip archive without info.txt: not a "
                                            ".gt3x file")
-            info = _info(path, z.read("info.txt").decode("utf-8", "replace"))
+            info = _info(path, _member(z, path, "info.txt", 1 << 20).decode("utf-8",
+                                                                            "replace"))
             if "log.bin" in names:
                 if backend == "pygt3x":
                     return _read_pygt3x(path, params, fill_idle_sleep)
-                log = np.frombuffer(z.read("log.bin"), dtype=np.uint8)
+                log = np.frombuffer(_member(z, path, "log.bin", MAX_MEMBER_BYTES), np.uint8)
                 return _read_log(path, log, info, params, fill_idle_sleep)
             if "activity.bin" in names:
-                act = np.frombuffer(z.read("activity.bin"), dtype=np.uint8)
-                lux = (np.frombuffer(z.read("lux.bin"), dtype="<u2") if "lux.bin" in names
-                       and z.getinfo("lux.bin").file_size % 2 == 0 else None)
+                act = np.frombuffer(_member(z, path, "activity.bin", MAX_MEMBER_BYTES),
+                                    dtype=np.uint8)
+                lux = None
+                if "lux.bin" in names:
+                    raw = _member(z, path, "lux.bin", MAX_MEMBER_BYTES // 4)
+                    lux = np.frombuffer(raw, dtype="<u2") if len(raw) % 2 == 0 else None
                 return _read_nhanes(path, act, lux, info, params)
             raise RecordingFormatError(path, None, "the archive holds neither log.bin nor "
                                        "activity.bin: not a .gt3x file")
-    except zipfile.BadZipFile as exc:
+    except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
         raise RecordingFormatError(path, None, f"not a readable .gt3x (zip) archive: {exc}; "
                                    "is the file complete?") from None
     except OSError as exc:

@@ -81,7 +81,11 @@ def read_omgui_csv(
         raise RecordingFormatError(path, None,
                                    f"row {int(np.flatnonzero(bad)[0]) + 1} is not numeric")
     if fs_nominal_hz is None:
-        fs_med = 1.0 / float(np.median(np.diff(t_s)))
+        dt_s = float(np.median(np.diff(t_s))) if len(t_s) > 1 else 0.0
+        if not 1.0 / 1000 <= dt_s <= 1.0:  # 1 Hz to 1 kHz: a time column, not a number
+            raise RecordingFormatError(path, None, f"the rows are {dt_s:g} s apart (median): "
+                                       "not a recording at 1-1000 Hz")
+        fs_med = 1.0 / dt_s
         fs_nominal_hz = float(3200.0 / 2 ** np.round(np.log2(3200.0 / fs_med)))
     segments, _ = segments_from_time(t_s, fs_nominal_hz)
     gyr = values[:, 3:6].copy() if values.shape[1] == 6 else None

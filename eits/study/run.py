@@ -194,7 +194,9 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
     t0 = time.perf_counter()
     with fsutil.exclusive(out_root / f".{STUDY_DIR}.lock", "a study run"):
         _recover(out_root, reg.patients)
-        failed = _read_json(final / "failed.json") or {}
+        # the last run's failures, as it wrote them (an edited file is not believed)
+        failed = (_read_json(final / "failed.json") or {}) if fsutil.is_owned(
+            final / "failed.json", group=OWNED) else {}
         pl = plan(reg, out_root, failed=failed, retry_failed=p.retry_failed, jobs=p.jobs,
                   run_params=run_params)
         run = StudyRun(folder=final, plan=pl)
@@ -266,8 +268,8 @@ def write_deidentified(path: Path, registry, table: pd.DataFrame, keys: dict) ->
 
     reg = registry
     codes = study_codes(reg, list(table["patient"]))
-    words = [pid for pid in reg.patients if len(pid) >= 3]
-    words += [str(d) for d in reg.sensors if len(str(d)) >= 3]
+    words = [pid for pid in reg.patients if len(pid) >= 2]
+    words += [str(d) for d in reg.sensors if len(str(d)) >= 2]
     with fsutil.atomic_path(path, owned=OWNED) as tmp, zipfile.ZipFile(
             tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
 

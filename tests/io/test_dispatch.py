@@ -160,3 +160,21 @@ def test_errors_survive_a_process_boundary():
     e = MissingExtraError("f.gt3x", None, "needs pygt3x; pip install 'eits[gt3x]'")
     back = pickle.loads(pickle.dumps(e))
     assert type(back) is MissingExtraError and str(back) == str(e)
+
+
+def test_numbers_beyond_reason_in_a_file_are_one_line(tmp_path, real):
+    """Fifth hostile pass: 'Number of Pages:inf' in a GENEActiv header raised
+    OverflowError; CSV rows 1e308 s apart ZeroDivisionError; a NaN gain read NaN data."""
+    from eits.io import RecordingFormatError, read_recording
+
+    src = real("gnactv_sample.bin").read_bytes()
+    for old, new in ((b"Number of Pages:", b"Number of Pages:inf\r\nX:"),
+                     (b"x gain:", b"x gain:nan\r\nX:")):
+        f = tmp_path / "g.bin"
+        f.write_bytes(src.replace(old, new, 1))
+        with pytest.raises(RecordingFormatError):
+            read_recording(f)
+    c = tmp_path / "c.csv"
+    c.write_text("-1e308,0,0,1\n1e308,0,0,1\n")
+    with pytest.raises(RecordingFormatError, match="apart"):
+        read_recording(c)

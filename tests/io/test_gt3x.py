@@ -244,3 +244,39 @@ def test_the_file_is_only_read(tmp_path):
     path.chmod(0o444)
     quiet(path)
     assert path.read_bytes() == before and path.stat().st_mtime_ns == stat.st_mtime_ns
+
+
+def test_a_zip_bomb_or_an_oversized_member_is_refused_unread(tmp_path, monkeypatch):
+    """Fifth hostile pass: a 4 MB .gt3x whose log.bin inflates to 4 GiB took 8.6 GB."""
+    import resource
+
+    bomb = tmp_path / "bomb.gt3x"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED, compresslevel=9) as z:
+        z.writestr("info.txt", INFO)
+        with z.open("log.bin", "w", force_zip64=True) as f:
+            for _ in range(8):
+                f.write(bytes(1 << 24))  # 128 MiB of zeros: ~1000x compressed
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(RecordingFormatError, match="compressed size.*refused unread"):
+        quiet(bomb)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 64 * 1024  # KiB
+    from eits.io import gt3x
+
+    small = write_gt3x(tmp_path / "s.gt3x", b"".join(log_of(counts_of(3))))
+    monkeypatch.setattr(gt3x, "MAX_MEMBER_BYTES", 100)
+    with pytest.raises(RecordingFormatError, match="log.bin in the archive is"):
+        quiet(small)
+
+
+def test_a_corrupt_deflate_stream_is_one_line(tmp_path):
+    """Fifth hostile pass: one flipped byte inside log.bin's data raised zlib.error."""
+    good = write_gt3x(tmp_path / "g.gt3x", b"".join(log_of(counts_of(20))))
+    data = bytearray(good.read_bytes())
+    with zipfile.ZipFile(good) as z:
+        info = z.getinfo("log.bin")
+    at = info.header_offset + 30 + len(info.filename) + len(info.extra) + 40
+    data[at] ^= 0xFF
+    bad = tmp_path / "bad.gt3x"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RecordingFormatError, match="not a readable .gt3x"):
+        quiet(bad)

@@ -193,3 +193,15 @@ def test_the_registry_setting_writes_it_and_a_run_without_it_leaves_none(deid):
         reg.path.write_text(text)
     study.run_study(load_registry(reg.path, check_files=False), progress=False)
     assert not zipped.exists()
+
+
+@pytest.mark.parametrize("value", ["2 April 2026", "20260401", "1950/04/01", "01 Apr 1950",
+                                   "14h53", 5963777, 1775055180, "March 3, 2026",
+                                   "3 mei 2026"])
+def test_every_way_of_writing_a_date_time_or_serial_in_a_covariate_is_refused(value):
+    """Fifth hostile pass: year-first dates with '/', compact dates, month names, '14h53',
+    a serial or a Unix time given as a number all went into patients.csv."""
+    df = pd.DataFrame({"patient": ["S-ABCDEF"], "cov_x": [value]})
+    with pytest.raises(ValueError, match="holds"):
+        exports.check_deidentified("patients.csv", df, ["5963777"])
+    exports.check_deidentified("patients.csv", df.assign(cov_x=["70-79"]), ["5963777"])

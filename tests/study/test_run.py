@@ -403,3 +403,18 @@ def test_make_passes_each_set_item_as_one_argument_and_runs_none(tmp_path):
     assert got.splitlines() == ["--set", "drift_model=nmni", "--set", "x=$(touch",
                                 "--set", f"{marker})", "--set", "y=*"]
     assert not marker.exists()
+
+
+def test_an_edited_failed_json_is_not_believed(sim_study, tmp_path):
+    """Fifth hostile pass (M2): a hand-written failed.json marked a patient 'failed before'
+    and kept its report from being built; only the file the last run wrote counts."""
+    root, _, _, _ = sim_study
+    reg = load_registry(_sub_registry(root, "faked.toml", ["s01"]))
+    out = tmp_path / "reports"
+    (out / "study").mkdir(parents=True)
+    key = study.current_key("s01", registry=reg)
+    (out / "study" / "failed.json").write_text(json.dumps(
+        {"s01": {"key": key, "error": "FAKE: recording corrupt"}}))
+    run = study.run_study(reg, out_root=out, progress=False)
+    assert "s01" in run.built and not run.errors
+    assert json.loads((out / "study" / "failed.json").read_text()) == {}
