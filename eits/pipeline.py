@@ -124,6 +124,7 @@ class Processed:
     gyr_uncorrected: np.ndarray | None = None
     interim_dir: Path | None = None
     registry: object = None  # the registry it was read with (:func:`result`), not stored
+    _posture: object = field(default=None, repr=False, compare=False)  # posture(), once
 
     @property
     def run_params(self) -> PipelineParams:
@@ -133,11 +134,15 @@ class Processed:
     def posture(self):
         """The epochs with posture and the worn window (:class:`eits.posture.Epochs`), from
         the patient's entry (surgery end, removal, off-head windows, night, eye) and the
-        run's posture parameters."""
+        run's posture parameters. Computed once per result: the index, the summary, the
+        exports and the comparison read the same one (treat it as read-only)."""
         from eits.posture import Epochs
 
-        return Epochs.from_table(self.epochs, entry=self.patient,
-                                 params=self.run_params.for_patient(self.patient).posture)
+        if self._posture is None:
+            self._posture = Epochs.from_table(
+                self.epochs, entry=self.patient,
+                params=self.run_params.for_patient(self.patient).posture)
+        return self._posture
 
     def summary(self) -> dict:
         """The headline figures (:func:`eits.posture.summary`; keys in docs/summary.md)."""

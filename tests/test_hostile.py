@@ -415,8 +415,13 @@ def test_pages_never_move_the_working_folder_and_get_absolute_paths(project, tmp
 
     monkeypatch.setattr(papermill, "execute_notebook", spy)
     monkeypatch.chdir(tmp_path)
+    moves, real_chdir = [], os.chdir
+    monkeypatch.setattr(os, "chdir", lambda p: (moves.append(p), real_chdir(p))[1])
     out = reporting.build_patient_report("p01", "rel-reports", force=True)
-    assert os.getcwd() == str(tmp_path)
+    # papermill's reads and writes of a path chdir the process to a folder it keeps
+    # globally; with three pages in threads one restore left the repository's folder
+    # (seen in CI): no page reads or writes a path through papermill, nothing moves
+    assert moves == [] and os.getcwd() == str(tmp_path)
     assert out == tmp_path / "rel-reports" / "p01" and (out / "index.html").exists()
     assert len(seen) == 3 and all(cwd is None for cwd, _ in seen)
     assert all(os.path.isabs(p["registry"]) for _, p in seen)

@@ -9,7 +9,6 @@ import ast
 import datetime as _dt
 import os
 import subprocess
-import tempfile
 import time
 from pathlib import Path
 
@@ -121,21 +120,20 @@ def notebook_path(name: str) -> Path:
 
 
 def notebook_parameters(nb) -> dict:
-    """The parameters a notebook declares (its cell tagged ``parameters``), name -> default."""
+    """The parameters a notebook declares (its cell tagged ``parameters``), name -> default.
+    The notebook is inspected as an object: papermill's reads of a path chdir the process
+    (see :func:`run_notebook`)."""
+    import copy
+
     import papermill as pm
 
-    with tempfile.TemporaryDirectory() as tmp:
-        import nbformat
-
-        path = Path(tmp) / "nb.ipynb"
-        nbformat.write(nb, path)
-        out = {}
-        for k, v in pm.inspect_notebook(str(path)).items():
-            try:
-                out[k] = ast.literal_eval(v["default"])
-            except (ValueError, SyntaxError):
-                out[k] = v["default"]
-        return out
+    out = {}
+    for k, v in pm.inspect_notebook(copy.deepcopy(nb)).items():
+        try:
+            out[k] = ast.literal_eval(v["default"])
+        except (ValueError, SyntaxError):
+            out[k] = v["default"]
+    return out
 
 
 def without_paths(html: str) -> str:
@@ -185,44 +183,44 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
         raise ReportError(str(exc)) from None
     out_html = Path(out_html)
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        nb.metadata["kernelspec"] = {"name": KERNEL, "display_name": "Python (eits)",
-                                     "language": "python"}
-        in_nb = Path(tmp) / f"{name}.ipynb"
-        out_nb = Path(tmp) / f"{name}.out.ipynb"
-        nbformat.write(nb, in_nb)
-        try:
-            # no cwd: papermill would chdir the whole process, and three pages run at once
-            # (the kernel starts in this process's folder; every path it gets is absolute)
-            pm.execute_notebook(str(in_nb), str(out_nb), parameters=parameters,
-                                kernel_name=KERNEL, progress_bar=False,
-                                log_output=False,
-                                # the kernel's own log (its loopback-TCP notice, the
-                                # interrupt of a slow shutdown) is not for the reader; a
-                                # failing cell or a dead kernel is raised here all the same
-                                extra_arguments=["--IPKernelApp.log_level=CRITICAL"])
-        except pm.PapermillExecutionError as exc:
-            raise ReportError(
-                f"notebook {src.name} failed in cell {exc.exec_count} ({exc.ename}: "
-                f"{exc.evalue}); no report written"
-            ) from None
-        t_export = time.perf_counter()
-        executed = nbformat.read(out_nb, as_version=4)
-        for cell in executed.cells:  # library noise on stderr is not for the reader; the
-            # warnings that matter are shown by the notebooks themselves
-            if cell.get("outputs"):
-                cell.outputs = [o for o in cell.outputs
-                                if not (o.get("output_type") == "stream"
-                                        and o.get("name") == "stderr")]
-        exporter = HTMLExporter(template_name="lab", exclude_input=True, embed_images=True)
-        exporter.exclude_input_prompt = True
-        exporter.exclude_output_prompt = True
-        body, _ = exporter.from_notebook_node(executed)
-        if "@media print" not in body:  # every page prints (A4 and Letter)
-            body = body.replace("</head>", f"<style>{print_css()}</style></head>", 1)
-        fsutil.write_text(out_html, make_offline(without_paths(body)), owned=owned)
-        if keep_ipynb:
-            fsutil.write_text(keep_ipynb, nbformat.writes(executed))
+    nb.metadata["kernelspec"] = {"name": KERNEL, "display_name": "Python (eits)",
+                                 "language": "python"}
+    try:
+        # no cwd and no file: papermill's reads and writes of a path chdir the whole
+        # process to a folder it keeps globally, and three pages run at once in threads
+        # (one thread's restore could leave another's folder: the process's working
+        # folder moved). The notebook goes in and comes back as an object; the kernel
+        # starts in this process's folder; every path it gets is absolute.
+        executed = pm.execute_notebook(nb, None, parameters=parameters,
+                                       kernel_name=KERNEL, progress_bar=False,
+                                       log_output=False,
+                                       # the kernel's own log (its loopback-TCP notice,
+                                       # the interrupt of a slow shutdown) is not for the
+                                       # reader; a failing cell or a dead kernel is
+                                       # raised here all the same
+                                       extra_arguments=["--IPKernelApp.log_level=CRITICAL"])
+    except pm.PapermillExecutionError as exc:
+        raise ReportError(
+            f"notebook {src.name} failed in cell {exc.exec_count} ({exc.ename}: "
+            f"{exc.evalue}); no report written"
+        ) from None
+    t_export = time.perf_counter()
+    executed.metadata.get("papermill", {}).pop("input_path", None)  # (the notebook)
+    for cell in executed.cells:  # library noise on stderr is not for the reader; the
+        # warnings that matter are shown by the notebooks themselves
+        if cell.get("outputs"):
+            cell.outputs = [o for o in cell.outputs
+                            if not (o.get("output_type") == "stream"
+                                    and o.get("name") == "stderr")]
+    exporter = HTMLExporter(template_name="lab", exclude_input=True, embed_images=True)
+    exporter.exclude_input_prompt = True
+    exporter.exclude_output_prompt = True
+    body, _ = exporter.from_notebook_node(executed)
+    if "@media print" not in body:  # every page prints (A4 and Letter)
+        body = body.replace("</head>", f"<style>{print_css()}</style></head>", 1)
+    fsutil.write_text(out_html, make_offline(without_paths(body)), owned=owned)
+    if keep_ipynb:
+        fsutil.write_text(keep_ipynb, nbformat.writes(executed))
     t1 = time.perf_counter()
     if timings is not None:
         timings.update(execute_s=t_export - t0, html_s=t1 - t_export)
