@@ -693,13 +693,16 @@ def test_a_hand_edited_calibration_is_never_replaced_silently(tmp_path):
         warnings.simplefilter("ignore")
         cal = estimate_from_cube(read_cwa(tmp_path / "cube.cwa")).calibration
     path = cal.save(tmp_path / "sensors")
-    assert cal.save(tmp_path / "sensors") == path  # ours, unchanged: replaced
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # ours, unchanged: replaced without a word
+        assert cal.save(tmp_path / "sensors") == path
     path.write_text(path.read_text() + "# checked by hand\n")
-    with pytest.raises(FileExistsError, match="did not write, or edited since"):
+    with pytest.warns(UserWarning, match="did not write, or edited since, is kept as"):
         cal.save(tmp_path / "sensors")
-    assert path.read_text().endswith("# checked by hand\n")
-    cal.save(tmp_path / "sensors", force=True)
+    kept = list(path.parent.glob("77.toml.kept-*"))
+    assert len(kept) == 1 and kept[0].read_text().endswith("# checked by hand\n")
     assert not path.read_text().endswith("# checked by hand\n")
+    assert fsutil.is_owned(path, group="calibration")
 
 
 @pytest.mark.parametrize("pid", ["sensors", "Study", "SENSORS"])

@@ -121,18 +121,25 @@ class SensorCalibration:
 
         ``folder`` defaults to the registry's ``sensors_dir``. The values are checked
         first (:func:`check_values`): a file that :func:`load_calibration` would refuse
-        is never written. An existing file is replaced only when the toolkit wrote it and
-        nobody edited it since (a hand-edited calibration is a person's), or with
-        ``force``; otherwise FileExistsError says so.
+        is never written. An existing file that the toolkit wrote and nobody edited since
+        is replaced; any other (a hand-edited calibration, or one an older version wrote)
+        is a person's: it is kept, renamed ``<id>.toml.kept-<time>``, with a warning
+        naming it, unless ``force``.
         """
         folder = Path(folder) if folder is not None else default_sensors_dir()
         path = folder / f"{self.device_id}.toml"
         check_values(self, str(path))
         if (path.exists() or path.is_symlink()) and not force and \
                 not fsutil.is_owned(path, group=CALIBRATION_GROUP):
-            raise FileExistsError(
-                f"{path}: a calibration the toolkit did not write, or edited since; move it "
-                "away (or save with force) to write the new one")
+            stamp = _dt.datetime.now().strftime("%Y%m%dT%H%M%S")
+            kept, n = path.with_name(f"{path.name}.kept-{stamp}"), 1
+            while kept.exists() or kept.is_symlink():
+                n += 1
+                kept = path.with_name(f"{path.name}.kept-{stamp}-{n}")
+            os.replace(path, kept)
+            warnings.warn(f"{path}: a calibration the toolkit did not write, or edited since, "
+                          f"is kept as {kept.name}; the new one takes its place",
+                          stacklevel=2)
         fsutil.write_text(path, self.to_toml(), owned=CALIBRATION_GROUP)
         return path
 
