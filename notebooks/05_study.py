@@ -27,6 +27,8 @@ from eits.study import page
 
 c = page.load_cohort(study_dir, reports_dir)
 t = c.table
+if c.simulated:
+    display(HTML(page.simulated_html(c.simulated)))
 display(Markdown(page.counts_text(t)))
 
 # %% [markdown]

@@ -72,6 +72,7 @@ class Cohort:
     provenance: dict
     params: StudyParams
     headline_deg: float = 30.0
+    simulated: str = ""  # the page's first sentence when recordings are simulated
 
 
 def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
@@ -100,7 +101,22 @@ def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
     return Cohort(table=table, quality=quality_overview(table, p),
                   hourly=cohort_hourly(hourlies, headline, p.cohort_hours), sectors=sec,
                   outcome=outcome_groups(table, p.outcome), provenance=prov, params=p,
-                  headline_deg=headline)
+                  headline_deg=headline, simulated=simulated_text(reg))
+
+
+def simulated_text(registry) -> str:
+    """The study page's first sentence when its recordings are simulated (the registry
+    names a ground truth for them, :func:`eits.wording.is_simulated`); "" for a study of
+    patient data only. Issue 27: nothing said "simulated" on the demo study."""
+    from eits.wording import is_simulated
+
+    ids = [pid for pid, e in registry.patients.items() if is_simulated(e)]
+    n = len(registry.patients)
+    if not ids:
+        return ""
+    which = "all" if len(ids) == n else f"{len(ids)} of {n}"
+    return (f"SIMULATED: {which} recordings of this study are made by eits.simulate with a "
+            "known ground truth; they are not patient data.")
 
 
 # =========================================================================== figures
@@ -251,3 +267,11 @@ def provenance_table(prov: dict) -> pd.DataFrame:
     rows += [(f"pipeline parameter: {k}", v)
              for k, v in prov.get("pipeline_params", {}).items()]
     return pd.DataFrame(rows, columns=["item", "value"]).set_index("item")
+
+
+def simulated_html(text: str) -> str:
+    """The simulated-study sentence as the patient pages show theirs (escaped, boxed)."""
+    import html
+
+    return (f'<div style="background:#e8f0fe;border-left:.4em solid #3d5a80;padding:.5em .8em;'
+            f'margin:.5em 0;font-weight:bold">{html.escape(text)}</div>')

@@ -118,3 +118,17 @@ def test_figures_draw_with_data_and_empty():
     plt.close(fig)
     html = page.table_html(t.assign(report=["../a/index.html", None]))
     assert 'href="../a/index.html"' in html and html.count("<a ") == 1
+
+
+def test_a_simulated_study_says_so_and_a_patient_study_says_nothing():
+    from types import SimpleNamespace
+
+    from eits.study.page import simulated_html, simulated_text
+
+    sim = SimpleNamespace(truth="t.npz")
+    real = SimpleNamespace(truth=None)
+    assert simulated_text(SimpleNamespace(patients={"a": real})) == ""
+    assert simulated_text(SimpleNamespace(patients={"a": sim, "b": sim})).startswith(
+        "SIMULATED: all recordings")
+    assert "1 of 2" in simulated_text(SimpleNamespace(patients={"a": sim, "b": real}))
+    assert "&lt;b&gt;" in simulated_html("<b>")

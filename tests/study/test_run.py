@@ -141,6 +141,9 @@ def test_the_page_shows_quality_table_figures_and_provenance(sim_study):
     assert str(root) not in page  # paths relative
     assert 'href="../s01/index.html"' in page
     assert "bad.cwa" in page  # the failing recording's error is on the page
+    # issue 27: the demo study says it is simulated, first (3 of the 4 name a truth)
+    assert "SIMULATED: 3 of 4 recordings of this study" in page
+    assert page.index("SIMULATED: 3 of 4") < page.index("Data quality, worst first")
     prov = json.loads((root / "reports" / "study" / "provenance.json").read_text())
     assert prov["inputs"]["data/raw/study/s01.cwa"] == pd.read_csv(
         root / "reports" / "study" / "patients.csv").set_index("patient").loc[
