@@ -200,12 +200,18 @@ def fig_outcome(table: pd.DataFrame, outcome: str = "graft_detachment"):
     return fig
 
 
+#: Readable names of the two groups of a yes/no outcome (issue 27: the figure said
+#: "False / True"); another outcome's groups are its values.
+_YES_NO = {"graft_detachment": ("attached", "detached"),
+           "rebubbling": ("not rebubbled", "rebubbled")}
+
+
 def _group_name(v, outcome: str) -> str:
     if v is None or (isinstance(v, float) and np.isnan(v)):
         return "not recorded"
-    if isinstance(v, bool | np.bool_) or (v in (0, 1) and outcome in ("graft_detachment",
-                                                                       "rebubbling")):
-        return str(bool(v))
+    if isinstance(v, bool | np.bool_) or (v in (0, 1) and outcome in _YES_NO):
+        no, yes = _YES_NO.get(outcome, ("no", "yes"))
+        return yes if bool(v) else no
     return str(v)
 
 

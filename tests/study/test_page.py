@@ -69,9 +69,9 @@ def test_outcome_groups_counts_and_medians():
         _row("e", status="failed", compliance_all_pct=None, study_graft_detachment=1),
     ])
     g = study.outcome_groups(t).set_index("group")
-    assert g.loc["True", "patients"] == 2  # the failed patient is not counted
-    assert g.loc["True", "all: median (%)"] == 60.0
-    assert g.loc["False", "patients"] == 1
+    assert g.loc["detached", "patients"] == 2  # the failed patient is not counted
+    assert g.loc["detached", "all: median (%)"] == 60.0
+    assert g.loc["attached", "patients"] == 1  # (the figure said "False / True")
     assert g.loc["not recorded", "patients"] == 1
     empty = study.outcome_groups(t[t.status == "failed"])
     assert list(empty.columns[:2]) == ["group", "patients"] and not len(empty)
