@@ -90,16 +90,15 @@ def refuse_reserved(folder: str | os.PathLike, study_root: str | os.PathLike,
             raise SafetyError(f"{what}: {folder} would replace or lie in {r}, which a report "
                               "never touches; choose another output folder")
     holds_raw = f.is_dir() and f.name == "data" and (f / "raw").is_dir()
-    is_raw = f.name == "raw" and f.parent.name == "data"
-    if raw_folders(f) or is_raw or holds_raw or (f / "data" / "raw").is_dir():
+    if study_folders(f, itself=True) or holds_raw or (f / "data" / "raw").is_dir():
         raise SafetyError(f"{what}: {folder} is or holds a data/raw folder, which is never "
                           "written; choose another output folder")
-    for a in (f, *f.parents):  # any study's data/interim, data/sensors, or data/ itself
-        if (a.name in STUDY_DATA_FOLDERS and a.parent.name == "data") or (
-                a.name == "data" and any((a / n).is_dir() for n in STUDY_DATA_FOLDERS)):
-            raise SafetyError(f"{what}: {folder} would replace or lie in {a}, a study's data "
-                              "folder, which a report never touches; choose another output "
-                              "folder")
+    # any study's data/interim, data/sensors, or data/ itself
+    for a in [*study_folders(f, STUDY_DATA_FOLDERS, itself=True),
+              *[a for a in (f, *f.parents)
+                if a.name == "data" and any((a / n).is_dir() for n in STUDY_DATA_FOLDERS)]]:
+        raise SafetyError(f"{what}: {folder} would replace or lie in {a}, a study's data "
+                          "folder, which a report never touches; choose another output folder")
     if f.is_dir():  # a folder with a person's recordings or a registry is no report's
         owned = owned_files(f)
         data = sorted(x.name for x in f.iterdir() if x.suffix.lower() in RAW_SUFFIXES
@@ -361,11 +360,19 @@ def looks_like_registry(path: str | os.PathLike) -> bool:
     return isinstance(doc.get("patients"), dict) or isinstance(doc.get("sensors"), dict)
 
 
+def study_folders(path: str | os.PathLike, names=("raw",), *, itself: bool = False
+                  ) -> list[Path]:
+    """The folders on the way to ``path`` (and ``path`` itself with ``itself``) that are a
+    study's ``data/<name>`` for one of ``names``, whatever registry is in force."""
+    p = Path(os.path.abspath(path))
+    return [a for a in ([p] if itself else []) + list(p.parents)
+            if a.name in names and a.parent.name == "data"]
+
+
 def raw_folders(path: str | os.PathLike) -> list[Path]:
     """The ``data/raw`` folders on the way to ``path`` (an ancestor named ``raw`` inside
     one named ``data``): raw data, whatever registry is in force."""
-    p = Path(os.path.abspath(path))
-    return [a for a in p.parents if a.name == "raw" and a.parent.name == "data"]
+    return study_folders(path)
 
 
 def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
@@ -405,10 +412,9 @@ def check_output(path: str | os.PathLike, what: str, *, force: bool = False,
         if inside(path, raw) and (exists or not new_in_raw):
             raise SafetyError(f"{what}: {path} is inside the raw-data folder {raw}, which is "
                               "never written; choose another output path")
-    for a in resolved.parents:  # any study's sensor calibrations
-        if a.name == "sensors" and a.parent.name == "data":
-            raise SafetyError(f"{what}: {path} is inside {a}, a study's sensor calibrations, "
-                              "written only by the calibration; choose another output path")
+    for a in study_folders(resolved, ("sensors",)):  # any study's sensor calibrations
+        raise SafetyError(f"{what}: {path} is inside {a}, a study's sensor calibrations, "
+                          "written only by the calibration; choose another output path")
     if resolved.name == "study_key.csv" and (exists or resolved.parent.name == "data"):
         raise SafetyError(f"{what}: {path} is a study's key file (patients to codes), never "
                           "overwritten; choose another output path")
