@@ -4,6 +4,7 @@ Two builders make the epoch table (the epoch length recorded in ``df.attrs["epoc
 
 - :func:`epoch_table` from a recording and its head orientation (the pipeline), with the
   micro-motion statistics of :mod:`eits.micromotion` when given;
+- :func:`gravity_table` from the accelerometer alone (a recording without a gyroscope);
 - :func:`truth_epochs` from the ground truth of a simulated recording.
 
 Which epochs count (the worn window, off-head spells) is :mod:`eits.wear`.
@@ -94,6 +95,71 @@ def epoch_table(rec, q_head: np.ndarray, epoch_s: float = 1.0,
     return df
 
 
+def gravity_table(rec, epoch_s: float = 1.0, micro: dict | None = None, *,
+                  step_s: float = 0.25) -> pd.DataFrame:
+    """Per-epoch posture inputs of a recording without a gyroscope (an AX3), as
+    :func:`epoch_table`'s.
+
+    ``up_x/y/z`` is the epoch's mean accelerometer direction in head coordinates (a still
+    accelerometer reads +1 g up; the mean over the epoch averages out the small linear
+    accelerations of a head in bed); ``zref_x/y/z`` NaN (the thesis form needs the heading,
+    which only a gyroscope gives); ``speed_dps`` the mean rate at which gravity's direction
+    turns between consecutive means over ``step_s`` (the angle between them / ``step_s``,
+    averaged over the epoch): every rotation but one about the vertical, with a floor of the
+    accelerometer's noise (AX3: about 0.2 deg/s at 100 Hz). ``valid``, ``temp_c``, the
+    ``micro`` columns and ``attrs["epoch_s"]`` as in :func:`epoch_table`.
+    """
+    from eits._numeric import segment_means
+
+    if not epoch_s > 0 or not step_s > 0:
+        raise ValueError(f"epoch_s and step_s must be positive, found {epoch_s!r}, {step_s!r}")
+    t = rec.t_s
+    t_ep = epoch_starts(rec, epoch_s)
+    n_ep = len(t_ep)
+    start = np.searchsorted(t, t_ep).astype(np.int64)
+    stop = np.append(start[1:], len(t)).astype(np.int64)
+    up = segment_means(rec.acc_g, start, stop)
+    up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
+    speed = gravity_speed_dps(rec, epoch_s, n_ep, step_s)
+    cols = {"t_s": t_ep}
+    for i, ax in enumerate("xyz"):
+        cols[f"up_{ax}"] = up[:, i].astype(np.float32)
+    for ax in "xyz":
+        cols[f"zref_{ax}"] = np.full(n_ep, np.nan, np.float32)
+    cols["speed_dps"] = speed.astype(np.float32)
+    cols["valid"] = (stop - start) >= 0.5 * epoch_s * rec.fs_hz
+    cols["temp_c"] = np.interp(start, rec.block_mid(), rec.blocks["temp_c"].to_numpy()
+                               ).astype(np.float32)
+    for name, v in (micro or {}).items():
+        if len(v) != n_ep:
+            raise ValueError(f"gravity_table: micro-motion column {name} has {len(v)} values "
+                             f"for {n_ep} epochs")
+        cols[name] = v
+    df = pd.DataFrame(cols)
+    df.attrs["epoch_s"] = float(epoch_s)
+    return df
+
+
+def gravity_speed_dps(rec, epoch_s: float, n_ep: int, step_s: float = 0.25) -> np.ndarray:
+    """Per epoch, the mean rate at which gravity's direction turns (deg/s): the angle
+    between consecutive means of the accelerometer over ``step_s``, over the time between
+    them, each step counted in the epoch it ends in; a step across a data gap counts 0."""
+    from eits._numeric import segment_means
+
+    t = rec.t_s
+    t_step = t[0] + np.arange(int((t[-1] - t[0]) // step_s) + 1) * step_s
+    s0 = np.searchsorted(t, t_step).astype(np.int64)
+    s1 = np.append(s0[1:], len(t)).astype(np.int64)
+    filled = s1 > s0
+    g = segment_means(rec.acc_g, s0, s1)[filled]
+    g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+    turn = np.degrees(np.arccos(np.clip(np.sum(g[1:] * g[:-1], axis=1), -1.0, 1.0)))
+    dt = np.diff(t_step[filled])
+    rate = np.where(dt <= 1.5 * step_s, turn / np.maximum(dt, 1e-9), 0.0)
+    e = np.minimum(((t_step[filled][1:] - t[0]) // epoch_s).astype(np.int64), n_ep - 1)
+    return np.bincount(e, rate, minlength=n_ep) / np.maximum(np.bincount(e, minlength=n_ep), 1)
+
+
 def sensor_table(rec, epoch_s: float, mounts, micro: dict | None = None) -> pd.DataFrame:
     """An epoch table from a calibrated recording before orientation, for the off-head
     cues (:func:`eits.wear.wear_status` reads it as it reads :func:`epoch_table`'s).
@@ -102,8 +168,9 @@ def sensor_table(rec, epoch_s: float, mounts, micro: dict | None = None) -> pd.D
     stretches the cues are read on) in head coordinates of the mount in force, ``mounts``
     a sequence of ``(start_s, q_mount)`` (s from the start of the recording, sensor-to-head
     quaternions; the first covers everything before the second); ``speed_dps`` the norm
-    of the epoch's mean rate (bias included: below 1 deg/s at rest); ``valid``,
-    ``temp_c`` and the ``micro`` columns as in :func:`epoch_table`.
+    of the epoch's mean rate (bias included: below 1 deg/s at rest; without a gyroscope
+    :func:`gravity_speed_dps`); ``valid``, ``temp_c`` and the ``micro`` columns as in
+    :func:`epoch_table`.
     """
     from eits._numeric import segment_means
     from eits.orientation.quaternion import to_scipy
@@ -127,8 +194,8 @@ def sensor_table(rec, epoch_s: float, mounts, micro: dict | None = None) -> pd.D
     if rec.gyr_dps is not None:
         cols["speed_dps"] = np.linalg.norm(segment_means(rec.gyr_dps, start.astype(np.int64),
                                                          stop), axis=1)
-    else:
-        cols["speed_dps"] = np.zeros(len(t_ep))
+    else:  # no gyroscope: how fast gravity turns (a re-taping is then unobservable)
+        cols["speed_dps"] = gravity_speed_dps(rec, epoch_s, len(t_ep))
     cols["valid"] = (stop - start) >= 0.5 * epoch_s * rec.fs_hz
     cols["temp_c"] = np.interp(start, rec.block_mid(), rec.blocks["temp_c"].to_numpy())
     for name, v in (micro or {}).items():

@@ -8,7 +8,9 @@ The patient lies supine and still (>= 30 s), then nods slowly about the ears:
   rotation about a horizontal axis gravity sweeps the plane normal to it, so the axis
   is the normal of the accelerometer directions (smallest singular vector), made
   orthogonal to z; the gyroscope's dominant axis (principal eigenvector of sum(w w^T))
-  finds the nod, gives the sign with the nominal mounting and is reported as a check.
+  finds the nod, gives the sign with the nominal mounting and is reported as a check
+  (without a gyroscope, an AX3: the nod is the motion gravity shows, its sign the nominal
+  mounting's).
   The accelerometer is used for the axis because it is calibrated to the mg level and
   does not drift, while the gyroscope's axes carry ~1 deg of misalignment;
 - without a usable nod, head x is the nominal mounting's x axis (``axis_map``) made
@@ -152,7 +154,8 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     z = _unit(acc.mean(axis=0))
     dirs = acc / np.linalg.norm(acc, axis=1, keepdims=True)
     spread = float(np.degrees(np.sqrt(np.mean(np.arccos(np.clip(dirs @ z, -1, 1)) ** 2))))
-    bias = recording.gyr_dps[i0:i1].astype(np.float64).mean(axis=0)
+    gyro = recording.gyr_dps is not None
+    bias = recording.gyr_dps[i0:i1].astype(np.float64).mean(axis=0) if gyro else None
     nominal_x = _axis(p.axis_map[0])
     info = {"still_window_s": (float(t[i0]), float(t[i1 - 1])), "gravity_spread_deg": spread}
 
@@ -168,7 +171,9 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     else:
         j0, j1 = (int(x) for x in t.searchsorted(nod_s))
     x = None
-    if j1 - j0 > 10:
+    if j1 - j0 > 10 and not gyro:
+        x = _nod_from_gravity(recording, j0, j1, z, nominal_x, t, p, info)
+    elif j1 - j0 > 10:
         w = recording.gyr_dps[j0:j1].astype(np.float64) - bias
         moving = np.linalg.norm(w, axis=1) > 2.0
         if moving.sum() > 10:
@@ -209,6 +214,35 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     info["mount_angle_deg"] = float(np.degrees(
         Rotation.from_matrix(r_hs @ nominal.T).magnitude()))
     return q_mount, info
+
+
+def _nod_from_gravity(recording: Recording, j0: int, j1: int, z: np.ndarray,
+                      nominal_x: np.ndarray, t, p: FrameParams, info: dict):
+    """Head x from the nod without a gyroscope: the normal of the plane gravity sweeps
+    (smallest singular vector of the directions, as with a gyroscope), its sign from the
+    nominal mounting; the amplitude is the span of gravity's angle about that axis. Fills
+    ``info`` as the gyroscope's nod does (``nod_gyro_vs_gravity_axis_deg`` NaN: not
+    measured) and returns x, or None without a nod of ``nod_min_deg``."""
+    a = recording.acc_g[j0:j1].astype(np.float64)
+    d = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
+    if (np.degrees(np.arccos(np.clip(d @ z, -1, 1))) > 2.0).sum() <= 10:
+        return None
+    u = np.vstack([d, z])
+    sv, vt = np.linalg.svd(u, full_matrices=False)[1:]
+    axis = vt[-1]
+    if axis @ nominal_x < 0:
+        axis = -axis
+    ref = _unit(z - (z @ axis) * axis)
+    angle = np.degrees(np.arctan2(np.cross(ref, d) @ axis, d @ ref))
+    amp = float(angle.max() - angle.min())
+    info.update(nod_window_s=(float(t[j0]), float(t[j1 - 1])), nod_amplitude_deg=amp,
+                nod_planarity=float(sv[-1] / max(sv[-2], 1e-12)),
+                nod_gyro_vs_gravity_axis_deg=float("nan"))
+    if amp < p.nod_min_deg:
+        return None
+    tilt = float(np.degrees(np.arcsin(min(1.0, abs(axis @ z)))))
+    info.update(method="gravity + nod", nod_tilt_deg=tilt)
+    return _unit(axis - (axis @ z) * z)
 
 
 def to_head_frame(recording: Recording, q_mount: np.ndarray, *,

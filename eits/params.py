@@ -62,6 +62,11 @@ class PipelineParams:
     array_rate_hz : float, default 10.0
         Rate of the signals kept in the cache for the report's figures, Hz (the figures
         span hours; 10 Hz is finer than any plot shows).
+    gravity_step_s : float, default 0.25
+        Without a gyroscope (an AX3): an epoch's angular speed is how fast gravity's
+        direction turns between consecutive means over this long, s
+        (:func:`eits.epochs.gravity_speed_dps`; shorter steps see quicker motion, and more of
+        the accelerometer's noise).
     """
 
     read: ReadParams = ReadParams()
@@ -80,6 +85,7 @@ class PipelineParams:
     epoch_s: float = 1.0
     allow_uncalibrated: bool = False
     array_rate_hz: float = 10.0
+    gravity_step_s: float = 0.25
 
     def __post_init__(self):
         if self.drift_model not in MODELS:

@@ -36,12 +36,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from eits import chain, fsutil
+from eits import chain, drift, fsutil
 from eits._numeric import SinceStart, background
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
-from eits.epochs import epoch_length, epoch_starts, epoch_table, sensor_table
+from eits.epochs import epoch_length, epoch_starts, epoch_table, gravity_table, sensor_table
 from eits.faults import FAULTS, Faults, find_faults
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
 from eits.io import Recording, read_recording
@@ -59,6 +59,10 @@ __all__ = ["PipelineParams", "Processed", "Signals", "process", "load", "cache_k
 #: the files of a key in group ``cache:<key>``, this one in ``review``; only those are
 #: ever replaced or deleted.
 REVIEW_FILE = "periods_for_review.csv"
+#: The calibration notes and the drift model's name of a recording without a gyroscope.
+NO_GYRO_CALIBRATION = ("no gyroscope (accelerometer only): no cube calibration; the "
+                       "accelerometer is calibrated from the recording's own still windows")
+NO_GYRO_MODEL = "none (no gyroscope)"
 #: The files of one key's result (``<key>.<name>``), the ``.json`` last.
 KEY_FILES = ("epochs.parquet", "periods.parquet", "model.parquet", "gaps.parquet",
              "skipped.parquet", "arrays.npz", "json")
@@ -127,6 +131,12 @@ class Processed:
     _posture: object = field(default=None, repr=False, compare=False)  # posture(), once
 
     @property
+    def has_gyroscope(self) -> bool:
+        """Whether the recording has a gyroscope (an AX3 has none: then only the gravity
+        form exists; no drift model, thesis form or heading)."""
+        return bool(self.qc.get("gyroscope", True))
+
+    @property
     def run_params(self) -> PipelineParams:
         """The run's parameters as the dataclass."""
         return PipelineParams.from_dict(self.params)
@@ -154,6 +164,9 @@ class Processed:
         """The cached head-frame rate for figures: ``all`` (reduced rate) and ``first`` (the
         first 10 minutes at the full rate), before drift correction."""
         a = self.arrays
+        if not self.has_gyroscope:
+            raise ValueError(f"patient {self.patient.id}: the recording has no gyroscope, so "
+                             "there is no rate to show")
         return {"all": Signals(a["t_s"], a["gyr_dps"]),
                 "first": Signals(a["first_t_s"], a["first_gyr_dps"])}
 
@@ -222,6 +235,17 @@ def _arrays_before(rec: Recording, rate_hz: float) -> dict:
             "gyr_dps": _reduced(rec.gyr_dps, step),
             "first_t_s": rec.t_s[:first].copy(), "first_gyr_dps": rec.gyr_dps[:first].copy(),
             "_step": step}
+
+
+def _arrays_gravity(rec: Recording, rate_hz: float) -> dict:
+    """The figures' signals of a recording without a gyroscope: the head-frame
+    accelerometer (g) at the reduced rate and its first 10 minutes at the full rate."""
+    step = max(1, int(round(rec.fs_hz / rate_hz)))
+    n = (rec.n_samples // step) * step
+    first = int(np.searchsorted(rec.t_s, rec.t_s[0] + 600.0))
+    return {"t_s": rec.t_s[:n:step] + 0.5 * (step - 1) / rec.fs_hz,
+            "acc_g": _reduced(rec.acc_g, step),
+            "first_t_s": rec.t_s[:first].copy(), "first_acc_g": rec.acc_g[:first].copy()}
 
 
 def _arrays_after(arrays: dict, rec: Recording, q: np.ndarray) -> dict:
@@ -350,7 +374,12 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         faults = _find_faults(rec, p)
         done("read")
         step("calibrate")
-        cal = load_calibration(entry.sensor, sensors_dir, allow_uncalibrated=p.allow_uncalibrated)
+        gyro = rec.gyr_dps is not None
+        if not gyro and not cal_path.exists():  # an AX3: its accelerometer from the recording
+            cal = SensorCalibration(device_id=int(entry.sensor), notes=NO_GYRO_CALIBRATION)
+        else:
+            cal = load_calibration(entry.sensor, sensors_dir,
+                                   allow_uncalibrated=p.allow_uncalibrated)
         rec = apply(rec, cal, inplace=True)
         # the accelerometer from the recording's own still windows when the cube gave no
         # values (thesis protocol); else the cube's values are checked against them, in a
@@ -407,7 +436,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         done("align")
         step("periods")
         # the figures' rate before drift correction, beside the still periods (both only read)
-        wait_before = background(_arrays_before, rec, p.array_rate_hz)
+        wait_before = background(_arrays_before, rec, p.array_rate_hz) if gyro else \
+            (lambda: _arrays_gravity(rec, p.array_rate_hz))
         reviewed = getattr(entry, "periods_file", None)
         if reviewed:
             periods = read_periods(reviewed, rec)  # the reviewer's choice, taken as given
@@ -426,17 +456,22 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         arrays = wait_before()
         done("periods")
         step("chain")
-        gyr_raw = rec.gyr_dps.copy() if keep_arrays else None  # the comparison's input
-        window = tuple(int(i) for i in SinceStart(rec.t_s).searchsorted(
-            align["still_window_s"]))
-        align["heading_window"] = window
-        res_chain = chain.orient(rec, periods, p, inplace=True, heading_window=window)
-        q, model = res_chain.q, res_chain.model
+        gyr_raw = rec.gyr_dps.copy() if keep_arrays and gyro else None  # the comparison's
+        if gyro:
+            window = tuple(int(i) for i in SinceStart(rec.t_s).searchsorted(
+                align["still_window_s"]))
+            align["heading_window"] = window
+            res_chain = chain.orient(rec, periods, p, inplace=True, heading_window=window)
+            q, model = res_chain.q, res_chain.model
+        else:  # no rate to correct or integrate: the gravity form from the accelerometer
+            q, model = None, drift.DriftModel(name=NO_GYRO_MODEL, periods=periods,
+                                              table=pd.DataFrame())
         done("chain")
         step("epochs")
-        wait_arrays = background(_arrays_after, arrays, rec, q)  # beside the epoch table
+        wait_arrays = background(_arrays_after, arrays, rec, q) if gyro else (lambda: arrays)
         try:
-            epochs = epoch_table(rec, q, p.epoch_s, micro)
+            epochs = (epoch_table(rec, q, p.epoch_s, micro) if gyro else
+                      gravity_table(rec, p.epoch_s, micro, step_s=p.gravity_step_s))
             epochs["fault"] = faults.epoch_bits(rec.t_s, epochs["t_s"].to_numpy())
             epochs["valid"] &= epochs["fault"].to_numpy() == 0
         finally:
@@ -468,7 +503,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                   gaps=len(rec.qc["gaps"]),
                   gaps_total_s=float(rec.qc["gaps"]["duration_s"].clip(lower=0).sum())
                   if len(rec.qc["gaps"]) else 0.0,
-                  calibrated=not cal.is_identity, orientation=p.orientation,
+                  calibrated=not cal.is_identity, gyroscope=gyro,
+                  orientation=p.orientation if gyro else "gravity (accelerometer only)",
                   acc_freeliving=acc_fit.summary() if acc_fit is not None else None,
                   mounts=len(stretches))
     if cache:

@@ -8,7 +8,11 @@ the periods. It follows the structure of VQF's rest detection (deviation from a
 short-term mean, an absolute gyro limit, a minimum duration; Laidig & Seel 2023) with
 windowed statistics instead of a Butterworth low-pass, so it is vectorised and exactly
 reproducible. The absolute gyro limit sits above any plausible zero bias (the bias is
-what the still periods are used to measure).
+what the still periods are used to measure). Without a gyroscope (an AX3) a window is
+still when the accelerometer's scatter is under its threshold (at least its noise floor's
+``acc_noise_factor`` times) and gravity's direction turns slower than the same absolute
+limit (:func:`_gravity_turn_dps`); the periods then carry no rate (NaN) and are not tested
+for a bias.
 """
 
 from __future__ import annotations
@@ -47,6 +51,12 @@ class StationaryParams:
         Largest per-axis absolute mean gyro in a still window, deg/s (VQF restThGyr).
     min_duration_s : float, default 1.5
         Shortest still period, s (VQF restMinT).
+    acc_noise_factor : float, default 1.5
+        Without a gyroscope the scatter limit is at least this times the recording's own
+        noise floor (the 1st percentile of its windows' scatter): an AX3's accelerometer
+        (about 8-10 mg over three axes in the quietest windows of the real AX3 files of
+        ``../shared/data/external``, 2.5-3 mg on an AX6) sits near ``acc_std_threshold_g``,
+        which alone would find no still window on it.
 
     The selection of :func:`still_periods` (the set the drift model is fitted on):
 
@@ -80,6 +90,7 @@ class StationaryParams:
     acc_std_threshold_g: float = 0.01
     gyr_abs_threshold_dps: float = 2.0
     min_duration_s: float = 1.5
+    acc_noise_factor: float = 1.5
     min_period_s: float = 3.0
     outlier_dps: float = 0.03
     outlier_neighbours: int = 4
@@ -101,22 +112,29 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
     return _detect(recording, params or StationaryParams())[0]
 
 
-def _detect(recording: Recording, p: StationaryParams) -> tuple[pd.DataFrame, np.ndarray]:
-    """:func:`detect`, and the gyroscope's window means (:func:`refine` uses them)."""
-    if recording.gyr_dps is None:
-        raise ValueError(f"{recording.source or 'recording'}: still detection needs a gyroscope")
+def _detect(recording: Recording, p: StationaryParams) -> tuple[pd.DataFrame, np.ndarray | None]:
+    """:func:`detect`, and the gyroscope's window means (:func:`refine` uses them; None
+    without a gyroscope)."""
     fs = recording.fs_hz
     w = max(2, int(round(p.window_s * fs)))
-    wait = background(window_stats, recording.acc_g, w)  # beside the gyroscope's: two cores
-    try:
-        gm, gs = window_stats(recording.gyr_dps, w)
-    finally:
-        am, as_ = wait()
-    still = (
-        (gs.max(axis=1) < p.gyr_std_threshold_dps)
-        & (np.linalg.norm(as_, axis=1) < p.acc_std_threshold_g)
-        & (np.abs(gm).max(axis=1) < p.gyr_abs_threshold_dps)
-    )
+    if recording.gyr_dps is None:
+        am, as_ = window_stats(recording.acc_g, w)
+        scatter = np.linalg.norm(as_, axis=1)
+        floor = float(np.percentile(scatter, 1)) if len(scatter) else 0.0
+        limit = max(p.acc_std_threshold_g, p.acc_noise_factor * floor)
+        gm, still = None, ((scatter < limit)
+                           & (_gravity_turn_dps(am, p.window_s) < p.gyr_abs_threshold_dps))
+    else:
+        wait = background(window_stats, recording.acc_g, w)  # beside the gyroscope's
+        try:
+            gm, gs = window_stats(recording.gyr_dps, w)
+        finally:
+            am, as_ = wait()
+        still = (
+            (gs.max(axis=1) < p.gyr_std_threshold_dps)
+            & (np.linalg.norm(as_, axis=1) < p.acc_std_threshold_g)
+            & (np.abs(gm).max(axis=1) < p.gyr_abs_threshold_dps)
+        )
     # windows that straddle a gap are not still
     for g in recording.qc.get("gaps", pd.DataFrame()).itertuples():
         k = int(g.after_sample) // w
@@ -126,6 +144,19 @@ def _detect(recording: Recording, p: StationaryParams) -> tuple[pd.DataFrame, np
     keep = (w1 - w0) * w / fs >= p.min_duration_s
     w0, w1 = w0[keep], w1[keep]
     return _periods_table(recording, w0 * w, w1 * w), gm
+
+
+def _gravity_turn_dps(acc_mean_g: np.ndarray, window_s: float) -> np.ndarray:
+    """How fast gravity's direction turns at each window, deg/s: the larger of the angles to
+    the previous and the next window's mean direction over ``window_s``. Without a
+    gyroscope this stands in for the gyroscope's absolute limit: a slow turn that keeps
+    the accelerometer's scatter small still moves gravity (all but a turn about the
+    vertical, which no accelerometer sees)."""
+    u = acc_mean_g / np.maximum(np.linalg.norm(acc_mean_g, axis=1, keepdims=True), 1e-12)
+    step = np.degrees(np.arccos(np.clip(np.sum(u[1:] * u[:-1], axis=1), -1.0, 1.0))) / window_s
+    if not len(step):
+        return np.zeros(len(u))
+    return np.maximum(np.concatenate([[step[0]], step]), np.concatenate([step, [step[-1]]]))
 
 
 def still_periods(recording: Recording, params: StationaryParams | None = None,
@@ -146,6 +177,9 @@ def still_periods(recording: Recording, params: StationaryParams | None = None,
     use = found[found["duration_s"] >= p.min_period_s] if len(found) else found
     info = {"detected": int(len(found)), "too_short": int(len(found) - len(use)),
             "rejected": 0}
+    if recording.gyr_dps is None:  # no rate to test or trim: the accelerometer's periods
+        info["used"] = int(len(use))
+        return use.reset_index(drop=True), info
     if len(use) > 2 * p.outlier_neighbours:
         bias = None if periods is not None else use[GYR_MEAN_COLUMNS].to_numpy(np.float64)
         keep = _consistent(recording, use, p, bias)
@@ -280,7 +314,10 @@ def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) ->
     start = np.asarray(start, dtype=np.int64)
     stop = np.asarray(stop, dtype=np.int64)
     t = recording.t_s
-    if len(start):
+    if len(start) and recording.gyr_dps is None:
+        a, g = segment_means(recording.acc_g, start, stop), np.full((len(start), 3), np.nan)
+        temp = block_mean_temp(recording, start, stop)
+    elif len(start):
         wait = background(segment_means, recording.acc_g, start, stop)  # two cores
         try:
             g = segment_means(recording.gyr_dps, start, stop)

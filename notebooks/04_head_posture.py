@@ -151,8 +151,10 @@ display(Markdown(
     f"excluded {dq['excluded_h']:.2f} h (none of these counted)\n"
     f"- gaps: {len(res.gaps)} ({res.gaps['duration_s'].clip(lower=0).sum():.1f} s)\n"
     f"- skipped blocks: {res.qc.get('n_blocks_skipped', 0)}\n"
-    f"- clipped samples (accelerometer, gyroscope): {sum(res.qc.get('clipped_acc') or [0])}, "
-    f"{sum(res.qc.get('clipped_gyr') or [0])}\n"
+    + (f"- clipped samples (accelerometer, gyroscope): {sum(res.qc.get('clipped_acc') or [0])}, "
+       f"{sum(res.qc.get('clipped_gyr') or [0])}\n" if res.has_gyroscope else
+       f"- clipped samples (accelerometer): {sum(res.qc.get('clipped_acc') or [0])}; no "
+       "gyroscope: the gravity form only, from the accelerometer\n") +
     f"- off the head: {oh['duration_min'].sum():.0f} min in {len(oh)} spell(s)\n"
     f"- sensor calibration: {'applied' if res.qc.get('calibrated') else 'NONE (warning)'}\n"
     f"- drift model: {safehtml.md(res.qc.get('drift_model'))}"))

@@ -666,9 +666,12 @@ def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
     if acc_uncalibrated(cal):
         fit = acc_from_recording(recording, periods, params, applied=cal)
         if not fit.ok:
-            warnings.warn(f"{fit.reason}. The accelerometer stays UNCALIBRATED (the sensor's "
-                          "cube recording has no accelerometer values: rest the cube on its six "
-                          "faces, or give known values); tilt figures carry its offsets",
+            why = ("the sensor has no gyroscope and no cube calibration, so the recording's "
+                   "own still poses are all there is" if recording.gyr_dps is None
+                   else "the sensor's cube recording has no accelerometer values: rest the "
+                   "cube on its six faces, or give known values")
+            warnings.warn(f"{fit.reason}. The accelerometer stays UNCALIBRATED ({why}); tilt "
+                          "figures carry its offsets",
                           UncalibratedWarning, stacklevel=2)
             return recording, cal, fit
         for note in fit.warnings:

@@ -11,6 +11,7 @@ from eits.io.cwa import BLOCK_BYTES, BLOCK_DTYPE, HEADER_BYTES, block_checksum
 from eits.io.recording import Recording
 
 SAMPLES_PER_BLOCK = 40  # 6-axis int16 (numAxesBPS 0x62), CWA_FORMAT §6
+ACC_ONLY_PER_BLOCK = 80  # 3-axis int16 (numAxesBPS 0x32): an AX6 with its gyroscope off
 
 _ACC_CODE = {16: 3, 8: 4, 4: 5, 2: 6}  # accel scale code A: 1/2^(8+A) g per count, §7
 _RANGE_BITS = {16: 0, 8: 1, 4: 2, 2: 3}  # top two bits of the rate code, §5
@@ -45,9 +46,11 @@ def write_cwa(
     path: str | os.PathLike,
     *,
     firmware: int | None = None,
-    anchor_sample: int = SAMPLES_PER_BLOCK - 1,
+    anchor_sample: int | None = None,
 ) -> None:
-    """Write a recording as an AX6 6-axis ``.cwa`` file.
+    """Write a recording as an AX6 ``.cwa`` file: 6-axis (numAxesBPS 0x62, 40 samples a
+    block), or, for a recording without a gyroscope (``gyr_dps`` None), the AX6 with its
+    gyroscope off (3-axis int16, 0x32, 80 samples a block, sensorConfig 0).
 
     Parameters
     ----------
@@ -63,7 +66,8 @@ def write_cwa(
         this writer does not imitate.
     anchor_sample : int
         Which sample of each block the timestamp (``T`` + fractional second) is
-        taken at; ``timestampOffset`` is written to match (CWA_FORMAT §8).
+        taken at (default: the last); ``timestampOffset`` is written to match
+        (CWA_FORMAT §8).
 
     Notes
     -----
@@ -72,20 +76,22 @@ def write_cwa(
     non-linearity of the time base between anchors.
     """
     dev = recording.device
-    if recording.gyr_dps is None:
-        raise ValueError("write_cwa writes 6-axis AX6 files: the recording has no gyroscope")
+    gyro = recording.gyr_dps is not None
+    spb = SAMPLES_PER_BLOCK if gyro else ACC_ONLY_PER_BLOCK
+    anchor_sample = spb - 1 if anchor_sample is None else int(anchor_sample)
     acc_range = int(dev.acc_range_g)
     gyr_range = int(dev.gyr_range_dps or 2000)
-    if acc_range not in _ACC_CODE or gyr_range not in _GYR_CODE:
+    if acc_range not in _ACC_CODE or (gyro and gyr_range not in _GYR_CODE):
         raise ValueError(f"unsupported ranges +-{acc_range} g, +-{gyr_range} dps for an AX6")
     fs = float(dev.fs_nominal_hz)
     rate_code = _rate_code(fs, acc_range)
     n = recording.n_samples
     if n == 0:
         raise ValueError("write_cwa: the recording has no samples")
-    if not (np.isfinite(recording.acc_g).all() and np.isfinite(recording.gyr_dps).all()):
+    if not (np.isfinite(recording.acc_g).all()
+            and (not gyro or np.isfinite(recording.gyr_dps).all())):
         raise ValueError("write_cwa: samples must be finite (a .cwa file cannot hold NaN)")
-    nb = -(-n // SAMPLES_PER_BLOCK)
+    nb = -(-n // spb)
     buf = np.zeros(HEADER_BYTES + nb * BLOCK_BYTES, dtype=np.uint8)
 
     # ---------------------------------------------------------------- header
@@ -98,7 +104,7 @@ def write_cwa(
     h[11:13] = ((dev.device_id >> 16) & 0xFFFF).to_bytes(2, "little")
     h[13:17] = (0).to_bytes(4, "little")
     h[17:21] = (0xFFFFFFFF).to_bytes(4, "little")
-    h[35] = _GYR_CODE[gyr_range]
+    h[35] = _GYR_CODE[gyr_range] if gyro else 0
     h[36] = rate_code
     h[41] = dev.firmware if firmware is None else firmware
     h[42:44] = (0xFFFF).to_bytes(2, "little")
@@ -113,8 +119,8 @@ def write_cwa(
     # ---------------------------------------------------------------- blocks
     blocks = buf[HEADER_BYTES:].reshape(nb, BLOCK_BYTES)
     rec = blocks.view(BLOCK_DTYPE).reshape(nb)
-    start = np.arange(nb, dtype=np.int64) * SAMPLES_PER_BLOCK
-    count = np.minimum(SAMPLES_PER_BLOCK, n - start)
+    start = np.arange(nb, dtype=np.int64) * spb
+    count = np.minimum(spb, n - start)
     j = np.minimum(anchor_sample, count - 1)
     t_anchor = recording.t_s[start + j]
     t_int = np.floor(t_anchor).astype(np.int64)
@@ -132,26 +138,28 @@ def write_cwa(
     if len(b) == nb and np.array_equal(b["sample_start"].to_numpy(), start):
         temp = b["temp_c"].to_numpy(np.float64)  # already one value per 40-sample block
     elif len(b):
-        temp = recording.temp_c()[np.minimum(start + SAMPLES_PER_BLOCK // 2, n - 1)]
+        temp = recording.temp_c()[np.minimum(start + spb // 2, n - 1)]
     else:
         temp = np.full(nb, 25.0)
     light = int(b["light"].to_numpy()[0]) & 0x3FF if "light" in b and len(b) else 0
-    rec["light_scale"] = (_ACC_CODE[acc_range] << 13) | (_GYR_CODE[gyr_range] << 10) | light
+    rec["light_scale"] = ((_ACC_CODE[acc_range] << 13)
+                          | ((_GYR_CODE[gyr_range] << 10) if gyro else 0) | light)
     rec["temperature"] = np.clip(np.round((temp + 50.0) * 256.0 / 75.0), 0, 1023)
     rec["events"] = 0
     rec["battery"] = 4.0 * 1024 * 1000 / 6000 - 512  # 4.0 V
     rec["rate"] = rate_code
-    rec["axes_bps"] = 0x62
+    rec["axes_bps"] = 0x62 if gyro else 0x32
     rec["offset"] = j - ((frac16 * int(fs)) >> 16)
     rec["count"] = count
 
     acc_counts = np.clip(np.round(recording.acc_g * float(1 << (8 + _ACC_CODE[acc_range]))),
                          -32768, 32767)
-    gyr_counts = np.clip(np.round(recording.gyr_dps * (32768.0 / gyr_range)), -32768, 32767)
-    samples = np.zeros((nb * SAMPLES_PER_BLOCK, 6), dtype=np.int16)
-    samples[:n, :3] = gyr_counts
-    samples[:n, 3:] = acc_counts
+    samples = np.zeros((nb * spb, 6 if gyro else 3), dtype=np.int16)
+    if gyro:
+        samples[:n, :3] = np.clip(np.round(recording.gyr_dps * (32768.0 / gyr_range)),
+                                  -32768, 32767)
+    samples[:n, -3:] = acc_counts
     payload = blocks[:, 30:510]
-    payload[:] = samples.reshape(nb, SAMPLES_PER_BLOCK * 6).view(np.uint8).reshape(nb, 480)
+    payload[:] = samples.reshape(nb, spb * samples.shape[1]).view(np.uint8).reshape(nb, 480)
     rec["checksum"] = block_checksum(blocks)
     buf.tofile(os.fspath(path))

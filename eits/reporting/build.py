@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from eits.reporting.index import DRIFT_PAGE, PATIENT_NOTEBOOKS, TITLES, build_index
+from eits.reporting.index import DRIFT_PAGE, PATIENT_NOTEBOOKS, TITLES, build_index, report_pages
 from eits.reporting.publish import (
     MARKER,
     OWNED,
@@ -132,8 +132,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                                   recording_sha256=sha):
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        recording_sha256=sha)
-            if res is not None and not force and is_current(final, report_key(res,
-                                                                              bench_keys)):
+            if res is not None and not force and is_current(
+                    final, report_key(res, bench_keys), pages=report_pages(res)):
                 # nothing changed: the published report is of this very result and code,
                 # and whole
                 fsutil.remove_owned(partial, out_root, rmdir=True)
@@ -157,28 +157,31 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 times["processing"] = time.perf_counter() - t0
                 nb_params = {"patient": patient_id, "key": res.key,
                              "registry": str(reg.path)}
+                shown = report_pages(res)  # without a gyroscope: no pages 02 and 03
 
                 def page(name):
                     futures[name] = pages.submit(run_notebook, name, nb_params,
                                                  partial / f"{name}.html",
                                                  timings=parts[name], owned=OWNED)
 
-                for name in PATIENT_NOTEBOOKS:
+                for name in shown:
                     if name != DRIFT_PAGE:
                         page(name)
                 t1 = time.perf_counter()
-                compare.comparison(res, truth=truth, registry=reg)
-                compare.first_hours_sectors(res)  # (and the first 3 h)
+                if DRIFT_PAGE in shown:
+                    compare.comparison(res, truth=truth, registry=reg)
+                    compare.first_hours_sectors(res)  # (and the first 3 h)
                 times["comparison"] = time.perf_counter() - t1
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
                 if bench is not None:
                     times.update(bench.result())
-                page(DRIFT_PAGE)
+                if DRIFT_PAGE in shown:
+                    page(DRIFT_PAGE)
                 ep = res.posture()  # the index and the exports, while the pages run
                 summary = posture.summary(ep, res.qc, gaps=res.gaps)
                 exports.write_exports(res, partial, ep=ep, owned=OWNED)  # R, SPSS
-                links = {TITLES[n]: f"{n}.html" for n in PATIENT_NOTEBOOKS}
-                for name in PATIENT_NOTEBOOKS:
+                links = {TITLES[n]: f"{n}.html" for n in shown}
+                for name in shown:
                     futures[name].result()
                     times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
                     times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]

@@ -18,6 +18,22 @@ PATIENT_NOTEBOOKS = ("02_stationary_periods", "03_drift_correction", "04_head_po
 DRIFT_PAGE = "03_drift_correction"
 TITLES = {"02_stationary_periods": "Still periods", "03_drift_correction": "Drift correction",
           "04_head_posture": "Head posture"}
+#: The pages that need a gyroscope: the still periods serve its bias model, page 03 the
+#: drift, eq. 6, the heading and the thesis form.
+GYRO_PAGES = ("02_stationary_periods", "03_drift_correction")
+#: What the index says in their place for a recording without one.
+NO_GYRO_PAGES = ("Still periods and drift correction: not made, because this recording has no "
+                 "gyroscope (the drift model, thesis eq. 6, the heading and the thesis form "
+                 "need one); the gravity form on this page and on Head posture needs only the "
+                 "accelerometer.")
+
+
+def report_pages(res) -> tuple[str, ...]:
+    """The notebook pages of a patient's report: all of :data:`PATIENT_NOTEBOOKS`, or,
+    for a recording without a gyroscope, those that do not need one."""
+    if res.has_gyroscope:
+        return PATIENT_NOTEBOOKS
+    return tuple(n for n in PATIENT_NOTEBOOKS if n not in GYRO_PAGES)
 
 _CSS = """body{font-family:sans-serif;max-width:62em;margin:2em auto;color:#222;line-height:1.35}
 table{border-collapse:collapse;margin:.4em 0}td,th{padding:.25em .8em;
@@ -164,6 +180,13 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     ]
     device = qc.get("device_id") or entry.sensor
     sensor_report = sensor_report or f"../sensors/{device}.html"
+    sensor_link = (f"Sensor {device}: calibration report", sensor_report)
+    if not res.has_gyroscope:
+        quality[4] = ("clipped samples (acc)", f"{clipped_acc} (no gyroscope)")
+        if not str(res.calibration.gyr_method).startswith("cube"):
+            sensor_link = (f"Sensor {device}: no cube calibration (accelerometer only; "
+                           "calibrated from the recording's own still windows where they "
+                           "cover the sphere)", None)
     prov = [("eits version", __version__), ("git commit", git_commit()),
             ("processed result (cache key)", res.key), ("report run time", f"{run_s:.1f} s"),
             ("generated", _dt.datetime.now().replace(microsecond=0).isoformat())]
@@ -182,7 +205,8 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
         graft=Markup(_table(graft)) if graft is not None else None,
         n_episodes=len(eps), episodes=Markup(_table(eps)), timeline=timeline,
         headline=Markup(_table(head)), quality=Markup(_table(quality)),
-        links=[*links.items(), (f"Sensor {device}: calibration report", sensor_report)],
+        links=[*links.items(), sensor_link,
+               *([] if res.has_gyroscope else [(NO_GYRO_PAGES, None)])],
         provenance=Markup(_table(prov, cls="prov")),
         parameters=[Markup(_table(rows[k:k + third], header=["parameter", "value"],
                                   cls="prov")) for k in range(0, len(rows), third)])

@@ -120,16 +120,17 @@ def recover_all(out_root: Path, ids) -> list[str]:
     return busy
 
 
-def is_current(folder: Path, rkey: str) -> bool:
+def is_current(folder: Path, rkey: str, pages=PATIENT_NOTEBOOKS) -> bool:
     """Whether the published report in ``folder`` is of report key ``rkey`` and whole: its
-    marker names the key, and every page, the summary and the exports the manifest lists
-    are there with the content the report run wrote."""
+    marker names the key, and every page (``pages``: the notebooks the report has), the
+    summary and the exports the manifest lists are there with the content the report run
+    wrote."""
     from eits import exports, fsutil
 
     if not folder.is_dir() or folder.is_symlink():
         return False
     listed = fsutil.owned_files(folder)
-    need = {"index.html", "summary.json", MARKER, *(f"{n}.html" for n in PATIENT_NOTEBOOKS),
+    need = {"index.html", "summary.json", MARKER, *(f"{n}.html" for n in pages),
             *exports.EXPORT_FILES}
     if not need <= set(listed) or fsutil.changed_owned(folder, group=OWNED) or \
             any(listed[n].get("group") != OWNED for n in need):  # another command's page

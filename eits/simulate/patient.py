@@ -11,6 +11,7 @@ table until it is read out (:mod:`eits.simulate.day`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -436,6 +437,7 @@ def simulate_patient(
     device_id: int = 0x5B0001,
     keep_full: bool = False,
     truth_fs_hz: float = 10.0,
+    gyroscope: bool = True,
 ) -> Simulation:
     """Simulate a patient's first 24 h after DMEK (see the module docstring).
 
@@ -453,10 +455,18 @@ def simulate_patient(
         Also return the full-rate true rate, specific force and sensor quaternion.
     truth_fs_hz : float
         Rate of the stored true orientation.
+    gyroscope : bool
+        False: an AX6 with its gyroscope off (the same head, only the accelerometer
+        recorded; written as a 3-axis file).
     """
     rng = np.random.default_rng(seed)
     params = params or PatientParams()
     params.check()
     errors = errors or SensorErrors.random(rng)
     scene = _patient_scene(params, rng, device_id, np.random.default_rng([seed, 1]), seed)
-    return _render(scene, errors, rng, keep_full, truth_fs_hz)
+    sim = _render(scene, errors, rng, keep_full, truth_fs_hz)
+    if not gyroscope:
+        rec = sim.recording
+        sim.recording = rec.replace(gyr_dps=None, device=dataclasses.replace(
+            rec.device, gyr_range_dps=None))
+    return sim

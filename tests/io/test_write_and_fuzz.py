@@ -54,6 +54,23 @@ def test_write_read_round_trip(tmp_path):
     assert back.fs_hz == pytest.approx(200 * 1.013, rel=1e-3)
 
 
+def test_accelerometer_only_round_trip(tmp_path):
+    """An AX6 with its gyroscope off: 3-axis blocks (0x32) of 80 samples, read back with no
+    gyroscope, the same counts and times."""
+    rec = make_recording(n=4100)
+    acc_only = rec.replace(gyr_dps=None, device=rec.device.__class__(
+        **{**rec.device.__dict__, "gyr_range_dps": None}))
+    path = tmp_path / "acc.cwa"
+    write_cwa(acc_only, path)
+    raw = np.fromfile(path, np.uint8)[1024:].reshape(-1, 512)
+    assert set(raw[:, 25]) == {0x32} and len(raw) == -(-4100 // 80)
+    back = read_cwa(path)
+    assert back.gyr_dps is None and back.device.gyr_range_dps is None
+    assert back.n_samples == rec.n_samples
+    np.testing.assert_array_equal(np.round(back.acc_g * 4096), np.round(rec.acc_g * 4096))
+    assert np.abs(back.t_s - rec.t_s).max() <= 1 / 32768
+
+
 def test_time_gap_is_recorded(tmp_path):
     rec = make_recording(gap_at=2000, gap_s=12.5)
     path = tmp_path / "gap.cwa"
