@@ -41,6 +41,8 @@ def add_cli(sub) -> None:
     s.add_argument("--device-id", type=int, default=0x5B0001)
     s.add_argument("--hours", type=float, help="duration (patient: 24, bench: 7 whole hours)")
     s.add_argument("--fs", type=float, default=200.0, help="nominal rate, Hz")
+    s.add_argument("--accelerometer-only", action="store_true",
+                   help="patient: an AX6 recording only its accelerometer (as an AX3 would)")
     s.add_argument("--start", help="local start time, ISO (patient: the end of surgery)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a PatientParams or SensorErrors field (JSON value), e.g. "
@@ -210,7 +212,8 @@ def _cmd_simulate(args) -> int:
         except ValueError as exc:
             raise ValueError(f"--set/--hours: {exc}") from None
         try:
-            sim = simulate_patient(p, errors, seed=args.seed, device_id=args.device_id)
+            sim = simulate_patient(p, errors, seed=args.seed, device_id=args.device_id,
+                                   gyroscope=not args.accelerometer_only)
         except (ZeroDivisionError, OverflowError, FloatingPointError) as exc:
             raise ValueError(f"--set/--hours: these values cannot be simulated ({exc}); "
                              "choose values like the defaults") from None

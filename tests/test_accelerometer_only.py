@@ -180,3 +180,15 @@ def test_every_format_gives_a_report_and_a_study_row(real_study):
         for export in ("epochs.csv", "episodes.csv", "summary.json", "periods.csv"):
             assert (folder / export).exists()
     assert (root / "reports" / "study" / "index.html").exists()
+
+
+def test_eits_simulate_writes_an_accelerometer_only_patient(tmp_path):
+    from eits.cli import main
+    from eits.io import read_recording
+
+    out = tmp_path / "acc.cwa"
+    assert main(["simulate", "patient", str(out), "--hours", "0.05", "--fs", "25",
+                 "--accelerometer-only"]) == 0
+    rec = read_recording(out)
+    assert rec.gyr_dps is None and rec.device.hardware == "AX6"
+    assert rec.n_samples == pytest.approx(0.05 * 3600 * 25, rel=0.05)
