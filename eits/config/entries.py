@@ -159,6 +159,10 @@ class StudyEntry:
         Table ``[study.protocol]`` (key ``protocol``): the settings every recording should have
         (``device``, ``fs_hz``, ``acc_range_g``, ``gyroscope``, ``gyr_range_dps``; each
         optional, :mod:`eits.config.protocol`), compared with each recording's header.
+    regimen : dict, default {}
+        Key ``regimen``: the prescribed positioning of every patient (``supine_days``,
+        ``upright_allowance_min_per_hour``, ``within_deg``; :mod:`eits.config.regimen`);
+        a patient's own ``regimen`` overrides it key by key. Empty: 24 h supine.
     """
 
     timezone: str | None = None
@@ -166,6 +170,7 @@ class StudyEntry:
     deidentify: bool = False
     hour_of_day: bool = True
     protocol: dict = field(default_factory=dict, hash=False)
+    regimen: dict = field(default_factory=dict, hash=False)
 
 
 @dataclass(frozen=True)
@@ -217,6 +222,10 @@ class PatientEntry:
         Key ``clock_offset_s``: how far the device clock was ahead of the right time, s
         (negative: behind); every registry time of the entry is moved by it onto the
         device clock, and exports show the right time.
+    regimen : dict, default {}
+        Key ``regimen``: the prescribed positioning, the study's ``regimen`` with this
+        table's keys over it (:func:`eits.config.regimen.regimen_of` makes the
+        :class:`~eits.config.regimen.Regimen`).
     timezone : str or None
         The ``[study]`` table's ``timezone`` (not a patient key): with one, the times
         above are zone-aware instants until :meth:`on_device_clock`.
@@ -248,6 +257,7 @@ class PatientEntry:
     study: dict = field(default_factory=dict, hash=False)
     device_clock: str | None = None
     clock_offset_s: float = 0.0
+    regimen: dict = field(default_factory=dict, hash=False)
     timezone: str | None = None
     clock: object = None  # DeviceClock, set by on_device_clock
 

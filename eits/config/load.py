@@ -303,9 +303,13 @@ def _study_settings(path: Path, t) -> StudyEntry:
             raise ConfigError(f"{where}.{k}: expected true or false, found {t[k]!r}")
     from eits.config.protocol import check_protocol
 
+    from eits.config.regimen import check_regimen
+
     protocol = check_protocol(f"{where}.protocol", t["protocol"]) if "protocol" in t else {}
+    regimen = check_regimen(f"{where}.regimen", t["regimen"]) if "regimen" in t else {}
     return StudyEntry(timezone=tz, device_clock=dev, deidentify=t.get("deidentify", False),
-                      hour_of_day=t.get("hour_of_day", True), protocol=protocol)
+                      hour_of_day=t.get("hour_of_day", True), protocol=protocol,
+                      regimen=regimen)
 
 
 def _device_clock(where: str, t, study: StudyEntry) -> tuple[str | None, float]:
@@ -397,6 +401,10 @@ def _patient(path: Path, root: Path, pid, t, check_files: bool,
             raise ConfigError(f"{where}.periods_file: {t['periods_file']!r} is not a .csv file; "
                               "give the reviewed still-periods CSV")
     bc = t.get("bed_calibration_s")
+    from eits.config.regimen import check_regimen
+
+    regimen = {**study.regimen, **(check_regimen(f"{where}.regimen", t["regimen"])
+                                   if "regimen" in t else {})}
     return PatientEntry(
         id=pid, recording=_path(where, "recording", t["recording"], root, check_files),
         sensor=_device(f"{where}.sensor", t["sensor"]),
@@ -408,7 +416,8 @@ def _patient(path: Path, root: Path, pid, t, check_files: bool,
         notes=_str(where, "notes", t.get("notes", "")),
         sensor_removed=removed, off_head=tuple(off_head), remounts=tuple(remounts),
         periods_file=periods_file, study=_study(where, t.get("study", {}), eye),
-        device_clock=device_clock, clock_offset_s=clock_offset_s, timezone=study.timezone,
+        device_clock=device_clock, clock_offset_s=clock_offset_s, regimen=regimen,
+        timezone=study.timezone,
     )
 
 
