@@ -34,10 +34,10 @@ def _epochs(ep):
 
 
 def hours_table(ep, regimen: Regimen | None = None) -> pd.DataFrame:
-    """``ep``: :class:`eits.posture.Epochs`; ``regimen``: default 24 h supine
-    (:func:`eits.config.regimen.regimen_of` gives a patient's). One row per prescribed hour (module docstring): ``hour`` (from 0), ``day`` (from 1),
+    """One row per prescribed hour (module docstring): ``hour`` (from 0), ``day`` (from 1),
     ``start`` (device clock), ``recorded_min``, ``out_min``, ``unrecorded_min``,
-    ``excess_min`` and ``status``."""
+    ``excess_min`` and ``status``. ``ep``: :class:`eits.posture.Epochs`; ``regimen``:
+    default 24 h supine (:func:`eits.config.regimen.regimen_of` gives a patient's)."""
     reg = regimen or Regimen()
     d, h, inc, tilt = _epochs(ep)
     n_h = int(np.ceil(reg.prescribed_h - 1e-9))

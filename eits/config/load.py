@@ -302,7 +302,6 @@ def _study_settings(path: Path, t) -> StudyEntry:
         if k in t and not isinstance(t[k], bool):
             raise ConfigError(f"{where}.{k}: expected true or false, found {t[k]!r}")
     from eits.config.protocol import check_protocol
-
     from eits.config.regimen import check_regimen
 
     protocol = check_protocol(f"{where}.protocol", t["protocol"]) if "protocol" in t else {}
