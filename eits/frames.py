@@ -434,6 +434,29 @@ def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
     return ""
 
 
+def _agrees_with_stretch(rec: Recording, found, i0: int, i1: int, worn_end_s, t,
+                         prev: np.ndarray, rp: RemountParams):
+    """Without a gyroscope a re-taping's bed calibration cannot be told from a still window
+    followed by a turn to a side and back (the nod's axis is not checked against the
+    gyroscope's): it counts only when its supine agrees with the stretch's dominant still
+    posture (within ``supine_cluster_deg``); else why not, as a string."""
+    q, info = found
+    i_end = i1 if worn_end_s is None else max(i0 + 1, min(i1, int(t.searchsorted(worn_end_s))))
+    q_est, _ = _estimate_mount(rec, i0, i_end, prev, rp)
+    if q_est is None:
+        return found
+    from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
+
+    z_cal, z_est = (Rotation.from_quat(x, scalar_first=True).inv().apply([0.0, 0.0, 1.0])
+                    for x in (q, q_est))
+    off = float(np.degrees(np.arccos(np.clip(z_cal @ z_est, -1.0, 1.0))))
+    if off > rp.supine_cluster_deg:
+        return (f"the still window at {info['still_window_s'][0]:.0f} s and the motion after "
+                f"it give a supine {off:.0f} deg from the stretch's dominant posture, and "
+                "without a gyroscope its nod cannot be checked")
+    return found
+
+
 def _find_bed_calibration(rec: Recording, p: FrameParams, rp: RemountParams, at_s: float,
                           from_s: float):
     """The first still window from ``from_s`` to ``at_s + p.search_s`` that, with the motion
@@ -607,6 +630,8 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
         q, info, method, certain = None, {}, "", True
         found = _find_bed_calibration(sub, p, rp, a_s,
                                       max(0.0, a_s - rp.before_s, out[-1].start_s))
+        if not isinstance(found, str) and recording.gyr_dps is None:
+            found = _agrees_with_stretch(recording, found, i0, i1, worn_end_s, t, prev, rp)
         if isinstance(found, str):
             info = {"bed_calibration": f"not found after the re-taping: {found}"}
         else:

@@ -309,6 +309,8 @@ def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
     valid = df["valid"].to_numpy(bool)
     up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
     micro = micro_motion(df)
+    gyro_micro = any(c in df and np.isfinite(df[c].to_numpy(np.float64)).any()
+                     for c in MICRO_GYR)
     if np.isfinite(micro).any() and p.micro_smooth_s > 0:  # one noisy window is no breath
         k = max(1, int(round(p.micro_smooth_s / epoch_s)))
         micro = pd.Series(micro).rolling(k, center=True, min_periods=1).median().to_numpy()
@@ -331,7 +333,10 @@ def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
         if b - a < n_min:
             continue
         m = micro[a:b]
-        absent = np.isfinite(m) & (m < p.micro_absent)
+        # the gyroscope's micro-motion tells a still living head from a sensor at rest; the
+        # accelerometer's alone is weaker (a still sleeper's R falls under micro_absent), so
+        # without a gyroscope its absence needs another cue, as weak micro-motion does
+        absent = np.isfinite(m) & (m < p.micro_absent) & gyro_micro
         r0, r1 = runs(absent)
         keep = (r1 - r0) >= n_min
         covered = np.zeros(b - a, dtype=bool)
