@@ -5,6 +5,7 @@ the axes; :func:`time_axis` labels hours since an event."""
 
 from __future__ import annotations
 
+import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -213,3 +214,35 @@ def time_axis(t_s, t0_s: float | None = None, since: str = "the start"
     div, unit = (3600.0, "hours") if span >= 7200 else (60.0, "minutes")
     word = "since" if since.startswith("the end") else "from"
     return (t - t0) / div, f"{unit} {word} {since}", div
+
+
+#: The smallest text of a figure, in points at the size it is displayed (issue 27): a
+#: figure shown at its own size (100 dpi, one image pixel a CSS pixel) shows its text at
+#: dpi / 96 of its size in points.
+MIN_FONT_PT = 8.0
+#: Width (CSS px) of the column a notebook page shows its figures in at a 1366 px window
+#: (nbconvert's lab template; measured on a screenshot): a wider figure is shrunk to it.
+NOTEBOOK_COLUMN_PX = 1300
+
+
+def displayed_font_pt(fig: plt.Figure, display_px: float | None = None) -> float:
+    """The smallest text of ``fig`` in points as displayed: each visible text's size times
+    the figure's display scale, ``display_px`` CSS px for the image's width (default: the
+    notebook pages', its own pixel width up to :data:`NOTEBOOK_COLUMN_PX`). The image is
+    the one :func:`show` puts on a page (cropped, :func:`png_cropped`): 1 pt of the figure
+    is ``dpi / 72`` image px, shown at ``display_px / width_px`` CSS px a pixel, 0.75 pt a
+    CSS px."""
+    png = png_cropped(fig)
+    if png is None:
+        width_px = fig.get_size_inches()[0] * fig.dpi
+    else:
+        import io
+
+        from PIL import Image
+
+        width_px = Image.open(io.BytesIO(png)).width
+    shown_px = min(width_px, NOTEBOOK_COLUMN_PX) if display_px is None else display_px
+    scale = fig.dpi / 72 * shown_px / width_px * 0.75
+    sizes = [t.get_fontsize() for t in fig.findobj(matplotlib.text.Text)
+             if t.get_visible() and t.get_text().strip()]
+    return min(sizes, default=float("inf")) * scale

@@ -13,7 +13,7 @@ from matplotlib.patches import PathPatch, Wedge
 from matplotlib.path import Path
 
 from eits._numeric import runs
-from eits.plots.layout import _CBAR_LABELS_IN, _PAD_IN, _XLABEL_IN, _place_axes, envelope_index
+from eits.plots.layout import _XLABEL_IN, _place_axes, envelope_index
 
 # =========================================================================== posture figures
 GRAVITY_LABELS = {0: "left ear down", 90: "chin up", 180: "right ear down", 270: "chin down"}
@@ -41,6 +41,21 @@ def _sector_pct(direction_deg, tilt_deg, sectors: int, rings_deg) -> np.ndarray:
     return 100 * h / max(h.sum(), 1)
 
 
+def _clinical(form: str) -> bool:
+    """Whether a form is drawn in the clinical layout: the gravity form is (the time within
+    the first ring is ONE central cell, directions only from there outwards: at a few
+    degrees of tilt the direction is noise); the thesis form keeps the thesis's 12 inner
+    wedges (page 03)."""
+    sector_labels(form)  # (checks the form)
+    return form == "gravity"
+
+
+def _coloured_pct(pct: np.ndarray, form: str) -> np.ndarray:
+    """The cells a form colours: all of them, or beyond the central cell (clinical form:
+    the central cell shows its percentage, not a colour)."""
+    return pct[1:] if _clinical(form) else pct
+
+
 @functools.cache
 def _cell_paths(sectors: int, rings: int) -> tuple[tuple[Path, ...], ...]:
     """The cells of a sector plot in the polar axes' projected plane (x = r cos theta,
@@ -53,141 +68,263 @@ def _cell_paths(sectors: int, rings: int) -> tuple[tuple[Path, ...], ...]:
                        for c in np.arange(sectors) * 2 * half_deg) for r in range(rings))
 
 
-def _draw_sectors(ax, val: np.ndarray, vmax: float, *, form: str, rings_deg, annotate: bool,
-                  labels: bool = True, fontsize: float = 7) -> None:
-    """Draw one sector plot's cells on a polar axes, coloured by ``val / vmax``.
+#: Fill of the central cell of the clinical form (the time within the first ring): outside
+#: the colour scale, which then spreads over the time beyond it.
+CENTRE_FACE = "#d9eedd"
+#: Text sizes of the sector plots (pt at the figure's size): every text at least
+#: :data:`~eits.plots.layout.MIN_FONT_PT`, the central percentage large.
+_SECTOR_PT = {"label": 8.0, "cell": 8.0, "title": 9.0, "centre": 15.0, "centre_small": 11.0}
+#: The two-line direction labels of the clinical form (they sit beside the disc).
+_SIDE_BREAK = {"left ear down": "left ear\ndown", "right ear down": "right ear\ndown"}
+
+
+def _draw_sectors(ax, pct: np.ndarray, vmax: float, *, form: str, rings_deg,
+                  annotate: bool, labels: bool = True, ruler: bool = True,
+                  centre_pt: float = _SECTOR_PT["centre"]) -> None:
+    """Draw one sector plot's cells on a polar axes, coloured by ``pct / vmax`` (% of time).
+
+    Clinical form (:func:`_clinical`): the first ring is one central cell holding its
+    percentage in large type; the wedges start at the first ring. Thesis form: every ring
+    in ``sectors`` wedges. With ``annotate`` each coloured cell of 0.5 % or more shows its
+    %. With ``labels`` the four directions are named outside the disc; with ``ruler`` the
+    ring edges are read on a scale below it (tilt from supine in deg), never over a cell.
 
     Each cell is a patch of :func:`_cell_paths` in the axes' projected plane (angle 0 to
-    the right, counter-clockwise: the polar axes' default), drawn as it is, without the
-    polar transform of each patch on every draw; the cells and their percentages lie
-    inside the disc and take no part in the layout. The radial limits are set here.
+    the right, counter-clockwise), drawn as it is, without the polar transform of each
+    patch on every draw.
     """
-    sectors = val.shape[1]
-    width = 2 * np.pi / sectors
-    theta = np.arange(sectors) * width
-    radii = np.arange(len(rings_deg) + 2)
-    colors = plt.get_cmap("viridis")(np.clip(val / vmax, 0, 1))
+    clinical = _clinical(form)
+    sectors = pct.shape[1]
+    n_rings = len(rings_deg) + 1
+    theta = np.arange(sectors) * 2 * np.pi / sectors
+    colors = plt.get_cmap("viridis")(np.clip(pct / (vmax or 1.0), 0, 1))
     plane = ax.transProjectionAffine + ax.transAxes
-    cells = _cell_paths(sectors, len(rings_deg) + 1)
-    for r in range(len(rings_deg) + 1):
+    cells = _cell_paths(sectors, n_rings)
+    for r in range(1 if clinical else 0, n_rings):
         for k in range(sectors):
             cell = PathPatch(cells[r][k], facecolor=colors[r, k], edgecolor="white",
-                             linewidth=0.5, transform=plane)
+                             linewidth=0.6, transform=plane)
             cell.set_in_layout(False)
             ax.add_artist(cell)
-        if annotate:
-            for k in range(sectors):
-                if val[r, k] >= 0.5:
-                    ax.text(theta[k], radii[r] + 0.5, f"{val[r, k]:.0f}", ha="center",
-                            va="center", fontsize=fontsize - 0.5, in_layout=False,
-                            color="w" if val[r, k] < 0.6 * vmax else "k")
-    # the ring labels lie inside the disc too (and with no labels, there are no ticks):
-    # out of the layout, which then does not measure them
+            if annotate and pct[r, k] >= 0.5 and r > 0:  # (the thesis's inner wedges are
+                # too narrow for a number: their colour says it)
+                ax.text(theta[k], r + 0.5, f"{pct[r, k]:.0f}", ha="center", va="center",
+                        fontsize=_SECTOR_PT["cell"], in_layout=False,
+                        color="w" if pct[r, k] < 0.6 * vmax else "k")
+    if clinical:
+        centre = PathPatch(Path.circle((0, 0), 1.0), facecolor=CENTRE_FACE,
+                           edgecolor="white", linewidth=0.6, transform=plane)
+        centre.set_in_layout(False)
+        ax.add_artist(centre)
+        ax.text(0, 0, f"{pct[0].sum():.0f} %", ha="center", va="center", fontsize=centre_pt,
+                fontweight="bold", transform=plane, in_layout=False, gid="centre-pct")
     ax.yaxis.set_in_layout(False)
     ax.xaxis.set_in_layout(labels)
     # tick settings before the ticks: set after, each is applied to every tick made
     ax.grid(False)
+    ax.set_yticks([])
     lab = sector_labels(form)
     if labels:
         ax.tick_params(axis="x", pad=2)
-        ax.set_xticks(np.radians(list(lab)), list(lab.values()), fontsize=fontsize)
+        text = [_SIDE_BREAK.get(v, v) if clinical else v for v in lab.values()]
+        ax.set_xticks(np.radians(list(lab)), text, fontsize=_SECTOR_PT["label"])
         for angle, t in zip(lab, ax.get_xticklabels(), strict=True):  # outside the disc
             c = np.cos(np.radians(angle))
             t.set_horizontalalignment("left" if c > 0.5 else "right" if c < -0.5 else "center")
-        ax.set_yticks(radii[1:-1], [f"{r:g} deg" for r in rings_deg], fontsize=fontsize - 1)
-        ax.set_rlabel_position(60)
-        for t in ax.get_yticklabels():
-            t.set_bbox({"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5})
     else:
         ax.set_xticks([])
-        ax.set_yticks([])
-    ax.set_ylim(0, radii[-1])
+    ax.set_ylim(0, n_rings)
+    if ruler:
+        _ring_ruler(ax, rings_deg, below_r=1.45 if labels else 0.35)
+
+
+def _ring_ruler(ax, rings_deg, below_r: float) -> None:
+    """The rings' tilt edges on a scale under the disc (``below_r`` ring widths below its
+    edge), from the centre (0 deg) to the edge (180 deg): the ring labels, outside every
+    cell."""
+    plane = ax.transProjectionAffine + ax.transAxes
+    n_rings = len(rings_deg) + 1
+    y = -(n_rings + below_r)
+    ax.plot([0, n_rings], [y, y], color="0.3", lw=0.8, transform=plane, clip_on=False)
+    edges = [0.0, *[float(r) for r in rings_deg], 180.0]
+    for x, deg in enumerate(edges):
+        ax.plot([x, x], [y, y + 0.18], color="0.3", lw=0.8, transform=plane, clip_on=False)
+        ax.text(x, y - 0.12, f"{deg:g}", ha="center", va="top", transform=plane,
+                clip_on=False, fontsize=_SECTOR_PT["label"])
+    ax.text(-0.3, y, "ring edges,\ntilt (deg)", ha="right", va="center", transform=plane,
+            clip_on=False, fontsize=_SECTOR_PT["label"], linespacing=1.0)
+
+
+def sector_caption(form: str = "gravity", rings_deg=(30.0, 60.0, 90.0), *,
+                   of: str = "the worn time", relative: bool = False,
+                   numbers: bool = True) -> str:
+    """The words beside a sector plot: what its centre, rings, wedges, colours and (with
+    ``numbers``) the numbers in its cells mean."""
+    r = [f"{x:g}" for x in rings_deg]
+    rings = ", ".join(f"{a}-{b}" for a, b in zip(r[:-1], r[1:], strict=True)) + f", > {r[-1]}"
+    scale = ("colour: relative to the largest cell" if relative else
+             f"{'numbers and colour' if numbers else 'colour'}: % of {of} in the cell"
+             + (" (numbers from 30 deg outwards)" if numbers else ""))
+    if _clinical(form):
+        return (f"Centre: within {r[0]} deg of supine (tilt), % of {of}. Rings beyond: "
+                f"{rings} deg. Wedges: the direction of tilt, named by the lowest side of "
+                f"the head. {'Numbers and colour' if numbers else 'Colour'}: % of {of} in "
+                "the cell.")
+    return (f"Thesis form (eq. 7): rings by tilt from supine (< {r[0]}, {rings} deg), "
+            "12 wedges by the direction of the head z axis on the reference plane, "
+            f"labelled by the axis of rotation; {scale}.")
+
+
+def _caption(fig, x_in: float, top_in: float, width_in: float, text: str) -> float:
+    """Draw ``text`` wrapped to ``width_in`` at ``x_in`` from the left, ``top_in`` from the
+    top (inches); returns its height in inches."""
+    import textwrap
+
+    w_in, h_in = fig.get_size_inches()
+    pt = _SECTOR_PT["label"]
+    chars = max(12, int(width_in * 72 / (0.55 * pt)))  # DejaVu Sans: ~0.55 em a character
+    lines = textwrap.wrap(text, chars)
+    fig.text(x_in / w_in, 1 - top_in / h_in, "\n".join(lines), ha="left", va="top",
+             fontsize=pt, linespacing=1.25)
+    return len(lines) * pt * 1.25 / 72
+
+
+def _colorbar(fig, x_in: float, y_in: float, width_in: float, vmax: float, label: str):
+    """A horizontal colour bar from 0 to ``vmax`` at (x_in, y_in) from the bottom left."""
+    w_in, h_in = fig.get_size_inches()
+    cax = fig.add_axes((x_in / w_in, y_in / h_in, width_in / w_in, 0.12 / h_in))
+    sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
+    cb = fig.colorbar(sm, cax=cax, orientation="horizontal")
+    cb.ax.tick_params(labelsize=_SECTOR_PT["label"])
+    cb.set_label(label, fontsize=_SECTOR_PT["label"])
+    return cb
+
+
+#: Layout of one sector panel (inches): the side labels' room, above (a title line and
+#: the top label), below (the bottom label and the ring scale), and the caption column.
+_SIDE_IN = {True: 0.7, False: 0.08}
+_TOP_IN = {True: 0.42, False: 0.08}
+_BOTTOM_IN = {(True, True): 0.78, (True, False): 0.30, (False, True): 0.45,
+              (False, False): 0.08}
+_TITLE_LINE_IN = 0.17
+_CAPTION_IN = 1.9
+
+
+def _panel_size_in(disc_in: float, labels: bool, ruler: bool, title_lines: int
+                   ) -> tuple[float, float]:
+    return (disc_in + 2 * _SIDE_IN[labels],
+            disc_in + _TOP_IN[labels] + _TITLE_LINE_IN * title_lines
+            + _BOTTOM_IN[(labels, ruler)])
 
 
 def sector_plot(direction_deg, tilt_deg, *, form: str = "gravity", sectors: int = 12,
                 rings_deg=(30.0, 60.0, 90.0), absolute: bool = False, ax=None,
                 title: str = "", vmax_pct: float | None = None,
-                colorbar: bool = True) -> plt.Figure:
-    """Polar sector plot (thesis 3.4): rings by tilt from supine, sectors by direction.
+                colorbar: bool = True, of: str = "the worn time") -> plt.Figure:
+    """Polar sector plot (thesis 3.4): rings by tilt from supine, sectors by direction,
+    with its caption and colour bar beside it.
 
-    Counts are normalised to the largest cell (thesis), with a colour scale; with
-    ``absolute`` the cells show the % of time (printed in each cell of 0.5 % or more) on a
-    scale from 0 to ``vmax_pct`` (default: the largest cell; give the same value to plots
-    that are compared). ``form`` picks the labels (:func:`sector_labels`): "gravity"
-    (anatomical: chin up/down, left/right ear down) or "thesis", labelled as the thesis
-    does with the axis of ROTATION (section 3.4): a pure rotation about y shows at the left
-    or right ('Y-axis (+)' at 0 deg, '(-)' at 180 deg), one about x at the bottom or top
-    ('X-axis (+)' at 270 deg, '(-)' at 90 deg). Angle 0 is to the right, counter-clockwise.
-    Sectors are centred on the axes; the rings are labelled with their tilt in deg.
+    ``form`` "gravity" (the default, anatomical labels: chin up/down, left/right ear down)
+    is drawn in the clinical form: the time within the first ring (30 deg) is ONE central
+    cell with its percentage, the direction only from there outwards (at a few degrees of
+    tilt the direction is noise), the ring edges on a scale below the disc. "thesis" keeps
+    the thesis's 12 wedges in every ring, labelled as the thesis does with the
+    axis of ROTATION (section 3.4): a pure rotation about y shows at the left or right
+    ('Y-axis (+)' at 0 deg, '(-)' at 180 deg), one about x at the bottom or top ('X-axis
+    (+)' at 270 deg, '(-)' at 90 deg). Angle 0 is to the right, counter-clockwise.
+
+    Colour: the % of time of each cell on a scale from 0 to ``vmax_pct`` (default: the
+    largest coloured cell; give the same value to plots that are compared); without
+    ``absolute`` the thesis form's colours are normalised to its largest cell (thesis).
+    Numbers (% of ``of``) in each coloured cell of 0.5 % or more with ``absolute``.
     """
     pct = _sector_pct(direction_deg, tilt_deg, sectors, rings_deg)
-    val = pct if absolute else pct / max(pct.max(), 1e-12)
-    if ax is None:
-        fig = plt.figure(figsize=(5.6, 6.0))
-        ax = fig.add_subplot(projection="polar")
-    else:
-        fig = ax.figure
-    vmax = (vmax_pct if absolute and vmax_pct else val.max()) or 1.0
-    _draw_sectors(ax, val, vmax, form=form, rings_deg=rings_deg, annotate=absolute)
-    if colorbar:  # below the disc: clear of the side labels
-        sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
-        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, orientation="horizontal", aspect=30,
-                     label="% of time" if absolute else "relative to the largest sector")
-    ax.set_title(title, fontsize=9, pad=14)
+    coloured = _coloured_pct(pct, form)
+    relative = not absolute and not _clinical(form)
+    vmax = (vmax_pct if vmax_pct and not relative else float(coloured.max())) or 1.0
+    if ax is not None:
+        _draw_sectors(ax, pct, vmax, form=form, rings_deg=rings_deg,
+                      annotate=absolute or _clinical(form))
+        ax.set_title(title, fontsize=_SECTOR_PT["title"], pad=14)
+        return ax.figure
+    disc_in = 2.4
+    lines = title.count("\n") + 1 if title else 0
+    pw_in, ph_in = _panel_size_in(disc_in, True, True, lines)
+    fig = plt.figure(figsize=(pw_in + _CAPTION_IN + 0.1, ph_in))
+    w_in, h_in = fig.get_size_inches()
+    ax = fig.add_axes((_SIDE_IN[True] / w_in, _BOTTOM_IN[(True, True)] / h_in,
+                       disc_in / w_in, disc_in / h_in), projection="polar")
+    _draw_sectors(ax, pct, vmax, form=form, rings_deg=rings_deg,
+                  annotate=absolute or _clinical(form))
+    if title:
+        ax.set_title(title, fontsize=_SECTOR_PT["title"], pad=16)
+    x_in = pw_in + 0.05
+    cap_h = _caption(fig, x_in, 0.3, _CAPTION_IN - 0.1,
+                     sector_caption(form, rings_deg, of=of, relative=relative))
+    if colorbar:
+        _colorbar(fig, x_in, max(0.45, h_in - 0.3 - cap_h - 0.75), _CAPTION_IN - 0.3, vmax,
+                  "relative to the largest cell" if relative else "% of time in the cell")
+    fig.eits_vmax_pct = vmax
     return fig
 
 
 def sector_max_pct(panels, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0)) -> float:
-    """The largest cell, in % of its panel's time, over several sector plots' panels (as
+    """The largest coloured cell (:func:`_coloured_pct`: beyond the centre in the clinical
+    form), in % of its panel's time, over several sector plots' panels (as
     :func:`sector_grid` takes them): give it as ``vmax_pct`` to figures that are compared."""
-    return max([float(_sector_pct(p[1], p[2], sectors, rings_deg).max()) for p in panels]
-               + [1e-9])
+    panels = [(*p, "gravity") if len(p) == 3 else tuple(p) for p in panels]
+    return max([float(_coloured_pct(_sector_pct(p[1], p[2], sectors, rings_deg), p[3]).max())
+                for p in panels] + [1e-9])
 
 
 def sector_grid(panels, *, sectors: int = 12, rings_deg=(30.0, 60.0, 90.0), ncols: int = 4,
                 vmax_pct: float | None = None, annotate: bool = True, labels: bool = True,
-                panel_in: float = 3.3, suptitle: str = "") -> plt.Figure:
+                panel_in: float = 2.2, suptitle: str = "", caption: str | None = None,
+                of: str = "the window's worn time") -> plt.Figure:
     """Sector plots side by side on ONE colour scale in % of time (the scale runs to the
-    largest cell of all panels, or ``vmax_pct``), with one colour bar.
+    largest coloured cell of all panels, or ``vmax_pct``), with the caption and one colour
+    bar in a column at the right.
 
     ``panels`` is a list of ``(title, direction_deg, tilt_deg)`` or ``(title, direction_deg,
-    tilt_deg, form)`` (form "gravity" by default). The scale's top is kept as
-    ``fig.eits_vmax_pct``.
+    tilt_deg, form)`` (form "gravity", the clinical form, by default: :func:`sector_plot`).
+    ``panel_in`` is each disc's diameter (inches); the panels are laid out in inches, with
+    no empty band between the rows. The scale's top is kept as ``fig.eits_vmax_pct``.
     """
     panels = [(*p, "gravity") if len(p) == 3 else tuple(p) for p in panels]
     pcts = [_sector_pct(d, t, sectors, rings_deg) for _, d, t, _ in panels]
-    vmax = vmax_pct or max([float(p.max()) for p in pcts] + [1e-9])
+    vmax = vmax_pct or max([float(_coloured_pct(p, f).max())
+                            for p, (*_, f) in zip(pcts, panels, strict=True)] + [1e-9])
     n = len(panels)
     ncols = max(1, min(ncols, n))
     nrows = -(-n // ncols)
-    fig = plt.figure(figsize=(panel_in * ncols + 1.0, (panel_in + 0.35) * nrows
-                              + (0.4 if suptitle else 0)))
-    axes = []
+    lines = max([p[0].count("\n") + 1 for p in panels if p[0]] + [0])
+    pw_in, ph_in = _panel_size_in(panel_in, labels, labels, lines)
+    sup_in = 0.35 if suptitle else 0.0
+    w_in = ncols * pw_in + _CAPTION_IN + 0.15
+    h_in = max(nrows * ph_in + sup_in, 2.4)
+    fig = plt.figure(figsize=(w_in, h_in))
+    centre_pt = _SECTOR_PT["centre"] if panel_in >= 2.5 else _SECTOR_PT["centre_small"]
     for i, ((title, _, _, form), pct) in enumerate(zip(panels, pcts, strict=True)):
-        ax = fig.add_subplot(nrows, ncols, i + 1, projection="polar")
+        row, col = divmod(i, ncols)
+        x0_in = col * pw_in + _SIDE_IN[labels]
+        y0_in = h_in - sup_in - (row + 1) * ph_in + _BOTTOM_IN[(labels, labels)]
+        ax = fig.add_subplot(projection="polar")
+        ax.set_position((x0_in / w_in, y0_in / h_in, panel_in / w_in, panel_in / h_in))
         _draw_sectors(ax, pct, vmax, form=form, rings_deg=rings_deg, annotate=annotate,
-                      labels=labels, fontsize=7 if labels else 6)
-        ax.set_title(title, fontsize=8, pad=12 if labels else 4)
-        axes.append(ax)
-    sup = fig.suptitle(suptitle, fontsize=10) if suptitle else None
-    fig.tight_layout(rect=(0, 0, 0.92, 1))
-    if labels and ncols > 1:  # room for the side labels, which sit outside each disc
-        fig.subplots_adjust(wspace=1.3)
-    w_in, h_in = fig.get_size_inches()
-    cax_x_in, cax_w_in = 0.935 * w_in, 0.012 * w_in
-    need_w_in = cax_x_in + cax_w_in + _CBAR_LABELS_IN + _PAD_IN
-    if need_w_in > w_in:  # widen the figure for the colour bar's labels rather than draw
-        # past its edge, everything staying where it is in inches (the extra white space
-        # is cropped away when shown: :func:`png_cropped`)
-        grid_x0_in, grid_x1_in = fig.subplotpars.left * w_in, fig.subplotpars.right * w_in
-        fig.set_size_inches(need_w_in, h_in)
-        fig.subplots_adjust(left=grid_x0_in / need_w_in, right=grid_x1_in / need_w_in)
-        if sup is not None:
-            sup.set_x(sup.get_position()[0] * w_in / need_w_in)
-        w_in = need_w_in
-    cax = fig.add_axes((cax_x_in / w_in, 0.2, cax_w_in / w_in, 0.6))
-    sm = plt.cm.ScalarMappable(cmap=plt.get_cmap("viridis"), norm=plt.Normalize(0, vmax))
-    fig.colorbar(sm, cax=cax, label="% of the window's time in the cell")
+                      labels=labels, ruler=labels, centre_pt=centre_pt)
+        ax.set_title(title, fontsize=_SECTOR_PT["title"], pad=16 if labels else 3)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=10, x=ncols * pw_in / 2 / w_in,
+                     y=1 - 0.08 / h_in, va="top")
+    forms = {f for *_, f in panels}
+    text = caption if caption is not None else " ".join(
+        ("Gravity form: " if len(forms) > 1 and f == "gravity" else "")
+        + sector_caption(f, rings_deg, of=of, numbers=annotate)
+        for f in sorted(forms, reverse=True))
+    x_in = ncols * pw_in + 0.1
+    cap_h = _caption(fig, x_in, sup_in + 0.3, _CAPTION_IN - 0.15, text)
+    _colorbar(fig, x_in, max(0.45, h_in - sup_in - 0.3 - cap_h - 0.75), _CAPTION_IN - 0.35,
+              vmax, "% of time in the cell")
     fig.eits_vmax_pct = vmax
     return fig
 
@@ -196,10 +333,11 @@ def sector_pair(ep_df: pd.DataFrame, title: str = "", absolute: bool = False) ->
     """The thesis form and the gravity form side by side for the same epochs (one colour
     scale in % of time)."""
     return sector_grid([
-        ("thesis form (head z on the reference xy plane;\nlabels: axis of rotation)",
+        ("thesis form (head z on the reference\nxy plane; labels: axis of rotation)",
          ep_df["thesis_direction_deg"], ep_df["tilt_deg"], "thesis"),
-        ("gravity form (tilt relative to gravity)", ep_df["direction_deg"], ep_df["tilt_deg"],
-         "gravity")], ncols=2, annotate=True, suptitle=title, panel_in=4.2)
+        ("gravity form (tilt relative\nto gravity)", ep_df["direction_deg"],
+         ep_df["tilt_deg"], "gravity")], ncols=2, annotate=True, suptitle=title,
+        panel_in=2.6)
 
 
 def window_title(ep, name: str, d: pd.DataFrame | None = None) -> str:
@@ -224,9 +362,14 @@ def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int =
     for w in windows:
         d = ep.window(w)
         panels.append((window_title(ep, w, d), d[col], d["tilt_deg"], form))
+    where = ("Chin up at the top, chin down at the bottom, right ear down to the left, left "
+             "ear down to the right." if form == "gravity" else
+             "X-axis (-) at the top, Y-axis (+) to the right (axis of rotation).")
     return sector_grid(panels, sectors=ep.params.sectors, rings_deg=ep.params.rings_deg,
                        ncols=ncols, annotate=False, labels=False, panel_in=2.3,
-                       vmax_pct=vmax_pct)
+                       vmax_pct=vmax_pct, caption=f"{where} "
+                       + sector_caption(form, ep.params.rings_deg, of="the hour's worn time",
+                                        numbers=False))
 
 
 #: Shading of the epochs that are not counted (status of :mod:`eits.epochs`) on the timeline.
@@ -290,9 +433,10 @@ def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
     sec.xaxis.set_major_locator(ax.xaxis.get_major_locator())
     sec.xaxis.set_major_formatter(FuncFormatter(
         lambda x, _pos: (t0 + pd.Timedelta(hours=float(x))).strftime("%H:%M")))
-    sec.set_xlabel("clock time", fontsize=8)
-    sec.tick_params(labelsize=8)
-    fig.legend(loc="lower center", ncols=6, fontsize=7, frameon=False)
+    # 9.5 pt: the index shows this figure at 80 dpi over the page's width (0.87 of its size)
+    sec.set_xlabel("clock time", fontsize=9.5)
+    sec.tick_params(labelsize=9.5)
+    fig.legend(loc="lower center", ncols=6, fontsize=9.5, frameon=False)
     # above: the clock-time axis (tick labels and label); below: the legend's 0.5 in
     _place_axes(fig, left_in=0.72, bottom_in=0.504 + _XLABEL_IN, top_in=0.504)
     return fig
@@ -340,7 +484,7 @@ def wear_cues(ep) -> plt.Figure:
     a2.set_ylabel("temperature (degC)")
     a2.set_xlabel("hours since the end of surgery")
     a2.set_xlim(h[0], h[-1] + ep_h)
-    fig.legend(loc="lower center", ncols=7, fontsize=7, frameon=False)
+    fig.legend(loc="lower center", ncols=5, fontsize=8, frameon=False)
     _place_axes(fig, left_in=0.72, bottom_in=0.504 + _XLABEL_IN, hspace_in=0.15)
     return fig
 

@@ -10,6 +10,7 @@ import pandas as pd
 from matplotlib.collections import PolyCollection
 
 from eits.evaluation import rms
+from eits.plots.colors import AXIS_COLORS, MODEL_COLORS, model_color
 from eits.plots.layout import (
     _LEGEND_IN,
     _PAD_IN,
@@ -26,7 +27,8 @@ from eits.plots.layout import (
 
 def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None =
                       None, *, columns: int = TRACE_COLUMNS, title: str = "",
-                      t0_s: float | None = None, since: str = "the start") -> plt.Figure:
+                      t0_s: float | None = None, since: str = "the start",
+                      moves: str = "", first_s: float | None = None) -> plt.Figure:
     """Gyroscope per axis with the still periods shaded (and protocol rotations labelled).
 
     ``rec`` is a Recording or anything with ``t_s``, ``gyr_dps`` and ``n_samples`` (the
@@ -34,12 +36,23 @@ def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None
     ``columns`` pixel columns (:func:`envelope_index`: every peak is kept). The time axis
     is in hours (minutes for less than 2 h) from ``t0_s`` (device clock, s; default the
     first sample), described by ``since`` (e.g. "the end of surgery"): :func:`time_axis`.
+    The protocol's turns are labelled "turn k" (from 1, as the turns table numbers them);
+    with ``moves`` (e.g. "face") every other motion between two still periods (a peak
+    over 5 deg/s) is labelled "<moves> k" too, so that no large peak is left unnamed.
+    ``first_s`` draws only the first that many seconds (a zoom in which a dense trace is
+    read as a line, not a solid band).
     """
     fig, ax = plt.subplots(figsize=(11, 3.8))
+    if first_s is not None:
+        from types import SimpleNamespace
+
+        n = int(np.searchsorted(rec.t_s, rec.t_s[0] + first_s, side="right"))
+        rec = SimpleNamespace(t_s=np.asarray(rec.t_s[:n]), gyr_dps=np.asarray(rec.gyr_dps[:n]),
+                              n_samples=n)
     z = float(rec.t_s[0]) if t0_s is None else float(t0_s)
     _, xlabel, div = time_axis(rec.t_s, z, since)
     t_s = np.asarray(rec.t_s, dtype=np.float64)
-    for i, (axis, c) in enumerate(zip("xyz", ("tab:blue", "tab:red", "tab:green"), strict=True)):
+    for i, (axis, c) in enumerate(AXIS_COLORS.items()):
         k = envelope_index(t_s, rec.gyr_dps[:, i], columns)
         ax.plot((t_s[k] - z) / div, rec.gyr_dps[k, i], lw=0.6, color=c, label=f"gyr {axis}")
     t_first, t_end = rec.t_s[0], rec.t_s[-1]
@@ -54,11 +67,24 @@ def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None
             facecolors="0.85", edgecolors="none", linewidths=0, label="still period",
             transform=ax.get_xaxis_transform(), zorder=1), autolim=False)
     ax.set_xlim((t_first - z) / div, (t_end - z) / div)
+    top = ax.get_ylim()[1]
+    turn_mid_s = []
     if rotations is not None:
-        for r in rotations.itertuples():
-            x = (0.5 * (r.t_start_s + r.t_end_s) - z) / div
-            ax.annotate(f"{r.nominal_deg:+.0f} {r.axis}", (x, ax.get_ylim()[1]), ha="center",
-                        va="top", fontsize=8)
+        for k, r in enumerate(rotations.itertuples(), start=1):
+            turn_mid_s.append(0.5 * (r.t_start_s + r.t_end_s))
+            ax.annotate(f"turn {k}\n{r.nominal_deg:+.0f} {r.axis}", ((turn_mid_s[-1] - z) / div,
+                        top), ha="center", va="top", fontsize=8)
+    if moves and len(start_s) > 1:
+        gyr_abs = np.abs(np.asarray(rec.gyr_dps, dtype=np.float64)).max(axis=1)
+        n = 0
+        for a_s, b_s in zip(end_s[:-1], start_s[1:], strict=True):
+            if any(a_s <= m <= b_s for m in turn_mid_s):
+                continue
+            i0, i1 = np.searchsorted(t_s, [a_s, b_s])
+            if i1 > i0 and gyr_abs[i0:i1].max() > 5.0:
+                n += 1
+                ax.annotate(f"{moves} {n}", ((0.5 * (a_s + b_s) - z) / div, top), ha="center",
+                            va="top", fontsize=8, color="0.35")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("angular rate (deg/s)")
     ax.set_title(title or "gyroscope; still periods shaded", y=_TITLE_Y)
@@ -73,8 +99,10 @@ def acc_norm_residuals(poses: pd.DataFrame, offset_g, gain) -> plt.Figure:
     before = 1000 * (np.linalg.norm(a, axis=1) - 1)
     after = 1000 * (np.linalg.norm((a - np.asarray(offset_g)) / np.asarray(gain), axis=1) - 1)
     fig, ax = plt.subplots(figsize=(7, 3))
-    ax.plot(before, ".", ms=3, label=f"raw (rms {np.sqrt(np.mean(before**2)):.2f} mg)")
-    ax.plot(after, ".", ms=3, label=f"calibrated (rms {np.sqrt(np.mean(after**2)):.2f} mg)")
+    ax.plot(before, ".", ms=3, color=MODEL_COLORS["raw"],
+            label=f"raw (rms {np.sqrt(np.mean(before**2)):.2f} mg)")
+    ax.plot(after, ".", ms=3, color=MODEL_COLORS["none"],
+            label=f"calibrated (rms {np.sqrt(np.mean(after**2)):.2f} mg)")
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel("still window (1 s)")
     ax.set_ylabel("|a| - 1 g (mg)")
@@ -87,8 +115,10 @@ def rotation_angles(rotations: pd.DataFrame) -> plt.Figure:
     """Integrated angle minus nominal for each protocol rotation, raw and calibrated."""
     fig, ax = plt.subplots(figsize=(7, 3))
     x = np.arange(len(rotations))
-    ax.bar(x - 0.2, rotations["error_before_deg"], 0.4, label="raw gyro")
-    ax.bar(x + 0.2, rotations["error_after_deg"], 0.4, label="calibrated")
+    ax.bar(x - 0.2, rotations["error_before_deg"], 0.4, color=MODEL_COLORS["raw"],
+           label="raw gyro")
+    ax.bar(x + 0.2, rotations["error_after_deg"], 0.4, color=MODEL_COLORS["none"],
+           label="calibrated")
     ax.set_xticks(x, [f"{r.nominal_deg:+.0f} {r.axis}" for r in rotations.itertuples()])
     ax.axhline(0, color="k", lw=0.5)
     ax.set_ylabel("integrated - nominal (deg)")
@@ -124,10 +154,11 @@ def bias_models(t_s: np.ndarray, biases: dict[str, np.ndarray], *, step: int = 2
     for name, b in biases.items():
         for i, ax in enumerate(axes):
             k = envelope_index(t_step_s, b[::step, i], columns)
-            ax.plot((t_step_s[k] - z) / div, b[::step, i][k], lw=0.8, label=name)
+            ax.plot((t_step_s[k] - z) / div, b[::step, i][k], lw=0.8, label=name,
+                    color=model_color(name))
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"bias {'xyz'[i]} (deg/s)")
-    axes[0].legend(fontsize=7, ncols=4)
+    axes[0].legend(fontsize=8, ncols=4)
     axes[-1].set_xlabel(xlabel)
     _place_axes(fig, left_in=0.88, hspace_in=0.2)
     return fig
@@ -157,18 +188,18 @@ def error_over_time(series: dict[str, pd.DataFrame], column: str = "heading_err_
         _, xlabel, div = time_axis(t, z, since)
         err_deg = e[column].to_numpy()
         k = envelope_index(t, err_deg, columns)
-        ax.plot((t[k] - z) / div, err_deg[k], lw=0.7, label=name)
+        ax.plot((t[k] - z) / div, err_deg[k], lw=0.7, label=name, color=model_color(name))
     ax.set_xlabel(xlabel)
     ax.set_ylabel(column.replace("_err_deg", " error (deg)"))
-    ax.legend(fontsize=7, ncols=4)
+    ax.legend(fontsize=8, ncols=4)
     _place_axes(fig, left_in=0.75, right_in=0.17, top_in=_TITLE_IN[8] if left_out else _PAD_IN)
     return fig
 
 
 def model_colors(models) -> dict:
-    """One colour per model name (tab10 in the given order), shared by every panel."""
-    cmap = plt.get_cmap("tab10")
-    return {m: cmap(i % 10) for i, m in enumerate(models)}
+    """The colour of each model name (:func:`~eits.plots.colors.model_color`: one fixed
+    colour per model on every page)."""
+    return {m: model_color(m) for m in models}
 
 
 def _one_y_range(axes) -> None:
@@ -216,35 +247,86 @@ def rmse_vs_time(scores: pd.DataFrame, title: str = "") -> plt.Figure:
     return fig
 
 
-def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "",
-                 t0_s: float | None = None, since: str = "the start") -> plt.Figure:
-    """Roll, pitch and yaw (deg, rows) over time for several versions of one recording
-    (columns: e.g. raw, calibrated, corrected), as thesis figs. 5 and 10-12; the angles wrap
-    at +-180 deg as the thesis shows them (dots, so a wrap draws no vertical line).
+def _unwrapped_deg(angle_deg: np.ndarray) -> np.ndarray:
+    """An angle (deg) without its 360-degree jumps along time (NaN kept as gaps)."""
+    a = np.asarray(angle_deg, dtype=np.float64)
+    out = np.full_like(a, np.nan)
+    ok = np.isfinite(a)
+    out[ok] = np.unwrap(a[ok], period=360.0)
+    return out
 
-    Every panel draws the same times over the same angle range, so the axes need not be
-    shared (laying out shared axes is costly); tick labels only at the left and the
-    bottom, as shared axes have them.
+
+def _broken_at_wraps(angle_deg: np.ndarray) -> np.ndarray:
+    """An angle (deg) with a gap (NaN) where it wraps between -180 and 180 deg, so a line
+    through it draws no vertical stroke there."""
+    a = np.asarray(angle_deg, dtype=np.float64).copy()
+    a[1:][np.abs(np.diff(a)) > 180.0] = np.nan
+    return a
+
+
+def euler_panels(t_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "",
+                 t0_s: float | None = None, since: str = "the start",
+                 reference_start_h=None, reference_min: float = 5.0) -> plt.Figure:
+    """Roll, pitch and yaw (deg, rows) over time for several versions of one recording
+    (e.g. raw, calibrated, corrected; one line each, in its model's colour
+    (:func:`~eits.plots.colors.model_color`)), as thesis figs. 5 and 10-12.
+
+    Left: the whole recording, yaw unwrapped (:func:`_unwrapped_deg`), so its drift is a
+    slope and a growing gap between the versions, not the thesis's saw tooth of jumps
+    between -180 and 180 deg (the whole turns of the protocol stay as steps of 360 deg);
+    roll and pitch, which gravity keeps from drifting, as they are, the line broken where
+    they wrap. Right, with ``reference_start_h``
+    (the reference periods' starts, hours from the first sample): the last reference
+    period zoomed (``reference_min`` minutes and a minute either side), where the sensor
+    is back in its starting position and every angle should read 0 deg: what is left
+    there is each version's drift (angles brought into -180..180 deg, the window's own
+    y range).
     """
-    n = len(series)
-    fig, axes = plt.subplots(3, n, figsize=(3.2 * n + 1, 6.2), squeeze=False)
-    h, xlabel, _ = time_axis(t_s, t0_s, since)
-    for j, (name, e) in enumerate(series.items()):
-        for i, ang in enumerate(("roll", "pitch", "yaw")):
-            ax = axes[i, j]
-            ax.plot(h, e[:, i], ".", ms=0.6, color="tab:blue")
-            ax.set_ylim(-185, 185)
-            ax.set_yticks([-180, -90, 0, 90, 180])
-            if j == 0:
-                ax.set_ylabel(f"{ang} (deg)")
-            if i == 0:
-                ax.set_title(name, fontsize=9, y=_TITLE_Y)
-            ax.label_outer()
-        axes[-1, j].set_xlabel(xlabel, fontsize=8)
+    from eits.plots.colors import model_color
+
+    if reference_start_h is not None:
+        reference_start_h = np.asarray(reference_start_h, dtype=np.float64)
+    zoom = reference_start_h is not None and len(reference_start_h) > 0
+    fig, axes = plt.subplots(3, 2 if zoom else 1, figsize=(12, 7.2), squeeze=False,
+                             width_ratios=[2.2, 1] if zoom else None)
+    t = np.asarray(t_s, dtype=np.float64)
+    h, xlabel, div = time_axis(t, t0_s, since)
+    if zoom:
+        start_s = float(t[0]) + 3600 * float(np.asarray(reference_start_h)[-1])
+        z0_s, z1_s = start_s - 90, start_s + 60 * (reference_min + 1)
+        inz = (t >= z0_s) & (t <= z1_s)
+        zm = (t[inz] - start_s) / 60
+    for name, e in series.items():
+        c = model_color(name)
+        for i in range(3):
+            y = _unwrapped_deg(e[:, i]) if i == 2 else _broken_at_wraps(e[:, i])
+            k = envelope_index(t, y)
+            axes[i, 0].plot(h[k], y[k], lw=0.8, color=c, label=name)
+            if zoom and inz.any():
+                yz = _unwrapped_deg(e[inz, i])
+                yz -= 360 * np.round(np.nanmedian(yz) / 360)  # into -180..180 deg
+                axes[i, 1].plot(zm, yz, lw=1.0, color=c)
+    for i, ang in enumerate(("roll", "pitch", "yaw")):
+        axes[i, 0].set_ylabel(f"{ang} (deg)")
+        if i < 2:
+            axes[i, 0].tick_params(labelbottom=False)
+            if zoom:
+                axes[i, 1].tick_params(labelbottom=False)
+        if zoom:
+            axes[i, 1].axhline(0, color="0.5", lw=0.6, ls=":")
+            axes[i, 1].axvspan(0, reference_min, color="0.9", lw=0, zorder=0)
+    axes[0, 0].set_title("the whole recording (yaw unwrapped)", fontsize=9, y=_TITLE_Y)
+    axes[-1, 0].set_xlabel(xlabel)
+    if zoom:
+        axes[0, 1].set_title(f"last reference period (hour {reference_start_h[-1]:.0f}), "
+                             "should read 0", fontsize=9, y=_TITLE_Y)
+        axes[-1, 1].set_xlabel("minutes from its start")
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center",
+               ncols=min(len(series), 4), fontsize=9, frameon=False)
     if title:
         fig.suptitle(title)
-    _place_axes(fig, left_in=0.84, bottom_in=0.56, wspace_in=0.2, hspace_in=0.25,
-                top_in=_TITLE_IN[9] + (_SUPTITLE_IN if title else 0))
+    _place_axes(fig, left_in=0.84, bottom_in=_LEGEND_IN + _XLABEL_IN, wspace_in=0.75,
+                hspace_in=0.2, top_in=_TITLE_IN[9] + (_SUPTITLE_IN if title else 0))
     return fig
 
 

@@ -40,7 +40,7 @@ def brightest_angle_deg(fig) -> float:
 
 def drawn_labels(fig) -> dict:
     ax = fig.axes[0]
-    return {round(float(np.degrees(t)) % 360): lab.get_text()
+    return {round(float(np.degrees(t)) % 360): lab.get_text().replace("\n", " ")
             for t, lab in zip(ax.get_xticks(), ax.get_xticklabels(), strict=True)}
 
 

@@ -112,9 +112,10 @@ def test_rmse_legend_lists_exactly_the_plotted_models():
 
 
 def test_sector_grid_shares_one_colour_scale():
-    # panel A: every epoch in one cell (100 %); panel B: split over two cells (50 % each)
-    a_dir, a_tilt = np.zeros(100), np.full(100, 10.0)
-    b_dir, b_tilt = np.r_[np.zeros(50), np.full(50, 90.0)], np.full(100, 10.0)
+    # panel A: every epoch in one cell (100 %); panel B: split over two cells (50 % each),
+    # beyond the central cell (30 deg), which is not on the colour scale
+    a_dir, a_tilt = np.zeros(100), np.full(100, 45.0)
+    b_dir, b_tilt = np.r_[np.zeros(50), np.full(50, 90.0)], np.full(100, 45.0)
     fig = plots.sector_grid([("A", a_dir, a_tilt), ("B", b_dir, b_tilt)], ncols=2)
     assert fig.eits_vmax_pct == pytest.approx(100.0)
     cmap = plt.get_cmap("viridis")
@@ -133,8 +134,9 @@ def test_sector_multiples_titles_and_scale(p01):
 
     hours = [w for w in windows(ep, hours=True) if w.startswith("hour ")]
     fig = plots.sector_multiples(ep, hours)
+    # the scale's top: the largest cell beyond the central one (30 deg) of any hour
     top = max(100 * sector_histogram(ep.window(w)["direction_deg"], ep.window(w)["tilt_deg"]
-                                     ).max() / max(len(ep.window(w)), 1) for w in hours)
+                                     )[1:].max() / max(len(ep.window(w)), 1) for w in hours)
     assert fig.eits_vmax_pct == pytest.approx(top)
     titles = [ax.get_title() for ax in fig.axes if ax.name == "polar"]
     assert titles[0].startswith("hour 0 (22:40)") and "worn" in titles[0]
