@@ -274,18 +274,68 @@ def pooled_scores(scores: pd.DataFrame) -> pd.DataFrame:
     return pooled.rename(columns=lambda c: f"RMSE roll + pitch + yaw, {c} (deg)").round(3)
 
 
-def period_alpha_beta(alpha: pd.DataFrame, beta: pd.DataFrame, start_h=None, *,
-                      first: int | None = 12, since: str = "since surgery") -> pd.DataFrame:
-    """Thesis tables 1-2 for still periods: alpha (deg/s) and beta (deg/s per s) of the
-    linear regression per period and axis, periods numbered from 1, with their start in
-    hours (``start_h``; ``since`` names the origin)."""
-    out = pd.concat([alpha, beta], axis=1)
-    out = out.rename(columns=lambda c: f"{c.replace('_', ' ')} "
-                     f"({'deg/s' if c.startswith('alpha') else 'deg/s/s'})")
-    if start_h is not None and len(start_h) == len(out):
-        out.insert(0, f"start (h {since})", np.round(np.asarray(start_h, dtype=float), 2))
-    out.index = pd.RangeIndex(1, len(out) + 1, name="still period")
+def period_alpha_beta(alpha: pd.DataFrame, beta: pd.DataFrame, periods: pd.DataFrame, *,
+                      t0_s: float, surgery_end_s: float, first: int | None = 12
+                      ) -> pd.DataFrame:
+    """Thesis tables 1-2 on a patient: alpha (deg/s) and beta (deg/s per s) of the linear
+    regression per still period and axis (thesis eqs. 2-4), for the periods that start
+    after the end of surgery only (the ones before are on the table or in the bed before
+    the sensor was on the head), numbered from 1, with their start in hours since the end
+    of surgery and the bias each period measured.
+
+    ``alpha`` and ``beta`` are :meth:`eits.drift.DriftModel.alpha_beta` of a fit on
+    ``periods`` (one row each, in order; device clock ``t_start_s``, ``t_end_s``); ``t0_s``
+    is the recording's first sample, the origin of the regression's time t. alpha is the
+    line's value at t = 0 (eq. 2 ``b = alpha + beta t``, eq. 3 ``alpha = b_bar - beta
+    t_bar``), i.e. each period's bias taken back to the start of the recording; the bias
+    at the period is ``b_bar = alpha + beta t_bar`` at its mid-time ``t_bar``.
+    """
+    if not len(alpha) == len(beta) == len(periods):
+        raise ValueError(f"alpha, beta and the periods differ in length ({len(alpha)}, "
+                         f"{len(beta)}, {len(periods)}): they must be one fit's rows")
+    start_s = periods["t_start_s"].to_numpy(np.float64)
+    mid_s = 0.5 * (start_s + periods["t_end_s"].to_numpy(np.float64)) - t0_s
+    after = start_s >= surgery_end_s
+    a = alpha.to_numpy(np.float64)[after]
+    b = beta.to_numpy(np.float64)[after]
+    out = pd.DataFrame({"start (h since the end of surgery)":
+                        np.round((start_s[after] - surgery_end_s) / 3600, 2)})
+    for i, ax in enumerate("xyz"):
+        out[f"alpha {ax} (deg/s)"] = a[:, i]
+    for i, ax in enumerate("xyz"):
+        out[f"beta {ax} (deg/s/s)"] = b[:, i]
+    for i, ax in enumerate("xyz"):
+        out[f"bias {ax} at the period (deg/s)"] = a[:, i] + b[:, i] * mid_s[after]
+    out.index = pd.RangeIndex(1, len(out) + 1, name="still period after surgery")
     return out.head(first) if first else out
+
+
+def calibrated_worse_note(scores: pd.DataFrame, scoring: str = "in-sample") -> str:
+    """Why the calibrated recording scores worse than the raw one on thesis eq. 6, in
+    Markdown, with the pooled scores of :func:`eits.compare.bench_scores`; empty when it
+    does not (the note is shown only when it happens)."""
+    pooled = scores[(scores.period.astype(str) == "all") & (scores.scoring == scoring)]
+    pooled = pooled.set_index("model")
+    if not {"raw", "calibrated"} <= set(pooled.index):
+        return ""
+    raw, cal = pooled.loc["raw"], pooled.loc["calibrated"]
+    if not cal["sum_deg"] > raw["sum_deg"]:
+        return ""
+    worst = max(("roll", "pitch", "yaw"),
+                key=lambda a: cal[f"{a}_deg"] - raw[f"{a}_deg"])
+    return (f"**Calibrated scores worse than raw here** ({cal['sum_deg']:.1f} deg against "
+            f"{raw['sum_deg']:.1f} deg, {scoring}, pooled), almost all of it in {worst} "
+            f"({cal[f'{worst}_deg']:.1f} against {raw[f'{worst}_deg']:.1f} deg). Eq. 6 "
+            "reads the angle at the reference periods, and yaw there is the integral of "
+            "every bias error since the start: gravity corrects roll and pitch, nothing "
+            "corrects yaw. The calibration subtracts the gyroscope bias measured on the "
+            "cube, at another time and temperature; on this recording the bias differs "
+            "from it, and what is left after subtracting (this recording's bias minus the "
+            "cube's) can be larger than the raw bias itself, or of the other sign: 0.01 "
+            "deg/s left over is 36 deg an hour. A calibration does not correct drift; the "
+            "drift models, fitted on this recording's own still periods, score far below "
+            "both. The zoomed reference period in the figure above shows the angle each "
+            "version has left at the last reference period.")
 
 
 def benches_side_by_side(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
@@ -300,4 +350,32 @@ def benches_side_by_side(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
     cols = sorted(out.columns, key=lambda bc: (bc[1], list(parts).index(bc[0])))
     out = out[cols]
     out.columns = [f"{c} [{b}]" for b, c in out.columns]
+    return out
+
+
+#: The still-period settings (:class:`eits.stationary.StationaryParams`) in words, with
+#: their units: name -> (words, unit).
+_STATIONARY_WORDS = {
+    "window_s": ("detection window", "s"),
+    "gyr_std_threshold_dps": ("largest gyroscope scatter in a window", "deg/s"),
+    "acc_std_threshold_g": ("largest accelerometer scatter in a window", "g"),
+    "gyr_abs_threshold_dps": ("largest mean rate in a window", "deg/s"),
+    "min_duration_s": ("shortest still stretch detected", "s"),
+    "min_period_s": ("shortest period used", "s"),
+    "outlier_dps": ("largest departure from the neighbours' bias", "deg/s"),
+    "outlier_neighbours": ("neighbours compared on each side", ""),
+    "refine_dps": ("largest departure from the period's own bias (trimming)", "deg/s"),
+    "refine_window_s": ("trimming window", "s"),
+    "temp_smooth_s": ("temperature smoothing", "s"),
+}
+
+
+def stationary_settings(params: dict) -> dict:
+    """The still-period settings of a run (``res.params["stationary"]``) as a page shows
+    them: each in words with its unit (``"detection window": "0.5 s"``); a setting not
+    known here keeps its name."""
+    out = {}
+    for k, v in params.items():
+        words, unit = _STATIONARY_WORDS.get(k, (k, ""))
+        out[words] = f"{v:g} {unit}".strip() if isinstance(v, int | float) else str(v)
     return out

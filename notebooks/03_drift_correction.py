@@ -100,15 +100,27 @@ for panels in (thesis, gravity):
 
 # %% [markdown]
 # ## Thesis tables 1 and 2 on this recording: alpha and beta of the linear regression
-# Per still period (the first 12), alpha in deg/s and beta in deg/s per second (thesis eqs.
-# 2-4); start in hours since the end of surgery.
+# The linear regression fits a line to the gyroscope's rate over each still period (thesis
+# eqs. 2-4; `b_i`, `t_i` the rate and time of the period's samples, bars their means):
+#
+# ```
+#     b     = alpha + beta * t                                          (2)
+#     alpha = b_bar - beta * t_bar                                      (3)
+#     beta  = sum (t_i - t_bar)(b_i - b_bar) / sum (t_i - t_bar)^2      (4)
+# ```
+#
+# Here, as in the thesis, `t` runs from the start of the recording, so **alpha is the
+# period's line taken back to the start of the recording**, not the bias the period
+# measured: for a period hours in, a beta of a thousandth of a deg/s per s becomes several
+# deg/s of alpha. The bias each period measured is `b_bar = alpha + beta * t_bar`, in the
+# last three columns. Only the periods after the end of surgery are listed (the first 12;
+# before it the sensor is on the table or in the bed); start in hours since the end of
+# surgery; alpha and the bias in deg/s, beta in deg/s per s.
 
 # %%
-t_first = float(res.arrays["first_t_s"][0])
-starts = ((res.model_table["t_start_s"] + t_first - surgery_s) / 3600
-          if "t_start_s" in res.model_table else None)
-display(wording.period_alpha_beta(cmp["alpha"], cmp["beta"], starts).style.format(
-    "{:.3g}"))
+display(wording.period_alpha_beta(cmp["alpha"], cmp["beta"], res.periods,
+                                  t0_s=float(res.arrays["first_t_s"][0]),
+                                  surgery_end_s=surgery_s).style.format("{:.3g}"))
 
 # %% [markdown]
 # ## Thesis eq. 6 on the bench recordings (known starting position every hour)
@@ -119,6 +131,14 @@ display(wording.period_alpha_beta(cmp["alpha"], cmp["beta"], starts).style.forma
 # RMSE against hours from the start (thesis fig. 13), roll, pitch and yaw of the raw,
 # calibrated and corrected recording (thesis figs. 5, 10-12) and tables 1-2 for its hourly
 # reference periods.
+#
+# Eq. 6 is the thesis's RMSE (eq. 5) with the known angle of a reference period, 0 deg
+# (the sensor is back in its starting position), over the `n` samples `y_i` of the period,
+# for roll, pitch and yaw; the figures sum the three:
+#
+# ```
+#     RMSE = sqrt( sum_i (y_i - y_hat_i)^2 / n ) = sqrt( sum_i y_i^2 / n ),  y_hat_i = 0   (6)
+# ```
 #
 # **Yaw is unwrapped** before it is scored: a heading that drifted by a whole turn is 360 deg
 # off, not 0 (scored wrapped, as a plain reading of eq. 6 would, the raw gyroscope can score
@@ -142,7 +162,9 @@ for b in benches:
     plots.show(plots.rmse_vs_time(scores, title=f"{b}: RMSE per reference period "
                                   "(thesis fig. 13)"))
     plots.show(plots.euler_panels(bf["t_s"], bf["euler"], title=f"{b}: roll, pitch and yaw "
-                                  "(thesis figs. 5, 10-12)"))
+                                  "(thesis figs. 5, 10-12)",
+                                  reference_start_h=bf["alpha"]["start (h from the start)"]))
+    display(Markdown(wording.calibrated_worse_note(scores)))
     display(Markdown(f"Table 1 ({b}): alpha per reference period"))
     display(bf["alpha"].style.format("{:.4g}"))
     display(Markdown(f"Table 2 ({b}): beta per reference period"))
@@ -175,7 +197,8 @@ else:
 # periods on either side; inside still periods the rate is integrated as zero (NMNI).
 
 # %%
-display(HTML(safehtml.warnings_html(res.warnings, none="No warnings.")))
+display(HTML(safehtml.warnings_html(res.warnings, none="The processing raised no "
+                                     "warning for this recording.")))
 
 # %% [markdown]
 # ## Provenance
