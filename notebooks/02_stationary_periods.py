@@ -25,7 +25,7 @@ registry = ""  # the registry's path (set by `eits report`; empty: data/patients
 import pandas as pd
 from IPython.display import HTML, display
 
-from eits import pipeline, plots, posture, reporting, safehtml, stationary
+from eits import pipeline, plots, posture, reporting, safehtml, stationary, wording
 
 res = pipeline.result(patient, key, registry)
 periods = res.periods
@@ -49,7 +49,7 @@ display(HTML(reporting.periods_note(res)))
 display(posture.period_place_table(periods, res.posture()))
 
 # %% [markdown]
-# ## Periods over the gyroscope signal (the whole recording, then its first 10 minutes)
+# ## Periods over the gyroscope signal (the whole recording, then its first minute)
 
 # %%
 plots.show(plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s,
@@ -58,7 +58,13 @@ plots.show(plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s,
 
 # %%
 plots.show(plots.periods_over_gyro(sig["first"], periods, since="the start of the recording",
-                                   title="first 10 minutes of the recording"))
+                                   first_s=60, title="the first minute of the recording, "
+                                   "at the full rate"))
+
+# %% [markdown]
+# At the full rate a stretch of 10 minutes is a solid band (about 100 samples a pixel
+# column); one minute shows the rate itself: the sensor's noise while it lies still, and each
+# movement.
 
 # %% [markdown]
 # Short pauses count as well as long ones: every period of 1.5 s or more is used.
@@ -70,11 +76,12 @@ plots.show(plots.period_durations(periods))
 # ## Warnings
 
 # %%
-display(HTML(safehtml.warnings_html(res.warnings)))
+display(HTML(safehtml.warnings_html(res.warnings, none="The processing raised no warning "
+                                     "for this recording.")))
 
 # %% [markdown]
 # ## Provenance
 
 # %%
 display(reporting.provenance(result=res, parameters={
-    "patient": patient, **res.params["stationary"]}))
+    "patient": patient, **wording.stationary_settings(res.params["stationary"])}))

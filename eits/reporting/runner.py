@@ -86,12 +86,22 @@ def periods_note(res) -> str:
     if info.get("reviewed_file"):
         return (f"<p>These are the reviewed periods of {code(info['reviewed_file'])} (registry "
                 f"<code>periods_file</code>), used as given: {esc(info['used'])} periods.</p>")
-    faulty = (f", {esc(info['faulty'])} touching a sensor fault" if info.get("faulty") else "")
-    return (f"<p>{esc(info.get('detected', '?'))} periods detected; "
-            f"{esc(info.get('too_short', 0))} shorter than the minimum and "
-            f"{esc(info.get('rejected', 0))} inconsistent with their neighbours (slow turns)"
-            f"{faulty} were left out: {esc(info.get('used', len(res.periods)))} used (trimming "
-            "may split a period in two). They are written to "
+    faulty = (f"; {esc(info['faulty'])} touching a sensor fault were left out"
+              if info.get("faulty") else "")
+    detected, used = info.get("detected"), info.get("used", len(res.periods))
+    short, rejected = info.get("too_short", 0), info.get("rejected", 0)
+    counts = (f"{esc(detected if detected is not None else '?')} periods detected; "
+              f"{esc(short)} shorter than the minimum and {esc(rejected)} inconsistent with "
+              "their neighbours (slow turns) were left out")
+    if detected is not None:  # the count after trimming: a period trimmed in its middle
+        # is two periods, one trimmed below the minimum none
+        kept = detected - short - rejected
+        net = used + info.get("faulty", 0) - kept
+        counts += (f", leaving {esc(kept)}; trimming each where its rate departs from its "
+                   f"own bias {'added' if net >= 0 else 'removed'} {esc(abs(net))} "
+                   "(a period cut in its middle counts "
+                   "twice, one trimmed below the minimum not at all)")
+    return (f"<p>{counts}{faulty}: {esc(used)} used. They are written to "
             f"{code(f'data/interim/{res.patient.id}/periods_for_review.csv')}; copy the file "
             "outside <code>data/interim</code>, edit it, and set the registry's "
             "<code>periods_file</code> to use the reviewed periods instead.</p>")
@@ -229,8 +239,10 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
 
 _PRINT_CSS = """@media print{@page{size:auto;margin:12mm}
 body{max-width:none!important;margin:0!important;font-size:10pt}
-h1,h2,h3,h4{break-after:avoid;page-break-after:avoid}
-.jp-MarkdownCell{break-after:avoid;page-break-after:avoid}
+h1,h2,h3,h4{break-after:avoid;page-break-after:avoid;break-inside:avoid}
+.jp-MarkdownCell{break-after:avoid;page-break-after:avoid;break-inside:avoid}
+.jp-MarkdownCell+.jp-CodeCell,.jp-MarkdownCell+.jp-MarkdownCell{break-before:avoid;
+page-break-before:avoid}
 img,svg,tr,.jp-OutputArea-child,.keep{break-inside:avoid;page-break-inside:avoid}
 img{max-width:100%!important;height:auto!important}
 table{font-size:7.5pt;max-width:100%!important;width:auto!important}
