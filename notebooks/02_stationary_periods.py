@@ -49,7 +49,7 @@ display(HTML(reporting.periods_note(res)))
 display(posture.period_place_table(periods, res.posture()))
 
 # %% [markdown]
-# ## Periods over the gyroscope signal (the whole recording, then its first minute)
+# ## Periods over the gyroscope signal (the whole recording, then its first 10 minutes)
 
 # %%
 plots.show(plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s,
@@ -58,13 +58,13 @@ plots.show(plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s,
 
 # %%
 plots.show(plots.periods_over_gyro(sig["first"], periods, since="the start of the recording",
-                                   first_s=60, title="the first minute of the recording, "
-                                   "at the full rate"))
+                                   bin_s=1.0, title="first 10 minutes of the recording: "
+                                   "1 s means over their range"))
 
 # %% [markdown]
-# At the full rate a stretch of 10 minutes is a solid band (about 100 samples a pixel
-# column); one minute shows the rate itself: the sensor's noise while it lies still, and each
-# movement.
+# At the full rate 10 minutes are about 100 samples a pixel column and the sensor's noise
+# fills them: each axis is drawn as its mean over 1 s (the line) over the range of its samples
+# in that second (the light band), so the rate and each movement can be read.
 
 # %% [markdown]
 # Short pauses count as well as long ones: every period of 1.5 s or more is used.

@@ -137,7 +137,8 @@ display(wording.period_alpha_beta(cmp["alpha"], cmp["beta"], res.periods,
 # for roll, pitch and yaw; the figures sum the three:
 #
 # ```
-#     RMSE = sqrt( sum_i (y_i - y_hat_i)^2 / n ) = sqrt( sum_i y_i^2 / n ),  y_hat_i = 0   (6)
+#     RMSE = sqrt( sum_i (y_i - y_hat_i)^2 / n )                       (5)
+#          = sqrt( sum_i y_i^2 / n )          with y_hat_i = 0          (6)
 # ```
 #
 # **Yaw is unwrapped** before it is scored: a heading that drifted by a whole turn is 360 deg
@@ -165,10 +166,10 @@ for b in benches:
                                   "(thesis figs. 5, 10-12)",
                                   reference_start_h=bf["alpha"]["start (h from the start)"]))
     display(Markdown(wording.calibrated_worse_note(scores)))
-    display(Markdown(f"Table 1 ({b}): alpha per reference period"))
-    display(bf["alpha"].style.format("{:.4g}"))
-    display(Markdown(f"Table 2 ({b}): beta per reference period"))
-    display(bf["beta"].style.format("{:.3g}"))
+    display(bf["alpha"].style.format("{:.4g}").set_caption(
+        f"Table 1 ({b}): alpha per reference period (deg/s)"))
+    display(bf["beta"].style.format("{:.3g}").set_caption(
+        f"Table 2 ({b}): beta per reference period (deg/s per s)"))
 
 # %% [markdown]
 # ### The bench recordings side by side
@@ -179,12 +180,12 @@ for b in benches:
 if len(benches) > 1:
     for scoring in ("in-sample", "out-of-sample"):
         plots.show(plots.rmse_benches(all_scores, scoring))  # before the tables
-    display(Markdown("Table 1 side by side: alpha (deg/s)"))
     display(wording.benches_side_by_side({b: f["alpha"] for b, f in figs.items()}
-                                         ).style.format("{:.4g}", na_rep=""))
-    display(Markdown("Table 2 side by side: beta (deg/s per s)"))
+                                         ).style.format("{:.4g}", na_rep="").set_caption(
+        "Table 1 side by side: alpha (deg/s)"))
     display(wording.benches_side_by_side({b: f["beta"] for b, f in figs.items()}
-                                         ).style.format("{:.3g}", na_rep=""))
+                                         ).style.format("{:.3g}", na_rep="").set_caption(
+        "Table 2 side by side: beta (deg/s per s)"))
 else:
     display(Markdown("Only one bench recording of this sensor: nothing to set beside it."))
 

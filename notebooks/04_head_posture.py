@@ -67,9 +67,11 @@ plots.show(plots.tilt_timeline(ep))
 
 # %% [markdown]
 # ## Sector plots (gravity form)
-# Rings: tilt from supine (< 30, 30-60, 60-90, > 90 deg); 12 sectors of 30 deg centred on the
-# head axes, named by the lowest side of the head. Each cell: % of the window's worn time, on
-# ONE colour scale for all plots of a figure.
+# The centre is the time within 30 deg of supine, as one cell with its percentage (at a few
+# degrees of tilt the direction means nothing); beyond it, rings of tilt (30-60, 60-90,
+# > 90 deg, their edges on the scale under each plot) in 12 sectors of 30 deg centred on the
+# head axes, named by the lowest side of the head. Each cell: % of the window's worn time;
+# ONE colour scale for the cells beyond the centre of all plots of a figure.
 
 # %%
 names = ep.windows[:3] + ["day", "night"]
@@ -79,9 +81,8 @@ plots.show(plots.sector_grid(panels, ncols=3, sectors=ep.params.sectors,
                              rings_deg=ep.params.rings_deg))
 
 # %% [markdown]
-# Each hour since the end of surgery (same rings and sectors as above: chin up at the top, chin
-# down at the bottom, right ear down to the left, left ear down to the right; colour: % of that
-# hour's worn time, one scale for all hours):
+# Each hour since the end of surgery (same centre, rings and sectors as above; colour: % of
+# that hour's worn time, one scale for all hours):
 
 # %%
 hours = [w for w in posture.windows(ep, hours=True) if w.startswith("hour ")][:24]

@@ -28,7 +28,8 @@ from eits.plots.layout import (
 def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None =
                       None, *, columns: int = TRACE_COLUMNS, title: str = "",
                       t0_s: float | None = None, since: str = "the start",
-                      moves: str = "", first_s: float | None = None) -> plt.Figure:
+                      moves: str = "", first_s: float | None = None,
+                      bin_s: float | None = None) -> plt.Figure:
     """Gyroscope per axis with the still periods shaded (and protocol rotations labelled).
 
     ``rec`` is a Recording or anything with ``t_s``, ``gyr_dps`` and ``n_samples`` (the
@@ -38,9 +39,11 @@ def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None
     first sample), described by ``since`` (e.g. "the end of surgery"): :func:`time_axis`.
     The protocol's turns are labelled "turn k" (from 1, as the turns table numbers them);
     with ``moves`` (e.g. "face") every other motion between two still periods (a peak
-    over 5 deg/s) is labelled "<moves> k" too, so that no large peak is left unnamed.
+    over 20 deg/s) is labelled "<moves> k" too, so that no large peak is left unnamed.
     ``first_s`` draws only the first that many seconds (a zoom in which a dense trace is
-    read as a line, not a solid band).
+    read as a line, not a solid band). ``bin_s`` draws each axis as its mean over bins of
+    that many seconds, over a light band from the bin's minimum to its maximum: at the
+    full rate the sensor's noise fills every pixel column, the mean shows the rate.
     """
     fig, ax = plt.subplots(figsize=(11, 3.8))
     if first_s is not None:
@@ -52,7 +55,19 @@ def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None
     z = float(rec.t_s[0]) if t0_s is None else float(t0_s)
     _, xlabel, div = time_axis(rec.t_s, z, since)
     t_s = np.asarray(rec.t_s, dtype=np.float64)
+    if bin_s:
+        b = np.floor((t_s - t_s[0]) / bin_s).astype(np.int64)
+        starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+        t_bin = (t_s[0] + (b[starts] + 0.5) * bin_s - z) / div
     for i, (axis, c) in enumerate(AXIS_COLORS.items()):
+        if bin_s:
+            g = np.asarray(rec.gyr_dps[:, i], dtype=np.float64)
+            mean = np.add.reduceat(g, starts) / np.diff(np.r_[starts, len(g)])
+            ax.fill_between(t_bin, np.minimum.reduceat(g, starts),
+                            np.maximum.reduceat(g, starts), color=c, alpha=0.2, lw=0,
+                            zorder=2)
+            ax.plot(t_bin, mean, lw=1.0, color=c, label=f"gyr {axis} ({bin_s:g} s mean)")
+            continue
         k = envelope_index(t_s, rec.gyr_dps[:, i], columns)
         ax.plot((t_s[k] - z) / div, rec.gyr_dps[k, i], lw=0.6, color=c, label=f"gyr {axis}")
     t_first, t_end = rec.t_s[0], rec.t_s[-1]
@@ -81,7 +96,7 @@ def periods_over_gyro(rec, periods: pd.DataFrame, rotations: pd.DataFrame | None
             if any(a_s <= m <= b_s for m in turn_mid_s):
                 continue
             i0, i1 = np.searchsorted(t_s, [a_s, b_s])
-            if i1 > i0 and gyr_abs[i0:i1].max() > 5.0:
+            if i1 > i0 and gyr_abs[i0:i1].max() > 20.0:
                 n += 1
                 ax.annotate(f"{moves} {n}", ((0.5 * (a_s + b_s) - z) / div, top), ha="center",
                             va="top", fontsize=8, color="0.35")
