@@ -25,7 +25,7 @@ registry = ""  # the registry's path (set by `eits report`; empty: data/patients
 import pandas as pd
 from IPython.display import HTML, display
 
-from eits import pipeline, plots, posture, reporting, safehtml, stationary
+from eits import pipeline, plots, posture, reporting, safehtml, stationary, wording
 
 res = pipeline.result(patient, key, registry)
 periods = res.periods
@@ -58,7 +58,13 @@ plots.show(plots.periods_over_gyro(sig["all"], periods, t0_s=surgery_s,
 
 # %%
 plots.show(plots.periods_over_gyro(sig["first"], periods, since="the start of the recording",
-                                   title="first 10 minutes of the recording"))
+                                   bin_s=1.0, title="first 10 minutes of the recording: "
+                                   "1 s means over their range"))
+
+# %% [markdown]
+# At the full rate 10 minutes are about 100 samples a pixel column and the sensor's noise
+# fills them: each axis is drawn as its mean over 1 s (the line) over the range of its samples
+# in that second (the light band), so the rate and each movement can be read.
 
 # %% [markdown]
 # Short pauses count as well as long ones: every period of 1.5 s or more is used.
@@ -70,11 +76,12 @@ plots.show(plots.period_durations(periods))
 # ## Warnings
 
 # %%
-display(HTML(safehtml.warnings_html(res.warnings)))
+display(HTML(safehtml.warnings_html(res.warnings, none="The processing raised no warning "
+                                     "for this recording.")))
 
 # %% [markdown]
 # ## Provenance
 
 # %%
 display(reporting.provenance(result=res, parameters={
-    "patient": patient, **res.params["stationary"]}))
+    "patient": patient, **wording.stationary_settings(res.params["stationary"])}))
