@@ -115,3 +115,17 @@ def test_a_bad_regimen_is_one_line(tmp_path, table, match):
     with pytest.raises(ConfigError, match=match) as exc:
         load_registry(_registry(tmp_path, patient=table))
     assert "\n" not in str(exc.value)
+
+
+def test_the_trend_figure_has_a_bar_per_day_and_readable_text():
+    from eits.plots.days import regimen_trend
+    from eits.plots.layout import MIN_FONT_PT, displayed_font_pt
+
+    ep = _epochs(out_min={0: 5, 3: 15, 30: 8})
+    fig = regimen_trend(ep, SUPER)
+    bars = fig.axes[0].patches
+    assert len(bars) == 3
+    heights = [b.get_height() for b in bars]
+    days = regimen.days_table(ep, SUPER)
+    assert heights == pytest.approx(days["within_regimen_pct"].tolist())
+    assert displayed_font_pt(fig, 1000) >= MIN_FONT_PT
