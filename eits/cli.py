@@ -65,8 +65,9 @@ def cmd_info(args) -> int:
         f"skipped blocks  {qc['n_blocks_skipped']} of {qc['n_blocks_in_file']}"
         + (f" (first at byte {int(qc['skipped_blocks'].offset_bytes.iloc[0])})"
            if qc["n_blocks_skipped"] else ""),
-        f"clipped         accelerometer {qc['clipped_acc']}, gyroscope {qc['clipped_gyr']} "
-        "(x, y, z)",
+        f"clipped         accelerometer {qc['clipped_acc']}"
+        + (f", gyroscope {qc['clipped_gyr']}" if rec.gyr_dps is not None else "")
+        + " (x, y, z)",
         f"temperature     {qc['temp_range_c'][0]:.1f} .. {qc['temp_range_c'][1]:.1f} deg C",
         f"AX6 axis swap   {qc['ax6_swap_corrected_samples']} samples corrected",
     ]

@@ -193,6 +193,9 @@ def _cmd_simulate(args) -> int:
         except ValueError:
             raise ValueError(f"--start {args.start}: not a valid date-time") from None
     p_over, e_over = _overrides(args.set)
+    if args.accelerometer_only and args.kind != "patient":
+        raise ValueError(f"--accelerometer-only: `eits simulate {args.kind}` needs the "
+                         "gyroscope (a cube or bench recording calibrates and scores it)")
     if p_over and args.kind != "patient":
         raise ValueError(f"--set {', '.join(p_over)}: PatientParams fields apply to "
                          "`eits simulate patient` only")

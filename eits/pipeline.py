@@ -466,6 +466,13 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         else:  # no rate to correct or integrate: the gravity form from the accelerometer
             q, model = None, drift.DriftModel(name=NO_GYRO_MODEL, periods=periods,
                                               table=pd.DataFrame())
+            dflt = PipelineParams()
+            unused = [f"{k}={getattr(p, k)}" for k in ("drift_model", "orientation", "beta")
+                      if getattr(p, k) != getattr(dflt, k)]
+            if unused:
+                warnings.warn(f"{rec.source or 'recording'}: no gyroscope, so "
+                              f"{', '.join(unused)} has no effect (only the gravity form is "
+                              "made)", stacklevel=2)
         done("chain")
         step("epochs")
         wait_arrays = background(_arrays_after, arrays, rec, q) if gyro else (lambda: arrays)

@@ -704,6 +704,7 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
     out["clipped_samples"] = (int(sum(qc.get("clipped_acc") or [0])
                                   + sum(qc.get("clipped_gyr") or [0]))
                               if "clipped_acc" in qc or "clipped_gyr" in qc else None)
+    out["gyroscope"] = bool(qc["gyroscope"]) if "gyroscope" in qc else None
     return json_safe(out)
 
 

@@ -51,12 +51,19 @@ class StationaryParams:
         Largest per-axis absolute mean gyro in a still window, deg/s (VQF restThGyr).
     min_duration_s : float, default 1.5
         Shortest still period, s (VQF restMinT).
-    acc_noise_factor : float, default 1.5
+    acc_noise_factor : float, default 2.0
         Without a gyroscope the scatter limit is at least this times the recording's own
-        noise floor (the 1st percentile of its windows' scatter): an AX3's accelerometer
-        (about 8-10 mg over three axes in the quietest windows of the real AX3 files of
-        ``../shared/data/external``, 2.5-3 mg on an AX6) sits near ``acc_std_threshold_g``,
-        which alone would find no still window on it.
+        noise floor (the 1st percentile of its windows' scatter, windows of zero scatter,
+        a stuck stretch, left out): an AX3's accelerometer (about 8-10 mg over three axes
+        in the quietest windows of the real AX3 files of ``../shared/data/external``,
+        2.5-3 mg on an AX6) sits near ``acc_std_threshold_g``, which alone would find no
+        still window on it. The scatter of noise-only windows of ``n`` samples is ``sigma``
+        times the root of a chi-square of ``3 (n - 1)`` degrees of freedom over ``n``: at
+        25 Hz (12 samples, 33 degrees) its 1st percentile is 0.73 of its median and its
+        99th 1.30, so twice the 1st percentile keeps 99 % of a rest's windows at every rate
+        from 25 Hz (more samples narrow it).
+    acc_std_max_g : float, default 0.03
+        ... and never above this, g (a vibrating bed would otherwise set its own floor).
 
     The selection of :func:`still_periods` (the set the drift model is fitted on):
 
@@ -90,7 +97,8 @@ class StationaryParams:
     acc_std_threshold_g: float = 0.01
     gyr_abs_threshold_dps: float = 2.0
     min_duration_s: float = 1.5
-    acc_noise_factor: float = 1.5
+    acc_noise_factor: float = 2.0
+    acc_std_max_g: float = 0.03
     min_period_s: float = 3.0
     outlier_dps: float = 0.03
     outlier_neighbours: int = 4
@@ -120,8 +128,9 @@ def _detect(recording: Recording, p: StationaryParams) -> tuple[pd.DataFrame, np
     if recording.gyr_dps is None:
         am, as_ = window_stats(recording.acc_g, w)
         scatter = np.linalg.norm(as_, axis=1)
-        floor = float(np.percentile(scatter, 1)) if len(scatter) else 0.0
-        limit = max(p.acc_std_threshold_g, p.acc_noise_factor * floor)
+        moving = scatter[scatter > 0]  # a stuck (flat) stretch is no noise floor
+        floor = float(np.percentile(moving, 1)) if len(moving) else 0.0
+        limit = max(p.acc_std_threshold_g, min(p.acc_noise_factor * floor, p.acc_std_max_g))
         gm, still = None, ((scatter < limit)
                            & (_gravity_turn_dps(am, p.window_s) < p.gyr_abs_threshold_dps))
     else:

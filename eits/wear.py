@@ -225,8 +225,22 @@ def micro_motion(df: pd.DataFrame) -> np.ndarray:
     return np.full(len(df), np.nan)
 
 
+def has_gyroscope(df: pd.DataFrame) -> bool:
+    """Whether an epoch table comes from a recording with a gyroscope: its gyroscope
+    micro-motion columns hold a value (a table without micro-motion columns counts as one:
+    the rules as tuned)."""
+    have = [c for c in MICRO_GYR if c in df]
+    return not have or any(np.isfinite(df[c].to_numpy(np.float64)).any() for c in have)
+
+
 def _still_stretches(df: pd.DataFrame, epoch_s: float, p: WearParams):
-    """Start/stop epoch indices of still stretches (merged across short movements)."""
+    """Start/stop epoch indices of still stretches (merged across short movements).
+
+    Without a gyroscope the speed is how fast gravity turns (:func:`eits.epochs.
+    gravity_speed_dps`), whose noise (0.06-0.3 deg/s over 60 s, AX6 to AX3 noise, 400 to
+    25 Hz) is above ``still_speed_sd_dps``, a gyroscope's: that test is left out, and the
+    tilt rate (the same gravity, over an epoch) says what it would; and still runs are not
+    merged across a movement after which gravity points ``mount_jump_deg`` elsewhere."""
     up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
     cosd = np.clip(np.sum(up[1:] * up[:-1], axis=1), -1.0, 1.0)
     rate = np.concatenate([[0.0], np.degrees(np.arccos(cosd)) / epoch_s])
@@ -236,12 +250,22 @@ def _still_stretches(df: pd.DataFrame, epoch_s: float, p: WearParams):
     back = speed.rolling(win, min_periods=2).std().to_numpy()
     fwd = speed[::-1].rolling(win, min_periods=2).std().to_numpy()[::-1]
     sd = np.nan_to_num(np.fmin(back, fwd), nan=0.0)
-    still = (speed.to_numpy() < p.still_speed_dps) & (sd < p.still_speed_sd_dps) & \
+    sd_ok = sd < p.still_speed_sd_dps if has_gyroscope(df) else np.ones(len(sd), bool)
+    still = (speed.to_numpy() < p.still_speed_dps) & sd_ok & \
         (rate < p.still_tilt_rate_dps) & df["valid"].to_numpy(bool)
     s0, e0 = runs(still)
     s, e = s0, e0
     if len(s) > 1:
         join = (s[1:] - e[:-1]) * epoch_s < p.still_merge_s
+        if not has_gyroscope(df):
+            # no micro-motion to end a spell where the head comes back: a short movement
+            # after which gravity points elsewhere (picked up from a table and taped on)
+            # ends the stretch
+            k = max(1, int(round(p.mount_edge_s / epoch_s)))
+            turn = np.array([np.degrees(np.arccos(np.clip(
+                _mean_up(up[max(a0, b0 - k):b0]) @ _mean_up(up[a1:min(b1, a1 + k)]), -1, 1)))
+                for a0, b0, a1, b1 in zip(s[:-1], e[:-1], s[1:], e[1:], strict=True)])
+            join &= turn < p.mount_jump_deg
         s = np.concatenate([s[:1], s[1:][~join]])
         e = np.concatenate([e[:-1][~join], e[-1:]])
     return s, e, s0, e0
@@ -309,8 +333,7 @@ def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
     valid = df["valid"].to_numpy(bool)
     up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
     micro = micro_motion(df)
-    gyro_micro = any(c in df and np.isfinite(df[c].to_numpy(np.float64)).any()
-                     for c in MICRO_GYR)
+    gyro_micro = has_gyroscope(df)
     if np.isfinite(micro).any() and p.micro_smooth_s > 0:  # one noisy window is no breath
         k = max(1, int(round(p.micro_smooth_s / epoch_s)))
         micro = pd.Series(micro).rolling(k, center=True, min_periods=1).median().to_numpy()

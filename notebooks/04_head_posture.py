@@ -16,7 +16,8 @@
 # axis and the vertical (the tilt from supine) and the direction of that tilt; rotation about
 # the vertical does not matter. Tilt and direction come from gravity in the head frame (the
 # gravity form, free of heading drift). The thesis's heading-dependent sector plot (its eq. 7)
-# is on page 03, with the drift comparison.
+# is on page 03, with the drift comparison, for a recording with a gyroscope (only a gyroscope
+# gives the heading).
 
 # %% tags=["parameters"]
 patient = "demo"

@@ -55,6 +55,18 @@ def test_an_accelerometer_noisier_than_the_limit_still_finds_its_rest():
     assert len(detect(rest, StationaryParams(acc_noise_factor=0.0))) == 0
 
 
+def test_the_noise_floor_ignores_a_stuck_stretch_and_is_capped():
+    """A flat (stuck) 2 % of the samples does not pull the floor to zero, and a vibration
+    of 40 mg per axis sets no floor of its own (the limit stays at acc_std_max_g)."""
+    rest = _turning(0.0, noise_g=0.007)
+    acc = rest.acc_g.copy()
+    acc[1000:1120] = acc[1000]  # 2 % of the minute, stuck
+    still = detect(rest.replace(acc_g=acc), StationaryParams())
+    assert still["duration_s"].max() > 55
+    shaking = _turning(0.0, noise_g=0.04)
+    assert len(detect(shaking, StationaryParams())) == 0
+
+
 @pytest.mark.parametrize("rate_dps", [2.0, 10.0, 40.0])
 def test_gravity_speed_is_the_turn_rate(rate_dps):
     ep = gravity_table(_turning(rate_dps, seconds=20.0), 1.0)
@@ -192,3 +204,54 @@ def test_eits_simulate_writes_an_accelerometer_only_patient(tmp_path):
     rec = read_recording(out)
     assert rec.gyr_dps is None and rec.device.hardware == "AX6"
     assert rec.n_samples == pytest.approx(0.05 * 3600 * 25, rel=0.05)
+
+
+@pytest.fixture(scope="module", params=[25.0, 100.0], ids=["25Hz", "100Hz"])
+def ax3_noise_day(request, tmp_path_factory):
+    """A 3.5 h accelerometer-only day with an AX3's noise (5.6 mg per axis): 30 min on the
+    bedside table from 1.2 h, re-taped without a bed calibration, taken off at 3 h; no
+    sensor_removed and no off_head in the registry (both must be found)."""
+    from eits.simulate import PatientParams, SensorErrors, Truth, simulate_patient
+    from eits.simulate.truth import write_simulation
+
+    fs = request.param
+    root = tmp_path_factory.mktemp(f"ax3noise{int(fs)}")
+    raw = root / "data" / "raw"
+    p = PatientParams(duration_h=3.5, start="2026-03-02 21:00:00", removal_h=3.0,
+                      after_removal_h=0.5, fs_hz=fs, off_head_spells=((1.2, 0.5, "table"),),
+                      toilet_visits=0)
+    sim = simulate_patient(p, SensorErrors(acc_noise_g=0.0056), seed=61, device_id=4351,
+                           gyroscope=False)
+    write_simulation(sim, raw / "a.cwa")
+    (root / "data" / "patients.toml").write_text(
+        '[sensors."4351"]\n\n[patients.a]\nrecording = "data/raw/a.cwa"\nsensor = 4351\n'
+        'surgery_end = "2026-03-02T21:00:00"\noperated_eye = "left"\n')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = pipeline.process("a", registry=load_registry(root / "data" / "patients.toml"),
+                               cache=False)
+    return res, Truth.load(raw / "a.truth.npz")
+
+
+def test_an_ax3s_noise_still_finds_the_table_and_the_retaping(ax3_noise_day):
+    """Without a gyroscope the worn-window rule's speed test (tuned on a gyroscope's rate)
+    once found no still stretch at an AX3's noise: off-head time and the re-taping after it
+    went unseen and compliance was computed with the wrong mount."""
+    from eits.epochs import truth_epochs
+    from eits.posture import tilt_deg
+
+    res, truth = ax3_noise_day
+    ep = res.posture()
+    st = truth.states()
+    spell = st[st.status == "off head"].iloc[0]
+    a, b = (pd.Timestamp(x, unit="s") for x in (spell.t_start_s, spell.t_end_s))
+    covered = sum(max(pd.Timedelta(0), min(b, r.end) - max(a, r.start)).total_seconds()
+                  for r in ep.spells.itertuples())
+    assert covered >= 0.8 * (b - a).total_seconds()
+    back = spell.t_end_s - truth.t0_epoch_s
+    assert any(abs(m["start_s"] - back) <= 600 for m in res.alignment["mounts"][1:])
+    df = ep.df
+    tr = truth_epochs(truth, float(df["t_s"].iloc[0]), len(df), ep.epoch_s)
+    worn = (tr["true_status"].astype(str).to_numpy() == "worn") & tr["valid"].to_numpy(bool)
+    true_pct = 100 * np.mean(tilt_deg(tr.loc[worn, ["up_x", "up_y", "up_z"]].to_numpy()) < 30)
+    assert abs(res.summary()["compliance_all_pct"] - true_pct) < 2.0

@@ -327,14 +327,24 @@ class FreeLivingFit:
         if not self.ok:
             raise ValueError(f"the free-living accelerometer fit was refused ({self.reason})")
         res = dict(base.residuals)
+        # a value that is not a finite number (no temperature: temp_ref_c NaN) is left out:
+        # a calibration holds finite numbers only (eits.calibration.validate)
         res.update({f"acc_freeliving_{k}": v for k, v in self.summary().items()
-                    if k not in ("ok", "reason", "warnings")})
+                    if k not in ("ok", "reason", "warnings") and _finite_value(v)})
         return dataclasses.replace(
             base, acc_offset_g=tuple(float(v) for v in self.raw_offset_g),
             acc_gain=tuple(float(v) for v in self.raw_gain),
             acc_offset_spread_g=tuple(float(v) for v in self.applied_gain * self.offset_se_g),
             acc_gain_spread=tuple(float(v) for v in self.applied_gain * self.gain_se),
             acc_method=self.method, residuals=res)
+
+
+def _finite_value(v) -> bool:
+    """Whether ``v`` (a number, or a list of them) holds only finite numbers."""
+    try:
+        return bool(np.isfinite(np.asarray(v, dtype=float)).all())
+    except (TypeError, ValueError):
+        return False
 
 
 # =========================================================================== windows

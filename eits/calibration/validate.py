@@ -93,9 +93,16 @@ def _fix(device_id) -> str:
             "correct the value by hand (limits: data/sensors/README.md)")
 
 
+#: Residual keys of the accelerometer's fit from a recording
+#: (:meth:`eits.calibration.freeliving.FreeLivingFit.calibration`) start with this.
+FREELIVING_PREFIX = "acc_freeliving_"
+
+
 def _check_keys(table: dict, section: str, where: str, device_id="<device id>") -> None:
     allowed = _KEYS[section]
     bad = set(table) - allowed
+    if section == "residuals":
+        bad = {k for k in bad if not str(k).startswith(FREELIVING_PREFIX)}
     if bad:
         place = f"[{section}]" if section else "the top level"
         raise CalibrationError(

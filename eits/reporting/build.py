@@ -151,7 +151,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                     ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pages:
                 bench = (bench_pool.submit(_bench_all, todo, str(reg.path), run_params)
                          if todo else None)
-                if res is None or not compare.is_cached(res, truth=truth):
+                if res is None or (res.has_gyroscope  # else nothing to compare
+                                   and not compare.is_cached(res, truth=truth)):
                     res = pipeline.process(patient_id, registry=reg, params=params,
                                            keep_arrays=True, recording_sha256=sha)
                 times["processing"] = time.perf_counter() - t0

@@ -183,7 +183,9 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     sensor_link = (f"Sensor {device}: calibration report", sensor_report)
     if not res.has_gyroscope:
         quality[4] = ("clipped samples (acc)", f"{clipped_acc} (no gyroscope)")
-        if not str(res.calibration.gyr_method).startswith("cube"):
+        from eits.pipeline import NO_GYRO_CALIBRATION
+
+        if res.calibration.notes == NO_GYRO_CALIBRATION:  # no calibration file
             sensor_link = (f"Sensor {device}: no cube calibration (accelerometer only; "
                            "calibrated from the recording's own still windows where they "
                            "cover the sphere)", None)

@@ -160,6 +160,11 @@ def test_calibrate_from_recording_in_one_call(files):
         out, cal, fit = calibrate_from_recording(rec, bare, inplace=False)
     assert fit.ok and not acc_uncalibrated(cal) and out.acc_g is not rec.acc_g
     assert 1000 * np.abs(np.asarray(cal.acc_offset_g) - ERR.acc_offset_g).max() <= 3.0
+    # what the pipeline stores with its result reads back (the fit's residuals are known
+    # keys; a result could not be loaded from the cache before)
+    back = SensorCalibration.from_toml(cal.to_toml())
+    assert back.acc_offset_g == pytest.approx(cal.acc_offset_g)
+    assert any(k.startswith("acc_freeliving_") for k in back.residuals)
     day = read_cwa(files / "day.cwa")
     with pytest.warns(UncalibratedWarning, match="UNCALIBRATED"):
         out, cal, fit = calibrate_from_recording(day, bare)
