@@ -38,18 +38,13 @@ def cohort_hourly(hourlies: dict[str, pd.DataFrame], headline_deg: float = 30.0,
 
 def outcome_groups(table: pd.DataFrame, outcome: str = "graft_detachment") -> pd.DataFrame:
     """Compliance by outcome group (descriptive, no test): for each value of
-    ``study_<outcome>`` (or ``cov_<name>``; "not recorded" when empty) among patients with
-    a report, the number of patients and the median, 25th and 75th percentile of the
-    whole-window and the first-3-h compliance."""
-    col = outcome if outcome.startswith("cov_") else f"study_{outcome}"
-    ok = table[table["status"] == "ok"]
+    ``study_<outcome>`` (or ``cov_<name>``), named by its meaning ("graft detached: yes",
+    :func:`group_name`), among patients with a report, the number of patients and the
+    median, 25th and 75th percentile of the whole-window and the first-3-h compliance."""
     columns = ["group", "patients"] + [f"{n}: {q} (%)" for n in ("all", "first 3 h")
                                        for q in ("median", "p25", "p75")]
-    if col not in ok or not len(ok):
-        return pd.DataFrame(columns=columns)
-    groups = ok[col].map(lambda v: _group_name(v, outcome))
     rows = []
-    for g, d in ok.groupby(groups, sort=True):
+    for g, d in groups(table, outcome):
         row = {"group": g, "patients": len(d)}
         for c, name in (("compliance_all_pct", "all"), ("compliance_first_pct", "first 3 h")):
             v = pd.to_numeric(d[c], errors="coerce").dropna()
@@ -58,6 +53,52 @@ def outcome_groups(table: pd.DataFrame, outcome: str = "graft_detachment") -> pd
             row[f"{name}: p75 (%)"] = float(v.quantile(0.75)) if len(v) else np.nan
         rows.append(row)
     return pd.DataFrame(rows, columns=columns)
+
+
+def outcome_column(outcome: str) -> str:
+    """The column of ``patients.csv`` that holds ``outcome``."""
+    return outcome if outcome.startswith("cov_") else f"study_{outcome}"
+
+
+def groups(table: pd.DataFrame, outcome: str = "graft_detachment"
+           ) -> list[tuple[str, pd.DataFrame]]:
+    """The patients with a report, by outcome group (:func:`group_name`), in the order of
+    the groups' names ("...: no", "...: not recorded", "...: yes"); ``[]`` when the
+    outcome is not in the table."""
+    col = outcome_column(outcome)
+    ok = table[table["status"] == "ok"]
+    if col not in ok or not len(ok):
+        return []
+    names = ok[col].map(lambda v: group_name(v, outcome))
+    return list(ok.groupby(names, sort=True))
+
+
+def characteristics(table: pd.DataFrame, operated_eye: dict | None = None) -> pd.DataFrame:
+    """Each patient with a report as Table 1 counts it: ``age band``, ``sex``, ``eye`` (the
+    registry study ``eye``, else the entry's ``operated_eye`` from ``operated_eye``,
+    patient -> eye), ``surgery_clock_h`` (the local clock time the surgery ended, h after
+    midnight, from ``surgery_end``) and ``worn_h``."""
+    ok = table[table["status"] == "ok"]
+    eyes = operated_eye or {}
+
+    def get(r, c):
+        v = r.get(c)
+        return None if v is None or (isinstance(v, float) and np.isnan(v)) else v
+
+    def clock_h(v):
+        if not isinstance(v, str) or not v:
+            return np.nan
+        t = pd.Timestamp(v)  # local wall time as written (with its offset, if any)
+        return t.hour + t.minute / 60 + t.second / 3600
+
+    rows = [{"patient": r["patient"], "age band": get(r, "study_age_band"),
+             "sex": get(r, "study_sex"),
+             "eye": get(r, "study_eye") or eyes.get(r["patient"]),
+             "surgery_clock_h": clock_h(r.get("surgery_end")),
+             "worn_h": pd.to_numeric(get(r, "worn_h"), errors="coerce")}
+            for r in ok.to_dict("records")]
+    return pd.DataFrame(rows, columns=["patient", "age band", "sex", "eye",
+                                       "surgery_clock_h", "worn_h"])
 
 
 @dataclass
@@ -129,16 +170,16 @@ def fig_compliance(table: pd.DataFrame, headline_deg: float = 30.0):
     ok["all"] = pd.to_numeric(ok["compliance_all_pct"], errors="coerce")
     ok["first"] = pd.to_numeric(ok["compliance_first_pct"], errors="coerce")
     ok = ok.sort_values("all", na_position="first")
-    fig, ax = plt.subplots(figsize=(8, 0.3 * len(ok) + 1.5))
+    fig, ax = plt.subplots(figsize=(8, 0.3 * len(ok) + 1.9), layout="constrained")
     y = np.arange(len(ok))
     ax.barh(y - 0.2, ok["all"], height=0.4, label="whole worn window", color="#3b75af")
     ax.barh(y + 0.2, ok["first"], height=0.4, label="first 3 h", color="#ef8636")
     ax.set_yticks(y, ok["patient"])
     ax.set_xlim(0, 100)
     ax.set_xlabel(f"% of worn time within {headline_deg:g} deg of supine")
-    ax.legend(loc="lower right", fontsize=8)
-    ax.set_title("Compliance per patient (sorted)")
-    fig.tight_layout()
+    # above the axes: inside them it hid a patient's bar (issue 27)
+    ax.legend(loc="lower left", bbox_to_anchor=(0, 1.0), ncol=2, fontsize=8, frameon=False)
+    fig.suptitle("Compliance per patient (sorted)", fontsize=11)
     return fig
 
 
@@ -146,7 +187,7 @@ def fig_hourly(hourly: pd.DataFrame, headline_deg: float = 30.0):
     """The cohort's hourly compliance: median over patients and the interquartile band."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 3.2))
+    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
     h = hourly.index.to_numpy() + 0.5
     ax.fill_between(h, hourly["p25 (%)"], hourly["p75 (%)"], alpha=0.3, color="#3b75af",
                     label="interquartile range", step=None)
@@ -155,9 +196,8 @@ def fig_hourly(hourly: pd.DataFrame, headline_deg: float = 30.0):
     ax.set_ylim(0, 100)
     ax.set_xlabel("hours since the end of surgery")
     ax.set_ylabel(f"% within {headline_deg:g} deg")
-    ax.legend(fontsize=8, loc="lower left")
-    ax.set_title("Cohort compliance per hour")
-    fig.tight_layout()
+    ax.legend(loc="lower left", bbox_to_anchor=(0, 1.0), ncol=2, fontsize=8, frameon=False)
+    fig.suptitle("Cohort compliance per hour", fontsize=11)
     return fig
 
 
@@ -175,18 +215,13 @@ def fig_outcome(table: pd.DataFrame, outcome: str = "graft_detachment"):
     number of patients of each group in its label (descriptive, no test)."""
     import matplotlib.pyplot as plt
 
-    groups = outcome_groups(table, outcome)
-    col = outcome if outcome.startswith("cov_") else f"study_{outcome}"
-    ok = table[table["status"] == "ok"]
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4), sharey=True)
     for ax, (c, name) in zip(axes, (("compliance_all_pct", "whole worn window"),
                                     ("compliance_first_pct", "first 3 h")), strict=True):
         labels, data = [], []
-        for g in groups.itertuples():
-            sel = ok[col].map(lambda v, g=g.group: _group_name(v, outcome) == g)
-            v = pd.to_numeric(ok.loc[sel, c], errors="coerce").dropna().to_numpy()
-            labels.append(f"{g.group}\n(n = {g.patients})")
-            data.append(v)
+        for g, d in groups(table, outcome):
+            labels.append(f"{g}\n(n = {len(d)})".replace(": ", ":\n", 1))
+            data.append(pd.to_numeric(d[c], errors="coerce").dropna().to_numpy())
         if data:
             ax.boxplot(data, tick_labels=labels, showfliers=False)
             for i, v in enumerate(data):
@@ -195,24 +230,29 @@ def fig_outcome(table: pd.DataFrame, outcome: str = "graft_detachment"):
         ax.set_title(name, fontsize=9)
         ax.set_ylim(0, 100)
     axes[0].set_ylabel("% within the headline angle")
-    fig.suptitle(f"Compliance by {outcome.replace('_', ' ')}")
+    fig.suptitle(f"Compliance by {outcome.removeprefix('cov_').replace('_', ' ')}")
     fig.tight_layout()
     return fig
 
 
-#: Readable names of the two groups of a yes/no outcome (issue 27: the figure said
-#: "False / True"); another outcome's groups are its values.
-_YES_NO = {"graft_detachment": ("attached", "detached"),
-           "rebubbling": ("not rebubbled", "rebubbled")}
+def group_name(v, outcome: str) -> str:
+    """An outcome group named by its meaning: ``"<outcome>: yes"`` / ``"no"`` for a flag
+    (``True``, or 1 / 0 as ``patients.csv`` writes it for a registry flag),
+    ``"<outcome>: <value>"`` otherwise and ``"<outcome>: not recorded"`` when empty; the
+    outcome reads as :data:`~eits.study.settings.OUTCOME_LABELS` has it (issue 27: the
+    figure said "False / True", then "attached / detached")."""
+    from eits.study.settings import OUTCOME_LABELS
 
-
-def _group_name(v, outcome: str) -> str:
+    key = outcome.removeprefix("cov_")
+    label = OUTCOME_LABELS.get(key, key.replace("_", " "))
     if v is None or (isinstance(v, float) and np.isnan(v)):
-        return "not recorded"
-    if isinstance(v, bool | np.bool_) or (v in (0, 1) and outcome in _YES_NO):
-        no, yes = _YES_NO.get(outcome, ("no", "yes"))
-        return yes if bool(v) else no
-    return str(v)
+        return f"{label}: not recorded"
+    if isinstance(v, bool | np.bool_) or (outcome in ("graft_detachment", "rebubbling")
+                                          and v in (0, 1)):
+        return f"{label}: {'yes' if bool(v) else 'no'}"
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    return f"{label}: {v}"
 
 
 # =========================================================================== page pieces

@@ -31,6 +31,11 @@ SUMMARY_COLUMNS = (
 #: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
 QUALITY_COLUMNS = ("calibrated", "calibration_gyr_method", "calibration_acc_method",
                    "drift_model", "drift_fallbacks", "protocol_mismatch", "warnings_count")
+#: How an outcome reads in a group's name ("graft detached: yes"); another key reads as
+#: its name with spaces.
+OUTCOME_LABELS = {"graft_detachment": "graft detached", "rebubbling": "rebubbled",
+                  "age_band": "age band", "outcome_notes": "outcome notes"}
+
 #: Outcome keys of the registry's ``[patients.<id>.study]`` table, as ``study_<key>``.
 OUTCOME_KEYS = ("graft_detachment", "rebubbling", "outcome_notes", "age_band", "sex", "eye")
 

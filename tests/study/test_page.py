@@ -69,10 +69,14 @@ def test_outcome_groups_counts_and_medians():
         _row("e", status="failed", compliance_all_pct=None, study_graft_detachment=1),
     ])
     g = study.outcome_groups(t).set_index("group")
-    assert g.loc["detached", "patients"] == 2  # the failed patient is not counted
-    assert g.loc["detached", "all: median (%)"] == 60.0
-    assert g.loc["attached", "patients"] == 1  # (the figure said "False / True")
-    assert g.loc["not recorded", "patients"] == 1
+    assert g.loc["graft detached: yes", "patients"] == 2  # the failed patient is not counted
+    assert g.loc["graft detached: yes", "all: median (%)"] == 60.0
+    # named by their meaning (issue 27: "False / True", then "attached / detached")
+    assert g.loc["graft detached: no", "patients"] == 1
+    assert g.loc["graft detached: not recorded", "patients"] == 1
+    assert page.group_name(True, "cov_pseudophakic") == "pseudophakic: yes"
+    assert page.group_name(1.0, "rebubbling") == "rebubbled: yes"
+    assert page.group_name("70-79", "age_band") == "age band: 70-79"
     empty = study.outcome_groups(t[t.status == "failed"])
     assert list(empty.columns[:2]) == ["group", "patients"] and not len(empty)
 
