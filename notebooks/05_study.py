@@ -12,9 +12,11 @@
 # # The study
 #
 # Every registered patient on one page: data quality first (so a bad recording is found
-# before any analysis), then the table of headline figures, the cohort's figures and the
-# provenance. `eits study` (`make study`) writes this page with `patients.csv` beside it;
-# every column is described in `docs/exports.md` ("Study table").
+# before any analysis), then the cohort (Table 1), the patients' headline figures, the
+# cohort's figures and the provenance. `eits study` (`make study`) writes this page with
+# `patients.csv` beside it (every column in `docs/exports.md`, "Study table") and each
+# table below as a CSV of what it shows ("Study page tables"). A cohort row gives the
+# median [interquartile range] over the patients with a report, and their number n.
 
 # %% tags=["parameters"]
 study_dir = "reports/study"  # folder with patients.csv and provenance.json (set by eits study)
@@ -23,13 +25,13 @@ reports_dir = "reports"  # the reports folder holding each patient's reports/<id
 # %%
 from IPython.display import HTML, Markdown, display
 
-from eits.study import page
+from eits.study import page, page_tables
 
 c = page.load_cohort(study_dir, reports_dir)
-t = c.table
-if c.simulated:
-    display(HTML(page.simulated_html(c.simulated)))
-display(Markdown(page.counts_text(t)))
+tables = page_tables.page_tables(c)
+page_tables.write_tables(tables, study_dir)
+display(HTML(page.header_html(c.simulated)))
+display(Markdown(page.counts_text(c.table)))
 
 # %% [markdown]
 # ## Data quality, worst first
@@ -39,31 +41,41 @@ display(Markdown(page.counts_text(t)))
 # warnings), *ok*. The thresholds are the study parameters in the provenance below.
 
 # %%
-display(HTML(page.quality_shown(c.quality).to_html()))
+display(HTML(page_tables.table_html(tables["quality"])))
+display(HTML(page_tables.table_html(tables["calibration"])))
+
+# %% [markdown]
+# ## The cohort
+# Table 1: the patients with a report, all and by outcome group, from the registry's study
+# variables (`age_band`, `sex`, `eye` or `operated_eye`) and the end of surgery.
+
+# %%
+display(HTML(page_tables.table_html(tables["characteristics"])))
 
 # %% [markdown]
 # ## Patients
-# Compliance is the % of worn time within the headline angle of supine; links open each
-# patient's report. The main columns are shown; `patients.csv` holds every column (data
-# quality, movement, calibration, outcomes, checksums).
+# Compliance is the % of worn time within the headline angle of supine; each patient's id
+# opens its report. `patients.csv` holds every column (movement, calibration, outcomes,
+# checksums) with full precision.
 
 # %%
-display(HTML(page.table_html(t)))
+display(HTML(page_tables.table_html(tables["compliance"])))
+display(HTML(page_tables.table_html(tables["movement"])))
 
 # %% [markdown]
 # ## Compliance per patient
 
 # %%
-fig = page.fig_compliance(t, c.headline_deg)
+fig = page.fig_compliance(c.table, c.headline_deg)
 
 # %% [markdown]
 # ## The cohort hour by hour
-# Median over patients and the interquartile band of each hour's compliance; `patients` is
+# Median over patients and the interquartile band of each hour's compliance; *patients* is
 # the number of patients with worn time in the hour.
 
 # %%
 fig = page.fig_hourly(c.hourly, c.headline_deg)
-display(HTML(page.hourly_shown(c.hourly).to_html()))
+display(HTML(page_tables.table_html(tables["hourly"])))
 
 # %% [markdown]
 # ## Where the heads pointed
@@ -75,14 +87,15 @@ fig = page.fig_sector(c.sectors)
 
 # %% [markdown]
 # ## Compliance by outcome
-# Descriptive only: the numbers of patients in each group are in the labels; no test is made.
+# Descriptive only: the number of patients of each group is in its label; no test is made.
 
 # %%
-fig = page.fig_outcome(t, c.params.outcome)
-display(c.outcome.set_index("group").round(1))
+fig = page.fig_outcome(c.table, c.params.outcome)
+display(HTML(page_tables.table_html(tables["outcome"])))
 
 # %% [markdown]
 # ## Provenance
 
 # %%
-display(HTML(page.provenance_html(c.provenance)))
+display(HTML(page_tables.table_html(tables["provenance"])))
+display(HTML(page_tables.table_html(tables["parameters"])))

@@ -18,8 +18,10 @@ cohort figures (``eits study``, notebook 05).
    exports (``quality.json``, ``hourly.csv``, ``episodes.csv``; :mod:`eits.exports`) and
    its registry ``study`` table (the outcomes); a failed patient is a row with its error.
    The table is written to ``patients.csv``; notebook 05 (parameterised, no logic) reads
-   it with :func:`load_cohort` and draws the data-quality overview (:func:`quality_overview`,
-   GGIR's data-quality report as the model), the cohort figures and the provenance.
+   it with :func:`load_cohort` and shows the data-quality overview (:func:`quality_overview`,
+   GGIR's data-quality report as the model), Table 1 of the cohort, the patients' tables
+   closed by the cohort's median [IQR], the cohort figures and the provenance, each table
+   written beside the page as the CSV of what it shows (:mod:`~eits.study.page_tables`).
 4. The study folder is assembled in a temporary folder and published whole
    (:func:`eits.reporting.publish`).
 
@@ -27,8 +29,9 @@ Every column of ``patients.csv`` is in ``docs/exports.md`` ("Study table").
 
 The rooms: :mod:`~eits.study.settings` (the settings, files and columns),
 :mod:`~eits.study.table` (the table and the data-quality overview),
-:mod:`~eits.study.run` (the plan, the parallel build, publishing) and
-:mod:`~eits.study.page` (the cohort, its figures and tables for notebook 05).
+:mod:`~eits.study.run` (the plan, the parallel build, publishing),
+:mod:`~eits.study.page` (the cohort and its figures for notebook 05) and
+:mod:`~eits.study.page_tables` (the page's tables, their headers with units and CSVs).
 """
 
 from eits.reporting import STUDY_DIR

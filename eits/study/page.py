@@ -1,10 +1,11 @@
 """What the study page shows: the cohort read back from ``reports/study/`` and the
-patients' reports (:func:`load_cohort`), its figures and its tables as HTML (notebook 05)."""
+patients' reports (:func:`load_cohort`) and its figures (notebook 05; its tables are
+:mod:`eits.study.page_tables`)."""
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +115,7 @@ class Cohort:
     params: StudyParams
     headline_deg: float = 30.0
     simulated: str = ""  # the page's first sentence when recordings are simulated
+    characteristics: pd.DataFrame = field(default_factory=pd.DataFrame)  # Table 1's
 
 
 def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
@@ -142,7 +144,9 @@ def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
     return Cohort(table=table, quality=quality_overview(table, p),
                   hourly=cohort_hourly(hourlies, headline, p.cohort_hours), sectors=sec,
                   outcome=outcome_groups(table, p.outcome), provenance=prov, params=p,
-                  headline_deg=headline, simulated=simulated_text(reg))
+                  headline_deg=headline, simulated=simulated_text(reg),
+                  characteristics=characteristics(
+                      table, {pid: e.operated_eye for pid, e in reg.patients.items()}))
 
 
 def simulated_text(registry) -> str:
@@ -262,57 +266,16 @@ def counts_text(table: pd.DataFrame) -> str:
     return f"**{len(table)} patients**: {ok} with a report, {len(table) - ok} failed."
 
 
-#: The study table's columns the page shows (all of them are in patients.csv).
-PAGE_COLUMNS = ("patient", "status", "error", "report", "compliance_all_pct",
-                "compliance_first_pct", "compliance_rest_pct", "compliance_day_pct",
-                "compliance_night_pct", "episodes", "episodes_total_min",
-                "episodes_longest_min", "episodes_longest_hours_since_surgery", "upright_min",
-                "tilt_median_deg", "position_shifts_per_h", "worn_h", "off_head_h",
-                "study_graft_detachment", "study_rebubbling")
+def header_html(simulated: str = "") -> str:
+    """What the study page shows first: its style, the patient pages' print stylesheet
+    (:func:`eits.reporting.print_css`, one source) and the tables' own
+    (:data:`~eits.study.page_tables.CSS`), then the simulated note, if any (issue 27:
+    printed, the page cut its tables and lost the provenance's values)."""
+    from eits.reporting import print_css
+    from eits.study.page_tables import CSS
 
-
-def table_html(table: pd.DataFrame, columns=PAGE_COLUMNS) -> str:
-    """The study table's main columns as HTML, each patient's report a link (values
-    rounded to 0.1)."""
-    from eits.safehtml import esc
-
-    shown = table[[c for c in columns if c in table]].copy().round(1)
-    for c in shown.columns:  # every text from data escaped here, where it is rendered
-        if shown[c].dtype == object or pd.api.types.is_string_dtype(shown[c].dtype):
-            shown[c] = shown[c].map(lambda v: esc(v) if isinstance(v, str) else v)
-    shown["report"] = [f'<a href="{r}">report</a>' if isinstance(r, str) else ""
-                       for r in shown["report"]]  # (escaped above)
-    return shown.set_index("patient").to_html(escape=False, na_rep="")
-
-
-def hourly_shown(hourly: pd.DataFrame) -> pd.DataFrame:
-    """The cohort's hourly table for the page: the hours with patients, as columns."""
-    return hourly[hourly["patients"] > 0].round(1).T
-
-
-def quality_shown(quality: pd.DataFrame) -> pd.DataFrame:
-    """The data-quality overview for the page: methods cut to their first words."""
-    q = quality.set_index("patient").copy()
-    if "calibration_gyr_method" in q:
-        q["calibration_gyr_method"] = q["calibration_gyr_method"].map(
-            lambda v: str(v).split(":")[0][:24] if isinstance(v, str) else v)
-    return q.round(2)
-
-
-def provenance_html(prov: dict) -> str:
-    """The provenance table (:func:`provenance_table`) as HTML, every row shown."""
-    return provenance_table(prov).to_html()
-
-
-def provenance_table(prov: dict) -> pd.DataFrame:
-    """The provenance (:func:`provenance`) as an item/value table for the page."""
-    rows = [("eits version", prov.get("eits_version")), ("git commit", prov.get("git_commit")),
-            ("generated", prov.get("generated")), ("registry", prov.get("registry"))]
-    rows += [(f"study parameter: {k}", v) for k, v in prov.get("study_params", {}).items()]
-    rows += [(f"input sha256: {k}", v) for k, v in prov.get("inputs", {}).items()]
-    rows += [(f"pipeline parameter: {k}", v)
-             for k, v in prov.get("pipeline_params", {}).items()]
-    return pd.DataFrame(rows, columns=["item", "value"]).set_index("item")
+    return (f"<style>{print_css()}\n{CSS}</style>"
+            + (simulated_html(simulated) if simulated else ""))
 
 
 def simulated_html(text: str) -> str:

@@ -5,10 +5,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: The study page's tables, each written beside it as ``<name>.csv`` (the table as the
+#: page shows it, :mod:`eits.study.page_tables`; docs/exports.md, "Study page tables").
+TABLE_FILES = ("characteristics.csv", "quality.csv", "calibration.csv", "compliance.csv",
+               "movement.csv", "hourly.csv", "outcome.csv", "provenance.csv",
+               "parameters.csv")
 #: Files a study run writes into ``reports/study/``, each recorded in the folder's manifest
 #: (group :data:`OWNED`); only those are ever replaced or deleted.
 STUDY_FILES = ("index.html", "patients.csv", "failed.json", "provenance.json",
-               ".eits-study")
+               ".eits-study", *TABLE_FILES)
 OWNED = "study"
 _MARKER = ".eits-study"
 #: The de-identified export a study run writes into ``reports/study/`` with ``deidentify``
@@ -31,6 +36,37 @@ SUMMARY_COLUMNS = (
 #: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
 QUALITY_COLUMNS = ("calibrated", "calibration_gyr_method", "calibration_acc_method",
                    "drift_model", "drift_fallbacks", "protocol_mismatch", "warnings_count")
+#: The study page's header (with its unit) and format of each column it shows from
+#: ``patients.csv`` and the data-quality overview: ``column -> (header, format)``, the
+#: format a number of decimals, ``"text"`` or ``"yes/no"`` (a flag). The one mapping the
+#: page's headers come from; the CSV exports keep the names of docs/exports.md.
+LABELS = {
+    "patient": ("patient", "text"), "status": ("report", "text"),
+    "level": ("level", "text"), "issues": ("issues", "text"),
+    "compliance_all_pct": ("whole worn window (%)", 1),
+    "compliance_first_pct": ("first 3 h (%)", 1),
+    "compliance_rest_pct": ("3 h to removal (%)", 1),
+    "compliance_day_pct": ("day (%)", 1), "compliance_night_pct": ("night (%)", 1),
+    "episodes": ("deviation episodes (n)", 0), "episodes_total_min": ("in episodes (min)", 0),
+    "episodes_longest_min": ("longest episode (min)", 0),
+    "episodes_longest_hours_since_surgery": ("longest episode began (h after surgery)", 1),
+    "upright_min": ("upright (min)", 0), "tilt_median_deg": ("median tilt (deg)", 1),
+    "position_shifts_per_h": ("position shifts (per h)", 1),
+    "hours_recorded": ("recorded (h)", 1), "worn_h": ("worn (h)", 1),
+    "off_head_h": ("off the head (h)", 2), "gaps": ("gaps (n)", 0),
+    "gaps_total_s": ("in gaps (s)", 0), "skipped_blocks": ("skipped blocks (n)", 0),
+    "clipped_samples": ("clipped samples (n)", 0),
+    "fault_min": ("sensor faults (min)", 0),
+    "wear_review_min": ("worn on mixed evidence (min)", 0),
+    "calibrated": ("sensor calibrated", "yes/no"),
+    "calibration_gyr_method": ("gyroscope calibration", "text"),
+    "calibration_acc_method": ("accelerometer calibration", "text"),
+    "drift_model": ("drift model", "text"), "drift_fallbacks": ("drift-model fallbacks (n)", 0),
+    "warnings_count": ("warnings (n)", 0),
+    "protocol_mismatch": ("differs from the protocol", "text"),
+    "study_graft_detachment": ("graft detached", "yes/no"),
+    "study_rebubbling": ("rebubbled", "yes/no"),
+}
 #: How an outcome reads in a group's name ("graft detached: yes"); another key reads as
 #: its name with spaces.
 OUTCOME_LABELS = {"graft_detachment": "graft detached", "rebubbling": "rebubbled",

@@ -151,6 +151,21 @@ def test_the_page_shows_quality_table_figures_and_provenance(sim_study):
     assert "data/sensors/5963777.toml" in prov["inputs"]
 
 
+def test_the_page_reads_as_a_papers_supplement(sim_study, check_tables):
+    """Issue 27: the page says the study is simulated, has the patient pages' print
+    stylesheet (one source), headers with units, and each table's CSV beside it with
+    the cells the page shows."""
+    from eits.reporting import print_css
+
+    root, *_ = sim_study
+    out = root / "reports" / "study"
+    page = (out / "index.html").read_text(encoding="utf-8")
+    assert "simulated" in page.lower()
+    assert "@media print" in page and print_css() in page
+    assert sorted(check_tables(page, out)) == sorted(settings.TABLE_FILES)
+    assert "graft detached: yes" in page and "median [IQR]" in page
+
+
 def test_current_key_is_the_reports_key(sim_study):
     root, reg, run, code = sim_study
     assert _code_hash() == code
