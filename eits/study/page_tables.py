@@ -173,7 +173,7 @@ def patient_table(table: pd.DataFrame, columns, name: str, title: str, *,
 QUALITY_SHOWN = ("patient", "level", "issues", "worn_h", "hours_recorded", "off_head_h",
                  "gaps", "gaps_total_s", "skipped_blocks", "clipped_samples", "fault_min",
                  "wear_review_min")
-CALIBRATION_SHOWN = ("patient", "calibrated", "calibration_gyr_method",
+CALIBRATION_SHOWN = ("patient", "calibrated", "gyroscope", "calibration_gyr_method",
                      "calibration_acc_method", "drift_model", "drift_fallbacks",
                      "warnings_count", "protocol_mismatch")
 COMPLIANCE_SHOWN = ("patient", "status", "compliance_all_pct", "compliance_first_pct",

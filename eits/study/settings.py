@@ -31,7 +31,8 @@ SUMMARY_COLUMNS = (
     "off_head_spells_registry", "excluded_h", "mount_changes", "fault_min", "faults",
     "wear_review_stretches",
     "wear_review_min", "gaps", "gaps_total_s",
-    "skipped_blocks", "clipped_samples", "surgery_end", "removal_time", "removal_source",
+    "skipped_blocks", "clipped_samples", "gyroscope", "surgery_end", "removal_time",
+    "removal_source",
 )
 #: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
 QUALITY_COLUMNS = ("calibrated", "calibration_gyr_method", "calibration_acc_method",
@@ -58,7 +59,7 @@ LABELS = {
     "clipped_samples": ("clipped samples (n)", 0),
     "fault_min": ("sensor faults (min)", 0),
     "wear_review_min": ("worn on mixed evidence (min)", 0),
-    "calibrated": ("sensor calibrated", "yes/no"),
+    "calibrated": ("sensor calibrated", "yes/no"), "gyroscope": ("gyroscope", "yes/no"),
     "calibration_gyr_method": ("gyroscope calibration", "text"),
     "calibration_acc_method": ("accelerometer calibration", "text"),
     "drift_model": ("drift model", "text"), "drift_fallbacks": ("drift-model fallbacks (n)", 0),
