@@ -121,7 +121,9 @@ if len(table):
 # %%
 display(wording.category_table(ep))
 display(Markdown(
-    f"Angular speed: median {s['speed_median_dps']:.1f}, 95th percentile "
+    ("Angular speed" if res.has_gyroscope else "Angular speed (no gyroscope: how fast "
+     "gravity's direction turns, blind to a turn about the vertical; 0.2-0.9 deg/s at rest)")
+    + f": median {s['speed_median_dps']:.1f}, 95th percentile "
     f"{s['speed_p95_dps']:.1f}, 99th {s['speed_p99_dps']:.1f} deg/s. "
     f"{s['position_shifts_per_h']:.1f} position shifts per hour; {s['immobility_bouts']} "
     f"immobility bouts (< 5 deg for >= 5 min) totalling {s['immobility_total_h']:.1f} h."))
