@@ -356,15 +356,17 @@ def _detect(df: pd.DataFrame, epoch_s: float, p: WearParams):
         if b - a < n_min:
             continue
         m = micro[a:b]
-        # the gyroscope's micro-motion tells a still living head from a sensor at rest; the
-        # accelerometer's alone is weaker (a still sleeper's R falls under micro_absent), so
-        # without a gyroscope its absence needs another cue, as weak micro-motion does
-        absent = np.isfinite(m) & (m < p.micro_absent) & gyro_micro
+        absent = np.isfinite(m) & (m < p.micro_absent)
         r0, r1 = runs(absent)
         keep = (r1 - r0) >= n_min
         covered = np.zeros(b - a, dtype=bool)
         for i0, i1 in zip(r0[keep], r1[keep], strict=True):  # no micro-motion: off the head
             cues, _ = cues_of(a + i0, a + i1)
+            if not gyro_micro and not cues:
+                # the gyroscope's micro-motion tells a still living head from a sensor at
+                # rest; the accelerometer's is weaker (a still sleeper's R falls under
+                # micro_absent): without a gyroscope its absence needs another cue
+                continue
             med = float(np.nanmedian(m[i0:i1]))
             found.append((a + int(i0), a + int(i1),
                           "; ".join([f"no micro-motion (R {med:.1f} < {p.micro_absent:g})",
