@@ -19,6 +19,7 @@ LAYERS = [
     {"eits.epochs"},
     {"eits.wear"},
     {"eits.posture"},
+    {"eits.regimen"},  # compliance against the prescription, from the posture epochs
     {"eits.simulate"},  # above every production step: none imports it
     {"eits.evaluation", "eits.plots", "eits.params"},
     {"eits.chain"},
