@@ -123,3 +123,23 @@ truth = "data/raw/p.truth.npz"
 {entry}
 """)
     return reg
+
+
+def soup(html: str):
+    from bs4 import BeautifulSoup
+
+    return BeautifulSoup(html, "html.parser")
+
+
+def assert_titled_in_a_language_with_alt_text(html: str, *names: str) -> None:
+    """The page's <title> holds each of ``names`` (the page and whom it is about), the
+    page has a language, and every image a text alternative of its own."""
+    page = soup(html)
+    title = page.title.get_text() if page.title else ""
+    for name in names:
+        assert name.lower() in title.lower(), (name, title)
+    assert page.html.get("lang") == "en"
+    assert "No description has been provided" not in html
+    images = page.find_all("img")
+    assert images and all(img.get("alt", "").strip() not in ("", "figure")
+                          for img in images), [img.get("alt") for img in images]

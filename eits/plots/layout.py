@@ -37,8 +37,45 @@ def show(fig: plt.Figure) -> None:
     from IPython.display import Image, display
 
     png = png_cropped(fig)
-    display(fig if png is None else Image(data=png, format="png"))
+    alt = {"alt": alt_text(fig)}  # the page's <img alt> (eits.reporting.display)
+    if png is None:
+        display(fig, metadata={"image/png": alt})
+    else:
+        display(Image(data=png, format="png", metadata=alt))
     plt.close(fig)
+
+
+#: Panel titles an alternative text names before it counts the rest (:func:`alt_text`).
+ALT_TITLES = 6
+
+
+def alt_text(fig: plt.Figure) -> str:
+    """The text alternative of a figure's image (the ``alt`` of its ``<img>`` on a page):
+    its suptitle, else its panels' titles (the first :data:`ALT_TITLES`, then how many
+    more), else each panel's y label against its x label; "figure" when it has none.
+    Made from the figure itself, so every page's images say what they show without a
+    string written per notebook (nbconvert would write "No description has been provided
+    for this image")."""
+
+    def clean(text) -> str:
+        return " ".join(str(text or "").replace("$", "").split())
+
+    sup = clean(fig.get_suptitle())
+    if sup:
+        return sup
+    titles = []
+    for ax in fig.axes:
+        t = "; ".join(x for x in (clean(ax.get_title(loc)) for loc in ("left", "center",
+                                                                        "right")) if x)
+        if t and t not in titles:
+            titles.append(t)
+    if titles:
+        more = len(titles) - ALT_TITLES
+        return "; ".join(titles[:ALT_TITLES]) + (f"; and {more} more panels" if more > 0
+                                                  else "")
+    labels = [" against ".join(x for x in (clean(ax.get_ylabel()), clean(ax.get_xlabel()))
+                               if x) for ax in fig.axes]
+    return "; ".join(dict.fromkeys(x for x in labels if x)) or "figure"
 
 
 def png_cropped(fig: plt.Figure, pad_in: float | None = None) -> bytes | None:

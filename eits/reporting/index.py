@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from eits import __version__
-from eits.reporting.runner import _PRINT_CSS, Shown, git_commit
+from eits.reporting.runner import _PRINT_CSS, Shown, git_commit, page_title
 
 # =========================================================================== patient reports
 PATIENT_NOTEBOOKS = ("02_stationary_periods", "03_drift_correction", "04_head_posture")
@@ -176,7 +176,8 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     from eits.safehtml import sanitise_page
 
     page = _template("index.html.j2").render(
-        title=title, css=Markup(_CSS), sim=sim, facts=Markup(_table(facts)), s=s,
+        title=title, page_title=page_title("Report index", f"patient {entry.id}"),
+        css=Markup(_CSS), sim=sim, facts=Markup(_table(facts)), s=s,
         warnings=[*res.warnings, *ep.warnings], reading=reading, sector_img=sector_img,
         eye=str(getattr(entry, "operated_eye", None) or "unknown"),
         graft=Markup(_table(graft)) if graft is not None else None,
@@ -186,7 +187,7 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
         provenance=Markup(_table(prov, cls="prov")),
         parameters=[Markup(_table(rows[k:k + third], header=["parameter", "value"],
                                   cls="prov")) for k in range(0, len(rows), third)])
-    return sanitise_page(page, title=title)
+    return sanitise_page(page)
 
 
 def _template(name: str):

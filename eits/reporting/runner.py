@@ -1,7 +1,9 @@
 """Running a notebook: a py:percent notebook executed with papermill and its
 parameters, rendered to self-contained HTML (images embedded, code hidden, no script,
-style or font from the network; :func:`make_offline`). A failing cell raises
-:class:`ReportError` naming the notebook and the cell; no HTML is written then."""
+style or font from the network; :func:`make_offline`), titled with the page and whom it
+is about (:func:`notebook_title`), its tables and figures shown by
+:mod:`eits.reporting.display`. A failing cell raises :class:`ReportError` naming the
+notebook and the cell; no HTML is written then."""
 
 from __future__ import annotations
 
@@ -151,6 +153,30 @@ def without_paths(html: str) -> str:
     return html
 
 
+#: What every page's title ends with (:func:`page_title`).
+SITE = "EITS head-posture report"
+
+
+def page_title(page: str, subject: str | None = None) -> str:
+    """A page's ``<title>``: the page, then whom it is about (``"patient p01"``, ``"sensor
+    5963777"``), then the site: a browser tab or a bookmark tells the pages apart."""
+    return " - ".join(x for x in (page, subject, SITE) if x)
+
+
+def notebook_title(nb, parameters: dict) -> str:
+    """The title of a notebook's page (:func:`page_title`): the notebook's own heading
+    (its first ``# `` line) and the patient or the sensor its parameters name."""
+    heading = next((line[2:].strip() for c in nb.cells if c.cell_type == "markdown"
+                    for line in c.source.splitlines() if line.startswith("# ")), "")
+    subject = None
+    if parameters.get("patient"):
+        subject = f"patient {parameters['patient']}"
+    elif parameters.get("sensor"):
+        sensor = str(parameters["sensor"])
+        subject = f"sensor {Path(sensor).stem if sensor.endswith('.cwa') else sensor}"
+    return page_title(heading, subject)
+
+
 def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
                  keep_ipynb: str | os.PathLike | None = None,
                  timings: dict | None = None, owned: str | None = None) -> float:
@@ -160,6 +186,8 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
     time in seconds; ``timings`` (a dict), if given, receives its parts: ``execute_s``
     (kernel start and cells) and ``html_s`` (the HTML export). ``owned``: the manifest
     group the page is recorded in (:func:`eits.fsutil.atomic_path`; a report's pages).
+    The kernel starts with :mod:`eits.reporting.display` installed (one header row per
+    table, each figure's alternative text); the page's title is :func:`notebook_title`.
     Raises :class:`ReportError` if a cell fails; nothing is written then.
     """
     import jupytext
@@ -168,6 +196,7 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
     from nbconvert import HTMLExporter
 
     from eits import fsutil
+    from eits.reporting.display import STARTUP
 
     src = notebook_path(name)
     nb = jupytext.read(src)
@@ -198,7 +227,11 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
                                        # the interrupt of a slow shutdown) is not for the
                                        # reader; a failing cell or a dead kernel is
                                        # raised here all the same
-                                       extra_arguments=["--IPKernelApp.log_level=CRITICAL"])
+                                       extra_arguments=["--IPKernelApp.log_level=CRITICAL",
+                                                        # tables and figures as every
+                                                        # page shows them
+                                                        "--IPKernelApp.exec_lines="
+                                                        + STARTUP])
     except pm.PapermillExecutionError as exc:
         raise ReportError(
             f"notebook {src.name} failed in cell {exc.exec_count} ({exc.ename}: "
@@ -212,7 +245,10 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
             cell.outputs = [o for o in cell.outputs
                             if not (o.get("output_type") == "stream"
                                     and o.get("name") == "stderr")]
-    exporter = HTMLExporter(template_name="lab", exclude_input=True, embed_images=True)
+    executed.metadata["title"] = notebook_title(executed, {**declared, **parameters})
+    exporter = HTMLExporter(template_name="lab", exclude_input=True, embed_images=True,
+                            extra_template_paths=[str(Path(__file__).parent / "templates")],
+                            template_file="page.html.j2")  # figures' alt text
     exporter.exclude_input_prompt = True
     exporter.exclude_output_prompt = True
     body, _ = exporter.from_notebook_node(executed)

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
+from conftest import assert_titled_in_a_language_with_alt_text, soup  # noqa: E402
 
 from eits import plots, wording  # noqa: E402
 
@@ -27,6 +28,23 @@ def report(project):
 
     out = build_patient_report("p01", project / "reports-pages")
     return out, {p: (out / f"{p}.html").read_text() for p in PAGES}
+
+
+def test_every_page_names_the_patient_and_itself_has_a_language_and_alt_text(report):
+    from eits.reporting import TITLES
+
+    _, pages = report
+    for name, html in pages.items():
+        assert_titled_in_a_language_with_alt_text(
+            html, "p01", TITLES.get(name, "report index"))
+
+
+def test_no_table_has_a_second_header_row_for_its_index(report):
+    _, pages = report
+    for name, html in pages.items():
+        for head in soup(html).find_all("thead"):
+            rows = head.find_all("tr")
+            assert len(rows) == 1, (name, [r.get_text(" ", strip=True) for r in rows])
 
 
 @pytest.fixture(scope="module")

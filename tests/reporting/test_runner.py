@@ -26,6 +26,9 @@ def test_calibration_notebook(tmp_path):
                  "eits version", "input sha256"):
         assert text in html
     assert "Traceback" not in html
+    from conftest import assert_titled_in_a_language_with_alt_text
+
+    assert_titled_in_a_language_with_alt_text(html, "sensor cube", "sensor calibration")
 
 
 def test_failing_notebook_names_the_cell_and_writes_nothing(tmp_path):
