@@ -8,12 +8,15 @@ the recording: calibration, drift-model fallbacks, warnings). Every column and k
 described in ONE data dictionary, ``docs/exports.md``.
 
 CSV conventions (so a file loads without reading this code): UTF-8, comma separated,
-a header row, decimal point ``.``, booleans 1 (true) and 0 (false), missing values empty,
-date-times ``YYYY-MM-DD HH:MM:SS.ffffff`` on the sensor's local clock; with a study time
-zone (registry ``[study] timezone``) the right local time in ISO 8601 with its offset,
-``YYYY-MM-DDTHH:MM:SS.ffffff+HH:MM``, so the hour the clocks change is neither lost nor
-doubled. The Parquet epoch table holds the same columns with their native types
-(booleans, timestamps, zone-aware with a study time zone).
+a header row, column names in snake_case with the unit last (``tilt_from_supine_deg``),
+decimal point ``.``, booleans 1 (true) and 0 (false), missing values empty, date-times
+to the millisecond, ``YYYY-MM-DD HH:MM:SS.fff`` on the sensor's local clock (sample
+times are float seconds since 1970: their last microseconds are rounding, not
+information); with a study time zone (registry ``[study] timezone``) the right local
+time in ISO 8601 with its offset, ``YYYY-MM-DDTHH:MM:SS.fff+HH:MM``, so the hour the
+clocks change is neither lost nor doubled. The Parquet epoch table holds the same
+columns with their native types (booleans, timestamps to the millisecond, zone-aware
+with a study time zone).
 
 :func:`deidentified` gives the same tables for a statistician outside the hospital: times
 as hours since the end of surgery, no calendar date, clock time, device serial, file
@@ -131,16 +134,24 @@ def _periods(periods: pd.DataFrame) -> pd.DataFrame:
     for name, col in PERIOD_EXPORT_COLUMNS.items():
         out[name] = periods[col].to_numpy() if col in periods else np.nan
     for name in ("start", "end"):
-        out[name] = pd.to_datetime(out[name], unit="s").dt.round("us")
+        out[name] = pd.to_datetime(out[name], unit="s")
     return out.reset_index(drop=True)
 
 
+#: The date-time columns of each export (device clock in memory, right local time written).
+TIME_COLUMNS = {"epochs.csv": ("time",), "episodes.csv": ("start",),
+                "off_head.csv": ("start", "end"), "periods.csv": ("start", "end")}
+#: The precision of every exported date-time.
+TIME_RESOLUTION = "ms"
+
+
 def _device_tables(res, ep: posture.Epochs) -> dict:
-    """The exports with every date-time on the device clock."""
+    """The exports with every date-time on the device clock, to the millisecond
+    (:data:`TIME_RESOLUTION`)."""
     epochs = posture.export_epochs(ep)
     comp = posture.compliance(ep)
     comp.index.name = "window"
-    return {
+    out = {
         "epochs.csv": epochs, "epochs.parquet": epochs,
         "hourly.csv": posture.hourly(ep),
         "episodes.csv": posture.episodes(ep),
@@ -149,11 +160,10 @@ def _device_tables(res, ep: posture.Epochs) -> dict:
         "periods.csv": _periods(res.periods),
         "quality.json": quality(res, ep),
     }
-
-
-#: The date-time columns of each export (device clock in memory, right local time written).
-TIME_COLUMNS = {"epochs.csv": ("time",), "episodes.csv": ("start",),
-                "off_head.csv": ("start", "end"), "periods.csv": ("start", "end")}
+    for name, cols in TIME_COLUMNS.items():
+        for c in cols:
+            out[name][c] = pd.to_datetime(out[name][c]).dt.round(TIME_RESOLUTION)
+    return out
 
 
 def _first_clock(ep: posture.Epochs) -> pd.Series:
@@ -203,7 +213,7 @@ def deidentified(res, ep: posture.Epochs | None = None, *, code: str,
     """The exports of :func:`tables` for use outside the hospital (docs/exports.md,
     "De-identified export"): every date-time as hours since the end of surgery, no
     calendar date or clock time (with ``hour_of_day`` the local clock hour 0-23 stays, as
-    ``hour of day`` in the epoch and hourly tables), the patient as ``code``, no cache key,
+    ``hour_of_day`` in the epoch and hourly tables), the patient as ``code``, no cache key,
     device serial, calibration date, file name or warning text.
     """
     ep = ep if ep is not None else res.posture()
@@ -217,12 +227,12 @@ def deidentified(res, ep: posture.Epochs | None = None, *, code: str,
 
     epochs = out["epochs.csv"].drop(columns=["time"])
     if hour_of_day:
-        at = epochs.columns.get_loc("hours since surgery (h)") + 1
-        epochs.insert(at, "hour of day", local_hour(ep.df["clock"].to_numpy()))
+        at = epochs.columns.get_loc("hours_since_surgery") + 1
+        epochs.insert(at, "hour_of_day", local_hour(ep.df["clock"].to_numpy()))
     hr = out["hourly.csv"].drop(columns=["clock"], errors="ignore")
     if hour_of_day:
         first = _first_clock(ep).reindex(hr["hour"].to_numpy()) if len(hr) else []
-        hr.insert(1 if len(hr.columns) else 0, "hour of day",
+        hr.insert(1 if len(hr.columns) else 0, "hour_of_day",
                   local_hour(np.asarray(first, dtype="datetime64[ns]")))
     spells = out["off_head.csv"]
     spells = pd.DataFrame({"start_hours_since_surgery": _hours_since(spells["start"], t0),
@@ -351,8 +361,13 @@ def _for_csv(df: pd.DataFrame) -> pd.DataFrame:
     out = df.copy()
     for c in out.columns:
         if isinstance(out[c].dtype, pd.DatetimeTZDtype):  # ISO 8601 with the offset
-            iso = out[c].dt.strftime("%Y-%m-%dT%H:%M:%S.%f%z")
-            out[c] = iso.str.slice(0, -2) + ":" + iso.str.slice(-2)
+            tz = out[c].dt.tz  # rounded on the instants (a wall time may be ambiguous)
+            ms = out[c].dt.tz_convert("UTC").dt.round(TIME_RESOLUTION).dt.tz_convert(tz)
+            iso = ms.dt.strftime("%Y-%m-%dT%H:%M:%S.%f%z")
+            out[c] = iso.str.slice(0, -8) + iso.str.slice(-5, -2) + ":" + iso.str.slice(-2)
+            continue
+        if pd.api.types.is_datetime64_dtype(out[c].dtype):  # to the millisecond
+            out[c] = out[c].dt.round(TIME_RESOLUTION).dt.strftime(_TIME_FMT).str.slice(0, -3)
             continue
         if (out[c].dtype == object or pd.api.types.is_string_dtype(out[c].dtype)) and \
                 out[c].map(lambda v: isinstance(v, str) and v.startswith(_FORMULA_START)).any():

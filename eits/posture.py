@@ -46,6 +46,16 @@ from eits.wear import REVIEW_COLUMNS, STATUSES, WearParams, micro_motion, wear_s
 
 CATEGORIES = ("supine", "left side", "right side", "prone", "upright", "head down")
 QUADRANTS = ("superior", "nasal", "inferior", "temporal")
+#: The four quarters of the direction of tilt (gravity form), centred on 0, 90, 180 and
+#: -90 deg (:func:`direction_quarter`).
+DIRECTIONS = ("left ear down", "chin up", "right ear down", "chin down")
+
+
+def within_column(threshold_deg: float) -> str:
+    """The column of the share of time within ``threshold_deg`` of supine, in %
+    (``within_30_deg_pct``; a decimal point as ``p``, ``within_22p5_deg_pct``): one
+    name in every table and export (snake_case, the unit last; docs/exports.md)."""
+    return f"within_{threshold_deg:g}_deg_pct".replace(".", "p")
 
 
 @dataclass(frozen=True)
@@ -138,6 +148,13 @@ def thesis_direction_deg(zref: np.ndarray) -> np.ndarray:
     """Thesis-form direction (eq. 7): polar angle of the head z axis projected on the
     reference xy plane, from the reference x axis, deg."""
     return np.degrees(np.arctan2(zref[:, 1], zref[:, 0]))
+
+
+def direction_quarter(direction_deg) -> np.ndarray:
+    """The quarter (index into :data:`DIRECTIONS`) each gravity-form direction of tilt
+    falls in: 90-degree quarters centred on the head axes."""
+    d = np.asarray(direction_deg, dtype=np.float64)
+    return (np.round(np.mod(d, 360.0) / 90.0).astype(np.int64) % 4).astype(np.int8)
 
 
 def categories(up: np.ndarray, upright_cos: float = 0.7) -> np.ndarray:
@@ -312,7 +329,9 @@ class Epochs:
         df["category"] = categories(up, p.upright_cos)
         if eye in ("left", "right"):
             df["graft_quadrant"] = graft_quadrant(up, eye)
-        clock = pd.to_datetime(df["t_s"], unit="s")
+        # to the millisecond: t_s is float seconds since 1970, whose last microseconds
+        # are rounding (an epoch of 10:00:00 read as 09:59:59.999988, in the hour before)
+        clock = pd.to_datetime(df["t_s"], unit="s").dt.round("ms")
         df["clock"] = clock
         t0 = pd.Timestamp(surgery_end)
         df["hours_since_surgery"] = (clock - t0).dt.total_seconds() / 3600
@@ -393,20 +412,23 @@ def _pct(x: np.ndarray) -> float:
 
 def compliance(ep: Epochs) -> pd.DataFrame:
     """% of included time within each threshold of supine, per window (rows) and
-    threshold (columns), and the included hours of each window."""
+    threshold (columns, :func:`within_column`), and the included hours of each window
+    (``worn_h``)."""
     rows = {}
     tilt = ep.df["tilt_deg"].to_numpy()
     for w, mask in windows(ep).items():
         t = tilt[mask]
-        rows[w] = {f"within {th:g} deg (%)": _pct(t < th) for th in ep.params.thresholds_deg}
-        rows[w]["hours"] = ep.hours(mask.sum())
+        rows[w] = {within_column(th): _pct(t < th) for th in ep.params.thresholds_deg}
+        rows[w]["worn_h"] = ep.hours(mask.sum())
     return pd.DataFrame(rows).T
 
 
 def hourly(ep: Epochs) -> pd.DataFrame:
-    """Per hour since surgery (included epochs): % within each threshold, minutes out of
-    the headline tolerance, minutes upright (flagged above ``upright_flag_min``), posture
-    shifts, and whether most of the hour was night."""
+    """Per hour since surgery (included epochs): worn minutes, % within each threshold,
+    minutes out of the headline tolerance, minutes upright (flagged above
+    ``upright_flag_min``), posture shifts, and the minutes inside the night window (the
+    epochs' ``night``, the night of :func:`windows`: the hours' ``night_min`` add up to
+    the night's worn time, an hour that straddles the night's edge counts its part)."""
     d = ep.df[ep.df["included"]]
     hour = np.floor(d["hours_since_surgery"]).astype(int)
     p = ep.params
@@ -417,23 +439,27 @@ def hourly(ep: Epochs) -> pd.DataFrame:
         if k < 0:
             continue
         row = {"hour": int(k), "clock": g["clock"].iloc[0].strftime("%H:%M"),
-               "minutes": len(g) * min_per_epoch}
+               "worn_min": len(g) * min_per_epoch}
         for t in p.thresholds_deg:
-            row[f"within {t:g} deg (%)"] = 100 * float((g.tilt_deg < t).mean())
-        row["minutes out of tolerance"] = float((g.tilt_deg >= p.headline_deg).sum()
-                                                * min_per_epoch)
-        row["minutes upright"] = float((g.category == 4).sum() * min_per_epoch)
-        row["flag upright"] = bool(row["minutes upright"] > p.upright_flag_min)
-        row["position shifts"] = int(((shifts >= g.index[0]) & (shifts <= g.index[-1])).sum())
-        row["night"] = bool(g["night"].mean() > 0.5)
+            row[within_column(t)] = 100 * float((g.tilt_deg < t).mean())
+        row["out_of_tolerance_min"] = float((g.tilt_deg >= p.headline_deg).sum()
+                                            * min_per_epoch)
+        row["upright_min"] = float((g.category == 4).sum() * min_per_epoch)
+        row["upright_flag"] = bool(row["upright_min"] > p.upright_flag_min)
+        row["position_shifts"] = int(((shifts >= g.index[0]) & (shifts <= g.index[-1])).sum())
+        row["night_min"] = float(g["night"].sum() * min_per_epoch)
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def episodes(ep: Epochs, threshold_deg: float | None = None) -> pd.DataFrame:
     """Deviation episodes: runs of included epochs beyond the threshold lasting >=
-    ``episode_min_s`` (gaps shorter than ``episode_merge_s`` merged). Columns: start
-    clock, hours since surgery, duration_min, max_tilt_deg."""
+    ``episode_min_s`` (gaps shorter than ``episode_merge_s`` merged). Columns:
+    ``episode`` (its id, 1, 2, ... in order of start: the one number of an episode on
+    every page and in ``episodes.csv``), ``start`` (clock), ``hours_since_surgery``,
+    ``duration_min``, ``max_tilt_deg`` and ``direction``, the quarter of the direction of
+    tilt (:data:`DIRECTIONS`) that holds most of the episode's epochs beyond the
+    threshold."""
     p = ep.params
     thr = p.headline_deg if threshold_deg is None else threshold_deg
     d = ep.df
@@ -446,11 +472,16 @@ def episodes(ep: Epochs, threshold_deg: float | None = None) -> pd.DataFrame:
     long = (e - s) * ep.epoch_s >= p.episode_min_s
     s, e = s[long], e[long]
     tilt = d["tilt_deg"].to_numpy()
+    quarter = direction_quarter(d["direction_deg"].to_numpy())
+    most = [DIRECTIONS[int(np.bincount(quarter[a:b][out[a:b]], minlength=4).argmax())]
+            for a, b in zip(s, e, strict=True)]
     return pd.DataFrame({
+        "episode": np.arange(1, len(s) + 1, dtype=np.int64),
         "start": d["clock"].to_numpy()[s] if len(s) else pd.Series([], dtype="datetime64[ns]"),
         "hours_since_surgery": d["hours_since_surgery"].to_numpy()[s] if len(s) else [],
         "duration_min": (e - s) * ep.epoch_s / 60.0,
         "max_tilt_deg": [float(tilt[a:b].max()) for a, b in zip(s, e, strict=True)],
+        "direction": pd.Series(most, dtype=object),
     })
 
 
@@ -654,7 +685,7 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
     p = ep.params
     comp = compliance(ep)
     fh = f"first {p.first_hours:g} h"
-    key = f"within {p.headline_deg:g} deg (%)"
+    key = within_column(p.headline_deg)
     d = ep.window("all")
     eps = episodes(ep)
     hr = hourly(ep)
@@ -670,7 +701,7 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
         "tilt_median_deg": float(d["tilt_deg"].median()) if len(d) else None,
         "tilt_mean_deg": float(d["tilt_deg"].mean()) if len(d) else None,
         "hours_recorded": ep.hours(len(ep.df)),
-        "upright_hours_flagged": int(hr["flag upright"].sum()) if len(hr) else 0,
+        "upright_hours_flagged": int(hr["upright_flag"].sum()) if len(hr) else 0,
         **episode_summary(eps),
         **movement(ep),
         "epoch_s": ep.epoch_s,
@@ -707,36 +738,43 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
     return json_safe(out)
 
 
-#: Columns of :func:`export_epochs` (name with unit -> source column); docs/exports.md.
+#: Columns of :func:`export_epochs`, export name -> source column of :attr:`Epochs.df`:
+#: the one place the epoch table's exported names are given (docs/exports.md). Every
+#: export names its columns the same way: snake_case, the unit as the last part
+#: (``_deg``, ``_dps``, ``_c``, ``_h``, ``_min``, ``_pct``), so R, SPSS and pandas read them
+#: as they are.
 EXPORT_COLUMNS = {
     "time": "clock",
-    "hours since surgery (h)": "hours_since_surgery",
+    "hours_since_surgery": "hours_since_surgery",
     "status": "status",
     "included": "included",
-    "tilt from supine (deg)": "tilt_deg",
-    "direction of tilt (deg)": "direction_deg",
-    "thesis direction (deg)": "thesis_direction_deg",
+    "tilt_from_supine_deg": "tilt_deg",
+    "direction_of_tilt_deg": "direction_deg",
+    "thesis_direction_deg": "thesis_direction_deg",
     "category": "category",
-    "graft quadrant": "graft_quadrant",
-    "angular speed (deg/s)": "speed_dps",
-    "temperature (degC)": "temp_c",
-    "micro-motion R": "micro_motion",
-    "sensor fault": "fault",
+    "graft_quadrant": "graft_quadrant",
+    "angular_speed_dps": "speed_dps",
+    "temperature_c": "temp_c",
+    "micro_motion_r": "micro_motion",
+    "sensor_fault": "fault",
 }
 
 
 def export_epochs(ep: Epochs) -> pd.DataFrame:
-    """The epoch table for export, with human column names carrying their units
-    (:data:`EXPORT_COLUMNS`; documented in docs/exports.md). Category and graft quadrant
-    are labels (the quadrant is empty when the operated eye is unknown)."""
+    """The epoch table for export (:data:`EXPORT_COLUMNS`; documented in
+    docs/exports.md). Category and graft quadrant are labels; the quadrant is empty where
+    the whole graft is supported (tilt below ``graft_min_tilt_deg``, as
+    :func:`graft_time` counts it) and when the operated eye is unknown."""
     d = ep.df
     out = pd.DataFrame(index=d.index)
     for name, col in EXPORT_COLUMNS.items():
         if col == "category":
             out[name] = np.asarray(CATEGORIES, dtype=object)[d[col].to_numpy(np.int64)]
         elif col == "graft_quadrant":
-            out[name] = (np.asarray(QUADRANTS, dtype=object)[d[col].to_numpy(np.int64)]
-                         if col in d else None)
+            q = (np.asarray(QUADRANTS, dtype=object)[d[col].to_numpy(np.int64)]
+                 if col in d else np.full(len(d), None, dtype=object))
+            q[~(d["tilt_deg"].to_numpy() >= ep.params.graft_min_tilt_deg)] = None
+            out[name] = q
         elif col == "status":
             out[name] = d[col].astype(str)
         elif col == "fault":

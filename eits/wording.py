@@ -23,7 +23,7 @@ import pandas as pd
 from eits import posture
 
 #: The four directions of tilt (gravity form), polar angle of the quarter's centre -> name.
-DIRECTIONS = {0: "left ear down", 90: "chin up", 180: "right ear down", -90: "chin down"}
+DIRECTIONS = dict(zip((0, 90, 180, -90), posture.DIRECTIONS, strict=True))
 
 #: Display names of :data:`eits.posture.CATEGORIES`.
 CATEGORY_NAMES = {
@@ -50,11 +50,10 @@ CATEGORY_DEFINITIONS = {
 
 
 def direction_names(direction_deg) -> np.ndarray:
-    """The quarter (:data:`DIRECTIONS`) each gravity-form direction of tilt falls in."""
-    d = np.asarray(direction_deg, dtype=np.float64)
-    k = np.round(np.mod(d, 360.0) / 90.0).astype(np.int64) % 4
-    names = np.array(["left ear down", "chin up", "right ear down", "chin down"], dtype=object)
-    return names[k]
+    """The quarter (:data:`DIRECTIONS`, :func:`eits.posture.direction_quarter`) each
+    gravity-form direction of tilt falls in."""
+    return np.asarray(posture.DIRECTIONS, dtype=object)[posture.direction_quarter(
+        direction_deg)]
 
 
 def _pct_text(x: float) -> str:
@@ -157,55 +156,48 @@ def category_table(ep: posture.Epochs, window: str = "all") -> pd.DataFrame:
 
 
 def episodes_table(ep: posture.Epochs, longest: int | None = None) -> pd.DataFrame:
-    """Deviation episodes (:func:`eits.posture.episodes`) for a reader: clock time, hours
-    since surgery, duration, the largest tilt and where the head mostly pointed; the
-    ``longest`` ones first when given (else in time order)."""
+    """Deviation episodes (:func:`eits.posture.episodes`) for a reader, indexed by their
+    ``episode`` id (the number ``episodes.csv`` gives them): clock time, hours since
+    surgery, duration, the largest tilt and where the head mostly pointed; the
+    ``longest`` ones first when given (else in time order), each keeping its id."""
     eps = posture.episodes(ep)
-    d = ep.df
-    where = []
-    t = d["clock"].to_numpy()
-    dirs = d["direction_deg"].to_numpy()
-    for s, dur in zip(eps["start"].to_numpy(), eps["duration_min"].to_numpy(), strict=True):
-        a = int(np.searchsorted(t, s))
-        b = a + max(1, int(round(dur * 60 / ep.epoch_s)))
-        names = pd.Series(direction_names(dirs[a:b])).value_counts()
-        where.append(names.index[0] if len(names) else "")
     out = pd.DataFrame({
         "start (clock)": pd.to_datetime(eps["start"]).dt.strftime("%d %b %H:%M:%S"),
         "hours since surgery": eps["hours_since_surgery"].astype(float).round(2),
         "duration (min)": eps["duration_min"].astype(float).round(1),
         "largest tilt (deg)": eps["max_tilt_deg"].astype(float).round(0),
-        "head mostly": where})
+        "head mostly": eps["direction"]}).set_index(eps["episode"].rename("episode"))
     if longest is not None:
         out = out.sort_values("duration (min)", ascending=False, kind="stable").head(longest)
-    return out.reset_index(drop=True).rename(index=lambda i: i + 1).rename_axis("episode")
+    return out
 
 
 def compliance_table(ep: posture.Epochs) -> pd.DataFrame:
     """% of worn time within each angle of supine per window, and the window's worn hours."""
     c = posture.compliance(ep)
-    c = c.rename(columns=lambda k: k.replace("(%)", "(% of time)") if k != "hours"
-                 else "worn time (h)")
+    names = {posture.within_column(t): f"within {t:g} deg (% of time)"
+             for t in ep.params.thresholds_deg}
+    c = c.rename(columns={**names, "worn_h": "worn time (h)"})
     return c.round(1).rename_axis("window")
 
 
 def hourly_table(ep: posture.Epochs) -> pd.DataFrame:
     """The hour-by-hour table (:func:`eits.posture.hourly`) with human headers: hours since
-    surgery as "0-1", "1-2", ..., the clock time, flags as "yes" or blank, day or night."""
+    surgery as "0-1", "1-2", ..., the clock time, flags as "yes" or blank, and the
+    minutes inside the night window (an hour at the night's edge counts its part)."""
     hr = posture.hourly(ep)
     if not len(hr):
         return pd.DataFrame()
     out = pd.DataFrame({"hours since surgery": [f"{k}-{k + 1}" for k in hr["hour"]],
-                        "clock": hr["clock"], "worn (min)": hr["minutes"].round(0)})
-    for c in hr.columns:
-        if c.startswith("within"):
-            out[c] = hr[c].round(0)
-    out["out of tolerance (min)"] = hr["minutes out of tolerance"].round(1)
-    out["upright (min)"] = hr["minutes upright"].round(1)
-    out[f"> {ep.params.upright_flag_min:g} min upright"] = np.where(hr["flag upright"], "yes",
+                        "clock": hr["clock"], "worn (min)": hr["worn_min"].round(0)})
+    for t in ep.params.thresholds_deg:
+        out[f"within {t:g} deg (%)"] = hr[posture.within_column(t)].round(0)
+    out["out of tolerance (min)"] = hr["out_of_tolerance_min"].round(1)
+    out["upright (min)"] = hr["upright_min"].round(1)
+    out[f"> {ep.params.upright_flag_min:g} min upright"] = np.where(hr["upright_flag"], "yes",
                                                                     "")
-    out["position shifts"] = hr["position shifts"]
-    out["day / night"] = np.where(hr["night"], "night", "day")
+    out["position shifts"] = hr["position_shifts"]
+    out["night (min)"] = hr["night_min"].round(0)
     return out.set_index("hours since surgery")
 
 

@@ -95,13 +95,15 @@ for part in (hours[:12], hours[12:]):  # two figures of 12 hours, each fits a pr
 # %% [markdown]
 # ## Hour by hour
 # Minutes out of tolerance (beyond the headline angle), minutes upright (hours with more than
-# 10 minutes upright are flagged, as in SUPER-DMEK) and position shifts.
+# 10 minutes upright are flagged, as in SUPER-DMEK), position shifts and the minutes inside the
+# night window (the night of the compliance table: the hours at its edges hold part of it).
 
 # %%
 display(wording.hourly_table(ep))
 
 # %% [markdown]
 # ## Deviation episodes (beyond the headline angle for 1 minute or more)
+# Numbered in order of start: the numbers of the index page and of `episodes.csv`.
 
 # %%
 table = wording.episodes_table(ep)

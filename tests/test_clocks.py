@@ -244,7 +244,7 @@ def test_spring_exports_show_the_skipped_hour_with_the_offset(spring, tmp_path):
     res, ep, _, _ = spring
     df = _exported(res, ep, tmp_path)
     t = df["time"]
-    assert t.str.fullmatch(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}\.\d{6}[+-]\d{2}:\d{2}").all()
+    assert t.str.fullmatch(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}\.\d{3}[+-]\d{2}:\d{2}").all()
     winter, summer = t.str.endswith("+01:00"), t.str.endswith("+02:00")
     assert (winter | summer).all() and winter.iloc[0] and summer.iloc[-1]
     k = int(np.argmax(summer.to_numpy()))  # the first epoch after the change
@@ -253,13 +253,13 @@ def test_spring_exports_show_the_skipped_hour_with_the_offset(spring, tmp_path):
     utc = exports.read_csv(tmp_path / "epochs.csv")["time"]
     assert str(utc.dt.tz) == "UTC" and (utc.diff().dropna().dt.total_seconds()
                                          .round(6) == 1.0).all()
-    hours = df["hours since surgery (h)"].to_numpy()
+    hours = df["hours_since_surgery"].to_numpy()
     assert np.allclose(np.diff(hours), 1 / 3600, atol=2e-6)  # 6 decimals written
     pq = pd.read_parquet(tmp_path / "epochs.parquet")["time"]
     assert str(pq.dt.tz) == "Europe/Amsterdam"
     assert (pq.dt.tz_convert("UTC") - utc).abs().max() < pd.Timedelta(microseconds=1)
     spells = pd.read_csv(tmp_path / "off_head.csv")
-    assert spells["start"].iloc[0] == "2026-03-29T03:00:00.000000+02:00"  # as the ward wrote
+    assert spells["start"].iloc[0] == "2026-03-29T03:00:00.000+02:00"  # as the ward wrote
     hourly = pd.read_csv(tmp_path / "hourly.csv")
     assert hourly.set_index("hour").loc[3, "clock"] == "04:00"  # device 03:00 = 04:00 CEST
 
@@ -273,8 +273,8 @@ def test_autumn_exports_show_the_repeated_hour_twice_with_two_offsets(autumn, tm
     utc = exports.read_csv(tmp_path / "epochs.csv")["time"]
     assert utc.is_monotonic_increasing and utc.is_unique
     spells = pd.read_csv(tmp_path / "off_head.csv")
-    assert list(spells[["start", "end"]].iloc[0]) == ["2026-10-25T02:30:00.000000+02:00",
-                                                     "2026-10-25T02:15:00.000000+01:00"]
+    assert list(spells[["start", "end"]].iloc[0]) == ["2026-10-25T02:30:00.000+02:00",
+                                                     "2026-10-25T02:15:00.000+01:00"]
 
 
 def test_the_night_window_is_the_wards_clock_across_the_spring_change(tmp_path):

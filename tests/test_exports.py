@@ -25,7 +25,7 @@ def documented(section: str) -> list[str]:
 
 
 def undocumented(columns, names, thresholds=(15, 30, 45, 60, 90)) -> list[str]:
-    expanded = set(names) | {n.replace(" T ", f" {t:g} ") for n in names if " T " in n
+    expanded = set(names) | {n.replace("_T_", f"_{t:g}_") for n in names if "_T_" in n
                              for t in thresholds}
     return [c for c in columns if c not in expanded]
 
@@ -77,14 +77,14 @@ def test_epoch_csv_and_parquet_hold_the_epochs(written):
     assert pq["included"].dtype == bool
     assert (csv["included"].astype(bool).to_numpy() == ep.df["included"].to_numpy()).all()
     assert int(csv["included"].sum()) == int(ep.df["included"].sum())
-    # times survive to the microsecond, tilt to 1e-6 deg
+    # times survive (to the millisecond they are given in), tilt to 1e-6 deg
     dt = (csv["time"] - ref["time"]).abs().dt.total_seconds()
     assert dt.max() < 1e-6
-    np.testing.assert_allclose(csv["tilt from supine (deg)"], ref["tilt from supine (deg)"],
+    np.testing.assert_allclose(csv["tilt_from_supine_deg"], ref["tilt_from_supine_deg"],
                                atol=1e-6)
     assert set(csv["status"]) <= {"before surgery", "worn", "off head", "excluded",
                                   "after removal"}
-    assert csv["graft quadrant"].dropna().isin(posture.QUADRANTS).all()
+    assert csv["graft_quadrant"].dropna().isin(posture.QUADRANTS).all()
 
 
 def test_tables_agree_with_the_summary(written):
@@ -95,14 +95,66 @@ def test_tables_agree_with_the_summary(written):
     comp = pd.read_csv(folder / "compliance.csv").set_index("window")
     assert len(eps) == s["episodes"]
     assert eps["duration_min"].sum() == pytest.approx(s["episodes_total_min"], abs=1e-4)
-    assert int(hr["flag upright"].sum()) == s["upright_hours_flagged"]
-    assert comp.loc["all", "within 30 deg (%)"] == pytest.approx(s["compliance_all_pct"],
+    assert int(hr["upright_flag"].sum()) == s["upright_hours_flagged"]
+    assert comp.loc["all", "within_30_deg_pct"] == pytest.approx(s["compliance_all_pct"],
                                                                  abs=1e-4)
-    assert comp.loc["all", "hours"] == pytest.approx(s["worn_h"], abs=1e-4)
+    assert comp.loc["all", "worn_h"] == pytest.approx(s["worn_h"], abs=1e-4)
     per = exports.read_csv(folder / "periods.csv")
     assert len(per) == len(res.periods)
     np.testing.assert_allclose(per["duration_s"], res.periods["duration_s"], atol=1e-5)
     assert (per["end"] >= per["start"]).all()
+
+
+#: The one naming of every export column (docs/exports.md): snake_case, the unit last.
+SNAKE_CASE = re.compile(r"[a-z][a-z0-9]*(?:_[a-z0-9]+)*")
+
+
+def test_every_export_names_its_columns_the_one_way(written):
+    res, ep, _, _ = written
+    for kind, files in (("export", exports.tables(res, ep)),
+                        ("de-identified", exports.deidentified(res, ep, code="S-ABCDEF"))):
+        for name, table in files.items():
+            cols = list(table) if isinstance(table, dict) else list(table.columns)
+            bad = [c for c in cols if not SNAKE_CASE.fullmatch(str(c))]
+            assert not bad, f"{kind} {name}: {bad}"
+
+
+def test_written_times_are_to_the_millisecond(written):
+    _, _, folder, _ = written
+    stamp = r"\d{4}-\d\d-\d\d[ T]\d\d:\d\d:\d\d\.\d{3}(?:[+-]\d\d:\d\d)?"
+    seen = 0
+    for name, cols in exports.TIME_COLUMNS.items():
+        raw = pd.read_csv(folder / name, dtype=str, keep_default_na=False)
+        for c in cols:
+            text = raw[c][raw[c] != ""]
+            seen += len(text)
+            bad = text[~text.str.fullmatch(stamp)]
+            assert not len(bad), f"{name} {c}: {bad.iloc[0]!r}"
+    assert seen > 0
+    t = pd.read_parquet(folder / "epochs.parquet")["time"]
+    assert ((t - t.dt.floor("ms")) == pd.Timedelta(0)).all()
+
+
+def test_graft_quadrant_is_blank_below_its_tilt_and_adds_up_to_the_report(written):
+    _, ep, folder, _ = written
+    e = exports.read_csv(folder / "epochs.csv")
+    low = e["tilt_from_supine_deg"] < ep.params.graft_min_tilt_deg
+    assert low.any() and e.loc[low, "graft_quadrant"].isna().all()
+    assert e.loc[~low, "graft_quadrant"].notna().any()
+    g = posture.graft_time(ep)  # what the index's and page 04's graft tables show
+    counted = e[e["included"] == 1]
+    for q in posture.QUADRANTS:
+        hours = (counted["graft_quadrant"] == q).sum() * ep.epoch_s / 3600
+        assert hours == pytest.approx(g.loc[f"{q} unsupported", "hours"], abs=1e-9), q
+
+
+def test_episodes_carry_their_id_and_direction(written):
+    _, ep, folder, _ = written
+    eps = exports.read_csv(folder / "episodes.csv")
+    assert len(eps) > 1
+    assert eps["episode"].tolist() == list(range(1, len(eps) + 1))
+    assert eps["start"].is_monotonic_increasing  # numbered in order of start
+    assert eps["direction"].isin(posture.DIRECTIONS).all()
 
 
 def test_quality_json(written):

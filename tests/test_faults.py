@@ -74,8 +74,8 @@ def test_the_exported_epochs_name_the_fault(faulty):
 
     _, ep, _ = faulty
     out = export_epochs(ep)
-    assert "accelerometer stuck or dead" in set(out["sensor fault"])
-    assert (out.loc[out["sensor fault"] != "", "status"] == "excluded").all()
+    assert "accelerometer stuck or dead" in set(out["sensor_fault"])
+    assert (out.loc[out["sensor_fault"] != "", "status"] == "excluded").all()
 
 
 def test_clipping_and_a_clean_recording():

@@ -101,15 +101,15 @@ def test_compliance_episodes_hourly_and_summary():
     ep = synthetic_epochs()
     comp = posture.compliance(ep)
     total_out = 1200 + 90 + 30
-    assert comp.loc["all", "within 30 deg (%)"] == pytest.approx(100 * (1 - total_out / 86400))
-    assert comp.loc["first 3 h", "within 30 deg (%)"] == pytest.approx(
+    assert comp.loc["all", "within_30_deg_pct"] == pytest.approx(100 * (1 - total_out / 86400))
+    assert comp.loc["first 3 h", "within_30_deg_pct"] == pytest.approx(
         100 * (1 - total_out / 10800))
-    assert comp.loc["hours 3-24", "within 30 deg (%)"] == 100
+    assert comp.loc["hours 3-24", "within_30_deg_pct"] == 100
     eps = posture.episodes(ep)
     assert len(eps) == 2 and eps.duration_min.tolist() == [20.0, 1.5]
     hr = posture.hourly(ep)
-    assert hr.loc[1, "minutes upright"] == 20 and hr.loc[1, "flag upright"]
-    assert not hr.loc[0, "flag upright"]
+    assert hr.loc[1, "upright_min"] == 20 and hr.loc[1, "upright_flag"]
+    assert not hr.loc[0, "upright_flag"]
     s = posture.summary(ep)
     assert s["episodes"] == 2 and s["upright_hours_flagged"] == 1
     assert s["compliance_night_pct"] == 100  # 23:00-07:00 all supine
@@ -118,6 +118,24 @@ def test_compliance_episodes_hourly_and_summary():
     g = posture.graft_time(ep)
     assert g.loc["inferior unsupported", "hours"] == pytest.approx(1200 / 3600)
     assert g.loc["nasal unsupported", "hours"] == pytest.approx(120 / 3600)
+
+
+def test_the_hourly_night_is_the_night_window():
+    # surgery ends at 11:30: the hours since surgery straddle 23:00 and 07:00
+    ep = synthetic_epochs()
+    hr = posture.hourly(ep).set_index("hour")
+    night_h = posture.compliance(ep).loc["night", "worn_h"]
+    assert night_h == pytest.approx(8.0)
+    assert hr["night_min"].sum() / 60 == pytest.approx(night_h)
+    assert hr.loc[[11, 19], "night_min"].tolist() == [30.0, 30.0]  # the edges, in part
+    assert (hr.loc[12:18, "night_min"] == 60).all() and hr.loc[20, "night_min"] == 0
+
+
+def test_episodes_are_numbered_by_start_with_their_direction():
+    eps = posture.episodes(synthetic_epochs())
+    assert eps["episode"].tolist() == [1, 2]
+    # 20 min upright (chin down on the sector plots), then the turn to the left
+    assert eps["direction"].tolist() == ["chin down", "left ear down"]
 
 
 def test_off_head_and_immobility():

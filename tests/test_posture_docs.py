@@ -40,9 +40,9 @@ def test_summary_keys_are_exactly_the_documented_ones(ep):
 
 
 def _undocumented(columns, names, thresholds) -> list[str]:
-    """Columns not among ``names``; a name with " T " stands for each threshold."""
-    expanded = set(names) | {n.replace(" T ", f" {t:g} ") for n in names if " T " in n
-                             for t in thresholds}
+    """Columns not among ``names``; a name with "_T_" stands for each threshold."""
+    expanded = set(names) | {n.replace("_T_", f"_{t:g}_".replace(".", "p")) for n in names
+                             if "_T_" in n for t in thresholds}
     return [c for c in columns if c not in expanded]
 
 

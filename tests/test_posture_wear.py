@@ -110,11 +110,11 @@ def test_face_up_spell_is_not_compliant(worn_day):
     _, _, ep = worn_day
     comp = posture.compliance(ep)
     # the worn day is supine; the face-up spell (supine-looking) is out of the denominator
-    assert comp.loc["all", "hours"] == pytest.approx(18, abs=0.05)
-    assert comp.loc["all", "within 30 deg (%)"] > 99
+    assert comp.loc["all", "worn_h"] == pytest.approx(18, abs=0.05)
+    assert comp.loc["all", "within_30_deg_pct"] > 99
     s = posture.summary(ep)
     assert s["off_head_h"] == pytest.approx(6, abs=0.05)
-    assert s["worn_h"] == pytest.approx(comp.loc["all", "hours"])
+    assert s["worn_h"] == pytest.approx(comp.loc["all", "worn_h"])
     # scored as if worn, as before: 6 h off the head would have counted as 6 h supine
     naive = ep.df[(ep.df.hours_since_surgery >= 0) & (ep.df.hours_since_surgery < 24)]
     assert len(naive) / 3600 == pytest.approx(24, abs=0.01)
@@ -126,9 +126,9 @@ def test_pre_surgery_hours_are_not_in_the_first_3_h(worn_day):
     h = ep.df["hours_since_surgery"].to_numpy()
     assert w["first 3 h"].any() and (h[w["first 3 h"]] >= 0).all()
     comp = posture.compliance(ep)
-    assert comp.loc["first 3 h", "hours"] == pytest.approx(3, abs=0.02)
+    assert comp.loc["first 3 h", "worn_h"] == pytest.approx(3, abs=0.02)
     # the sensor lay on its side before surgery (tilt 90): none of that is in any window
-    assert comp.loc["first 3 h", "within 30 deg (%)"] > 99
+    assert comp.loc["first 3 h", "within_30_deg_pct"] > 99
     s = posture.summary(ep)
     assert s["before_surgery_h"] == pytest.approx(1.5, abs=1e-6)
     assert s["compliance_first_pct"] > 99
@@ -177,7 +177,7 @@ def test_registry_off_head_windows_win(worn_day):
     in_reg = (clock >= reg[0][0]) & (clock < reg[0][1])
     assert (ep.df.loc[in_reg, "status"] == "off head").all()
     # the registry window (worn epochs by the data) is out of the denominators
-    assert posture.compliance(ep).loc["all", "hours"] == pytest.approx(24 - 0.5 - 1.333, abs=0.05)
+    assert posture.compliance(ep).loc["all", "worn_h"] == pytest.approx(24 - 0.5 - 1.333, abs=0.05)
 
 
 def test_entry_gives_night_removal_and_off_head():
@@ -190,7 +190,7 @@ def test_entry_gives_night_removal_and_off_head():
                                        SURGERY_END + pd.Timedelta(hours=2))])
     ep = posture.Epochs.from_table(df, entry)
     assert ep.night == ("01:00", "03:00") and ep.removal_source == "registry"
-    assert posture.compliance(ep).loc["night", "hours"] == pytest.approx(2, abs=1e-6)
+    assert posture.compliance(ep).loc["night", "worn_h"] == pytest.approx(2, abs=1e-6)
     assert posture.summary(ep)["off_head_h"] == pytest.approx(1, abs=1e-6)
     assert "graft_quadrant" in ep.df
 
@@ -203,9 +203,9 @@ def test_epoch_length_2_s_gives_the_same_minutes(worn_day):
     for key in ("worn_h", "off_head_h", "before_surgery_h", "after_removal_h", "hours_recorded"):
         assert s2[key] == pytest.approx(s1[key], abs=2 / 60), key
     c1, c2 = posture.compliance(ep1), posture.compliance(ep2)
-    assert np.allclose(c1["hours"], c2["hours"], atol=2 / 60)
+    assert np.allclose(c1["worn_h"], c2["worn_h"], atol=2 / 60)
     h1, h2 = posture.hourly(ep1), posture.hourly(ep2)
-    assert np.allclose(h1["minutes"], h2["minutes"], atol=2)
+    assert np.allclose(h1["worn_min"], h2["worn_min"], atol=2)
 
 
 def test_epoch_length_scales_episodes_and_categories():
@@ -326,7 +326,7 @@ def test_export_epochs_columns(worn_day):
     assert set(ex["status"]) == set(E.STATUSES) - {"excluded"}
     assert ex["included"].sum() == ep.df["included"].sum()
     assert set(ex["category"]) <= set(posture.CATEGORIES)
-    assert ex["tilt from supine (deg)"].iloc[0] == pytest.approx(90, abs=1)  # on its side
+    assert ex["tilt_from_supine_deg"].iloc[0] == pytest.approx(90, abs=1)  # on its side
 
 
 def test_bad_input_is_named():

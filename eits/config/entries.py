@@ -153,7 +153,7 @@ class StudyEntry:
         Key ``deidentify``: ``eits study`` also writes the de-identified export (as
         ``eits study --deidentify``).
     hour_of_day : bool, default True
-        Key ``hour_of_day``: the de-identified export keeps an ``hour of day`` column (local
+        Key ``hour_of_day``: the de-identified export keeps an ``hour_of_day`` column (local
         clock hour, 0-23) in the epoch and hourly tables; false leaves it out.
     protocol : dict, default {}
         Table ``[study.protocol]`` (key ``protocol``): the settings every recording should have

@@ -19,8 +19,10 @@ def cohort_hourly(hourlies: dict[str, pd.DataFrame], headline_deg: float = 30.0,
                   hours: int = 24) -> pd.DataFrame:
     """The cohort's compliance per hour since surgery: over the patients with included
     time in hour k, the median and the 25th and 75th percentiles of their
-    ``within <headline> deg (%)``, and their number. Index: hour 0 .. ``hours`` - 1."""
-    col = f"within {headline_deg:g} deg (%)"
+    ``within_<headline>_deg_pct``, and their number. Index: hour 0 .. ``hours`` - 1."""
+    from eits.posture import within_column
+
+    col = within_column(headline_deg)
     frame = pd.DataFrame({pid: h.set_index("hour")[col] for pid, h in hourlies.items()
                           if len(h)}, index=pd.RangeIndex(hours, name="hour"))
     vals = frame.to_numpy(float)
@@ -94,8 +96,8 @@ def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
         hourlies[r.patient] = posture.hourly(ep)
         d = posture.export_epochs(ep)
         d = d[d["included"].astype(bool)]
-        sectors.append(pd.DataFrame({"direction_deg": d["direction of tilt (deg)"].to_numpy(
-            float), "tilt_deg": d["tilt from supine (deg)"].to_numpy(float)}))
+        sectors.append(pd.DataFrame({"direction_deg": d["direction_of_tilt_deg"].to_numpy(
+            float), "tilt_deg": d["tilt_from_supine_deg"].to_numpy(float)}))
     sec = pd.concat(sectors, ignore_index=True) if sectors else pd.DataFrame(
         {"direction_deg": [], "tilt_deg": []})
     return Cohort(table=table, quality=quality_overview(table, p),

@@ -96,7 +96,7 @@ def patient_row(pid: str, reports_dir: Path, registry, key: str | None = None) -
         row["episodes_longest_start"] = None
         row["episodes_longest_hours_since_surgery"] = None
     hr = ex["hourly"]
-    row["upright_min"] = float(hr["minutes upright"].sum()) if len(hr) else 0.0
+    row["upright_min"] = float(hr["upright_min"].sum()) if len(hr) else 0.0
     q = ex["quality"] or {}
     row.update({c: q.get(c) for c in QUALITY_COLUMNS})
     row["key"] = key

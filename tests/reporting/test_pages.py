@@ -17,7 +17,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from conftest import assert_titled_in_a_language_with_alt_text, soup  # noqa: E402
 
-from eits import plots, wording  # noqa: E402
+from eits import plots, posture, wording  # noqa: E402
 
 PAGES = ("index", "02_stationary_periods", "03_drift_correction", "04_head_posture")
 
@@ -45,6 +45,51 @@ def test_no_table_has_a_second_header_row_for_its_index(report):
         for head in soup(html).find_all("thead"):
             rows = head.find_all("tr")
             assert len(rows) == 1, (name, [r.get_text(" ", strip=True) for r in rows])
+
+
+def _episode_rows(table) -> dict[int, tuple[str, float]]:
+    """episode id -> (start clock text, duration in min) of an episode table."""
+    head = [c.get_text(strip=True) for c in table.find("tr").find_all(["th", "td"])]
+    start, dur = head.index("start (clock)"), head.index("duration (min)")
+    out = {}
+    for tr in table.find_all("tr")[1:]:
+        cells = [c.get_text(strip=True) for c in tr.find_all(["th", "td"])]
+        if cells[0].isdigit():  # (not a header row)
+            out[int(cells[0])] = (cells[start], float(cells[dur]))
+    return out
+
+
+def test_an_episode_has_one_id_on_the_index_page_04_and_in_episodes_csv(report):
+    out, pages = report
+    def table_after(html, heading):
+        h = soup(html).find(lambda t: t.name in ("h2", "h3") and heading in t.get_text())
+        return h.find_next("table")
+
+    index = _episode_rows(table_after(pages["index"], "When it strayed"))
+    page4 = _episode_rows(table_after(pages["04_head_posture"], "Deviation episodes"))
+    assert len(index) > 1 and set(index) <= set(page4)
+    assert list(index) != sorted(index)  # the index lists the longest, not the first
+    for k, (start, dur) in index.items():
+        assert page4[k] == (start, dur), k
+    csv = pd.read_csv(out / "episodes.csv").set_index("episode")
+    assert set(csv.index) == set(page4)
+    for k, (start, dur) in index.items():
+        assert pd.Timestamp(csv.loc[k, "start"]).strftime("%d %b %H:%M:%S") == start, k
+        assert round(csv.loc[k, "duration_min"], 1) == dur, k
+
+
+def test_graft_quadrants_of_epochs_csv_add_up_to_the_index(report):
+    out, pages = report
+    e = pd.read_csv(out / "epochs.csv")
+    counted = e[e["included"] == 1]
+    rows = {}
+    for tr in soup(pages["index"]).find(string=re.compile("graft unsupported")).find_parent(
+            "table").find_all("tr")[1:]:
+        cells = [c.get_text(strip=True) for c in tr.find_all(["th", "td"])]
+        rows[cells[0]] = float(cells[2])
+    for q in ("superior", "nasal", "inferior", "temporal"):
+        hours = (counted["graft_quadrant"] == q).sum() / 3600  # 1 s epochs
+        assert round(hours, 2) == pytest.approx(rows[f"{q} graft unsupported"]), q
 
 
 @pytest.fixture(scope="module")
@@ -187,7 +232,7 @@ def test_sector_reading_matches_the_figures(p01):
     from eits.posture import compliance
 
     text = wording.sector_reading(ep)
-    pct = compliance(ep).loc["all", "within 30 deg (%)"]
+    pct = compliance(ep).loc["all", "within_30_deg_pct"]
     assert f"within 30 deg of supine {pct:.0f} %" in text or \
         f"within 30 deg of supine {pct:.1f} %" in text
     assert text.endswith(".")
@@ -208,11 +253,13 @@ def test_hourly_and_episode_tables_have_human_cells(p01):
     _, ep = p01
     hr = wording.hourly_table(ep)
     assert hr.index[0] == "0-1" and hr.index.name == "hours since surgery"
-    assert set(hr["day / night"]) <= {"day", "night"}
+    assert hr["night (min)"].between(0, 60).all()
     assert not any(hr[c].dtype == bool for c in hr.columns)
     eps = wording.episodes_table(ep, longest=3)
-    assert len(eps) <= 3 and (len(eps) == 0 or eps.index[0] == 1)
+    assert len(eps) <= 3 and eps.index.name == "episode"
     assert list(eps["duration (min)"]) == sorted(eps["duration (min)"], reverse=True)
+    ids = posture.episodes(ep).set_index("episode")["duration_min"].round(1)
+    assert (ids.loc[eps.index] == eps["duration (min)"]).all()  # each keeps its id
 
 
 def test_simulated_note_only_for_simulated_entries():

@@ -100,13 +100,13 @@ def test_the_export_holds_the_study_table_and_each_patients_files(deid):
     row = pts.set_index("patient").loc[ok]
     assert row["removal_hours_since_surgery"] == pytest.approx(4.0, abs=1e-3)
     epochs = pd.read_csv(io.BytesIO(members[f"{ok}/epochs.csv"]))
-    assert "time" not in epochs and {"hours since surgery (h)", "hour of day"} <= set(epochs)
+    assert "time" not in epochs and {"hours_since_surgery", "hour_of_day"} <= set(epochs)
     # the local hour across the autumn change: 02 twice (summer, then winter time)
-    worn = epochs[epochs["hours since surgery (h)"].between(0.01, 3.99)]
-    sizes = worn.groupby("hour of day").size()
+    worn = epochs[epochs["hours_since_surgery"].between(0.01, 3.99)]
+    sizes = worn.groupby("hour_of_day").size()
     assert list(sizes.index) == [0, 1, 2] and abs(sizes[2] - 2 * sizes[1]) < 80
     hourly = pd.read_csv(io.BytesIO(members[f"{ok}/hourly.csv"]))
-    assert "clock" not in hourly and "hour of day" in hourly
+    assert "clock" not in hourly and "hour_of_day" in hourly
     quality = pd.read_json(io.BytesIO(members[f"{ok}/quality.json"]), typ="series")
     assert quality["patient"] == ok and "device_id" not in quality and "warnings" not in quality
     assert not (root / "reports" / "study" / "study_key.csv").exists()
@@ -162,7 +162,7 @@ def test_codes_stay_and_the_hour_of_day_can_be_left_out(deid, tmp_path):
     with zipfile.ZipFile(out) as z:
         for name in ("epochs.csv", "hourly.csv"):
             cols = pd.read_csv(io.BytesIO(z.read(f"{codes[IDS[0]]}/{name}"))).columns
-            assert "hour of day" not in cols
+            assert "hour_of_day" not in cols
 
 
 def test_a_covariate_holding_a_date_stops_the_export():

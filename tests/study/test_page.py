@@ -49,7 +49,7 @@ def test_quality_overview_puts_the_worst_first():
 
 def test_cohort_hourly_median_and_quartiles():
     def hr(vals):
-        return pd.DataFrame({"hour": range(len(vals)), "within 30 deg (%)": vals})
+        return pd.DataFrame({"hour": range(len(vals)), "within_30_deg_pct": vals})
 
     h = study.cohort_hourly({"a": hr([10.0, 50.0]), "b": hr([20.0]), "c": hr([30.0, 70.0]),
                              "empty": pd.DataFrame()}, 30.0, hours=3)
@@ -108,7 +108,7 @@ def test_figures_draw_with_data_and_empty():
 
     t = pd.DataFrame([_row("a"), _row("b", compliance_all_pct=60.0,
                                       study_graft_detachment=True)])
-    h = study.cohort_hourly({"a": pd.DataFrame({"hour": [0], "within 30 deg (%)": [5.0]})})
+    h = study.cohort_hourly({"a": pd.DataFrame({"hour": [0], "within_30_deg_pct": [5.0]})})
     sec = pd.DataFrame({"direction_deg": [0.0, 90.0], "tilt_deg": [10.0, 40.0]})
     for fig in (page.fig_compliance(t), page.fig_hourly(h), page.fig_sector(sec),
                 page.fig_outcome(t)):
