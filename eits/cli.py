@@ -170,19 +170,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_report(args) -> int:
-    import time
-
     from eits.params import PipelineParams
     from eits.reporting import build_patient_report
 
-    t0 = time.perf_counter()
     out = build_patient_report(args.patient, args.out,
                                params=PipelineParams.from_assignments(args.sets),
                                force=args.force)
     times = getattr(build_patient_report, "last_timings", {})
     for name, sec in times.items():
         print(f"  {name:<40s} {sec:6.1f} s")
-    print(f"wrote {out}/index.html in {time.perf_counter() - t0:.1f} s")
+    if "report is current" in times:
+        print(f"kept {out}/index.html: current (the same result, code and notebooks)")
+    else:  # one run time: the index's "report run time" and summary.json's report_s
+        print(f"wrote {out}/index.html (report run time {times.get('total', 0.0):.1f} s)")
     return 0
 
 

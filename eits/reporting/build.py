@@ -183,6 +183,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                     times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
                     times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
             rkey = report_key(res, bench_keys)
+            # the report's run time, measured once: the index, summary.json and `eits
+            # report` ("total") give this number (writing the index and publishing follow)
             run_s = time.perf_counter() - t0
             index = build_index(res, summary, links, run_s)
             fsutil.write_text(partial / "index.html", index, owned=OWNED)
@@ -196,6 +198,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
         except BaseException:
             fsutil.remove_owned(partial, out_root, rmdir=True)
             raise
-    times["total"] = time.perf_counter() - t0
+    times["index and publishing (after the run time)"] = time.perf_counter() - t0 - run_s
+    times["total"] = run_s
     build_patient_report.last_timings = times
     return final

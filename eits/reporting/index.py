@@ -109,7 +109,8 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     res : Processed
     summary : dict  (:meth:`eits.pipeline.Processed.summary`)
     links : dict  page title -> file name (relative to the index)
-    run_s : float  the report's run time, s
+    run_s : float  the report's run time, s (the one ``summary.json`` and ``eits report``
+        give)
     sensor_report : str, optional
         Link to the sensor's calibration report (default ``../sensors/<device id>.html``,
         written by ``make calibration``).

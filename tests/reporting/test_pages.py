@@ -20,6 +20,8 @@ from conftest import assert_titled_in_a_language_with_alt_text, soup  # noqa: E4
 from eits import plots, posture, wording  # noqa: E402
 
 PAGES = ("index", "02_stationary_periods", "03_drift_correction", "04_head_posture")
+#: The report's own timings (``build_patient_report.last_timings``) of the fixture's run.
+TIMINGS: dict = {}
 
 
 @pytest.fixture(scope="module")
@@ -27,6 +29,7 @@ def report(project):
     from eits.reporting import build_patient_report
 
     out = build_patient_report("p01", project / "reports-pages")
+    TIMINGS.update(build_patient_report.last_timings)
     return out, {p: (out / f"{p}.html").read_text() for p in PAGES}
 
 
@@ -90,6 +93,16 @@ def test_graft_quadrants_of_epochs_csv_add_up_to_the_index(report):
     for q in ("superior", "nasal", "inferior", "temporal"):
         hours = (counted["graft_quadrant"] == q).sum() / 3600  # 1 s epochs
         assert round(hours, 2) == pytest.approx(rows[f"{q} graft unsupported"]), q
+
+
+def test_the_index_summary_json_and_eits_report_give_one_run_time(report):
+    import json
+
+    out, pages = report
+    s = json.loads((out / "summary.json").read_text())
+    shown = soup(pages["index"]).find("th", string="report run time").find_next("td")
+    assert shown.get_text(strip=True) == f"{s['report_s']:.1f} s"
+    assert TIMINGS["total"] == pytest.approx(s["report_s"], abs=1e-9)
 
 
 @pytest.fixture(scope="module")
