@@ -158,7 +158,7 @@ def _cohort():
         _row("e", status="failed", error="CwaFormatError: <b>x</b>", report=None,
              compliance_all_pct=99.0, worn_h=None, study_graft_detachment=1),
     ])
-    hr = {p: pd.DataFrame({"hour": range(14), "within 30 deg (%)": np.linspace(10, 90, 14)})
+    hr = {p: pd.DataFrame({"hour": range(14), "within_30_deg_pct": np.linspace(10, 90, 14)})
           for p in "abcd"}
     prov = {"eits_version": "0.1", "git_commit": "abc", "generated": "2026-04-05T10:00:00",
             "registry": "data/patients.toml", "study_params": {"min_worn_h": 12.0},
