@@ -162,7 +162,7 @@ def test_page_03_has_the_thesis_figures_and_page_04_the_gravity_form(report):
 
 
 def test_rmse_legend_lists_exactly_the_plotted_models():
-    models = ["raw", "calibrated", "linear_regression", "interpolated", "nmni", "temperature",
+    models = ["raw", "calibrated", "linear_regression", "linear_interp", "nmni", "temperature",
               "temperature_interp"]
     rows = []
     for m in models:
