@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from eits import fsutil, posture
+from eits import fsutil, posture, regimen
 
 __all__ = ["EXPORT_FILES", "FILES", "PERIOD_EXPORT_COLUMNS", "quality", "tables",
            "write_exports", "drift_fallbacks", "deidentified", "check_deidentified",
@@ -53,6 +53,7 @@ FILES = {
     "off_head.csv": "Off-head spells",
     "compliance.csv": "Compliance table",
     "periods.csv": "Still periods",
+    "daily.csv": "Daily table",
     "quality.json": "Data quality",
 }
 #: fnmatch patterns of the files :func:`write_exports` writes (a report run owns them).
@@ -140,7 +141,8 @@ def _periods(periods: pd.DataFrame) -> pd.DataFrame:
 
 #: The date-time columns of each export (device clock in memory, right local time written).
 TIME_COLUMNS = {"epochs.csv": ("time",), "episodes.csv": ("start",),
-                "off_head.csv": ("start", "end"), "periods.csv": ("start", "end")}
+                "off_head.csv": ("start", "end"), "periods.csv": ("start", "end"),
+                "daily.csv": ("start",)}
 #: The precision of every exported date-time.
 TIME_RESOLUTION = "ms"
 
@@ -158,6 +160,7 @@ def _device_tables(res, ep: posture.Epochs) -> dict:
         "off_head.csv": posture.off_head(ep),
         "compliance.csv": comp.reset_index(),
         "periods.csv": _periods(res.periods),
+        "daily.csv": regimen.days_table(ep, res.regimen()),
         "quality.json": quality(res, ep),
     }
     for name, cols in TIME_COLUMNS.items():
@@ -250,7 +253,8 @@ def deidentified(res, ep: posture.Epochs | None = None, *, code: str,
     return {"epochs.csv": epochs, "epochs.parquet": epochs, "hourly.csv": hr,
             "episodes.csv": out["episodes.csv"].drop(columns=["start"]),
             "off_head.csv": spells, "compliance.csv": out["compliance.csv"],
-            "periods.csv": periods, "quality.json": q}
+            "periods.csv": periods, "daily.csv": out["daily.csv"].drop(columns=["start"]),
+            "quality.json": q}
 
 
 _MONTHS = (r"(?:jan|feb|m[aä]r|mrt|apr|ma[iy]|mei|jun|jul|aug|sep|o[ck]t|nov|de[cz])"

@@ -155,10 +155,22 @@ class Processed:
         return self._posture
 
     def summary(self) -> dict:
-        """The headline figures (:func:`eits.posture.summary`; keys in docs/summary.md)."""
-        from eits.posture import summary
+        """The headline figures (:func:`eits.posture.summary`) and the compliance against
+        the patient's prescribed regimen (:func:`eits.regimen.summary`); keys in
+        docs/summary.md."""
+        from eits import regimen
+        from eits.config.regimen import regimen_of
+        from eits.posture import json_safe, summary
 
-        return summary(self.posture(), self.qc, gaps=self.gaps)
+        ep = self.posture()
+        return {**summary(ep, self.qc, gaps=self.gaps),
+                **json_safe(regimen.summary(ep, regimen_of(self.patient)))}
+
+    def regimen(self):
+        """The patient's prescribed regimen (:class:`eits.config.regimen.Regimen`)."""
+        from eits.config.regimen import regimen_of
+
+        return regimen_of(self.patient)
 
     def signals(self) -> dict[str, Signals]:
         """The cached head-frame rate for figures: ``all`` (reduced rate) and ``first`` (the

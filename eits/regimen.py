@@ -97,11 +97,12 @@ def days_table(ep, regimen: Regimen | None = None) -> pd.DataFrame:
                "episodes": int((ep_day == k).sum()),
                "episodes_min": float(eps["duration_min"].to_numpy()[ep_day == k].sum())
                if len(eps) else 0.0}
+        q = np.full(4, np.nan)  # without the operated eye: empty
         if "graft_quadrant" in d:
             tilted = m & (tilt >= ep.params.graft_min_tilt_deg)
             q = np.bincount(d["graft_quadrant"].to_numpy(np.int64)[tilted], minlength=4)
-            for i, name in enumerate(QUADRANTS):
-                row[f"graft_{name}_unsupported_h"] = ep.hours(q[i])
+        for i, name in enumerate(QUADRANTS):
+            row[f"graft_{name}_unsupported_h"] = ep.hours(q[i])
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -36,7 +36,9 @@ def ep():
 def test_summary_keys_are_exactly_the_documented_ones(ep):
     keys = documented(DOCS / "summary.md", "Keys")
     assert len(keys) == len(set(keys)), "a key is documented twice"
-    assert set(keys) == set(posture.summary(ep))
+    from eits import regimen
+
+    assert set(keys) == set(posture.summary(ep)) | set(regimen.summary(ep))
 
 
 def _undocumented(columns, names, thresholds) -> list[str]:

@@ -86,7 +86,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     import json
     from concurrent.futures import ThreadPoolExecutor
 
-    from eits import compare, exports, fsutil, pipeline, posture, workers
+    from eits import compare, exports, fsutil, pipeline, workers
     from eits.config import check_id, load_registry
 
     t0 = time.perf_counter()
@@ -179,7 +179,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 if DRIFT_PAGE in shown:
                     page(DRIFT_PAGE)
                 ep = res.posture()  # the index and the exports, while the pages run
-                summary = posture.summary(ep, res.qc, gaps=res.gaps)
+                summary = res.summary()  # (of ep: posture() is computed once)
                 exports.write_exports(res, partial, ep=ep, owned=OWNED)  # R, SPSS
                 links = {TITLES[n]: f"{n}.html" for n in shown}
                 for name in shown:

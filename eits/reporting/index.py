@@ -149,6 +149,7 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     graft = wording.graft_table(ep, eye=getattr(entry, "operated_eye", None))
     eps = wording.episodes_table(ep, longest=top_episodes)
     timeline = _png(plots.tilt_timeline(ep), dpi=80)
+    regimen_line, days, trend = _regimen_parts(res, ep, summary)
     head = [
         (f"within {s['headline_deg']:g} deg of supine, all", f"{s['compliance_all_pct']:.1f} %"),
         ("first 3 h", f"{s['compliance_first_pct']:.1f} %"),
@@ -209,12 +210,43 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
         graft=Markup(_table(graft)) if graft is not None else None,
         n_episodes=len(eps), episodes=Markup(_table(eps)), timeline=timeline,
         headline=Markup(_table(head)), quality=Markup(_table(quality)),
+        regimen_line=regimen_line, days=Markup(days), trend=trend,
         links=[*links.items(), sensor_link,
                *([] if res.has_gyroscope else [(NO_GYRO_PAGES, None)])],
         provenance=Markup(_table(prov, cls="prov")),
         parameters=[Markup(_table(rows[k:k + third], header=["parameter", "value"],
                                   cls="prov")) for k in range(0, len(rows), third)])
     return sanitise_page(page)
+
+
+def _regimen_parts(res, ep, summary: dict) -> tuple[str, str, str | None]:
+    """The index's regimen section: one line against the prescription, a table of each day
+    (:func:`eits.regimen.days_table`) and, for more than one day, the trend figure
+    (:func:`eits.plots.days.regimen_trend`)."""
+    from eits import regimen as rg
+    from eits.plots.days import regimen_trend
+
+    reg = res.regimen()
+    days = rg.days_table(ep, reg)
+    s = Shown(summary)
+    partly = int(summary["regimen_hours_undetermined"] + summary["regimen_hours_not_recorded"])
+    line = (f"Prescribed: {reg.describe()}. {s['regimen_hours_met']} of "
+            f"{int(round(reg.prescribed_h))} prescribed hours met, {s['regimen_hours_not_met']} "
+            f"not met, {partly} not fully recorded ({s['regimen_recorded_pct']:.0f} % of the "
+            f"prescribed time recorded); {s['regimen_excess_min']:.0f} min out of position "
+            "beyond the allowance. Unrecorded time is counted neither way.")
+    shown = pd.DataFrame({
+        "status": days["status"].to_numpy(),
+        "recorded (h)": days["recorded_h"].round(1).to_numpy(),
+        "hours met / not met": [f"{a} / {b}" for a, b in zip(days["hours_met"],
+                                                             days["hours_not_met"], strict=True)],
+        f"within {reg.within_deg:g} deg (%)": days["within_regimen_pct"].round(1).to_numpy(),
+        "beyond the allowance (min)": days["excess_min"].round(0).to_numpy(),
+        "night within 30 deg (%)": days["night_within_30_pct"].round(1).to_numpy(),
+        "episodes": days["episodes"].to_numpy()},
+        index=pd.Index([f"day {d}" for d in days["day"]], name="day"))
+    trend = _png(regimen_trend(ep, reg, days), dpi=80) if len(days) > 1 else None
+    return line, _table(shown.fillna("n/a")), trend
 
 
 def _template(name: str):

@@ -73,7 +73,7 @@ def patient_row(pid: str, reports_dir: Path, registry, key: str | None = None) -
 
     res = _stored(pid, key, registry)
     ep = res.posture()
-    s = posture.summary(ep, res.qc, gaps=res.gaps)
+    s = res.summary()
     ex = _patient_exports(res, ep)
     row = {c: s.get(c) for c in SUMMARY_COLUMNS}
     local = res.patient.local  # the right local time (a study time zone, clock_offset_s)
