@@ -2,9 +2,9 @@
 
 They read float32 sample arrays and accumulate in float64 without making float64
 copies of 24 h of data; the in-place kernels (:func:`affine_inplace`,
-:func:`subtract_temp_bias`) do in one pass what numpy does in several, with the same
-float32 roundings. Every kernel releases the GIL (``nogil``), so two threads can run
-two of them, or two halves of one (:func:`run_halves`), on two cores.
+:func:`subtract_temp_bias`, :func:`subtract_bias`) do in one pass what numpy does in
+several, with the same float32 roundings. Every kernel releases the GIL (``nogil``), so
+two threads can run two of them, or two halves of one (:func:`run_halves`), on two cores.
 :class:`SinceStart` stands for ``t_s - t_s[0]`` without the 24 h copy.
 """
 
@@ -285,6 +285,21 @@ def matmul3_inplace(x, m):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def matmul3_add_inplace(x, m, offset):  # pragma: no cover - compiled
+    """``x[i] = x[i] @ m + offset`` in place for float32 ``x`` (n, 3), with float64 ``m``
+    (3, 3) and ``offset`` (3,): in float64, then rounded to float32, as numpy's
+    ``x @ m + offset`` with a float64 ``m`` assigned back into ``x`` (each element
+    ``fma(x2, m2j, fma(x1, m1j, x0 * m0j)) + offset_j``, the order of the BLAS kernel; see
+    :func:`matmul3_inplace`), in one pass without BLAS threads or a float64 copy."""
+    for i in range(x.shape[0]):
+        a0 = np.float64(x[i, 0])
+        a1 = np.float64(x[i, 1])
+        a2 = np.float64(x[i, 2])
+        for j in range(3):
+            x[i, j] = _fma(a2, m[2, j], _fma(a1, m[1, j], a0 * m[0, j])) + offset[j]
+
+
+@njit(cache=True, nogil=True)
 def affine_inplace(x, offset, gain):  # pragma: no cover - compiled
     """``x[:, j] = (x[:, j] - offset[j]) / gain[j]`` in place, in the precision of ``x``
     (with float32 ``offset`` and ``gain``: exactly numpy's ``x -= offset; x /= gain``, in
@@ -346,6 +361,55 @@ def subtract_temp_bias(gyr, block_mid, block_temp_c, t, c0, c1, t0c, knots_t, re
             elif m > 0:
                 b = np.float32(np.float64(b) + (resid[k, j] + f * (resid[k + 1, j] - resid[k, j])))
             gyr[i, j] = gyr[i, j] - b
+
+
+@njit(cache=True, nogil=True)
+def subtract_bias(src, out, t, t0, edges, seg_vals, kt, kv_t, start, stop, alpha, beta, i0,
+                  i1):  # pragma: no cover - compiled
+    """``out[i] = src[i] - bias[i]`` (float32 (n, 3); ``out`` may be ``src``) for
+    ``i0 <= i < i1``, with the bias of the models without temperature exactly as
+    :func:`eits.drift.bias_series` writes it (float32), in one pass and without the series.
+
+    Inside a still period (``start``/``stop`` sample indices, sorted, not overlapping; cut
+    to the rows) the period's line ``alpha + beta (t - t0)`` (thesis eq. 2; when ``alpha``
+    has rows); elsewhere ``interp(t, kt, kv_t[c])`` (:func:`interp_sorted_columns`) when
+    ``kt`` has knots, else ``seg_vals[j]`` (float32) on the samples from ``edges[j - 1]``
+    to ``edges[j]`` (sorted and cut to the rows, as ``np.repeat`` of the segments). Each
+    sample on its own: two threads may take two ranges.
+    """
+    n = src.shape[0]
+    n_per = start.shape[0] if alpha.shape[0] > 0 else 0
+    m = kt.shape[0]
+    p = 0  # the first period that ends after sample i
+    j = 0  # the segment of sample i: the number of edges at or before it
+    k = 0  # the knot at or before t[i] (walked from the first, as interp_sorted_columns)
+    for i in range(i0, i1):
+        while p < n_per and min(stop[p], n) <= i:
+            p += 1
+        if p < n_per and start[p] <= i:
+            dt = t[i] - t0
+            for c in range(3):
+                out[i, c] = src[i, c] - np.float32(alpha[p, c] + beta[p, c] * dt)
+        elif m > 0:
+            xi = t[i]
+            if xi <= kt[0]:
+                for c in range(3):
+                    out[i, c] = src[i, c] - np.float32(kv_t[c, 0])
+            elif xi >= kt[m - 1]:
+                for c in range(3):
+                    out[i, c] = src[i, c] - np.float32(kv_t[c, m - 1])
+            else:
+                while kt[k + 1] < xi:
+                    k += 1
+                f = (xi - kt[k]) / (kt[k + 1] - kt[k])
+                for c in range(3):
+                    out[i, c] = src[i, c] - np.float32(kv_t[c, k] + f * (kv_t[c, k + 1]
+                                                                        - kv_t[c, k]))
+        else:
+            while j < edges.shape[0] and edges[j] <= i:
+                j += 1
+            for c in range(3):
+                out[i, c] = src[i, c] - seg_vals[j, c]
 
 
 @njit(cache=True, nogil=True)

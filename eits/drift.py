@@ -51,6 +51,7 @@ from eits._numeric import (
     period_lines,
     run_halves,
     segment_lines,
+    subtract_bias,
     subtract_temp_bias,
 )
 from eits.io import Recording
@@ -227,6 +228,42 @@ def is_zero(model: DriftModel) -> bool:
         not (model.zero_in_periods and not model.table.empty)
 
 
+def _bias_terms(recording: Recording, model: DriftModel) -> dict:
+    """What the bias of a model without temperature is made of, as :func:`bias_series` and
+    the compiled :func:`eits._numeric.subtract_bias` read it: ``edges`` and ``values`` of
+    its piecewise-constant segments (``values[j]`` from ``edges[j - 1]`` to ``edges[j]``),
+    or the knot times ``kt`` (device clock) and values ``kv`` (one row per knot) it is
+    interpolated between, and whether each period's own line replaces it inside the
+    period (``lines``, thesis eq. 2)."""
+    tab = model.table
+    name = model.name
+    start, stop = tab["start"].to_numpy(np.int64), tab["stop"].to_numpy(np.int64)
+    means = tab[["bias_x", "bias_y", "bias_z"]].to_numpy()
+    alpha = tab[["alpha_x", "alpha_y", "alpha_z"]].to_numpy()
+    beta = tab[["beta_x", "beta_y", "beta_z"]].to_numpy()
+    out = {"start": start, "stop": stop, "alpha": alpha, "beta": beta, "edges": None,
+           "values": None, "kt": None, "kv": None,
+           "lines": name in ("linear_regression", "linear_interp")}
+    if name == "linear_regression":
+        # between periods the mean of the two neighbours' biases (fig. 8), nearest at the ends
+        between = np.vstack([means[:1], 0.5 * (means[:-1] + means[1:]), means[-1:]])
+        vals = np.empty((2 * len(tab) + 1, 3))
+        vals[0::2] = between
+        vals[1::2] = means  # replaced by each period's line
+        out.update(edges=np.column_stack([start, stop]).ravel(), values=vals)
+    elif name == "linear_interp":
+        # knots at both ends of every period: start_0, end_0, start_1, end_1, ...
+        kt = np.column_stack([tab["t_start_s"], tab["t_end_s"]]).ravel() + float(
+            recording.t_s[0])
+        kv = np.stack([alpha + beta * tab[["t_start_s"]].to_numpy(),
+                       alpha + beta * tab[["t_end_s"]].to_numpy()], axis=1).reshape(-1, 3)
+        out.update(kt=np.asarray(kt, np.float64), kv=kv)
+    elif name == "nmni":
+        # causal: after each period, that period's mean; before the first, the first's
+        out.update(edges=stop, values=np.vstack([means[:1], means]))
+    return out
+
+
 def bias_series(recording: Recording, model: DriftModel, step: int = 1) -> np.ndarray:
     """The model's bias per sample (deg/s, float32, shape (N, 3)); with ``step`` only every
     ``step``-th sample (a figure's series: exactly ``bias_series(...)[::step]``, without the
@@ -240,37 +277,52 @@ def bias_series(recording: Recording, model: DriftModel, step: int = 1) -> np.nd
         return np.zeros((m, 3), dtype=np.float32)
     t = recording.t_s if idx is None else recording.t_s[idx]  # knot times are shifted to it
     t0 = float(recording.t_s[0])  # (no 24 h copy of relative times)
-    start, stop = tab["start"].to_numpy(np.int64), tab["stop"].to_numpy(np.int64)
-    means = tab[["bias_x", "bias_y", "bias_z"]].to_numpy()
-    alpha = tab[["alpha_x", "alpha_y", "alpha_z"]].to_numpy()
-    beta = tab[["beta_x", "beta_y", "beta_z"]].to_numpy()
-    if name == "linear_regression":
-        # between periods the mean of the two neighbours' biases (fig. 8), nearest at the ends
-        between = np.vstack([means[:1], 0.5 * (means[:-1] + means[1:]), means[-1:]])
-        vals = np.empty((2 * len(tab) + 1, 3))
-        vals[0::2] = between
-        vals[1::2] = means  # replaced by each period's line below
-        out = _piecewise_constant(n, np.column_stack([start, stop]).ravel(), vals, idx)
-    elif name == "linear_interp":
-        # knots at both ends of every period: start_0, end_0, start_1, end_1, ...
-        out = np.empty((m, 3), dtype=np.float32)
-        kt = np.column_stack([tab["t_start_s"], tab["t_end_s"]]).ravel() + t0
-        kv = np.stack([alpha + beta * tab[["t_start_s"]].to_numpy(),
-                       alpha + beta * tab[["t_end_s"]].to_numpy()], axis=1).reshape(-1, 3)
-        interp_sorted_columns(t, np.asarray(kt, np.float64), np.ascontiguousarray(kv.T), out)
-    elif name == "nmni":
-        # causal: after each period, that period's mean; before the first, the first's
-        vals = np.vstack([means[:1], means])
-        out = _piecewise_constant(n, stop, vals, idx)
-    else:  # temperature models: c0 + c1 (T - T0) [+ residual interpolated between periods]
+    if name.startswith("temperature"):  # c0 + c1 (T - T0) [+ residual interpolated]
         out = np.empty((m, 3), dtype=np.float32)
         temp = recording.temp_c(model.coef.get("temp_smooth_s", 0.0), at=idx)
         linear_temp_bias(out, temp, t, *_temp_terms(recording, model))
-    if name in ("linear_regression", "linear_interp"):  # inside each period: its line (eq. 2)
-        period_lines(out, t, t0, start, stop, np.ascontiguousarray(alpha, np.float64),
-                     np.ascontiguousarray(beta, np.float64),
+        return out
+    b = _bias_terms(recording, model)
+    if b["kt"] is not None:
+        out = np.empty((m, 3), dtype=np.float32)
+        interp_sorted_columns(t, b["kt"], np.ascontiguousarray(b["kv"].T), out)
+    else:
+        out = _piecewise_constant(n, b["edges"], b["values"], idx)
+    if b["lines"]:  # inside each period: its line (eq. 2)
+        period_lines(out, t, t0, b["start"], b["stop"],
+                     np.ascontiguousarray(b["alpha"], np.float64),
+                     np.ascontiguousarray(b["beta"], np.float64),
                      np.zeros(0, np.int64) if idx is None else idx.astype(np.int64))
     return out
+
+
+def _subtract(src: np.ndarray, out: np.ndarray, recording: Recording,
+              model: DriftModel) -> bool:
+    """``out = src - bias_series(recording, model)`` for a model without temperature in
+    one compiled pass (:func:`eits._numeric.subtract_bias`, two halves on two cores), the
+    float32 values numpy gives, without the 24 h bias series and the subtraction's second
+    pass. False (nothing done) when its periods are not sorted and apart, where
+    :func:`bias_series` overwrites one period's line with the next."""
+    b = _bias_terms(recording, model)
+    start, stop = b["start"], b["stop"]
+    if np.any(stop < start) or np.any(start[1:] < stop[:-1]):
+        return False
+    n = recording.n_samples
+    empty = np.zeros((0, 3))
+    edges = (np.zeros(0, np.int64) if b["edges"] is None
+             else np.clip(np.asarray(b["edges"], np.int64), 0, n))
+    if np.any(np.diff(edges) < 0):
+        return False
+    vals = (np.zeros((1, 3), np.float32) if b["values"] is None
+            else np.ascontiguousarray(b["values"], np.float32))
+    kt = np.zeros(0) if b["kt"] is None else b["kt"]
+    kv_t = empty.T if b["kv"] is None else np.ascontiguousarray(b["kv"].T)
+    lines = b["lines"]
+    args = (src, out, recording.t_s, float(recording.t_s[0]), edges, vals, kt, kv_t,
+            start, stop, np.ascontiguousarray(b["alpha"] if lines else empty, np.float64),
+            np.ascontiguousarray(b["beta"] if lines else empty, np.float64))
+    run_halves(lambda i0, i1: subtract_bias(*args, i0, i1), n)
+    return True
 
 
 def _temp_terms(recording: Recording, model: DriftModel) -> tuple:
@@ -305,8 +357,14 @@ def apply(recording: Recording, model: DriftModel) -> tuple[np.ndarray, np.ndarr
 
 def corrected_rate(recording: Recording, model: DriftModel) -> np.ndarray:
     """``gyr - bias`` (float32 (N, 3)) as :func:`apply` gives it, without keeping the bias
-    series: a copy of the rate corrected in place (:func:`correct`; a temperature model in
-    one compiled pass, half the time of :func:`apply`; the same float32 values)."""
+    series: one compiled pass from the rate into a new array (the temperature models: a
+    copy corrected in place, :func:`correct`); the same float32 values."""
+    if not model.name.startswith("temperature") and not is_zero(model) \
+            and not model.table.empty:
+        gyr = np.empty_like(recording.gyr_dps)
+        if _subtract(recording.gyr_dps, gyr, recording, model):
+            _zero_periods(gyr, model)
+            return gyr
     gyr = recording.gyr_dps.copy()
     correct(recording.replace(gyr_dps=gyr), model, inplace=True)
     return gyr
@@ -335,7 +393,7 @@ def correct(recording: Recording, model: DriftModel, *, inplace: bool = False) -
                     recording.block_temp_c(model.coef.get("temp_smooth_s", 0.0)),
                     recording.t_s, *_temp_terms(recording, model))
             run_halves(lambda i0, i1: subtract_temp_bias(*args, i0, i1), len(gyr))
-        else:
+        elif is_zero(model) or model.table.empty or not _subtract(gyr, gyr, recording, model):
             gyr -= bias_series(recording, model)
         _zero_periods(gyr, model)
     return recording.replace(gyr_dps=gyr, history=recording.history + (f"drift: {model.name}",))

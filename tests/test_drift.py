@@ -199,10 +199,11 @@ def test_eq6_relative_heading_ignores_the_shared_motion():
     assert h[-1] == pytest.approx(400.0, abs=1e-6)
 
 
-@pytest.mark.parametrize("name", ["temperature", "temperature_interp", "nmni", "linear_interp"])
+@pytest.mark.parametrize("name", [m for m in drift.MODELS if m != "none"])
 def test_in_place_correction_is_the_bias_series_to_the_last_bit(name):
-    """correct(inplace) subtracts the temperature models' bias in one compiled pass (two
-    halves): the float32 values of ``gyr - bias_series``, NMNI zeros included."""
+    """correct(inplace) and corrected_rate subtract every model's bias in one compiled pass
+    (two halves), without the bias series: the float32 values of ``gyr - bias_series``,
+    NMNI zeros included."""
     slope = np.array([0.03, -0.02, 0.05])
     temps = np.linspace(22, 34, 9)
     bias = [0.1 + slope * (tc - 22) for tc in temps]
@@ -257,3 +258,7 @@ def test_bias_series_of_a_recording_cut_short_is_the_full_series_cut(name):
     cut = int(periods["start"].iloc[4]) + 7  # inside a period
     head = rec.select(0, cut)
     assert np.array_equal(drift.bias_series(head, model), drift.bias_series(rec, model)[:cut])
+    # and its corrected rate: the compiled pass cuts the periods and segments as numpy does
+    expected = head.gyr_dps - drift.bias_series(rec, model)[:cut]
+    drift._zero_periods(expected, model)  # (NMNI)
+    assert np.array_equal(drift.corrected_rate(head, model), expected)
