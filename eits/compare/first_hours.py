@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from eits import chain, drift, fsutil
+from eits._numeric import matmul3_add_inplace
 from eits.compare.versions import _heading_window, _versions, _with_arrays
 from eits.epochs import epoch_table
 from eits.pipeline import Processed
@@ -93,10 +94,12 @@ def _raw_head(processed: Processed, stop: int):
         # head = sensor R^T -> sensor = head R; raw (sensor) -> head: raw R^T
         a_m = (np.diag(cal.acc_gain) @ r.T).astype(np.float32)
         g_m = (g.T @ r.T).astype(np.float32)  # row form of R G (R^T h)
-        acc[a:b] = acc[a:b] @ (r @ a_m) + (np.asarray(cal.acc_offset_g) @ r.T).astype(
-            np.float32)
-        gyr[a:b] = gyr[a:b] @ (r @ g_m) + (np.asarray(cal.gyr_bias_dps) @ r.T).astype(
-            np.float32)
+        # x @ (R M) + o R^T in float64, rounded to float32, in place (one compiled pass:
+        # numpy's float64 matmul of the float32 rows made a float64 copy and started BLAS
+        # threads, 2 s of the comparison's CPU under load)
+        for x, mat, off in ((acc, a_m, cal.acc_offset_g), (gyr, g_m, cal.gyr_bias_dps)):
+            matmul3_add_inplace(x[a:b], np.ascontiguousarray(r @ mat), np.asarray(
+                (np.asarray(off) @ r.T).astype(np.float32), np.float64))
     return rec.replace(acc_g=acc, gyr_dps=gyr, history=rec.history + ("calibration undone",))
 
 
