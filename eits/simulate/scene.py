@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy.signal import lfilter
 
 from eits.io import DeviceInfo, Recording
 from eits.orientation.quaternion import from_rotvec, qconj, qmul, rotate, rotvec
@@ -313,6 +312,10 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
 def _first_order(target: np.ndarray, tau_s: np.ndarray, x0: float) -> np.ndarray:
     """First-order approach to ``target`` on a 1 s grid with a piecewise constant time
     constant: ``x[k] = a x[k-1] + (1 - a) target[k]``, ``a = exp(-1 s / tau)``."""
+    # imported here: scipy.signal (and scipy.stats with it) takes 1-3 s of CPU to import,
+    # which a report that only loads a Truth need not pay
+    from scipy.signal import lfilter
+
     out = np.empty(target.size)
     cuts = np.concatenate([[0], np.flatnonzero(np.diff(tau_s)) + 1, [target.size]])
     prev = x0
