@@ -62,7 +62,8 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
 def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
              fusion: bool = False, bias_step: int = 2000, workers: int = 2,
              keep_epochs: tuple[str, ...] = ()):
-    """:func:`compare_models`, plus the epoch tables of the models in ``keep_epochs``."""
+    """:func:`compare_models`, plus the epoch tables of the models in ``keep_epochs`` and
+    the still periods' fits every model started from (:func:`eits.drift.period_fits`)."""
     from eits.orientation.adapters import fusion_orientation, vqf_orientation
 
     rec = processed.recording
@@ -152,7 +153,7 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
             series[label] = err
         if name not in (None, "none"):
             biases[name] = dec
-    return pd.DataFrame(rows), series, biases, epochs
+    return pd.DataFrame(rows), series, biases, epochs, fits
 
 
 def _comparison_base(processed: Processed, truth, vqf, bias_step) -> Path | None:
@@ -213,13 +214,14 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     processed = _with_arrays(processed, registry)
     p = processed.run_params
     versions = _versions(p)
-    table, series, biases, epochs = _compare(
+    table, series, biases, epochs, fits = _compare(
         processed, truth=truth, vqf=vqf, bias_step=bias_step,
         keep_epochs=tuple(m for m in versions.values() if m is not None))
     _first_hours_cached(processed, {label: epochs[m] for label, m in versions.items()
                                     if m is not None})
     rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
-    lr = drift.fit("linear_regression", rec, processed.periods, processed.run_params.drift)
+    lr = drift.fit("linear_regression", rec, processed.periods, processed.run_params.drift,
+                   fits=fits)  # (the periods' lines of _compare, not fitted again)
     alpha, beta = lr.alpha_beta()
     series = {k: v.astype(dict.fromkeys(_SERIES_COLUMNS, np.float32))
               for k, v in series.items()}  # as the cache keeps them
