@@ -50,6 +50,16 @@ def report_key(res, bench_keys=()) -> str:
                      notebooks=[file_sha256(notebook_path(n)) for n in PATIENT_NOTEBOOKS])
 
 
+def _cpu_s() -> float:
+    """CPU time (user + system, s) of this process and of its children that have ended
+    (the page kernels, the bench worker): a report's figure that load on a shared machine
+    inflates less than its wall-clock time."""
+    import resource
+
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                 resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
     """Scores and figures of each bench recording (stored); their times (the report's
     breakdown). Runs in a worker process of the report (:mod:`eits.workers`)."""
@@ -89,7 +99,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     from eits import compare, exports, fsutil, pipeline, posture, workers
     from eits.config import check_id, load_registry
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), _cpu_s()
     check_id(patient_id, "patient")
     if patient_id == STUDY_DIR:
         raise ReportError(f"'{STUDY_DIR}' is the study folder reports/{STUDY_DIR}/, not a "
@@ -143,10 +153,13 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             _import_page_libraries()  # before the page threads (no import race)
             parts: dict[str, dict] = {n: {} for n in PATIENT_NOTEBOOKS}
             futures = {}
-            # compute, then render: each page starts once the results it reads are stored
-            # (pages 02 and 04 read the processed result, page 03 the comparison and the
-            # bench recordings too); the sensor's bench recordings, which do not depend on
-            # the patient, are computed in a worker process beside the patient's stages
+            # compute, then render. The processing, then the comparison, then page 03 are
+            # the longest chain: each waits for the one before, so nothing else starts
+            # beside them that could start later. The sensor's bench recordings, which do
+            # not depend on the patient, are computed in a worker process from the start
+            # (page 03 shows them); pages 02 and 04 (the processed result only) start once
+            # the comparison is done, beside the end of the bench and page 03, so the
+            # three pages share the two cores at the end instead of page 03 alone
             with workers.process_pool(1) as bench_pool, \
                     ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pages:
                 bench = (bench_pool.submit(_bench_all, todo, str(reg.path), run_params)
@@ -163,16 +176,19 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                                                  partial / f"{name}.html",
                                                  timings=parts[name], owned=OWNED)
 
-                for name in PATIENT_NOTEBOOKS:
-                    if name != DRIFT_PAGE:
-                        page(name)
                 t1 = time.perf_counter()
                 compare.comparison(res, truth=truth, registry=reg)
                 compare.first_hours_sectors(res)  # (and the first 3 h)
                 times["comparison"] = time.perf_counter() - t1
                 res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
+                for name in PATIENT_NOTEBOOKS:
+                    if name != DRIFT_PAGE:
+                        page(name)
                 if bench is not None:
+                    t1 = time.perf_counter()
                     times.update(bench.result())
+                    times["bench, waited for after the comparison"] = \
+                        time.perf_counter() - t1
                 page(DRIFT_PAGE)
                 ep = res.posture()  # the index and the exports, while the pages run
                 summary = posture.summary(ep, res.qc, gaps=res.gaps)
@@ -197,5 +213,6 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             fsutil.remove_owned(partial, out_root, rmdir=True)
             raise
     times["total"] = time.perf_counter() - t0
+    times["CPU of every process (pages, bench worker)"] = _cpu_s() - cpu0
     build_patient_report.last_timings = times
     return final
