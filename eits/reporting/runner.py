@@ -273,13 +273,14 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
     return t1 - t0
 
 
-_PRINT_CSS = """@media print{@page{size:auto;margin:12mm}
+_PRINT_CSS = """@media print{@page{size:A4;margin:12mm}
 body{max-width:none!important;margin:0!important;font-size:10pt}
 h1,h2,h3,h4{break-after:avoid;page-break-after:avoid;break-inside:avoid}
 .jp-MarkdownCell{break-after:avoid;page-break-after:avoid;break-inside:avoid}
 .jp-MarkdownCell+.jp-CodeCell,.jp-MarkdownCell+.jp-MarkdownCell{break-before:avoid;
 page-break-before:avoid}
 img,svg,tr,.jp-OutputArea-child,.keep{break-inside:avoid;page-break-inside:avoid}
+.jp-OutputArea-child:first-child:not(:last-child){break-after:avoid;page-break-after:avoid}
 img{max-width:100%!important;height:auto!important}
 table{font-size:7.5pt;max-width:100%!important;width:auto!important}
 td,th{padding:.1em .35em!important;white-space:normal!important}
