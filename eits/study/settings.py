@@ -32,7 +32,8 @@ SUMMARY_COLUMNS = (
     "wear_review_stretches",
     "wear_review_min", "gaps", "gaps_total_s",
     "skipped_blocks", "clipped_samples", "gyroscope", "surgery_end", "removal_time",
-    "removal_source",
+    "removal_source", "regimen", "regimen_recorded_pct", "regimen_hours_met",
+    "regimen_hours_not_met", "regimen_days", "regimen_days_met", "regimen_excess_min",
 )
 #: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
 QUALITY_COLUMNS = ("calibrated", "calibration_gyr_method", "calibration_acc_method",
