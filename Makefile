@@ -6,6 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 KERNEL := eits
 PATIENT ?= demo
+SENSOR ?= 5963777
 # ids and settings reach the shell through the environment ("$$PATIENT"), never pasted
 # into a command line; SET="drift_model=nmni stationary.outlier_dps=0.05" gives each as --set
 SET ?=
@@ -57,7 +58,6 @@ bench-parts: $(STAMP) demo-data ## The single benchmarks: reader, simulator, cub
 	$(PY) benchmarks/bench_calibration.py
 	$(PY) benchmarks/bench_drift.py
 
-SENSOR ?= 5963777
 
 calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibration SENSOR=<device id or .cwa>
 	@if [ "$$SENSOR" = "5963777" ]; then $(MAKE) --no-print-directory demo-data; fi
