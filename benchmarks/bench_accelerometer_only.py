@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_clinical import (  # noqa: E402  (a benchmark beside another)
+import bench_clinical as clinical  # noqa: E402  (a benchmark beside another)
+from bench_clinical import (  # noqa: E402
     CASES,
     DEVICE,
     _sensor,
@@ -150,15 +151,8 @@ def table(rows: list[dict], hours: float, seeds) -> str:
 
 def write_results(path: Path, md: str) -> None:
     """Replace the section between :data:`MARKERS` of ``path`` (added at the end if absent)."""
-    begin, end = MARKERS
-    text = path.read_text() if path.exists() else ""
     title = "## Without a gyroscope (`benchmarks/bench_accelerometer_only.py`, issue 25)"
-    block = f"{begin}\n{title}\n\n{md}\n{end}"
-    if begin in text and end in text:
-        text = text[:text.index(begin)] + block + text[text.index(end) + len(end):]
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    fsutil.write_text(path, text)
+    clinical.write_results(path, f"{title}\n\n{md}", MARKERS)
 
 
 def main(argv=None) -> int:

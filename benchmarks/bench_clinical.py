@@ -370,10 +370,13 @@ def goals(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_results(path: Path, md: str) -> None:
-    """Replace the ``clinical`` section of ``path`` (RESULTS.md; added at the end if
-    absent)."""
-    begin, end = "<!-- clinical: benchmarks/bench_clinical.py -->", "<!-- /clinical -->"
+MARKERS = ("<!-- clinical: benchmarks/bench_clinical.py -->", "<!-- /clinical -->")
+
+
+def write_results(path: Path, md: str, markers: tuple[str, str] = MARKERS) -> None:
+    """Replace the section between ``markers`` of ``path`` (RESULTS.md; added at the end if
+    absent): by default the ``clinical`` one."""
+    begin, end = markers
     text = path.read_text() if path.exists() else ""
     block = f"{begin}\n{md}\n{end}"
     if begin in text and end in text:

@@ -75,19 +75,30 @@ def epoch_table(rec, q_head: np.ndarray, epoch_s: float = 1.0,
     up, zr, speed, counts = _epoch_sums(q_head, rec.gyr_dps, t, float(epoch_s), n_ep)
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
     zr /= np.maximum(np.linalg.norm(zr, axis=1, keepdims=True), 1e-12)
-    cols = {"t_s": t[0] + np.arange(n_ep) * epoch_s}
+    t_ep = t[0] + np.arange(n_ep) * epoch_s
+    first = np.searchsorted(t, t_ep)  # first sample per epoch
+    return _posture_frame(rec, t_ep, first, up, zr, speed / np.maximum(counts, 1),
+                          counts >= 0.5 * epoch_s * rec.fs_hz, epoch_s, micro, "epoch_table")
+
+
+def _posture_frame(rec, t_ep, first, up, zr, speed, valid, epoch_s: float, micro,
+                   who: str) -> pd.DataFrame:
+    """The epoch table's columns (:func:`epoch_table`, :func:`gravity_table`): float32
+    directions and speed, ``valid``, the temperature of each epoch's first sample
+    (``first``, interpolated between blocks) and the ``micro`` columns, one per epoch."""
+    n_ep = len(t_ep)
+    cols = {"t_s": t_ep}
     for i, ax in enumerate("xyz"):
         cols[f"up_{ax}"] = up[:, i].astype(np.float32)
     for i, ax in enumerate("xyz"):
         cols[f"zref_{ax}"] = zr[:, i].astype(np.float32)
-    cols["speed_dps"] = (speed / np.maximum(counts, 1)).astype(np.float32)
-    cols["valid"] = counts >= 0.5 * epoch_s * rec.fs_hz
-    first = np.searchsorted(t, t[0] + np.arange(n_ep) * epoch_s)  # first sample per epoch
+    cols["speed_dps"] = np.asarray(speed).astype(np.float32)
+    cols["valid"] = valid
     cols["temp_c"] = np.interp(first, rec.block_mid(), rec.blocks["temp_c"].to_numpy()
                                ).astype(np.float32)
     for name, v in (micro or {}).items():
         if len(v) != n_ep:
-            raise ValueError(f"epoch_table: micro-motion column {name} has {len(v)} values "
+            raise ValueError(f"{who}: micro-motion column {name} has {len(v)} values "
                              f"for {n_ep} epochs")
         cols[name] = v
     df = pd.DataFrame(cols)
@@ -120,24 +131,10 @@ def gravity_table(rec, epoch_s: float = 1.0, micro: dict | None = None, *,
     stop = np.append(start[1:], len(t)).astype(np.int64)
     up = segment_means(rec.acc_g, start, stop)
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
-    speed = gravity_speed_dps(rec, epoch_s, n_ep, step_s)
-    cols = {"t_s": t_ep}
-    for i, ax in enumerate("xyz"):
-        cols[f"up_{ax}"] = up[:, i].astype(np.float32)
-    for ax in "xyz":
-        cols[f"zref_{ax}"] = np.full(n_ep, np.nan, np.float32)
-    cols["speed_dps"] = speed.astype(np.float32)
-    cols["valid"] = (stop - start) >= 0.5 * epoch_s * rec.fs_hz
-    cols["temp_c"] = np.interp(start, rec.block_mid(), rec.blocks["temp_c"].to_numpy()
-                               ).astype(np.float32)
-    for name, v in (micro or {}).items():
-        if len(v) != n_ep:
-            raise ValueError(f"gravity_table: micro-motion column {name} has {len(v)} values "
-                             f"for {n_ep} epochs")
-        cols[name] = v
-    df = pd.DataFrame(cols)
-    df.attrs["epoch_s"] = float(epoch_s)
-    return df
+    return _posture_frame(rec, t_ep, start, up, np.full((n_ep, 3), np.nan),
+                          gravity_speed_dps(rec, epoch_s, n_ep, step_s),
+                          (stop - start) >= 0.5 * epoch_s * rec.fs_hz, epoch_s, micro,
+                          "gravity_table")
 
 
 def gravity_speed_dps(rec, epoch_s: float, n_ep: int, step_s: float = 0.25) -> np.ndarray:
