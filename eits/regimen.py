@@ -59,16 +59,18 @@ def hours_table(ep, regimen: Regimen | None = None) -> pd.DataFrame:
                          "excess_min": np.maximum(out - allow, 0.0), "status": status})
 
 
-def days_table(ep, regimen: Regimen | None = None) -> pd.DataFrame:
+def days_table(ep, regimen: Regimen | None = None, hours: pd.DataFrame | None = None
+               ) -> pd.DataFrame:
     """One row per day of the prescribed positioning and of the recording: ``day``,
     ``start``, hours prescribed and recorded, the hours met / not met / undetermined / not
     recorded, the day's ``status``, ``excess_min``, % of recorded time within
     ``within_deg`` and within 30 deg, the same for its night epochs, the deviation episodes
-    that start in it (count, minutes) and the hours each graft quadrant was unsupported."""
+    that start in it (count, minutes) and the hours each graft quadrant was unsupported.
+    ``hours``: :func:`hours_table` of the same epochs and regimen, when already made."""
     from eits.posture import QUADRANTS, episodes
 
     reg = regimen or Regimen()
-    hrs = hours_table(ep, reg)
+    hrs = hours_table(ep, reg) if hours is None else hours
     d, h, inc, tilt = _epochs(ep)
     night = d["night"].to_numpy(bool)
     day = np.floor(h / 24.0).astype(np.int64) + 1
@@ -112,7 +114,7 @@ def summary(ep, regimen: Regimen | None = None) -> dict:
     hours and days met, and the time out of position beyond the allowance."""
     reg = regimen or Regimen()
     hrs = hours_table(ep, reg)
-    days = days_table(ep, reg)
+    days = days_table(ep, reg, hrs)
     prescribed_days = days[days["prescribed_h"] > 0]
     recorded_h = float(hrs["recorded_min"].sum() / 60)
     return {
