@@ -174,10 +174,10 @@ def cmd_report(args) -> int:
     from eits.params import PipelineParams
     from eits.reporting import build_patient_report
 
+    times: dict[str, float] = {}
     out = build_patient_report(args.patient, args.out,
                                params=PipelineParams.from_assignments(args.sets),
-                               force=args.force)
-    times = getattr(build_patient_report, "last_timings", {})
+                               force=args.force, timings=times)
     for name, sec in times.items():
         print(f"  {name:<40s} {sec:6.1f} s")
     if "report is current" in times:

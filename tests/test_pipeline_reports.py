@@ -102,8 +102,9 @@ def test_failed_report_leaves_nothing_complete(project, monkeypatch):
     before = {f.name: f.read_bytes() for f in good.iterdir()}
     monkeypatch.setattr(reporting.build, "run_notebook", boom)  # where the report calls it
     # nothing changed: the published report is current and kept without running a page
-    assert reporting.build_patient_report("p01", project / "reports2") == good
-    assert "report is current" in reporting.build_patient_report.last_timings
+    times = {}
+    assert reporting.build_patient_report("p01", project / "reports2", timings=times) == good
+    assert "report is current" in times
     with pytest.raises(reporting.ReportError, match="failed in cell 3"):
         reporting.build_patient_report("p01", project / "reports2", force=True)
     # the previous complete report is untouched; no temporary folder is left

@@ -14,9 +14,10 @@ from pathlib import Path
 import pandas as pd
 
 REPO_ROOT = Path(__file__).resolve().parent.parent.parent
-#: The registry; ``EITS_REGISTRY`` points elsewhere (tests, a study folder). Data, sensor
+#: The registry when none is named (the command line's ``EITS_REGISTRY``, read by
+#: :func:`eits.config.load_registry` when it is called, points elsewhere). Data, sensor
 #: files and the cache live beside it: ``<root>/data/raw``, ``/sensors``, ``/interim``.
-DEFAULT_REGISTRY = Path(os.environ.get("EITS_REGISTRY", REPO_ROOT / "data" / "patients.toml"))
+DEFAULT_REGISTRY = REPO_ROOT / "data" / "patients.toml"
 
 #: The pattern of patient and bench ids (see the module docstring).
 ID_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,63}$"

@@ -78,7 +78,7 @@ def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
 
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
                          *, registry=None, params=None,
-                         force: bool = False) -> Path:
+                         force: bool = False, timings: dict | None = None) -> Path:
     """Process a patient once and write ``<out_root>/<id>/``: notebooks 02-04 and an index.
 
     The id is checked (:func:`eits.config.check_id`) and looked up in the registry before
@@ -92,6 +92,8 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     pages read the result of exactly these parameters by its key. Raises
     :class:`ReportError` naming the failing cell; a report of the same patient running
     in another process, with :class:`eits.fsutil.Busy` (never waited for).
+    ``timings``: a dict the report fills with its stages' seconds (``total`` the run
+    time that the index and ``summary.json`` show).
     """
     import json
     from concurrent.futures import ThreadPoolExecutor
@@ -120,7 +122,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     fsutil.ensure_inside(final, out_root, "report")
     fsutil.refuse_reserved(final, reg.root, f"the report of {patient_id}")
     out_root.mkdir(parents=True, exist_ok=True)  # after the checks: nothing made if refused
-    times: dict[str, float] = {}
+    times: dict[str, float] = timings if timings is not None else {}
     with fsutil.exclusive(out_root / f".{patient_id}.lock", f"a report of patient {patient_id}"), \
             fsutil.hashes_remembered():
         _recover(out_root, patient_id)
@@ -148,7 +150,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 # and whole
                 fsutil.remove_owned(partial, out_root, rmdir=True)
                 times["processing"] = times["total"] = time.perf_counter() - t0
-                build_patient_report.last_timings = {**times, "report is current": 0.0}
+                times["report is current"] = 0.0
                 return final
             _import_page_libraries()  # before the page threads (no import race)
             parts: dict[str, dict] = {n: {} for n in PATIENT_NOTEBOOKS}
@@ -221,5 +223,4 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     times["index and publishing (after the run time)"] = time.perf_counter() - t0 - run_s
     times["total"] = run_s
     times["CPU of every process (pages, bench worker)"] = _cpu_s() - cpu0
-    build_patient_report.last_timings = times
     return final

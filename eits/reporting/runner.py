@@ -262,7 +262,8 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
     exporter.exclude_input_prompt = True
     exporter.exclude_output_prompt = True
     body, _ = exporter.from_notebook_node(executed)
-    if "@media print" not in body:  # every page prints (A4 and Letter)
+    if _PRINT_CSS not in body:  # every page prints (A4 and Letter); nbconvert's own
+        # "@media print" rules do not keep headings with what follows
         body = body.replace("</head>", f"<style>{print_css()}</style></head>", 1)
     fsutil.write_text(out_html, make_offline(without_paths(body)), owned=owned)
     if keep_ipynb:

@@ -121,11 +121,11 @@ def _build_one(pid: str, out_root: str, registry_path: str, run_params=None
     from eits.config import load_registry
     from eits.reporting import build_patient_report
 
-    t0 = time.perf_counter()
+    t0, times = time.perf_counter(), {}
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the report shows them
-            build_patient_report(pid, out_root, params=run_params,
+            build_patient_report(pid, out_root, params=run_params, timings=times,
                                  registry=load_registry(registry_path, check_files=False))
     except fsutil.Busy as exc:  # built elsewhere now: not waited for, not a failure
         return (pid, f"{one_line(exc)}; run the study again when it ends",
@@ -133,8 +133,7 @@ def _build_one(pid: str, out_root: str, registry_path: str, run_params=None
     except Exception as exc:  # noqa: BLE001 - reported in the table, the study goes on
         reg = SimpleNamespace(root=Path(registry_path).resolve().parent.parent)
         return pid, _private(one_line(exc), reg), time.perf_counter() - t0, {}, False
-    return (pid, None, time.perf_counter() - t0,
-            dict(getattr(build_patient_report, "last_timings", {})), False)
+    return pid, None, time.perf_counter() - t0, times, False
 
 
 @dataclass

@@ -20,7 +20,7 @@ from conftest import assert_titled_in_a_language_with_alt_text, soup  # noqa: E4
 from eits import plots, posture, wording  # noqa: E402
 
 PAGES = ("index", "02_stationary_periods", "03_drift_correction", "04_head_posture")
-#: The report's own timings (``build_patient_report.last_timings``) of the fixture's run.
+#: The report's own timings (``build_patient_report(timings=)``) of the fixture's run.
 TIMINGS: dict = {}
 
 
@@ -28,8 +28,7 @@ TIMINGS: dict = {}
 def report(project):
     from eits.reporting import build_patient_report
 
-    out = build_patient_report("p01", project / "reports-pages")
-    TIMINGS.update(build_patient_report.last_timings)
+    out = build_patient_report("p01", project / "reports-pages", timings=TIMINGS)
     return out, {p: (out / f"{p}.html").read_text() for p in PAGES}
 
 
@@ -139,14 +138,13 @@ def test_every_page_of_a_simulated_recording_says_simulated(report):
 
 
 def test_no_absolute_path_and_a_print_stylesheet_on_every_page(report, project):
-    from eits.reporting import REPO_ROOT
+    from eits.reporting import REPO_ROOT, print_css
 
     _, pages = report
     for name, html in pages.items():
         assert str(project) not in html, name
         assert str(REPO_ROOT) not in html, name
-        assert "@media print" in html, name
-        assert "break-after:avoid" in html, name
+        assert print_css() in html, name
 
 
 def test_page_03_has_the_thesis_figures_and_page_04_the_gravity_form(report):

@@ -26,6 +26,10 @@ def test_calibration_notebook(tmp_path):
                  "eits version", "input sha256"):
         assert text in html
     assert "Traceback" not in html
+    from eits.reporting import print_css
+
+    # ours, not only nbconvert's own "@media print" (which keeps no heading with its figure)
+    assert print_css() in html
     from conftest import assert_titled_in_a_language_with_alt_text
 
     assert_titled_in_a_language_with_alt_text(html, "sensor cube", "sensor calibration")
