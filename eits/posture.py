@@ -405,6 +405,17 @@ def windows(ep: Epochs, hours: bool = False) -> dict[str, np.ndarray]:
     return out
 
 
+def hours_by_day(ep: Epochs) -> dict[int, list[str]]:
+    """The hour windows of :func:`windows` ("hour k", up to the removal) by day of wear:
+    day ``d`` (from 1) holds hours ``24 (d - 1)`` to ``24 d - 1``, as
+    :func:`eits.regimen.days_table` counts them."""
+    out: dict[int, list[str]] = {}
+    for w in windows(ep, hours=True):
+        if w.startswith("hour "):
+            out.setdefault(int(w[5:]) // 24 + 1, []).append(w)
+    return out
+
+
 # =========================================================================== figures as tables
 def _pct(x: np.ndarray) -> float:
     return 100 * float(np.mean(x)) if len(x) else np.nan
@@ -424,7 +435,8 @@ def compliance(ep: Epochs) -> pd.DataFrame:
 
 
 def hourly(ep: Epochs) -> pd.DataFrame:
-    """Per hour since surgery (included epochs): worn minutes, % within each threshold,
+    """Per hour since surgery (included epochs) over the whole wear, with its day of wear
+    (from 1: hours 0-23 are day 1): worn minutes, % within each threshold,
     minutes out of the headline tolerance, minutes upright (flagged above
     ``upright_flag_min``), posture shifts, and the minutes inside the night window (the
     epochs' ``night``, the night of :func:`windows`: the hours' ``night_min`` add up to
@@ -438,7 +450,8 @@ def hourly(ep: Epochs) -> pd.DataFrame:
     for k, g in d.groupby(hour):
         if k < 0:
             continue
-        row = {"hour": int(k), "clock": g["clock"].iloc[0].strftime("%H:%M"),
+        row = {"hour": int(k), "day": int(k) // 24 + 1,
+               "clock": g["clock"].iloc[0].strftime("%H:%M"),
                "worn_min": len(g) * min_per_epoch}
         for t in p.thresholds_deg:
             row[within_column(t)] = 100 * float((g.tilt_deg < t).mean())

@@ -65,7 +65,9 @@ def days_table(ep, regimen: Regimen | None = None, hours: pd.DataFrame | None = 
     ``start``, hours prescribed and recorded, the hours met / not met / undetermined / not
     recorded, the day's ``status``, ``excess_min``, % of recorded time within
     ``within_deg`` and within 30 deg, the same for its night epochs, the deviation episodes
-    that start in it (count, minutes) and the hours each graft quadrant was unsupported.
+    that start in it (count, minutes; the count of those that start in its night) and the
+    hours each graft quadrant was unsupported, in the day and in its night (the night
+    epochs of the day: a night that spans the day's edge is split between two days).
     ``hours``: :func:`hours_table` of the same epochs and regimen, when already made."""
     from eits.posture import QUADRANTS, episodes
 
@@ -77,8 +79,12 @@ def days_table(ep, regimen: Regimen | None = None, hours: pd.DataFrame | None = 
     last_recorded = int(day[inc & (h >= 0)].max()) if (inc & (h >= 0)).any() else 0
     n_days = max(int(np.ceil(reg.supine_days - 1e-9)), last_recorded)
     eps = episodes(ep)
-    ep_day = (np.floor(eps["hours_since_surgery"].to_numpy(np.float64) / 24.0).astype(int) + 1
-              if len(eps) else np.zeros(0, int))
+    eh = eps["hours_since_surgery"].to_numpy(np.float64) if len(eps) else np.zeros(0)
+    ep_day = np.floor(eh / 24.0).astype(int) + 1
+    # an episode is the night's when its first epoch is (epochs in order of time)
+    ep_night = night[np.clip(np.searchsorted(h, eh - 1e-9), 0, max(len(h) - 1, 0))] \
+        if len(h) else np.zeros(0, bool)
+    quadrant = d["graft_quadrant"].to_numpy(np.int64) if "graft_quadrant" in d else None
     rows = []
     for k in range(1, n_days + 1):
         m = inc & (day == k) & (h >= 0)
@@ -95,16 +101,19 @@ def days_table(ep, regimen: Regimen | None = None, hours: pd.DataFrame | None = 
                "within_regimen_pct": _pct(tilt[m] < reg.within_deg),
                "within_30_pct": _pct(tilt[m] < 30.0),
                "night_recorded_h": ep.hours((m & night).sum()),
+               "night_within_regimen_pct": _pct(tilt[m & night] < reg.within_deg),
                "night_within_30_pct": _pct(tilt[m & night] < 30.0),
                "episodes": int((ep_day == k).sum()),
                "episodes_min": float(eps["duration_min"].to_numpy()[ep_day == k].sum())
-               if len(eps) else 0.0}
-        q = np.full(4, np.nan)  # without the operated eye: empty
-        if "graft_quadrant" in d:
-            tilted = m & (tilt >= ep.params.graft_min_tilt_deg)
-            q = np.bincount(d["graft_quadrant"].to_numpy(np.int64)[tilted], minlength=4)
-        for i, name in enumerate(QUADRANTS):
-            row[f"graft_{name}_unsupported_h"] = ep.hours(q[i])
+               if len(eps) else 0.0,
+               "night_episodes": int(((ep_day == k) & ep_night).sum())}
+        for prefix, sel in (("", m), ("night_", m & night)):
+            q = np.full(4, np.nan)  # without the operated eye: empty
+            if quadrant is not None:
+                tilted = sel & (tilt >= ep.params.graft_min_tilt_deg)
+                q = np.bincount(quadrant[tilted], minlength=4)
+            for i, name in enumerate(QUADRANTS):
+                row[f"{prefix}graft_{name}_unsupported_h"] = ep.hours(q[i])
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -183,13 +183,16 @@ def compliance_table(ep: posture.Epochs) -> pd.DataFrame:
 
 def hourly_table(ep: posture.Epochs) -> pd.DataFrame:
     """The hour-by-hour table (:func:`eits.posture.hourly`) with human headers: hours since
-    surgery as "0-1", "1-2", ..., the clock time, flags as "yes" or blank, and the
+    surgery as "0-1", "1-2", ..., the day of wear (when there is more than one), the
+    clock time, flags as "yes" or blank, and the
     minutes inside the night window (an hour at the night's edge counts its part)."""
     hr = posture.hourly(ep)
     if not len(hr):
         return pd.DataFrame()
     out = pd.DataFrame({"hours since surgery": [f"{k}-{k + 1}" for k in hr["hour"]],
                         "clock": hr["clock"], "worn (min)": hr["worn_min"].round(0)})
+    if hr["day"].nunique() > 1:  # the whole wear: say which day each hour is of
+        out.insert(1, "day of wear", hr["day"])
     for t in ep.params.thresholds_deg:
         out[f"within {t:g} deg (%)"] = hr[posture.within_column(t)].round(0)
     out["out of tolerance (min)"] = hr["out_of_tolerance_min"].round(1)
@@ -371,3 +374,63 @@ def stationary_settings(params: dict) -> dict:
         words, unit = _STATIONARY_WORDS.get(k, (k, ""))
         out[words] = f"{v:g} {unit}".strip() if isinstance(v, int | float) else str(v)
     return out
+
+
+# =========================================================================== day by day
+def _d_h(hours: float) -> str:
+    """Hours as days and hours: "3 d 10 h", "5 d", "10 h"."""
+    total = int(round(float(hours)))
+    d, h = divmod(total, 24)
+    return " ".join(p for p in (f"{d} d" if d else "", f"{h} h" if h or not d else "") if p)
+
+
+def days_line(days: pd.DataFrame) -> str:
+    """The regimen day by day in one line (:func:`eits.regimen.days_table` rows): "Day 1
+    met 22/24 h (2 not met); day 2 met 24/24 h; day 3 met 10/24 h (14 not recorded)"; a day
+    after the prescription reads "day 4 not prescribed"."""
+    parts = []
+    for r in days.itertuples():
+        if not r.prescribed_h > 0:
+            parts.append(f"day {r.day} not prescribed")
+            continue
+        rest = [f"{n} {s}" for n, s in ((r.hours_not_met, "not met"),
+                                        (r.hours_undetermined, "undetermined"),
+                                        (r.hours_not_recorded, "not recorded")) if n]
+        parts.append(f"day {r.day} met {r.hours_met}/{int(round(r.prescribed_h))} h"
+                     + (f" ({', '.join(rest)})" if rest else ""))
+    text = "; ".join(parts)
+    return text[:1].upper() + text[1:] + "." if text else ""
+
+
+def recorded_line(summary: dict) -> str:
+    """How much of the prescribed time was recorded (:func:`eits.regimen.summary` keys):
+    "Recorded 3 d 10 h of the prescribed 5 d (69 %); the rest is not counted, as met or not
+    met." (the second half only when some of it was not recorded)."""
+    rec, pres = summary["regimen_recorded_h"], summary["regimen_prescribed_h"]
+    pct = summary["regimen_recorded_pct"]
+    text = f"Recorded {_d_h(rec)} of the prescribed {_d_h(pres)} ({pct:.0f} %)"
+    return text + ("; the rest is not counted, as met or not met." if pct < 99.95 else ".")
+
+
+def day_by_day_table(days: pd.DataFrame, within_deg: float = 30.0) -> pd.DataFrame:
+    """Each day of wear and its night (:func:`eits.regimen.days_table`) for a reader: worn
+    hours, % within the regimen's angle (``within_deg``; once when it is 30 deg) and
+    within 30 deg, hours within 30 deg, deviation episodes, and the hours each graft
+    quadrant was unsupported (left out without the operated eye). Rows "day k" and
+    "night k" (the night epochs of day k)."""
+    rows = []
+    for r in days.to_dict("records"):
+        for label, pre in ((f"day {r['day']}", ""), (f"night {r['day']}", "night_")):
+            worn = r[f"{pre}recorded_h"]
+            row = {"": label, "worn (h)": round(worn, 1)}
+            if within_deg != 30.0:
+                row[f"within {within_deg:g} deg (%)"] = round(r[f"{pre}within_regimen_pct"], 1)
+            w30 = r[f"{pre}within_30_pct"]
+            row["within 30 deg (%)"] = round(w30, 1)
+            row["within 30 deg (h)"] = round(w30 * worn / 100, 1) if np.isfinite(w30) else np.nan
+            row["episodes (n)"] = r[f"{pre}episodes"]
+            for q in posture.QUADRANTS:
+                row[f"{q} unsupported (h)"] = round(r[f"{pre}graft_{q}_unsupported_h"], 2)
+            rows.append(row)
+    out = pd.DataFrame(rows).set_index("")
+    return out.dropna(axis=1, how="all").rename_axis("day of wear")

@@ -28,9 +28,10 @@ registry = ""  # the registry's path (set by `eits report`; empty: data/patients
 import pandas as pd
 from IPython.display import HTML, Markdown, display
 
-from eits import pipeline, plots, posture, reporting, safehtml, wording
+from eits import pipeline, plots, posture, regimen, reporting, safehtml, wording
 
 pd.set_option("display.max_colwidth", None)  # definitions are read in full
+pd.set_option("display.max_rows", None)  # every hour and episode of the whole wear
 res = pipeline.result(patient, key, registry)
 ep = res.posture()
 s = reporting.Shown(posture.summary(ep, res.qc, gaps=res.gaps))
@@ -58,7 +59,20 @@ display(Markdown(
     + wording.sector_reading(ep, share=False)))
 
 # %% [markdown]
-# ## Tilt over 24 hours
+# ## Day by day
+# Each day of wear (day 1 = the first 24 h after the end of surgery, day 2 the next 24 h,
+# ...) and the night inside it ("night k": the night-window epochs of day k): worn time,
+# the share within the regimen's angle and within 30 deg, the deviation episodes that
+# start in it and the time each graft quadrant was unsupported (`daily.csv` has every
+# column; the hours met are on the index page).
+
+# %%
+days = regimen.days_table(ep, res.regimen())
+display(wording.day_by_day_table(days, res.regimen().within_deg) if len(days) > 1 else
+        Markdown("One day of wear: the compliance table above is the day's."))
+
+# %% [markdown]
+# ## Tilt over the wear
 # Hours since the end of surgery below, clock time above; the stretches that are not counted
 # are shaded (before surgery, off the head, excluded, after removal); the night is the band
 # at the top.
@@ -82,17 +96,12 @@ plots.show(plots.sector_grid(panels, ncols=3, sectors=ep.params.sectors,
                              rings_deg=ep.params.rings_deg))
 
 # %% [markdown]
-# Each hour since the end of surgery (same centre, rings and sectors as above; colour: % of
-# that hour's worn time, one scale for all hours):
+# Each hour since the end of surgery over the whole wear, day by day (same centre, rings and
+# sectors as above; colour: % of that hour's worn time, one scale for all hours of all days):
 
 # %%
-hours = [w for w in posture.windows(ep, hours=True) if w.startswith("hour ")][:24]
-col = "direction_deg"
-top = plots.sector_max_pct([(w, ep.window(w)[col], ep.window(w)["tilt_deg"]) for w in hours],
-                           ep.params.sectors, ep.params.rings_deg)
-for part in (hours[:12], hours[12:]):  # two figures of 12 hours, each fits a printed page
-    if part:
-        plots.show(plots.sector_multiples(ep, part, ncols=4, vmax_pct=top))
+for fig in plots.hour_sector_days(ep):  # figures of 12 hours: each fits a printed page
+    plots.show(fig)
 
 # %% [markdown]
 # ## Hour by hour

@@ -78,6 +78,20 @@ fig = page.fig_hourly(c.hourly, c.headline_deg)
 display(HTML(page_tables.table_html(tables["hourly"])))
 
 # %% [markdown]
+# ## The cohort day by day
+# For patients with more than one day of wear (day 1 = the first 24 h after the end of
+# surgery): each patient's share of the day's recorded time within the regimen's angle (grey
+# lines), the median over patients and the interquartile band; *n* is the number of
+# patients with recorded time in the day. Unrecorded time is counted neither way.
+
+# %%
+if len(c.days):
+    fig = page.fig_days(c.table, c.days)
+    display(HTML(page_tables.table_html(tables["daily"])))
+else:
+    display(Markdown("One day of wear for every patient: the hourly figures above are the day."))
+
+# %% [markdown]
 # ## Where the heads pointed
 # Time per ring (tilt from supine) and sector (direction of tilt, gravity form) of all
 # patients' worn epochs pooled, in % of the pooled time.

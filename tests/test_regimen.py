@@ -129,3 +129,69 @@ def test_the_trend_figure_has_a_bar_per_day_and_readable_text():
     days = regimen.days_table(ep, SUPER)
     assert heights == pytest.approx(days["within_regimen_pct"].tolist())
     assert displayed_font_pt(fig, 1000) >= MIN_FONT_PT
+
+
+def test_each_night_has_its_share_episodes_and_graft_hours():
+    # surgery ends at 11:00, the night is 23:00-07:00: hours 12-19 of each day; 20 min
+    # out at 13 h (night of day 1) and at 3 h (day 1, not its night)
+    ep = _epochs(hours=48.0, out_min={3: 20, 13: 20})
+    days = regimen.days_table(ep, SUPER).set_index("day")
+    assert days.loc[1, "episodes"] == 2 and days.loc[1, "night_episodes"] == 1
+    assert days.loc[2, "night_episodes"] == 0
+    assert days.loc[1, "night_recorded_h"] == pytest.approx(8)
+    assert days.loc[1, "night_within_regimen_pct"] == pytest.approx(100 * (1 - 20 / 480))
+    # each 20 min out is one graft quadrant unsupported: the night's graft hours hold
+    # the night's 20 min only
+    night = days.loc[1, [c for c in days if c.startswith("night_graft_")]].sum()
+    whole = days.loc[1, [c for c in days if c.startswith("graft_")]].sum()
+    assert night == pytest.approx(20 / 60) and whole == pytest.approx(40 / 60)
+
+
+def test_the_day_line_and_the_recorded_time_read_the_days_table():
+    from eits import wording
+
+    reg = Regimen(supine_days=4, upright_allowance_min_per_hour=10)
+    ep = _epochs(hours=50.0, out_min={3: 15}, invalid=[(6, 30)])
+    days = regimen.days_table(ep, reg)
+    line = wording.days_line(days)
+    for r in days.itertuples():
+        assert f"day {r.day} met {r.hours_met}/24 h" in line.lower()
+    assert "(1 not met, 1 undetermined)" in line and "day 4 met 0/24 h (24 not recorded)" in line
+    s = regimen.summary(ep, reg)
+    text = wording.recorded_line(s)
+    assert f"{s['regimen_recorded_pct']:.0f} %" in text and "the prescribed 4 d" in text
+    assert "not counted" in text
+    full = regimen.summary(_epochs(hours=24.0), Regimen(supine_days=1))
+    assert "not counted" not in wording.recorded_line(full)
+
+
+def test_the_grid_has_a_cell_per_prescribed_hour_in_its_status_colour():
+    from matplotlib.colors import to_hex
+
+    from eits.plots.colors import REGIMEN_COLORS
+    from eits.plots.days import regimen_grid
+    from eits.plots.layout import MIN_FONT_PT, displayed_font_pt
+
+    reg = Regimen(supine_days=3, upright_allowance_min_per_hour=10)
+    ep = _epochs(hours=50.0, out_min={3: 15}, invalid=[(6, 30), (8, 60)])
+    hrs = regimen.hours_table(ep, reg)
+    fig = regimen_grid(hrs, regimen.days_table(ep, reg, hrs), reg)
+    cells = fig.axes[0].patches
+    assert len(cells) == len(hrs) == 72
+    seen = pd.Series([to_hex(c.get_facecolor()) for c in cells]).value_counts()
+    want = hrs["status"].map(lambda s: REGIMEN_COLORS[s].lower()).value_counts()
+    assert seen.to_dict() == want.to_dict()
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == ["day 1", "day 2", "day 3"]
+    assert displayed_font_pt(fig, 900) >= MIN_FONT_PT
+
+
+def test_page_04s_day_table_has_a_day_and_a_night_row_per_day():
+    from eits import wording
+
+    ep = _epochs(hours=50.0, out_min={3: 15})
+    days = regimen.days_table(ep, SUPER)
+    t = wording.day_by_day_table(days, SUPER.within_deg)
+    assert list(t.index) == ["day 1", "night 1", "day 2", "night 2", "day 3", "night 3"]
+    assert t.loc["day 1", "episodes (n)"] == days.loc[0, "episodes"]
+    assert t.loc["day 3", "worn (h)"] == pytest.approx(2)
+    assert "inferior unsupported (h)" in t  # the operated eye is known

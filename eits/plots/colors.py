@@ -61,3 +61,10 @@ def model_id(label: str) -> str:
 def model_color(label: str) -> str:
     """The colour of a model's label (:func:`model_id`, :data:`MODEL_COLORS`)."""
     return MODEL_COLORS[model_id(label)]
+
+#: Colour of each hour status of the regimen (:data:`eits.regimen.HOUR_STATUSES`; Okabe &
+#: Ito's green, vermillion and yellow, and a light grey for the time nothing was recorded),
+#: with the mark drawn in the cell, so that a print in grey still tells them apart.
+REGIMEN_COLORS = {"met": OKABE_ITO["bluish green"], "not met": OKABE_ITO["vermillion"],
+                  "undetermined": "#F0E442", "not recorded": "#D9D9D9"}
+REGIMEN_MARKS = {"met": "", "not met": "\u00d7", "undetermined": "?", "not recorded": ""}

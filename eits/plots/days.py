@@ -56,3 +56,61 @@ def regimen_trend(ep, regimen, days=None) -> plt.Figure:
     fig.suptitle(f"Regimen: {regimen.describe()}", fontsize=fs + 1)
     fig.tight_layout()
     return fig
+
+
+def regimen_grid(hours, days, regimen, *, title: str = "") -> plt.Figure:
+    """Which hours met the regimen, day by day: one row per day of wear (day 1 at the top),
+    one cell per hour since the end of surgery within the day (hour 0-23, its clock time
+    above), coloured by its status (:data:`eits.regimen.HOUR_STATUSES`,
+    :data:`~eits.plots.colors.REGIMEN_COLORS`, a mark in the cells not met or
+    undetermined), each row closed by its hours met of the hours prescribed; hours after
+    the prescription are left white. ``hours``, ``days``: :func:`eits.regimen.hours_table`
+    and :func:`eits.regimen.days_table` of the same epochs and ``regimen``."""
+    from matplotlib.patches import Patch, Rectangle
+
+    from eits.plots.colors import REGIMEN_COLORS, REGIMEN_MARKS
+
+    fs = max(MIN_FONT_PT + 1, 9.0)
+    n_days = max(len(days), 1)
+    row_in, top_in, bottom_in = 0.27, 0.62, 0.78  # above: title and clock; below: legend
+    fig = plt.figure(figsize=(10.0, n_days * row_in + top_in + bottom_in))
+    w_in, h_in = fig.get_size_inches()
+    ax = fig.add_axes((0.75 / w_in, bottom_in / h_in, (w_in - 2.05) / w_in,
+                       n_days * row_in / h_in))
+    for r in hours.itertuples():
+        y = r.day - 1
+        x = r.hour - 24 * y
+        ax.add_patch(Rectangle((x, y), 1, 1, facecolor=REGIMEN_COLORS[r.status],
+                               edgecolor="white", lw=1.2))
+        if REGIMEN_MARKS[r.status]:
+            ax.text(x + 0.5, y + 0.5, REGIMEN_MARKS[r.status], ha="center", va="center",
+                    fontsize=fs, color="k")
+    for d in days.itertuples():
+        y = d.day - 1
+        text = (f"{d.hours_met}/{int(round(d.prescribed_h))} h met" if d.prescribed_h > 0
+                else "not prescribed")
+        ax.text(24.3, y + 0.5, text, ha="left", va="center", fontsize=fs)
+    ax.set_xlim(0, 24)
+    ax.set_ylim(n_days, 0)
+    ax.set_yticks(np.arange(n_days) + 0.5, [f"day {k}" for k in days["day"]], fontsize=fs)
+    ticks = np.arange(0, 24, 3)
+    ax.set_xticks(ticks, [f"{h}" for h in ticks], fontsize=fs)
+    ax.set_xlabel("hours into the day of wear (day 1 starts at the end of surgery, day 2 "
+                  "24 h later, ...); clock time above", fontsize=fs)
+    start = hours["start"].iloc[0] if len(hours) else None
+    if start is not None:
+        sec = ax.secondary_xaxis("top")
+        sec.set_xticks(ticks, [(start + np.timedelta64(int(h), "h")).strftime("%H:%M")
+                                     for h in ticks], fontsize=fs)
+        sec.tick_params(length=0)
+    ax.tick_params(length=0)
+    for s in ax.spines.values():
+        s.set_visible(False)
+    fig.legend(handles=[Patch(facecolor=REGIMEN_COLORS[s], edgecolor="0.6",
+                              label=f"{s} {REGIMEN_MARKS[s]}".strip())
+                        for s in REGIMEN_COLORS],
+               loc="lower center", ncols=4, fontsize=fs, frameon=False,
+               bbox_to_anchor=(0.5, 0.0))
+    fig.suptitle(title or f"Prescribed hours met, day by day ({regimen.describe()})",
+                 fontsize=fs + 1, y=1 - 0.05 / h_in, va="top")
+    return fig

@@ -353,7 +353,7 @@ def window_title(ep, name: str, d: pd.DataFrame | None = None) -> str:
 
 
 def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int = 6, *,
-                     vmax_pct: float | None = None) -> plt.Figure:
+                     vmax_pct: float | None = None, suptitle: str = "") -> plt.Figure:
     """Small multiples of sector plots, one per window (e.g. each hour), on ONE colour scale
     in % of each window's time (a 100 % compliant hour and a 40 % one look different); give
     ``vmax_pct`` (:func:`sector_max_pct`) to share the scale with another figure."""
@@ -367,9 +367,33 @@ def sector_multiples(ep, windows: list[str], form: str = "gravity", ncols: int =
              "X-axis (-) at the top, Y-axis (+) to the right (axis of rotation).")
     return sector_grid(panels, sectors=ep.params.sectors, rings_deg=ep.params.rings_deg,
                        ncols=ncols, annotate=False, labels=False, panel_in=2.3,
-                       vmax_pct=vmax_pct, caption=f"{where} "
+                       vmax_pct=vmax_pct, suptitle=suptitle, caption=f"{where} "
                        + sector_caption(form, ep.params.rings_deg, of="the hour's worn time",
                                         numbers=False))
+
+
+def hour_sector_days(ep, form: str = "gravity", *, per_figure: int = 12, ncols: int = 4):
+    """The hourly sector plots of the whole wear (:func:`sector_multiples`), day by day
+    (:func:`eits.posture.hours_by_day`): each day's hours in figures of ``per_figure``
+    (12 fit a printed page), ALL on one colour scale, the largest coloured cell of every
+    hour of the wear (:func:`sector_max_pct`), so that day 1 and day 5 compare. With more
+    than one day each day's first figure is titled with the day. Yields the figures in
+    order (one open at a time)."""
+    from eits.posture import hours_by_day
+
+    col = "direction_deg" if form == "gravity" else "thesis_direction_deg"
+    by_day = hours_by_day(ep)
+    every = [w for hours in by_day.values() for w in hours]
+    top = sector_max_pct([(w, ep.window(w)[col], ep.window(w)["tilt_deg"], form)
+                          for w in every], ep.params.sectors, ep.params.rings_deg)
+    for day, hours in by_day.items():
+        for i in range(0, len(hours), per_figure):
+            part = hours[i:i + per_figure]
+            start = (ep.surgery_end + pd.Timedelta(hours=int(part[0][5:])))
+            title = (f"Day {day} of wear: hours {part[0][5:]}-{int(part[-1][5:]) + 1} since "
+                     f"the end of surgery, from {start:%d %b %H:%M}"
+                     if len(by_day) > 1 else "")
+            yield sector_multiples(ep, part, form, ncols, vmax_pct=top, suptitle=title)
 
 
 #: Shading of the epochs that are not counted (status of :mod:`eits.epochs`) on the timeline.
@@ -425,7 +449,8 @@ def tilt_timeline(ep, thresholds=(15, 30, 45, 60, 90)) -> plt.Figure:
     ax.set_ylim(0, top)
     ax.set_xlim(h[0], h[-1] + ep_h)
     span = h[-1] - h[0]
-    ax.xaxis.set_major_locator(MultipleLocator(2 if span > 12 else 1 if span > 3 else 0.25))
+    ax.xaxis.set_major_locator(MultipleLocator(6 if span > 60 else 4 if span > 30 else 2
+                                               if span > 12 else 1 if span > 3 else 0.25))
     ax.set_xlabel("hours since the end of surgery")
     ax.set_ylabel("tilt from supine (deg)")
     t0 = ep.surgery_end

@@ -114,11 +114,12 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     """The report's index.html, the page a clinician opens (read in a minute).
 
     From the top: the patient facts (simulated or not, operated eye, end of surgery, the
-    removal and where it comes from), the headline figure, warnings; where the head
+    removal and where it comes from), the headline figure, for more than one day of wear
+    which days and hours met the regimen (:func:`_by_day`), warnings; where the head
     pointed (the gravity-form sector plot in % of worn time, a sentence reading it, the
     graft-support table of the operated eye); when it strayed (the longest deviation
-    episodes); the 24 h timeline; the compliance figures and data quality; links to every
-    page and to the sensor's calibration report; a short provenance.
+    episodes); the timeline of the whole wear; the compliance figures and data quality;
+    links to every page and to the sensor's calibration report; a short provenance.
 
     Parameters
     ----------
@@ -149,7 +150,13 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     graft = wording.graft_table(ep, eye=getattr(entry, "operated_eye", None))
     eps = wording.episodes_table(ep, longest=top_episodes)
     timeline = _png(plots.tilt_timeline(ep), dpi=80)
-    regimen_line, days, trend = _regimen_parts(res, ep, summary)
+    from eits import regimen as rg
+
+    reg = res.regimen()
+    hours = rg.hours_table(ep, reg)
+    days = rg.days_table(ep, reg, hours)
+    regimen_line, days_html, trend = _regimen_parts(reg, days, ep, summary)
+    by_day = _by_day(reg, hours, days, summary) if len(days) > 1 else None
     head = [
         (f"within {s['headline_deg']:g} deg of supine, all", f"{s['compliance_all_pct']:.1f} %"),
         ("first 3 h", f"{s['compliance_first_pct']:.1f} %"),
@@ -210,7 +217,9 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
         graft=Markup(_table(graft)) if graft is not None else None,
         n_episodes=len(eps), episodes=Markup(_table(eps)), timeline=timeline,
         headline=Markup(_table(head)), quality=Markup(_table(quality)),
-        regimen_line=regimen_line, days=Markup(days), trend=trend,
+        regimen_line=regimen_line, days=Markup(days_html), trend=trend, by_day=by_day,
+        timeline_title=("Tilt over 24 hours" if len(days) <= 1 else
+                        f"Tilt over the whole wear ({len(days)} days)"),
         links=[*links.items(), sensor_link,
                *([] if res.has_gyroscope else [(NO_GYRO_PAGES, None)])],
         provenance=Markup(_table(prov, cls="prov")),
@@ -219,15 +228,28 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     return sanitise_page(page)
 
 
-def _regimen_parts(res, ep, summary: dict) -> tuple[str, str, str | None]:
-    """The index's regimen section: one line against the prescription, a table of each day
-    (:func:`eits.regimen.days_table`) and, for more than one day, the trend figure
-    (:func:`eits.plots.days.regimen_trend`)."""
-    from eits import regimen as rg
+def _by_day(reg, hours: pd.DataFrame, days: pd.DataFrame, summary: dict) -> dict:
+    """The first screen's answer for more than one day, "which days and hours met the
+    regimen": the per-day line (:func:`eits.wording.days_line`), how much of the
+    prescribed time was recorded (:func:`eits.wording.recorded_line`) and the day x hour
+    grid (:func:`eits.plots.days.regimen_grid`) with its text alternative."""
+    from eits import wording
+    from eits.plots.days import regimen_grid
+
+    line = wording.days_line(days)
+    return {"regimen": reg.describe(), "line": line,
+            "recorded": wording.recorded_line(summary),
+            "grid": _png(regimen_grid(hours, days, reg), dpi=96),
+            "alt": "grid of the prescribed hours, one row per day of wear, each hour met, "
+                   f"not met, undetermined or not recorded: {line}"}
+
+
+def _regimen_parts(reg, days: pd.DataFrame, ep, summary: dict) -> tuple[str, str, str | None]:
+    """The index's regimen section: one line against the prescription ``reg``, a table of
+    each day (``days``, :func:`eits.regimen.days_table`) and, for more than one day, the
+    trend figure (:func:`eits.plots.days.regimen_trend`)."""
     from eits.plots.days import regimen_trend
 
-    reg = res.regimen()
-    days = rg.days_table(ep, reg)
     s = Shown(summary)
     partly = int(summary["regimen_hours_undetermined"] + summary["regimen_hours_not_recorded"])
     line = (f"Prescribed: {reg.describe()}. {s['regimen_hours_met']} of "
@@ -246,7 +268,7 @@ def _regimen_parts(res, ep, summary: dict) -> tuple[str, str, str | None]:
         "episodes": days["episodes"].to_numpy()},
         index=pd.Index([f"day {d}" for d in days["day"]], name="day"))
     trend = _png(regimen_trend(ep, reg, days), dpi=80) if len(days) > 1 else None
-    return line, _table(shown.fillna("n/a")), trend
+    return line, _table(shown.astype(object).fillna("n/a")), trend
 
 
 def _template(name: str):

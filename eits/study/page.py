@@ -39,6 +39,39 @@ def cohort_hourly(hourlies: dict[str, pd.DataFrame], headline_deg: float = 30.0,
                          "patients": n}, index=frame.index)
 
 
+def day_matrix(table: pd.DataFrame, name: str = "within_regimen_pct") -> pd.DataFrame:
+    """One row per patient with a report, one column per day of wear (1, 2, ...): the
+    per-day column ``name`` of ``patients.csv`` (:data:`~eits.study.settings.DAY_COLUMNS`);
+    empty (no column) when no patient has a day column."""
+    from eits.study.settings import day_of_column
+
+    ok = table[table["status"] == "ok"] if "status" in table else table
+    cols = {day_of_column(c)[0]: c for c in table.columns
+            if day_of_column(c) and day_of_column(c)[1] == name}
+    return pd.DataFrame({k: pd.to_numeric(ok[cols[k]], errors="coerce").to_numpy(float)
+                         for k in sorted(cols)}, index=ok["patient"].to_numpy())
+
+
+def cohort_days(table: pd.DataFrame) -> pd.DataFrame:
+    """The cohort's compliance per day of wear (``day_<k>_within_regimen_pct`` of
+    ``patients.csv``): over the patients with recorded time in day k, the median, 25th
+    and 75th percentiles and their number; index: day 1 .. N. Empty (no rows) unless some
+    patient has more than one day: a one-day cohort has nothing to show per day."""
+    m = day_matrix(table)
+    columns = ["median (%)", "p25 (%)", "p75 (%)", "patients"]
+    if m.shape[1] < 2 or not np.isfinite(m.iloc[:, 1:].to_numpy()).any():
+        return pd.DataFrame(columns=columns, index=pd.RangeIndex(0, name="day"))
+    vals = m.to_numpy(float)
+    n = np.isfinite(vals).sum(axis=0)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a day with no patient
+        q = np.nanpercentile(vals, [25, 50, 75], axis=0)
+    return pd.DataFrame({"median (%)": q[1], "p25 (%)": q[0], "p75 (%)": q[2],
+                         "patients": n}, index=pd.Index(m.columns, name="day"))
+
+
 def outcome_groups(table: pd.DataFrame, outcome: str = "graft_detachment") -> pd.DataFrame:
     """Compliance by outcome group (descriptive, no test): for each value of
     ``study_<outcome>`` (or ``cov_<name>``), named by its meaning ("graft detached: yes",
@@ -118,6 +151,7 @@ class Cohort:
     headline_deg: float = 30.0
     simulated: str = ""  # the page's first sentence when recordings are simulated
     characteristics: pd.DataFrame = field(default_factory=pd.DataFrame)  # Table 1's
+    days: pd.DataFrame = field(default_factory=pd.DataFrame)  # per day (cohort_days)
 
 
 def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
@@ -148,7 +182,8 @@ def load_cohort(study_dir: str | os.PathLike, reports_dir: str | os.PathLike,
                   outcome=outcome_groups(table, p.outcome), provenance=prov, params=p,
                   headline_deg=headline, simulated=simulated_text(reg),
                   characteristics=characteristics(
-                      table, {pid: e.operated_eye for pid, e in reg.patients.items()}))
+                      table, {pid: e.operated_eye for pid, e in reg.patients.items()}),
+                  days=cohort_days(table))
 
 
 def simulated_text(registry) -> str:
@@ -204,6 +239,32 @@ def fig_hourly(hourly: pd.DataFrame, headline_deg: float = 30.0):
     ax.set_ylabel(f"% within {headline_deg:g} deg")
     ax.legend(loc="lower left", bbox_to_anchor=(0, 1.0), ncol=2, fontsize=8, frameon=False)
     fig.suptitle("Cohort compliance per hour", fontsize=11)
+    return fig
+
+
+def fig_days(table: pd.DataFrame, days: pd.DataFrame):
+    """The cohort day by day: each patient's % of the day's recorded time within the
+    regimen's angle (a thin grey line, ``patients.csv`` ``day_<k>_within_regimen_pct``),
+    the median over patients and the interquartile band (``days``,
+    :func:`cohort_days`), the number of patients of each day under its label."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 3.4), layout="constrained")
+    m = day_matrix(table)
+    x = days.index.to_numpy()
+    for pid, row in m.iterrows():
+        ax.plot(m.columns, row.to_numpy(float), "-", color="0.6", lw=0.8, alpha=0.7,
+                label="one patient" if pid == m.index[0] else None)
+    ax.fill_between(x, days["p25 (%)"], days["p75 (%)"], alpha=0.3, color="#3b75af",
+                    label="interquartile range")
+    ax.plot(x, days["median (%)"], "o-", color="#3b75af", label="median")
+    ax.set_xticks(x, [f"day {k}\n(n = {n})" for k, n in zip(x, days["patients"],
+                                                              strict=True)])
+    ax.set_xlim(x[0] - 0.3, x[-1] + 0.3)
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("% of the day's recorded time\nwithin the regimen's angle")
+    ax.legend(loc="lower left", bbox_to_anchor=(0, 1.0), ncol=3, fontsize=8, frameon=False)
+    fig.suptitle("Cohort compliance per day of wear", fontsize=11)
     return fig
 
 

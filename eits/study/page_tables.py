@@ -141,22 +141,24 @@ def _short_method(v) -> str:
 
 # =========================================================================== tables
 def patient_table(table: pd.DataFrame, columns, name: str, title: str, *,
-                  summary: pd.Series | None = None) -> PageTable:
-    """The ``columns`` of ``table`` (one row per patient) under their :data:`LABELS`, the
-    patient linked to its report, closed by the cohort's median [IQR] and n of each number
-    column over the rows where ``summary`` is true (default: the patients with a report)."""
+                  summary: pd.Series | None = None, labels: dict | None = None) -> PageTable:
+    """The ``columns`` of ``table`` (one row per patient) under their :data:`LABELS` (and
+    ``labels``, the same form, for columns made per run), the patient linked to its
+    report, closed by the cohort's median [IQR] and n of each number column over the rows
+    where ``summary`` is true (default: the patients with a report)."""
+    lab = {**LABELS, **(labels or {})}
     cols = [c for c in columns if c in table]
-    frame = pd.DataFrame({LABELS[c][0]: [cell(v, LABELS[c][1]) for v in table[c]]
+    frame = pd.DataFrame({lab[c][0]: [cell(v, lab[c][1]) for v in table[c]]
                           for c in cols})
     if summary is None:
         summary = table["status"] == "ok" if "status" in table else pd.Series(True, table.index)
-    numbers = [c for c in cols if isinstance(LABELS[c][1], int)]
-    med = {LABELS[c][0]: median_iqr(table.loc[summary.to_numpy(), c], LABELS[c][1])
+    numbers = [c for c in cols if isinstance(lab[c][1], int)]
+    med = {lab[c][0]: median_iqr(table.loc[summary.to_numpy(), c], lab[c][1])
            for c in numbers}
-    n = {LABELS[c][0]: str(int(pd.to_numeric(table.loc[summary.to_numpy(), c],
+    n = {lab[c][0]: str(int(pd.to_numeric(table.loc[summary.to_numpy(), c],
                                              errors="coerce").notna().sum()))
          for c in numbers}
-    first = LABELS[cols[0]][0]
+    first = lab[cols[0]][0]
     foot = pd.DataFrame([{h: "" for h in frame.columns} | {first: MEDIAN_IQR} | med,
                          {h: "" for h in frame.columns} | {first: N_ROW} | n],
                         columns=frame.columns)
@@ -165,8 +167,8 @@ def patient_table(table: pd.DataFrame, columns, name: str, title: str, *,
         links[first] = [r if isinstance(r, str) and r else None for r in table["report"]]
         links[first] += [None, None]
     return PageTable(name, title, pd.concat([frame, foot], ignore_index=True), foot=2,
-                     links=links, num=tuple(LABELS[c][0] for c in numbers),
-                     long=tuple(LABELS[c][0] for c in cols if c == "issues"))
+                     links=links, num=tuple(lab[c][0] for c in numbers),
+                     long=tuple(lab[c][0] for c in cols if c == "issues"))
 
 
 #: The columns of the page's patient tables, each a table that fits a laptop and A4.
@@ -209,6 +211,24 @@ def compliance_table(table: pd.DataFrame) -> PageTable:
 
 def movement_table(table: pd.DataFrame) -> PageTable:
     return patient_table(table, MOVEMENT_SHOWN, "movement", "Episodes and movement")
+
+
+def daily_table(table: pd.DataFrame) -> PageTable:
+    """Each patient day by day: the days recorded, prescribed and met, then per day of
+    wear the % of its recorded time within the regimen's angle and its prescribed hours
+    met (``patients.csv`` ``day_<k>_...``, :data:`~eits.study.settings.DAY_COLUMNS`)."""
+    from eits.study.settings import DAY_COLUMNS, WEAR_DAYS, day_of_column
+
+    per_day = sorted((c for c in table.columns if day_of_column(c)),
+                     key=lambda c: (day_of_column(c)[0],
+                                    list(DAY_COLUMNS).index(day_of_column(c)[1])))
+    labels = {}
+    for c in per_day:
+        k, name = day_of_column(c)
+        header, digits = DAY_COLUMNS[name]
+        labels[c] = (f"day {k} {header}", digits)
+    return patient_table(table, ["patient", WEAR_DAYS, "regimen_days", "regimen_days_met",
+                                 *per_day], "daily", "Compliance day by day", labels=labels)
 
 
 #: How Table 1 names the registry's values of ``sex``.
@@ -309,13 +329,17 @@ def parameters_table(prov: dict) -> PageTable:
 
 def page_tables(c) -> dict[str, PageTable]:
     """Every table of the study page, by name (their CSV files are
-    :data:`~eits.study.settings.TABLE_FILES`, in this order), from the cohort ``c``
+    :data:`~eits.study.settings.TABLE_FILES`, in this order, with
+    :data:`~eits.study.settings.DAILY_TABLE_FILE` after the hourly one for more than one
+    day of wear), from the cohort ``c``
     (:func:`eits.study.page.load_cohort`)."""
     t = c.table
     out = [characteristics_table(c.characteristics, t, c.params.outcome),
            quality_table(c.quality), calibration_table(t), compliance_table(t),
            movement_table(t), hourly_table(c.hourly), outcome_table(t, c.params.outcome),
            provenance_table(c.provenance), parameters_table(c.provenance)]
+    if len(c.days):  # more than one day of wear (DAILY_TABLE_FILE)
+        out.insert(6, daily_table(t))
     return {p.name: p for p in out}
 
 

@@ -10,8 +10,12 @@ from dataclasses import dataclass
 TABLE_FILES = ("characteristics.csv", "quality.csv", "calibration.csv", "compliance.csv",
                "movement.csv", "hourly.csv", "outcome.csv", "provenance.csv",
                "parameters.csv")
+#: The study page's day-by-day table, written (and shown) only when a patient has more than
+#: one day of wear (:func:`eits.study.page.cohort_days`).
+DAILY_TABLE_FILE = "daily.csv"
 #: Files a study run writes into ``reports/study/``, each recorded in the folder's manifest
-#: (group :data:`OWNED`); only those are ever replaced or deleted.
+#: (group :data:`OWNED`), and :data:`DAILY_TABLE_FILE` for more than one day of wear; only
+#: those are ever replaced or deleted.
 STUDY_FILES = ("index.html", "patients.csv", "failed.json", "provenance.json",
                ".eits-study", *TABLE_FILES)
 OWNED = "study"
@@ -35,6 +39,28 @@ SUMMARY_COLUMNS = (
     "removal_source", "regimen", "regimen_recorded_pct", "regimen_hours_met",
     "regimen_hours_not_met", "regimen_days", "regimen_days_met", "regimen_excess_min",
 )
+#: Per-day columns of ``patients.csv``, ``day_<k>_<name>`` for each day of wear k (from
+#: 1) of :func:`eits.regimen.days_table`, with their page header: the share of the day's
+#: recorded time within the regimen's angle and the prescribed hours met.
+DAY_COLUMNS = {"within_regimen_pct": ("within the regimen (%)", 1),
+               "hours_met": ("hours met (n)", 0)}
+#: The number of days of wear with recorded time, ``patients.csv`` column ``wear_days``.
+WEAR_DAYS = "wear_days"
+
+
+def day_column(day: int, name: str) -> str:
+    """The ``patients.csv`` column of day ``day`` (from 1) of :data:`DAY_COLUMNS` ``name``:
+    ``day_2_within_regimen_pct``."""
+    return f"day_{day}_{name}"
+
+
+def day_of_column(column: str) -> tuple[int, str] | None:
+    """(day, name) of a per-day column (:func:`day_column`), None for another column."""
+    head, _, rest = column.partition("_")
+    k, _, name = rest.partition("_")
+    return (int(k), name) if head == "day" and k.isdigit() and name in DAY_COLUMNS else None
+
+
 #: Columns of ``patients.csv`` copied from each patient's ``quality.json`` (same name).
 QUALITY_COLUMNS = ("calibrated", "calibration_gyr_method", "calibration_acc_method",
                    "drift_model", "drift_fallbacks", "protocol_mismatch", "warnings_count")
@@ -68,6 +94,8 @@ LABELS = {
     "protocol_mismatch": ("differs from the protocol", "text"),
     "study_graft_detachment": ("graft detached", "yes/no"),
     "study_rebubbling": ("rebubbled", "yes/no"),
+    "regimen_days_met": ("days met (n)", 0), "regimen_days": ("days prescribed (n)", 0),
+    WEAR_DAYS: ("days recorded (n)", 0),
 }
 #: How an outcome reads in a group's name ("graft detached: yes"); another key reads as
 #: its name with spaces.

@@ -11,7 +11,16 @@ import numpy as np
 import pandas as pd
 
 from eits import exports
-from eits.study.settings import OUTCOME_KEYS, QUALITY_COLUMNS, SUMMARY_COLUMNS, StudyParams
+from eits.study.settings import (
+    DAY_COLUMNS,
+    OUTCOME_KEYS,
+    QUALITY_COLUMNS,
+    SUMMARY_COLUMNS,
+    WEAR_DAYS,
+    StudyParams,
+    day_column,
+    day_of_column,
+)
 
 
 def _registry(registry=None):
@@ -69,7 +78,7 @@ def patient_row(pid: str, reports_dir: Path, registry, key: str | None = None) -
             raise FileNotFoundError(f"{pid}: no report ({registry.relative(folder)}/"
                                     "summary.json)")
         key = s.get("key")
-    from eits import posture
+    from eits import posture, regimen
 
     res = _stored(pid, key, registry)
     ep = res.posture()
@@ -99,8 +108,20 @@ def patient_row(pid: str, reports_dir: Path, registry, key: str | None = None) -
     row["upright_min"] = float(hr["upright_min"].sum()) if len(hr) else 0.0
     q = ex["quality"] or {}
     row.update({c: q.get(c) for c in QUALITY_COLUMNS})
+    row.update(day_values(regimen.days_table(ep, res.regimen())))
     row["key"] = key
     return {k: posture.json_safe(v) for k, v in row.items()}
+
+
+def day_values(days: pd.DataFrame) -> dict:
+    """A patient's per-day columns (:data:`~eits.study.settings.DAY_COLUMNS`, one set per
+    day of :func:`eits.regimen.days_table`) and its days with recorded time
+    (``wear_days``)."""
+    out = {WEAR_DAYS: int((days["recorded_h"] > 0).sum())}
+    for r in days.to_dict("records"):
+        for name in DAY_COLUMNS:
+            out[day_column(int(r["day"]), name)] = r[name]
+    return out
 
 
 #: The first columns of the study table, in order (the rest follow).
@@ -139,9 +160,12 @@ def patients_table(registry=None, reports_dir: str | os.PathLike | None = None, 
         for k, v in (study.get("covariates") or {}).items():
             row[f"cov_{k}"] = v
         rows.append(row)
+    per_day = sorted({c for r in rows for c in r if day_of_column(c)},
+                     key=lambda c: (day_of_column(c)[0], list(DAY_COLUMNS).index(
+                         day_of_column(c)[1])))
     cols = [*LEAD_COLUMNS, *SUMMARY_COLUMNS, "removal_hours_since_surgery",
             "episodes_longest_start", "episodes_longest_hours_since_surgery", "upright_min",
-            *QUALITY_COLUMNS, "key",
+            WEAR_DAYS, *per_day, *QUALITY_COLUMNS, "key",
             "recording_sha256", *(f"study_{k}" for k in OUTCOME_KEYS)]
     extra = sorted({c for r in rows for c in r} - set(cols))
     return _typed_columns(pd.DataFrame(rows, columns=[*cols, *extra]))

@@ -131,6 +131,18 @@ def test_index_has_the_sector_plot_graft_table_and_deviations(report):
                      text)
 
 
+def test_a_one_day_report_keeps_its_sections_and_has_no_day_rows(report):
+    _, pages = report
+    index, page04 = soup(pages["index"]), soup(pages["04_head_posture"])
+    assert index.find("section", class_="days") is None  # one day: the headline says it
+    for h in ("Compliance: % of worn time within each angle of supine", "Tilt over the wear",
+              "Sector plots (gravity form)", "Hour by hour", "Graft support"):
+        assert page04.find(lambda t, h=h: t.name == "h2" and t.get_text().startswith(h)), h
+    assert "One day of wear" in page04.get_text()
+    alts = [img.get("alt", "") for img in page04.find_all("img")]
+    assert not any(a.startswith("Day 1 of wear") for a in alts)  # no day titles for one
+
+
 def test_every_page_of_a_simulated_recording_says_simulated(report):
     _, pages = report
     for name, html in pages.items():

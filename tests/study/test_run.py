@@ -125,7 +125,8 @@ def test_every_study_column_is_documented(sim_study):
     cols = pd.read_csv(root / "reports" / "study" / "patients.csv").columns
     names = documented("Study table")
     missing = [c for c in cols if c not in names
-               and not (c.startswith("cov_") and "cov_NAME" in names)]
+               and not (c.startswith("cov_") and "cov_NAME" in names)
+               and re.sub(r"^day_\d+_", "day_N_", c) not in names]
     assert not missing, f"docs/exports.md 'Study table' lacks {missing}"
 
 
