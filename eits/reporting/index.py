@@ -218,8 +218,8 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
         n_episodes=len(eps), episodes=Markup(_table(eps)), timeline=timeline,
         headline=Markup(_table(head)), quality=Markup(_table(quality)),
         regimen_line=regimen_line, days=Markup(days_html), trend=trend, by_day=by_day,
-        timeline_title=("Tilt over 24 hours" if len(days) <= 1 else
-                        f"Tilt over the whole wear ({len(days)} days)"),
+        timeline_title=("Tilt over 24 hours" if len(days) <= 1 else "Tilt over the whole "
+                        f"wear ({int((days['recorded_h'] > 0).sum())} days recorded)"),
         links=[*links.items(), sensor_link,
                *([] if res.has_gyroscope else [(NO_GYRO_PAGES, None)])],
         provenance=Markup(_table(prov, cls="prov")),
