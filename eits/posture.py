@@ -369,8 +369,27 @@ class Epochs:
     @property
     def windows(self) -> list[str]:
         """Names of the main windows (the keys of :func:`windows`)."""
-        fh = self.params.first_hours
-        return ["all", f"first {fh:g} h", f"hours {fh:g}-24", "day", "night"]
+        return ["all", self.first_window, self.rest_window, "day", "night"]
+
+    @property
+    def first_window(self) -> str:
+        """The name of the first hours' window: "first 3 h"."""
+        return f"first {self.params.first_hours:g} h"
+
+    @property
+    def rest_window(self) -> str:
+        """The name of the window from the first hours to the removal: "hours 3-24" as in
+        the thesis when the removal is at most 24 h after surgery, else up to the
+        removal's hour ("hours 3-120" for 5 days), so the name says what it covers."""
+        end_h = self.removal_h
+        end = 24 if not np.isfinite(end_h) or end_h <= 24 + 1e-6 else int(np.ceil(end_h - 1e-6))
+        return f"hours {self.params.first_hours:g}-{end}"
+
+    @property
+    def removal_h(self) -> float:
+        """Hours from the end of surgery to the removal (inf without one)."""
+        return ((self.removal - self.surgery_end).total_seconds() / 3600
+                if self.removal is not None else float("inf"))
 
 
 # =========================================================================== the windows
@@ -384,7 +403,8 @@ def windows(ep: Epochs, hours: bool = False) -> dict[str, np.ndarray]:
 
     All windows count from the end of surgery and hold only ``included`` epochs (worn and
     valid): "all" = the worn window; "first 3 h" = [surgery end, + ``first_hours``);
-    "hours 3-24" = [+ ``first_hours``, removal); "day" / "night" by clock time
+    "hours 3-24" = [+ ``first_hours``, removal) (:attr:`Epochs.rest_window`: "hours 3-120"
+    for a removal at 120 h); "day" / "night" by clock time
     (the entry's night) inside the worn window; with ``hours``, also "hour k" =
     [surgery end + k h, + (k + 1) h) for every hour up to the removal.
     """
@@ -392,11 +412,10 @@ def windows(ep: Epochs, hours: bool = False) -> dict[str, np.ndarray]:
     fh = ep.params.first_hours
     inc = d["included"].to_numpy(bool)
     h = d["hours_since_surgery"].to_numpy()
-    rem_h = (ep.removal - ep.surgery_end).total_seconds() / 3600 if ep.removal is not None \
-        else np.inf
+    rem_h = ep.removal_h
     night = d["night"].to_numpy(bool)
-    out = {"all": inc.copy(), f"first {fh:g} h": inc & (h >= 0) & (h < fh),
-           f"hours {fh:g}-24": inc & (h >= fh) & (h < rem_h),
+    out = {"all": inc.copy(), ep.first_window: inc & (h >= 0) & (h < fh),
+           ep.rest_window: inc & (h >= fh) & (h < rem_h),
            "day": inc & ~night, "night": inc & night}
     if hours and len(h):
         last = min(rem_h, float(np.nanmax(h)) + 1e-9)
@@ -697,7 +716,7 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
     """
     p = ep.params
     comp = compliance(ep)
-    fh = f"first {p.first_hours:g} h"
+    fh = ep.first_window
     key = within_column(p.headline_deg)
     d = ep.window("all")
     eps = episodes(ep)
@@ -708,7 +727,7 @@ def summary(ep: Epochs, qc: dict | None = None, *, gaps: pd.DataFrame | None = N
         "headline_deg": p.headline_deg,
         "compliance_all_pct": comp.loc["all", key],
         "compliance_first_pct": comp.loc[fh, key],
-        "compliance_rest_pct": comp.loc[f"hours {p.first_hours:g}-24", key],
+        "compliance_rest_pct": comp.loc[ep.rest_window, key],
         "compliance_day_pct": comp.loc["day", key],
         "compliance_night_pct": comp.loc["night", key],
         "tilt_median_deg": float(d["tilt_deg"].median()) if len(d) else None,

@@ -97,6 +97,23 @@ def synthetic_epochs(hours=24, start="2026-03-02 11:30:00", table=None, **kw):
     return posture.Epochs.from_table(df, start, eye="right", **kw)
 
 
+def test_the_rest_window_is_named_by_what_it_covers():
+    """The window after the first hours runs to the removal: 'hours 3-24' for a day's
+    wear as in the thesis, 'hours 3-50' when the sensor came off at 50 h (not a name that
+    says 24 h over two days)."""
+    start = "2026-03-02 11:30:00"
+    two = synthetic_epochs(hours=52, removed=pd.Timestamp(start) + pd.Timedelta(hours=50))
+    assert two.rest_window == "hours 3-50"
+    comp = posture.compliance(two)
+    assert "hours 3-50" in comp.index and "hours 3-24" not in comp.index
+    rest = posture.windows(two)["hours 3-50"]
+    h = two.df["hours_since_surgery"].to_numpy()
+    assert rest.sum() > 0 and h[rest].max() > 49 and h[rest].min() >= 3
+    assert posture.summary(two)["compliance_rest_pct"] == comp.loc["hours 3-50",
+                                                                   "within_30_deg_pct"]
+    assert synthetic_epochs().rest_window == "hours 3-24"
+
+
 def test_compliance_episodes_hourly_and_summary():
     ep = synthetic_epochs()
     comp = posture.compliance(ep)

@@ -159,8 +159,8 @@ def build_index(res, summary: dict, links: dict[str, str], run_s: float, *,
     by_day = _by_day(reg, hours, days, summary) if len(days) > 1 else None
     head = [
         (f"within {s['headline_deg']:g} deg of supine, all", f"{s['compliance_all_pct']:.1f} %"),
-        ("first 3 h", f"{s['compliance_first_pct']:.1f} %"),
-        ("hours 3-24", f"{s['compliance_rest_pct']:.1f} %"),
+        (ep.first_window, f"{s['compliance_first_pct']:.1f} %"),
+        (ep.rest_window, f"{s['compliance_rest_pct']:.1f} %"),
         ("day / night", f"{s['compliance_day_pct']:.1f} % / {s['compliance_night_pct']:.1f} %"),
         ("deviation episodes (>= 1 min)", f"{s['episodes']}, {s['episodes_total_min']:.0f} min "
                                           f"in total, longest {s['episodes_longest_min']:.1f} min"),
