@@ -2,12 +2,14 @@
 page ``reports/study/index.html`` with ``reports/study/patients.csv`` (:mod:`eits.study`).
 
 Only reports that are missing or stale (their key differs from the one the pipeline would
-compute now) are built, in parallel over patients (``-j/--jobs``, processes); a patient
-whose report fails is a row of the table with its error, and the study goes on.
+compute now) are built, in parallel over patients (``-j/--jobs``, processes, or the
+workers of a Dask cluster with ``--scheduler``); a patient whose report fails is a row of
+the table with its error, and the study goes on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 
@@ -26,6 +28,7 @@ def cmd_study(args) -> int:
     from eits.config import load_registry
     from eits.params import PipelineParams
     from eits.study import StudyParams, run_study
+    from eits.workers import cluster_executor
 
     t0 = time.perf_counter()
     jobs = _jobs(args.jobs)
@@ -35,8 +38,11 @@ def cmd_study(args) -> int:
     params = StudyParams(jobs=jobs, retry_failed=args.retry_failed,
                          deidentify=args.deidentify)
     progress = False if args.no_progress else None
-    run = run_study(reg, args.out, params, run_params=PipelineParams.from_assignments(args.sets),
-                    progress=progress, log=print)
+    run_params = PipelineParams.from_assignments(args.sets)
+    with (cluster_executor(args.scheduler) if args.scheduler
+          else contextlib.nullcontext()) as executor:
+        run = run_study(reg, args.out, params, run_params=run_params, progress=progress,
+                        log=print, executor=executor)
     counts = run.plan["state"].value_counts().to_dict()
     print("patients: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
     for pid, err in sorted(run.errors.items()):
@@ -55,7 +61,12 @@ def add_cli(sub) -> None:
     s = sub.add_parser("study", help="bring every patient's report up to date and write "
                                      "reports/study/ (index.html, patients.csv)")
     s.add_argument("-j", "--jobs", default="2",
-                   help="patients processed at once, in separate processes (default 2)")
+                   help="patients processed at once, in separate processes (default 2; "
+                        "with --scheduler, the cluster's workers decide)")
+    s.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT|local:N",
+                   help="build the reports on a Dask cluster: a running scheduler's address, "
+                        "or local:N for N worker processes here; its workers must see the "
+                        "study folder at the same path (needs pip install 'eits[cluster]')")
     s.add_argument("--out", default=None,
                    help="reports folder (default: reports/ of the study folder)")
     s.add_argument("--retry-failed", action="store_true",

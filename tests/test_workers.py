@@ -167,3 +167,17 @@ def test_a_page_that_only_reads_never_computes_the_comparison(tmp_path):
     with pytest.raises(RuntimeError, match="was not computed"):
         compare.comparison(res, truth="truth.npz", compute=False)
     assert time.perf_counter() - t0 < 5 and not list(tmp_path.glob("*.lock"))
+
+
+def test_the_cluster_executor_says_in_one_line_what_is_wrong(monkeypatch):
+    """``eits study --scheduler`` (issue 24): a malformed address or a missing extra is one
+    line naming the fix, before any cluster is started."""
+    for bad in ("local:0", "local:two", "local", "host:8786"):
+        with pytest.raises(ValueError, match=rf"^--scheduler {bad}: give "), \
+                workers.cluster_executor(bad):
+            pass
+    monkeypatch.setitem(sys.modules, "distributed", None)  # the extra not installed
+    with pytest.raises(RuntimeError) as err, workers.cluster_executor("local:1"):
+        pass
+    assert str(err.value) == workers.NO_CLUSTER
+    assert "pip install 'eits[cluster]'" in str(err.value) and "\n" not in str(err.value)

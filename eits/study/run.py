@@ -3,6 +3,7 @@ study folder published whole (:func:`run_study`)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -110,31 +111,38 @@ def plan(registry=None, reports_dir: str | os.PathLike | None = None, *,
 
 
 # =========================================================================== running
-def _build_one(pid: str, out_root: str, registry_path: str, run_params=None
+def _build_one(pid: str, out_root: str, registry_path: str, run_params: dict | None = None
                ) -> tuple[str, str | None, float, dict, bool]:
     """Worker: build one patient's report; return (pid, error or None, seconds, the
     report's stage timings, whether another process was building it: never waited for,
-    the patient is left to the next study run)."""
+    the patient is left to the next study run). Plain arguments only (paths, the run
+    parameters as :meth:`~eits.params.PipelineParams.to_dict`), so any executor's worker
+    can take it, on this machine or another that shares the study folder."""
     import warnings
     from types import SimpleNamespace
 
     from eits.config import load_registry
+    from eits.params import PipelineParams
     from eits.reporting import build_patient_report
 
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the report shows them
-            build_patient_report(pid, out_root, params=run_params,
-                                 registry=load_registry(registry_path, check_files=False))
+            out = build_patient_report(
+                pid, out_root, params=None if run_params is None else
+                PipelineParams.from_dict(run_params),
+                registry=load_registry(registry_path, check_files=False))
     except fsutil.Busy as exc:  # built elsewhere now: not waited for, not a failure
         return (pid, f"{one_line(exc)}; run the study again when it ends",
                 time.perf_counter() - t0, {}, True)
     except Exception as exc:  # noqa: BLE001 - reported in the table, the study goes on
         reg = SimpleNamespace(root=Path(registry_path).resolve().parent.parent)
         return pid, _private(one_line(exc), reg), time.perf_counter() - t0, {}, False
-    return (pid, None, time.perf_counter() - t0,
-            dict(getattr(build_patient_report, "last_timings", {})), False)
+    stages = getattr(out, "timings_s", None)  # a report's result, else the last run's
+    if stages is None:
+        stages = getattr(build_patient_report, "last_timings", {})
+    return pid, None, time.perf_counter() - t0, dict(stages), False
 
 
 @dataclass
@@ -154,7 +162,7 @@ class StudyRun:
 
 def run_study(registry=None, out_root: str | os.PathLike | None = None,
               params: StudyParams | None = None, *, run_params=None,
-              progress: bool | None = None, log=None) -> StudyRun:
+              progress: bool | None = None, log=None, executor=None) -> StudyRun:
     """Bring every patient's report up to date, then write ``<out_root>/study/``.
 
     Parameters
@@ -172,6 +180,13 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
         A tqdm bar over patients; by default only on a terminal.
     log : callable, optional
         Called with one line per finished patient (the CLI prints them).
+    executor : concurrent.futures.Executor, optional
+        Where the reports are built, one task per patient (``submit`` and its futures);
+        default :func:`eits.workers.process_pool` of ``params.jobs`` processes. Any other,
+        e.g. :func:`eits.workers.cluster_executor` (``eits study --scheduler``), must
+        have its workers see the study folder at the same path; it is checked once
+        (:func:`eits.workers.check_can_start_pool`) before any patient and left open.
+        The study lock, the plan, the table, the page and publishing stay here.
 
     Returns
     -------
@@ -205,7 +220,8 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
         errors = {r.patient: r.error for r in pl.itertuples() if _is_error(r.error)}
         t1 = time.perf_counter()
         if todo:
-            _build_all(todo, out_root, reg, p.jobs, run, progress, log, run_params)
+            _build_all(todo, out_root, reg, p.jobs, run, progress, log, run_params,
+                       executor)
         errors.update(run.errors)
         run.errors = errors
         run.timings_s["patient reports"] = time.perf_counter() - t1
@@ -308,23 +324,28 @@ def _recover(out_root: Path, patients=()) -> None:
 
 
 def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, log,
-               run_params=None) -> None:
+               run_params=None, executor=None) -> None:
     from tqdm import tqdm
 
-    from eits.workers import process_pool
+    from eits.workers import check_can_start_pool, process_pool
 
     if progress is None:
         progress = sys.stderr.isatty()
+    if executor is not None:  # a cluster that cannot build a report fails here, once
+        executor.submit(check_can_start_pool).result()
     bar = tqdm(total=len(todo), desc="patients", unit="patient", disable=not progress)
-    with process_pool(min(jobs, len(todo))) as pool:  # workers end with this process
-        _collect(pool, todo, out_root, reg, run, bar, log, run_params)
+    with contextlib.ExitStack() as stack:
+        if executor is None:  # workers end with this process
+            executor = stack.enter_context(process_pool(min(jobs, len(todo))))
+        _collect(executor, todo, out_root, reg, run, bar, log, run_params)
     bar.close()
 
 
 def _collect(pool, todo, out_root: Path, reg, run: StudyRun, bar, log, run_params=None
              ) -> None:
     """Submit every patient to the pool and record each result as it comes."""
-    futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path), run_params)
+    rp = None if run_params is None else run_params.to_dict()
+    futures = [pool.submit(_build_one, pid, str(out_root), str(reg.path), rp)
                for pid in todo]
     for f in as_completed(futures):
         pid, err, sec, stages, busy = f.result()

@@ -436,3 +436,46 @@ def test_an_edited_failed_json_is_not_believed(sim_study, tmp_path):
     run = study.run_study(reg, out_root=out, progress=False)
     assert "s01" in run.built and not run.errors
     assert json.loads((out / "study" / "failed.json").read_text()) == {}
+
+
+# --------------------------------------------------------------------------- issue 24
+def test_a_dask_cluster_builds_the_same_study(sim_study, tmp_path, monkeypatch):
+    """Issue 24: the study on a 2-worker Dask LocalCluster (``--scheduler local:2``: worker
+    processes, which share only the study folder with the runner) gives the local run's
+    ``patients.csv``, the failing recording's row included. A copy of the study's data
+    (raw recordings, registry, calibration) without its cache: every report is computed
+    again, on the cluster."""
+    pytest.importorskip("distributed", reason="the optional extra 'cluster' (dask, "
+                        "distributed) is not installed: pip install 'eits[cluster]'")
+    from eits.workers import cluster_executor
+
+    root, _, _, _ = sim_study
+    other = tmp_path / "study"
+    shutil.copytree(root / "data", other / "data", ignore=shutil.ignore_patterns("interim"))
+    reg = load_registry(other / "data" / "patients.toml")
+    monkeypatch.setenv("EITS_REGISTRY", str(reg.path))  # the study page's registry
+    with cluster_executor("local:2") as executor:
+        run = study.run_study(reg, progress=False, executor=executor)
+    assert sorted(run.built) == [f"s{i:02d}" for i in range(1, N + 1)]
+    assert set(run.errors) == {"bad"}
+    local = pd.read_csv(root / "reports" / "study" / "patients.csv")
+    cluster = pd.read_csv(other / "reports" / "study" / "patients.csv")
+    pd.testing.assert_frame_equal(cluster, local)
+
+
+def test_a_cluster_whose_workers_cannot_build_a_report_is_refused_once(sim_study, tmp_path):
+    """Dask's workers are daemonic by default, and a daemonic process cannot start a report's
+    worker process: the study stops before any patient with the fix, and leaves no report
+    and no failure recorded against the patient (issue 24)."""
+    distributed = pytest.importorskip("distributed", reason="the optional extra 'cluster' "
+                                      "(dask, distributed) is not installed")
+    root, _, _, _ = sim_study
+    reg = load_registry(_sub_registry(root, "daemonic.toml", ["s01"]))
+    out = tmp_path / "reports"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client, \
+            pytest.raises(RuntimeError, match="DASK_DISTRIBUTED__WORKER__DAEMON=False"):
+        study.run_study(reg, out_root=out, progress=False,
+                        executor=client.get_executor(pure=False))
+    assert not (out / "s01").exists() and not (out / "study").exists()
