@@ -184,8 +184,9 @@ def run_study(registry=None, out_root: str | os.PathLike | None = None,
         Where the reports are built, one task per patient (``submit`` and its futures);
         default :func:`eits.workers.process_pool` of ``params.jobs`` processes. Any other,
         e.g. :func:`eits.workers.cluster_executor` (``eits study --scheduler``), must
-        have its workers see the study folder at the same path; it is checked once
-        (:func:`eits.workers.check_can_start_pool`) before any patient and left open.
+        have its workers see the study folder at the same path and run one report per
+        process (not a thread pool); it is checked once (:func:`_check_worker`) before
+        any patient and left open.
         The study lock, the plan, the table, the page and publishing stay here.
 
     Returns
@@ -327,18 +328,40 @@ def _build_all(todo, out_root: Path, reg, jobs: int, run: StudyRun, progress, lo
                run_params=None, executor=None) -> None:
     from tqdm import tqdm
 
-    from eits.workers import check_can_start_pool, process_pool
+    from eits.workers import process_pool
 
     if progress is None:
         progress = sys.stderr.isatty()
     if executor is not None:  # a cluster that cannot build a report fails here, once
-        executor.submit(check_can_start_pool).result()
+        executor.submit(_check_worker).result()
     bar = tqdm(total=len(todo), desc="patients", unit="patient", disable=not progress)
     with contextlib.ExitStack() as stack:
         if executor is None:  # workers end with this process
             executor = stack.enter_context(process_pool(min(jobs, len(todo))))
         _collect(executor, todo, out_root, reg, run, bar, log, run_params)
     bar.close()
+
+
+def _check_worker() -> None:
+    """Run once on a given executor before any patient: RuntimeError (one line) where its
+    worker cannot build reports as the local pool's do: a daemonic process
+    (:func:`eits.workers.check_can_start_pool`), or a Dask worker of more than one thread.
+    Two reports in one process share Python's warnings filters, so one report counts the
+    other's warnings or loses its own (a 3-patient study on two threads gave one patient
+    ``warnings_count`` 2, not 3)."""
+    from eits.workers import check_can_start_pool
+
+    check_can_start_pool()
+    try:
+        from distributed import get_worker
+
+        threads = get_worker().state.nthreads
+    except (ImportError, ValueError):  # not a Dask worker
+        return
+    if threads > 1:
+        raise RuntimeError(f"this Dask worker runs {threads} threads, and two reports in one "
+                           "process mix their warnings: start the workers with one thread "
+                           "each (dask worker --nthreads 1; SLURMCluster(cores=1, processes=1))")
 
 
 def _collect(pool, todo, out_root: Path, reg, run: StudyRun, bar, log, run_params=None

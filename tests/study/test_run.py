@@ -463,19 +463,23 @@ def test_a_dask_cluster_builds_the_same_study(sim_study, tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(cluster, local)
 
 
-def test_a_cluster_whose_workers_cannot_build_a_report_is_refused_once(sim_study, tmp_path):
-    """Dask's workers are daemonic by default, and a daemonic process cannot start a report's
-    worker process: the study stops before any patient with the fix, and leaves no report
-    and no failure recorded against the patient (issue 24)."""
+@pytest.mark.parametrize(("processes", "threads", "fix"), [
+    (True, 1, "DASK_DISTRIBUTED__WORKER__DAEMON=False"),  # Dask's default: daemonic
+    (False, 2, "one thread each")])
+def test_a_cluster_whose_workers_cannot_build_a_report_is_refused_once(
+        sim_study, tmp_path, processes, threads, fix):
+    """Issue 24: a Dask worker that would build a report wrongly is refused before any
+    patient, with the fix: a daemonic one (Dask's default) cannot start a report's worker
+    process; one of two threads would mix two reports' warnings. No report and no failure
+    recorded against the patient (the next run builds it)."""
     distributed = pytest.importorskip("distributed", reason="the optional extra 'cluster' "
                                       "(dask, distributed) is not installed")
     root, _, _, _ = sim_study
-    reg = load_registry(_sub_registry(root, "daemonic.toml", ["s01"]))
+    reg = load_registry(_sub_registry(root, "refused.toml", ["s01"]))
     out = tmp_path / "reports"
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=threads, processes=processes,
                                   dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client, \
-            pytest.raises(RuntimeError, match="DASK_DISTRIBUTED__WORKER__DAEMON=False"):
+            distributed.Client(cluster) as client, pytest.raises(RuntimeError, match=fix):
         study.run_study(reg, out_root=out, progress=False,
                         executor=client.get_executor(pure=False))
     assert not (out / "s01").exists() and not (out / "study").exists()
