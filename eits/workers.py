@@ -49,8 +49,9 @@ NO_CLUSTER = ("the Dask scheduler needs the optional extra 'cluster': "
 def check_can_start_pool() -> None:
     """Raise RuntimeError (one line) where :func:`process_pool` cannot start: in a daemonic
     process, which may have no children, such as a Dask worker started with
-    ``distributed.worker.daemon`` true (Dask's default). A study sends this to its
-    executor once before any patient, so such a cluster fails the run, not each report."""
+    ``distributed.worker.daemon`` true (Dask's default). A study checks its executor's
+    worker with it once before any patient, so such a cluster fails the run, not each
+    report."""
     if mp.current_process().daemon:
         raise RuntimeError("this worker is a daemonic process (as Dask's are by default), "
                            "which cannot start a report's worker process: start the Dask "
