@@ -21,13 +21,14 @@
 # %% tags=["parameters"]
 study_dir = "reports/study"  # folder with patients.csv and provenance.json (set by eits study)
 reports_dir = "reports"  # the reports folder holding each patient's reports/<id>/
+registry = ""  # the study's registry (set by eits study; empty: data/patients.toml)
 
 # %%
 from IPython.display import HTML, Markdown, display
 
 from eits.study import page, page_tables
 
-c = page.load_cohort(study_dir, reports_dir)
+c = page.load_cohort(study_dir, reports_dir, registry=registry or None)
 tables = page_tables.page_tables(c)
 page_tables.write_tables(tables, study_dir)
 display(HTML(page.header_html(c.simulated)))

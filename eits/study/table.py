@@ -24,11 +24,13 @@ from eits.study.settings import (
 
 
 def _registry(registry=None):
-    """The registry given, else the default one; files are not checked on load (a missing
-    recording is that patient's error, not the study's)."""
+    """The registry given (loaded, or its path), else the default one; files are not
+    checked on load (a missing recording is that patient's error, not the study's)."""
     from eits.config import load_registry
 
-    return registry or load_registry(check_files=False)
+    if registry is not None and not isinstance(registry, (str, os.PathLike)):
+        return registry
+    return load_registry(registry or None, check_files=False)
 
 
 def _read_json(path: Path) -> dict | None:

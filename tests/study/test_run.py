@@ -53,13 +53,15 @@ def sim_study(tmp_path_factory):
                 'surgery_end = "2026-04-01T10:00:00"\n\n[patients.bad.study]\n'
                 'graft_detachment = true\n')
     old = os.environ.get("EITS_REGISTRY")
-    os.environ["EITS_REGISTRY"] = str(registry)
+    # the registry given reaches every step and page: the environment's points nowhere
+    os.environ["EITS_REGISTRY"] = str(root / "no-such-registry.toml")
     reg = load_registry(registry)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         run_calibration(5963777, save=True, registry=reg)
     code = _code_hash()
     run = study.run_study(reg, params=study.StudyParams(jobs=2), progress=False)
+    os.environ["EITS_REGISTRY"] = str(registry)  # for the module's command-line tests
     yield root, reg, run, code
     if old is None:
         os.environ.pop("EITS_REGISTRY")
@@ -437,3 +439,50 @@ def test_an_edited_failed_json_is_not_believed(sim_study, tmp_path):
     run = study.run_study(reg, out_root=out, progress=False)
     assert "s01" in run.built and not run.errors
     assert json.loads((out / "study" / "failed.json").read_text()) == {}
+
+
+# --------------------------------------------------------------------------- issue 24
+def test_a_dask_cluster_builds_the_same_study(sim_study, tmp_path, monkeypatch):
+    """Issue 24: the study on a 2-worker Dask LocalCluster (``--scheduler local:2``: worker
+    processes, which share only the study folder with the runner) gives the local run's
+    ``patients.csv``, the failing recording's row included. A copy of the study's data
+    (raw recordings, registry, calibration) without its cache: every report is computed
+    again, on the cluster."""
+    pytest.importorskip("distributed", reason="the optional extra 'cluster' (dask, "
+                        "distributed) is not installed: pip install 'eits[cluster]'")
+    from eits.workers import cluster_executor
+
+    root, _, _, _ = sim_study
+    other = tmp_path / "study"
+    shutil.copytree(root / "data", other / "data", ignore=shutil.ignore_patterns("interim"))
+    reg = load_registry(other / "data" / "patients.toml")
+    monkeypatch.setenv("EITS_REGISTRY", str(reg.path))  # the study page's registry
+    with cluster_executor("local:2") as executor:
+        run = study.run_study(reg, progress=False, executor=executor)
+    assert sorted(run.built) == [f"s{i:02d}" for i in range(1, N + 1)]
+    assert set(run.errors) == {"bad"}
+    local = pd.read_csv(root / "reports" / "study" / "patients.csv")
+    cluster = pd.read_csv(other / "reports" / "study" / "patients.csv")
+    pd.testing.assert_frame_equal(cluster, local)
+
+
+@pytest.mark.parametrize(("processes", "threads", "fix"), [
+    (True, 1, "DASK_DISTRIBUTED__WORKER__DAEMON=False"),  # Dask's default: daemonic
+    (False, 2, "one thread each")])
+def test_a_cluster_whose_workers_cannot_build_a_report_is_refused_once(
+        sim_study, tmp_path, processes, threads, fix):
+    """Issue 24: a Dask worker that would build a report wrongly is refused before any
+    patient, with the fix: a daemonic one (Dask's default) cannot start a report's worker
+    process; one of two threads would mix two reports' warnings. No report and no failure
+    recorded against the patient (the next run builds it)."""
+    distributed = pytest.importorskip("distributed", reason="the optional extra 'cluster' "
+                                      "(dask, distributed) is not installed")
+    root, _, _, _ = sim_study
+    reg = load_registry(_sub_registry(root, "refused.toml", ["s01"]))
+    out = tmp_path / "reports"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=threads, processes=processes,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client, pytest.raises(RuntimeError, match=fix):
+        study.run_study(reg, out_root=out, progress=False,
+                        executor=client.get_executor(pure=False))
+    assert not (out / "s01").exists() and not (out / "study").exists()
