@@ -16,7 +16,7 @@ SETS := set -f; sets=(); for s in $$SET; do sets+=(--set "$$s"); done
 .DEFAULT_GOAL := help
 .PHONY: help setup test lint lab clean lock bench bench-parts bench-clinical demo-data calibration \
   report reports \
-  study demo-study
+  study demo-study demo-days
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | \
@@ -49,8 +49,8 @@ lock: $(STAMP) ## Re-pin requirements.lock from the current environment
 bench: $(STAMP) ## Speed and accuracy side by side: writes benchmarks/results.json and RESULTS.md
 	$(PY) benchmarks/bench.py
 
-bench-clinical: $(STAMP) ## A living head told and found (3 seeds, every case, the demo study): RESULTS.md
-	$(PY) benchmarks/bench_clinical.py --study 20
+bench-clinical: $(STAMP) ## A living head told and found (3 seeds, every case, the demo study), 5-day patients: RESULTS.md
+	$(PY) benchmarks/bench_clinical.py --study 20 --multi-day 5
 
 bench-parts: $(STAMP) demo-data ## The single benchmarks: reader, simulator, cube calibration, drift
 	$(PY) benchmarks/bench_read.py
@@ -90,7 +90,7 @@ study: $(STAMP) ## Every registered patient's report (missing or stale only, JOB
 	@$(SETS); start=$$(date +%s); $(VENV)/bin/eits study --jobs "$$JOBS" "$${sets[@]}" && \
 	  echo "make study: $$(( $$(date +%s) - start )) s"
 
-demo-study: $(STUDY_DIR)/data/sensors/5963777.toml ## Simulate STUDY_N (20) 24 h patients in data/demo-study/ and calibrate their sensor
+demo-study: $(STUDY_DIR)/data/sensors/5963777.toml ## Simulate STUDY_N (20) 24 h patients and two 5-day ones in data/demo-study/ and calibrate their sensor
 
 $(STUDY_DIR)/data/patients.toml: | $(STAMP)
 	$(VENV)/bin/eits demo --study $(STUDY_N) --raw-dir $(STUDY_DIR)/data/raw --registry $@
@@ -98,6 +98,18 @@ $(STUDY_DIR)/data/patients.toml: | $(STAMP)
 $(STUDY_DIR)/data/sensors/5963777.toml: $(STUDY_DIR)/data/patients.toml
 	EITS_REGISTRY=$< $(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=5963777 --force \
 	  -p save=True --out $(STUDY_DIR)/reports/sensors/5963777.html
+
+DAYS ?= 5
+DAYS_DIR := data/demo-days
+
+demo-days: $(DAYS_DIR)/data/sensors/5963777.toml ## Simulate a DAYS (5) day patient at 100 Hz in data/demo-days/ (its registry, the regimen) and calibrate its sensor
+
+$(DAYS_DIR)/data/patients.toml: | $(STAMP)
+	$(VENV)/bin/eits demo --days $(DAYS) --raw-dir $(DAYS_DIR)/data/raw --registry $@
+
+$(DAYS_DIR)/data/sensors/5963777.toml: $(DAYS_DIR)/data/patients.toml
+	EITS_REGISTRY=$< $(VENV)/bin/eits notebook 01_sensor_calibration -p sensor=5963777 --force \
+	  -p save=True --out $(DAYS_DIR)/reports/sensors/5963777.html
 
 DEMO_FILES := data/raw/demo.cwa data/raw/demo_cube.cwa data/raw/demo_bench.cwa \
   data/raw/demo_bench2.cwa

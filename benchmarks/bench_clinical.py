@@ -28,16 +28,29 @@ The default seeds (100-102) were not looked at while the thresholds were set (th
 seeds 1, 3, 5, 11 and 12). Usage: ``python benchmarks/bench_clinical.py [--hours 10]
 [--seeds 100 101 102] [--study 0]``. Writes benchmarks/out/clinical.json and the section
 between the ``clinical`` markers of benchmarks/RESULTS.md.
+
+``--multi-day 5`` (issue 24) adds 5-day patients (:func:`eits.simulate.demo.multi_day_params`
+at 100 Hz: meals and toilet visits within SUPER-DMEK's 10 min an hour, adherence declining
+over the days, re-taped on day 3 with the re-taping noted; the last seed's battery runs out
+on the last day), seeds 300-302 (held out: the simulator was developed on seeds 5 and 31).
+Each is simulated and written in one fresh process and processed in another, so each
+stage's peak RSS is its own; per day, the pipeline's :func:`eits.regimen.days_table` is
+held against the truth's (:func:`eits.simulate.compliance.true_days`): compliance (goal:
+within 0.5 pp) and the regimen's met hours (goal: within 1 a day). Written between the
+``multi-day`` markers of RESULTS.md; ``--cases`` with no case runs only these.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import resource
 import sys
 import tempfile
 import time
 import warnings
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -370,7 +383,152 @@ def goals(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+MULTI_DAY_SEEDS = (300, 301, 302)
+
+
+def _peak_mb(who=resource.RUSAGE_SELF) -> float:
+    return resource.getrusage(who).ru_maxrss / 1024
+
+
+def multi_day_case(days: int, seed: int, last: bool, fs_hz: float) -> PatientParams:
+    """The 5-day patient of one seed: surgery ending at a clock hour from the seed; the
+    last seed's battery runs out 14 h before the check-up."""
+    from eits.simulate.demo import multi_day_params
+
+    rng = np.random.default_rng([seed, 24])
+    start = pd.Timestamp("2026-05-04") + pd.Timedelta(minutes=round(rng.uniform(9, 16) * 60))
+    return multi_day_params(days, start=start.isoformat(sep=" "), fs_hz=fs_hz,
+                            retape_day=3 if days >= 3 else None,
+                            battery_h=24.0 * days - 14 if last and days > 1 else None)
+
+
+def _simulate_one(root: str, days: int, seed: int, last: bool, fs_hz: float) -> dict:
+    """In a fresh process: the sensor's cube and calibration, the patient simulated and
+    written; the time of each and this process's peak RSS."""
+    root = Path(root)
+    e = _sensor(root, seed)
+    p = multi_day_case(days, seed, last, fs_hz)
+    t = time.perf_counter()
+    sim = simulate_patient(p, e, seed=seed, device_id=DEVICE + seed)
+    t_sim = time.perf_counter() - t
+    n = sim.recording.n_samples
+    rss_sim = _peak_mb()
+    t = time.perf_counter()
+    write_simulation(sim, root / "data" / "raw" / f"md{seed}.cwa")
+    return {"samples": n, "simulate_s": t_sim, "write_s": time.perf_counter() - t,
+            "simulate_peak_mb": rss_sim, "simulate_write_peak_mb": _peak_mb()}
+
+
+def _process_one(root: str, days: int, seed: int, last: bool, fs_hz: float) -> dict:
+    """In a fresh process: the pipeline on the recording (its registry lists the re-taping
+    and the regimen), then each day against the truth."""
+    from eits import regimen
+    from eits.config.regimen import Regimen
+    from eits.simulate.compliance import true_days
+    from eits.simulate.demo import MULTI_DAY_REGIMEN
+
+    root = Path(root)
+    p = multi_day_case(days, seed, last, fs_hz)
+    reg_t = {"supine_days": float(days), **MULTI_DAY_REGIMEN}
+    truth = Truth.load(root / "data" / "raw" / f"md{seed}.truth.npz")
+    text = (f'[sensors."{DEVICE + seed}"]\ncube_recording = "data/raw/cube{seed}.cwa"\n\n'
+            + truth_registry(truth, f"md{seed}", f"data/raw/md{seed}.cwa", DEVICE + seed, p,
+                             True, f"data/raw/md{seed}.truth.npz")
+            + "regimen = { " + ", ".join(f"{k} = {v:g}" for k, v in reg_t.items()) + " }\n")
+    path = root / "data" / f"md{seed}.toml"
+    path.write_text(text)
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = process(f"md{seed}", registry=load_registry(path), cache=False, progress=False)
+        ep = res.posture()
+    t_proc = time.perf_counter() - t
+    reg = res.regimen()
+    assert reg == Regimen(**reg_t), (reg, reg_t)
+    ours = regimen.days_table(ep, reg).set_index("day")
+    true = true_days(truth, reg).set_index("day")
+    s = regimen.summary(ep, reg)
+    rows = []
+    for d in true.index:
+        o, r = ours.loc[d] if d in ours.index else None, true.loc[d]
+        row = {"seed": seed, "day": int(d), "battery": p.battery_h,
+               "recorded_h_true": float(r.recorded_h),
+               "recorded_h_ours": float(o.recorded_h) if o is not None else 0.0,
+               "within_true_pct": float(r.within_regimen_pct),
+               "within_ours_pct": float(o.within_regimen_pct) if o is not None else np.nan}
+        row["within_diff_pp"] = row["within_ours_pct"] - row["within_true_pct"]
+        for k in ("met", "not_met", "undetermined", "not_recorded"):
+            row[f"{k}_true"] = int(r[f"hours_{k}"])
+            row[f"{k}_ours"] = int(o[f"hours_{k}"]) if o is not None else 0
+        rows.append(row)
+    return {"days": rows, "process_s": t_proc, "process_peak_mb": _peak_mb(),
+            "recorded_pct_ours": s["regimen_recorded_pct"],
+            "recorded_pct_true": 100 * float(true.recorded_h.sum()) / reg.prescribed_h}
+
+
+def run_multi_day(root: Path, days: int, seeds, fs_hz: float) -> list[dict]:
+    """Every seed: simulated in one fresh process, processed in another (module docstring)."""
+    spawn = multiprocessing.get_context("spawn")
+    out = []
+    for i, seed in enumerate(seeds):
+        args = (str(root), days, seed, i == len(seeds) - 1, fs_hz)
+        rec = {"seed": seed}
+        for fn in (_simulate_one, _process_one):
+            with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
+                rec.update(pool.submit(fn, *args).result())
+        print(f"multi-day seed {seed}: {rec['samples']:,} samples, simulate "
+              f"{rec['simulate_s']:.0f} s + write {rec['write_s']:.0f} s (peak "
+              f"{rec['simulate_write_peak_mb']:.0f} MB), process {rec['process_s']:.0f} s "
+              f"(peak {rec['process_peak_mb']:.0f} MB)", file=sys.stderr)
+        (root / "data" / "raw" / f"md{seed}.cwa").unlink()  # 0.5 GB each
+        out.append(rec)
+    return out
+
+
+def multi_day_md(recs: list[dict], days: int, fs_hz: float, run_s: float) -> str:
+    """The multi-day section of RESULTS.md: the goals, each recording's time and memory,
+    and every day against the truth."""
+    rows = [r for rec in recs for r in rec["days"]]
+    rec_rows = [r for r in rows if r["recorded_h_true"] > 0]
+    pp = max((abs(r["within_diff_pp"]) for r in rec_rows), default=float("nan"))
+    met = max((abs(r["met_ours"] - r["met_true"]) for r in rows), default=0)
+    peak = max(max(x["simulate_write_peak_mb"], x["process_peak_mb"]) for x in recs)
+    out = [f"## Multi-day patients (`benchmarks/bench_clinical.py --multi-day {days}`, "
+           "issue 24)\n",
+           f"{days} days at {fs_hz:g} Hz, SUPER-DMEK regimen (supine within 30 deg, 10 min "
+           "of every hour allowed out), seeds "
+           f"{[x['seed'] for x in recs]} (held out), run {run_s:.0f} s on 2 shared cores; "
+           "the last seed's battery runs out 14 h before the check-up. Truth: the true head "
+           "orientation and worn status (`eits.simulate.compliance`); ours: "
+           "`eits.regimen.days_table` of the pipeline's epochs.\n",
+           "| goal | worst |", "|---|---|",
+           f"| per-day compliance, pipeline - truth, pp [<= 0.5] | {pp:.2f} |",
+           f"| met hours per day, pipeline - truth [<= 1] | {met} |",
+           f"| peak RSS of one stage (simulate + write, or process), MB | {peak:.0f} |", "",
+           "| seed | samples | simulate s | write s | peak MB (simulate / + write) | "
+           "process s | peak MB | recorded % of prescribed (ours / truth) |",
+           "|---|---:|---:|---:|---|---:|---:|---|"]
+    for x in recs:
+        out.append(f"| {x['seed']} | {x['samples']:,} | {x['simulate_s']:.0f} | "
+                   f"{x['write_s']:.0f} | {x['simulate_peak_mb']:.0f} / "
+                   f"{x['simulate_write_peak_mb']:.0f} | {x['process_s']:.0f} | "
+                   f"{x['process_peak_mb']:.0f} | {x['recorded_pct_ours']:.1f} / "
+                   f"{x['recorded_pct_true']:.1f} |")
+    out += ["", "| seed | day | recorded h (ours / truth) | within 30 deg: truth % | diff pp | "
+            "met (ours / truth) | not met | undetermined | not recorded |",
+            "|---|---:|---|---:|---:|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['seed']} | {r['day']} | {r['recorded_h_ours']:.2f} / "
+                   f"{r['recorded_h_true']:.2f} | {_fmt(r['within_true_pct'])} | "
+                   f"{_fmt(r['within_diff_pp'], '+.2f')} | " + " | ".join(
+                       f"{r[k + '_ours']} / {r[k + '_true']}"
+                       for k in ("met", "not_met", "undetermined", "not_recorded")) + " |")
+    return "\n".join(out)
+
+
 MARKERS = ("<!-- clinical: benchmarks/bench_clinical.py -->", "<!-- /clinical -->")
+MULTI_DAY_MARKERS = ("<!-- multi-day: benchmarks/bench_clinical.py --multi-day -->",
+                     "<!-- /multi-day -->")
 
 
 def write_results(path: Path, md: str, markers: tuple[str, str] = MARKERS) -> None:
@@ -390,34 +548,52 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=10.0, help="hours after the end of surgery")
     ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102])
-    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    ap.add_argument("--cases", nargs="*", default=list(CASES), choices=CASES,
+                    help="the living-head cases (none: only --multi-day)")
     ap.add_argument("--study", type=int, default=0, help="patients of the demo study (0: none)")
     ap.add_argument("--study-hours", type=float, default=24.0)
+    ap.add_argument("--multi-day", type=int, default=0, metavar="DAYS",
+                    help="multi-day patients of DAYS days (0: none; issue 24: 5)")
+    ap.add_argument("--multi-day-seeds", type=int, nargs="+", default=list(MULTI_DAY_SEEDS))
+    ap.add_argument("--multi-day-fs", type=float, default=100.0, help="their rate, Hz")
     ap.add_argument("--out", type=Path, default=OUT, help="the JSON written")
     ap.add_argument("--results", type=Path, default=RESULTS,
                     help="the RESULTS.md whose clinical section is replaced")
     args = ap.parse_args(argv)
     t_run = time.perf_counter()
+    rows, study, multi, text = [], [], [], []
     with tempfile.TemporaryDirectory(prefix="bench_clinical_") as tmp:
         root = Path(tmp)
-        rows = run_cases(root, args.cases, args.seeds, args.hours)
-        study = run_study(root, args.study, args.study_hours) if args.study else []
+        if args.cases or args.study:
+            rows = run_cases(root, args.cases, args.seeds, args.hours)
+            study = run_study(root, args.study, args.study_hours) if args.study else []
+            run_s = time.perf_counter() - t_run
+            md = ["## A living head (`benchmarks/bench_clinical.py`, issue 26)\n",
+                  f"{args.hours:g} h days after surgery, seeds {args.seeds} (not used to set "
+                  f"the thresholds), run {run_s:.0f} s. *told*: the registry lists every "
+                  "off-head spell and re-taping; *found*: it lists none. Spells: counted worn "
+                  "/ true min.\n",
+                  "### Goals (worst case over every row)\n", goals(rows + study), "",
+                  "### Cases\n", table(rows)]
+            if study:
+                md += ["", f"### The demo study ({args.study} patients, {args.study_hours:g} h)"
+                       "\n", goals(study), "", table(study)]
+            text.append("\n".join(md))
+            write_results(args.results, text[-1])
+        if args.multi_day:
+            t_md = time.perf_counter()
+            multi = run_multi_day(root, args.multi_day, args.multi_day_seeds, args.multi_day_fs)
+            text.append(multi_day_md(multi, args.multi_day, args.multi_day_fs,
+                                     time.perf_counter() - t_md))
+            write_results(args.results, text[-1], MULTI_DAY_MARKERS)
     run_s = time.perf_counter() - t_run
-    md = ["## A living head (`benchmarks/bench_clinical.py`, issue 26)\n",
-          f"{args.hours:g} h days after surgery, seeds {args.seeds} (not used to set the "
-          f"thresholds), run {run_s:.0f} s. *told*: the registry lists every off-head spell "
-          "and re-taping; *found*: it lists none. Spells: counted worn / true min.\n",
-          "### Goals (worst case over every row)\n", goals(rows + study), "",
-          "### Cases\n", table(rows)]
-    if study:
-        md += ["", f"### The demo study ({args.study} patients, {args.study_hours:g} h)\n",
-               goals(study), "", table(study)]
-    text = "\n".join(md)
-    print(text)
+    print("\n\n".join(text))
+    print(f"peak RSS, this process and its children: {_peak_mb():.0f} MB / "
+          f"{_peak_mb(resource.RUSAGE_CHILDREN):.0f} MB")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fsutil.write_text(args.out, json.dumps({"args": vars(args), "run_s": run_s, "rows": rows,
-                                            "study": study}, indent=1, default=str))
-    write_results(args.results, text)
+                                            "study": study, "multi_day": multi}, indent=1,
+                                           default=str))
     return 0
 
 

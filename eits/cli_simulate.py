@@ -12,6 +12,7 @@ files it wrote itself (their folder's manifest). Files are written atomically
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import re
@@ -40,7 +41,11 @@ def add_cli(sub) -> None:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--device-id", type=int, default=0x5B0001)
     s.add_argument("--hours", type=float, help="duration (patient: 24, bench: 7 whole hours)")
-    s.add_argument("--fs", type=float, default=200.0, help="nominal rate, Hz")
+    s.add_argument("--days", type=int, default=1, metavar="N",
+                   help="patient: N > 1 days positioned (eits.simulate.demo.multi_day_params: "
+                        "meals and toilet visits every day, adherence declining, re-taped on "
+                        "day 3; --fs 100 unless given)")
+    s.add_argument("--fs", type=float, default=None, help="nominal rate, Hz (default 200)")
     s.add_argument("--accelerometer-only", action="store_true",
                    help="patient: an AX6 recording only its accelerometer (as an AX3 would)")
     s.add_argument("--start", help="local start time, ISO (patient: the end of surgery)")
@@ -54,13 +59,21 @@ def add_cli(sub) -> None:
     d = sub.add_parser("demo", help="write the demo sensor's cube, bench and patient recordings, "
                                     "or with --study N a simulated study of N patients")
     d.add_argument("--raw-dir", default=str(DEFAULT_RAW))
-    d.add_argument("--hours", type=float, default=24.0,
-                   help="wear time after the end of surgery, h (removed at the check-up then)")
+    d.add_argument("--hours", type=float, default=None,
+                   help="wear time after the end of surgery, h (removed at the check-up "
+                        "then; default 24)")
+    d.add_argument("--days", type=int, default=1, metavar="N",
+                   help="N > 1: a patient positioned N days (SUPER-DMEK, 100 Hz, re-taped on "
+                        "day 3) to RAW_DIR/days/ and its registry instead")
     d.add_argument("--study", type=int, default=None, metavar="N",
                    help="write N study patients to RAW_DIR/study/ and their registry instead")
+    d.add_argument("--multi-day", action=argparse.BooleanOptionalAction, default=True,
+                   help="--study: also the two 5-day patients at 100 Hz (a few minutes and "
+                        "about 1.1 GB more)")
     d.add_argument("--seed", type=int, default=0, help="seed of the study (--study)")
     d.add_argument("--registry", default=None,
-                   help="study registry to write (default: RAW_DIR/../study/patients.toml)")
+                   help="registry to write with --study or --days (default: "
+                        "RAW_DIR/../study/patients.toml, RAW_DIR/../days/patients.toml)")
     d.add_argument("--force", action="store_true",
                    help="replace existing files that are not raw data, a registered "
                         "recording or a registry (the demo's own files are always rewritten)")
@@ -77,21 +90,35 @@ def _positive(name: str, value, integer: bool = False, most: float | None = None
 
 def _cmd_demo(args) -> int:
     from eits.simulate import make_demo, make_study  # (the simulator only when asked)
+    from eits.simulate.study import MULTI_DAY_PATIENTS, make_days_demo
 
-    _positive("--hours", args.hours, most=MAX_HOURS)
+    hours = 24.0 if args.hours is None else args.hours
+    _positive("--hours", hours, most=MAX_HOURS)
+    _positive("--days", args.days, integer=True, most=MAX_HOURS / 24)
     if not args.raw_dir.strip():
         raise ValueError("--raw-dir '': give the raw-data folder, e.g. data/raw")
     if args.study is not None:
         if args.study < 1:
             raise ValueError(f"--study {args.study}: the number of patients must be >= 1")
-        reg = make_study(args.raw_dir, args.study, args.seed, hours=args.hours,
-                         registry=args.registry, force=args.force)
-        print(f"wrote {args.study} study recordings to {Path(args.raw_dir) / 'study'} and {reg}")
+        if args.days != 1:
+            raise ValueError(f"--days {args.days}: not with --study (the study's multi-day "
+                             "patients come with --multi-day)")
+        reg = make_study(args.raw_dir, args.study, args.seed, hours=hours,
+                         registry=args.registry, force=args.force, multi_day=args.multi_day)
+        n = args.study + (len(MULTI_DAY_PATIENTS) if args.multi_day else 0)
+        print(f"wrote {n} study recordings to {Path(args.raw_dir) / 'study'} and {reg}")
+        return 0
+    if args.days > 1:
+        if args.hours is not None:
+            raise ValueError(f"--hours {args.hours:g}: not with --days {args.days} (the "
+                             f"patient wears the sensor {args.days} days)")
+        reg = make_days_demo(args.raw_dir, args.days, registry=args.registry, force=args.force)
+        print(f"wrote the {args.days}-day patient to {Path(args.raw_dir) / 'days'} and {reg}")
         return 0
     if args.registry is not None:
-        raise ValueError("--registry: only with --study N (the demo's registry is "
-                         "data/patients.toml)")
-    for path in make_demo(args.raw_dir, hours=args.hours, force=args.force):
+        raise ValueError("--registry: only with --study N or --days N (the demo's registry "
+                         "is data/patients.toml)")
+    for path in make_demo(args.raw_dir, hours=hours, force=args.force):
         print(f"wrote {path}")
     return 0
 
@@ -114,7 +141,7 @@ def _coerce(item: str, default, name: str):
     elif isinstance(default, int):
         want = "a whole number" if not (_number(val) and float(val) == int(val)) else None
         val = int(val) if want is None else val
-    elif isinstance(default, float) or (default is None and name == "removal_h"):
+    elif isinstance(default, float) or (default is None and name in ("removal_h", "battery_h")):
         if not (_number(val) or (default is None and val is None)):
             want = "a number" + (" or null" if default is None else "")
     elif isinstance(default, str):
@@ -169,10 +196,15 @@ def _cmd_simulate(args) -> int:
         simulate_patient,
         write_simulation,
     )
+    from eits.simulate.demo import MULTI_DAY_FS_HZ, multi_day_params
     from eits.simulate.truth import check_cwa_rate, truth_path_for
 
-    _positive("--fs", args.fs)
-    check_cwa_rate(args.fs, "--fs")
+    _positive("--days", args.days, integer=True, most=MAX_HOURS / 24)
+    if args.days > 1 and (args.kind != "patient" or args.hours is not None):
+        raise ValueError(f"--days {args.days}: only for `eits simulate patient`, without --hours")
+    fs = args.fs if args.fs is not None else MULTI_DAY_FS_HZ if args.days > 1 else 200.0
+    _positive("--fs", fs)
+    check_cwa_rate(fs, "--fs")
     if args.hours is not None:
         _positive("--hours", args.hours, integer=args.kind == "bench", most=MAX_HOURS)
     if not 0 <= args.device_id <= MAX_DEVICE_ID:
@@ -208,7 +240,11 @@ def _cmd_simulate(args) -> int:
     start = {"start": args.start} if args.start else {}
     if args.kind == "patient":
         try:
-            p = PatientParams(**{"fs_hz": args.fs, **start, **p_over})
+            if args.days > 1:
+                p = multi_day_params(args.days, fs_hz=fs, retape_day=3 if args.days >= 3
+                                     else None, **start, **p_over)
+            else:
+                p = PatientParams(**{"fs_hz": fs, **start, **p_over})
             if args.hours:
                 p.duration_h = args.hours
             p.check()
@@ -221,10 +257,10 @@ def _cmd_simulate(args) -> int:
             raise ValueError(f"--set/--hours: these values cannot be simulated ({exc}); "
                              "choose values like the defaults") from None
     elif args.kind == "cube":
-        sim = simulate_cube(errors, seed=args.seed, device_id=args.device_id, fs_hz=args.fs,
+        sim = simulate_cube(errors, seed=args.seed, device_id=args.device_id, fs_hz=fs,
                             **start)
     else:
-        sim = simulate_bench(errors, seed=args.seed, device_id=args.device_id, fs_hz=args.fs,
+        sim = simulate_bench(errors, seed=args.seed, device_id=args.device_id, fs_hz=fs,
                              hours=int(args.hours or 7), **start)
     cwa, truth = write_simulation(sim, out)
     print(f"wrote {cwa} ({sim.recording.n_samples} samples) and {truth}")

@@ -38,10 +38,21 @@ def hours_table(ep, regimen: Regimen | None = None) -> pd.DataFrame:
     ``start`` (device clock), ``recorded_min``, ``out_min``, ``unrecorded_min``,
     ``excess_min`` and ``status``. ``ep``: :class:`eits.posture.Epochs`; ``regimen``:
     default 24 h supine (:func:`eits.config.regimen.regimen_of` gives a patient's)."""
+    _, h, inc, tilt = _epochs(ep)
+    return hours_of(h, inc, tilt, ep.epoch_s, ep.surgery_end, regimen)
+
+
+def hours_of(hours_since_surgery, counted, tilt_deg, epoch_s: float, surgery_end,
+             regimen: Regimen | None = None) -> pd.DataFrame:
+    """:func:`hours_table` of epochs given as arrays: each epoch's start in hours since
+    the end of surgery, whether it is counted (worn, valid) and its tilt from supine (deg);
+    ``epoch_s`` their length. The one definition of an hour's status, for the pipeline's
+    epochs and a simulation's truth alike."""
     reg = regimen or Regimen()
-    d, h, inc, tilt = _epochs(ep)
+    h = np.asarray(hours_since_surgery, np.float64)
+    inc, tilt = np.asarray(counted, bool), np.asarray(tilt_deg, np.float64)
     n_h = int(np.ceil(reg.prescribed_h - 1e-9))
-    per_min = ep.epoch_s / 60.0
+    per_min = epoch_s / 60.0
     k = np.floor(h).astype(np.int64)
     sel = inc & (h >= 0) & (k < n_h)
     recorded = np.bincount(k[sel], minlength=n_h)[:n_h] * per_min
@@ -52,11 +63,22 @@ def hours_table(ep, regimen: Regimen | None = None) -> pd.DataFrame:
     status = np.where(out > allow + 1e-9, "not met",
                       np.where(out + unrecorded <= allow + 1e-9, "met",
                                np.where(recorded <= 0, "not recorded", "undetermined")))
-    start = pd.Timestamp(ep.surgery_end) + pd.to_timedelta(np.arange(n_h), unit="h")
+    start = pd.Timestamp(surgery_end) + pd.to_timedelta(np.arange(n_h), unit="h")
     return pd.DataFrame({"hour": np.arange(n_h), "day": np.arange(n_h) // 24 + 1,
                          "start": start, "recorded_min": recorded, "out_min": out,
                          "unrecorded_min": unrecorded,
                          "excess_min": np.maximum(out - allow, 0.0), "status": status})
+
+
+def day_status(hour_status) -> tuple[str, dict]:
+    """A day's status from its prescribed hours' statuses (module docstring), and the count
+    of its hours in each of :data:`HOUR_STATUSES`."""
+    st = np.asarray(hour_status, dtype=object)
+    counts = {s: int((st == s).sum()) for s in HOUR_STATUSES}
+    status = ("not prescribed" if not len(st) else "not met" if counts["not met"] else
+              "met" if counts["met"] == len(st) else
+              "not recorded" if counts["not recorded"] == len(st) else "undetermined")
+    return status, counts
 
 
 def days_table(ep, regimen: Regimen | None = None, hours: pd.DataFrame | None = None
@@ -83,10 +105,7 @@ def days_table(ep, regimen: Regimen | None = None, hours: pd.DataFrame | None = 
     for k in range(1, n_days + 1):
         m = inc & (day == k) & (h >= 0)
         hk = hrs[hrs["day"] == k]
-        counts = {s: int((hk["status"] == s).sum()) for s in HOUR_STATUSES}
-        status = ("not prescribed" if not len(hk) else "not met" if counts["not met"] else
-                  "met" if counts["met"] == len(hk) else
-                  "not recorded" if counts["not recorded"] == len(hk) else "undetermined")
+        status, counts = day_status(hk["status"])
         row = {"day": k, "start": pd.Timestamp(ep.surgery_end) + pd.Timedelta(days=k - 1),
                "prescribed_h": float(np.clip(reg.prescribed_h - 24 * (k - 1), 0, 24)),
                "recorded_h": ep.hours(m.sum()),

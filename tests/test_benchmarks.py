@@ -44,6 +44,22 @@ def test_bench_clinical_scores_told_and_found(tmp_path):
     assert "<!-- clinical" in (tmp_path / "R.md").read_text() and "| goal |" in out
 
 
+def test_bench_clinical_multi_day_scores_each_day(tmp_path):
+    """The multi-day part alone (no living-head case): a 2-day patient at 12.5 Hz whose
+    battery runs out, each day's compliance and met hours against the truth."""
+    out = run(BENCH / "bench_clinical.py", "--cases", "--multi-day", "2", "--multi-day-fs",
+              "12.5", "--multi-day-seeds", "7", "--out", tmp_path / "c.json", "--results",
+              tmp_path / "R.md", timeout=600)
+    res = json.loads((tmp_path / "c.json").read_text())
+    assert res["rows"] == [] and len(res["multi_day"]) == 1
+    rec = res["multi_day"][0]
+    assert [d["day"] for d in rec["days"]] == [1, 2] and rec["process_peak_mb"] > 0
+    assert rec["days"][1]["recorded_h_true"] < 24 - 13  # the battery: 14 h before the end
+    assert rec["days"][1]["not_recorded_true"] >= 13
+    md = (tmp_path / "R.md").read_text()
+    assert "<!-- multi-day" in md and "<!-- clinical" not in md and "peak RSS" in out
+
+
 @pytest.mark.parametrize("script, args, text", [
     ("bench_read.py", ["--hours", "0.02"], "MB/s"),
     ("bench_simulate.py", ["--hours", "0.05"], "generate"),

@@ -269,7 +269,7 @@ def test_demo_rewrites_its_own_files_never_a_foreign_one(tmp_path, monkeypatch, 
     monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
     raw = tmp_path / "data" / "raw"
     argv = ["demo", "--study", "1", "--hours", "0.1", "--seed", "3", "--raw-dir", str(raw),
-            "--registry", str(tmp_path / "data" / "study.toml")]
+            "--no-multi-day", "--registry", str(tmp_path / "data" / "study.toml")]
     assert main(argv) == 0
     first = fsutil.file_sha256(raw / "study" / "s01.cwa")
     assert main([*argv[:6], "4", *argv[7:]]) == 0  # the demo's own files: rewritten
@@ -491,7 +491,7 @@ def test_the_study_registry_target_must_be_a_registry(tmp_path, monkeypatch, cap
     monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
     raw = tmp_path / "data" / "raw"
     argv = ["demo", "--study", "1", "--hours", "0.1", "--seed", "3", "--raw-dir", str(raw),
-            "--registry"]
+            "--no-multi-day", "--registry"]
     assert main([*argv, str(tmp_path / "data" / "study.toml")]) == 0
     cube = raw / "demo_cube.cwa"
     before = fsutil.file_sha256(cube)

@@ -16,6 +16,7 @@ ACC_ONLY_PER_BLOCK = 80  # 3-axis int16 (numAxesBPS 0x32): an AX6 with its gyros
 _ACC_CODE = {16: 3, 8: 4, 4: 5, 2: 6}  # accel scale code A: 1/2^(8+A) g per count, §7
 _RANGE_BITS = {16: 0, 8: 1, 4: 2, 2: 3}  # top two bits of the rate code, §5
 _GYR_CODE = {2000: 2, 1000: 3, 500: 4, 250: 5, 125: 6}  # 8000/2^G dps, §7
+_WRITE_BLOCKS = 1 << 14  # blocks made and written at a time (8 MB)
 
 
 def pack_timestamps(seconds: np.ndarray) -> np.ndarray:
@@ -92,7 +93,6 @@ def write_cwa(
             and (not gyro or np.isfinite(recording.gyr_dps).all())):
         raise ValueError("write_cwa: samples must be finite (a .cwa file cannot hold NaN)")
     nb = -(-n // spb)
-    buf = np.zeros(HEADER_BYTES + nb * BLOCK_BYTES, dtype=np.uint8)
 
     # ---------------------------------------------------------------- header
     h = bytearray(HEADER_BYTES)
@@ -114,11 +114,8 @@ def write_cwa(
         raise ValueError("header annotation longer than 448 bytes")
     h[64:512] = ann_b.ljust(448, b" ")
     h[512:1024] = b"\xff" * 512
-    buf[:HEADER_BYTES] = np.frombuffer(bytes(h), dtype=np.uint8)
 
-    # ---------------------------------------------------------------- blocks
-    blocks = buf[HEADER_BYTES:].reshape(nb, BLOCK_BYTES)
-    rec = blocks.view(BLOCK_DTYPE).reshape(nb)
+    # ---------------------------------------------------------------- block headers
     start = np.arange(nb, dtype=np.int64) * spb
     count = np.minimum(spb, n - start)
     j = np.minimum(anchor_sample, count - 1)
@@ -128,12 +125,7 @@ def write_cwa(
     carry = frac16 >= 65536
     t_int[carry] += 1
     frac16[carry] = 0
-    rec["header"] = 0x5841
-    rec["length"] = 508
-    rec["frac"] = 0x8000 | (frac16 >> 1)
-    rec["session"] = dev.session_id & 0xFFFFFFFF
-    rec["sequence"] = np.arange(nb, dtype=np.uint32)
-    rec["timestamp"] = pack_timestamps(t_int)
+    stamps = pack_timestamps(t_int)  # (raises on a year a .cwa cannot hold: before writing)
     b = recording.blocks
     if len(b) == nb and np.array_equal(b["sample_start"].to_numpy(), start):
         temp = b["temp_c"].to_numpy(np.float64)  # already one value per 40-sample block
@@ -142,24 +134,39 @@ def write_cwa(
     else:
         temp = np.full(nb, 25.0)
     light = int(b["light"].to_numpy()[0]) & 0x3FF if "light" in b and len(b) else 0
-    rec["light_scale"] = ((_ACC_CODE[acc_range] << 13)
-                          | ((_GYR_CODE[gyr_range] << 10) if gyro else 0) | light)
-    rec["temperature"] = np.clip(np.round((temp + 50.0) * 256.0 / 75.0), 0, 1023)
-    rec["events"] = 0
-    rec["battery"] = 4.0 * 1024 * 1000 / 6000 - 512  # 4.0 V
-    rec["rate"] = rate_code
-    rec["axes_bps"] = 0x62 if gyro else 0x32
-    rec["offset"] = j - ((frac16 * int(fs)) >> 16)
-    rec["count"] = count
+    acc_scale = float(1 << (8 + _ACC_CODE[acc_range]))
 
-    acc_counts = np.clip(np.round(recording.acc_g * float(1 << (8 + _ACC_CODE[acc_range]))),
-                         -32768, 32767)
-    samples = np.zeros((nb * spb, 6 if gyro else 3), dtype=np.int16)
-    if gyro:
-        samples[:n, :3] = np.clip(np.round(recording.gyr_dps * (32768.0 / gyr_range)),
-                                  -32768, 32767)
-    samples[:n, -3:] = acc_counts
-    payload = blocks[:, 30:510]
-    payload[:] = samples.reshape(nb, spb * samples.shape[1]).view(np.uint8).reshape(nb, 480)
-    rec["checksum"] = block_checksum(blocks)
-    buf.tofile(os.fspath(path))
+    # ---------------------------------------------------------------- blocks, a chunk at a time
+    # (the file is written as it is made: no copy of the whole recording in counts)
+    with open(os.fspath(path), "wb") as f:
+        f.write(bytes(h))
+        for b0 in range(0, nb, _WRITE_BLOCKS):
+            b1 = min(nb, b0 + _WRITE_BLOCKS)
+            blocks = np.zeros((b1 - b0, BLOCK_BYTES), dtype=np.uint8)
+            rec = blocks.view(BLOCK_DTYPE).reshape(b1 - b0)
+            rec["header"] = 0x5841
+            rec["length"] = 508
+            rec["frac"] = 0x8000 | (frac16[b0:b1] >> 1)
+            rec["session"] = dev.session_id & 0xFFFFFFFF
+            rec["sequence"] = np.arange(b0, b1, dtype=np.uint32)
+            rec["timestamp"] = stamps[b0:b1]
+            rec["light_scale"] = ((_ACC_CODE[acc_range] << 13)
+                                  | ((_GYR_CODE[gyr_range] << 10) if gyro else 0) | light)
+            rec["temperature"] = np.clip(np.round((temp[b0:b1] + 50.0) * 256.0 / 75.0), 0, 1023)
+            rec["events"] = 0
+            rec["battery"] = 4.0 * 1024 * 1000 / 6000 - 512  # 4.0 V
+            rec["rate"] = rate_code
+            rec["axes_bps"] = 0x62 if gyro else 0x32
+            rec["offset"] = j[b0:b1] - ((frac16[b0:b1] * int(fs)) >> 16)
+            rec["count"] = count[b0:b1]
+            s0, s1 = b0 * spb, min(n, b1 * spb)
+            samples = np.zeros(((b1 - b0) * spb, 6 if gyro else 3), dtype=np.int16)
+            if gyro:
+                samples[: s1 - s0, :3] = np.clip(np.round(
+                    recording.gyr_dps[s0:s1] * (32768.0 / gyr_range)), -32768, 32767)
+            samples[: s1 - s0, -3:] = np.clip(np.round(recording.acc_g[s0:s1] * acc_scale),
+                                              -32768, 32767)
+            blocks[:, 30:510] = samples.reshape(b1 - b0, spb * samples.shape[1]).view(
+                np.uint8).reshape(b1 - b0, 480)
+            rec["checksum"] = block_checksum(blocks)
+            f.write(blocks.tobytes())

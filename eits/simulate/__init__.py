@@ -10,7 +10,10 @@ with a compact truth file beside it (``<name>.truth.npz``, :class:`Truth`):
   sensor on a table before surgery and taped on in the operating room, off-head spells
   (face up on the pillow, cooling) with re-taping at a new angle, removal at the
   check-up and the table until read out, with the status of every second in the truth
-  (:data:`STATUSES`);
+  (:data:`STATUSES`); or several days (:func:`eits.simulate.demo.multi_day_params`: every
+  day its night, meals and toilet visits, adherence declining over the days, a re-taping,
+  a battery that runs out before the check-up), whose true compliance with a regimen hour
+  by hour and day by day is in :mod:`eits.simulate.compliance`;
 - :func:`simulate_cube` (:mod:`eits.simulate.cube`): the thesis's cube calibration
   (section 3.1): 360 deg about z and back, 90 deg about y and back, 90 deg about x and
   back, turned by hand, with still pauses; optionally followed by the cube resting on
@@ -20,7 +23,8 @@ with a compact truth file beside it (``<name>.truth.npz``, :class:`Truth`):
 
 :func:`make_demo` writes the demo sensor's recordings (cube, 7 h and 8 h bench, the demo
 patient's day); :func:`make_study` a simulated study of N patients with outcomes and its
-registry.
+registry (and, asked, two 5-day patients); :func:`eits.simulate.study.make_days_demo` the
+multi-day demo patient with its registry.
 
 Sensor model (per axis, :class:`SensorErrors`, :mod:`eits.simulate.errors`)::
 

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from eits.simulate.bench import simulate_bench
 from eits.simulate.cube import simulate_cube
@@ -29,6 +30,41 @@ def demo_patient_params(hours: float = 24.0, pre_surgery_h: float = 1.5,
     the check-up then), ``after_removal_h`` on the table until read out."""
     return PatientParams(start=DEMO_SURGERY_END, duration_h=hours, pre_surgery_h=pre_surgery_h,
                          removal_h=hours, after_removal_h=after_removal_h, **overrides)
+
+
+#: The positioning a multi-day patient is prescribed (SUPER-DMEK: Kladny et al., Am J
+#: Ophthalmol 2024): supine, up to 10 min of every hour out of position; ``supine_days`` is
+#: the patient's days of wear.
+MULTI_DAY_REGIMEN = {"upright_allowance_min_per_hour": 10.0, "within_deg": 30.0}
+#: Nominal rate of a multi-day recording, Hz (5 days at 100 Hz: 43 M samples).
+MULTI_DAY_FS_HZ = 100.0
+
+
+def multi_day_params(days: int, *, start: str = DEMO_SURGERY_END, fs_hz: float = MULTI_DAY_FS_HZ,
+                     battery_h: float | None = None, retape_day: int | None = 3,
+                     adherence_decline_per_day: float = 0.25, pre_surgery_h: float = 1.0,
+                     after_removal_h: float = 0.3, **overrides) -> PatientParams:
+    """A patient positioned for ``days`` days (SUPER-DMEK, :data:`MULTI_DAY_REGIMEN`): every
+    day its night, three meals of 8 min and six toilet visits (each within the 10 min an
+    hour allows), side turns that grow more frequent and longer over the days, worst
+    around midnight (``adherence_decline_per_day``), a re-taping on day ``retape_day``
+    (10:00: 15 min on the bedside table, a new mount, a bed calibration; None: none) and,
+    with ``battery_h``, a battery that runs out before the check-up. The sensor is removed
+    at the check-up ``days`` days after the end of surgery."""
+    hours = 24.0 * days
+    spells = ()
+    if retape_day is not None:
+        if not 1 <= retape_day <= days:
+            raise ValueError(f"retape_day {retape_day}: must be a day of wear, 1 to {days}")
+        s = pd.Timestamp(start)
+        clock_h = s.hour + s.minute / 60
+        spells = ((round(24.0 * (retape_day - 1) + (10.0 - clock_h) % 24, 4), 0.25, "table"),)
+    kw = dict(duration_h=hours, fs_hz=fs_hz, start=start, pre_surgery_h=pre_surgery_h,
+              removal_h=hours, after_removal_h=after_removal_h, battery_h=battery_h,
+              meal_clock_h=(8.0, 12.5, 18.0), meal_min=8.0, toilet_visits=6,
+              side_turns_per_h_day=0.8, side_turns_per_h_night=0.5, side_turn_median_s=180.0,
+              adherence_decline_per_day=adherence_decline_per_day, off_head_spells=spells)
+    return PatientParams(**{**kw, **overrides})
 
 
 #: The manifest group of the files ``eits demo`` writes (the only files it rewrites).

@@ -6,7 +6,9 @@ sensor taped on the forehead with a mounting rotation. A real study day adds, wh
 asked (:class:`PatientParams`): the sensor on a table before surgery and taped on in the
 operating room, spells off the head (face up on the pillow, cooling) with re-taping at a
 new angle and a new bed calibration, and removal at the check-up with the sensor on a
-table until it is read out (:mod:`eits.simulate.day`).
+table until it is read out (:mod:`eits.simulate.day`). A recording of several days has
+every day its night (by clock hour), meals and toilet visits, and may show adherence that
+declines over the days and a battery that runs out before the check-up.
 """
 
 from __future__ import annotations
@@ -57,8 +59,11 @@ class PatientParams:
     side_turn_deg : (min, max) turn angle, deg.
     side_turn_median_s : median duration of a turn (log-normal, seconds to hours).
     prone_prob : chance that a night-time turn is to prone instead.
-    toilet_visits : walks to the toilet (5 min, after the check-up, awake hours).
-    meal_clock_h : clock hours of meals taken sitting up (20 min each).
+    toilet_visits : walks to the toilet per day of wear (4-7 min, after the check-up,
+        mostly in awake hours).
+    meal_clock_h : clock hours of meals taken sitting up, every day.
+    meal_min : default 20. Minutes of each meal sitting up (SUPER-DMEK allows 10 min out of
+        position in every hour: a regimen patient eats within it).
     bed_moves : times the bed is wheeled and turned (heading change only).
     fidget_per_h_day, fidget_per_h_night : bouts of small head movements per hour.
     pre_surgery_h : default 0 (off). Recording time before the end of surgery, h: the
@@ -96,6 +101,14 @@ class PatientParams:
     pillow_tilt_deg : default 8. Largest slant of the pillow under a face-up sensor, deg.
     remount_bed_calibration : default True. After each re-taping, a bed calibration as at
         the start (``calib_still_s`` supine still, then the nod).
+    adherence_decline_per_day : default 0 (off). Adherence that declines over the days:
+        on day ``d`` (from 0, counted from the end of surgery) the side-turn rate and the
+        median length of a turn are multiplied by ``1 + a d (1 + cos(2 pi c / 24))``, ``c``
+        the clock hour: on average ``1 + a d``, twice that around midnight and none of it
+        at noon (patients keep their head position worst around midnight).
+    battery_h : default None (off). Hours after the end of surgery the battery runs out:
+        the recording stops then, before the removal and the check-up (``< wear_h``);
+        what the patient does after it is not recorded (an event row "battery empty").
     """
 
     duration_h: float = 24.0
@@ -134,6 +147,9 @@ class PatientParams:
     breath_amp_deg: float | None = None
     breath_hz: float | None = None
     pulse_amp_deg: float | None = None
+    meal_min: float = 20.0
+    adherence_decline_per_day: float = 0.0
+    battery_h: float | None = None
 
     def __post_init__(self):
         self.check()
@@ -142,6 +158,19 @@ class PatientParams:
     def wear_h(self) -> float:
         """Hours from the end of surgery to the end of wear (removal or end of recording)."""
         return self.duration_h if self.removal_h is None else float(self.removal_h)
+
+    @property
+    def days(self) -> int:
+        """Days of wear from the end of surgery (a part day counts): meals and toilet
+        visits are scheduled on each."""
+        return max(1, math.ceil(self.wear_h / 24.0 - 1e-9))
+
+    @property
+    def recorded_h(self) -> float:
+        """Hours after the end of surgery the recording runs (to the battery's end, else to
+        the end of the time on the table after removal, else ``duration_h``)."""
+        end = self.wear_h + (self.after_removal_h if self.removal_h is not None else 0.0)
+        return end if self.battery_h is None else min(end, float(self.battery_h))
 
     @property
     def calib_s(self) -> float:
@@ -154,28 +183,41 @@ class PatientParams:
             raise ValueError(f"PatientParams.{name} = {getattr(self, name)!r}: {why}")
 
         for name in ("duration_h", "fs_hz", "surgery_min", "calib_still_s", "mount_max_deg",
-                     "pre_surgery_h", "after_removal_h", "table_vibration_g", "pillow_tilt_deg"):
+                     "pre_surgery_h", "after_removal_h", "table_vibration_g", "pillow_tilt_deg",
+                     "meal_min", "adherence_decline_per_day"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 bad(name, "must be a finite number")
         for name in ("duration_h", "fs_hz", "surgery_min", "calib_still_s"):
             if getattr(self, name) <= 0:
                 bad(name, "must be > 0")
-        for name in ("pre_surgery_h", "after_removal_h", "table_vibration_g", "pillow_tilt_deg"):
+        for name in ("pre_surgery_h", "after_removal_h", "table_vibration_g", "pillow_tilt_deg",
+                     "meal_min", "adherence_decline_per_day"):
             if getattr(self, name) < 0:
                 bad(name, "must be >= 0")
+        if self.meal_min > 60:
+            bad("meal_min", "must be <= 60 min")
         if self.mount_max_deg < 3:
             bad("mount_max_deg", "must be >= 3 deg (mounts are drawn from 3 deg up)")
         if 0 < self.pre_surgery_h * 60 < 2:
             bad("pre_surgery_h", "must be 0 (off) or at least 2 min")
-        if self.removal_h is not None:
-            r = self.removal_h
-            if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r):
-                bad("removal_h", "must be None or a finite number of hours")
-            if r * 3600 < self.calib_s + 120:
-                bad("removal_h", "must leave the bed calibration and 2 min of wear before it")
-        elif self.after_removal_h > 0:
+
+        def ward_time(name):  # None, or hours after the end of surgery past the calibration
+            v = getattr(self, name)
+            if v is None:
+                return False
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                bad(name, "must be None or a finite number of hours")
+            if v * 3600 < self.calib_s + 120:
+                bad(name, "must leave the bed calibration and 2 min of wear before it")
+            return True
+
+        if not ward_time("removal_h") and self.after_removal_h > 0:
             bad("after_removal_h", "needs removal_h (the time the sensor is taken off)")
+        if ward_time("battery_h") and self.battery_h >= self.wear_h:
+            bad("battery_h", f"must end before the removal or the end of wear "
+                             f"({self.wear_h:g} h): a battery that outlasts the wear stops "
+                             "nothing")
         if self.table_face not in ("up", "down", "random"):
             bad("table_face", 'must be "up", "down" or "random"')
         try:
@@ -270,12 +312,13 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
                 "30 s from off-head spells")
     add(p.checkup_h * 3600, p.checkup_min * 60, "checkup")
     add(dur - 20 * 60, 15 * 60, "checkup")
-    for h in p.meal_clock_h:
-        dt_h = (h - clock_h0) % 24
-        add(dt_h * 3600 + rng.uniform(-600, 600), 20 * 60, "meal")
+    for day_k in range(p.days):  # every day its meals and toilet visits
+        for h in p.meal_clock_h:
+            dt_h = (h - clock_h0) % 24 + 24 * day_k
+            add(dt_h * 3600 + rng.uniform(-600, 600), p.meal_min * 60, "meal")
     n_toilet, attempts = 0, 0
     lo, hi = p.checkup_h * 3600 + 1800, dur - 3600
-    while n_toilet < p.toilet_visits and attempts < 1000 and hi > lo:
+    while n_toilet < p.toilet_visits * p.days and attempts < 1000 * p.days and hi > lo:
         attempts += 1
         t = rng.uniform(lo, hi)
         if not is_night(t) or rng.random() < 0.15:
@@ -284,15 +327,24 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
         t = (0.4 if i == 0 else rng.uniform(4, 20)) * 3600 * min(1.0, p.wear_h / 24)
         add(t, 60.0, "bed_move", heading_change_deg=float(rng.choice([-1, 1]) * rng.uniform(90,
                                                                                               180)))
+    def lapse(t):  # adherence declining over the days, worst around midnight
+        if not p.adherence_decline_per_day:
+            return 1.0
+        return 1.0 + p.adherence_decline_per_day * (t // 86400.0) * (
+            1.0 + math.cos(2 * math.pi * clock(t) / 24.0))
+
     # side turns, by a thinned Poisson process
     t = calib_end + 120
-    rate_max = max(p.side_turns_per_h_day, p.side_turns_per_h_night) / 3600
+    lapse_max = 1.0 + 2.0 * p.adherence_decline_per_day * (p.days - 1)
+    rate_max = max(p.side_turns_per_h_day, p.side_turns_per_h_night) / 3600 * lapse_max
     while t < dur:
         t += rng.exponential(1 / rate_max)
-        rate = (p.side_turns_per_h_night if is_night(t) else p.side_turns_per_h_day) / 3600
+        f = lapse(t)
+        rate = (p.side_turns_per_h_night if is_night(t) else p.side_turns_per_h_day) / 3600 * f
         if rng.random() > rate / rate_max:
             continue
-        length = float(np.clip(rng.lognormal(np.log(p.side_turn_median_s), 1.3), 5, 3 * 3600))
+        length = float(np.clip(rng.lognormal(np.log(p.side_turn_median_s * f), 1.3), 5,
+                               3 * 3600))
         night = is_night(t)
         if night and rng.random() < p.prone_prob:
             add(t, length, "prone", angle_deg=float(rng.uniform(150, 180)))
@@ -404,6 +456,11 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
     if day.quiet:
         fidget = without_overlap(_merge(fidget), day.quiet)
     rows = day.rows + [e for e in events if e["kind"] != "off_head"]  # spells: own rows
+    if p.battery_h is not None:  # the recording stops: nothing after it is recorded
+        end_rec = p.battery_h * 3600.0
+        rows = [r for r in rows if r["t0_s"] < end_rec]
+        rows.append({"t0_s": end_rec, "t1_s": end, "kind": "battery empty"})
+        end = end_rec
     events_df = pd.DataFrame(rows, columns=["t0_s", "t1_s", "kind", "angle_deg",
                                             "heading_change_deg", "detail"])
     events_df = events_df.sort_values("t0_s", kind="stable").reset_index(drop=True)
@@ -439,7 +496,7 @@ def simulate_patient(
     truth_fs_hz: float = 10.0,
     gyroscope: bool = True,
 ) -> Simulation:
-    """Simulate a patient's first 24 h after DMEK (see the module docstring).
+    """Simulate a patient's first 24 h (or days) after DMEK (see the module docstring).
 
     Parameters
     ----------

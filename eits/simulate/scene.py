@@ -168,21 +168,26 @@ def _step_lookup(times, values, t):
 
 
 def _sample_times(n: int, fs: float, err: SensorErrors, t0: float) -> np.ndarray:
-    k = np.arange(n, dtype=np.float64)
+    """Sample times at the true rate, slightly off nominal and drifting slowly (in chunks:
+    one float64 array of n, not five)."""
     fe = fs * (1 + err.fs_rel_error)
     a = err.fs_drift_rel * err.fs_drift_period_s / (2 * np.pi)
-    return t0 + k / fe + a * (1 - np.cos(2 * np.pi * k / (fe * err.fs_drift_period_s)))
+    out = np.empty(n, dtype=np.float64)
+    for c0 in range(0, n, _CHUNK):
+        k = np.arange(c0, min(n, c0 + _CHUNK), dtype=np.float64)
+        out[c0 : c0 + k.size] = t0 + k / fe + a * (1 - np.cos(2 * np.pi * k
+                                                              / (fe * err.fs_drift_period_s)))
+    return out
 
 
 def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_full: bool,
             truth_fs_hz: float) -> Simulation:
     fs = scene.fs_hz
     n = int(round(scene.duration_s * fs * (1 + err.fs_rel_error)))
-    t_abs = _sample_times(n, fs, err, scene.t0_epoch)
-    t_rel_all = t_abs - scene.t0_epoch
+    t_abs = _sample_times(n, fs, err, scene.t0_epoch)  # (times from the start: per chunk)
 
     # temperature and bias on a 1 s grid
-    grid = np.arange(0.0, t_rel_all[-1] + 2.0, 1.0)
+    grid = np.arange(0.0, t_abs[-1] - scene.t0_epoch + 2.0, 1.0)
     target = _step_lookup(*scene.temp_target, grid)
     tau = (np.full(grid.size, scene.temp_model.tau_s) if scene.temp_tau is None
            else _step_lookup(*scene.temp_tau, grid).astype(np.float64))
@@ -220,7 +225,7 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
     for c0 in range(0, n, _CHUNK):  # chunks of samples, for memory
         c1 = min(n, c0 + _CHUNK)
         m = c1 - c0
-        tr = t_rel_all[c0 : min(n, c1 + 1)]
+        tr = t_abs[c0 : min(n, c1 + 1)] - scene.t0_epoch
         seg = np.clip(np.searchsorted(t0s, tr, side="right") - 1, 0, t0s.size - 1)
         dyn = _dynamic(scene, tr, seg)
         q_s = qs_static[seg]
@@ -277,9 +282,9 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
 
     nb = -(-n // 40)
     starts = np.arange(nb) * 40
+    temp_block = np.interp(t_abs[starts] - scene.t0_epoch, grid, temp).astype(np.float32)
     blocks = pd.DataFrame({"sample_start": starts, "sample_count": np.minimum(40, n - starts),
-                           "temp_c": np.interp(t_rel_all[starts], grid, temp).astype(np.float32),
-                           "light": 0})
+                           "temp_c": temp_block, "light": 0})
     device = DeviceInfo(device_id=scene.device_id, session_id=int(rng.integers(1, 2**31)),
                         hardware_type=0x64, hardware="AX6", firmware=56, fs_nominal_hz=fs,
                         acc_range_g=8.0, gyr_range_dps=1000.0,
@@ -290,7 +295,8 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
     qc = {"simulated": True, "gaps": pd.DataFrame(columns=["t_start_s", "duration_s",
                                                            "after_sample", "reason"])}
     rec = Recording(t_abs, acc, gyr, blocks, segments, device, qc=qc, source="")
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], still.view(np.int8), [0]])))
+    # still runs, with one byte a sample (not eight)
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], still, [False]]).view(np.int8)))
     s_start, s_stop = edges[::2], edges[1::2]
     still_df = pd.DataFrame({"start": s_start, "stop": s_stop, "t_start_s": t_abs[s_start],
                              "t_end_s": t_abs[s_stop - 1]})

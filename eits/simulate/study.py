@@ -33,7 +33,14 @@ import pandas as pd
 from eits.io.cwa import BLOCK_BYTES, HEADER_BYTES
 from eits.orientation.quaternion import rotate
 from eits.simulate.cube import simulate_cube
-from eits.simulate.demo import DEMO_DEVICE_ID, DEMO_GROUP, DEMO_SEED, demo_file_ok
+from eits.simulate.demo import (
+    DEMO_DEVICE_ID,
+    DEMO_GROUP,
+    DEMO_SEED,
+    MULTI_DAY_REGIMEN,
+    demo_file_ok,
+    multi_day_params,
+)
 from eits.simulate.errors import SensorErrors
 from eits.simulate.patient import PatientParams, simulate_patient
 from eits.simulate.truth import Simulation, check_cwa_rate, write_simulation
@@ -187,9 +194,79 @@ def _iso(t: pd.Timestamp) -> str:
     return t.strftime("%Y-%m-%dT%H:%M:%S")
 
 
+#: The demo study's multi-day patients (``make_study(multi_day=True)``): id and the
+#: arguments of :func:`eits.simulate.demo.multi_day_params` (5 days, re-taped on day 3; m02's
+#: battery runs out on day 5, before the check-up).
+MULTI_DAY_PATIENTS = (("m01", {}), ("m02", {"battery_h": 4 * 24 + 10.0}))
+MULTI_DAY_DAYS = 5
+
+
+def _registry_target(registry: Path, who: str, force: bool, rules: dict) -> None:
+    """Raise unless ``registry`` may be written: a new .toml file, or one an earlier run of
+    the demo wrote (manifest group :data:`STUDY_REGISTRY_GROUP`), never raw data or
+    another registry."""
+    from eits import fsutil
+
+    if registry.suffix != ".toml":
+        raise fsutil.SafetyError(f"{who}: the registry {registry} must be a .toml file")
+    if (registry.exists() or registry.is_symlink()) and not fsutil.is_owned(
+            registry, group=STUDY_REGISTRY_GROUP):
+        raise fsutil.SafetyError(f"{who}: the registry {registry} exists and was not "
+                                 "written by eits demo; it is never replaced: choose another "
+                                 "--registry path")
+    fsutil.check_output(registry, who, protected=[
+        p for p in rules["protected"] if Path(p).resolve() != registry.resolve()],
+        raw_dirs=rules["raw_dirs"], own_group=STUDY_REGISTRY_GROUP, force=force)
+
+
+def _demo_sensor(raw_dir: Path, force: bool) -> tuple[SensorErrors, Path]:
+    """The demo sensor's errors and its cube recording, written if absent (the same
+    recording as :func:`eits.simulate.make_demo` writes)."""
+    errors = SensorErrors.random(np.random.default_rng(DEMO_SEED))
+    cube = raw_dir / "demo_cube.cwa"
+    if not cube.exists():
+        demo_file_ok(cube, force=force)
+        write_simulation(simulate_cube(errors, seed=DEMO_SEED + 1, device_id=DEMO_DEVICE_ID),
+                         cube, owned=DEMO_GROUP)
+    return errors, cube
+
+
+def _sensor_lines(rel, cube: Path) -> list[str]:
+    return [f'[sensors."{DEMO_DEVICE_ID}"]', f'cube_recording = "{rel(cube)}"',
+            'notes = "Demo sensor (simulated AX6): every study patient wears it."', ""]
+
+
+def _entry_lines(pid: str, p: PatientParams, cwa: Path, truth: Path, rel, eye: str,
+                 noted: list, regimen: dict | None = None) -> list[str]:
+    """A simulated patient's registry entry: its files, surgery and removal, the bed
+    calibration window, the ``noted`` off-head spells (and their re-tapings) and, given,
+    its ``regimen``."""
+    surgery_end = pd.Timestamp(p.start)
+    t_pre = p.pre_surgery_h * 3600.0
+    lines = [
+        f"[patients.{pid}]", f'recording = "{rel(cwa)}"', f"sensor = {DEMO_DEVICE_ID}",
+        f'surgery_end = "{_iso(surgery_end)}"',
+        f'sensor_removed = "{_iso(surgery_end + pd.Timedelta(hours=p.removal_h))}"',
+        f'operated_eye = "{eye}"',
+        f"bed_calibration_s = [{t_pre + 1:.1f}, {t_pre + p.calib_still_s - 1:.1f}]",
+        f'truth = "{rel(truth)}"',
+    ]
+    if noted:
+        spans = [(surgery_end + pd.Timedelta(hours=a), surgery_end + pd.Timedelta(hours=a + b))
+                 for a, b, _ in noted]
+        lines.append("off_head = [" + ", ".join(f'["{_iso(a)}", "{_iso(b)}"]'
+                                                for a, b in spans) + "]")
+        lines.append("remounts = [" + ", ".join(f'"{_iso(b)}"' for _, b in spans) + "]")
+    if regimen:
+        lines.append("regimen = { " + ", ".join(f"{k} = {v:g}" for k, v in regimen.items())
+                     + " }")
+    return lines
+
+
 def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: float = 24.0,
                registry: str | os.PathLike | None = None, fs_hz: float = 200.0,
-               params: StudyParams | None = None, force: bool = False) -> Path:
+               params: StudyParams | None = None, force: bool = False,
+               multi_day: bool = False) -> Path:
     """Simulate a study of ``n`` patients (see the module docstring) and write its registry.
 
     Parameters
@@ -213,6 +290,10 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     force : bool
         Replace existing files that are not the toolkit's own demo files (never raw data,
         a registered recording or a registry).
+    multi_day : bool
+        Also the two multi-day patients of :data:`MULTI_DAY_PATIENTS` (5 days at 100 Hz,
+        SUPER-DMEK's regimen in their entries; about 2 x 550 MB and a few minutes to
+        simulate), after the others, which they leave unchanged.
 
     Every argument and every target is checked before anything is simulated or written:
     the recordings and the study truth may replace only demo files the toolkit wrote
@@ -248,39 +329,56 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     from eits.config import output_rules
 
     rules = output_rules()
-    if registry.suffix != ".toml":
-        raise fsutil.SafetyError(f"make_study: the registry {registry} must be a .toml file")
-    if (registry.exists() or registry.is_symlink()) and not fsutil.is_owned(
-            registry, group=STUDY_REGISTRY_GROUP):
-        raise fsutil.SafetyError(f"make_study: the registry {registry} exists and was not "
-                                 "written by eits demo; it is never replaced: choose another "
-                                 "--registry path")
-    fsutil.check_output(registry, "make_study", protected=[
-        p for p in rules["protected"] if Path(p).resolve() != registry.resolve()],
-        raw_dirs=rules["raw_dirs"], own_group=STUDY_REGISTRY_GROUP, force=force)
-    cube = raw_dir / "demo_cube.cwa"
-    targets = [folder / f"s{i + 1:02d}.cwa" for i in range(n)]
-    for f in [*targets, folder / "study_truth.csv"]:
+    _registry_target(registry, "make_study", force, rules)
+    ids = [f"s{i + 1:02d}" for i in range(n)] + (
+        [pid for pid, _ in MULTI_DAY_PATIENTS] if multi_day else [])
+    for f in [*(folder / f"{pid}.cwa" for pid in ids), folder / "study_truth.csv"]:
         demo_file_ok(f, force=force) if f.suffix == ".cwa" else fsutil.check_output(
             f, "make_study", force=force, new_in_raw=True, own_group=DEMO_GROUP,
             raw_dirs=rules["raw_dirs"], protected=rules["protected"])
-    errors = SensorErrors.random(np.random.default_rng(DEMO_SEED))  # the demo sensor
-    if not cube.exists():  # the same recording as make_demo writes
-        demo_file_ok(cube, force=force)
-        write_simulation(simulate_cube(errors, seed=DEMO_SEED + 1, device_id=DEMO_DEVICE_ID),
-                         cube, owned=DEMO_GROUP)
+    errors, cube = _demo_sensor(raw_dir, force)
     rng = np.random.default_rng([seed, 7])
     corrupt_i = n - 1
     lines = [
         f"# Simulated study (eits.simulate.study.make_study, n={n}, seed={seed}, "
         f"hours={hours:g}): not patient data.",
         "# Paths are relative to the folder above this file's folder (eits.config).", "",
-        f'[sensors."{DEMO_DEVICE_ID}"]', f'cube_recording = "{rel(cube)}"',
-        'notes = "Demo sensor (simulated AX6): every study patient wears it."', "",
+        *_sensor_lines(rel, cube),
     ]
     rows = []
+
+    def add(pid, p, c, unlisted, sim, rng, damage=None, bad="", regimen=None):
+        """Write one patient, draw its outcome and add its entry and truth row."""
+        cwa, truth = write_simulation(sim, folder / f"{pid}.cwa", damage=damage,
+                                      owned=DEMO_GROUP)
+        ec = early_compliance(sim, p, sp.compliant_tilt_deg)
+        prob = 1 / (1 + np.exp(-(sp.detach_logit0 + sp.detach_logit_slope
+                                 * (1 - (ec if np.isfinite(ec) else c)))))
+        detach = bool(rng.random() < prob)
+        rebubble = bool(detach and rng.random() < sp.rebubbling_prob)
+        eye = str(rng.choice(["left", "right"]))
+        sex = str(rng.choice(["F", "M"]))
+        age = str(rng.choice(list(sp.age_bands), p=list(sp.age_probs)))
+        noted = [s for s in p.off_head_spells if rng.random() < sp.noted_prob
+                 and not unlisted]
+        lines.extend(_entry_lines(pid, p, cwa, truth, rel, eye, noted, regimen))
+        lines.extend([f'notes = "Simulated study patient (seed {seed}), not patient data."', "",
+                      f"[patients.{pid}.study]",
+                      f"graft_detachment = {'true' if detach else 'false'}",
+                      f"rebubbling = {'true' if rebubble else 'false'}",
+                      f'age_band = "{age}"', f'sex = "{sex}"', f'eye = "{eye}"', ""])
+        rows.append({"id": pid, "compliance_propensity": round(c, 4),
+                     "early_compliance_true": round(ec, 4), "detachment_prob": round(prob, 4),
+                     "graft_detachment": detach, "rebubbling": rebubble,
+                     "off_head_spells_h": ";".join(f"{a:g}+{b:g}" for a, b, _ in p.off_head_spells),
+                     "off_head_places": ";".join(w for _, _, w in p.off_head_spells),
+                     "still_sleep_h": ";".join(f"{a:g}+{b:g}" for a, b in p.still_sleep),
+                     "starts_on_head": p.surgery_min >= p.pre_surgery_h * 60,
+                     "noted_in_registry": len(noted), "corrupt_blocks": bad,
+                     "days": p.days, "battery_h": p.battery_h})
+
     for i in range(n):
-        pid = f"s{i + 1:02d}"
+        pid = ids[i]
         p, c, unlisted = _patient_params(rng, sp, i, hours, fs_hz)
         sim = simulate_patient(p, errors, seed=seed * 1000 + i + 1, device_id=DEMO_DEVICE_ID)
         damage, bad = None, ""
@@ -300,48 +398,67 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
                 corrupt_blocks(tmp, k0, nz, ng, drng)
 
             bad = f"{k0}-{k0 + nz + ng - 1}"
-        cwa, truth = write_simulation(sim, folder / f"{pid}.cwa", damage=damage,
-                                      owned=DEMO_GROUP)
-        ec = early_compliance(sim, p, sp.compliant_tilt_deg)
-        prob = 1 / (1 + np.exp(-(sp.detach_logit0 + sp.detach_logit_slope
-                                 * (1 - (ec if np.isfinite(ec) else c)))))
-        detach = bool(rng.random() < prob)
-        rebubble = bool(detach and rng.random() < sp.rebubbling_prob)
-        eye = str(rng.choice(["left", "right"]))
-        sex = str(rng.choice(["F", "M"]))
-        age = str(rng.choice(list(sp.age_bands), p=list(sp.age_probs)))
-        surgery_end = pd.Timestamp(p.start)
-        t_pre = p.pre_surgery_h * 3600.0
-        lines += [
-            f"[patients.{pid}]", f'recording = "{rel(cwa)}"', f"sensor = {DEMO_DEVICE_ID}",
-            f'surgery_end = "{_iso(surgery_end)}"',
-            f'sensor_removed = "{_iso(surgery_end + pd.Timedelta(hours=p.removal_h))}"',
-            f'operated_eye = "{eye}"',
-            f"bed_calibration_s = [{t_pre + 1:.1f}, {t_pre + p.calib_still_s - 1:.1f}]",
-            f'truth = "{rel(truth)}"',
-        ]
-        noted = [s for s in p.off_head_spells if rng.random() < sp.noted_prob
-                 and not unlisted]
-        if noted:
-            spans = [(surgery_end + pd.Timedelta(hours=a), surgery_end + pd.Timedelta(hours=a + b))
-                     for a, b, _ in noted]
-            lines.append("off_head = [" + ", ".join(f'["{_iso(a)}", "{_iso(b)}"]'
-                                                    for a, b in spans) + "]")
-            lines.append("remounts = [" + ", ".join(f'"{_iso(b)}"' for _, b in spans) + "]")
-        lines += [f'notes = "Simulated study patient (seed {seed}), not patient data."', "",
-                  f"[patients.{pid}.study]",
-                  f"graft_detachment = {'true' if detach else 'false'}",
-                  f"rebubbling = {'true' if rebubble else 'false'}",
-                  f'age_band = "{age}"', f'sex = "{sex}"', f'eye = "{eye}"', ""]
-        rows.append({"id": pid, "compliance_propensity": round(c, 4),
-                     "early_compliance_true": round(ec, 4), "detachment_prob": round(prob, 4),
-                     "graft_detachment": detach, "rebubbling": rebubble,
-                     "off_head_spells_h": ";".join(f"{a:g}+{b:g}" for a, b, _ in p.off_head_spells),
-                     "off_head_places": ";".join(w for _, _, w in p.off_head_spells),
-                     "still_sleep_h": ";".join(f"{a:g}+{b:g}" for a, b in p.still_sleep),
-                     "starts_on_head": p.surgery_min >= p.pre_surgery_h * 60,
-                     "noted_in_registry": len(noted), "corrupt_blocks": bad})
+        add(pid, p, c, unlisted, sim, rng, damage, bad)
+        del sim
+    mrng = np.random.default_rng([seed, 8])  # the multi-day patients' own draws
+    for j, (pid, kw) in enumerate(MULTI_DAY_PATIENTS if multi_day else ()):
+        end = pd.Timestamp(sp.first_surgery).normalize() + pd.Timedelta(days=n + j) + \
+            pd.Timedelta(minutes=round(mrng.uniform(*sp.surgery_clock_h) * 60))
+        p = multi_day_params(MULTI_DAY_DAYS, start=end.isoformat(sep=" "), **kw)
+        sim = simulate_patient(p, errors, seed=seed * 1000 + 900 + j, device_id=DEMO_DEVICE_ID)
+        add(pid, p, float("nan"), False, sim, mrng,
+            regimen={"supine_days": float(MULTI_DAY_DAYS), **MULTI_DAY_REGIMEN})
+        del sim
     fsutil.write_text(folder / "study_truth.csv", pd.DataFrame(rows).to_csv(index=False),
                       owned=DEMO_GROUP)
+    fsutil.write_text(registry, "\n".join(lines), owned=STUDY_REGISTRY_GROUP)
+    return registry
+
+
+def make_days_demo(raw_dir: str | os.PathLike, days: int, *,
+                   registry: str | os.PathLike | None = None, force: bool = False) -> Path:
+    """The multi-day demo patient (``eits demo --days N``) and its registry.
+
+    ``demo-<days>d``: :func:`eits.simulate.demo.multi_day_params` on the demo sensor (100 Hz,
+    re-taped on day 3 when there is one, the re-taping noted in the registry), with the
+    regimen of ``days`` days of SUPER-DMEK positioning (:data:`MULTI_DAY_REGIMEN`) in its
+    entry. Files: ``<raw_dir>/days/demo_<days>d.cwa`` with its truth, the demo cube if
+    absent, and the registry (default ``raw_dir/../days/patients.toml``; paths relative to
+    the folder above its folder), written as :func:`make_study` writes its own: checked
+    first, atomically, never over another registry. Returns the registry's path."""
+    if isinstance(days, bool) or not isinstance(days, (int, np.integer)) or days < 2:
+        raise ValueError(f"make_days_demo: days = {days!r}: a whole number of days >= 2 (one "
+                         "day is the demo patient of make_demo)")
+    from eits import fsutil
+    from eits.config import output_rules
+
+    raw_dir = Path(raw_dir)
+    if not str(raw_dir).strip():
+        raise ValueError("make_days_demo: raw_dir '': give the raw-data folder, e.g. data/raw")
+    registry = Path(registry) if registry else raw_dir.parent / "days" / "patients.toml"
+    root = registry.resolve().parent.parent
+
+    def rel(path: Path) -> str:
+        return Path(os.path.relpath(path.resolve(), root)).as_posix()
+
+    p = multi_day_params(int(days), retape_day=3 if days >= 3 else None)
+    target = raw_dir / "days" / f"demo_{days}d.cwa"
+    _registry_target(registry, "make_days_demo", force, output_rules())
+    demo_file_ok(target, force=force)
+    errors, cube = _demo_sensor(raw_dir, force)
+    sim = simulate_patient(p, errors, seed=DEMO_SEED + 5, device_id=DEMO_DEVICE_ID)
+    cwa, truth = write_simulation(sim, target, owned=DEMO_GROUP)
+    del sim
+    pid = f"demo-{days}d"
+    lines = [f"# The multi-day demo patient (eits.simulate.study.make_days_demo, {days} days): "
+             "not patient data.",
+             "# Paths are relative to the folder above this file's folder (eits.config).", "",
+             *_sensor_lines(rel, cube),
+             *_entry_lines(pid, p, cwa, truth, rel, "right", list(p.off_head_spells),
+                           {"supine_days": float(days), **MULTI_DAY_REGIMEN}),
+             f'notes = "Simulated patient, not patient data: {days} days at '
+             f'{p.fs_hz:g} Hz, re-taped on day 3 (noted)."' if p.off_head_spells else
+             f'notes = "Simulated patient, not patient data: {days} days at {p.fs_hz:g} Hz."',
+             ""]
     fsutil.write_text(registry, "\n".join(lines), owned=STUDY_REGISTRY_GROUP)
     return registry

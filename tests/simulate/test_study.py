@@ -172,7 +172,7 @@ def test_cli_study_defaults_to_data_raw_and_simulate_to_data_simulated(tmp_path,
                                                                        capsys):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
-    assert main(["demo", "--study", "1", "--hours", "0.1", "--seed", "3"]) == 0
+    assert main(["demo", "--study", "1", "--hours", "0.1", "--seed", "3", "--no-multi-day"]) == 0
     assert (tmp_path / "data" / "raw" / "study" / "s01.cwa").exists()
     assert (tmp_path / "data" / "study" / "patients.toml").exists()
     assert main(["simulate", "patient", "--hours", "0.05", "--fs", "25",
