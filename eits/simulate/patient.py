@@ -195,8 +195,8 @@ class PatientParams:
                      "meal_min", "adherence_decline_per_day"):
             if getattr(self, name) < 0:
                 bad(name, "must be >= 0")
-        if self.meal_min > 60:
-            bad("meal_min", "must be <= 60 min")
+        if not 1 <= self.meal_min <= 60:
+            bad("meal_min", "must be 1 to 60 min (sitting up and lying down take seconds)")
         if self.mount_max_deg < 3:
             bad("mount_max_deg", "must be >= 3 deg (mounts are drawn from 3 deg up)")
         if 0 < self.pre_surgery_h * 60 < 2:
