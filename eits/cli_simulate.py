@@ -240,11 +240,9 @@ def _cmd_simulate(args) -> int:
     start = {"start": args.start} if args.start else {}
     if args.kind == "patient":
         try:
-            if args.days > 1:
-                p = multi_day_params(args.days, fs_hz=fs, retape_day=3 if args.days >= 3
-                                     else None, **start, **p_over)
-            else:
-                p = PatientParams(**{"fs_hz": fs, **start, **p_over})
+            kw = {"fs_hz": fs, **start, **p_over}
+            p = (multi_day_params(args.days, retape_day=3 if args.days >= 3 else None, **kw)
+                 if args.days > 1 else PatientParams(**kw))
             if args.hours:
                 p.duration_h = args.hours
             p.check()

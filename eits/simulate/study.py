@@ -15,6 +15,12 @@ first 3 h with the head within ``compliant_tilt_deg`` of supine, from the truth)
 
     logit P(detachment) = detach_logit0 + detach_logit_slope * (1 - early_compliance)
 
+Asked (``multi_day``), two multi-day patients follow, ``m01`` and ``m02``
+(:data:`MULTI_DAY_PATIENTS`): 5 days at 100 Hz on SUPER-DMEK's regimen, which their
+registry entries carry, re-taped on day 3; m02's battery runs out on day 5. They draw from
+their own random stream, so the other patients are the same with them or without.
+:func:`make_days_demo` writes one such patient with its own registry (``eits demo --days``).
+
 Files: ``<raw_dir>/study/sNN.cwa`` with ``sNN.truth.npz`` beside it, the study truth
 ``<raw_dir>/study/study_truth.csv`` (propensity, realised early compliance, detachment
 probability, corrupt blocks: simulation truth, not registry data) and the registry TOML.

@@ -247,3 +247,31 @@ def test_simulate_patient_days(tmp_path, capsys):
     assert truth.params["adherence_decline_per_day"] > 0  # the multi-day patient's
     assert _ward_h(truth, truth.t_s[-1]) == pytest.approx(30.0, abs=0.01)
     assert "battery empty" in set(truth.events.kind)
+
+
+def test_days_demo_writes_the_patient_and_its_registry(tmp_path, monkeypatch):
+    """``eits demo --days 3`` (here at 12.5 Hz): the patient re-taped on day 3, noted in its
+    entry with the 3-day regimen; a registry that is not the demo's is never replaced, and
+    nothing is written then."""
+    import eits.simulate.study as study
+    from eits import fsutil
+    from eits.config import load_registry
+
+    real = study.multi_day_params
+    monkeypatch.setattr(study, "multi_day_params", lambda days, **kw: real(days, fs_hz=12.5, **kw))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
+    raw = tmp_path / "data" / "raw"
+    assert main(["demo", "--days", "3", "--raw-dir", str(raw)]) == 0
+    path = tmp_path / "data" / "days" / "patients.toml"
+    e = load_registry(path).patient("demo-3d")
+    assert e.regimen == {"supine_days": 3.0, "upright_allowance_min_per_hour": 10.0,
+                         "within_deg": 30.0}
+    assert len(e.remounts) == 1 and 48 <= (e.remounts[0] - e.surgery_end) / pd.Timedelta(
+        hours=1) < 72
+    assert Path(e.recording) == raw / "days" / "demo_3d.cwa" and Path(e.truth).exists()
+    cwa_sha = fsutil.file_sha256(raw / "days" / "demo_3d.cwa")
+    path.write_text("# a person's registry\n")  # no longer the demo's own: never replaced
+    assert main(["demo", "--days", "3", "--raw-dir", str(raw)]) == 2
+    assert path.read_text() == "# a person's registry\n"
+    assert fsutil.file_sha256(raw / "days" / "demo_3d.cwa") == cwa_sha  # refused first
