@@ -33,8 +33,6 @@ def true_epochs(truth, surgery_end=None, epoch_s: float = 1.0) -> pd.DataFrame:
     it) and ``tilt_deg`` (of the epoch's mean upward direction, as
     :func:`eits.epochs.truth_epochs` takes it; here in closed form, ``u = R^T e_z =
     (2(xz - wy), 2(yz + wx), 1 - 2(x^2 + y^2))``, for days of truth in seconds)."""
-    from eits.simulate.truth import STATUSES
-
     end = pd.Timestamp(surgery_end) if surgery_end is not None else surgery_end_of(truth)
     t0_s = (end - pd.Timestamp(0)).total_seconds()
     t = np.asarray(truth.t_s, np.float64)
@@ -49,7 +47,7 @@ def true_epochs(truth, surgery_end=None, epoch_s: float = 1.0) -> pd.DataFrame:
     norm = np.maximum(np.sqrt(u[0] ** 2 + u[1] ** 2 + u[2] ** 2), 1e-12)
     tilt = np.degrees(np.arccos(np.clip(u[2] / norm, -1.0, 1.0)))
     starts = t0_s + np.arange(n) * epoch_s
-    worn = truth.status[truth._second(starts)] == STATUSES.index("worn")
+    worn = truth.status_at(starts) == "worn"
     counted = (np.bincount(e, minlength=n) > 0) & worn
     return pd.DataFrame({"hours_since_surgery": (starts - t0_s) / 3600.0,
                          "counted": counted, "tilt_deg": tilt})
