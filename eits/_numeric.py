@@ -116,6 +116,35 @@ def window_stats(x, w):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def window_diff_scatter(x, w):  # pragma: no cover - compiled
+    """The white-noise scatter of consecutive windows of ``w`` rows of ``x`` (n, d): the
+    standard deviation of the successive differences over sqrt 2, which equals the
+    standard deviation of white noise and hardly sees slow motion (a sine of frequency f
+    at rate fs is scaled by 2 sin(pi f / fs): 0.013 for breathing at 0.3 Hz and 100 Hz).
+    A window holding NaN gives NaN."""
+    nw = x.shape[0] // w
+    d = x.shape[1]
+    out = np.empty((nw, d))
+    for k in range(nw):
+        for j in range(d):
+            s = 0.0
+            ss = 0.0
+            for i in range(k * w + 1, (k + 1) * w):
+                v = np.float64(x[i, j]) - np.float64(x[i - 1, j])
+                s += v
+                ss += v * v
+            m = s / (w - 1)
+            var = ss / (w - 1) - m * m
+            if var > 0.0:
+                out[k, j] = np.sqrt(0.5 * var)
+            elif var == var:  # rounding below zero: no scatter
+                out[k, j] = 0.0
+            else:  # NaN in the window
+                out[k, j] = var
+    return out
+
+
+@njit(cache=True, nogil=True)
 def window_norm_stats(x, w):  # pragma: no cover - compiled
     """Mean and standard deviation of the Euclidean norm of each row of ``x`` (n, d) over
     consecutive windows of ``w`` rows: a rotation-invariant level, without an (n,) array."""

@@ -3,9 +3,9 @@
 A channel whose scatter over ``stuck_window_s`` falls far below the sensor's own noise floor
 is stuck or dead (a dead axis reads a constant, or flickers by a count): a working MEMS axis
 always shows its noise, several counts at rest. The floor is the median over the
-recording's still windows of the median axis's scatter (rest: noise, and a head's
-breathing), so one dead axis, or a channel frozen for less than half the still time, does
-not move it. The magnitude of the acceleration, sample by sample, is 1 g plus the head's
+recording's still windows of the median axis's white-noise scatter (from successive
+differences, which a head's breathing and pulse hardly reach), so neither one dead axis, a
+channel frozen for less than half the still time, nor breathing moves it. The magnitude of the acceleration, sample by sample, is 1 g plus the head's
 own acceleration, whatever its attitude, and over ``stuck_window_s`` of ordinary head
 motion (not only at rest) its mean stays within a few mg of 1 g: a window whose mean
 magnitude is off by ``acc_norm_tolerance_g`` while its scatter stays under
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from eits._numeric import window_norm_stats, window_stats
+from eits._numeric import window_diff_scatter, window_norm_stats, window_stats
 
 #: Fault bits of an epoch (:func:`epoch_faults`), in reporting order.
 FAULTS = {1: "accelerometer stuck or dead", 2: "gyroscope stuck or dead",
@@ -126,16 +126,21 @@ def _stuck(x: np.ndarray, w: int, ratio: float, still_sd: float, moving_sd: floa
     """Windows of ``w`` samples in which some axis of ``x`` is stuck or dead (module
     docstring).
 
-    The noise floor comes from the still windows (every axis's scatter under ``still_sd``):
-    a recording without rest has none, and then only an axis that never changes while the
-    others scatter by ``moving_sd`` or more counts."""
+    The still windows are those with every axis's scatter under ``still_sd``; a
+    recording without rest has none, and then only an axis that never changes while the
+    others scatter by ``moving_sd`` or more counts. The floor is the axes' white-noise
+    scatter (:func:`eits._numeric.window_diff_scatter`): a breathing head's slow nod,
+    spread over two axes by the mount, raises their plain scatter but not this, so the
+    quiet third axis, whose plain scatter is its noise, is not taken for a stuck one."""
     if x is None or len(x) < w:
         return np.zeros(0, dtype=bool)
     sd = window_stats(x, w)[1]
     mid = np.median(sd, axis=1)
     bad = ~np.isfinite(sd).all(axis=1) | ((sd == 0).any(axis=1) & (mid > moving_sd))
     still = np.isfinite(sd).all(axis=1) & (sd < still_sd).all(axis=1)
-    quiet = mid[still & (mid > 0)]
+    noise = window_diff_scatter(x, w)
+    mid_noise = np.median(noise, axis=1)
+    quiet = mid_noise[still & (mid_noise > 0)]
     if len(quiet) >= 20:  # a floor to compare with: ten minutes of rest at least
         bad |= (sd < ratio * float(np.median(quiet))).any(axis=1)
     return bad

@@ -180,3 +180,26 @@ def test_a_dead_axis_is_found_while_the_head_moves(read_back, dead):
     found = ((bits[sel] & 1) > 0).mean()
     assert found > 0.9 if dead else found == 0
     assert ((bits[~sel] & 1) > 0).mean() < 0.01
+
+
+def test_a_breathing_head_spread_over_two_axes_is_not_a_stuck_one():
+    """Two hours at 100 Hz of a still head whose breathing nod (0.55 deg/s at 0.38 Hz) a
+    mount spreads over gyroscope x and z, the third axis showing only its noise: nothing
+    is stuck. The old floor (the median axis's plain scatter, breathing included: 0.26
+    deg/s) took y's 0.07 deg/s of noise for a stuck axis. A dead y axis (a constant for 10 min) in
+    the same recording is still found, and only there."""
+    from eits.faults import _stuck
+
+    fs, w = 100.0, 1000
+    rng = np.random.default_rng(7)
+    n = int(2 * 3600 * fs)
+    t = np.arange(n) / fs
+    breath = 0.55 * np.sin(2 * np.pi * 0.38 * t)
+    gyr = rng.normal(0.0, 0.07, (n, 3))
+    gyr[:, 0] += breath * np.cos(np.radians(40))
+    gyr[:, 2] += breath * np.sin(np.radians(40))
+    assert not _stuck(gyr, w, 0.35, 0.5, 0.05).any()
+    dead = gyr.copy()
+    dead[300_000:360_000, 1] = 0.12  # windows 300-359
+    bad = _stuck(dead, w, 0.35, 0.5, 0.05)
+    assert bad[300:360].all() and bad.sum() == 60
