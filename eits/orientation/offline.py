@@ -291,21 +291,22 @@ def _start_state(acc, gyr, t, q0, tau_acc, gate_g):  # pragma: no cover - compil
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
-def _forward(acc, gyr, t, q0, tau_acc, gate_g, y0, out):  # pragma: no cover - compiled
+def _forward(acc, gyr, t, t_prev, state, tau_acc, gate_g, out):  # pragma: no cover - compiled
     """Eq. 1 and the forward low-pass (eq. 2) of ``q a q*``: ``out[k] = (y_k, weight_k)``.
 
-    ``y0`` (6,): the initial states of the two stages (:func:`_start_state`); NaN: start
-    in steady state on the first valid sample. Returns the gyro-frame orientation after
-    the last sample (the backward pass starts from it and integrates back) and
-    ``y1 - y2`` there (the lag of the second stage).
+    ``state`` (10,), carried from chunk to chunk and updated in place: the gyro-frame
+    orientation after the sample before ``t[0]`` (4) and the two stages ``y1``, ``y2``
+    (3 each; from :func:`_start_state` at a segment's start; NaN: start in steady state on
+    the first valid sample). ``t_prev``: the time of the sample before ``t[0]`` (NaN at a
+    segment's start: its first sample is not integrated).
     """
-    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    qw, qx, qy, qz = state[0], state[1], state[2], state[3]
     d2r = np.pi / 180.0
     n = t.shape[0]
-    started = not np.isnan(y0[0])
-    y1x, y1y, y1z, y2x, y2y, y2z = y0[0], y0[1], y0[2], y0[3], y0[4], y0[5]
+    started = not np.isnan(state[4])
+    y1x, y1y, y1z, y2x, y2y, y2z = state[4], state[5], state[6], state[7], state[8], state[9]
     for k in range(n):
-        dt = t[k] - t[k - 1] if k > 0 else 0.0
+        dt = t[k] - (t[k - 1] if k > 0 else t_prev)
         gx = gyr[k, 0] * d2r
         gy = gyr[k, 1] * d2r
         gz = gyr[k, 2] * d2r
@@ -337,29 +338,48 @@ def _forward(acc, gyr, t, q0, tau_acc, gate_g, y0, out):  # pragma: no cover - c
                 y2y += ka * (y1y - y2y)
                 y2z += ka * (y1z - y2z)
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = y2x, y2y, y2z, w
-    return np.array([qw, qx, qy, qz, y1x - y2x, y1y - y2y, y1z - y2z])
+    state[0], state[1], state[2], state[3] = qw, qx, qy, qz
+    state[4], state[5], state[6], state[7], state[8], state[9] = y1x, y1y, y1z, y2x, y2y, y2z
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
-def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
+def _end_state(fstate, y_last):  # pragma: no cover - compiled
+    """The backward pass's state (14,) at a segment's last sample from the forward state
+    there and that sample's stored ``y_2``: the gyro orientation (4), the stages ``z1``,
+    ``z2`` (3 each) in the steady state of a ramp continuing past the end (the forward
+    stages lag by tau r and 2 tau r, the backward ones lead by as much, so
+    ``z1 = y2 + (y1 - y2)``, ``z2 = y2 + 2 (y1 - y2)``: the unlagged signal at the end),
+    and the correction ``c`` (4, identity)."""
+    st = np.zeros(14)
+    for i in range(4):
+        st[i] = fstate[i]
+    for i in range(3):
+        lag = fstate[4 + i] - fstate[7 + i]
+        st[4 + i] = np.float64(y_last[i]) + lag
+        st[7 + i] = st[4 + i] + lag
+    st[10] = 1.0
+    return st
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _backward(gyr, t, t_prev, t_next, state, tau_acc, out):  # pragma: no cover - compiled
     """Backward low-pass (eq. 2) of the forward output in ``out``, the inclination
-    correction (eq. 3), and the gyro orientation integrated back from ``q_end``:
-    ``out[k] = c_k q_k``. Returns the w and z components of the correction at sample 0."""
+    correction (eq. 3), and the gyro orientation integrated back: ``out[k] = c_k q_k``.
+
+    ``state`` (14,), carried from chunk to chunk (the chunks taken last to first) and
+    updated in place: the gyro orientation at the last sample of the chunk (4), the stages
+    ``z1``, ``z2`` (3 each) and the correction ``c`` (4), from :func:`_end_state` at a
+    segment's end. ``t_prev`` / ``t_next``: the times of the samples before ``t[0]`` and
+    after ``t[-1]`` (NaN at a segment's start / end). After the segment's first chunk,
+    ``state[10:14]`` is the correction at its first sample (eq. 4).
+    """
     n = t.shape[0]
     d2r = np.pi / 180.0
-    qw, qx, qy, qz = q_end[0], q_end[1], q_end[2], q_end[3]
-    # start in the steady state of a ramp continuing past the end: for a ramp of slope r
-    # the forward stages lag by tau r and 2 tau r, the backward ones lead by as much, so
-    # z1 = y2 + (y1 - y2), z2 = y2 + 2 (y1 - y2) (= the unlagged signal at the end)
-    z1x = np.float64(out[n - 1, 0]) + q_end[4]
-    z1y = np.float64(out[n - 1, 1]) + q_end[5]
-    z1z = np.float64(out[n - 1, 2]) + q_end[6]
-    z2x = z1x + q_end[4]
-    z2y = z1y + q_end[5]
-    z2z = z1z + q_end[6]
-    cw, cx, cy, cz = 1.0, 0.0, 0.0, 0.0
+    qw, qx, qy, qz = state[0], state[1], state[2], state[3]
+    z1x, z1y, z1z, z2x, z2y, z2z = state[4], state[5], state[6], state[7], state[8], state[9]
+    cw, cx, cy, cz = state[10], state[11], state[12], state[13]
     for k in range(n - 1, -1, -1):
-        dt = t[k + 1] - t[k] if k < n - 1 else 0.0
+        dt = (t[k + 1] if k < n - 1 else t_next) - t[k]
         w = np.float64(out[k, 3])
         if w > 0.0 and dt > 0.0:
             kb = w * _gain(dt, tau_acc)
@@ -408,14 +428,15 @@ def _backward(gyr, t, q_end, tau_acc, out):  # pragma: no cover - compiled
         out[k, 2] = cw * qy - cx * qz + cy * qw + cz * qx
         out[k, 3] = cw * qz + cx * qy - cy * qx + cz * qw
         # the gyro orientation of sample k - 1: undo sample k's step
-        if k > 0:
-            dtk = t[k] - t[k - 1]
-            gx = gyr[k, 0] * d2r
-            gy = gyr[k, 1] * d2r
-            gz = gyr[k, 2] * d2r
-            if dtk > 0.0 and not np.isnan(gx + gy + gz):
-                qw, qx, qy, qz = _step(qw, qx, qy, qz, gx, gy, gz, dtk, -1.0)
-    return cw, cz
+        dtk = t[k] - (t[k - 1] if k > 0 else t_prev)
+        gx = gyr[k, 0] * d2r
+        gy = gyr[k, 1] * d2r
+        gz = gyr[k, 2] * d2r
+        if dtk > 0.0 and not np.isnan(gx + gy + gz):
+            qw, qx, qy, qz = _step(qw, qx, qy, qz, gx, gy, gz, dtk, -1.0)
+    state[0], state[1], state[2], state[3] = qw, qx, qy, qz
+    state[4], state[5], state[6], state[7], state[8], state[9] = z1x, z1y, z1z, z2x, z2y, z2z
+    state[10], state[11], state[12], state[13] = cw, cx, cy, cz
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
@@ -457,9 +478,6 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
         Scalar-first quaternions, head to reference (reference z up), the convention of
         :func:`eits.orientation.madgwick.madgwick_recording`.
     """
-    p = params or OfflineParams()
-    if not isinstance(p, OfflineParams):
-        raise TypeError(f"params must be OfflineParams, not {type(p).__name__}")
     acc = np.ascontiguousarray(acc_g)
     gyr = np.ascontiguousarray(gyr_dps)
     t = np.ascontiguousarray(t_s, dtype=np.float64)
@@ -467,20 +485,60 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
     if acc.shape != (n, 3) or gyr.shape != (n, 3):
         raise ValueError(f"acc {acc.shape}, gyr {gyr.shape} and t ({n},) do not match")
     out = np.empty((n, 4), dtype=out_dtype)
+    offline_chunked(lambda k0, k1: (acc[k0:k1], gyr[k0:k1], t[k0:k1]), n, out, segments,
+                    params, q0=q0)
+    return out
+
+
+def offline_chunked(read, n: int, out, segments=None, params: OfflineParams | None = None, *,
+                    chunk_samples: int | None = None, q0: np.ndarray | None = None) -> None:
+    """:func:`offline_orientation` over chunks of samples, with its state carried: the
+    same result, in bounded memory.
+
+    Each segment is run forward chunk by chunk (the gyro orientation and the two stages
+    carried from one chunk to the next), then backward over the chunks from the last to
+    the first (the stages, the correction and the gyro orientation carried), then turned
+    (eq. 4). Between the passes ``out`` holds the forward output of every sample
+    (``y_2`` and the weight), as in the whole-recording run. The kernels are the same and
+    take the samples in the same order, so the result does not depend on the chunks:
+    equal to the whole-recording run to the last bit in the tests (which allow 1e-6).
+
+    Parameters
+    ----------
+    read : callable
+        ``read(k0, k1) -> (acc_g, gyr_dps, t_s)`` of samples ``k0:k1`` (each chunk is read
+        twice: forward and backward).
+    n : int
+        Number of samples.
+    out : ndarray (n, 4), or :class:`eits.ondisk.NpyFile` / :class:`eits.ondisk.InMemory`
+        Written with the orientation (an ``NpyFile`` keeps it on disk: one window of
+        ``chunk_samples`` rows in memory at a time).
+    segments, params, q0 : as :func:`offline_orientation`
+    chunk_samples : int, optional
+        Samples per chunk (default: each segment whole).
+    """
+    from eits.ondisk import chunk_bounds, windowed
+
+    p = params or OfflineParams()
+    if not isinstance(p, OfflineParams):
+        raise TypeError(f"params must be OfflineParams, not {type(p).__name__}")
+    out = windowed(out)
     if n == 0:
-        return out
+        return
     if segments is None:
         starts, stops = [0], [n]
     else:
         starts, stops = segments["start"], segments["stop"]
-    fs = 1.0 / np.median(np.diff(t[: min(n, 2000)])) if n > 1 else 1.0
+    t_head = np.ascontiguousarray(read(0, min(n, 2000))[2], dtype=np.float64)
+    fs = 1.0 / np.median(np.diff(t_head)) if n > 1 else 1.0
     m = max(1, int(round(p.still_s * fs)))
+    tau, gate = float(p.tau_acc_s), float(p.gate_g)
     prev = None
     for s0, s1 in zip(starts, stops, strict=True):
         s0, s1 = int(s0), int(s1)
         if not 0 <= s0 < s1 <= n:
             raise ValueError(f"segment [{s0}, {s1}) is empty or outside the {n} samples")
-        a0 = np.nanmean(np.asarray(acc[s0: min(s1, s0 + m)], np.float64), axis=0)
+        a0 = np.nanmean(np.asarray(read(s0, min(s1, s0 + m))[0], np.float64), axis=0)
         tilt = acc_to_q(a0) if np.all(np.isfinite(a0)) and np.linalg.norm(a0) > 0 else \
             np.array([1.0, 0.0, 0.0, 0.0])
         if prev is None:
@@ -488,16 +546,49 @@ def offline_orientation(acc_g, gyr_dps, t_s, segments=None, params: OfflineParam
         else:
             yaw = heading_of(prev.astype(np.float64))
             start = qmul(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), tilt)
-        o, g, tt = out[s0:s1], gyr[s0:s1], t[s0:s1]
-        a, tau, gate = acc[s0:s1], float(p.tau_acc_s), float(p.gate_g)
-        m_start = min(s1 - s0, int(10 * tau * fs) + 2)
-        y0 = _start_state(a[:m_start], g[:m_start], tt[:m_start], start, tau, gate)
-        q_end = _forward(a, g, tt, start, tau, gate, y0, o)
-        c0w, c0z = _backward(g, tt, q_end, float(p.tau_acc_s), o)
-        # eq. 4: remove the heading the correction picked up, so sample s0 keeps its heading
-        turn_heading(o, -2.0 * np.arctan2(c0z, c0w))
-        prev = out[s1 - 1]
-    return out
+        _segment(read, out, chunk_bounds(s0, s1, chunk_samples), start, tau, gate, fs)
+        with out.window(s1 - 1, s1, writable=False) as last:
+            prev = np.array(last[0])
+
+
+def _contiguous(x, dtype=None) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=dtype)
+
+
+def _segment(read, out, chunks: list, start: np.ndarray, tau: float, gate: float,
+             fs: float) -> None:
+    """One segment of :func:`offline_chunked`, over its ``chunks`` ((k0, k1) in order)."""
+    s0, s1 = chunks[0][0], chunks[-1][1]
+    m_start = min(s1 - s0, int(10 * tau * fs) + 2)
+    a, g, tt = read(s0, s0 + m_start)
+    state = np.empty(10)
+    state[:4] = start
+    state[4:] = _start_state(_contiguous(a), _contiguous(g), _contiguous(tt, np.float64),
+                             start, tau, gate)
+    ends = []  # the time of each chunk's last sample: the backward pass's t_prev
+    t_prev = np.nan
+    for k0, k1 in chunks:
+        a, g, tt = read(k0, k1)
+        tt = _contiguous(tt, np.float64)
+        with out.window(k0, k1) as o:
+            _forward(_contiguous(a), _contiguous(g), tt, t_prev, state, tau, gate, o)
+        t_prev = tt[-1]
+        ends.append(t_prev)
+    with out.window(s1 - 1, s1, writable=False) as last:
+        back = _end_state(state, np.array(last[0], np.float64))
+    t_next = np.nan
+    for i in range(len(chunks) - 1, -1, -1):
+        k0, k1 = chunks[i]
+        _, g, tt = read(k0, k1)
+        tt = _contiguous(tt, np.float64)
+        with out.window(k0, k1) as o:
+            _backward(_contiguous(g), tt, ends[i - 1] if i else np.nan, t_next, back, tau, o)
+        t_next = tt[0]
+    # eq. 4: remove the heading the correction picked up, so sample s0 keeps its heading
+    angle = -2.0 * np.arctan2(back[13], back[10])
+    for k0, k1 in chunks:
+        with out.window(k0, k1) as o:
+            turn_heading(o, angle)
 
 
 def turn_heading(q: np.ndarray, angle_rad: float) -> np.ndarray:

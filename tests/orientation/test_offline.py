@@ -260,10 +260,11 @@ def test_compiled_fast_math_matches_interpreted_kernels():
     ref = np.empty((n, 4))
     q0 = off.acc_to_q(np.nanmean(acc[:100], axis=0))  # the start: first still_s of acc
     m = int(10 * 2.0 * FS) + 2
-    y0 = off._start_state.py_func(acc[:m], gyr[:m], t[:m], q0, 2.0, 0.2)
-    q_end = off._forward.py_func(acc, gyr, t, q0, 2.0, 0.2, y0, ref)
-    cw, cz = off._backward.py_func(gyr, t, q_end, 2.0, ref)
-    half = -np.arctan2(cz, cw)
+    state = np.r_[q0, off._start_state.py_func(acc[:m], gyr[:m], t[:m], q0, 2.0, 0.2)]
+    off._forward.py_func(acc, gyr, t, np.nan, state, 2.0, 0.2, ref)
+    back = off._end_state.py_func(state, ref[-1])
+    off._backward.py_func(gyr, t, np.nan, np.nan, back, 2.0, ref)
+    half = -np.arctan2(back[13], back[10])
     off._turn_heading.py_func(ref, np.cos(half), np.sin(half), 0, len(ref))
     assert np.abs(q - ref).max() < 1e-9
 

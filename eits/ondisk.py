@@ -1,0 +1,114 @@
+"""Arrays read and written in windows of rows, in memory or as a ``.npy`` file on disk.
+
+A long recording's full-rate arrays (79.4 M samples of quaternions: 1.27 GB) need not be in
+memory at once: a step that runs over the recording in chunks asks for one window of rows
+at a time (:meth:`NpyFile.window`). On disk each window is its own memory map of the
+file's rows ``k0:k1``, unmapped when the window closes, so the pages it touched leave the
+process's resident set with it (they stay in the page cache, charged to no process);
+a single map of the whole file would keep every page it ever touched resident.
+
+Why ``.npy`` and not zarr: numpy reads and writes it (no dependency), a row range is one
+``offset`` into the file, so a window costs one ``mmap`` call and no decompression;
+quaternions and rates are noise in their low bits and compress poorly anyway, which is
+zarr's main gain. A page reads its arrays with ``np.load(path, mmap_mode="r")``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+
+import numpy as np
+
+
+class InMemory:
+    """An ndarray behind the window interface (the whole-recording path): a window is a
+    view of its rows, written in place."""
+
+    def __init__(self, array: np.ndarray):
+        self.array = array
+
+    @property
+    def shape(self) -> tuple:
+        return self.array.shape
+
+    @contextlib.contextmanager
+    def window(self, k0: int, k1: int, writable: bool = True) -> Iterator[np.ndarray]:
+        yield self.array[k0:k1]
+
+
+class NpyFile:
+    """A ``.npy`` file of shape ``(N, ...)`` whose rows are mapped one window at a time.
+
+    Create one with :meth:`create` (the header is written, the data left as zeros in a
+    sparse file), open an existing one with :meth:`open`.
+    """
+
+    def __init__(self, path: str | os.PathLike, shape: tuple, dtype, offset_bytes: int):
+        self.path = os.fspath(path)
+        self.shape = tuple(int(s) for s in shape)
+        self.dtype = np.dtype(dtype)
+        self.offset_bytes = int(offset_bytes)
+        self._row_bytes = self.dtype.itemsize * int(np.prod(self.shape[1:], dtype=np.int64))
+
+    @classmethod
+    def create(cls, path: str | os.PathLike, shape: tuple, dtype) -> NpyFile:
+        """A new C-ordered ``.npy`` file (replaces one at ``path``)."""
+        m = np.lib.format.open_memmap(os.fspath(path), mode="w+", dtype=dtype, shape=shape)
+        del m  # only the header and the file's length are written
+        return cls.open(path)
+
+    @classmethod
+    def open(cls, path: str | os.PathLike) -> NpyFile:
+        """An existing ``.npy`` file (C order)."""
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            read = (np.lib.format.read_array_header_1_0 if version == (1, 0) else
+                    np.lib.format.read_array_header_2_0)
+            shape, fortran, dtype = read(f)
+            if fortran and len(shape) > 1:
+                raise ValueError(f"{path}: a Fortran-ordered .npy array cannot be read in "
+                                 "windows of rows; save it in C order")
+            return cls(path, shape, dtype, f.tell())
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    @contextlib.contextmanager
+    def window(self, k0: int, k1: int, writable: bool = True) -> Iterator[np.ndarray]:
+        """Rows ``k0:k1`` as a memory map of the file (written back when the window
+        closes, if ``writable``)."""
+        k0, k1 = max(0, int(k0)), min(self.shape[0], int(k1))
+        shape = (max(0, k1 - k0),) + self.shape[1:]
+        if shape[0] == 0:
+            yield np.empty(shape, self.dtype)
+            return
+        m = np.memmap(self.path, dtype=self.dtype, mode="r+" if writable else "r",
+                      offset=self.offset_bytes + k0 * self._row_bytes, shape=shape)
+        try:
+            yield m
+            if writable:
+                m.flush()
+        finally:
+            del m
+
+    def read(self, k0: int, k1: int) -> np.ndarray:
+        """A copy of rows ``k0:k1`` in memory."""
+        with self.window(k0, k1, writable=False) as w:
+            return np.array(w)
+
+
+def windowed(x) -> InMemory | NpyFile:
+    """``x`` behind the window interface: an :class:`NpyFile` or :class:`InMemory` as it
+    is, an ndarray wrapped."""
+    return x if isinstance(x, InMemory | NpyFile) else InMemory(np.asarray(x))
+
+
+def chunk_bounds(start: int, stop: int, chunk: int | None) -> list[tuple[int, int]]:
+    """``[start, stop)`` cut into consecutive ranges of at most ``chunk`` rows (one range
+    with ``chunk`` None or <= 0)."""
+    if not chunk or chunk <= 0 or stop - start <= chunk:
+        return [(int(start), int(stop))]
+    edges = list(range(int(start), int(stop), int(chunk))) + [int(stop)]
+    return list(zip(edges[:-1], edges[1:], strict=True))
