@@ -77,9 +77,29 @@ def empty_counts() -> np.ndarray:
     return np.zeros(3, dtype=np.int64)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _time_at(x, j, a_idx, a_t, fs_lo, fs_hi):  # pragma: no cover - compiled
+    """The time of sample index ``x`` and the anchor interval ``j`` it lies in (searched
+    forward from the given ``j``): linear between anchors, ``fs_lo`` / ``fs_hi`` before
+    the first and after the last one (shared by :func:`fill_times` and :func:`times_at`,
+    so a sample's time does not depend on which of them computed it)."""
+    m = a_idx.shape[0]
+    if x < a_idx[0]:
+        return a_t[0] + (x - a_idx[0]) / fs_lo, j
+    if x > a_idx[m - 1]:
+        return a_t[m - 1] + (x - a_idx[m - 1]) / fs_hi, j
+    while j < m - 2 and a_idx[j + 1] < x:
+        j += 1
+    if m == 1:
+        return a_t[0], j
+    f = (x - a_idx[j]) / (a_idx[j + 1] - a_idx[j])
+    return a_t[j] + f * (a_t[j + 1] - a_t[j]), j
+
+
 @njit(cache=True, nogil=True)
-def fill_times(t_out, s0, s1, a_idx, a_t, fs_lo, fs_hi):  # pragma: no cover - compiled
-    """Sample times ``t_out[s0:s1]`` by linear interpolation between anchors.
+def fill_times(t_out, s0, s1, off, a_idx, a_t, fs_lo, fs_hi):  # pragma: no cover - compiled
+    """Sample times of samples ``s0:s1`` into ``t_out[s0 - off:s1 - off]`` by linear
+    interpolation between anchors.
 
     ``a_idx`` (strictly increasing sample indices, float64) and ``a_t`` (their times);
     before the first and after the last anchor the rates ``fs_lo`` / ``fs_hi`` are used.
@@ -87,25 +107,21 @@ def fill_times(t_out, s0, s1, a_idx, a_t, fs_lo, fs_hi):  # pragma: no cover - c
     predecessor (float resolution, implausible anchors), or -1 when times increase.
     """
     bad = -1
-    m = a_idx.shape[0]
     j = 0
     for i in range(s0, s1):
-        x = np.float64(i)
-        if x < a_idx[0]:
-            t_out[i] = a_t[0] + (x - a_idx[0]) / fs_lo
-        elif x > a_idx[m - 1]:
-            t_out[i] = a_t[m - 1] + (x - a_idx[m - 1]) / fs_hi
-        else:
-            while j < m - 2 and a_idx[j + 1] < x:
-                j += 1
-            if m == 1:
-                t_out[i] = a_t[0]
-            else:
-                f = (x - a_idx[j]) / (a_idx[j + 1] - a_idx[j])
-                t_out[i] = a_t[j] + f * (a_t[j + 1] - a_t[j])
-        if bad < 0 and i > s0 and not t_out[i] > t_out[i - 1]:
+        t_out[i - off], j = _time_at(np.float64(i), j, a_idx, a_t, fs_lo, fs_hi)
+        if bad < 0 and i > s0 and not t_out[i - off] > t_out[i - off - 1]:
             bad = i
     return bad
+
+
+@njit(cache=True, nogil=True)
+def times_at(idx, a_idx, a_t, fs_lo, fs_hi, t_out):  # pragma: no cover - compiled
+    """The times of the sample indices ``idx`` (sorted) into ``t_out``, as
+    :func:`fill_times` computes them."""
+    j = 0
+    for k in range(idx.shape[0]):
+        t_out[k], j = _time_at(np.float64(idx[k]), j, a_idx, a_t, fs_lo, fs_hi)
 
 
 @njit(cache=True, nogil=True)
@@ -180,4 +196,4 @@ def warm_up() -> None:
     out = np.zeros((0, 3), dtype=np.float32)
     decode_int16(words, none, none, none, 6, 3, 0, scale, scale, none, none, out, out,
                  empty_counts(), empty_counts())
-    fill_times(np.zeros(2), 0, 2, np.array([0.0, 1.0]), np.array([0.0, 0.01]), 100.0, 100.0)
+    fill_times(np.zeros(2), 0, 2, 0, np.array([0.0, 1.0]), np.array([0.0, 0.01]), 100.0, 100.0)

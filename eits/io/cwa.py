@@ -35,14 +35,9 @@ import numpy as np
 import pandas as pd
 
 from eits._numeric import background, run_halves
+from eits.io._clock import Clock, sample_times
 from eits.io._consistency import REASON_TIME, BlockChecks, BlockMeta, check_blocks
-from eits.io._kernels import (
-    decode_int16,
-    decode_packed,
-    empty_counts,
-    fill_times,
-    warm_up,
-)
+from eits.io._kernels import decode_int16, decode_packed, empty_counts, warm_up
 from eits.io.recording import DeviceInfo, Recording
 
 HEADER_MD = 0x444D
@@ -380,8 +375,9 @@ def _block_region(path: str, raw: np.ndarray, packet_length: int, msgs: list,
 
 
 # --------------------------------------------------------------------------- stage: screening
-def _screen_blocks(path: str, buf: np.ndarray, data_start: int) -> _Screen:
-    """Each block's own checks: type, checksum (§9), length, timestamp (§2), packing, count."""
+def _screen_blocks(path: str, buf: np.ndarray, data_start: int, first_block: int = 0) -> _Screen:
+    """Each block's own checks: type, checksum (§9), length, timestamp (§2), packing, count.
+    ``buf`` holds data blocks ``first_block...`` of the file, the first at ``data_start``."""
     n_blocks = buf.size // BLOCK_BYTES
     blk = np.ascontiguousarray(buf.reshape(n_blocks, BLOCK_BYTES)[:, :HEAD_BYTES])
     blk = blk.view(HEAD_DTYPE).reshape(n_blocks)
@@ -401,7 +397,8 @@ def _screen_blocks(path: str, buf: np.ndarray, data_start: int) -> _Screen:
         k = int(np.flatnonzero(unknown)[0])
         raise CwaFormatError(
             path, int(offsets[k]),
-            f"data block {k} has an unknown sample packing numAxesBPS=0x{int(axes_bps[k]):02X} "
+            f"data block {k + first_block} has an unknown sample packing "
+            f"numAxesBPS=0x{int(axes_bps[k]):02X} "
             f"(known: {', '.join(f'0x{p:02X}' for p in PACKINGS)})",
         )
     cap = np.zeros(n_blocks, dtype=np.int64)
@@ -523,75 +520,32 @@ def _segment_breaks(seq, session, pos, fs_block, anchor_idx, anchor_t):
     return brk, why
 
 
-def _segment_times(t, s0, s1, a_i, a_t, fs_block, fallback_fs):
-    """Fill ``t[s0:s1]`` from the segment's anchors; returns (fs_eff, warning or "")."""
-    keep = np.ones(a_i.size, dtype=bool)
-    keep[1:] = (np.diff(a_i) > 0) & (np.diff(a_t) > 0)
-    a_i, a_t = a_i[keep], a_t[keep]
-    if a_i.size >= 2:
-        fs_eff = float((a_i[-1] - a_i[0]) / (a_t[-1] - a_t[0]))
-    else:
-        fs_eff = fallback_fs or fs_block
-    # beyond the first/last anchor: the local rate over >= 1 s of anchors (the rate drifts)
-    fs_lo, fs_hi = fs_eff, fs_eff
-    if a_i.size >= 2:
-        m = min(int(np.searchsorted(a_t, a_t[0] + 1.0)), a_i.size - 1)
-        fs_lo = (a_i[m] - a_i[0]) / (a_t[m] - a_t[0])
-        m = max(int(np.searchsorted(a_t, a_t[-1] - 1.0, side="right")) - 1, 0)
-        fs_hi = (a_i[-1] - a_i[m]) / (a_t[-1] - a_t[m]) if m < a_i.size - 1 else fs_eff
-    lo, hi = 0.5 * fs_block, 2.0 * fs_block
-    plausible = all(lo <= f <= hi for f in (fs_eff, fs_lo, fs_hi))
-    note = ""
-    if plausible:
-        # two halves on two cores (the interpolation of a sample does not depend on the
-        # others'); then the one comparison across the cut
-        bad = run_halves(lambda i0, i1: fill_times(t, s0 + i0, s0 + i1, a_i, a_t, float(fs_lo),
-                                                   float(fs_hi)), s1 - s0)
-        mid = s0 + (s1 - s0) // 2
-        if max(bad) < 0 and (mid in (s0, s1) or t[mid] > t[mid - 1]):
-            return fs_eff, note
-    # the anchors do not describe a plausible clock: evenly spaced at the nominal rate
-    note = (f"samples {s0}-{s1 - 1}: the block timestamps give no plausible rate; spaced at "
-            f"the nominal {fs_block:g} Hz from the first timestamp")
-    t[s0:s1] = a_t[0] + (np.arange(s0, s1, dtype=np.float64) - a_i[0]) / fs_block
-    return fs_block, note
+def _sample_times(seq, session, pos, fs_block, anchor_rel, anchor_t, n_per, t=None):
+    """The sample clock of the used blocks (in their final order) and the segments.
 
-
-def _sample_times(seq, session, pos, fs_block, anchor_rel, anchor_t, n_per):
-    """Per-sample times of the used blocks (in their final order) and the segments.
-
-    Returns ``t``, ``start`` (first sample of each block), ``seg_id`` (segment of each
-    block), ``segments`` (DataFrame), ``reason`` of the break before each segment, and
-    notes (degraded segments).
+    Returns the :class:`eits.io._clock.Clock`, ``start`` (first sample of each block),
+    ``seg_id`` (segment of each block), ``segments`` (DataFrame), ``reason`` of the break
+    before each segment, notes (degraded segments), and the times of each block's first
+    and last sample. With ``t`` (float64, one per sample) the times of every sample are
+    written into it; without it they are checked in bounded memory (the same values).
     """
     start = np.zeros(seq.size, dtype=np.int64)
     np.cumsum(n_per[:-1], out=start[1:])
-    n_total = int(n_per.sum())
     anchor_idx = start + anchor_rel
     brk, why = _segment_breaks(seq, session, pos, fs_block, anchor_idx, anchor_t)
     seg_id = np.cumsum(brk) - 1
     seg_first = np.flatnonzero(brk)
     seg_last = np.append(seg_first[1:] - 1, seq.size - 1)
-    t = np.empty(n_total, dtype=np.float64)
-    rows, notes = [], []
-    fallback_fs = None
-    for k0, k1 in zip(seg_first, seg_last, strict=True):  # one pass per segment
-        s0, s1 = int(start[k0]), int(start[k1] + n_per[k1])
-        a_i = anchor_idx[k0 : k1 + 1].astype(np.float64)
-        fs_eff, note = _segment_times(t, s0, s1, a_i, anchor_t[k0 : k1 + 1],
-                                      float(fs_block[k0]), fallback_fs)
-        if note:
-            notes.append(note)
-        elif k1 > k0 and fallback_fs is None:
-            fallback_fs = fs_eff
-        rows.append((s0, s1, t[s0], t[s1 - 1], s1 - s0, fs_eff))
+    clock, rows, notes = sample_times(seg_first, seg_last, start, n_per, anchor_idx,
+                                      anchor_t, fs_block, t)
     segments = pd.DataFrame(
         rows, columns=["start", "stop", "t_start_s", "t_end_s", "n_samples", "fs_hz"]
     )
-    return t, start, seg_id, segments, why[seg_first], notes
+    ends = (clock.at(start), clock.at(start + n_per - 1))
+    return clock, start, seg_id, segments, why[seg_first], notes, ends
 
 
-def _overlapping_blocks(t, start, n_per, seg_id, segments):
+def _overlapping_blocks(first_t, last_t, seg_id, segments):
     """Blocks to drop and the new block order so that no segment overlaps another.
 
     Segments are taken in order of their start time; a block whose first sample is not
@@ -603,8 +557,7 @@ def _overlapping_blocks(t, start, n_per, seg_id, segments):
     if len(segments) < 2 or (t0[1:] > t1[:-1]).all():
         return None
     seg_order = np.argsort(t0, kind="stable")
-    first_t = t[start]
-    keep = np.ones(start.size, dtype=bool)
+    keep = np.ones(first_t.size, dtype=bool)
     last_end = -np.inf
     bounds = np.r_[np.flatnonzero(np.r_[True, np.diff(seg_id) != 0]), seg_id.size]
     for s in seg_order:  # one pass per segment; its blocks are contiguous
@@ -613,18 +566,21 @@ def _overlapping_blocks(t, start, n_per, seg_id, segments):
         keep[blocks[~late]] = False
         if late.any():
             b = blocks[late][-1]
-            last_end = max(last_end, float(t[start[b] + n_per[b] - 1]))
+            last_end = max(last_end, float(last_t[b]))
     rank = np.empty(len(segments), dtype=np.int64)
     rank[seg_order] = np.arange(len(segments))
-    order = np.lexsort((np.arange(start.size), rank[seg_id]))
+    order = np.lexsort((np.arange(first_t.size), rank[seg_id]))
     order = order[keep[order]]
     return order, np.flatnonzero(~keep)
 
 
 # --------------------------------------------------------------------------- stage: samples
-def _decode_samples(buf, pos, start, n_per, packing, light_scale, rate, seq, swap_n):
+def _decode_samples(buf, pos, start, n_per, packing, light_scale, rate, seq, swap_n,
+                    gyro: bool | None = None):
     """Samples of the used blocks, in their order: acc (g), gyro (deg/s) or None, clipping
-    counts per axis and the number of samples whose AX6 axis swap was undone (§6, §7, §10)."""
+    counts per axis and the number of samples whose AX6 axis swap was undone (§6, §7, §10).
+    ``gyro``: whether the file has a gyroscope (default: whether these blocks have one; a
+    chunk of a file with one gets NaN where its blocks have none)."""
     n_total = int(n_per.sum())
     light_scale = light_scale.astype(np.int64)
     acc_code = (light_scale >> 13) & 0x7
@@ -634,9 +590,9 @@ def _decode_samples(buf, pos, start, n_per, packing, light_scale, rate, seq, swa
     gyr_scale = gyr_range_block / 32768.0  # dps per count, §7
     has_gyro = np.isin(packing, [0x62, 0x92])
     acc = np.empty((n_total, 3), dtype=np.float32)
-    if has_gyro.all():
+    if has_gyro.all() and gyro is not False:
         gyr = np.empty((n_total, 3), dtype=np.float32)  # every sample is written below
-    elif has_gyro.any():
+    elif has_gyro.any() or gyro:
         gyr = np.full((n_total, 3), np.nan, dtype=np.float32)
     else:
         gyr = None
@@ -809,14 +765,17 @@ def _duplicate_details(buf: np.ndarray, meta: BlockMeta, chk: BlockChecks) -> np
     return detail
 
 
-def _ordered_times(path, data_start, meta: BlockMeta, count, order, session, drops):
+def _ordered_times(path, data_start, meta: BlockMeta, count, order, session, drops, t=None):
     """Times of the blocks ``order`` (indices into ``meta``), dropping blocks that overlap
-    other data in time (appended to ``drops`` as (indices, reason, detail))."""
+    other data in time (appended to ``drops`` as (indices, reason, detail)); returns the
+    order and :func:`_sample_times` of it (with ``t``: a float64 array of one time per
+    sample, written with the times)."""
     for _ in range(10):  # converges in one or two rounds; bounded for safety
         out = _sample_times(meta.seq[order], session, meta.pos[order], meta.fs[order],
-                            meta.anchor[order], meta.t[order], count[order])
-        t, start, seg_id, segments = out[:4]
-        fix = _overlapping_blocks(t, start, count[order], seg_id, segments)
+                            meta.anchor[order], meta.t[order], count[order],
+                            None if t is None else t(int(count[order].sum())))
+        seg_id, segments, ends = out[2], out[3], out[6]
+        fix = _overlapping_blocks(ends[0], ends[1], seg_id, segments)
         if fix is None:
             return order, out
         new_order, drop = fix
@@ -864,15 +823,79 @@ def _gap_table(segments: pd.DataFrame, seg_reason) -> pd.DataFrame:
     })
 
 
+@dataclass
+class _Plan:
+    """Everything the reader knows before it decodes a sample: the used blocks in their
+    final order, the sample clock, the tables and the QC (without clipping counts)."""
+
+    rec: Recording  # blocks, segments, device, qc, source; t_s, acc_g, gyr_dps empty
+    clock: Clock
+    pos: np.ndarray  # file block of each used block, in sample order
+    start: np.ndarray  # its first sample
+    n_per: np.ndarray  # its sample count
+    seq: np.ndarray  # its sequence id
+    packing: np.ndarray  # its numAxesBPS (§6)
+    light_scale: np.ndarray  # its light and scale codes (§7)
+    rate: np.ndarray  # its rate code (§5)
+    swap_n: int  # initial samples of a logging run stored (A, G) (§10)
+    gyro: bool  # whether any used block holds gyroscope samples
+
+
 def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
     """The stages of :func:`read_cwa` on the file's bytes."""
+    t = None
+
+    def times(n):
+        nonlocal t
+        t = np.empty(n, dtype=np.float64)
+        return t
+
+    def screen(buf, data_start):
+        return buf, _screen_blocks(path, buf, data_start)
+
+    plan = _plan(path, raw, p, screen, times)
+    rec = plan.rec
+    acc, gyr, clipped_acc, clipped_gyr, _, _ = _decode_samples(
+        _block_region_view(raw, rec.qc["data_start_bytes"]), plan.pos, plan.start,
+        plan.n_per, plan.packing, plan.light_scale, plan.rate, plan.seq, plan.swap_n)
+    msgs = rec.qc["warnings"]
+    if clipped_acc.any() or clipped_gyr.any():
+        msgs.append(
+            f"full-scale (clipped) samples: accelerometer {clipped_acc.tolist()}, "
+            f"gyroscope {clipped_gyr.tolist()} (x, y, z)"
+        )
+    rec.qc.update(clipped_acc=clipped_acc.tolist(), clipped_gyr=clipped_gyr.tolist())
+    warn_messages(path, msgs)
+    return replace(rec, t_s=t, acc_g=acc, gyr_dps=gyr)
+
+
+def warn_messages(path: str, msgs: list[str]) -> None:
+    """Issue the reader's messages as :class:`CwaWarning` (not the swap correction)."""
+    for m in msgs:
+        if not m.startswith("corrected"):
+            warnings.warn(f"{path}: {m}", CwaWarning, stacklevel=4)
+
+
+def _block_region_view(raw: np.ndarray, data_start: int) -> np.ndarray:
+    """The data blocks of the file's bytes as a plain uint8 view (whole blocks)."""
+    n_blocks = max(0, (raw.size - data_start) // BLOCK_BYTES)
+    return np.asarray(raw[data_start: data_start + n_blocks * BLOCK_BYTES])
+
+
+def _plan(path: str, raw: np.ndarray, p: ReadParams, screen, times) -> _Plan:
+    """Every stage of :func:`read_cwa` but the samples' decoding.
+
+    ``screen(buf, data_start) -> (buf, _Screen)``: the screening of the data region (the
+    whole region at once, or range by range); ``times(n)``: a float64 array for the times
+    of the ``n`` samples, or None to keep only the clock (a chunked read).
+    """
     msgs: list[str] = []
     conflicts: list[dict] = []
     # header, block region, screening, header against blocks
     device, fields = _read_header(path, raw)
     data_start, n_blocks, truncated, buf = _block_region(path, raw, fields["packet_length"],
                                                          msgs, conflicts)
-    scr = _screen_blocks(path, buf, data_start)
+    buf, scr = screen(buf, data_start)
     idx = np.flatnonzero(scr.accept)
     if idx.size == 0:
         raise CwaFormatError(
@@ -889,9 +912,9 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
     chk = check_blocks(meta, time_tolerance_s=p.time_tolerance_s,
                        rate_tolerance=p.rate_tolerance, min_run_blocks=p.min_run_blocks)
     drops: list = []
-    order, (t, start, seg_id, segments, seg_reason, notes) = _ordered_times(
+    order, (clock, start, seg_id, segments, seg_reason, notes, ends) = _ordered_times(
         path, data_start, meta, blk["count"][idx].astype(np.int64), chk.order, chk.session,
-        drops)
+        drops, times)
     msgs.extend(notes)
     pos = idx[order]
     n_per = blk["count"][pos].astype(np.int64)
@@ -908,22 +931,22 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         msgs.append(f"{chk.reordered.size} blocks were out of order and were put in sequence "
                     f"order (first at file block {int(idx[chk.reordered].min())})")
 
-    # samples
+    # what the samples will hold
     swap_n = ax6_swap_samples(device.firmware) if device.hardware_type == AX6_HARDWARE else 0
     if not p.correct_ax6_swap:
         swap_n = 0
-    acc, gyr, clipped_acc, clipped_gyr, swapped, has_gyro = _decode_samples(
-        buf, pos, start, n_per, blk["axes_bps"][pos], blk["light_scale"][pos], blk["rate"][pos],
-        seq, swap_n)
+    packing = blk["axes_bps"][pos]
+    has_gyro = np.isin(packing, [0x62, 0x92])
+    swapped = _swapped_samples(packing, seq, n_per, swap_n)
     if swapped:
         msgs.append(
             f"corrected the AX6 firmware {device.firmware} initial axis swap in {swapped} samples"
         )
-    if gyr is not None and not has_gyro.all():
+    if has_gyro.any() and not has_gyro.all():
         msgs.append(
             f"{int((~has_gyro).sum())} blocks hold no gyroscope samples; their gyro is NaN"
         )
-    if (blk["axes_bps"][pos] == 0x92).any():
+    if (packing == 0x92).any():
         msgs.append("magnetometer samples (9-axis blocks) are not kept")
 
     # gaps, per-block table and QC
@@ -942,7 +965,7 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
             "sequence_id": seq,
             "sample_start": start,
             "sample_count": n_per,
-            "t_s": t[start],
+            "t_s": ends[0],
             "temp_c": temp_c.astype(np.float32),
             "battery_v": ((blk["battery"][pos].astype(np.float64) + 512.0) * 6000.0 / 1024.0
                           / 1000.0),
@@ -951,11 +974,6 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
             "segment": seg_id,
         }
     )
-    if clipped_acc.any() or clipped_gyr.any():
-        msgs.append(
-            f"full-scale (clipped) samples: accelerometer {clipped_acc.tolist()}, "
-            f"gyroscope {clipped_gyr.tolist()} (x, y, z)"
-        )
     qc = {
         "n_blocks_in_file": int(n_blocks),
         "n_blocks_read": int(pos.size),
@@ -966,8 +984,8 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         "truncated_bytes": int(truncated),
         "gaps": gaps,
         "ax6_swap_corrected_samples": int(swapped),
-        "clipped_acc": clipped_acc.tolist(),
-        "clipped_gyr": clipped_gyr.tolist(),
+        "clipped_acc": None,
+        "clipped_gyr": None,
         "temp_range_c": (float(temp_c.min()), float(temp_c.max())),
         "data_start_bytes": int(data_start),
         "header_conflicts": conflicts,
@@ -978,8 +996,22 @@ def _read(path: str, raw: np.ndarray, p: ReadParams) -> Recording:
         "block_order": order_df,
         "warnings": msgs,
     }
-    for m in msgs:
-        if not m.startswith("corrected"):
-            warnings.warn(f"{path}: {m}", CwaWarning, stacklevel=3)
-    return Recording(t_s=t, acc_g=acc, gyr_dps=gyr, blocks=blocks, segments=segments,
-                     device=device, qc=qc, source=path)
+    empty = np.zeros((0, 3), np.float32)
+    rec = Recording(t_s=np.zeros(0), acc_g=empty, gyr_dps=empty if has_gyro.any() else None,
+                    blocks=blocks, segments=segments, device=device, qc=qc, source=path)
+    return _Plan(rec=rec, clock=clock, pos=pos, start=start, n_per=n_per, seq=seq,
+                 packing=packing, light_scale=blk["light_scale"][pos], rate=blk["rate"][pos],
+                 swap_n=swap_n, gyro=bool(has_gyro.any()))
+
+
+def _swapped_samples(packing, seq, n_per, swap_n) -> int:
+    """Samples whose AX6 axis swap is undone (§10): the first ``swap_n`` of each logging
+    run in the 6- and 9-axis blocks (as :func:`_decode_samples` counts them)."""
+    if not swap_n:
+        return 0
+    n = 0
+    for pk in (0x62, 0x92):
+        sel = packing == pk
+        c = PACKINGS[pk][2]
+        n += int(np.clip(swap_n - seq[sel].astype(np.int64) * c, 0, n_per[sel]).sum())
+    return n

@@ -151,27 +151,33 @@ class Recording:
     def select(self, start: int, stop: int) -> Recording:
         """Samples ``start:stop`` as a new recording (blocks and segments clipped to them)."""
         start, stop = max(0, int(start)), min(self.n_samples, int(stop))
-        b = self.blocks
-        end = b["sample_start"] + b["sample_count"]
-        keep = (end > start) & (b["sample_start"] < stop)
-        blocks = b[keep].copy()
-        blocks["sample_start"] = np.maximum(blocks["sample_start"] - start, 0)
-        seg = self.segments
-        if len(seg):
-            seg = seg[(seg["stop"] > start) & (seg["start"] < stop)].copy()
-            seg["start"] = np.maximum(seg["start"] - start, 0)
-            seg["stop"] = np.minimum(seg["stop"] - start, stop - start)
-            seg["n_samples"] = seg["stop"] - seg["start"]
+        blocks, seg = clip_tables(self.blocks, self.segments, start, stop)
         return replace(
             self, t_s=self.t_s[start:stop], acc_g=self.acc_g[start:stop],
             gyr_dps=None if self.gyr_dps is None else self.gyr_dps[start:stop],
-            blocks=blocks.reset_index(drop=True), segments=seg.reset_index(drop=True),
-            history=self.history + (f"samples {start}:{stop}",),
+            blocks=blocks, segments=seg, history=self.history + (f"samples {start}:{stop}",),
         )
 
     def replace(self, **changes) -> Recording:
         """A new recording with some fields replaced (the original is untouched)."""
         return replace(self, **changes)
+
+
+def clip_tables(blocks: pd.DataFrame, segments: pd.DataFrame, start: int,
+                stop: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The blocks and segments of samples ``start:stop``, their sample indices counted
+    from ``start`` (as :meth:`Recording.select` and the chunked reader cut them)."""
+    end = blocks["sample_start"] + blocks["sample_count"]
+    keep = (end > start) & (blocks["sample_start"] < stop)
+    b = blocks[keep].copy()
+    b["sample_start"] = np.maximum(b["sample_start"] - start, 0)
+    seg = segments
+    if len(seg):
+        seg = seg[(seg["stop"] > start) & (seg["start"] < stop)].copy()
+        seg["start"] = np.maximum(seg["start"] - start, 0)
+        seg["stop"] = np.minimum(seg["stop"] - start, stop - start)
+        seg["n_samples"] = seg["stop"] - seg["start"]
+    return b.reset_index(drop=True), seg.reset_index(drop=True)
 
 
 def segments_from_time(t_s: np.ndarray, fs_nominal_hz: float, gap_factor: float = 2.0) -> tuple:
