@@ -52,11 +52,12 @@ bench: $(STAMP) ## Speed and accuracy side by side: writes benchmarks/results.js
 bench-clinical: $(STAMP) ## A living head told and found (3 seeds, every case, the demo study): RESULTS.md
 	$(PY) benchmarks/bench_clinical.py --study 20
 
-bench-parts: $(STAMP) demo-data ## The single benchmarks: reader, simulator, cube calibration, drift
+bench-parts: $(STAMP) demo-data data/sensors/5963777.toml ## The single benchmarks: reader, simulator, cube calibration, drift, memory
 	$(PY) benchmarks/bench_read.py
 	$(PY) benchmarks/bench_simulate.py
 	$(PY) benchmarks/bench_calibration.py
 	$(PY) benchmarks/bench_drift.py
+	$(PY) benchmarks/bench_memory.py
 
 
 calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibration SENSOR=<device id or .cwa>

@@ -48,6 +48,8 @@ def test_bench_clinical_scores_told_and_found(tmp_path):
     ("bench_read.py", ["--hours", "0.02"], "MB/s"),
     ("bench_simulate.py", ["--hours", "0.05"], "generate"),
     ("bench_calibration.py", ["--n", "1"], "gyr gain %"),
+    ("bench_memory.py", ["--hours", "0.1", "--capacity-samples", "300000", "--chunk-samples",
+                         "50000", "--no-write"], "offline estimator"),
 ])
 def test_single_benchmarks_run(script, args, text):
     assert text in run(BENCH / script, *args)
