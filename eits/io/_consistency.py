@@ -218,8 +218,10 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
         d_detail.append(np.char.add(np.char.mod("rate code 0x%02X, ", k >> 8),
                                     np.char.mod("packing 0x%02X", k & 0xFF)).astype(object))
     live = idx[~bad_rate]
-    sub = BlockMeta(*(getattr(m, f)[live] for f in ("pos", "seq", "t", "anchor", "fs", "cap",
-                                                     "key")))
+    del run  # the temporaries of this function are dropped once used: 2 M blocks (4.6 days
+    # at 200 Hz) take 16 MB an array, and some forty of them would otherwise stay alive
+    sub = m if live.size == n else BlockMeta(*(getattr(m, f)[live] for f in (
+        "pos", "seq", "t", "anchor", "fs", "cap", "key")))
     half_block = 0.5 * sub.cap / sub.fs
     run, run_start = _runs(sub.seq, sub.t, half_block, any_drop=False)
     x, rho, e = _clock_offsets(sub, run, min_pairs=8)
@@ -230,6 +232,7 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
     jump = same & (np.abs(np.diff(e)) > tol)
     p_start = run_start.copy()
     p_start[1:] |= jump
+    del same, tol, jump
     pid = np.cumsum(p_start) - 1
     p_first = np.flatnonzero(p_start)
     p_last = np.r_[p_first[1:] - 1, live.size - 1]
@@ -300,6 +303,7 @@ def check_blocks(m: BlockMeta, *, time_tolerance_s: float, rate_tolerance: float
                    | (key_k[1:] != key_k[:-1]) | ((seq_k[1:] == 0) & (seq_k[:-1] != 0))
                    | repeat_later)
     session = np.cumsum(new) - 1
+    del new, rho, run, run_start, p_start, pid
     skey = session.astype(np.int64) * (1 << 34) + seq_k
     reordered = np.zeros(0, dtype=np.int64)
     reordered_after = np.zeros(0, dtype=np.int64)
