@@ -60,10 +60,12 @@ threading.Thread(target=sample, daemon=True).start()
 
 PROCESS = STATUS + r"""
 from eits.config import load_registry
+from eits.params import PipelineParams
 from eits.pipeline import process
 reg = load_registry(sys.argv[1])
+params = PipelineParams.from_dict(json.loads(sys.argv[3]))
 t0 = time.perf_counter()
-r = process(sys.argv[2], registry=reg, cache=False, progress=False)
+r = process(sys.argv[2], registry=reg, params=params, cache=False, progress=False)
 t_end = time.perf_counter()
 stop.set()
 print(json.dumps({"t0": t0, "t_end": t_end, "timings": r.timings_s, "samples": samples,
@@ -179,6 +181,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hours", type=float, default=None,
                     help="a simulated patient of this length instead (a temporary project)")
     ap.add_argument("--chunk-samples", type=int, default=1 << 20)
+    ap.add_argument("--chunk-h", type=float, default=1.0,
+                    help="process once more with chunk.chunk_h = this (0: not)")
     ap.add_argument("--capacity-samples", type=int, default=CAPACITY_SAMPLES,
                     help="samples of the tiled file (default: the AX6's capacity, 1 GB on "
                          "disk while it runs)")
@@ -200,7 +204,12 @@ def main(argv=None) -> int:
               f"Commit {git_commit()}, {time.strftime('%Y-%m-%d')}; wall-clock times on a "
               "2-core machine shared with other jobs.", "",
               f"### `process` of patient {patient}, step by step", "",
-              process_table(_child(PROCESS, registry, patient))]
+              process_table(_child(PROCESS, registry, patient, "{}"))]
+        if args.chunk_h:
+            md += ["", f"With `chunk.chunk_h = {args.chunk_h:g}` (the orientation and the "
+                   "epochs in chunks, the orientation on disk):", "",
+                   process_table(_child(PROCESS, registry, patient,
+                                        json.dumps({"chunk.chunk_h": args.chunk_h})))]
         if not args.no_capacity:
             src = load_registry(registry).patient(patient).recording
             md += ["", "### The chunked pieces on the AX6's capacity", "",

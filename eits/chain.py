@@ -16,6 +16,7 @@ import pandas as pd
 
 from eits import drift
 from eits.io import Recording
+from eits.ondisk import NpyFile, chunk_bounds
 from eits.orientation.offline import turn_heading
 from eits.params import PipelineParams
 
@@ -56,7 +57,7 @@ def orientation(acc_g: np.ndarray, gyr_dps: np.ndarray, t_s: np.ndarray, segment
     return madgwick_recording(acc_g, gyr_dps, t_s, segments, params.beta, out_dtype=np.float32)
 
 
-def reference_heading(q: np.ndarray, window: tuple[int, int] | None) -> np.ndarray:
+def reference_heading(q, window: tuple[int, int] | None, chunk_samples: int | None = None):
     """Turn the reference frame about its vertical so the heading is 0 over ``window``.
 
     Without a magnetometer the heading of the reference frame is wherever the filter
@@ -64,13 +65,22 @@ def reference_heading(q: np.ndarray, window: tuple[int, int] | None) -> np.ndarr
     calibration (supine, head straight: ``window`` = its samples) the thesis form's
     directions mean the same on every recording. The mean heading over the window is the
     circular mean of the twist ``2 atan2(q_z, q_w)``; ``q`` becomes ``Rz(-h) q``, in
-    place. Returns ``q``.
+    place; ``q`` may be an :class:`eits.ondisk.NpyFile` (turned ``chunk_samples`` rows at a
+    time). Returns ``q``.
     """
     if window is None or window[1] <= window[0]:
         return q
-    w = q[int(window[0]):int(window[1])].astype(np.float64)
+    if isinstance(q, NpyFile):
+        w = q.read(int(window[0]), int(window[1])).astype(np.float64)
+    else:
+        w = q[int(window[0]):int(window[1])].astype(np.float64)
     h = np.angle(np.mean(np.exp(1j * 2 * np.arctan2(w[:, 3], w[:, 0]))))
-    turn_heading(q, -h)  # (cos(h/2), 0, 0, -sin(h/2)) * q, compiled, in place
+    if not isinstance(q, NpyFile):
+        turn_heading(q, -h)  # (cos(h/2), 0, 0, -sin(h/2)) * q, compiled, in place
+        return q
+    for k0, k1 in chunk_bounds(0, len(q), chunk_samples):
+        with q.window(k0, k1) as part:
+            turn_heading(part, -h)
     return q
 
 
@@ -78,7 +88,7 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
            model: str | None = None, inplace: bool = False, keep_bias: bool = False,
            fit_on: Recording | None = None,
            heading_window: tuple[int, int] | None = None,
-           fits: pd.DataFrame | None = None) -> Oriented:
+           fits: pd.DataFrame | None = None, out: NpyFile | None = None) -> Oriented:
     """Fit the bias ``model`` (default ``params.drift_model``) on ``periods``, correct the
     gyroscope and estimate the orientation.
 
@@ -102,12 +112,20 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
     fits : DataFrame, optional
         :func:`eits.drift.period_fits` of ``periods`` (on ``fit_on`` if given), when
         several models are fitted on the same periods.
+    out : NpyFile, optional
+        With ``inplace``: estimate the orientation into this ``.npy`` file of shape
+        ``(N, 4)``, chunk by chunk (``params.chunk``, the offline estimator), instead of
+        into memory; ``Oriented.q`` is then ``out``.
     """
     p = params or PipelineParams()
     m = drift.fit(model or p.drift_model, rec if fit_on is None else fit_on, periods, p.drift,
                   fits=fits)
+    if out is not None and not inplace:
+        raise ValueError("orient: an orientation on disk (out) is made only inplace")
     if inplace:
         drift.correct(rec, m, inplace=True)
+        if out is not None:
+            return Oriented(q=_orient_chunked(rec, p, out, heading_window), model=m)
         q = orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p)
         return Oriented(q=reference_heading(q, heading_window), model=m)
     if not keep_bias and drift.is_zero(m):  # nothing to subtract: orient the rate as it is
@@ -117,3 +135,23 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
     gyr, bias = drift.apply(rec, m) if keep_bias else (drift.corrected_rate(rec, m), None)
     q = reference_heading(orientation(rec.acc_g, gyr, rec.t_s, rec.segments, p), heading_window)
     return Oriented(q=q, model=m, gyr_dps=gyr, bias_dps=bias)
+
+
+def _orient_chunked(rec: Recording, p: PipelineParams, out: NpyFile,
+                    heading_window: tuple[int, int] | None) -> NpyFile:
+    """The offline orientation of ``rec`` into ``out``, ``p.chunk`` at a time, referenced
+    to ``heading_window`` (the same quaternions as :func:`orientation` and
+    :func:`reference_heading` in memory)."""
+    from eits.orientation.offline import offline_chunked
+
+    if p.orientation != "offline":
+        raise ValueError(f"the orientation runs in chunks only with the offline estimator, "
+                         f"not {p.orientation}")
+    n = rec.n_samples
+    if out.shape != (n, 4):
+        raise ValueError(f"{out.path}: shape {out.shape}, expected ({n}, 4)")
+    chunk = p.chunk.samples(rec.fs_hz)
+    acc, gyr, t = rec.acc_g, rec.gyr_dps, rec.t_s
+    offline_chunked(lambda k0, k1: (acc[k0:k1], gyr[k0:k1], t[k0:k1]), n, out, rec.segments,
+                    p.offline, chunk_samples=chunk)
+    return reference_heading(out, heading_window, chunk)

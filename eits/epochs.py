@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from eits._numeric import epoch_posture, next_epoch_start, run_halves
+from eits.ondisk import NpyFile
 from eits.orientation import qconj, rotate
 
 
@@ -41,8 +42,8 @@ def epoch_length(df: pd.DataFrame, epoch_s: float | None = None) -> float:
     return out
 
 
-def epoch_table(rec, q_head: np.ndarray, epoch_s: float = 1.0,
-                micro: dict | None = None) -> pd.DataFrame:
+def epoch_table(rec, q_head, epoch_s: float = 1.0, micro: dict | None = None, *,
+                chunk_samples: int | None = None) -> pd.DataFrame:
     """Per-epoch posture inputs from the head orientation.
 
     Parameters
@@ -50,8 +51,9 @@ def epoch_table(rec, q_head: np.ndarray, epoch_s: float = 1.0,
     rec : Recording
         Head-frame, calibrated, drift-corrected recording (``t_s``, ``gyr_dps``, blocks
         with ``temp_c``).
-    q_head : ndarray (N, 4)
-        Head-to-reference quaternions, scalar first.
+    q_head : ndarray (N, 4), or :class:`eits.ondisk.NpyFile`
+        Head-to-reference quaternions, scalar first (on disk: read ``chunk_samples`` rows
+        at a time, the same sums).
     epoch_s : float
         Epoch length, s; epoch ``k`` holds the samples with
         ``k <= (t - t[0]) / epoch_s < k + 1``.
@@ -72,7 +74,9 @@ def epoch_table(rec, q_head: np.ndarray, epoch_s: float = 1.0,
         raise ValueError(f"epoch_s must be positive, found {epoch_s!r}")
     t = rec.t_s
     n_ep = int((t[-1] - t[0]) // epoch_s) + 1
-    up, zr, speed, counts = _epoch_sums(q_head, rec.gyr_dps, t, float(epoch_s), n_ep)
+    sums = _epoch_sums_chunked if isinstance(q_head, NpyFile) else _epoch_sums
+    up, zr, speed, counts = sums(q_head, rec.gyr_dps, t, float(epoch_s), n_ep,
+                                 chunk_samples=chunk_samples)
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
     zr /= np.maximum(np.linalg.norm(zr, axis=1, keepdims=True), 1e-12)
     t_ep = t[0] + np.arange(n_ep) * epoch_s
@@ -208,7 +212,7 @@ def epoch_starts(rec, epoch_s: float = 1.0) -> np.ndarray:
     return t[0] + np.arange(int((t[-1] - t[0]) // epoch_s) + 1) * epoch_s
 
 
-def _epoch_sums(q, gyr, t, epoch_s: float, n_ep: int):
+def _epoch_sums(q, gyr, t, epoch_s: float, n_ep: int, chunk_samples=None):
     """:func:`eits._numeric.epoch_posture` over all samples, the two halves (split where an
     epoch starts) on two cores. Each epoch's sums come from one half, so they are the
     single pass's to the last bit; the second half is redone from the first's last epoch
@@ -226,6 +230,31 @@ def _epoch_sums(q, gyr, t, epoch_s: float, n_ep: int):
     if a[4] != last0:  # times stepped back in the first half: go on from where it ended
         b = epoch_posture(q, gyr, t, epoch_s, n_ep, split(n // 2), n, a[4])
     return a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]
+
+
+def _epoch_sums_chunked(q, gyr, t, epoch_s: float, n_ep: int, chunk_samples=None):
+    """:func:`_epoch_sums` with ``q`` on disk (:class:`eits.ondisk.NpyFile`), read a chunk of
+    about ``chunk_samples`` rows at a time. Chunks end where an epoch starts, so each
+    epoch's sums come from one chunk (the single pass's to the last bit); the kernel numbers
+    epochs from ``t[0]``, so each chunk's arrays are given with the recording's first
+    sample in front (row 0, not summed)."""
+    n = len(t)
+    sums = [np.zeros((n_ep, 3)), np.zeros((n_ep, 3)), np.zeros(n_ep), np.zeros(n_ep, np.int64)]
+    last = 0
+    k0 = 0
+    while k0 < n:
+        k1 = n if not chunk_samples else next_epoch_start(t, min(n, k0 + chunk_samples),
+                                                          epoch_s, n_ep)
+        k1 = max(k1, min(n, k0 + 1))
+        with q.window(k0, k1, writable=False) as part:
+            qc = np.concatenate([part[:1], part])
+        tc = np.concatenate([t[:1], t[k0:k1]])
+        gc = np.concatenate([gyr[:1], gyr[k0:k1]])
+        *part_sums, last = epoch_posture(qc, gc, tc, epoch_s, n_ep, 1, k1 - k0 + 1, last)
+        for acc, add in zip(sums, part_sums, strict=True):
+            acc += add
+        k0 = k1
+    return tuple(sums)
 
 
 def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.DataFrame:

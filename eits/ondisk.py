@@ -18,8 +18,35 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class ChunkParams:
+    """How much of a recording the steps that run in chunks hold at a time (issue 24).
+
+    Attributes
+    ----------
+    chunk_h : float, default 0.0
+        Hours of samples per chunk; 0: the whole recording at once (the reference). On,
+        the orientation is estimated chunk by chunk with its state carried
+        (:func:`eits.orientation.offline.offline_chunked`) into a ``.npy`` file beside the
+        cache, and the epochs and the figures' orientation are read from it a chunk at a
+        time: the same result, without the full-rate orientation in memory (16 bytes a
+        sample). Needs the ``offline`` estimator.
+    """
+
+    chunk_h: float = 0.0
+
+    def __post_init__(self):
+        if not self.chunk_h >= 0:
+            raise ValueError(f"ChunkParams.chunk_h = {self.chunk_h}: must be >= 0 h (0: off)")
+
+    def samples(self, fs_hz: float) -> int | None:
+        """Samples per chunk at ``fs_hz`` (None: off)."""
+        return max(1, int(round(self.chunk_h * 3600.0 * fs_hz))) if self.chunk_h > 0 else None
 
 
 class InMemory:

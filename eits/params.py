@@ -23,6 +23,7 @@ from eits.faults import FaultParams
 from eits.frames import FrameParams, RemountParams
 from eits.io.cwa import ReadParams
 from eits.micromotion import MicroMotionParams
+from eits.ondisk import ChunkParams
 from eits.orientation.offline import OfflineParams
 from eits.posture import PostureParams
 from eits.stationary import StationaryParams
@@ -37,13 +38,14 @@ class PipelineParams:
     Attributes
     ----------
     read, faults, freeliving, frames, remount, stationary, drift, offline, micromotion,
-    posture : each step's parameter dataclass, with its documented defaults: the
+    posture, chunk : each step's parameter dataclass, with its documented defaults: the
         reader's tolerances (:class:`eits.io.cwa.ReadParams`), the sensor faults, the
         accelerometer from the recording (:class:`eits.calibration.freeliving.
         FreeLivingParams`), the bed calibration and the re-tapings' mounts, the still
         periods, the drift models, the default orientation estimator
         (:class:`eits.orientation.offline.OfflineParams`), the micro-motion and the posture
-        figures with the worn window (``posture.wear``).
+        figures with the worn window (``posture.wear``), and the chunks of the steps that
+        run in chunks (:class:`eits.ondisk.ChunkParams`; off by default).
     drift_model : str, default "temperature_interp"
         The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
         benchmarks, where it has the smallest heading error).
@@ -79,6 +81,7 @@ class PipelineParams:
     offline: OfflineParams = OfflineParams()
     micromotion: MicroMotionParams = MicroMotionParams()
     posture: PostureParams = PostureParams()
+    chunk: ChunkParams = ChunkParams()
     drift_model: str = "temperature_interp"
     orientation: str = "offline"
     beta: float = 0.033
@@ -96,6 +99,9 @@ class PipelineParams:
                            f"{', '.join(ORIENTATION_METHODS)}")
         if not 0.1 <= self.epoch_s <= 3600:
             raise ValueError(f"epoch_s = {self.epoch_s!r}: an epoch is 0.1 to 3600 s")
+        if self.chunk.chunk_h > 0 and self.orientation != "offline":
+            raise ValueError(f"chunk.chunk_h = {self.chunk.chunk_h}: the orientation runs in "
+                             f"chunks only with orientation = offline, not {self.orientation}")
         if not 0 < self.array_rate_hz <= 1000:
             raise ValueError(f"array_rate_hz = {self.array_rate_hz!r}: must be > 0 and at most "
                              "1000 Hz")

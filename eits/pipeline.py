@@ -24,10 +24,12 @@ modules.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
 import sys
+import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -46,6 +48,7 @@ from eits.faults import FAULTS, Faults, find_faults
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
 from eits.io import Recording, read_recording
 from eits.micromotion import micro_motion
+from eits.ondisk import NpyFile
 from eits.params import PipelineParams
 from eits.stationary import read_periods, still_periods, write_periods
 from eits.store import code_hash, stage_key
@@ -260,12 +263,21 @@ def _arrays_gravity(rec: Recording, rate_hz: float) -> dict:
             "first_t_s": rec.t_s[:first].copy(), "first_acc_g": rec.acc_g[:first].copy()}
 
 
-def _arrays_after(arrays: dict, rec: Recording, q: np.ndarray) -> dict:
-    """Add the model's bias (before - after, reduced) and the reduced orientation."""
+def _arrays_after(arrays: dict, rec: Recording, q, chunk_samples: int | None = None) -> dict:
+    """Add the model's bias (before - after, reduced) and the reduced orientation (``q`` in
+    memory, or an :class:`eits.ondisk.NpyFile` read ``chunk_samples`` rows at a time)."""
     step = arrays.pop("_step")
     n = len(arrays["t_s"]) * step
     arrays["bias_dps"] = arrays["gyr_dps"] - _reduced(rec.gyr_dps, step)
-    arrays["q_head"] = q[:n:step].astype(np.float32)
+    if isinstance(q, NpyFile):
+        rows = max(1, (chunk_samples or n) // step) * step  # whole steps per window
+        parts = []
+        for k0 in range(0, n, rows):
+            with q.window(k0, min(n, k0 + rows), writable=False) as w:
+                parts.append(np.array(w[::step], np.float32))
+        arrays["q_head"] = np.concatenate(parts) if parts else np.zeros((0, 4), np.float32)
+    else:
+        arrays["q_head"] = q[:n:step].astype(np.float32)
     return arrays
 
 
@@ -357,7 +369,7 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         bar.update(1)
 
     cal_path = sensors_dir / f"{entry.sensor}.toml"
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, contextlib.ExitStack() as scratch:
         warnings.simplefilter("always")
         # a library's notices (an unclosed event loop of papermill's in this process, a
         # deprecation) are not the recording's: only the steps' own warnings are kept
@@ -473,9 +485,20 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
             window = tuple(int(i) for i in SinceStart(rec.t_s).searchsorted(
                 align["still_window_s"]))
             align["heading_window"] = window
-            res_chain = chain.orient(rec, periods, p, inplace=True, heading_window=window)
+            # chunked (not for the comparison, which needs the full-rate orientation): the
+            # orientation in a .npy file beside the cache, deleted when the steps are done
+            chunk = None if keep_arrays else p.chunk.samples(rec.fs_hz)
+            out = None
+            if chunk:
+                folder.mkdir(parents=True, exist_ok=True)
+                tmp = Path(scratch.enter_context(tempfile.TemporaryDirectory(
+                    prefix=".chunks-", dir=folder)))
+                out = NpyFile.create(tmp / "q_head.npy", (rec.n_samples, 4), np.float32)
+            res_chain = chain.orient(rec, periods, p, inplace=True, heading_window=window,
+                                     out=out)
             q, model = res_chain.q, res_chain.model
         else:  # no rate to correct or integrate: the gravity form from the accelerometer
+            chunk = None
             q, model = None, drift.DriftModel(name=NO_GYRO_MODEL, periods=periods,
                                               table=pd.DataFrame())
             dflt = PipelineParams()
@@ -487,9 +510,10 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                               "made)", stacklevel=2)
         done("chain")
         step("epochs")
-        wait_arrays = background(_arrays_after, arrays, rec, q) if gyro else (lambda: arrays)
+        wait_arrays = background(_arrays_after, arrays, rec, q, chunk) if gyro else \
+            (lambda: arrays)
         try:
-            epochs = (epoch_table(rec, q, p.epoch_s, micro) if gyro else
+            epochs = (epoch_table(rec, q, p.epoch_s, micro, chunk_samples=chunk) if gyro else
                       gravity_table(rec, p.epoch_s, micro, step_s=p.gravity_step_s))
             epochs["fault"] = faults.epoch_bits(rec.t_s, epochs["t_s"].to_numpy())
             epochs["valid"] &= epochs["fault"].to_numpy() == 0
