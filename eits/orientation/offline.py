@@ -6,7 +6,8 @@ structure of VQF's offline mode (Laidig & Seel 2023, sec. 3 and the ``offlineVQF
 ``vqf`` package) with a cheaper filter and no second pass of the real-time filter: one
 compiled pass forward, one backward, and a last in-place turn about the vertical (plus
 a warm-up over the first 10 tau of each segment).
-Public entry: :func:`offline_orientation` with :class:`OfflineParams`.
+Public entry: :func:`offline_orientation` with :class:`OfflineParams`; the same in chunks
+of samples with the state carried, the output in memory or on disk: :func:`offline_chunked`.
 
 Method
 ------
@@ -112,6 +113,13 @@ samples) on a 2-core machine shared with other jobs
 (``benchmarks/bench_orientation.py``, repeated runs): 56-78 ns/sample of CPU and 61-117
 ns/sample wall-clock with the page faults of the fresh output (Madgwick: 46-58 and 46-76
 in the same runs); VQF offline 760-1680 ns/sample and 4.5 GB.
+
+In chunks (:func:`offline_chunked`) the forward pass carries the gyro orientation, both
+stages and the previous sample's time from chunk to chunk; the backward pass runs over the
+chunks last to first and carries the stages, the correction and the gyro orientation; the
+turn of eq. 4 is a third pass. The kernels see the samples in the same order, so the result
+is the whole run's to the last bit. Overlapping chunks would not do: the low-pass forgets
+(5e-4 after 10 tau) but the heading, the gyroscope's integral, never does.
 
 References
 ----------
