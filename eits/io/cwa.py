@@ -13,7 +13,8 @@ are cited as §n below). The reader works on the whole file at once as an array 
 4. header against blocks (:func:`_reconcile_header`): device type, rate, ranges, session;
 5. consistency (:func:`eits.io._consistency.check_blocks`): rate codes, timestamps against
    sequence ids, duplicates and order;
-6. time (:func:`_ordered_times`, :func:`_sample_times`, §8) and segments;
+6. time (:func:`_ordered_times`, :func:`_sample_times`: the sample clock of
+   :mod:`eits.io._clock`, §8) and segments;
 7. samples (:func:`_decode_samples`, §6, §7, §10), compiled in :mod:`eits.io._kernels`;
 8. QC tables.
 
