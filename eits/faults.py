@@ -2,21 +2,21 @@
 
 A channel whose scatter over ``stuck_window_s`` falls far below the sensor's own noise floor
 is stuck or dead (a dead axis reads a constant, or flickers by a count): a working MEMS axis
-always shows its noise, several counts at rest. The floor is the median over the
-recording's still windows of the median axis's white-noise scatter (from successive
-differences, which a head's breathing and pulse hardly reach), so neither one dead axis, a
-channel frozen for less than half the still time, nor breathing moves it. The magnitude of the acceleration, sample by sample, is 1 g plus the head's
-own acceleration, whatever its attitude, and over ``stuck_window_s`` of ordinary head
-motion (not only at rest) its mean stays within a few mg of 1 g: a window whose mean
-magnitude is off by ``acc_norm_tolerance_g`` while its scatter stays under
-``acc_norm_scatter_g`` has a dead or broken axis (a dead axis that reads noise shows so
-wherever gravity has a part along it: |a| = sqrt(1 - g_x^2)).
-A sample at full scale is clipped: the true value was larger and the orientation integrated
-through it is wrong. A temperature outside ``temp_range_c`` cannot come from a sensor on a
-person or a table (the AX6's operating range is -20 to +60 degC). The epochs that hold such
-samples are *excluded* (:mod:`eits.wear`), each with its reason (a format that records
-no temperature, NaN, has none to check), never counted as
-compliant or not; still periods that touch a fault are not used for the drift model.
+always shows its noise, several counts at rest. The floor is the median over the recording's
+still windows of the median axis's white-noise scatter (from successive differences, which a
+head's breathing and pulse hardly reach), so neither one dead axis, a channel frozen for
+less than half the still time, nor breathing moves it. The magnitude of the acceleration,
+sample by sample, is 1 g plus the head's own acceleration, whatever its attitude, and over
+``stuck_window_s`` of ordinary head motion (not only at rest) its mean stays within a few mg
+of 1 g: a window whose mean magnitude is off by ``acc_norm_tolerance_g`` while its scatter
+stays under ``acc_norm_scatter_g`` has a dead or broken axis (a dead axis that reads noise
+shows so wherever gravity has a part along it: |a| = sqrt(1 - g_x^2)). A sample at full
+scale is clipped: the true value was larger and the orientation integrated through it is
+wrong. A temperature outside ``temp_range_c`` cannot come from a sensor on a person or a
+table (the AX6's operating range is -20 to +60 degC). The epochs that hold such samples are
+*excluded* (:mod:`eits.wear`), each with its reason (a format that records no temperature,
+NaN, has none to check), never counted as compliant or not; still periods that touch a fault
+are not used for the drift model.
 """
 
 from __future__ import annotations
