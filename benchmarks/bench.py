@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -174,18 +175,15 @@ def orientation_tables(quick: bool) -> list[str]:
             *[("#" + ln) if ln.startswith("## ") else ln for ln in keep]]
 
 
-CLINICAL = ("<!-- clinical: benchmarks/bench_clinical.py -->", "<!-- /clinical -->")
-
-
-def clinical_section(out: Path) -> list[str]:
-    """The section benchmarks/bench_clinical.py wrote into ``out``/RESULTS.md (``make
-    bench-clinical``: about 20 minutes), kept as it is when this script rewrites the file."""
+def other_sections(out: Path) -> list[str]:
+    """What the other benchmarks wrote into ``out``/RESULTS.md (``make bench-clinical``,
+    about 20 minutes; the accelerometer-only, multi-day and memory sections): every line
+    from the first section of another script (``<!-- name: benchmarks/... -->``) to the
+    end, kept as it is when this script rewrites the file."""
     path = out / "RESULTS.md"
     text = path.read_text() if path.exists() else ""
-    begin, end = CLINICAL
-    if begin in text and end in text:
-        return ["", text[text.index(begin):text.index(end) + len(end)]]
-    return []
+    found = re.search(r"^<!-- [\w-]+: benchmarks/", text, flags=re.M)
+    return ["", text[found.start():].rstrip("\n")] if found else []
 
 
 def write_results(out: Path, sp: dict, acc: pd.DataFrame, bench: pd.DataFrame, args,
@@ -255,7 +253,7 @@ def main() -> None:
         reg = make_project(Path(tmp), args.seeds, hours, bench_hours)
         sp = speed(reg, "p0", ahrs_n=2000 if args.quick else 20000)
         acc, bench = accuracy(reg, args.seeds, fusion=True)
-    orientation_md = orientation_tables(args.quick) + clinical_section(Path(args.out))
+    orientation_md = orientation_tables(args.quick) + other_sections(Path(args.out))
     write_results(Path(args.out), sp, acc, bench, args, time.perf_counter() - t0,
                   orientation_md)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -69,3 +69,22 @@ def test_bench_clinical_multi_day_scores_each_day(tmp_path):
 ])
 def test_single_benchmarks_run(script, args, text):
     assert text in run(BENCH / script, *args)
+
+
+def test_make_bench_keeps_every_other_scripts_section(tmp_path):
+    """`make bench` rewrites RESULTS.md: the sections of the other benchmarks (clinical,
+    accelerometer-only, multi-day, memory) and the prose between them stay; it kept only
+    the clinical one before."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_main", BENCH / "bench.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    kept = ("<!-- clinical: benchmarks/bench_clinical.py -->\nA\n<!-- /clinical -->\n\n"
+            "Why seed 301 ...\n\n<!-- memory: benchmarks/bench_memory.py -->\nB\n"
+            "<!-- /memory -->")
+    (tmp_path / "RESULTS.md").write_text("# Benchmark results\n\nold speed table\n\n" + kept
+                                         + "\n")
+    assert bench.other_sections(tmp_path) == ["", kept]
+    (tmp_path / "RESULTS.md").write_text("# Benchmark results\n\nno sections\n")
+    assert bench.other_sections(tmp_path) == []
