@@ -88,7 +88,8 @@ display(HTML(page_tables.table_html(tables["hourly"])))
 # %%
 if len(c.days):
     fig = page.fig_days(c.table, c.days)
-    display(HTML(page_tables.table_html(tables["daily"])))
+    for name in ("daily", "daily_hours"):
+        display(HTML(page_tables.table_html(tables[name])))
 else:
     display(Markdown("One day of wear for every patient: the hourly figures above are the day."))
 

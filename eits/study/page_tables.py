@@ -213,22 +213,29 @@ def movement_table(table: pd.DataFrame) -> PageTable:
     return patient_table(table, MOVEMENT_SHOWN, "movement", "Episodes and movement")
 
 
-def daily_table(table: pd.DataFrame) -> PageTable:
-    """Each patient day by day: the days recorded, prescribed and met, then per day of
-    wear the % of its recorded time within the regimen's angle and its prescribed hours
-    met (``patients.csv`` ``day_<k>_...``, :data:`~eits.study.settings.DAY_COLUMNS`)."""
+#: The day-by-day tables of the study page, by :data:`~eits.study.settings.DAY_COLUMNS`
+#: measure: (table name and CSV, title, header of day k). Two tables, not one with two
+#: columns a day: five days of both run off a laptop's screen.
+DAILY_TABLES = {"within_regimen_pct": ("daily", "Within the regimen's angle day by day, % of "
+                                       "each day's recorded time", "day {k} (%)"),
+                "hours_met": ("daily_hours", "Prescribed hours met day by day (n)",
+                              "day {k} (h met)")}
+
+
+def daily_table(table: pd.DataFrame, measure: str = "within_regimen_pct") -> PageTable:
+    """Each patient day by day: the days recorded, prescribed and met, then one column a
+    day of wear of ``measure``: the % of its recorded time within the regimen's angle, or
+    its prescribed hours met (``patients.csv`` ``day_<k>_...``,
+    :data:`~eits.study.settings.DAY_COLUMNS`; :data:`DAILY_TABLES`)."""
     from eits.study.settings import DAY_COLUMNS, WEAR_DAYS, day_of_column
 
-    per_day = sorted((c for c in table.columns if day_of_column(c)),
-                     key=lambda c: (day_of_column(c)[0],
-                                    list(DAY_COLUMNS).index(day_of_column(c)[1])))
-    labels = {}
-    for c in per_day:
-        k, name = day_of_column(c)
-        header, digits = DAY_COLUMNS[name]
-        labels[c] = (f"day {k} {header}", digits)
+    name, title, header = DAILY_TABLES[measure]
+    per_day = sorted((c for c in table.columns if day_of_column(c)
+                      and day_of_column(c)[1] == measure), key=lambda c: day_of_column(c)[0])
+    digits = DAY_COLUMNS[measure][1]
+    labels = {c: (header.format(k=day_of_column(c)[0]), digits) for c in per_day}
     return patient_table(table, ["patient", WEAR_DAYS, "regimen_days", "regimen_days_met",
-                                 *per_day], "daily", "Compliance day by day", labels=labels)
+                                 *per_day], name, title, labels=labels)
 
 
 #: How Table 1 names the registry's values of ``sex``.
@@ -330,7 +337,7 @@ def parameters_table(prov: dict) -> PageTable:
 def page_tables(c) -> dict[str, PageTable]:
     """Every table of the study page, by name (their CSV files are
     :data:`~eits.study.settings.TABLE_FILES`, in this order, with
-    :data:`~eits.study.settings.DAILY_TABLE_FILE` after the hourly one for more than one
+    :data:`~eits.study.settings.DAILY_TABLE_FILES` after the hourly one for more than one
     day of wear), from the cohort ``c``
     (:func:`eits.study.page.load_cohort`)."""
     t = c.table
@@ -338,8 +345,8 @@ def page_tables(c) -> dict[str, PageTable]:
            quality_table(c.quality), calibration_table(t), compliance_table(t),
            movement_table(t), hourly_table(c.hourly), outcome_table(t, c.params.outcome),
            provenance_table(c.provenance), parameters_table(c.provenance)]
-    if len(c.days):  # more than one day of wear (DAILY_TABLE_FILE)
-        out.insert(6, daily_table(t))
+    if len(c.days):  # more than one day of wear (DAILY_TABLE_FILES)
+        out[6:6] = [daily_table(t, m) for m in DAILY_TABLES]
     return {p.name: p for p in out}
 
 

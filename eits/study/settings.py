@@ -10,11 +10,12 @@ from dataclasses import dataclass
 TABLE_FILES = ("characteristics.csv", "quality.csv", "calibration.csv", "compliance.csv",
                "movement.csv", "hourly.csv", "outcome.csv", "provenance.csv",
                "parameters.csv")
-#: The study page's day-by-day table, written (and shown) only when a patient has more than
-#: one day of wear (:func:`eits.study.page.cohort_days`).
-DAILY_TABLE_FILE = "daily.csv"
+#: The study page's day-by-day tables (% within the regimen's angle, hours met), written
+#: (and shown) only when a patient has more than one day of wear
+#: (:func:`eits.study.page.cohort_days`).
+DAILY_TABLE_FILES = ("daily.csv", "daily_hours.csv")
 #: Files a study run writes into ``reports/study/``, each recorded in the folder's manifest
-#: (group :data:`OWNED`), and :data:`DAILY_TABLE_FILE` for more than one day of wear; only
+#: (group :data:`OWNED`), and :data:`DAILY_TABLE_FILES` for more than one day of wear; only
 #: those are ever replaced or deleted.
 STUDY_FILES = ("index.html", "patients.csv", "failed.json", "provenance.json",
                ".eits-study", *TABLE_FILES)

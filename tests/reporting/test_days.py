@@ -109,6 +109,8 @@ def test_the_study_table_has_a_column_per_day_and_the_page_a_day_table(wear):
     cohort = page.cohort_days(t)
     assert list(cohort.index) == [1, 2, 3] and list(cohort["patients"]) == [1, 1, 0]
     daily = page_tables.daily_table(t)
-    assert "day 2 within the regimen (%)" in daily.frame.columns
+    assert "day 2 (%)" in daily.frame.columns and "day 2 (h met)" not in daily.frame.columns
+    hours = page_tables.daily_table(t, "hours_met")
+    assert hours.name == "daily_hours" and "day 2 (h met)" in hours.frame.columns
     fig = page.fig_days(t, cohort)
     assert len(fig.axes[0].get_xticklabels()) == 3
