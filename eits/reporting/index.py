@@ -257,8 +257,9 @@ def _regimen_parts(reg, days: pd.DataFrame, ep, summary: dict) -> tuple[str, str
             f"not met, {partly} not fully recorded ({s['regimen_recorded_pct']:.0f} % of the "
             f"prescribed time recorded); {s['regimen_excess_min']:.0f} min out of position "
             "beyond the allowance. Unrecorded time is counted neither way.")
+    nbsp = "\u00a0"  # "day 1" and "not met" kept on one line each in a narrow column
     shown = pd.DataFrame({
-        "status": days["status"].to_numpy(),
+        "status": [str(v).replace(" ", nbsp) for v in days["status"]],
         "recorded (h)": days["recorded_h"].round(1).to_numpy(),
         "hours met / not met": [f"{a} / {b}" for a, b in zip(days["hours_met"],
                                                              days["hours_not_met"], strict=True)],
@@ -266,7 +267,7 @@ def _regimen_parts(reg, days: pd.DataFrame, ep, summary: dict) -> tuple[str, str
         "beyond the allowance (min)": days["excess_min"].round(0).to_numpy(),
         "night within 30 deg (%)": days["night_within_30_pct"].round(1).to_numpy(),
         "episodes": days["episodes"].to_numpy()},
-        index=pd.Index([f"day {d}" for d in days["day"]], name="day"))
+        index=pd.Index([f"day{nbsp}{d}" for d in days["day"]], name="day"))
     trend = _png(regimen_trend(ep, reg, days), dpi=80) if len(days) > 1 else None
     return line, _table(shown.astype(object).fillna("n/a")), trend
 
