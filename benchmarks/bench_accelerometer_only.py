@@ -36,9 +36,9 @@ import bench_clinical as clinical  # noqa: E402  (a benchmark beside another)
 from bench_clinical import (  # noqa: E402
     CASES,
     DEVICE,
-    _sensor,
     case_params,
     score,
+    sensor_setup,
     truth_registry,
 )
 
@@ -75,9 +75,7 @@ def tilt_error(res, truth: Truth) -> dict:
 
 def run(root: Path, cases, seeds, hours: float) -> list[dict]:
     raw = root / "data" / "raw"
-    sensors = "".join(f'[sensors."{DEVICE + s}"]\ncube_recording = "data/raw/cube{s}.cwa"\n\n'
-                      for s in seeds)
-    errors = {s: _sensor(root, s) for s in seeds}
+    sensors, errors = sensor_setup(root, seeds)
     rows = []
     for case in cases:
         for s in seeds:

@@ -217,12 +217,18 @@ def _sensor(root: Path, seed: int) -> SensorErrors:
     return e
 
 
+def sensor_setup(root: Path, seeds) -> tuple[str, dict]:
+    """Each seed's sensor: its registry entries (the cube recordings) and its errors, the
+    calibration saved (:func:`_sensor`)."""
+    sensors = "".join(f'[sensors."{DEVICE + s}"]\ncube_recording = "data/raw/cube{s}.cwa"\n\n'
+                      for s in seeds)
+    return sensors, {s: _sensor(root, s) for s in seeds}
+
+
 def run_cases(root: Path, cases, seeds, hours: float) -> list[dict]:
     """Every case and seed, told and found."""
     raw = root / "data" / "raw"
-    sensors = "".join(f'[sensors."{DEVICE + s}"]\ncube_recording = "data/raw/cube{s}.cwa"\n\n'
-                      for s in seeds)
-    errors = {s: _sensor(root, s) for s in seeds}
+    sensors, errors = sensor_setup(root, seeds)
     rows = []
     for case in cases:
         for s in seeds:
