@@ -1,0 +1,51 @@
+"""A recording in chunks (:mod:`eits.chunks`): in memory and on disk, the chunks put back
+together are the recording, their edges fall on the alignment, and a writable chunk's
+change is kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eits.chunks import InMemory, OnDisk, chunk_ranges
+from eits.io import read_cwa
+
+
+@pytest.fixture(scope="module")
+def rec(project):
+    return read_cwa(project / "data" / "raw" / "p01.cwa")
+
+
+def test_ranges_cover_the_samples_on_the_alignment():
+    rs = chunk_ranges(1000, 300, align=70, start=5, stop=990)
+    assert rs[0][0] == 5 and rs[-1][1] == 990
+    assert all(a[1] == b[0] for a, b in zip(rs[:-1], rs[1:], strict=True))
+    assert all(k1 % 70 == 0 for _, k1 in rs[:-1])
+    assert chunk_ranges(10, 300, align=70) == [(0, 10)]
+    assert chunk_ranges(10, 300, start=10) == []
+
+
+@pytest.mark.parametrize("kind", ["memory", "disk"])
+def test_chunks_put_together_are_the_recording(rec, tmp_path, kind):
+    src = InMemory(rec, 100_000) if kind == "memory" else \
+        OnDisk.from_recording(tmp_path / "r", rec, 100_000)
+    parts = list((k0, c.t_s.copy(), c.acc_g.copy(), c.gyr_dps.copy(), c.segments)
+                 for k0, c in src.chunks(align=250))
+    assert len(parts) > 3
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), rec.t_s)
+    np.testing.assert_array_equal(np.concatenate([p[2] for p in parts]), rec.acc_g)
+    np.testing.assert_array_equal(np.concatenate([p[3] for p in parts]), rec.gyr_dps)
+    assert sum(int(p[4]["n_samples"].sum()) for p in parts) == rec.n_samples
+    np.testing.assert_array_equal(src.meta.acc_g, rec.acc_g)
+    a, g, t = src.read(1000, 1500)
+    np.testing.assert_array_equal(g, rec.gyr_dps[1000:1500])
+    assert [k0 for k0, _ in src.chunks(reverse=True)] == \
+        sorted((k0 for k0, _ in src.chunks()), reverse=True)
+
+
+def test_a_writable_chunk_on_disk_keeps_its_change(rec, tmp_path):
+    src = OnDisk.from_recording(tmp_path / "r", rec, 100_000)
+    for _, c in src.chunks(writable=True):
+        c.acc_g[...] *= 2.0
+    np.testing.assert_array_equal(src.meta.acc_g, 2.0 * rec.acc_g)
+    assert src._header.acc_g.size == 0  # the header holds no samples
