@@ -11,7 +11,7 @@ PKG = Path(__file__).resolve().parent.parent / "eits"
 
 #: Layers from the bottom; a module may import only its own layer or those below.
 LAYERS = [
-    {"eits", "eits._numeric", "eits._strict", "eits.fsutil", "eits.io", "eits.ondisk",
+    {"eits", "eits._numeric", "eits._strict", "eits.fsutil", "eits.io", "eits.ondisk", "eits.chunks",
      "eits.orientation", "eits.config", "eits.safehtml", "eits.micromotion"},
     {"eits.faults", "eits.workers", "eits.store"},
     {"eits.stationary"},
