@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -203,6 +204,49 @@ class OnDisk(Chunks):
         """Change the whole recording's non-sample fields (``qc``, ``history``, ...)."""
         self._header = _without_samples(replace(self._header, **changes))
         self.meta = self._whole()
+
+
+def read_on_disk(path: str | os.PathLike, folder: str | os.PathLike, params=None,
+                 chunk_samples: int = CHUNK_SAMPLES) -> OnDisk:
+    """A raw recording read into ``.npy`` files in ``folder``: equal to
+    :func:`eits.io.read_recording` (arrays, tables, ``qc`` and warnings).
+
+    A ``.cwa`` file is decoded a chunk of blocks at a time
+    (:class:`eits.io.cwa_chunks.CwaChunks`), so the read holds one chunk of samples; the
+    other formats' readers read the whole file first (none of their files comes near an
+    AX6's capacity in the studies this serves).
+    """
+    from eits.io.cwa import CwaWarning
+    from eits.io.cwa_chunks import CwaChunks
+    from eits.io.dispatch import detect_format, read_recording
+
+    path = os.fspath(path)
+    try:
+        fmt = detect_format(path) if os.path.isfile(path) and os.path.getsize(path) else None
+    except OSError:
+        fmt = None
+    if fmt != "cwa":  # errors and warnings as the whole read gives them
+        return OnDisk.from_recording(folder, read_recording(path, params), chunk_samples)
+    cw = CwaChunks(path, params)
+    clipped = {"clipped_acc": np.zeros(3, np.int64), "clipped_gyr": np.zeros(3, np.int64)}
+
+    def parts():
+        for part in cw.chunks(chunk_samples):
+            for k in clipped:
+                clipped[k] += np.asarray(part.qc[k], np.int64)
+            yield part
+
+    src = OnDisk.from_chunks(folder, cw.recording, cw.n_samples, parts(), chunk_samples)
+    qc = dict(cw.recording.qc)
+    ca, cg = clipped["clipped_acc"], clipped["clipped_gyr"]
+    if ca.any() or cg.any():  # the message read_cwa adds once the samples are decoded
+        msg = (f"full-scale (clipped) samples: accelerometer {ca.tolist()}, "
+               f"gyroscope {cg.tolist()} (x, y, z)")
+        qc["warnings"] = [*qc["warnings"], msg]
+        warnings.warn(f"{path}: {msg}", CwaWarning, stacklevel=2)
+    qc.update(clipped_acc=ca.tolist(), clipped_gyr=cg.tolist())
+    src.replace_header(qc=qc)
+    return src
 
 
 def _without_samples(r: Recording) -> Recording:

@@ -49,3 +49,4 @@ def test_a_writable_chunk_on_disk_keeps_its_change(rec, tmp_path):
         c.acc_g[...] *= 2.0
     np.testing.assert_array_equal(src.meta.acc_g, 2.0 * rec.acc_g)
     assert src._header.acc_g.size == 0  # the header holds no samples
+

@@ -124,3 +124,42 @@ def test_any_sample_range_and_the_hash(tmp_path):
         pd.testing.assert_frame_equal(part.segments, ref.segments)
     with pytest.raises(ValueError, match="hold none"):
         cw.select(500, 500)
+
+
+def _read_all(fn, *args, **kw):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = fn(*args, **kw)
+    return out, sorted(str(c.message) for c in caught)
+
+
+@pytest.mark.parametrize("name", ["ax6_sample.cwa", "ax3_testfile.cwa",
+                                  "ax3_testfile_corrupt_blocks_0_13_14_142_143_144.cwa",
+                                  "simulated"])
+def test_read_on_disk_is_the_whole_read(tmp_path, name):
+    """Real files (one with corrupt blocks) and the simulated one with a clipped sample:
+    the same samples, tables, qc and warnings as the whole read."""
+    from eits.chunks import read_on_disk
+    from eits.io import read_recording
+
+    if name == "simulated":
+        path = tmp_path / "sim.cwa"
+        write_cwa(_simulated(), path)
+    else:
+        path = real_file(name)
+    whole, said = _read_all(read_recording, path)
+    src, said_chunked = _read_all(read_on_disk, path, tmp_path / "r", chunk_samples=1000)
+    m = src.meta
+    for f in ("t_s", "acc_g", "gyr_dps"):
+        a, b = getattr(m, f), getattr(whole, f)
+        assert (a is None) == (b is None), f
+        if b is not None:
+            np.testing.assert_array_equal(a, b, err_msg=f)
+    pd.testing.assert_frame_equal(m.blocks, whole.blocks)
+    assert sorted(m.qc) == sorted(whole.qc)
+    for k, v in whole.qc.items():
+        if isinstance(v, pd.DataFrame):
+            pd.testing.assert_frame_equal(m.qc[k], v)
+        else:
+            assert m.qc[k] == v, k
+    assert said_chunked == said
