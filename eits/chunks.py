@@ -100,13 +100,23 @@ class Chunks:
         samples ``k0:k0 + chunk.n_samples`` as a :class:`Recording`. With ``writable``
         the chunk's arrays may be changed in place and the change is kept."""
         rs = self.ranges(align, start, stop, chunk_samples)
-        for k0, k1 in (reversed(rs) if reverse else rs):
-            with self._window(k0, k1, writable) as chunk:
+        yield from self.over(reversed(rs) if reverse else rs, writable=writable)
+
+    def over(self, ranges: Iterable[tuple[int, int]], *, writable: bool = False
+             ) -> Iterator[tuple[int, Recording]]:
+        """``(k0, chunk)`` for the given sample ranges, in their order."""
+        for k0, k1 in ranges:
+            with self.window(k0, k1, writable) as chunk:
                 yield k0, chunk
+
+    def window(self, k0: int, k1: int, writable: bool = False):
+        """Context manager: samples ``k0:k1`` as a :class:`Recording` (views of memory,
+        or maps of the files unmapped on exit)."""
+        return self._window(max(0, int(k0)), min(self.n_samples, int(k1)), writable)
 
     def select(self, k0: int, k1: int) -> Recording:
         """Samples ``k0:k1`` in memory (a copy for :class:`OnDisk`)."""
-        with self._window(k0, k1, False) as w:
+        with self.window(k0, k1) as w:
             if isinstance(self, InMemory):
                 return w
             return w.replace(t_s=np.array(w.t_s), acc_g=np.array(w.acc_g),
@@ -204,6 +214,24 @@ class OnDisk(Chunks):
         """Change the whole recording's non-sample fields (``qc``, ``history``, ...)."""
         self._header = _without_samples(replace(self._header, **changes))
         self.meta = self._whole()
+
+
+class Mapped(Chunks):
+    """``src`` with each chunk passed through ``fn(k0, chunk) -> Recording`` (a changed
+    copy, e.g. its rate drift-corrected): the source is untouched, nothing of full length
+    is made. Read-only."""
+
+    def __init__(self, src: Chunks, fn):
+        self.src, self.fn = src, fn
+        self.meta = src.meta
+        self.chunk_samples = src.chunk_samples
+
+    @contextlib.contextmanager
+    def _window(self, k0: int, k1: int, writable: bool):
+        if writable:
+            raise ValueError("a mapped recording is read-only: write to its source")
+        with self.src.window(k0, k1) as c:
+            yield self.fn(k0, c)
 
 
 def read_on_disk(path: str | os.PathLike, folder: str | os.PathLike, params=None,

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from eits._numeric import epoch_posture, next_epoch_start, run_halves
+from eits.chunks import Chunks, InMemory
 from eits.ondisk import NpyFile
 from eits.orientation import qconj, rotate
 
@@ -72,6 +73,8 @@ def epoch_table(rec, q_head, epoch_s: float = 1.0, micro: dict | None = None, *,
     """
     if not epoch_s > 0:
         raise ValueError(f"epoch_s must be positive, found {epoch_s!r}")
+    if isinstance(rec, Chunks):
+        return _epoch_table_chunks(rec, q_head, float(epoch_s), micro, chunk_samples)
     t = rec.t_s
     n_ep = int((t[-1] - t[0]) // epoch_s) + 1
     sums = _epoch_sums_chunked if isinstance(q_head, NpyFile) else _epoch_sums
@@ -124,20 +127,18 @@ def gravity_table(rec, epoch_s: float = 1.0, micro: dict | None = None, *,
     accelerometer's noise (AX3: about 0.2 deg/s at 100 Hz). ``valid``, ``temp_c``, the
     ``micro`` columns and ``attrs["epoch_s"]`` as in :func:`epoch_table`.
     """
-    from eits._numeric import segment_means
-
     if not epoch_s > 0 or not step_s > 0:
         raise ValueError(f"epoch_s and step_s must be positive, found {epoch_s!r}, {step_s!r}")
-    t = rec.t_s
-    t_ep = epoch_starts(rec, epoch_s)
+    src = _as_chunks(rec)
+    t_ep = epoch_starts(src, epoch_s)
     n_ep = len(t_ep)
-    start = np.searchsorted(t, t_ep).astype(np.int64)
-    stop = np.append(start[1:], len(t)).astype(np.int64)
-    up = segment_means(rec.acc_g, start, stop)
+    start = _first_samples(src, t_ep)
+    stop = np.append(start[1:], src.n_samples).astype(np.int64)
+    up = _segment_means_chunks(src, "acc_g", start, stop, _edges_at(src, start))
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
-    return _posture_frame(rec, t_ep, start, up, np.full((n_ep, 3), np.nan),
-                          gravity_speed_dps(rec, epoch_s, n_ep, step_s),
-                          (stop - start) >= 0.5 * epoch_s * rec.fs_hz, epoch_s, micro,
+    return _posture_frame(src.meta, t_ep, start, up, np.full((n_ep, 3), np.nan),
+                          gravity_speed_dps(src, epoch_s, n_ep, step_s),
+                          (stop - start) >= 0.5 * epoch_s * src.fs_hz, epoch_s, micro,
                           "gravity_table")
 
 
@@ -145,19 +146,18 @@ def gravity_speed_dps(rec, epoch_s: float, n_ep: int, step_s: float = 0.25) -> n
     """Per epoch, the mean rate at which gravity's direction turns (deg/s): the angle
     between consecutive means of the accelerometer over ``step_s``, over the time between
     them, each step counted in the epoch it ends in; a step across a data gap counts 0."""
-    from eits._numeric import segment_means
-
-    t = rec.t_s
-    t_step = t[0] + np.arange(int((t[-1] - t[0]) // step_s) + 1) * step_s
-    s0 = np.searchsorted(t, t_step).astype(np.int64)
-    s1 = np.append(s0[1:], len(t)).astype(np.int64)
+    src = _as_chunks(rec)
+    t0, t1 = float(src.meta.t_s[0]), float(src.meta.t_s[-1])
+    t_step = t0 + np.arange(int((t1 - t0) // step_s) + 1) * step_s
+    s0 = _first_samples(src, t_step)
+    s1 = np.append(s0[1:], src.n_samples).astype(np.int64)
     filled = s1 > s0
-    g = segment_means(rec.acc_g, s0, s1)[filled]
+    g = _segment_means_chunks(src, "acc_g", s0, s1, _edges_at(src, s0))[filled]
     g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
     turn = np.degrees(np.arccos(np.clip(np.sum(g[1:] * g[:-1], axis=1), -1.0, 1.0)))
     dt = np.diff(t_step[filled])
     rate = np.where(dt <= 1.5 * step_s, turn / np.maximum(dt, 1e-9), 0.0)
-    e = np.minimum(((t_step[filled][1:] - t[0]) // epoch_s).astype(np.int64), n_ep - 1)
+    e = np.minimum(((t_step[filled][1:] - t0) // epoch_s).astype(np.int64), n_ep - 1)
     return np.bincount(e, rate, minlength=n_ep) / np.maximum(np.bincount(e, minlength=n_ep), 1)
 
 
@@ -173,16 +173,17 @@ def sensor_table(rec, epoch_s: float, mounts, micro: dict | None = None) -> pd.D
     :func:`gravity_speed_dps`); ``valid``, ``temp_c`` and the ``micro`` columns as in
     :func:`epoch_table`.
     """
-    from eits._numeric import segment_means
     from eits.orientation.quaternion import to_scipy
 
-    t = rec.t_s
-    t_ep = epoch_starts(rec, epoch_s)
-    start = np.searchsorted(t, t_ep)
-    stop = np.append(start[1:], len(t)).astype(np.int64)
-    acc = segment_means(rec.acc_g, start.astype(np.int64), stop)
+    src = _as_chunks(rec)
+    t0 = float(src.meta.t_s[0])
+    t_ep = epoch_starts(src, epoch_s)
+    start = _first_samples(src, t_ep)
+    stop = np.append(start[1:], src.n_samples).astype(np.int64)
+    ranges = _edges_at(src, start)
+    acc = _segment_means_chunks(src, "acc_g", start, stop, ranges)
     up = acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-12)
-    rel = t_ep - t[0]
+    rel = t_ep - t0
     bounds = [float(m[0]) for m in mounts[1:]]
     k = np.searchsorted(np.asarray(bounds), rel, side="right") if bounds else \
         np.zeros(len(rel), np.int64)
@@ -192,13 +193,14 @@ def sensor_table(rec, epoch_s: float, mounts, micro: dict | None = None) -> pd.D
     cols = {"t_s": t_ep}
     for i, ax in enumerate("xyz"):
         cols[f"up_{ax}"] = up[:, i]
-    if rec.gyr_dps is not None:
-        cols["speed_dps"] = np.linalg.norm(segment_means(rec.gyr_dps, start.astype(np.int64),
-                                                         stop), axis=1)
+    if src.has_gyroscope:
+        cols["speed_dps"] = np.linalg.norm(
+            _segment_means_chunks(src, "gyr_dps", start, stop, ranges), axis=1)
     else:  # no gyroscope: how fast gravity turns (a re-taping is then unobservable)
-        cols["speed_dps"] = gravity_speed_dps(rec, epoch_s, len(t_ep))
-    cols["valid"] = (stop - start) >= 0.5 * epoch_s * rec.fs_hz
-    cols["temp_c"] = np.interp(start, rec.block_mid(), rec.blocks["temp_c"].to_numpy())
+        cols["speed_dps"] = gravity_speed_dps(src, epoch_s, len(t_ep))
+    cols["valid"] = (stop - start) >= 0.5 * epoch_s * src.fs_hz
+    cols["temp_c"] = np.interp(start, src.meta.block_mid(),
+                               src.meta.blocks["temp_c"].to_numpy())
     for name, v in (micro or {}).items():
         cols[name] = v
     df = pd.DataFrame(cols)
@@ -207,9 +209,17 @@ def sensor_table(rec, epoch_s: float, mounts, micro: dict | None = None) -> pd.D
 
 
 def epoch_starts(rec, epoch_s: float = 1.0) -> np.ndarray:
-    """Start times (s, device clock) of the epochs :func:`epoch_table` makes of ``rec``."""
-    t = rec.t_s
-    return t[0] + np.arange(int((t[-1] - t[0]) // epoch_s) + 1) * epoch_s
+    """Start times (s, device clock) of the epochs :func:`epoch_table` makes of ``rec``
+    (a recording, or one in chunks)."""
+    t = rec.meta.t_s if isinstance(rec, Chunks) else rec.t_s
+    t0, t1 = float(t[0]), float(t[-1])
+    return t0 + np.arange(int((t1 - t0) // epoch_s) + 1) * epoch_s
+
+
+def _as_chunks(rec) -> Chunks:
+    """``rec`` as chunks: a recording in memory is one chunk (the same kernels on the same
+    samples as a whole-array run)."""
+    return rec if isinstance(rec, Chunks) else InMemory(rec, max(1, rec.n_samples))
 
 
 def _epoch_sums(q, gyr, t, epoch_s: float, n_ep: int, chunk_samples=None):
@@ -255,6 +265,91 @@ def _epoch_sums_chunked(q, gyr, t, epoch_s: float, n_ep: int, chunk_samples=None
             acc += add
         k0 = k1
     return tuple(sums)
+
+
+# ------------------------------------------------------------- a recording in chunks
+def _first_samples(src: Chunks, t_grid: np.ndarray) -> np.ndarray:
+    """``np.searchsorted(t, t_grid)`` of the whole recording's sample times, a chunk of
+    times at a time (a search of every grid time in the whole map would touch all of
+    its pages)."""
+    n = src.n_samples
+    first = np.full(len(t_grid), n, np.int64)
+    lo = 0  # grid times up to t[k0 - 1] are answered in earlier chunks
+    for k0, k1 in src.ranges():
+        with src.window(k0, k1) as c:
+            hi = int(np.searchsorted(t_grid, c.t_s[-1], side="right"))
+            if hi > lo:
+                first[lo:hi] = np.searchsorted(c.t_s, t_grid[lo:hi]) + k0
+            lo = max(lo, hi)
+    return first
+
+
+def _edges_at(src: Chunks, starts: np.ndarray) -> list[tuple[int, int]]:
+    """The chunks' ranges, each inner edge moved on to the next of ``starts`` (sorted
+    sample indices: where an epoch or step starts), so every epoch lies in one chunk."""
+    n = src.n_samples
+    out, k0 = [], 0
+    for _, e in src.ranges()[:-1]:
+        j = int(np.searchsorted(starts, e))
+        e = int(starts[j]) if j < len(starts) else n
+        if k0 < e < n:
+            out.append((k0, e))
+            k0 = e
+    return out + [(k0, n)] if k0 < n else out
+
+
+def _segment_means_chunks(src: Chunks, field: str, start: np.ndarray, stop: np.ndarray,
+                          ranges: list[tuple[int, int]]) -> np.ndarray:
+    """:func:`eits._numeric.segment_means` of ``field`` over ``[start, stop)``, each
+    segment inside one of ``ranges`` (the same kernel on the same samples)."""
+    from eits._numeric import segment_means
+
+    out = np.full((len(start), 3), np.nan)
+    for k0, c in src.over(ranges):
+        k1 = k0 + c.n_samples
+        j0, j1 = np.searchsorted(start, [k0, k1])
+        if j1 > j0:
+            out[j0:j1] = segment_means(getattr(c, field), start[j0:j1] - k0,
+                                       np.minimum(stop[j0:j1], k1) - k0)
+    return out
+
+
+def _epoch_table_chunks(src: Chunks, q_head, epoch_s: float, micro, chunk_samples):
+    """:func:`epoch_table` of a recording in chunks (``q_head`` an ``NpyFile`` or an
+    array): the kernel's sums chunk by chunk, each chunk ending where an epoch starts (so
+    each epoch's sums come from one chunk: the whole run's to the last bit), with the
+    recording's first sample in front (row 0, not summed) as :func:`_epoch_sums_chunked`."""
+    from eits.ondisk import windowed
+
+    meta = src.meta
+    t00 = float(meta.t_s[0])
+    n_ep = int((float(meta.t_s[-1]) - t00) // epoch_s) + 1
+    q = windowed(q_head)
+    head = src.select(0, 1)
+    with q.window(0, 1, writable=False) as w:
+        q00 = np.array(w)
+    sums = [np.zeros((n_ep, 3)), np.zeros((n_ep, 3)), np.zeros(n_ep), np.zeros(n_ep, np.int64)]
+    last, n = 0, src.n_samples
+    k0 = 0
+    for _, e in src.ranges(chunk_samples=chunk_samples)[:-1] + [(0, n)]:
+        k1 = n if e >= n else next_epoch_start(meta.t_s, max(e, k0 + 1), epoch_s, n_ep)
+        if k1 <= k0:
+            continue
+        with src.window(k0, k1) as c, q.window(k0, k1, writable=False) as part:
+            qc = np.concatenate([q00, part])
+            tc = np.concatenate([head.t_s, c.t_s])
+            gc = np.concatenate([head.gyr_dps, c.gyr_dps])
+        *part_sums, last = epoch_posture(qc, gc, tc, epoch_s, n_ep, 1, k1 - k0 + 1, last)
+        for acc, add in zip(sums, part_sums, strict=True):
+            acc += add
+        k0 = k1
+    up, zr, speed, counts = sums
+    up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
+    zr /= np.maximum(np.linalg.norm(zr, axis=1, keepdims=True), 1e-12)
+    t_ep = t00 + np.arange(n_ep) * epoch_s
+    return _posture_frame(meta, t_ep, _first_samples(src, t_ep), up, zr,
+                          speed / np.maximum(counts, 1), counts >= 0.5 * epoch_s * src.fs_hz,
+                          epoch_s, micro, "epoch_table")
 
 
 def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.DataFrame:
