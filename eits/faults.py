@@ -27,6 +27,8 @@ import numpy as np
 import pandas as pd
 
 from eits._numeric import window_diff_scatter, window_norm_stats, window_stats
+from eits.chunks import Chunks, InMemory
+from eits.io import Recording
 
 #: Fault bits of an epoch (:func:`epoch_faults`), in reporting order.
 FAULTS = {1: "accelerometer stuck or dead", 2: "gyroscope stuck or dead",
@@ -124,21 +126,32 @@ def describe(bits: np.ndarray, epoch_s: float) -> dict[str, float]:
 def _stuck(x: np.ndarray, w: int, ratio: float, still_sd: float, moving_sd: float
            ) -> np.ndarray:
     """Windows of ``w`` samples in which some axis of ``x`` is stuck or dead (module
-    docstring).
+    docstring; the decision is :func:`_stuck_windows`, on the windows' statistics)."""
+    if x is None or len(x) < w:
+        return np.zeros(0, dtype=bool)
+    return _stuck_windows(window_stats(x, w)[1], window_diff_scatter(x, w), ratio, still_sd,
+                          moving_sd)
+
+
+def _stuck_windows(sd: np.ndarray, noise: np.ndarray, ratio: float, still_sd: float,
+                   moving_sd: float) -> np.ndarray:
+    """Which windows have a stuck or dead axis, from each window's per-axis scatter ``sd``
+    (:func:`eits._numeric.window_stats`) and white-noise scatter ``noise``
+    (:func:`eits._numeric.window_diff_scatter`), both (windows, 3).
 
     The still windows are those with every axis's scatter under ``still_sd``; a
     recording without rest has none, and then only an axis that never changes while the
     others scatter by ``moving_sd`` or more counts. The floor is the axes' white-noise
-    scatter (:func:`eits._numeric.window_diff_scatter`): a breathing head's slow nod,
-    spread over two axes by the mount, raises their plain scatter but not this, so the
-    quiet third axis, whose plain scatter is its noise, is not taken for a stuck one."""
-    if x is None or len(x) < w:
+    scatter: a breathing head's slow nod, spread over two axes by the mount, raises their
+    plain scatter but not this, so the quiet third axis, whose plain scatter is its noise,
+    is not taken for a stuck one. The floor is the median over all the recording's still
+    windows: a global decision on per-window statistics, so the windows may come from
+    chunks."""
+    if not len(sd):
         return np.zeros(0, dtype=bool)
-    sd = window_stats(x, w)[1]
     mid = np.median(sd, axis=1)
     bad = ~np.isfinite(sd).all(axis=1) | ((sd == 0).any(axis=1) & (mid > moving_sd))
     still = np.isfinite(sd).all(axis=1) & (sd < still_sd).all(axis=1)
-    noise = window_diff_scatter(x, w)
     mid_noise = np.median(noise, axis=1)
     quiet = mid_noise[still & (mid_noise > 0)]
     if len(quiet) >= 20:  # a floor to compare with: ten minutes of rest at least
@@ -146,13 +159,61 @@ def _stuck(x: np.ndarray, w: int, ratio: float, still_sd: float, moving_sd: floa
     return bad
 
 
-def find_faults(recording, params: FaultParams | None = None) -> Faults:
+def _clipped_runs(x: np.ndarray, limit: float) -> list[tuple[int, int]]:
+    """``[start, stop)`` runs of the rows of ``x`` with an axis at ``limit`` or beyond."""
+    idx = np.flatnonzero((np.abs(x) >= limit).any(axis=1))
+    if not len(idx):
+        return []
+    cut = np.flatnonzero(np.diff(idx) > 1) + 1
+    return [(int(seg[0]), int(seg[-1]) + 1) for seg in np.split(idx, cut)]
+
+
+def _joined(runs: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Consecutive runs that touch (one ends where the next starts: a chunk's edge) as one."""
+    out: list[tuple[int, int]] = []
+    for a, b in runs:
+        if out and out[-1][1] == a:
+            out[-1] = (out[-1][0], b)
+        else:
+            out.append((a, b))
+    return out
+
+
+def find_faults(recording: Recording | Chunks, params: FaultParams | None = None) -> Faults:
     """The faults of a recording as read (raw units, before calibration): stuck windows of
-    either sensor, clipped samples and blocks with an impossible temperature."""
+    either sensor, clipped samples and blocks with an impossible temperature.
+
+    ``recording`` may be a :class:`~eits.chunks.Chunks`: one pass over chunks whose edges
+    fall on the stuck test's windows collects each window's statistics and the clipped
+    runs (joined across chunk edges); the decisions (the floor from the still windows, the
+    medians) then run on those per-window statistics, so the result is the whole
+    recording's to the last bit. Held: five (windows, 3) float64 arrays, windows of
+    ``stuck_window_s`` (39.7 k rows for 79.4 M samples at 200 Hz)."""
     p = params or FaultParams()
-    rec = recording
-    n = rec.n_samples
-    w = max(2, int(round(p.stuck_window_s * rec.fs_hz)))
+    src = recording if isinstance(recording, Chunks) else \
+        InMemory(recording, recording.n_samples)
+    n = src.n_samples
+    w = max(2, int(round(p.stuck_window_s * src.fs_hz)))
+    dev = src.meta.device
+    gyro = src.has_gyroscope
+    full = {"acc_g": getattr(dev, "acc_range_g", None), "gyr_dps": getattr(dev, "gyr_range_dps",
+                                                                          None) if gyro else None}
+    stats: dict[str, list] = {k: [] for k in ("acc_sd", "acc_noise", "level", "scatter",
+                                               "gyr_sd", "gyr_noise")}
+    clipped: dict[str, list] = {"acc_g": [], "gyr_dps": []}
+    for k0, c in src.chunks(align=w):
+        parts = [("acc", c.acc_g)] + ([("gyr", c.gyr_dps)] if gyro else [])
+        for name, x in parts:
+            stats[f"{name}_sd"].append(window_stats(x, w)[1])
+            stats[f"{name}_noise"].append(window_diff_scatter(x, w))
+        level_g, scatter_g = window_norm_stats(c.acc_g, w)
+        stats["level"].append(level_g)
+        stats["scatter"].append(scatter_g)
+        for f, fs in full.items():
+            if fs:
+                clipped[f] += [(k0 + a, k0 + b) for a, b in
+                               _clipped_runs(getattr(c, f), p.clip_fraction * fs * 32767 / 32768)]
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in stats.items()}
     rows = []
 
     def add_runs(mask, bits, scale):
@@ -163,30 +224,23 @@ def find_faults(recording, params: FaultParams | None = None) -> Faults:
 
     # still: an accelerometer scatter under 10 mg, a gyroscope's under 0.5 deg/s (a
     # breathing head's included); moving: 5 mg and 0.05 deg/s, a few counts
-    acc_bad = _stuck(rec.acc_g, w, p.stuck_ratio, 0.01, 0.005)
+    acc_bad = _stuck_windows(cat["acc_sd"], cat["acc_noise"], p.stuck_ratio, 0.01, 0.005)
     if len(acc_bad):  # the magnitude is 1 g at any attitude (module docstring)
-        level_g, scatter_g = window_norm_stats(rec.acc_g, w)
-        acc_bad |= ((scatter_g < p.acc_norm_scatter_g)
-                    & (np.abs(level_g - 1.0) > p.acc_norm_tolerance_g))
+        acc_bad |= ((cat["scatter"] < p.acc_norm_scatter_g)
+                    & (np.abs(cat["level"] - 1.0) > p.acc_norm_tolerance_g))
     add_runs(acc_bad, 1, w)
-    if rec.gyr_dps is not None:
-        add_runs(_stuck(rec.gyr_dps, w, p.stuck_ratio, 0.5, 0.05), 2, w)
-    dev = rec.device
-    for x, full, bits in ((rec.acc_g, getattr(dev, "acc_range_g", None), 4),
-                          (rec.gyr_dps, getattr(dev, "gyr_range_dps", None), 8)):
-        if x is None or not full:
-            continue
-        idx = np.flatnonzero((np.abs(x) >= p.clip_fraction * full * 32767 / 32768).any(axis=1))
-        if len(idx):  # clipped samples, joined into stretches
-            cut = np.flatnonzero(np.diff(idx) > 1) + 1
-            for seg in np.split(idx, cut):
-                rows.append((int(seg[0]), int(seg[-1]) + 1, bits))
-    temp = rec.blocks["temp_c"].to_numpy(np.float64)
+    if gyro:
+        add_runs(_stuck_windows(cat["gyr_sd"], cat["gyr_noise"], p.stuck_ratio, 0.5, 0.05),
+                 2, w)
+    for f, bits in (("acc_g", 4), ("gyr_dps", 8)):  # clipped samples, joined into stretches
+        rows += [(a, b, bits) for a, b in _joined(clipped[f])]
+    blocks = src.meta.blocks
+    temp = blocks["temp_c"].to_numpy(np.float64)
     lo, hi = p.temp_range_c
     bad = np.isfinite(temp) & ((temp < lo) | (temp > hi))  # NaN: a format without one
     if bad.any():
-        s0 = rec.blocks["sample_start"].to_numpy(np.int64)
-        cnt = rec.blocks["sample_count"].to_numpy(np.int64)
+        s0 = blocks["sample_start"].to_numpy(np.int64)
+        cnt = blocks["sample_count"].to_numpy(np.int64)
         for k in np.flatnonzero(bad):
             rows.append((int(s0[k]), int(s0[k] + cnt[k]), 16))
     df = pd.DataFrame(rows, columns=["start", "stop", "bits"])

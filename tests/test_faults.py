@@ -203,3 +203,26 @@ def test_a_breathing_head_spread_over_two_axes_is_not_a_stuck_one():
     dead[300_000:360_000, 1] = 0.12  # windows 300-359
     bad = _stuck(dead, w, 0.35, 0.5, 0.05)
     assert bad[300:360].all() and bad.sum() == 60
+
+
+@pytest.mark.parametrize("chunk_s", [47.0, 900.0])
+def test_chunked_on_disk_equals_whole(project, tmp_path, chunk_s):
+    """The faults of p01 (raw, as the pipeline finds them) from chunks on disk of 47 s and
+    15 min are the whole recording's to the last bit: a stuck gyroscope over many chunks,
+    clipping across a chunk's edge (joined into one stretch) and a hot block."""
+    from eits.chunks import OnDisk
+    from eits.io import read_cwa
+
+    rec = read_cwa(project / "data" / "raw" / "p01.cwa")
+    rec.gyr_dps[200_000:300_000] = 0.0
+    w = int(round(10.0 * rec.fs_hz))  # the stuck test's window
+    n = int(round(chunk_s * rec.fs_hz)) // w * w  # a chunk's edge
+    rec.acc_g[n - 5:n + 7, 1] = rec.device.acc_range_g
+    rec.blocks.loc[40, "temp_c"] = 99.0
+    whole = find_faults(rec).stretches
+    src = OnDisk.from_recording(tmp_path / "r", rec, int(chunk_s * rec.fs_hz))
+    assert len(src.ranges(align=w)) > 3
+    chunked = find_faults(src).stretches
+    pd.testing.assert_frame_equal(chunked, whole, check_exact=True)
+    assert set(whole["bits"]) == {2, 4, 16}
+    assert ((whole["start"] == n - 5) & (whole["stop"] == n + 7)).any()  # one stretch
