@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from eits._numeric import background, segment_means, window_stats
+from eits.chunks import Chunks, InMemory
 from eits.io import Recording
 
 PERIOD_COLUMNS = [
@@ -107,8 +108,16 @@ class StationaryParams:
     temp_smooth_s: float = 120.0
 
 
-def detect(recording: Recording, params: StationaryParams | None = None) -> pd.DataFrame:
+def detect(recording: Recording | Chunks, params: StationaryParams | None = None
+           ) -> pd.DataFrame:
     """Find still periods.
+
+    ``recording`` may be a :class:`~eits.chunks.Chunks`: the window statistics come from
+    one pass over chunks whose edges fall on the windows (:func:`_window_means_stds`), the
+    runs, the gap rule and the noise floor are decided on them, and the periods' means
+    are read a chunk (or a period) at a time (:func:`_range_means`): the whole run's
+    result to the last bit. Held: four (N / w, 3) float64 arrays (w: ``window_s``; 19 MB
+    each for 79.4 M samples at 200 Hz).
 
     Returns
     -------
@@ -120,39 +129,69 @@ def detect(recording: Recording, params: StationaryParams | None = None) -> pd.D
     return _detect(recording, params or StationaryParams())[0]
 
 
-def _detect(recording: Recording, p: StationaryParams) -> tuple[pd.DataFrame, np.ndarray | None]:
+def _source(recording: Recording | Chunks) -> Chunks:
+    """A :class:`~eits.chunks.Chunks` of ``recording`` (a Recording: one chunk, itself)."""
+    return recording if isinstance(recording, Chunks) else \
+        InMemory(recording, recording.n_samples)
+
+
+def _window_means_stds(src: Chunks, w: int, gyro: bool = True) -> tuple:
+    """Means and standard deviations over consecutive windows of ``w`` samples from sample
+    0 of the accelerometer and (with ``gyro``) the gyroscope: ``(am, as_, gm, gs)``, each
+    (windows, 3) float64 (``gm``, ``gs`` None without). One pass over chunks whose edges
+    are multiples of ``w``: each window is the whole run's (the same kernel on the same
+    samples), the gyroscope's beside the accelerometer's on two cores."""
+    parts: dict[str, list] = {"am": [], "as_": [], "gm": [], "gs": []}
+    for _, c in src.chunks(align=w):
+        if gyro and c.gyr_dps is not None:
+            wait = background(window_stats, c.acc_g, w)  # beside the gyroscope's
+            try:
+                gm, gs = window_stats(c.gyr_dps, w)
+            finally:
+                am, as_ = wait()
+            parts["gm"].append(gm)
+            parts["gs"].append(gs)
+        else:
+            am, as_ = window_stats(c.acc_g, w)
+        parts["am"].append(am)
+        parts["as_"].append(as_)
+    out = [np.concatenate(v) if v else np.zeros((0, 3)) for v in parts.values()]
+    if not (gyro and src.has_gyroscope):
+        out[2] = out[3] = None
+    return tuple(out)
+
+
+def _detect(recording: Recording | Chunks, p: StationaryParams
+            ) -> tuple[pd.DataFrame, np.ndarray | None]:
     """:func:`detect`, and the gyroscope's window means (:func:`refine` uses them; None
     without a gyroscope)."""
-    fs = recording.fs_hz
+    src = _source(recording)
+    fs = src.fs_hz
     w = max(2, int(round(p.window_s * fs)))
-    if recording.gyr_dps is None:
-        am, as_ = window_stats(recording.acc_g, w)
+    am, as_, gm, gs = _window_means_stds(src, w)
+    if gm is None:
         scatter = np.linalg.norm(as_, axis=1)
         moving = scatter[scatter > 0]  # a stuck (flat) stretch is no noise floor
         floor = float(np.percentile(moving, 1)) if len(moving) else 0.0
         limit = max(p.acc_std_threshold_g, min(p.acc_noise_factor * floor, p.acc_std_max_g))
-        gm, still = None, ((scatter < limit)
-                           & (_gravity_turn_dps(am, p.window_s) < p.gyr_abs_threshold_dps))
+        still = ((scatter < limit)
+                 & (_gravity_turn_dps(am, p.window_s) < p.gyr_abs_threshold_dps))
     else:
-        wait = background(window_stats, recording.acc_g, w)  # beside the gyroscope's
-        try:
-            gm, gs = window_stats(recording.gyr_dps, w)
-        finally:
-            am, as_ = wait()
         still = (
             (gs.max(axis=1) < p.gyr_std_threshold_dps)
             & (np.linalg.norm(as_, axis=1) < p.acc_std_threshold_g)
             & (np.abs(gm).max(axis=1) < p.gyr_abs_threshold_dps)
         )
-    # windows that straddle a gap are not still
-    for g in recording.qc.get("gaps", pd.DataFrame()).itertuples():
+    # windows that straddle a gap are not still (the gaps' sample indices: the whole
+    # recording's, as the windows')
+    for g in src.meta.qc.get("gaps", pd.DataFrame()).itertuples():
         k = int(g.after_sample) // w
         still[max(0, k - 1) : k + 1] = False
     edges = np.flatnonzero(np.diff(np.concatenate([[0], still.view(np.int8), [0]])))
     w0, w1 = edges[::2], edges[1::2]
     keep = (w1 - w0) * w / fs >= p.min_duration_s
     w0, w1 = w0[keep], w1[keep]
-    return _periods_table(recording, w0 * w, w1 * w), gm
+    return _periods_table(src, w0 * w, w1 * w), gm
 
 
 def _gravity_turn_dps(acc_mean_g: np.ndarray, window_s: float) -> np.ndarray:
@@ -168,7 +207,7 @@ def _gravity_turn_dps(acc_mean_g: np.ndarray, window_s: float) -> np.ndarray:
     return np.maximum(np.concatenate([[step[0]], step]), np.concatenate([step, [step[-1]]]))
 
 
-def still_periods(recording: Recording, params: StationaryParams | None = None,
+def still_periods(recording: Recording | Chunks, params: StationaryParams | None = None,
                   periods: pd.DataFrame | None = None) -> tuple[pd.DataFrame, dict]:
     """The still periods the drift model uses: detected (or given), then selected.
 
@@ -180,13 +219,14 @@ def still_periods(recording: Recording, params: StationaryParams | None = None,
     ``too_short``, ``rejected``, ``used``).
     """
     p = params or StationaryParams()
+    recording = _source(recording)
     # the detection's window means and period means are reused below (the same kernels on
     # the same samples: the same values, without a second pass over 24 h)
     found, gm = _detect(recording, p) if periods is None else (periods, None)
     use = found[found["duration_s"] >= p.min_period_s] if len(found) else found
     info = {"detected": int(len(found)), "too_short": int(len(found) - len(use)),
             "rejected": 0}
-    if recording.gyr_dps is None:  # no rate to test or trim: the accelerometer's periods
+    if not recording.has_gyroscope:  # no rate to test or trim: the accelerometer's periods
         info["used"] = int(len(use))
         return use.reset_index(drop=True), info
     if len(use) > 2 * p.outlier_neighbours:
@@ -212,7 +252,7 @@ def temperature_slope_gls(temp_c: np.ndarray, bias_dps: np.ndarray,
                                                              1e-12)
 
 
-def consistent(recording: Recording, periods: pd.DataFrame,
+def consistent(recording: Recording | Chunks, periods: pd.DataFrame,
                params: StationaryParams | None = None) -> np.ndarray:
     """Which periods' mean rate agrees with their neighbours' (after the temperature effect).
 
@@ -220,18 +260,18 @@ def consistent(recording: Recording, periods: pd.DataFrame,
     on either side must stay within ``max(outlier_dps, 4 MAD)`` on every axis; the slope is
     re-fitted without the outliers found so far (three passes at most).
     """
-    return _consistent(recording, periods, params or StationaryParams())
+    return _consistent(_source(recording), periods, params or StationaryParams())
 
 
-def _consistent(recording: Recording, periods: pd.DataFrame, p: StationaryParams,
+def _consistent(src: Chunks, periods: pd.DataFrame, p: StationaryParams,
                 bias: np.ndarray | None = None) -> np.ndarray:
     """:func:`consistent`; ``bias``: the periods' mean rates when known (else computed)."""
     start = periods["start"].to_numpy(np.int64)
     stop = periods["stop"].to_numpy(np.int64)
     if bias is None:
-        bias = segment_means(recording.gyr_dps, start, stop)
-    temp = block_mean_temp(recording, start, stop, p.temp_smooth_s)
-    t = recording.t_s
+        bias = _range_means(src, start, stop, True)[1]
+    temp = block_mean_temp(src.meta, start, stop, p.temp_smooth_s)
+    t = src.meta.t_s
     mid = 0.5 * (t[start] + t[stop - 1])
     n = len(periods)
     keep = np.ones(n, dtype=bool)
@@ -258,7 +298,7 @@ def _consistent(recording: Recording, periods: pd.DataFrame, p: StationaryParams
     return keep
 
 
-def refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float = 0.1,
+def refine(recording: Recording | Chunks, periods: pd.DataFrame, max_dev_dps: float = 0.1,
            window_s: float = 0.5, min_duration_s: float = 1.5,
            mean_over_s: float = 8.0) -> pd.DataFrame:
     """Trim and split still periods where the mean rate departs from the period's bias.
@@ -272,7 +312,7 @@ def refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float = 0.1
     breathing head, whose rate oscillates about the bias: the mean rate of a stretch whose
     attitude holds is the bias.
     """
-    return _refine(recording, periods, max_dev_dps, window_s, min_duration_s,
+    return _refine(_source(recording), periods, max_dev_dps, window_s, min_duration_s,
                    mean_over_s=mean_over_s)
 
 
@@ -287,17 +327,17 @@ def _moving_mean(x: np.ndarray, k: int) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
-def _refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float, window_s: float,
+def _refine(src: Chunks, periods: pd.DataFrame, max_dev_dps: float, window_s: float,
             min_duration_s: float, gm: np.ndarray | None = None,
             mean_over_s: float = 8.0) -> pd.DataFrame:
     """:func:`refine`; ``gm``: the gyroscope's means over windows of ``window_s`` when known
     (:func:`_detect`'s), else computed."""
     if not len(periods):
         return periods
-    fs = recording.fs_hz
+    fs = src.fs_hz
     w = max(2, int(round(window_s * fs)))
     if gm is None:
-        gm, _ = window_stats(recording.gyr_dps, w)
+        gm = _window_means_stds(src, w)[2]
     nw = gm.shape[0]
     w0 = np.minimum(-(-periods["start"].to_numpy(np.int64) // w), nw)
     w1 = np.minimum(periods["stop"].to_numpy(np.int64) // w, nw)
@@ -315,24 +355,59 @@ def _refine(recording: Recording, periods: pd.DataFrame, max_dev_dps: float, win
     r0 = np.concatenate(starts) if starts else np.zeros(0, np.int64)
     r1 = np.concatenate(stops) if stops else np.zeros(0, np.int64)
     long = (r1 - r0) * w / fs >= min_duration_s
-    return _periods_table(recording, r0[long] * w, np.minimum(r1[long] * w, recording.n_samples))
+    return _periods_table(src, r0[long] * w, np.minimum(r1[long] * w, src.n_samples))
 
 
-def _periods_table(recording: Recording, start: np.ndarray, stop: np.ndarray) -> pd.DataFrame:
-    """Statistics of sample ranges, as a periods table (compiled one-pass means)."""
+def _range_means(src: Chunks, start: np.ndarray, stop: np.ndarray, gyro: bool) -> tuple:
+    """Mean accelerometer and (with ``gyro``) gyroscope over each sample range
+    ``[start, stop)``: ``(acc, gyr)``, (m, 3) float64 (``gyr`` None without).
+
+    The ranges that lie inside one of ``src``'s chunks are averaged on that chunk, all of
+    them at once; one that spans a chunk edge (a still night can) on a window of its own
+    samples. Either way each mean is the compiled one-pass sum of its samples in order
+    (:func:`eits._numeric.segment_means`), so it is the whole run's to the last bit; at most
+    one chunk, or one range, is mapped at a time. Only the chunks that hold a range are read.
+    """
+    m = len(start)
+    acc = np.zeros((m, 3))
+    gyr = np.zeros((m, 3)) if gyro else None
+    ranges = src.ranges()
+    if not m or not ranges:
+        return acc, gyr
+    k0s = np.array([a for a, _ in ranges], np.int64)
+    k1s = np.array([b for _, b in ranges], np.int64)
+    ci = np.clip(np.searchsorted(k0s, start, "right") - 1, 0, len(ranges) - 1)
+    inside = stop <= k1s[ci]
+    groups = [(int(k0s[c]), int(k1s[c]), np.flatnonzero(inside & (ci == c)))
+              for c in np.unique(ci[inside])]
+    groups += [(int(start[i]), int(stop[i]), np.array([i])) for i in np.flatnonzero(~inside)]
+    for a, b, sel in groups:
+        for k0, c in src.chunks(start=a, stop=b, chunk_samples=max(1, b - a)):
+            s0, s1 = start[sel] - k0, stop[sel] - k0
+            if gyro:
+                wait = background(segment_means, c.acc_g, s0, s1)  # two cores
+                try:
+                    gyr[sel] = segment_means(c.gyr_dps, s0, s1)
+                finally:
+                    acc[sel] = wait()
+            else:
+                acc[sel] = segment_means(c.acc_g, s0, s1)
+    return acc, gyr
+
+
+def _periods_table(recording: Recording | Chunks, start: np.ndarray, stop: np.ndarray
+                   ) -> pd.DataFrame:
+    """Statistics of sample ranges, as a periods table (compiled one-pass means,
+    :func:`_range_means`; times and temperatures from the whole recording's tables)."""
+    src = _source(recording)
     start = np.asarray(start, dtype=np.int64)
     stop = np.asarray(stop, dtype=np.int64)
-    t = recording.t_s
-    if len(start) and recording.gyr_dps is None:
-        a, g = segment_means(recording.acc_g, start, stop), np.full((len(start), 3), np.nan)
-        temp = block_mean_temp(recording, start, stop)
-    elif len(start):
-        wait = background(segment_means, recording.acc_g, start, stop)  # two cores
-        try:
-            g = segment_means(recording.gyr_dps, start, stop)
-        finally:
-            a = wait()
-        temp = block_mean_temp(recording, start, stop)
+    t = src.meta.t_s
+    if len(start):
+        a, g = _range_means(src, start, stop, src.has_gyroscope)
+        if g is None:
+            g = np.full((len(start), 3), np.nan)
+        temp = block_mean_temp(src.meta, start, stop)
     else:
         g = a = np.zeros((0, 3))
         temp = np.zeros(0)
@@ -385,7 +460,7 @@ def write_periods(periods: pd.DataFrame, path: str | os.PathLike) -> None:
     periods[PERIOD_COLUMNS].to_csv(path, index=False, float_format="%.6f")
 
 
-def read_periods(path: str | os.PathLike, recording: Recording) -> pd.DataFrame:
+def read_periods(path: str | os.PathLike, recording: Recording | Chunks) -> pd.DataFrame:
     """Read periods from a CSV with at least ``t_start_s`` and ``t_end_s``.
 
     Sample ranges and statistics are recomputed from the recording, so a hand-edited
@@ -396,7 +471,7 @@ def read_periods(path: str | os.PathLike, recording: Recording) -> pd.DataFrame:
     missing = {"t_start_s", "t_end_s"} - set(df.columns)
     if missing:
         raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
-    t = recording.t_s
+    t = recording.meta.t_s if isinstance(recording, Chunks) else recording.t_s
     tol = 0.25 / recording.fs_hz  # the CSV keeps microseconds: match the nearest sample
     start = np.searchsorted(t, df["t_start_s"].to_numpy() - tol, side="left")
     stop = np.searchsorted(t, df["t_end_s"].to_numpy() + tol, side="right")

@@ -82,3 +82,48 @@ def test_deterministic_and_csv_round_trip(sim, tmp_path):
     path.write_text("t_start_s,t_end_s\n1.0,2.0\n")
     with pytest.raises(ValueError, match="row 2 is empty or outside"):
         read_periods(path, sim.recording)
+
+
+@pytest.fixture(scope="module")
+def p01(project):
+    """The project's p01 as the pipeline sees it before the still periods: read and
+    calibrated (its sensor's cube calibration)."""
+    import warnings
+
+    from eits.calibration import apply, load_calibration
+    from eits.io import read_cwa
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = read_cwa(project / "data" / "raw" / "p01.cwa")
+        return apply(rec, load_calibration(rec.device.device_id, project / "data" / "sensors"))
+
+
+@pytest.mark.parametrize("chunk_s", [47.0, 900.0])
+def test_chunked_on_disk_equals_whole(p01, tmp_path, chunk_s):
+    """Detection, selection, the neighbour test, trimming and a reviewed file's periods
+    over chunks on disk of 47 s and 15 min are the whole recording's to the last bit
+    (the same kernels on the same samples), periods across chunk edges included; with and
+    without a gyroscope."""
+    from eits.chunks import OnDisk
+    from eits.stationary import consistent, refine, still_periods
+
+    src = OnDisk.from_recording(tmp_path / "r", p01, int(chunk_s * p01.fs_hz))
+    found = detect(p01)
+    edges = np.array([k0 for k0, _ in src.ranges()[1:]])
+    spans = ((found.start.to_numpy()[:, None] < edges) & (found.stop.to_numpy()[:, None] > edges))
+    assert spans.any(axis=1).sum() >= 1
+    pd.testing.assert_frame_equal(detect(src), found, check_exact=True)
+    a, b = still_periods(src), still_periods(p01)
+    pd.testing.assert_frame_equal(a[0], b[0], check_exact=True)
+    assert a[1] == b[1]
+    np.testing.assert_array_equal(consistent(src, found), consistent(p01, found))
+    pd.testing.assert_frame_equal(refine(src, found), refine(p01, found), check_exact=True)
+    path = tmp_path / "periods.csv"
+    write_periods(found, path)
+    pd.testing.assert_frame_equal(read_periods(path, src), read_periods(path, p01),
+                                  check_exact=True)
+    acc_only = p01.replace(gyr_dps=None)
+    src = OnDisk.from_recording(tmp_path / "a", acc_only, int(chunk_s * p01.fs_hz))
+    pd.testing.assert_frame_equal(still_periods(src)[0], still_periods(acc_only)[0],
+                                  check_exact=True)
