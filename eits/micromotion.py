@@ -20,9 +20,13 @@ Method and thresholds: docs/methods.md ("Off the head").
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+
+from eits.chunks import Chunks, InMemory
+from eits.io import Recording
 
 
 @dataclass(frozen=True)
@@ -127,21 +131,60 @@ def micro_motion(t_s: np.ndarray, gyr_dps: np.ndarray | None, acc_g: np.ndarray,
     dict of (m,) float32 arrays: ``micro_gyr_breath``, ``micro_gyr_pulse`` (NaN without a
     gyroscope), ``micro_acc_breath``, ``micro_acc_pulse``: each the ratio ``R`` of its band
     in the window centred nearest the epoch's middle (NaN where no full window fits).
+    :func:`micro_motion_chunks` is the same over a recording in chunks.
     """
+    return _micro_motion([(0, t_s, gyr_dps, acc_g)], len(t_s), fs_hz, gyr_dps is not None,
+                         epoch_t_s, params or MicroMotionParams())
+
+
+def micro_motion_chunks(recording: Recording | Chunks, epoch_t_s: np.ndarray,
+                        params: MicroMotionParams | None = None) -> dict[str, np.ndarray]:
+    """:func:`micro_motion` of a recording or a :class:`~eits.chunks.Chunks` (what it
+    returns, to the last bit): the block means of each chunk (edges on multiples of the
+    block width ``w``) fill the decimated series, then its windows are taken as from the
+    whole. Held: the decimated series, (N / w, 3) float32 for each sensor (N / w = 7.9 M
+    rows, 95 MB a sensor, for 79.4 M samples at 200 Hz and 20 Hz), and one chunk."""
     p = params or MicroMotionParams()
-    w = max(1, int(round(fs_hz / p.rate_hz)))
+    src = recording if isinstance(recording, Chunks) else \
+        InMemory(recording, recording.n_samples)
+    w = _block_width(src.fs_hz, p)
+    pieces = ((k0, c.t_s, c.gyr_dps, c.acc_g) for k0, c in src.chunks(align=w))
+    return _micro_motion(pieces, src.n_samples, src.fs_hz, src.has_gyroscope, epoch_t_s, p)
+
+
+def _block_width(fs_hz: float, p: MicroMotionParams) -> int:
+    """Samples averaged into one sample of the decimated series (about ``rate_hz``)."""
+    return max(1, int(round(fs_hz / p.rate_hz)))
+
+
+def _micro_motion(pieces: Iterable[tuple], n: int, fs_hz: float, gyro: bool,
+                  epoch_t_s: np.ndarray, p: MicroMotionParams) -> dict[str, np.ndarray]:
+    """:func:`micro_motion` of consecutive pieces ``(k0, t_s, gyr_dps, acc_g)`` of ``n``
+    samples whose starts ``k0`` are multiples of the block width."""
+    w = _block_width(fs_hz, p)
     fs_d = fs_hz / w
     n_win = int(round(p.window_s * fs_d))
     hop = max(1, int(round(p.hop_s * fs_d)))
     m = len(epoch_t_s)
     names = ("micro_gyr_breath", "micro_gyr_pulse", "micro_acc_breath", "micro_acc_pulse")
     out = {k: np.full(m, np.nan, np.float32) for k in names}
-    n_d = len(t_s) // w
+    n_d = n // w
     if n_d < n_win or m == 0:
         return out
-    t_d = t_s[: n_d * w: w] + 0.5 * (w - 1) / fs_hz  # block centres
     starts = np.arange(0, n_d - n_win + 1, hop)
-    centre = t_d[starts + n_win // 2]
+    mid_block = starts + n_win // 2
+    centre = np.empty(len(starts))  # the windows' centres: the blocks' centres, s
+    # block means in float32 (what the spectra take), each block the whole run's
+    series = {"gyr": np.empty((n_d, 3), np.float32) if gyro else None,
+              "acc": np.empty((n_d, 3), np.float32)}
+    for k0, t, gyr, acc in pieces:
+        b0 = k0 // w
+        nb = min(len(t) // w, n_d - b0)
+        for name, x in (("gyr", gyr), ("acc", acc)):
+            if series[name] is not None and nb > 0:
+                series[name][b0:b0 + nb] = _block_means(x[:nb * w], w)
+        sel = (mid_block >= b0) & (mid_block < b0 + nb)
+        centre[sel] = t[(mid_block[sel] - b0) * w] + 0.5 * (w - 1) / fs_hz
     # each epoch: the window whose centre is nearest its middle
     mid = np.asarray(epoch_t_s, np.float64) + 0.5 * (np.median(np.diff(epoch_t_s))
                                                      if m > 1 else 1.0)
@@ -151,10 +194,10 @@ def micro_motion(t_s: np.ndarray, gyr_dps: np.ndarray | None, acc_g: np.ndarray,
         j = np.where(np.abs(centre[j - 1] - mid) <= np.abs(centre[j] - mid), j - 1, j)
     half = 0.5 * p.window_s
     covered = (mid >= centre[0] - half) & (mid <= centre[-1] + half)
-    for name, x in (("gyr", gyr_dps), ("acc", acc_g)):
+    for name, x in series.items():
         if x is None:
             continue
-        stats = _window_stats(_block_means(x, w), fs_d, n_win, starts, p)
+        stats = _window_stats(x, fs_d, n_win, starts, p)
         for c, band in enumerate(("breath", "pulse")):
             v = stats[j, c].astype(np.float32)
             v[~covered] = np.nan

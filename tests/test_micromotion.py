@@ -72,3 +72,31 @@ def test_short_input_and_no_gyroscope_give_nan_not_an_error():
     out = micro_motion(t, None, acc, 50.0, t[0] + np.arange(200))
     assert np.isnan(out["micro_gyr_breath"]).all()
     assert np.nanmedian(out["micro_acc_breath"]) > WearParams().micro_present
+
+
+@pytest.mark.parametrize("chunk_s", [47.0, 900.0])
+def test_chunked_on_disk_equals_whole(project, tmp_path, chunk_s):
+    """The micro-motion of p01 (calibrated, as the pipeline takes it) over chunks on disk
+    of 47 s and 15 min is the whole recording's to the last bit: each block mean is the
+    same sum of the same samples, so the decimated series and its spectra are too."""
+    import warnings
+
+    from eits.calibration import apply, load_calibration
+    from eits.chunks import OnDisk
+    from eits.epochs import epoch_starts
+    from eits.micromotion import micro_motion_chunks
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = read_cwa(project / "data" / "raw" / "p01.cwa")
+        rec = apply(rec, load_calibration(rec.device.device_id, project / "data" / "sensors"))
+    ep = epoch_starts(rec, 1.0)
+    src = OnDisk.from_recording(tmp_path / "r", rec, int(chunk_s * rec.fs_hz))
+    assert len(src.ranges()) > 3
+    for gyro in (True, False):
+        whole = micro_motion(rec.t_s, rec.gyr_dps if gyro else None, rec.acc_g, rec.fs_hz, ep)
+        chunked = micro_motion_chunks(src if gyro else OnDisk.from_recording(
+            tmp_path / "a", rec.replace(gyr_dps=None), src.chunk_samples), ep)
+        assert np.isfinite(whole["micro_acc_breath"]).mean() > 0.9
+        for k in whole:
+            np.testing.assert_array_equal(chunked[k], whole[k])
