@@ -213,6 +213,7 @@ def find_faults(recording: Recording | Chunks, params: FaultParams | None = None
             if fs:
                 clipped[f] += [(k0 + a, k0 + b) for a, b in
                                _clipped_runs(getattr(c, f), p.clip_fraction * fs * 32767 / 32768)]
+        del c, parts, x  # unmapped before the next chunk is mapped
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in stats.items()}
     rows = []
 

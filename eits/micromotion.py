@@ -148,8 +148,13 @@ def micro_motion_chunks(recording: Recording | Chunks, epoch_t_s: np.ndarray,
     src = recording if isinstance(recording, Chunks) else \
         InMemory(recording, recording.n_samples)
     w = _block_width(src.fs_hz, p)
-    pieces = ((k0, c.t_s, c.gyr_dps, c.acc_g) for k0, c in src.chunks(align=w))
-    return _micro_motion(pieces, src.n_samples, src.fs_hz, src.has_gyroscope, epoch_t_s, p)
+
+    def pieces():
+        for k0, c in src.chunks(align=w):
+            yield k0, c.t_s, c.gyr_dps, c.acc_g
+            del c  # unmapped before the next chunk is mapped
+
+    return _micro_motion(pieces(), src.n_samples, src.fs_hz, src.has_gyroscope, epoch_t_s, p)
 
 
 def _block_width(fs_hz: float, p: MicroMotionParams) -> int:
@@ -185,6 +190,7 @@ def _micro_motion(pieces: Iterable[tuple], n: int, fs_hz: float, gyro: bool,
                 series[name][b0:b0 + nb] = _block_means(x[:nb * w], w)
         sel = (mid_block >= b0) & (mid_block < b0 + nb)
         centre[sel] = t[(mid_block[sel] - b0) * w] + 0.5 * (w - 1) / fs_hz
+        del t, gyr, acc, x  # a chunk's maps go before the next chunk's come
     # each epoch: the window whose centre is nearest its middle
     mid = np.asarray(epoch_t_s, np.float64) + 0.5 * (np.median(np.diff(epoch_t_s))
                                                      if m > 1 else 1.0)

@@ -113,11 +113,11 @@ def detect(recording: Recording | Chunks, params: StationaryParams | None = None
     """Find still periods.
 
     ``recording`` may be a :class:`~eits.chunks.Chunks`: the window statistics come from
-    one pass over chunks whose edges fall on the windows (:func:`_window_means_stds`), the
+    one pass over chunks whose edges fall on the windows (:func:`_window_features`), the
     runs, the gap rule and the noise floor are decided on them, and the periods' means
     are read a chunk (or a period) at a time (:func:`_range_means`): the whole run's
-    result to the last bit. Held: four (N / w, 3) float64 arrays (w: ``window_s``; 19 MB
-    each for 79.4 M samples at 200 Hz).
+    result to the last bit. Held: five float64 numbers a window of ``window_s`` (32 MB for
+    79.4 M samples at 200 Hz).
 
     Returns
     -------
@@ -135,30 +135,36 @@ def _source(recording: Recording | Chunks) -> Chunks:
         InMemory(recording, recording.n_samples)
 
 
-def _window_means_stds(src: Chunks, w: int, gyro: bool = True) -> tuple:
-    """Means and standard deviations over consecutive windows of ``w`` samples from sample
-    0 of the accelerometer and (with ``gyro``) the gyroscope: ``(am, as_, gm, gs)``, each
-    (windows, 3) float64 (``gm``, ``gs`` None without). One pass over chunks whose edges
-    are multiples of ``w``: each window is the whole run's (the same kernel on the same
-    samples), the gyroscope's beside the accelerometer's on two cores."""
-    parts: dict[str, list] = {"am": [], "as_": [], "gm": [], "gs": []}
-    for _, c in src.chunks(align=w):
-        if gyro and c.gyr_dps is not None:
+def _window_features(src: Chunks, w: int) -> tuple:
+    """What :func:`detect` reads of each window of ``w`` samples from sample 0:
+    ``(mean, gyr_sd_max, acc_sd)``. ``mean``: the gyroscope's per-axis mean (windows, 3),
+    or without a gyroscope the accelerometer's; ``gyr_sd_max``: the largest per-axis
+    standard deviation of the gyroscope (None without); ``acc_sd``: the norm of the
+    accelerometer's per-axis standard deviations. One pass over chunks whose edges are
+    multiples of ``w`` fills them (the gyroscope's kernel beside the accelerometer's on
+    two cores): each window is the whole run's (the same kernel on the same samples), and
+    only these 5 (or 4) float64 numbers a window are kept."""
+    nw = src.n_samples // w
+    gyro = src.has_gyroscope
+    mean = np.zeros((nw, 3))
+    gyr_sd_max = np.zeros(nw) if gyro else None
+    acc_sd = np.zeros(nw)
+    for k0, c in src.chunks(align=w):
+        if gyro:
             wait = background(window_stats, c.acc_g, w)  # beside the gyroscope's
             try:
-                gm, gs = window_stats(c.gyr_dps, w)
+                m, gs = window_stats(c.gyr_dps, w)
             finally:
-                am, as_ = wait()
-            parts["gm"].append(gm)
-            parts["gs"].append(gs)
+                as_ = wait()[1]
         else:
-            am, as_ = window_stats(c.acc_g, w)
-        parts["am"].append(am)
-        parts["as_"].append(as_)
-    out = [np.concatenate(v) if v else np.zeros((0, 3)) for v in parts.values()]
-    if not (gyro and src.has_gyroscope):
-        out[2] = out[3] = None
-    return tuple(out)
+            m, as_ = window_stats(c.acc_g, w)
+        r = slice(k0 // w, k0 // w + len(m))
+        mean[r] = m
+        acc_sd[r] = np.linalg.norm(as_, axis=1)
+        if gyro:
+            gyr_sd_max[r] = gs.max(axis=1)
+        del c  # unmapped before the next chunk is mapped
+    return mean, gyr_sd_max, acc_sd
 
 
 def _detect(recording: Recording | Chunks, p: StationaryParams
@@ -168,18 +174,18 @@ def _detect(recording: Recording | Chunks, p: StationaryParams
     src = _source(recording)
     fs = src.fs_hz
     w = max(2, int(round(p.window_s * fs)))
-    am, as_, gm, gs = _window_means_stds(src, w)
+    mean, gyr_sd_max, scatter = _window_features(src, w)
+    gm = mean if src.has_gyroscope else None
     if gm is None:
-        scatter = np.linalg.norm(as_, axis=1)
         moving = scatter[scatter > 0]  # a stuck (flat) stretch is no noise floor
         floor = float(np.percentile(moving, 1)) if len(moving) else 0.0
         limit = max(p.acc_std_threshold_g, min(p.acc_noise_factor * floor, p.acc_std_max_g))
         still = ((scatter < limit)
-                 & (_gravity_turn_dps(am, p.window_s) < p.gyr_abs_threshold_dps))
+                 & (_gravity_turn_dps(mean, p.window_s) < p.gyr_abs_threshold_dps))
     else:
         still = (
-            (gs.max(axis=1) < p.gyr_std_threshold_dps)
-            & (np.linalg.norm(as_, axis=1) < p.acc_std_threshold_g)
+            (gyr_sd_max < p.gyr_std_threshold_dps)
+            & (scatter < p.acc_std_threshold_g)
             & (np.abs(gm).max(axis=1) < p.gyr_abs_threshold_dps)
         )
     # windows that straddle a gap are not still (the gaps' sample indices: the whole
@@ -337,7 +343,7 @@ def _refine(src: Chunks, periods: pd.DataFrame, max_dev_dps: float, window_s: fl
     fs = src.fs_hz
     w = max(2, int(round(window_s * fs)))
     if gm is None:
-        gm = _window_means_stds(src, w)[2]
+        gm = _window_features(src, w)[0]
     nw = gm.shape[0]
     w0 = np.minimum(-(-periods["start"].to_numpy(np.int64) // w), nw)
     w1 = np.minimum(periods["stop"].to_numpy(np.int64) // w, nw)
@@ -392,6 +398,7 @@ def _range_means(src: Chunks, start: np.ndarray, stop: np.ndarray, gyro: bool) -
                     acc[sel] = wait()
             else:
                 acc[sel] = segment_means(c.acc_g, s0, s1)
+            del c  # unmapped before the next is mapped
     return acc, gyr
 
 
