@@ -132,9 +132,25 @@ class Chunks:
         raise NotImplementedError
 
     def _cut(self, k0: int, k1: int, **arrays) -> Recording:
-        blocks, segments = clip_tables(self.meta.blocks, self.meta.segments, k0, k1)
-        return replace(self.meta, blocks=blocks, segments=segments,
-                       history=self.meta.history + (f"samples {k0}:{k1}",), **arrays)
+        """The chunk ``k0:k1`` with its blocks and segments, as :meth:`Recording.select`
+        cuts them (the whole range: the whole tables, not copied)."""
+        meta = self.meta
+        if k0 == 0 and k1 == meta.n_samples:
+            return replace(meta, **arrays)
+        b = meta.blocks
+        if getattr(self, "_block_edges", None) is None or self._block_edges[2] is not b:
+            start = b["sample_start"].to_numpy(np.int64)
+            end = start + b["sample_count"].to_numpy(np.int64)
+            ordered = bool(np.all(np.diff(start) >= 0) and np.all(np.diff(end) >= 0))
+            self._block_edges = (start, end, b) if ordered else (None, None, b)
+        start, end, _ = self._block_edges
+        if start is not None:  # blocks in sample order: the chunk's rows by bisection
+            i0 = int(np.searchsorted(end, k0, side="right"))
+            i1 = int(np.searchsorted(start, k1, side="left"))
+            b = b.iloc[i0:max(i0, i1)]
+        blocks, segments = clip_tables(b, meta.segments, k0, k1)
+        return replace(meta, blocks=blocks, segments=segments,
+                       history=meta.history + (f"samples {k0}:{k1}",), **arrays)
 
 
 class InMemory(Chunks):
