@@ -37,8 +37,11 @@ import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
+import pandas as pd
 
-from eits._numeric import SinceStart, matmul3_inplace
+from eits._numeric import SinceStart, matmul3_inplace, segment_means
+from eits.calibration.model import labelled, writable_chunks
+from eits.chunks import Chunks, InMemory
 from eits.io import Recording
 from eits.orientation.quaternion import from_scipy
 from eits.stationary import StationaryParams, detect
@@ -101,7 +104,49 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
-def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
+class _Span:
+    """Samples ``0:stop`` of a recording, whole or in chunks, as the searches read them: the
+    times ``t`` (s from the first sample; a search reads log N of them) and bounded
+    stretches (:meth:`select`: views of a recording in memory, a copy of a recording on
+    disk, freed after), never a whole array. ``stop`` keeps a re-taping's search out of
+    the next stretch."""
+
+    def __init__(self, src: Chunks, stop: int | None = None):
+        n = src.n_samples
+        self.src = src
+        self.stop = n if stop is None else max(0, min(int(stop), n))
+        self.meta = src.meta if self.stop == n else src.meta.select(0, self.stop)
+        self.t = SinceStart(self.meta.t_s)
+        self.gyro = src.has_gyroscope
+
+    def limited(self, stop: int) -> _Span:
+        return _Span(self.src, min(int(stop), self.stop))
+
+    def select(self, k0: int, k1: int) -> Recording:
+        """Samples ``k0:k1`` (within ``0:stop``), their gaps counted from ``k0`` (the
+        whole recording's ``qc["gaps"]`` count from sample 0, and :func:`detect` reads
+        them as the given recording's own)."""
+        k0 = max(0, int(k0))
+        r = self.src.select(k0, max(k0, min(int(k1), self.stop)))
+        gaps = r.qc.get("gaps")
+        if gaps is not None and len(gaps):
+            at = gaps["after_sample"].to_numpy(np.int64)
+            inside = gaps[(at >= k0) & (at <= k0 + r.n_samples)]
+            r = r.replace(qc={**r.qc, "gaps": inside.assign(
+                after_sample=inside["after_sample"] - k0)})
+        return r
+
+
+def _span(recording: Recording | Chunks | _Span) -> _Span:
+    """The searches' view of a recording: a Recording is one chunk of its whole arrays."""
+    if isinstance(recording, _Span):
+        return recording
+    if isinstance(recording, Chunks):
+        return _Span(recording)
+    return _Span(InMemory(recording, max(1, recording.n_samples)))
+
+
+def bed_alignment(recording: Recording | Chunks, params: FrameParams | None = None, *,
                   still_s: tuple[float, float] | None = None,
                   nod_s: tuple[float, float] | None = None,
                   search_from_s: float = 0.0) -> tuple[np.ndarray, dict]:
@@ -109,8 +154,10 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
 
     Parameters
     ----------
-    recording : Recording
-        Calibrated recording (sensor frame).
+    recording : Recording or Chunks
+        Calibrated recording (sensor frame). Only the searched stretches are read
+        (:meth:`Chunks.select`: the ``search_s`` after ``search_from_s``, the still
+        window, the ``nod_search_s`` after it).
     params : FrameParams
     still_s, nod_s : (start, end) in s from the start of the recording, optional
         The windows (from the patient configuration); found automatically if not given.
@@ -133,11 +180,12 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
 
     p = params or FrameParams()
-    t = SinceStart(recording.t_s)
-    src = recording.source or "recording"
+    sp = _span(recording)
+    t = sp.t
+    src = sp.meta.source or "recording"
     if still_s is None:
         k0 = int(t.searchsorted(max(0.0, search_from_s)))
-        head = recording.select(k0, int(t.searchsorted(max(0.0, search_from_s) + p.search_s)))
+        head = sp.select(k0, int(t.searchsorted(max(0.0, search_from_s) + p.search_s)))
         periods = detect(head, StationaryParams(min_duration_s=p.min_still_s))
         if not len(periods):
             raise AlignmentError(
@@ -150,12 +198,14 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
         i0, i1 = (int(x) for x in t.searchsorted(still_s))
         if i1 - i0 < 10:
             raise AlignmentError(f"{src}: bed calibration window {still_s} s holds no samples")
-    acc = recording.acc_g[i0:i1].astype(np.float64)
+    still = sp.select(i0, i1)
+    acc = still.acc_g.astype(np.float64)
     z = _unit(acc.mean(axis=0))
     dirs = acc / np.linalg.norm(acc, axis=1, keepdims=True)
     spread = float(np.degrees(np.sqrt(np.mean(np.arccos(np.clip(dirs @ z, -1, 1)) ** 2))))
-    gyro = recording.gyr_dps is not None
-    bias = recording.gyr_dps[i0:i1].astype(np.float64).mean(axis=0) if gyro else None
+    gyro = sp.gyro
+    bias = still.gyr_dps.astype(np.float64).mean(axis=0) if gyro else None
+    del still, acc, dirs
     nominal_x = _axis(p.axis_map[0])
     info = {"still_window_s": (float(t[i0]), float(t[i1 - 1])), "gravity_spread_deg": spread}
 
@@ -164,31 +214,33 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
         # the first motion after the still window, up to the next still pause (>= 2 s)
         j0 = i1
         j1 = int(t.searchsorted(t[i1 - 1] + p.nod_search_s))
-        after = detect(recording.select(j0, j1), StationaryParams(min_duration_s=2.0))
-        later = after[after.start > int(1.0 * recording.fs_hz)]
+        after = detect(sp.select(j0, j1), StationaryParams(min_duration_s=2.0))
+        later = after[after.start > int(1.0 * sp.meta.fs_hz)]
         if len(later):
             j1 = j0 + int(later.start.iloc[0])
     else:
         j0, j1 = (int(x) for x in t.searchsorted(nod_s))
     x = None
+    nod = sp.select(j0, j1)
     if j1 - j0 > 10 and not gyro:
-        x = _nod_from_gravity(recording, j0, j1, z, nominal_x, t, p, info)
+        x = _nod_from_gravity(nod, z, nominal_x, t.t0_s, p, info)
     elif j1 - j0 > 10:
-        w = recording.gyr_dps[j0:j1].astype(np.float64) - bias
+        w = nod.gyr_dps.astype(np.float64) - bias
         moving = np.linalg.norm(w, axis=1) > 2.0
         if moving.sum() > 10:
             wm = w[moving]
             evals, evecs = np.linalg.eigh(wm.T @ wm)
             gyr_axis = evecs[:, -1]
-            dt = np.diff(t[j0:j1], append=t[j1 - 1])
+            tn = nod.t_s - t.t0_s  # t[j0:j1]
+            dt = np.diff(tn, append=tn[-1])
             angle = np.cumsum((w @ gyr_axis) * dt)
             amp = float(angle.max() - angle.min())
-            info.update(nod_window_s=(float(t[j0]), float(t[j1 - 1])), nod_amplitude_deg=amp,
+            info.update(nod_window_s=(float(tn[0]), float(tn[-1])), nod_amplitude_deg=amp,
                         nod_planarity=float(np.sqrt(max(evals[0] + evals[1], 0) / evals[2])))
             if amp >= p.nod_min_deg:
                 # gravity sweeps the plane normal to the nod axis: its normal (smallest
                 # singular vector) is the axis, free of gyroscope misalignment and drift
-                a = recording.acc_g[j0:j1].astype(np.float64)
+                a = nod.acc_g.astype(np.float64)
                 u = np.vstack([a / np.linalg.norm(a, axis=1, keepdims=True), z])
                 axis = np.linalg.svd(u, full_matrices=False)[2][-1]
                 if axis @ gyr_axis < 0:
@@ -216,14 +268,15 @@ def bed_alignment(recording: Recording, params: FrameParams | None = None, *,
     return q_mount, info
 
 
-def _nod_from_gravity(recording: Recording, j0: int, j1: int, z: np.ndarray,
-                      nominal_x: np.ndarray, t, p: FrameParams, info: dict):
-    """Head x from the nod without a gyroscope: the normal of the plane gravity sweeps
-    (smallest singular vector of the directions, as with a gyroscope), its sign from the
-    nominal mounting; the amplitude is the span of gravity's angle about that axis. Fills
-    ``info`` as the gyroscope's nod does (``nod_gyro_vs_gravity_axis_deg`` NaN: not
-    measured) and returns x, or None without a nod of ``nod_min_deg``."""
-    a = recording.acc_g[j0:j1].astype(np.float64)
+def _nod_from_gravity(nod: Recording, z: np.ndarray, nominal_x: np.ndarray, t0_s: float,
+                      p: FrameParams, info: dict):
+    """Head x from the nod (the samples ``nod``; ``t0_s`` the recording's first time)
+    without a gyroscope: the normal of the plane gravity sweeps (smallest singular vector
+    of the directions, as with a gyroscope), its sign from the nominal mounting; the
+    amplitude is the span of gravity's angle about that axis. Fills ``info`` as the
+    gyroscope's nod does (``nod_gyro_vs_gravity_axis_deg`` NaN: not measured) and returns
+    x, or None without a nod of ``nod_min_deg``."""
+    a = nod.acc_g.astype(np.float64)
     d = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
     if (np.degrees(np.arccos(np.clip(d @ z, -1, 1))) > 2.0).sum() <= 10:
         return None
@@ -235,8 +288,8 @@ def _nod_from_gravity(recording: Recording, j0: int, j1: int, z: np.ndarray,
     ref = _unit(z - (z @ axis) * axis)
     angle = np.degrees(np.arctan2(np.cross(ref, d) @ axis, d @ ref))
     amp = float(angle.max() - angle.min())
-    info.update(nod_window_s=(float(t[j0]), float(t[j1 - 1])), nod_amplitude_deg=amp,
-                nod_planarity=float(sv[-1] / max(sv[-2], 1e-12)),
+    info.update(nod_window_s=(float(nod.t_s[0] - t0_s), float(nod.t_s[-1] - t0_s)),
+                nod_amplitude_deg=amp, nod_planarity=float(sv[-1] / max(sv[-2], 1e-12)),
                 nod_gyro_vs_gravity_axis_deg=float("nan"))
     if amp < p.nod_min_deg:
         return None
@@ -245,25 +298,13 @@ def _nod_from_gravity(recording: Recording, j0: int, j1: int, z: np.ndarray,
     return _unit(axis - (axis @ z) * z)
 
 
-def to_head_frame(recording: Recording, q_mount: np.ndarray, *,
-                  inplace: bool = False) -> Recording:
+def to_head_frame(recording: Recording | Chunks, q_mount: np.ndarray, *,
+                  inplace: bool = False) -> Recording | Chunks:
     """The recording with accelerometer and gyroscope expressed in head coordinates
-    (``v_head = R(q_mount) v_sensor``); ``inplace`` overwrites the sample arrays."""
-    from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
-
-    r = Rotation.from_quat(q_mount, scalar_first=True).as_matrix().astype(np.float32)
-    out = {}
-    step = 1 << 20
-    for name in ("acc_g", "gyr_dps"):
-        x = getattr(recording, name)
-        if x is None:
-            out[name] = None
-            continue
-        y = x if inplace else np.empty_like(x)
-        for c0 in range(0, x.shape[0], step):  # chunks: no full-size temporary
-            y[c0 : c0 + step] = x[c0 : c0 + step] @ r.T
-        out[name] = y
-    return recording.replace(**out, history=recording.history + ("head frame",))
+    (``v_head = R(q_mount) v_sensor``); ``inplace`` overwrites the sample arrays (a Chunks:
+    always, :func:`to_head_frame_stretches` with one stretch)."""
+    one = MountStretch(0.0, float("inf"), np.asarray(q_mount, np.float64), {}, "given")
+    return to_head_frame_stretches(recording, [one], inplace=inplace)
 
 
 # =========================================================================== re-taped mounts
@@ -362,14 +403,56 @@ def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
     return float(np.degrees(r.magnitude()))
 
 
-def _estimate_mount(recording: Recording, i0: int, i1: int, q_prev: np.ndarray,
+def _still_periods(sp: _Span, i0: int, i1: int, min_duration_s: float) -> pd.DataFrame:
+    """:func:`detect` over samples ``i0:i1`` (a stretch may be days long) in pieces of at
+    most a chunk (``sp.src.chunk_samples``, whole windows from ``i0``): each piece's runs
+    of still windows (any length), runs that meet at a piece's edge joined, then those of
+    ``min_duration_s`` kept. Columns ``start``, ``stop`` (from ``i0``), ``duration_s``,
+    ``grav_x/y/z``. In one piece (a recording in memory) this is ``detect`` itself. With a
+    gyroscope every window's decision is its own, so the pieces give the same periods; the
+    direction of a joined period is the mean of its pieces' sums (float64: within 1e-12 of
+    the one-pass mean). Without one ``detect``'s noise floor (a percentile of the
+    range's windows) and gravity's turn at a piece's edge are the piece's own: periods may
+    then differ a little from the whole range's."""
+    p = StationaryParams(min_duration_s=min_duration_s)
+    fs = sp.src.meta.select(i0, i1).fs_hz  # the range's rate (its segments), as detect's
+    w = max(2, int(round(p.window_s * fs)))
+    size = max(w, (sp.src.chunk_samples // w) * w)
+    if i1 - i0 <= size:
+        return detect(sp.select(i0, i1), p)
+    every = StationaryParams(min_duration_s=0.0)
+    rows: list[list] = []  # start, stop, t_start_s, t_end_s, direction (or summed acc)
+    for a in range(i0, i1, size):
+        piece = sp.select(a, min(a + size, i1))
+        per = detect(piece, every)
+        for r in per.itertuples():
+            edge = r.start == 0 or r.stop == piece.n_samples
+            total = (segment_means(piece.acc_g, np.array([r.start]), np.array([r.stop]))[0]
+                     * (r.stop - r.start)) if edge else None
+            start, stop = a - i0 + int(r.start), a - i0 + int(r.stop)
+            if rows and rows[-1][1] == start and total is not None:  # one run: joined
+                rows[-1][1], rows[-1][3] = stop, float(piece.t_s[r.stop - 1])
+                rows[-1][5] = (rows[-1][5] if rows[-1][5] is not None else 0.0) + total
+                rows[-1][4] = None
+                continue
+            rows.append([start, stop, float(piece.t_s[r.start]), float(piece.t_s[r.stop - 1]),
+                         np.array([r.grav_x, r.grav_y, r.grav_z]), total])
+    keep = [r for r in rows if (r[1] - r[0]) / fs >= p.min_duration_s]
+    g = np.array([r[4] if r[4] is not None else r[5] / np.maximum(np.linalg.norm(r[5]), 1e-12)
+                  for r in keep]).reshape(-1, 3)
+    return pd.DataFrame({"start": [r[0] for r in keep], "stop": [r[1] for r in keep],
+                         "duration_s": [r[3] - r[2] for r in keep], "grav_x": g[:, 0],
+                         "grav_y": g[:, 1], "grav_z": g[:, 2]})
+
+
+def _estimate_mount(sp: _Span, i0: int, i1: int, q_prev: np.ndarray,
                     rp: RemountParams) -> tuple[np.ndarray | None, dict]:
     """Mount of a stretch without a bed calibration: z from the dominant still posture
     (assumed supine), x from the previous mount's head x projected onto the plane normal
     to z. Returns (None, info) when there is no dominant posture."""
     from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
 
-    periods = detect(recording.select(i0, i1), StationaryParams(min_duration_s=5.0))
+    periods = _still_periods(sp, i0, i1, 5.0)
     info: dict = {"still_periods": int(len(periods))}
     if not len(periods):
         return None, {**info, "reason": "no still period in the stretch"}
@@ -405,7 +488,7 @@ def _estimate_mount(recording: Recording, i0: int, i1: int, q_prev: np.ndarray,
     return q, info
 
 
-def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
+def _not_a_bed_calibration(sp: _Span, q: np.ndarray, info: dict,
                            rp: RemountParams) -> str:
     """Why a still window and the motion after it are no bed calibration ('' if they are)."""
     if info.get("method") != "gravity + nod":
@@ -421,12 +504,11 @@ def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
     if info["mount_angle_deg"] > rp.max_mount_deg:
         return (f"and its motion give a mount {info['mount_angle_deg']:.0f} deg from the "
                 "nominal one (a turn, not a nod)")
-    t = SinceStart(rec.t_s)
-    s0, s1 = (int(x) for x in t.searchsorted(info["still_window_s"]))
-    n0, n1 = (int(x) for x in t.searchsorted(info["nod_window_s"]))
-    k = max(1, int(rec.fs_hz))
-    g0 = _unit(rec.acc_g[s0:s1].astype(np.float64).mean(axis=0))
-    g1 = _unit(rec.acc_g[max(n0, n1 - k):n1].astype(np.float64).mean(axis=0))
+    s0, s1 = (int(x) for x in sp.t.searchsorted(info["still_window_s"]))
+    n0, n1 = (int(x) for x in sp.t.searchsorted(info["nod_window_s"]))
+    k = max(1, int(sp.meta.fs_hz))
+    g0 = _unit(sp.select(s0, s1).acc_g.astype(np.float64).mean(axis=0))
+    g1 = _unit(sp.select(max(n0, n1 - k), n1).acc_g.astype(np.float64).mean(axis=0))
     back = float(np.degrees(np.arccos(np.clip(g0 @ g1, -1, 1))))
     info["nod_return_deg"] = back
     if back > rp.nod_return_deg:
@@ -434,7 +516,7 @@ def _not_a_bed_calibration(rec: Recording, q: np.ndarray, info: dict,
     return ""
 
 
-def _agrees_with_stretch(rec: Recording, found, i0: int, i1: int, worn_end_s, t,
+def _agrees_with_stretch(sp: _Span, found, i0: int, i1: int, worn_end_s, t,
                          prev: np.ndarray, rp: RemountParams):
     """Without a gyroscope a re-taping's bed calibration cannot be told from a still window
     followed by a turn to a side and back (the nod's axis is not checked against the
@@ -442,7 +524,7 @@ def _agrees_with_stretch(rec: Recording, found, i0: int, i1: int, worn_end_s, t,
     posture (within ``supine_cluster_deg``); else why not, as a string."""
     q, info = found
     i_end = i1 if worn_end_s is None else max(i0 + 1, min(i1, int(t.searchsorted(worn_end_s))))
-    q_est, _ = _estimate_mount(rec, i0, i_end, prev, rp)
+    q_est, _ = _estimate_mount(sp, i0, i_end, prev, rp)
     if q_est is None:
         return found
     from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
@@ -457,14 +539,14 @@ def _agrees_with_stretch(rec: Recording, found, i0: int, i1: int, worn_end_s, t,
     return found
 
 
-def _find_bed_calibration(rec: Recording, p: FrameParams, rp: RemountParams, at_s: float,
+def _find_bed_calibration(sp: _Span, p: FrameParams, rp: RemountParams, at_s: float,
                           from_s: float):
     """The first still window from ``from_s`` to ``at_s + p.search_s`` that, with the motion
     after it, is a bed calibration (:func:`_not_a_bed_calibration`): ``(q, info)``, or a
-    string saying what was found instead."""
-    t = SinceStart(rec.t_s)
+    string saying what was found instead. Reads that stretch only."""
+    t = sp.t
     k0, k1 = (int(x) for x in t.searchsorted([from_s, at_s + p.search_s]))
-    periods = detect(rec.select(k0, k1), StationaryParams(min_duration_s=p.min_still_s))
+    periods = detect(sp.select(k0, k1), StationaryParams(min_duration_s=p.min_still_s))
     if not len(periods):
         return (f"no still window of >= {p.min_still_s:g} s from {from_s:.0f} s to "
                 f"{at_s + p.search_s:.0f} s")
@@ -472,18 +554,18 @@ def _find_bed_calibration(rec: Recording, p: FrameParams, rp: RemountParams, at_
     for r in periods.head(rp.max_candidates).itertuples():
         w = (float(t[k0 + r.start]), float(t[k0 + r.stop - 1]))
         try:
-            q, info = bed_alignment(rec, p, still_s=w)
+            q, info = bed_alignment(sp, p, still_s=w)
         except AlignmentError as exc:
             seen.append(f"the still window at {w[0]:.0f} s: {exc}")
             continue
-        why = _not_a_bed_calibration(rec, q, info, rp)
+        why = _not_a_bed_calibration(sp, q, info, rp)
         if not why:
             return q, info
         seen.append(f"the still window at {w[0]:.0f} s {why}")
     return "; ".join(seen)
 
 
-def first_bed_calibration(recording: Recording, p: FrameParams, rp: RemountParams,
+def first_bed_calibration(recording: Recording | Chunks, p: FrameParams, rp: RemountParams,
                           surgery_s: float) -> tuple[np.ndarray, dict]:
     """The bed calibration after the end of surgery, checked as a re-taping's is
     (:func:`_not_a_bed_calibration`: a nod that returns, about a horizontal axis, a
@@ -491,9 +573,10 @@ def first_bed_calibration(recording: Recording, p: FrameParams, rp: RemountParam
     ``p.clock_search_s`` before it (a clock that is off); one found before the registered
     end of surgery or ``p.late_s`` after it gives a warning naming both times. Without any
     the first still window after surgery is used as :func:`bed_alignment` does, with a
-    warning."""
-    src = recording.source or "recording"
-    t0 = float(recording.t_s[0])
+    warning. Reads the searched stretches only (:func:`bed_alignment`)."""
+    sp = _span(recording)
+    src = sp.meta.source or "recording"
+    t0 = float(sp.meta.t_s[0])
 
     def clock(x):
         import pandas as pd
@@ -501,21 +584,21 @@ def first_bed_calibration(recording: Recording, p: FrameParams, rp: RemountParam
         return f"{pd.Timestamp(t0 + x, unit='s'):%Y-%m-%d %H:%M:%S}"
 
     s0 = max(0.0, float(surgery_s))
-    found = _find_bed_calibration(recording, p, rp, s0, s0)
+    found = _find_bed_calibration(sp, p, rp, s0, s0)
     if isinstance(found, str) and p.clock_search_s > p.search_s:  # a clock behind the ward's
-        later = _find_bed_calibration(recording, p, replace(rp, max_candidates=100),
+        later = _find_bed_calibration(sp, p, replace(rp, max_candidates=100),
                                       s0 + p.clock_search_s - p.search_s, s0 + p.search_s)
         if not isinstance(later, str):
             found = later
     if isinstance(found, str) and p.clock_search_s > 0 and s0 > 0:
         early = max(0.0, s0 - p.clock_search_s)
-        sub = recording.select(0, int(SinceStart(recording.t_s).searchsorted(s0)))
+        sub = sp.limited(int(sp.t.searchsorted(s0)))
         found_early = _find_bed_calibration(sub, p, replace(rp, max_candidates=100),
                                             s0 - p.search_s, early)
         if not isinstance(found_early, str):
             found = found_early
     if isinstance(found, str):
-        q, info = bed_alignment(recording, p, search_from_s=s0)
+        q, info = bed_alignment(sp, p, search_from_s=s0)
         info["checks"] = f"no bed calibration passed the checks: {found}"
         warnings.warn(f"{src}: no bed calibration (still, then a nod that returns) after the "
                       f"end of surgery at {clock(s0)} passed the checks; the first still "
@@ -524,7 +607,7 @@ def first_bed_calibration(recording: Recording, p: FrameParams, rp: RemountParam
                       "bed_calibration_s", stacklevel=3)
         return q, info
     q, info = found
-    _check_clock(recording, p, s0, info)
+    _check_clock(sp.meta, p, s0, info)
     return q, info
 
 
@@ -553,7 +636,7 @@ def _check_clock(recording: Recording, p: FrameParams, surgery_s: float, info: d
     info["clock_check"] = f"{(at - s0) / 60:+.0f} min from surgery_end"
 
 
-def mount_stretches(recording: Recording, starts_s, params: FrameParams | None = None,
+def mount_stretches(recording: Recording | Chunks, starts_s, params: FrameParams | None = None,
                     surgery_s: float = 0.0, *, bed_calibration_s: tuple | None = None,
                     remount_params: RemountParams | None = None,
                     worn_end_s: float | None = None) -> list[MountStretch]:
@@ -562,8 +645,10 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
 
     Parameters
     ----------
-    recording : Recording
-        Calibrated recording (sensor frame).
+    recording : Recording or Chunks
+        Calibrated recording (sensor frame). The searches read bounded stretches
+        (:meth:`Chunks.select`); a mount estimated from its stretch reads it a chunk at a
+        time (:func:`_still_periods`).
     starts_s : sequence of float
         Re-tapings, s from the start of the recording (the registry's ``remounts``, or the
         detected mount changes, :func:`stretch_starts`). Those before ``surgery_s`` or
@@ -610,15 +695,16 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     """
     p = params or FrameParams()
     rp = remount_params or RemountParams()
-    t = SinceStart(recording.t_s)
+    sp = _span(recording)
+    t = sp.t
     end_s = float(t[-1])
     if bed_calibration_s is not None:  # the registry's window: taken as given
-        q0, info0 = bed_alignment(recording, p, still_s=bed_calibration_s)
+        q0, info0 = bed_alignment(sp, p, still_s=bed_calibration_s)
         w = list(bed_calibration_s)
-        _check_clock(recording, p, surgery_s, info0,
+        _check_clock(sp.meta, p, surgery_s, info0,
                      f"the registered bed calibration (bed_calibration_s {w})")
     else:
-        q0, info0 = first_bed_calibration(recording, p, rp, surgery_s)
+        q0, info0 = first_bed_calibration(sp, p, rp, surgery_s)
     starts = sorted(float(s) for s in starts_s if surgery_s < float(s) < end_s)
     bounds = [max(0.0, float(surgery_s)), *starts, end_s]
     out = [MountStretch(bounds[0], bounds[1], q0, {**info0, "angle_to_previous_deg": None},
@@ -626,12 +712,12 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     for a_s, b_s in zip(bounds[1:-1], bounds[2:], strict=True):
         prev = out[-1].q_mount
         i0, i1 = (int(x) for x in t.searchsorted([a_s, b_s]))
-        sub = recording.select(0, i1)  # the search must not run into the next stretch
+        sub = sp.limited(i1)  # the search must not run into the next stretch
         q, info, method, certain = None, {}, "", True
         found = _find_bed_calibration(sub, p, rp, a_s,
                                       max(0.0, a_s - rp.before_s, out[-1].start_s))
-        if not isinstance(found, str) and recording.gyr_dps is None:
-            found = _agrees_with_stretch(recording, found, i0, i1, worn_end_s, t, prev, rp)
+        if not isinstance(found, str) and not sp.gyro:
+            found = _agrees_with_stretch(sp, found, i0, i1, worn_end_s, t, prev, rp)
         if isinstance(found, str):
             info = {"bed_calibration": f"not found after the re-taping: {found}"}
         else:
@@ -644,7 +730,7 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
         if q is None:
             i_end = i1 if worn_end_s is None else max(i0 + 1, min(i1, int(t.searchsorted(
                 worn_end_s))))
-            q, est = _estimate_mount(recording, i0, i_end, prev, rp)
+            q, est = _estimate_mount(sp, i0, i_end, prev, rp)
             info.update(est)
             certain = False
             if q is None:
@@ -656,34 +742,36 @@ def mount_stretches(recording: Recording, starts_s, params: FrameParams | None =
     return out
 
 
-def to_head_frame_stretches(recording: Recording, stretches: list[MountStretch], *,
-                            inplace: bool = True) -> Recording:
+def to_head_frame_stretches(recording: Recording | Chunks, stretches: list[MountStretch], *,
+                            inplace: bool = True) -> Recording | Chunks:
     """The recording in head coordinates, each stretch with its own mount
     (``v_head = R(q_mount_i) v_sensor``); the samples before the first stretch (before
-    the end of surgery) take the first mount, as :func:`to_head_frame` does."""
+    the end of surgery) take the first mount, as :func:`to_head_frame` does.
+
+    A :class:`~eits.chunks.Chunks` is rotated in place chunk by chunk (writable chunks;
+    ``inplace`` must hold) and returned: the stretches' edges are sample indices of the
+    whole recording, so the rows of a stretch that spans chunks all get its mount, and
+    each row the values the whole array's rotation gives (the same kernel, row by row).
+    """
     from scipy.spatial.transform import Rotation  # here: a report page imports no scipy
 
     if not stretches:
         raise ValueError("to_head_frame_stretches: no mount stretches (mount_stretches gives "
                          "at least the first)")
-    t = SinceStart(recording.t_s)
-    out = {}
-    cuts = [0] + [int(t.searchsorted(s.start_s)) for s in stretches[1:]] + [
-        recording.n_samples]
+    src = writable_chunks(recording, inplace, "rotated")
+    t = SinceStart(src.meta.t_s)
+    cuts = [0] + [int(t.searchsorted(s.start_s)) for s in stretches[1:]] + [src.n_samples]
     mats = [Rotation.from_quat(s.q_mount, scalar_first=True).as_matrix().astype(np.float32)
             for s in stretches]
-
-    for name in ("acc_g", "gyr_dps"):
-        x = getattr(recording, name)
-        if x is None:
-            out[name] = None
-            continue
-        y = x if inplace else x.copy()
+    for k0, chunk in src.chunks(writable=True):
+        k1 = k0 + chunk.n_samples
         for r, a, b in zip(mats, cuts[:-1], cuts[1:], strict=True):
-            _rotate_rows(y[a:b], r)
-        out[name] = y
-    label = "head frame" if len(stretches) == 1 else f"head frame ({len(stretches)} mounts)"
-    return recording.replace(**out, history=recording.history + (label,))
+            lo, hi = max(a, k0) - k0, min(b, k1) - k0
+            for x in (chunk.acc_g, chunk.gyr_dps):
+                if x is not None and lo < hi:
+                    _rotate_rows(x[lo:hi], r)
+    return labelled(recording, src, "head frame" if len(stretches) == 1
+                    else f"head frame ({len(stretches)} mounts)")
 
 
 def _rotate_rows(x: np.ndarray, r: np.ndarray) -> None:
@@ -697,11 +785,11 @@ def _rotate_rows(x: np.ndarray, r: np.ndarray) -> None:
         x[c0:c0 + (1 << 20)] = x[c0:c0 + (1 << 20)] @ m
 
 
-def stretch_starts(recording: Recording, times) -> list[float]:
+def stretch_starts(recording: Recording | Chunks, times) -> list[float]:
     """Clock times (registry ``remounts``, or the ``end`` column of
     :attr:`eits.epochs.WearResult.mount_changes`: where the still stretch with the new
     mount starts) as s from the start of the recording (device clock)."""
     import pandas as pd
 
-    t0 = float(recording.t_s[0])
+    t0 = float(_span(recording).meta.t_s[0])
     return [(pd.Timestamp(x) - pd.Timestamp(0)).total_seconds() - t0 for x in times]

@@ -92,8 +92,9 @@ import pandas as pd
 from eits import _strict
 from eits._numeric import window_stats
 from eits.calibration.cube import distinct_directions
-from eits.calibration.model import SensorCalibration
+from eits.calibration.model import SensorCalibration, labelled, writable_chunks
 from eits.calibration.validate import CalibrationWarning, UncalibratedWarning
+from eits.chunks import Chunks, InMemory
 from eits.io import Recording
 
 AXES = "xyz"
@@ -289,35 +290,44 @@ class FreeLivingFit:
             "iterations": int(self.iterations), "warnings": list(self.warnings),
         }
 
-    def apply(self, recording: Recording, *, inplace: bool = False) -> Recording:
+    def apply(self, recording: Recording | Chunks, *,
+              inplace: bool = False) -> Recording | Chunks:
         """The recording with the accelerometer corrected by (FL2), temperature terms
-        included (the gyroscope is untouched).
+        included (the gyroscope is untouched). A :class:`~eits.chunks.Chunks` is corrected
+        in place chunk by chunk (``inplace`` must be given) and returned; the temperature
+        of each sample comes from the whole blocks table (a chunk's blocks are clipped, and
+        the moving average over them would differ at its edges).
 
         Raises
         ------
         ValueError
-            The fit was refused (``ok`` False): its reason and what the pipeline does then.
+            The fit was refused (``ok`` False): its reason and what the pipeline does then;
+            or a Chunks without ``inplace``.
         """
+        meta = recording.meta if isinstance(recording, Chunks) else recording
         if not self.ok:
-            raise ValueError(f"{recording.source or 'recording'}: the free-living accelerometer "
+            raise ValueError(f"{meta.source or 'recording'}: the free-living accelerometer "
                              f"fit was refused ({self.reason}); keep the accelerometer "
                              "uncalibrated (and say so) instead of applying it")
-        acc = recording.acc_g if inplace else recording.acc_g.copy()
+        src = writable_chunks(recording, inplace, "corrected", ("acc_g",))
+        for k0, chunk in src.chunks(writable=True):
+            self._correct(chunk.acc_g, src.meta, k0)
+        return labelled(recording, src, "accelerometer free-living fit")
+
+    def _correct(self, acc: np.ndarray, whole: Recording, k0: int) -> None:
+        """(FL2) in place on ``acc``, the samples ``k0:k0 + len(acc)`` of ``whole``, in
+        steps of 2^20 rows (no chunk-sized temporaries; float32 as numpy's operators)."""
         step = 1 << 20
-        temp = None
-        if any(self.temp_axes):
-            temp = recording.temp_c(self.temp_smooth_s)
         off = np.asarray(self.offset_g, np.float32)
         gain = np.asarray(self.gain, np.float32)
         b = np.asarray(self.temp_coeff_g_per_c, np.float32)
-        for c0 in range(0, acc.shape[0], step):  # chunks: no full-size temporary
+        for c0 in range(0, acc.shape[0], step):
             x = acc[c0:c0 + step]
             x -= off
-            if temp is not None:
-                x -= (temp[c0:c0 + step, None] - np.float32(self.temp_ref_c)) * b
+            if any(self.temp_axes):
+                temp = whole.temp_c(self.temp_smooth_s, at=np.arange(k0 + c0, k0 + c0 + len(x)))
+                x -= (temp[:, None] - np.float32(self.temp_ref_c)) * b
             x /= gain
-        return recording.replace(acc_g=acc,
-                                 history=recording.history + ("accelerometer free-living fit",))
 
     def calibration(self, base: SensorCalibration) -> SensorCalibration:
         """``base`` with its accelerometer values replaced by this fit's (raw units,
@@ -348,21 +358,53 @@ def _finite_value(v) -> bool:
 
 
 # =========================================================================== windows
-def still_windows(recording: Recording, periods: pd.DataFrame | None = None,
+def still_windows(recording: Recording | Chunks, periods: pd.DataFrame | None = None,
                   params: FreeLivingParams | None = None) -> pd.DataFrame:
     """The still windows of step 1 (module docstring): ``start`` (sample), ``t_s``
     (middle), ``ax, ay, az`` (mean, g), ``sd_g`` (largest axis standard deviation),
-    ``temp_c``; only the windows that pass the criteria."""
+    ``temp_c``; only the windows that pass the criteria. A :class:`~eits.chunks.Chunks`
+    is swept chunk by chunk (:func:`window_sweep`)."""
     p = params or FreeLivingParams()
-    w = max(2, int(round(p.window_s * recording.fs_hz)))
-    mean, sd = window_stats(recording.acc_g, w)
-    return _windows_table(recording, periods, p, w, mean, sd)
+    src = _as_chunks(recording)
+    w = max(2, int(round(p.window_s * src.fs_hz)))
+    return _windows_table(src.meta, periods, p, w, *window_sweep(src, w))
+
+
+def _as_chunks(recording: Recording | Chunks) -> Chunks:
+    """A Chunks as it is; a Recording as one chunk (its whole arrays, no copy)."""
+    if isinstance(recording, Chunks):
+        return recording
+    return InMemory(recording, max(1, recording.n_samples))
+
+
+def window_sweep(src: Chunks, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The accelerometer's windows of ``w`` samples from sample 0 (the incomplete last one
+    dropped): mean and standard deviation per axis (``window_stats``) and the time at each
+    window's middle, over chunks whose edges fall on windows' edges, so every window is the
+    whole run's. The time at the (fractional) middle sample ``m`` is ``np.interp`` between
+    the samples ``floor(m)`` and ``floor(m) + 1`` (clipped to the last sample): those
+    samples' times are gathered chunk by chunk and interpolated once, as over the whole."""
+    n = src.n_samples
+    nw = n // w
+    mid = np.arange(nw, dtype=np.int64) * w + w / 2.0
+    knots = np.unique(np.clip(np.r_[np.floor(mid), np.floor(mid) + 1], 0,
+                              max(0, n - 1)).astype(np.int64))
+    t_knots = np.empty(len(knots))
+    means, sds = [np.zeros((0, 3))], [np.zeros((0, 3))]
+    for k0, chunk in src.chunks(align=w):
+        mean, sd = window_stats(chunk.acc_g, w)
+        means.append(mean)
+        sds.append(sd)
+        a, b = np.searchsorted(knots, [k0, k0 + chunk.n_samples])
+        t_knots[a:b] = chunk.t_s[knots[a:b] - k0]
+    t_mid = np.interp(mid, knots, t_knots) if nw else np.zeros(0)
+    return np.concatenate(means), np.concatenate(sds), t_mid
 
 
 def _windows_table(recording: Recording, periods: pd.DataFrame | None, p: FreeLivingParams,
-                   w: int, mean: np.ndarray, sd: np.ndarray) -> pd.DataFrame:
-    """:func:`still_windows` from the windows' statistics (``window_stats`` over ``w``
-    samples): only block metadata and times are read from ``recording``."""
+                   w: int, mean: np.ndarray, sd: np.ndarray, t_mid: np.ndarray) -> pd.DataFrame:
+    """:func:`still_windows` from the windows' statistics (:func:`window_sweep` over ``w``
+    samples): only the block table and the QC are read from ``recording``."""
     n = len(mean)
     start = np.arange(n, dtype=np.int64) * w
     norm = np.linalg.norm(mean, axis=1)
@@ -379,12 +421,7 @@ def _windows_table(recording: Recording, periods: pd.DataFrame | None, p: FreeLi
         keep &= inside
     mid = start + w / 2.0
     temp = np.interp(mid, recording.block_mid(), recording.block_temp_c(p.temp_smooth_s))
-    # the times at the (fractional) middle samples: np.interp over the sample indices,
-    # given only the samples around each middle (the same two knots: the same values)
-    knots = np.unique(np.clip(np.r_[np.floor(mid), np.floor(mid) + 1], 0,
-                              recording.n_samples - 1).astype(np.int64))
-    t = np.interp(mid, knots, recording.t_s[knots])
-    return pd.DataFrame({"start": start[keep], "t_s": t[keep], "ax": mean[keep, 0],
+    return pd.DataFrame({"start": start[keep], "t_s": t_mid[keep], "ax": mean[keep, 0],
                          "ay": mean[keep, 1], "az": mean[keep, 2], "sd_g": sd[keep].max(axis=1),
                          "temp_c": temp[keep]})
 
@@ -487,16 +524,17 @@ def _refine(a, dt, use_t, o, g, b, w, p: FreeLivingParams):
 
 
 # =========================================================================== the fit
-def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None,
+def acc_from_recording(recording: Recording | Chunks, periods: pd.DataFrame | None = None,
                        params: FreeLivingParams | None = None, *,
                        applied: SensorCalibration | None = None) -> FreeLivingFit:
     """Calibrate the accelerometer from the recording's still windows (module docstring).
 
     Parameters
     ----------
-    recording : Recording
+    recording : Recording or Chunks
         The recording in the sensor frame (before the head-frame rotation), raw or with a
-        calibration applied whose accelerometer part is ``applied``.
+        calibration applied whose accelerometer part is ``applied``; a Chunks is read a
+        chunk at a time (:func:`still_windows`).
     periods : DataFrame, optional
         Still periods (``start``, ``stop`` sample indices, e.g.
         :func:`eits.stationary.detect`); the windows must then lie inside one. Default:
@@ -514,8 +552,13 @@ def acc_from_recording(recording: Recording, periods: pd.DataFrame | None = None
         residual after stays above ``max_residual_mg``.
     """
     p = params or FreeLivingParams()
-    src = Path(recording.source).name if recording.source else "recording"  # no folder
-    return _fit_windows(src, still_windows(recording, periods, p), p, applied)
+    return _fit_windows(_name(recording), still_windows(recording, periods, p), p, applied)
+
+
+def _name(recording: Recording | Chunks) -> str:
+    """The recording's file name (no folder), for messages."""
+    source = (recording.meta if isinstance(recording, Chunks) else recording).source
+    return Path(source).name if source else "recording"
 
 
 def _fit_windows(src: str, win: pd.DataFrame, p: FreeLivingParams,
@@ -648,7 +691,7 @@ def acc_uncalibrated(cal: SensorCalibration) -> bool:
                                         and np.allclose(cal.acc_gain, 1))
 
 
-def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
+def calibrate_from_recording(recording: Recording | Chunks, cal: SensorCalibration,
                              params: FreeLivingParams | None = None, *,
                              periods: pd.DataFrame | None = None, compare: bool = True,
                              inplace: bool = True):
@@ -660,24 +703,27 @@ def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
     fit is usable, else the recording is left as it is and an :class:`UncalibratedWarning`
     gives the reason. When ``cal`` has accelerometer values and ``compare`` is set, the fit
     only checks them: every disagreement of :func:`compare_with` is a
-    :class:`CalibrationWarning`; the recording is not changed.
+    :class:`CalibrationWarning`; the recording is not changed. A
+    :class:`~eits.chunks.Chunks` is read and corrected a chunk at a time, in place.
 
     Returns
     -------
-    recording : Recording
-        Corrected when the fit was applied (in place with ``inplace``).
+    recording : Recording or Chunks
+        Corrected when the fit was applied (in place with ``inplace``; a Chunks always).
     calibration : SensorCalibration
         ``cal``, or with the fitted accelerometer values (:meth:`FreeLivingFit.calibration`)
         when the fit was applied.
     fit : FreeLivingFit or None
         None when ``cal`` has accelerometer values and ``compare`` is off.
     """
-    src = Path(recording.source).name if recording.source else "recording"  # no folder
+    src = _name(recording)
     if acc_uncalibrated(cal):
         fit = acc_from_recording(recording, periods, params, applied=cal)
         if not fit.ok:
+            gyro = (recording.has_gyroscope if isinstance(recording, Chunks)
+                    else recording.gyr_dps is not None)
             why = ("the sensor has no gyroscope and no cube calibration, so the recording's "
-                   "own still poses are all there is" if recording.gyr_dps is None
+                   "own still poses are all there is" if not gyro
                    else "the sensor's cube recording has no accelerometer values: rest the "
                    "cube on its six faces, or give known values")
             warnings.warn(f"{fit.reason}. The accelerometer stays UNCALIBRATED ({why}); tilt "
@@ -687,7 +733,8 @@ def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
         for note in fit.warnings:
             warnings.warn(f"{src}: free-living accelerometer fit: {note}", CalibrationWarning,
                           stacklevel=2)
-        return fit.apply(recording, inplace=inplace), fit.calibration(cal), fit
+        return (fit.apply(recording, inplace=inplace or isinstance(recording, Chunks)),
+                fit.calibration(cal), fit)
     if not compare:
         return recording, cal, None
     fit = acc_from_recording(recording, periods, params, applied=cal)
@@ -696,17 +743,18 @@ def calibrate_from_recording(recording: Recording, cal: SensorCalibration,
     return recording, cal, fit
 
 
-def start_check(recording: Recording, cal: SensorCalibration,
+def start_check(recording: Recording | Chunks, cal: SensorCalibration,
                 params: FreeLivingParams | None = None):
     """The check of :func:`calibrate_from_recording` (``cal`` has accelerometer values),
     run beside the next steps of the pipeline.
 
     The still windows' statistics are taken from ``recording`` now (sensor frame, ``cal``
-    applied); the fit on them (a few hundred small least-squares problems, about 0.5 s
-    on a 24 h recording) runs in a second thread, so the caller may go on and change the
-    recording's samples in place. Returns ``finish()``: it waits for the fit, issues the
-    :class:`CalibrationWarning` of every disagreement (:func:`compare_with`) and returns
-    the :class:`FreeLivingFit`, which is the fit :func:`calibrate_from_recording` returns.
+    applied; a Chunks is swept a chunk at a time, :func:`window_sweep`); the fit on them (a
+    few hundred small least-squares problems, about 0.5 s on a 24 h recording) runs in a
+    second thread, so the caller may go on and change the recording's samples in place.
+    Returns ``finish()``: it waits for the fit, issues the :class:`CalibrationWarning` of
+    every disagreement (:func:`compare_with`) and returns the :class:`FreeLivingFit`, which
+    is the fit :func:`calibrate_from_recording` returns.
 
     Raises
     ------
@@ -720,13 +768,14 @@ def start_check(recording: Recording, cal: SensorCalibration,
         raise ValueError("start_check: the calibration has no accelerometer values; the "
                          "recording's own fit must be applied first (calibrate_from_recording)")
     p = params or FreeLivingParams()
-    src = Path(recording.source).name if recording.source else "recording"  # no folder
-    w = max(2, int(round(p.window_s * recording.fs_hz)))
-    mean, sd = window_stats(recording.acc_g, w)
-    meta = recording.replace(acc_g=recording.acc_g[:0], gyr_dps=None)  # no samples kept
+    src, chunks = _name(recording), _as_chunks(recording)
+    w = max(2, int(round(p.window_s * chunks.fs_hz)))
+    stats = window_sweep(chunks, w)
+    whole = chunks.meta
+    meta = whole.replace(t_s=whole.t_s[:0], acc_g=whole.acc_g[:0], gyr_dps=None)  # no samples
 
     def fit():
-        return _fit_windows(src, _windows_table(meta, None, p, w, mean, sd), p, cal)
+        return _fit_windows(src, _windows_table(meta, None, p, w, *stats), p, cal)
 
     wait = background(fit)
 

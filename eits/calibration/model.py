@@ -44,6 +44,7 @@ from eits.calibration.validate import (
     _matrix,
     check_values,
 )
+from eits.chunks import Chunks, InMemory
 from eits.fsutil import file_sha256  # noqa: F401  (the one hash; re-exported)
 from eits.io import Recording
 
@@ -256,25 +257,63 @@ def default_sensors_dir() -> Path:
 
 
 # =========================================================================== apply
-def apply(recording: Recording, calibration: SensorCalibration, *,
-          inplace: bool = False) -> Recording:
+def apply(recording: Recording | Chunks, calibration: SensorCalibration, *,
+          inplace: bool = False) -> Recording | Chunks:
     """A calibrated recording: ``gyr = (gyr_raw - bias) / gain`` (or ``G^-1 (gyr_raw - bias)``
     with the matrix), ``acc = (acc_raw - offset) / gain``, per axis.
 
     By default the raw recording is untouched and new arrays are returned; with
     ``inplace`` the sample arrays are overwritten (the pipeline does this to hold one copy
-    of 24 h in memory).
+    of 24 h in memory). A :class:`~eits.chunks.Chunks` is calibrated in place, chunk by
+    chunk (writable chunks; ``inplace`` must be given), and returned: the correction is
+    per sample, so every sample gets the values the whole array would.
     """
-    if calibration.device_id != recording.device.device_id and recording.device.device_id:
+    src = writable_chunks(recording, inplace, "calibrated")
+    meta = src.meta
+    if calibration.device_id != meta.device.device_id and meta.device.device_id:
         warnings.warn(
-            f"{recording.source}: calibration of device {calibration.device_id} applied to a "
-            f"recording of device {recording.device.device_id}", UncalibratedWarning, stacklevel=2)
-    acc = recording.acc_g if inplace else recording.acc_g.copy()
-    gyr = None
-    if recording.gyr_dps is not None:
-        gyr = recording.gyr_dps if inplace else recording.gyr_dps.copy()
-    # one compiled pass per array, the accelerometer's in a second thread: the float32
-    # values of ``acc -= offset; acc /= gain`` (and of ``gyr -= bias; gyr /= gain``)
+            f"{meta.source}: calibration of device {calibration.device_id} applied to a "
+            f"recording of device {meta.device.device_id}", UncalibratedWarning, stacklevel=2)
+    for _, chunk in src.chunks(writable=True):
+        _calibrate_samples(chunk.acc_g, chunk.gyr_dps, calibration)
+    return labelled(recording, src, "uncalibrated" if calibration.is_identity else "calibrated")
+
+
+def writable_chunks(recording: Recording | Chunks, inplace: bool, done: str,
+                    fields: tuple = ("acc_g", "gyr_dps")) -> Chunks:
+    """The chunks a per-sample correction writes (``chunks(writable=True)``): a Chunks
+    itself (``inplace`` must hold: its samples are on disk, or another's); a Recording as
+    one chunk of its whole arrays, those of ``fields`` copied first unless ``inplace``.
+    ``done`` names the correction in the error ("calibrated")."""
+    if isinstance(recording, Chunks):
+        if not inplace:
+            raise ValueError(f"{recording.meta.source or 'recording'}: a recording in chunks "
+                             f"is {done} in place: pass inplace=True")
+        return recording
+    if not inplace:
+        recording = recording.replace(**{f: getattr(recording, f).copy() for f in fields
+                                         if getattr(recording, f) is not None})
+    return InMemory(recording, max(1, recording.n_samples))  # one chunk: the whole arrays
+
+
+def labelled(recording: Recording | Chunks, src: Chunks, label: str) -> Recording | Chunks:
+    """After :func:`writable_chunks`: a Chunks with ``label`` added to its history (its
+    header), or the corrected Recording with it."""
+    history = src.meta.history + (label,)
+    if not isinstance(recording, Chunks):
+        return src.meta.replace(history=history)
+    if hasattr(recording, "replace_header"):  # on disk: the header is kept apart from the maps
+        recording.replace_header(history=history)
+    else:
+        recording.meta = recording.meta.replace(history=history)
+    return recording
+
+
+def _calibrate_samples(acc: np.ndarray, gyr: np.ndarray | None,
+                       calibration: SensorCalibration) -> None:
+    """:func:`apply`'s correction of sample arrays in place: one compiled pass per array,
+    the accelerometer's in a second thread (the float32 values of ``acc -= offset;
+    acc /= gain`` and of ``gyr -= bias; gyr /= gain``, or ``gyr @ G^-T``)."""
     from eits._numeric import background, matmul3_inplace  # numba only where needed
 
     wait = background(_affine, acc, calibration.acc_offset_g, calibration.acc_gain)
@@ -292,8 +331,6 @@ def apply(recording: Recording, calibration: SensorCalibration, *,
                         gyr[c0 : c0 + (1 << 20)] = gyr[c0 : c0 + (1 << 20)] @ inv_t
     finally:
         wait()
-    label = "uncalibrated" if calibration.is_identity else "calibrated"
-    return recording.replace(acc_g=acc, gyr_dps=gyr, history=recording.history + (label,))
 
 
 def _affine(x: np.ndarray, offset, gain) -> None:
