@@ -8,11 +8,17 @@ import warnings
 import numpy as np
 import pandas as pd
 import pytest
-from test_frames_remount import ERR, day
+from test_frames_remount import ERR, angle_deg, day
 
 from eits.calibration import apply, estimate_from_cube, load_calibration
 from eits.chunks import OnDisk
-from eits.frames import bed_alignment, mount_stretches, to_head_frame, to_head_frame_stretches
+from eits.frames import (
+    RemountParams,
+    bed_alignment,
+    mount_stretches,
+    to_head_frame,
+    to_head_frame_stretches,
+)
 from eits.io import read_cwa
 from eits.simulate import simulate_cube, simulate_patient
 from eits.simulate.truth import write_simulation
@@ -135,3 +141,20 @@ def test_a_gap_before_the_searched_stretch_changes_nothing(retaped):
                                     search_from_s=remount_s - 30.0)
     assert info_gap["still_window_s"] == info["still_window_s"]
     np.testing.assert_array_equal(q_gap, q)
+
+
+def test_an_estimated_mount_without_a_gyroscope_in_chunks(retaped, tmp_path):
+    """Without a gyroscope detect's noise floor (a percentile of the searched windows) and
+    gravity's turn at a chunk's edge are each chunk's own, so the joined periods may differ
+    from the whole stretch's: the mount within 0.01 deg (on this patient equal to 1e-9)."""
+    rec, remount_s = retaped[False]
+    rec = rec.replace(gyr_dps=None)
+    first = tuple(mount_stretches(rec, [])[0].info["still_window_s"])
+    # the first mount from its window, none tried after the re-taping: the estimate
+    kw = dict(bed_calibration_s=first, remount_params=RemountParams(max_candidates=0))
+    whole = mount_stretches(rec, [remount_s], **kw)
+    chunked = mount_stretches(_disk(tmp_path, rec, 47.0), [remount_s], **kw)
+    assert [m.method for m in chunked] == [m.method for m in whole]
+    assert whole[1].method == "estimated from the stretch"
+    assert abs(chunked[1].info["still_periods"] - whole[1].info["still_periods"]) <= 1
+    assert angle_deg(chunked[1].q_mount, whole[1].q_mount) < 0.01
