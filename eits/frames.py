@@ -43,6 +43,7 @@ from eits._numeric import SinceStart, matmul3_inplace, segment_means
 from eits.calibration.model import labelled, writable_chunks
 from eits.chunks import Chunks, InMemory
 from eits.io import Recording
+from eits.io.recording import clip_tables
 from eits.orientation.quaternion import from_scipy
 from eits.stationary import StationaryParams, detect
 
@@ -115,9 +116,17 @@ class _Span:
         n = src.n_samples
         self.src = src
         self.stop = n if stop is None else max(0, min(int(stop), n))
-        self.meta = src.meta if self.stop == n else src.meta.select(0, self.stop)
-        self.t = SinceStart(self.meta.t_s)
+        self.meta = src.meta  # the whole recording: its t_s[0], source, qc
+        self.t = SinceStart(src.meta.t_s[:self.stop])  # a view: nothing read
+        self.fs_hz = self.range_fs_hz(0, self.stop)
         self.gyro = src.has_gyroscope
+
+    def range_fs_hz(self, k0: int, k1: int) -> float:
+        """The effective rate of samples ``k0:k1`` (:attr:`Recording.fs_hz` of their
+        segments, as of ``select(k0, k1)``) without cutting the blocks table."""
+        meta = self.meta
+        _, seg = clip_tables(meta.blocks.iloc[:0], meta.segments, k0, k1)
+        return replace(meta, segments=seg).fs_hz
 
     def limited(self, stop: int) -> _Span:
         return _Span(self.src, min(int(stop), self.stop))
@@ -215,7 +224,7 @@ def bed_alignment(recording: Recording | Chunks, params: FrameParams | None = No
         j0 = i1
         j1 = int(t.searchsorted(t[i1 - 1] + p.nod_search_s))
         after = detect(sp.select(j0, j1), StationaryParams(min_duration_s=2.0))
-        later = after[after.start > int(1.0 * sp.meta.fs_hz)]
+        later = after[after.start > int(1.0 * sp.fs_hz)]
         if len(later):
             j1 = j0 + int(later.start.iloc[0])
     else:
@@ -415,7 +424,7 @@ def _still_periods(sp: _Span, i0: int, i1: int, min_duration_s: float) -> pd.Dat
     range's windows) and gravity's turn at a piece's edge are the piece's own: periods may
     then differ a little from the whole range's."""
     p = StationaryParams(min_duration_s=min_duration_s)
-    fs = sp.src.meta.select(i0, i1).fs_hz  # the range's rate (its segments), as detect's
+    fs = sp.range_fs_hz(i0, i1)  # the range's rate, as detect's
     w = max(2, int(round(p.window_s * fs)))
     size = max(w, (sp.src.chunk_samples // w) * w)
     if i1 - i0 <= size:
@@ -506,7 +515,7 @@ def _not_a_bed_calibration(sp: _Span, q: np.ndarray, info: dict,
                 "nominal one (a turn, not a nod)")
     s0, s1 = (int(x) for x in sp.t.searchsorted(info["still_window_s"]))
     n0, n1 = (int(x) for x in sp.t.searchsorted(info["nod_window_s"]))
-    k = max(1, int(sp.meta.fs_hz))
+    k = max(1, int(sp.fs_hz))
     g0 = _unit(sp.select(s0, s1).acc_g.astype(np.float64).mean(axis=0))
     g1 = _unit(sp.select(max(n0, n1 - k), n1).acc_g.astype(np.float64).mean(axis=0))
     back = float(np.degrees(np.arccos(np.clip(g0 @ g1, -1, 1))))

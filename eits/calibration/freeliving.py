@@ -310,13 +310,19 @@ class FreeLivingFit:
                              f"fit was refused ({self.reason}); keep the accelerometer "
                              "uncalibrated (and say so) instead of applying it")
         src = writable_chunks(recording, inplace, "corrected", ("acc_g",))
+        whole = src.meta  # the temperature's knots once, from the whole blocks table
+        knots = (whole.block_mid(), whole.block_temp_c(self.temp_smooth_s)) \
+            if any(self.temp_axes) else None
         for k0, chunk in src.chunks(writable=True):
-            self._correct(chunk.acc_g, src.meta, k0)
+            self._correct(chunk.acc_g, k0, knots)
         return labelled(recording, src, "accelerometer free-living fit")
 
-    def _correct(self, acc: np.ndarray, whole: Recording, k0: int) -> None:
-        """(FL2) in place on ``acc``, the samples ``k0:k0 + len(acc)`` of ``whole``, in
-        steps of 2^20 rows (no chunk-sized temporaries; float32 as numpy's operators)."""
+    def _correct(self, acc: np.ndarray, k0: int, knots) -> None:
+        """(FL2) in place on ``acc``, the samples ``k0:k0 + len(acc)``, in steps of 2^20
+        rows (no chunk-sized temporaries; float32 as numpy's operators); ``knots`` the
+        blocks' middles and temperatures (:meth:`Recording.temp_c`'s), or None."""
+        from eits._numeric import interp_sorted
+
         step = 1 << 20
         off = np.asarray(self.offset_g, np.float32)
         gain = np.asarray(self.gain, np.float32)
@@ -324,8 +330,10 @@ class FreeLivingFit:
         for c0 in range(0, acc.shape[0], step):
             x = acc[c0:c0 + step]
             x -= off
-            if any(self.temp_axes):
-                temp = whole.temp_c(self.temp_smooth_s, at=np.arange(k0 + c0, k0 + c0 + len(x)))
+            if knots is not None:  # Recording.temp_c at these samples
+                temp = np.empty(len(x), np.float32)
+                interp_sorted(np.arange(k0 + c0, k0 + c0 + len(x), dtype=np.float64), *knots,
+                              temp, False)
                 x -= (temp[:, None] - np.float32(self.temp_ref_c)) * b
             x /= gain
 
