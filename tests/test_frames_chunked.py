@@ -158,3 +158,26 @@ def test_an_estimated_mount_without_a_gyroscope_in_chunks(retaped, tmp_path):
     assert whole[1].method == "estimated from the stretch"
     assert abs(chunked[1].info["still_periods"] - whole[1].info["still_periods"]) <= 1
     assert angle_deg(chunked[1].q_mount, whole[1].q_mount) < 0.01
+
+
+@pytest.mark.parametrize("off_h", [1.0, -1.0])
+def test_a_clock_off_by_an_hour_in_chunks_finds_the_same_calibration(tmp_path, off_h):
+    """The first bed calibration searched an hour after the registered end of surgery, or
+    before it (first_bed_calibration's wider searches): the same window and mount."""
+    from eits.frames import FrameParams, first_bed_calibration
+    from eits.simulate import PatientParams
+
+    p = PatientParams(duration_h=2.0, start="2026-03-29 01:30:00", pre_surgery_h=1.5,
+                      surgery_min=40.0, removal_h=2.0, fs_hz=50.0)  # tests/test_frames_clock
+    write_simulation(simulate_patient(p, ERR, seed=4), tmp_path / "p.cwa")
+    rec = read_cwa(tmp_path / "p.cwa")
+    registered_s = 1.5 * 3600.0 + off_h * 3600.0  # the ward's time, an hour off
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        q, info = first_bed_calibration(rec, FrameParams(), RemountParams(), registered_s)
+        q_c, info_c = first_bed_calibration(_disk(tmp_path, rec, 47.0), FrameParams(),
+                                            RemountParams(), registered_s)
+    assert abs(info["still_window_s"][0] - 1.5 * 3600.0) < 120.0  # the real calibration
+    assert "clock_check" in info
+    np.testing.assert_array_equal(q_c, q)
+    assert info_c == info
