@@ -27,6 +27,13 @@ certain); :func:`to_head_frame_stretches` rotates each stretch with its own moun
 a bed calibration defines supine: a head lying a few degrees off supine in it tilts every
 posture of its stretch by that much (no calibration can see it).
 
+A recording in chunks (:class:`eits.chunks.Chunks`, e.g. on disk) is read as the searches
+need it: the times by binary search, each searched stretch (the ``search_s`` after the end
+of surgery, a still window, a nod, a re-taping's search) by ``select``, a stretch whose
+mount is estimated a chunk at a time; the head frame rotates each chunk's rows in place.
+A :class:`~eits.io.Recording` is one chunk of its whole arrays: the same code, the same
+values.
+
 Size: the bed calibration and the per-taping mounts use the same still-window and nod
 analysis; a re-taped mount is a bed calibration found later.
 """

@@ -67,7 +67,10 @@ recording (FL2, including the temperature terms); :meth:`FreeLivingFit.calibrati
 calibration does have accelerometer values, :func:`compare_with` says where the recording's
 fit disagrees with them by more than their spreads. :func:`calibrate_from_recording` is the
 pipeline's use of all this in one call (fit and apply when the cube gave no accelerometer
-values, warn when refused; else compare and warn).
+values, warn when refused; else compare and warn). Each takes a recording in chunks
+(:class:`eits.chunks.Chunks`) as well: the windows' statistics over chunks whose edges are
+windows' edges (:func:`window_sweep`: the whole run's windows), the correction per chunk in
+place, its temperature from the whole blocks table.
 
 Measured (``tests/test_freeliving.py``, ``benchmarks/bench_clinical.py``): on a simulated 1-2 h
 bench recording held in random orientations the offsets come within 0.02 mg of the truth and
