@@ -90,6 +90,9 @@ def test_p01_mounts_and_head_frame_in_chunks_equal_the_whole(p01, tmp_path, chun
     assert disk.meta.history[-1] == head.history[-1] == "head frame"
     with pytest.raises(ValueError, match="in place"):
         to_head_frame(disk, q, inplace=False)
+    one = _disk(tmp_path / "one", p01, chunk_s)
+    to_head_frame(one, q, inplace=True)
+    np.testing.assert_array_equal(one.meta.gyr_dps, to_head_frame(p01, q).gyr_dps)
 
 
 @pytest.mark.parametrize("chunk_s", CHUNK_S)
