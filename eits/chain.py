@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from eits import drift
+from eits.chunks import Chunks
 from eits.io import Recording
 from eits.ondisk import NpyFile, chunk_bounds
 from eits.orientation.offline import turn_heading
@@ -84,9 +85,10 @@ def reference_heading(q, window: tuple[int, int] | None, chunk_samples: int | No
     return q
 
 
-def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None = None, *,
-           model: str | None = None, inplace: bool = False, keep_bias: bool = False,
-           fit_on: Recording | None = None,
+def orient(rec: Recording | Chunks, periods: pd.DataFrame,
+           params: PipelineParams | None = None, *, model: str | None = None,
+           inplace: bool = False, keep_bias: bool = False,
+           fit_on: Recording | Chunks | None = None,
            heading_window: tuple[int, int] | None = None,
            fits: pd.DataFrame | None = None, out: NpyFile | None = None) -> Oriented:
     """Fit the bias ``model`` (default ``params.drift_model``) on ``periods``, correct the
@@ -94,16 +96,19 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
 
     Parameters
     ----------
-    rec : Recording
-        Calibrated recording (head frame for patients, sensor frame for the bench).
+    rec : Recording or Chunks
+        Calibrated recording (head frame for patients, sensor frame for the bench). A
+        :class:`~eits.chunks.Chunks` (an ``OnDisk`` recording, say) is oriented into
+        ``out``, a chunk at a time.
     periods : DataFrame
         The still periods, as :func:`eits.stationary.detect` returns them (or a reviewed
         file): the drift model takes them as given.
     inplace : bool
-        Correct ``rec.gyr_dps`` in place (saves a copy of the 24 h rate).
+        Correct ``rec.gyr_dps`` in place (saves a copy of the 24 h rate; a Chunks: its
+        writable chunks).
     keep_bias : bool
-        Also return the bias series (not with ``inplace``).
-    fit_on : Recording, optional
+        Also return the bias series (not with ``inplace`` or ``out``).
+    fit_on : Recording or Chunks, optional
         Fit the model on this recording (``rec`` is then its first part: the bench's
         out-of-sample scoring orients only up to the fold's last period).
     heading_window : (start, stop) sample indices, optional
@@ -113,19 +118,30 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
         :func:`eits.drift.period_fits` of ``periods`` (on ``fit_on`` if given), when
         several models are fitted on the same periods.
     out : NpyFile, optional
-        With ``inplace``: estimate the orientation into this ``.npy`` file of shape
-        ``(N, 4)``, chunk by chunk (``params.chunk``, the offline estimator), instead of
-        into memory; ``Oriented.q`` is then ``out``.
+        Estimate the orientation into this ``.npy`` file of shape ``(N, 4)``, chunk by
+        chunk (``params.chunk``, else the Chunks' own chunk size; the offline estimator),
+        instead of into memory; ``Oriented.q`` is then ``out``. Without ``inplace`` the
+        estimator's reads are drift-corrected on the fly
+        (:func:`eits.drift.corrected_read`): no corrected copy of the rate exists and the
+        source stays uncorrected. Needed for a Chunks.
     """
     p = params or PipelineParams()
     m = drift.fit(model or p.drift_model, rec if fit_on is None else fit_on, periods, p.drift,
                   fits=fits)
-    if out is not None and not inplace:
-        raise ValueError("orient: an orientation on disk (out) is made only inplace")
+    if isinstance(rec, Chunks) and out is None:
+        raise ValueError("orient: a recording in chunks is oriented into a file: give out "
+                         "(an NpyFile of shape (N, 4))")
+    if out is not None:
+        if keep_bias:
+            raise ValueError("orient: no bias series (keep_bias) with the orientation on "
+                             "disk (out)")
+        src = drift.as_chunks(rec)
+        if inplace:
+            drift.correct(rec, m, inplace=True)
+        read = src.read if inplace else drift.corrected_read(src, m)
+        return Oriented(q=_orient_chunked(src, read, p, out, heading_window), model=m)
     if inplace:
         drift.correct(rec, m, inplace=True)
-        if out is not None:
-            return Oriented(q=_orient_chunked(rec, p, out, heading_window), model=m)
         q = orientation(rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p)
         return Oriented(q=reference_heading(q, heading_window), model=m)
     if not keep_bias and drift.is_zero(m):  # nothing to subtract: orient the rate as it is
@@ -137,21 +153,19 @@ def orient(rec: Recording, periods: pd.DataFrame, params: PipelineParams | None 
     return Oriented(q=q, model=m, gyr_dps=gyr, bias_dps=bias)
 
 
-def _orient_chunked(rec: Recording, p: PipelineParams, out: NpyFile,
+def _orient_chunked(src: Chunks, read, p: PipelineParams, out: NpyFile,
                     heading_window: tuple[int, int] | None) -> NpyFile:
-    """The offline orientation of ``rec`` into ``out``, ``p.chunk`` at a time, referenced
-    to ``heading_window`` (the same quaternions as :func:`orientation` and
-    :func:`reference_heading` in memory)."""
+    """The offline orientation of ``src`` (its samples by ``read(k0, k1)``) into ``out``,
+    ``p.chunk`` (else ``src.chunk_samples``) at a time, referenced to ``heading_window``
+    (the same quaternions as :func:`orientation` and :func:`reference_heading` in memory)."""
     from eits.orientation.offline import offline_chunked
 
     if p.orientation != "offline":
         raise ValueError(f"the orientation runs in chunks only with the offline estimator, "
                          f"not {p.orientation}")
-    n = rec.n_samples
+    n = src.n_samples
     if out.shape != (n, 4):
         raise ValueError(f"{out.path}: shape {out.shape}, expected ({n}, 4)")
-    chunk = p.chunk.samples(rec.fs_hz)
-    acc, gyr, t = rec.acc_g, rec.gyr_dps, rec.t_s
-    offline_chunked(lambda k0, k1: (acc[k0:k1], gyr[k0:k1], t[k0:k1]), n, out, rec.segments,
-                    p.offline, chunk_samples=chunk)
+    chunk = p.chunk.samples(src.fs_hz) or src.chunk_samples
+    offline_chunked(read, n, out, src.meta.segments, p.offline, chunk_samples=chunk)
     return reference_heading(out, heading_window, chunk)

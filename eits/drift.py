@@ -54,6 +54,7 @@ from eits._numeric import (
     subtract_bias,
     subtract_temp_bias,
 )
+from eits.chunks import Chunks, InMemory
 from eits.io import Recording
 from eits.stationary import block_mean_temp, temperature_slope_gls
 
@@ -116,16 +117,46 @@ def _warn(model_warnings: list, msg: str) -> None:
     warnings.warn(msg, DriftWarning, stacklevel=3)
 
 
-def _period_fits(rec: Recording, periods: pd.DataFrame, smooth_s: float) -> pd.DataFrame:
-    """Least-squares line per period and axis (thesis eqs. 2-4), t in s from recording start."""
+def as_chunks(src: Recording | Chunks) -> Chunks:
+    """``src`` as a :class:`~eits.chunks.Chunks`: a Recording as one chunk (the whole, as
+    views), so a step has one code path for both."""
+    return src if isinstance(src, Chunks) else InMemory(src, max(src.n_samples, 1))
+
+
+def _period_groups(start: np.ndarray, stop: np.ndarray, span: int):
+    """Consecutive periods in groups whose samples ``[min start, max stop)`` span at most
+    ``span`` (a longer period alone): ``(g0, g1, i0, i1)``, periods ``i0:i1`` read as one
+    range ``g0:g1``."""
+    i0 = 0
+    while i0 < len(start):
+        g0, g1, i1 = int(start[i0]), int(stop[i0]), i0 + 1
+        while i1 < len(start) and max(g1, stop[i1]) - min(g0, start[i1]) <= span:
+            g0, g1, i1 = min(g0, int(start[i1])), max(g1, int(stop[i1])), i1 + 1
+        yield g0, max(g1, g0), i0, i1
+        i0 = i1
+
+
+def _period_fits(src: Recording | Chunks, periods: pd.DataFrame,
+                 smooth_s: float) -> pd.DataFrame:
+    """Least-squares line per period and axis (thesis eqs. 2-4), t in s from recording start.
+
+    The periods are read a group of at most a chunk's samples at a time (``src.select``):
+    each line sums its own period's samples, so the rows do not depend on the grouping."""
+    src = as_chunks(src)
     start = periods["start"].to_numpy(np.int64)
     stop = periods["stop"].to_numpy(np.int64)
-    t = SinceStart(rec.t_s)
-    # the periods in two halves on two cores (each period's line on its own)
-    halves = run_halves(lambda a, b: segment_lines(rec.t_s, t.t0_s, rec.gyr_dps, start[a:b],
-                                                   stop[a:b]), len(start))
-    alpha, beta, mean = (np.concatenate([h[i] for h in halves]) for i in range(3))
-    temp = block_mean_temp(rec, start, stop, smooth_s)
+    t = SinceStart(src.meta.t_s)
+    alpha, beta, mean = (np.zeros((len(start), 3)) for _ in range(3))
+    for g0, g1, i0, i1 in _period_groups(start, stop, src.chunk_samples):
+        r = src.select(g0, g1)
+        s0, s1 = start[i0:i1] - g0, stop[i0:i1] - g0
+        # the periods in two halves on two cores (each period's line on its own)
+        halves = run_halves(lambda a, b, r=r, s0=s0, s1=s1: segment_lines(
+            r.t_s, t.t0_s, r.gyr_dps, s0[a:b], s1[a:b]), i1 - i0)
+        for i, out in enumerate((alpha, beta, mean)):
+            out[i0:i1] = np.concatenate([h[i] for h in halves])
+        del r
+    temp = block_mean_temp(src.meta, start, stop, smooth_s)
     cols = {"start": start, "stop": stop, "t_start_s": t[start], "t_end_s": t[stop - 1]}
     for i, ax in enumerate("xyz"):
         cols[f"alpha_{ax}"] = alpha[:, i]
@@ -145,19 +176,20 @@ def _slope_gls(table: pd.DataFrame) -> np.ndarray:
                                  table[["bias_x", "bias_y", "bias_z"]].to_numpy(), mid)
 
 
-def period_fits(recording: Recording, periods: pd.DataFrame,
+def period_fits(recording: Recording | Chunks, periods: pd.DataFrame,
                 params: DriftParams | None = None) -> pd.DataFrame:
     """The line of each still period and axis (thesis eqs. 2-4) with its mean bias and
     temperature: the table every model of :func:`fit` starts from. Each period's row
     depends on that period alone, so the rows of a subset of the periods are the subset
-    of the rows (the bench's out-of-sample folds take them so)."""
+    of the rows (the bench's out-of-sample folds take them so). A :class:`Chunks` is read
+    a few periods at a time (the same rows)."""
     p = params or DriftParams()
-    return _period_fits(recording, periods, p.temp_smooth_s) if len(periods) else \
+    return _period_fits(as_chunks(recording), periods, p.temp_smooth_s) if len(periods) else \
         pd.DataFrame({c: pd.Series(dtype=np.int64 if c in ("start", "stop") else np.float64)
                       for c in FIT_COLUMNS})
 
 
-def fit(name: str, recording: Recording, periods: pd.DataFrame,
+def fit(name: str, recording: Recording | Chunks, periods: pd.DataFrame,
         params: DriftParams | None = None, *, nmni: bool = False,
         fits: pd.DataFrame | None = None) -> DriftModel:
     """Fit the bias model ``name`` (one of :data:`MODELS`) on the still ``periods``.
@@ -177,7 +209,8 @@ def fit(name: str, recording: Recording, periods: pd.DataFrame,
                    (name == "temperature" and nmni))
     if name == "none":
         return m
-    src = recording.source or "recording"
+    src = (recording.meta if isinstance(recording, Chunks) else recording).source or \
+        "recording"
     if table.empty:
         _warn(m.warnings, f"{src}: {name}: no still period; falling back to no drift "
                           "correction")
@@ -264,26 +297,52 @@ def _bias_terms(recording: Recording, model: DriftModel) -> dict:
     return out
 
 
-def bias_series(recording: Recording, model: DriftModel, step: int = 1) -> np.ndarray:
+def _no_bias(model: DriftModel) -> bool:
+    """Whether :func:`bias_series` of the model is zero everywhere."""
+    return model.name.startswith("none") or bool(model.coef.get("fallback_none")) or \
+        model.table.empty
+
+
+def bias_series(recording: Recording | Chunks, model: DriftModel, step: int = 1) -> np.ndarray:
     """The model's bias per sample (deg/s, float32, shape (N, 3)); with ``step`` only every
     ``step``-th sample (a figure's series: exactly ``bias_series(...)[::step]``, without the
-    24 h series)."""
-    n = recording.n_samples
-    idx = None if step == 1 else np.arange(0, n, int(step))
-    m = n if idx is None else len(idx)
-    tab = model.table
-    name = model.name
-    if name.startswith("none") or model.coef.get("fallback_none") or tab.empty:
+    24 h series). A :class:`Chunks` is swept a chunk at a time (chunks aligned to
+    ``step``): each sample's bias depends on its index and time alone, and the whole
+    recording's tables (time of sample 0, the blocks' temperature) give it, so the rows
+    are the whole recording's."""
+    src = as_chunks(recording)
+    step = int(step)
+    n = src.n_samples
+    m = -(-n // step)
+    if _no_bias(model):
         return np.zeros((m, 3), dtype=np.float32)
-    t = recording.t_s if idx is None else recording.t_s[idx]  # knot times are shifted to it
-    t0 = float(recording.t_s[0])  # (no 24 h copy of relative times)
+    out = None
+    for k0, c in src.chunks(align=step):
+        part = _bias_rows(src.meta, model, k0, k0 + c.n_samples,
+                          np.ascontiguousarray(c.t_s[::step]), step)
+        if out is None and len(part) == m:  # one chunk: the whole series
+            return part
+        out = np.empty((m, 3), dtype=np.float32) if out is None else out
+        out[k0 // step: k0 // step + len(part)] = part
+    return np.zeros((m, 3), dtype=np.float32) if out is None else out
+
+
+def _bias_rows(rec: Recording, model: DriftModel, k0: int, k1: int, t: np.ndarray,
+               step: int = 1) -> np.ndarray:
+    """:func:`bias_series` of every ``step``-th sample of ``k0:k1`` (``t``: their times;
+    ``rec``: the whole recording, for its tables)."""
+    n = rec.n_samples
+    idx = None if (k0 == 0 and k1 == n and step == 1) else np.arange(k0, k1, step)
+    m = len(t)
+    name = model.name
+    t0 = float(rec.t_s[0])  # (no 24 h copy of relative times)
     if name.startswith("temperature"):  # c0 + c1 (T - T0) [+ residual interpolated]
         out = np.empty((m, 3), dtype=np.float32)
-        temp = recording.temp_c(model.coef.get("temp_smooth_s", 0.0), at=idx)
-        linear_temp_bias(out, temp, t, *_temp_terms(recording, model))
+        temp = rec.temp_c(model.coef.get("temp_smooth_s", 0.0), at=idx)
+        linear_temp_bias(out, temp, t, *_temp_terms(rec, model))
         return out
-    b = _bias_terms(recording, model)
-    if b["kt"] is not None:
+    b = _bias_terms(rec, model)
+    if b["kt"] is not None:  # knot times are on the device clock, as t
         out = np.empty((m, 3), dtype=np.float32)
         interp_sorted_columns(t, b["kt"], np.ascontiguousarray(b["kv"].T), out)
     else:
@@ -296,33 +355,101 @@ def bias_series(recording: Recording, model: DriftModel, step: int = 1) -> np.nd
     return out
 
 
-def _subtract(src: np.ndarray, out: np.ndarray, recording: Recording,
-              model: DriftModel) -> bool:
-    """``out = src - bias_series(recording, model)`` for a model without temperature in
-    one compiled pass (:func:`eits._numeric.subtract_bias`, two halves on two cores), the
-    float32 values numpy gives, without the 24 h bias series and the subtraction's second
-    pass. False (nothing done) when its periods are not sorted and apart, where
-    :func:`bias_series` overwrites one period's line with the next."""
-    b = _bias_terms(recording, model)
-    start, stop = b["start"], b["stop"]
-    if np.any(stop < start) or np.any(start[1:] < stop[:-1]):
-        return False
-    n = recording.n_samples
-    empty = np.zeros((0, 3))
-    edges = (np.zeros(0, np.int64) if b["edges"] is None
-             else np.clip(np.asarray(b["edges"], np.int64), 0, n))
-    if np.any(np.diff(edges) < 0):
-        return False
-    vals = (np.zeros((1, 3), np.float32) if b["values"] is None
-            else np.ascontiguousarray(b["values"], np.float32))
-    kt = np.zeros(0) if b["kt"] is None else b["kt"]
-    kv_t = empty.T if b["kv"] is None else np.ascontiguousarray(b["kv"].T)
-    lines = b["lines"]
-    args = (src, out, recording.t_s, float(recording.t_s[0]), edges, vals, kt, kv_t,
-            start, stop, np.ascontiguousarray(b["alpha"] if lines else empty, np.float64),
-            np.ascontiguousarray(b["beta"] if lines else empty, np.float64))
-    run_halves(lambda i0, i1: subtract_bias(*args, i0, i1), n)
-    return True
+class Correction:
+    """``gyr - bias`` of a fitted model for any rows of a recording: what :func:`correct`
+    subtracts, prepared once from the whole recording's tables (the time of sample 0, the
+    blocks' smoothed temperature, the periods, segments and knots), so each chunk of rows
+    is corrected on its own with the whole run's float32 values: each sample's bias
+    depends on its own index and time only, and the compiled passes
+    (:func:`eits._numeric.subtract_bias`, :func:`~eits._numeric.subtract_temp_bias`) take
+    a chunk's rows with the tables' sample indices shifted to them (exact: integers and
+    half-integers in float64).
+
+    Parameters
+    ----------
+    recording : Recording
+        The whole recording (a :class:`Chunks`'s ``meta``: only its tables, ``t_s[0]`` and
+        ``n_samples`` are read).
+    """
+
+    def __init__(self, recording: Recording, model: DriftModel):
+        self.rec, self.model = recording, model
+        tab = model.table
+        self.kind = "none"
+        if model.name in ("temperature", "temperature_interp") and not tab.empty:
+            # one pass, no 24 h bias series (the values of bias_series)
+            self.kind = "temperature"
+            self.mid = np.asarray(recording.block_mid(), np.float64)
+            self.temp = recording.block_temp_c(model.coef.get("temp_smooth_s", 0.0))
+            self.terms = _temp_terms(recording, model)
+        elif not (is_zero(model) or tab.empty):
+            self.kind = "kernel" if self._plan() else "series"
+
+    def _plan(self) -> bool:
+        """The arguments of :func:`eits._numeric.subtract_bias` (a model without
+        temperature); False when its periods are not sorted and apart, where
+        :func:`bias_series` overwrites one period's line with the next."""
+        b = _bias_terms(self.rec, self.model)
+        start, stop = b["start"], b["stop"]
+        if np.any(stop < start) or np.any(start[1:] < stop[:-1]):
+            return False
+        edges = np.zeros(0, np.int64) if b["edges"] is None else np.asarray(b["edges"],
+                                                                            np.int64)
+        if np.any(np.diff(np.clip(edges, 0, self.rec.n_samples)) < 0):
+            return False
+        empty = np.zeros((0, 3))
+        lines = b["lines"]
+        self.edges, self.start, self.stop = edges, start, stop
+        self.args = (
+            np.zeros((1, 3), np.float32) if b["values"] is None
+            else np.ascontiguousarray(b["values"], np.float32),
+            np.zeros(0) if b["kt"] is None else b["kt"],
+            empty.T if b["kv"] is None else np.ascontiguousarray(b["kv"].T))
+        self.lines = (np.ascontiguousarray(b["alpha"] if lines else empty, np.float64),
+                      np.ascontiguousarray(b["beta"] if lines else empty, np.float64))
+        return True
+
+    def rows(self, k0: int, gyr: np.ndarray, t_s: np.ndarray,
+             out: np.ndarray | None = None) -> np.ndarray:
+        """The corrected rate of samples ``k0:k0 + len(gyr)`` (``gyr`` float32 (m, 3),
+        ``t_s`` their times) into ``out`` (new if None; may be ``gyr``: in place), in one
+        compiled pass (two halves on two cores); NMNI zeros inside the still periods."""
+        gyr = np.asarray(gyr)
+        t = np.asarray(t_s)
+        m = len(gyr)
+        out = np.empty_like(gyr) if out is None else np.asarray(out)
+        if self.kind == "temperature":
+            if out is not gyr:
+                out[...] = gyr
+            # the blocks around the rows (the interpolation's brackets: the same values)
+            j0 = max(int(np.searchsorted(self.mid, k0, "left")) - 1, 0)
+            j1 = min(int(np.searchsorted(self.mid, k0 + m - 1, "right")) + 1, len(self.mid))
+            args = (out, self.mid[j0:j1] - k0, self.temp[j0:j1], t, *self.terms)
+            run_halves(lambda i0, i1: subtract_temp_bias(*args, i0, i1), m)
+        elif self.kind == "kernel":
+            args = (gyr, out, t, float(self.rec.t_s[0]), np.clip(self.edges - k0, 0, m),
+                    *self.args, self.start - k0, self.stop - k0, *self.lines)
+            run_halves(lambda i0, i1: subtract_bias(*args, i0, i1), m)
+        elif self.kind == "series":
+            np.subtract(gyr, _bias_rows(self.rec, self.model, k0, k0 + m, t), out=out)
+        elif out is not gyr:
+            out[...] = gyr
+        _zero_periods(out, self.model, k0)
+        return out
+
+
+def corrected_read(src: Chunks, model: DriftModel):
+    """The estimator's ``read(k0, k1) -> (acc_g, gyr_dps, t_s)`` (:meth:`Chunks.read`)
+    with the rate drift-corrected on the fly (:class:`Correction`): no corrected copy of
+    the whole rate, and the source stays as it is."""
+    corr = Correction(src.meta, model)
+    copies = not isinstance(src, InMemory)  # (select copies an OnDisk's rows: correct them)
+
+    def read(k0: int, k1: int):
+        r = src.select(k0, k1)
+        return r.acc_g, corr.rows(k0, r.gyr_dps, r.t_s, r.gyr_dps if copies else None), r.t_s
+
+    return read
 
 
 def _temp_terms(recording: Recording, model: DriftModel) -> tuple:
@@ -355,45 +482,49 @@ def apply(recording: Recording, model: DriftModel) -> tuple[np.ndarray, np.ndarr
     return gyr.astype(np.float32, copy=False), bias
 
 
-def corrected_rate(recording: Recording, model: DriftModel) -> np.ndarray:
-    """``gyr - bias`` (float32 (N, 3)) as :func:`apply` gives it, without keeping the bias
-    series: one compiled pass from the rate into a new array (the temperature models: a
-    copy corrected in place, :func:`correct`); the same float32 values."""
-    if not model.name.startswith("temperature") and not is_zero(model) \
-            and not model.table.empty:
-        gyr = np.empty_like(recording.gyr_dps)
-        if _subtract(recording.gyr_dps, gyr, recording, model):
-            _zero_periods(gyr, model)
-            return gyr
-    gyr = recording.gyr_dps.copy()
-    correct(recording.replace(gyr_dps=gyr), model, inplace=True)
-    return gyr
+def corrected_rate(recording: Recording | Chunks, model: DriftModel, start: int = 0,
+                   stop: int | None = None) -> np.ndarray:
+    """``gyr - bias`` (float32) of samples ``start:stop`` (default all) as :func:`apply`
+    gives it, without the bias series: one compiled pass (:class:`Correction`) into a new
+    array; the same float32 values."""
+    src = as_chunks(recording)
+    return corrected_read(src, model)(start, src.n_samples if stop is None else stop)[1]
 
 
-def _zero_periods(gyr: np.ndarray, model: DriftModel) -> None:
-    """NMNI: the rate is zero inside the still periods (no motion, no integration)."""
+def _zero_periods(gyr: np.ndarray, model: DriftModel, k0: int = 0) -> None:
+    """NMNI: the rate is zero inside the still periods (no motion, no integration); ``gyr``
+    holds the samples from ``k0``."""
     if model.zero_in_periods and not model.table.empty:
         for s0, s1 in zip(model.table["start"], model.table["stop"], strict=True):
-            gyr[int(s0) : int(s1)] = 0.0
+            a, b = max(int(s0) - k0, 0), min(int(s1) - k0, len(gyr))
+            if b > a:
+                gyr[a:b] = 0.0
 
 
-def correct(recording: Recording, model: DriftModel, *, inplace: bool = False) -> Recording:
+def correct(recording: Recording | Chunks, model: DriftModel, *,
+            inplace: bool = False) -> Recording | Chunks:
     """The recording with its gyroscope drift-corrected (history records the model).
 
-    With ``inplace`` the gyroscope array is overwritten (one copy of 24 h in memory).
+    With ``inplace`` the gyroscope array is overwritten (one copy of 24 h in memory); a
+    :class:`Chunks` is corrected only so, chunk by chunk (its writable chunks), and is
+    returned.
     """
+    history = (f"drift: {model.name}",)
+    if isinstance(recording, Chunks):
+        if not inplace:
+            raise ValueError("drift.correct: a Chunks is corrected in place only "
+                             "(inplace=True), or on the fly by corrected_read")
+        corr = Correction(recording.meta, model)
+        for k0, c in recording.chunks(writable=True):
+            corr.rows(k0, c.gyr_dps, c.t_s, out=c.gyr_dps)
+        if hasattr(recording, "replace_header"):
+            recording.replace_header(history=recording.meta.history + history)
+        else:
+            recording.meta = recording.meta.replace(history=recording.meta.history + history)
+        return recording
     if not inplace:
         gyr, _ = apply(recording, model)
     else:
-        gyr = recording.gyr_dps
-        if model.name in ("temperature", "temperature_interp") and not model.table.empty:
-            # one pass, no 24 h bias series (the same float32 values as bias_series), its
-            # two halves on two cores
-            args = (gyr, recording.block_mid(),
-                    recording.block_temp_c(model.coef.get("temp_smooth_s", 0.0)),
-                    recording.t_s, *_temp_terms(recording, model))
-            run_halves(lambda i0, i1: subtract_temp_bias(*args, i0, i1), len(gyr))
-        elif is_zero(model) or model.table.empty or not _subtract(gyr, gyr, recording, model):
-            gyr -= bias_series(recording, model)
-        _zero_periods(gyr, model)
-    return recording.replace(gyr_dps=gyr, history=recording.history + (f"drift: {model.name}",))
+        gyr = Correction(recording, model).rows(0, recording.gyr_dps, recording.t_s,
+                                                out=recording.gyr_dps)
+    return recording.replace(gyr_dps=gyr, history=recording.history + history)

@@ -262,3 +262,83 @@ def test_bias_series_of_a_recording_cut_short_is_the_full_series_cut(name):
     expected = head.gyr_dps - drift.bias_series(rec, model)[:cut]
     drift._zero_periods(expected, model)  # (NMNI)
     assert np.array_equal(drift.corrected_rate(head, model), expected)
+
+
+def _chunked(rec, chunk_samples, tmp_path=None):
+    from eits.chunks import InMemory, OnDisk
+
+    return InMemory(rec, chunk_samples) if tmp_path is None else \
+        OnDisk.from_recording(tmp_path / f"c{chunk_samples}", rec, chunk_samples)
+
+
+@pytest.mark.parametrize("name", drift.MODELS)
+@pytest.mark.parametrize("chunk", [333, 1000])  # edges inside blocks (40) and periods (3000)
+def test_chunked_correction_is_the_whole_to_the_last_bit(name, chunk):
+    """On a Chunks each chunk is corrected with the whole recording's tables (time of
+    sample 0, the blocks' smoothed temperature, the periods and knots): the same float32
+    rate and bias series as the whole recording, in one chunk or many."""
+    slope = np.array([0.03, -0.02, 0.05])
+    temps = np.linspace(22, 34, 9)
+    bias = [0.1 + slope * (tc - 22) for tc in temps]
+    rec, periods, _ = synthetic(bias, [k % 2 == 0 for k in range(9)], temp=[21.3, 34.7])
+    src = _chunked(rec, chunk)
+    fits = drift.period_fits(rec, periods)
+    pd.testing.assert_frame_equal(drift.period_fits(src, periods), fits)
+    model = drift.fit(name, rec, periods, fits=fits)
+    expected, full = drift.apply(rec, model)
+    assert np.array_equal(drift.corrected_rate(src, model), expected)
+    assert np.array_equal(drift.corrected_rate(src, model, 1234, 5678), expected[1234:5678])
+    assert np.array_equal(drift.bias_series(src, model), full)
+    assert np.array_equal(drift.bias_series(src, model, step=7), full[::7])
+    acc, gyr, t = drift.corrected_read(src, model)(4000, 9001)
+    assert np.array_equal(gyr, expected[4000:9001]) and np.array_equal(t, rec.t_s[4000:9001])
+    # in place, chunk by chunk (writable chunks of a copy)
+    copy = _chunked(rec.replace(gyr_dps=rec.gyr_dps.copy()), chunk)
+    drift.correct(copy, model, inplace=True)
+    assert np.array_equal(copy.meta.gyr_dps, expected)
+    assert copy.meta.history[-1] == f"drift: {model.name}"
+    with pytest.raises(ValueError, match="in place only"):
+        drift.correct(src, model)
+
+
+def test_chunked_overlapping_periods_take_the_series_as_the_whole():
+    """Periods that overlap (a reviewed file) take the bias series, where one period's line
+    overwrites the other's; chunked the same (the interpolated model: the thesis rule's
+    segments cannot be made of unsorted edges, whole or chunked)."""
+    rec, periods, m = synthetic(B, STILL)
+    periods = detect_like(rec, pd.DataFrame({"start": [0, m // 2, 4 * m],
+                                             "stop": [m, 3 * m // 2, 5 * m]}))
+    model = drift.fit("linear_interp", rec, periods)
+    assert drift.Correction(rec, model).kind == "series"
+    expected, _ = drift.apply(rec, model)
+    assert np.array_equal(drift.corrected_rate(_chunked(rec, 777), model), expected)
+
+
+@pytest.fixture(scope="module")
+def p01(project):
+    from eits.pipeline import process
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = process("p01", keep_arrays=True, cache=False, progress=False)
+    return res.recording.replace(gyr_dps=res.gyr_uncorrected), res.periods
+
+
+@pytest.mark.parametrize("chunk_s", [47, 900])
+def test_chunked_on_disk_drift_equals_the_whole_on_the_test_patient(p01, tmp_path, chunk_s):
+    """The 1 h test patient's head-frame rate on disk in chunks of 47 s and 15 min: every
+    model's period fits, bias series and corrected rate are the whole recording's, and
+    the file is left uncorrected."""
+    rec, periods = p01
+    src = _chunked(rec, int(chunk_s * rec.fs_hz), tmp_path)
+    fits = drift.period_fits(rec, periods)
+    pd.testing.assert_frame_equal(drift.period_fits(src, periods), fits)
+    for name in drift.MODELS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", drift.DriftWarning)
+            model = drift.fit(name, src, periods, fits=fits)
+        assert np.array_equal(drift.corrected_rate(src, model),
+                              drift.corrected_rate(rec, model)), name
+        assert np.array_equal(drift.bias_series(src, model, step=2000),
+                              drift.bias_series(rec, model, step=2000)), name
+    assert np.array_equal(np.load(src.files["gyr_dps"].path), rec.gyr_dps)
