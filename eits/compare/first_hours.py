@@ -12,7 +12,14 @@ import pandas as pd
 
 from eits import chain, drift, fsutil
 from eits._numeric import matmul3_add_inplace
-from eits.compare.versions import _heading_window, _versions, _with_arrays
+from eits.compare.versions import (
+    _base,
+    _chunk_samples,
+    _heading_window,
+    _Scratch,
+    _versions,
+    _with_arrays,
+)
 from eits.epochs import epoch_table
 from eits.pipeline import Processed
 
@@ -41,18 +48,22 @@ def first_hours_sectors(processed: Processed, *, hours: float | None = None) -> 
         return pd.read_parquet(path)  # as written (an edited file is computed again)
     processed = _with_arrays(processed)
     p = processed.run_params
-    base = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
+    src = _base(processed)
+    chunk = _chunk_samples(processed, src)
     window = _heading_window(processed)
     epochs = {}
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _Scratch(processed, src) as scratch:
         warnings.simplefilter("ignore", drift.DriftWarning)
         for label, model in _versions(p).items():
             if model == p.drift_model and processed.q_head is not None:
                 epochs[label] = processed.epochs
-            elif model is not None:
-                q = chain.orient(base, processed.periods, p, model=model,
-                                 heading_window=window).q
-                epochs[label] = epoch_table(processed.recording, q, p.epoch_s)
+            elif model is not None:  # (the whole recording in memory, or to a file)
+                q = chain.orient(src if scratch.on_disk else src.meta, processed.periods, p,
+                                 model=model, heading_window=window,
+                                 out=scratch.new(model, np.float32) if scratch.on_disk
+                                 else None).q
+                epochs[label] = epoch_table(src.meta, q, p.epoch_s, chunk_samples=chunk)
+                scratch.done(q)
     return _first_hours_cached(processed, epochs, hours)
 
 
@@ -63,7 +74,7 @@ def _first_hours_path(processed: Processed, hours: float) -> Path | None:
 
 def _window_samples(processed: Processed, hours: float) -> tuple[int, int]:
     """Sample range of the first ``hours`` after the end of surgery."""
-    t = processed.recording.t_s
+    t = _base(processed).meta.t_s
     t0 = (pd.Timestamp(processed.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
     s0, s1 = np.searchsorted(t, [t0, t0 + hours * 3600])
     return int(s0), max(int(s1), 1)
@@ -77,11 +88,12 @@ def _raw_head(processed: Processed, stop: int):
     calibration does not carry, stay applied (below 1 mg over the demo's temperatures)."""
     from scipy.spatial.transform import Rotation
 
-    rec = processed.recording.select(0, stop)
+    src = _base(processed)
+    rec = src.select(0, stop)  # (the first hours: a bounded stretch)
     cal = processed.calibration
     acc = rec.acc_g.copy()
-    gyr = processed.gyr_uncorrected[:stop].copy()
-    t = rec.t_s - processed.recording.t_s[0]
+    gyr = rec.gyr_dps.copy()
+    t = rec.t_s - src.meta.t_s[0]
     mounts = processed.alignment.get("mounts") or [
         {"start_s": 0.0, "q_mount": processed.alignment["q_mount"]}]
     cuts = [0] + [int(np.searchsorted(t, m["start_s"])) for m in mounts[1:]] + [stop]
@@ -117,7 +129,8 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None 
         return pd.read_parquet(path)  # as written (an edited file is computed again)
     p = processed.run_params
     s0, s1 = _window_samples(processed, hours)
-    t_start = processed.recording.t_s[min(s0, processed.recording.n_samples - 1)]
+    meta = _base(processed).meta
+    t_start = meta.t_s[min(s0, meta.n_samples - 1)]
     t_stop = t_start + hours * 3600
     cols = {}
     for label in _versions(p):

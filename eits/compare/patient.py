@@ -15,8 +15,16 @@ import numpy as np
 import pandas as pd
 
 from eits import chain, drift, fsutil
+from eits.chunks import chunk_ranges
 from eits.compare.first_hours import _first_hours_cached
-from eits.compare.versions import _heading_window, _versions, _with_arrays
+from eits.compare.versions import (
+    _base,
+    _chunk_samples,
+    _heading_window,
+    _Scratch,
+    _versions,
+    _with_arrays,
+)
 from eits.epochs import epoch_table, truth_epochs
 from eits.evaluation import (
     errors_against_truth,
@@ -24,6 +32,7 @@ from eits.evaluation import (
     sector_differences,
     truth_grid,
 )
+from eits.ondisk import NpyFile
 from eits.pipeline import Processed
 from eits.store import stage_key
 
@@ -33,14 +42,20 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
                    ) -> tuple[pd.DataFrame, dict, dict]:
     """Every bias model (and VQF / Fusion) on a processed patient's recording.
 
-    ``processed`` must come from ``process(..., keep_arrays=True)`` (the full-rate
-    head-frame recording and its rate before drift correction). Each model runs the chain
-    with the run's parameters (``processed.params``) on the periods the run used; the
-    run's own model is the run's own orientation (``processed.q_head``), not a second one.
+    ``processed`` must hold the full-rate head-frame recording and its rate before drift
+    correction: from ``process(..., keep_arrays=True)`` (whole, in memory), or the
+    chunked pipeline's (``recording`` an ``eits.chunks.OnDisk`` never drift-corrected,
+    ``q_head`` an ``eits.ondisk.NpyFile``), which is compared in bounded memory: each
+    orientation into a scratch file (deleted once scored), read a chunk at a time. Each
+    model runs the chain with the run's parameters (``processed.params``) on the periods
+    the run used; the run's own model is the run's own orientation (``processed.q_head``),
+    not a second one.
 
     The drift models run with the run's orientation estimator; the other estimator of the
-    toolkit (Madgwick, or the offline one) runs once on the run's drift-corrected rate
-    (``processed.recording``, which the pipeline corrected in place).
+    toolkit (Madgwick, or the offline one) runs once on the run's drift-corrected rate.
+    In chunks: VQF runs its causal filter chunk by chunk (its ``offline`` batch needs the
+    whole arrays: the table's label says which ran), Fusion likewise, and Madgwick, which
+    has no chunked form yet, is left out with a warning.
 
     Returns
     -------
@@ -59,44 +74,74 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
                     bias_step=bias_step, workers=workers)[:3]
 
 
+def _rows(q, every: int = 1, at: np.ndarray | None = None, chunk: int | None = None):
+    """Rows of an orientation (array or :class:`eits.ondisk.NpyFile`): every ``every``-th,
+    or those at the sorted indices ``at``; a file read a chunk (aligned to ``every``) at a
+    time."""
+    if not isinstance(q, NpyFile):
+        return q[::every] if at is None else q[at]
+    parts = []
+    for k0, k1 in chunk_ranges(len(q), chunk or len(q), align=every):
+        if at is None:
+            with q.window(k0, k1, writable=False) as w:
+                parts.append(np.array(w[::every]))
+            continue
+        i0, i1 = np.searchsorted(at, [k0, k1])
+        if i1 > i0:
+            with q.window(k0, k1, writable=False) as w:
+                parts.append(np.array(w[at[i0:i1] - k0]))
+    return np.concatenate(parts) if parts else np.zeros((0, 4), q.dtype)
+
+
 def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
              fusion: bool = False, bias_step: int = 2000, workers: int = 2,
              keep_epochs: tuple[str, ...] = ()):
     """:func:`compare_models`, plus the epoch tables of the models in ``keep_epochs`` and
     the still periods' fits every model started from (:func:`eits.drift.period_fits`)."""
-    from eits.orientation.adapters import fusion_orientation, vqf_orientation
+    src = _base(processed)
+    with _Scratch(processed, src) as scratch:
+        return _compare_in(processed, src, scratch, models, truth=truth, vqf=vqf,
+                           fusion=fusion, bias_step=bias_step, workers=workers,
+                           keep_epochs=keep_epochs)
 
-    rec = processed.recording
-    if rec is None or processed.gyr_uncorrected is None:
-        raise ValueError("compare_models needs process(..., keep_arrays=True)")
+
+def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, vqf,
+                fusion, bias_step, workers, keep_epochs):
+    from eits.orientation.adapters import _fs, fusion_chunked, vqf_chunked, vqf_orientation
+
     p = processed.run_params
+    meta = src.meta  # the whole recording (arrays: whole, or maps of the files)
+    chunk = _chunk_samples(processed, src)
     models = list(models or drift.MODELS)
-    base = rec.replace(gyr_dps=processed.gyr_uncorrected)
     n_ep = len(processed.epochs)
     window = _heading_window(processed)
     if truth is not None:
         from eits.posture import windows as posture_windows
 
-        tru_ep = truth_epochs(truth, rec.t_s[0], n_ep, p.epoch_s)
-        grid = truth_grid(rec.t_s, truth)  # once for every method
+        tru_ep = truth_epochs(truth, meta.t_s[0], n_ep, p.epoch_s)
+        k_truth, conj = truth_grid(meta.t_s, truth)  # once for every method
         ep = processed.posture()  # the report's own windows, from the end of surgery
         windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
     epochs: dict[str, pd.DataFrame] = {}
-    fits = drift.period_fits(base, processed.periods, p.drift)  # once for every model
+    fits = drift.period_fits(src, processed.periods, p.drift)  # once for every model
 
     def score(name, q, seconds, model=None):
-        yaw = np.unwrap(2 * np.arctan2(q[::50, 3].astype(float), q[::50, 0].astype(float)))
+        yaw_q = _rows(q, 50, chunk=chunk)
+        yaw = np.unwrap(2 * np.arctan2(yaw_q[:, 3].astype(float), yaw_q[:, 0].astype(float)))
         row = {"method": name, "yaw_span_deg": float(np.degrees(np.ptp(yaw))),
                "seconds": seconds, "heading_rms_deg": np.nan, "tilt_rms_deg": np.nan}
         err = None
         ept = None
         if truth is not None or model in keep_epochs:
-            ept = processed.epochs if model == p.drift_model else epoch_table(rec, q,
-                                                                               p.epoch_s)
+            # (the rate's speed column: of the rate before correction; nothing here reads it)
+            ept = processed.epochs if model == p.drift_model else epoch_table(
+                meta, q, p.epoch_s, chunk_samples=chunk)
         if model in keep_epochs:
             epochs[model] = ept
         if truth is not None:
-            err = errors_against_truth(q, rec.t_s, truth, grid=grid)
+            q_at = _rows(q, at=k_truth, chunk=chunk)  # the rows on the truth grid
+            err = errors_against_truth(q_at, meta.t_s, truth,
+                                       grid=(np.arange(len(k_truth)), conj))
             row.update(heading_rms_deg=rms(err.heading_err_deg),
                        tilt_rms_deg=rms(err.tilt_err_deg))
             diffs = sector_differences(ept, tru_ep, windows)
@@ -106,25 +151,42 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
 
     def model_job(name):
         t0 = time.perf_counter()
-        if name == p.drift_model and processed.q_head is not None:
+        own = name == p.drift_model and processed.q_head is not None
+        if own:
             # the run's own orientation; only the bias series is evaluated again
-            m = drift.fit(name, base, processed.periods, p.drift, fits=fits)
+            m = drift.fit(name, src, processed.periods, p.drift, fits=fits)
             q = processed.q_head
             t0 -= processed.timings_s.get("chain", 0.0)  # its time is the pipeline's chain
+        elif scratch.on_disk:
+            o = chain.orient(src, processed.periods, p, model=name, heading_window=window,
+                             fits=fits, out=scratch.new(name, np.float32))
+            m, q = o.model, o.q
         else:
-            o = chain.orient(base, processed.periods, p, model=name, heading_window=window,
+            o = chain.orient(meta, processed.periods, p, model=name, heading_window=window,
                              fits=fits)
             m, q = o.model, o.q
             del o
         # the figure's bias series only ("none" has none to show: the figure leaves it out)
-        dec = None if name == "none" else drift.bias_series(base, m, step=bias_step)
+        dec = None if name == "none" else drift.bias_series(src, m, step=bias_step)
         label = "calibrated only" if name == "none" else name
-        return (*score(label, q, time.perf_counter() - t0, name), name, dec)
+        out = (*score(label, q, time.perf_counter() - t0, name), name, dec)
+        if not own:
+            scratch.done(q)
+        return out
 
     def filter_job(label, fn):
         t0 = time.perf_counter()
-        q = chain.reference_heading(fn(), window)
-        return (*score(label, q, time.perf_counter() - t0), None, None)
+        q = chain.reference_heading(fn(), window, chunk)
+        out = (*score(label, q, time.perf_counter() - t0), None, None)
+        scratch.done(q)
+        return out
+
+    def causal(run):  # a causal filter chunk by chunk on the rate before correction
+        def fn():
+            q = scratch.new(run.__name__, np.float64)
+            run(src.read, src.n_samples, q, _fs(meta.t_s), chunk)
+            return q
+        return fn
 
     jobs = [(model_job, (name,)) for name in models]
     # the other estimator of the toolkit, with the run's drift model (Madgwick is the
@@ -132,15 +194,25 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
     other = "madgwick" if p.orientation != "madgwick" else "offline"
     other_label = (f"Madgwick (beta {p.beta:g}), {p.drift_model}" if other == "madgwick"
                    else f"offline estimator, {p.drift_model}")
-    # on the run's own corrected rate (the pipeline corrected processed.recording in place)
-    jobs.append((filter_job, (other_label, lambda: chain.orientation(
-        rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p.replace(orientation=other)))))
-    if vqf:
-        jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
-            base.acc_g, base.gyr_dps, base.t_s, offline=vqf == "offline"))))
+    if not scratch.on_disk:
+        # on the run's own corrected rate (the pipeline corrected processed.recording)
+        rec = processed.recording
+        jobs.append((filter_job, (other_label, lambda: chain.orientation(
+            rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p.replace(orientation=other)))))
+    else:
+        warnings.warn(f"the model comparison in chunks leaves out {other_label}: the "
+                      "estimator has no chunked form (it holds the whole recording)",
+                      stacklevel=3)
+    if vqf == "offline" and not scratch.on_disk:
+        jobs.append((filter_job, ("VQF (offline)", lambda: vqf_orientation(
+            meta.acc_g, meta.gyr_dps, meta.t_s, offline=True))))
+    elif vqf:
+        # the causal batch; asked for the offline one in chunks: the causal one, said so
+        label = "VQF (batch)" if vqf != "offline" else \
+            "VQF (batch: the offline batch needs the whole recording)"
+        jobs.append((filter_job, (label, causal(vqf_chunked))))
     if fusion:
-        jobs.append((filter_job, ("Fusion", lambda: fusion_orientation(
-            base.acc_g, base.gyr_dps, base.t_s))))
+        jobs.append((filter_job, ("Fusion", causal(fusion_chunked))))
     # two at a time: the compiled kernels and numpy release the GIL (rows keep their order;
     # the "seconds" of each are then wall-clock under that sharing)
     with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
@@ -219,14 +291,16 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
         keep_epochs=tuple(m for m in versions.values() if m is not None))
     _first_hours_cached(processed, {label: epochs[m] for label, m in versions.items()
                                     if m is not None})
-    rec = processed.recording.replace(gyr_dps=processed.gyr_uncorrected)
-    lr = drift.fit("linear_regression", rec, processed.periods, processed.run_params.drift,
+    src = _base(processed)
+    lr = drift.fit("linear_regression", src, processed.periods, processed.run_params.drift,
                    fits=fits)  # (the periods' lines of _compare, not fitted again)
     alpha, beta = lr.alpha_beta()
     series = {k: v.astype(dict.fromkeys(_SERIES_COLUMNS, np.float32))
               for k, v in series.items()}  # as the cache keeps them
     out = {"table": table, "series": series, "biases": biases,
-           "bias_t_s": rec.t_s[::bias_step].copy(), "alpha": alpha, "beta": beta}
+           "bias_t_s": np.concatenate([c.t_s[::bias_step] for _, c in
+                                       src.chunks(align=bias_step)]),
+           "alpha": alpha, "beta": beta}
     if base is not None:
         _save_comparison(base, out)
     return out

@@ -1,11 +1,77 @@
 """What every comparison shares: the versions drawn in the thesis figures (raw,
-calibrated, linear regression, the run's model), the bed calibration's heading window and
-a processed result with its full-rate arrays."""
+calibrated, linear regression, the run's model), the bed calibration's heading window,
+a processed result with its full-rate arrays, and those arrays as one
+:class:`~eits.chunks.Chunks` whether the run held them whole or on disk."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
+
+import numpy as np
+
+from eits import drift
+from eits.chunks import Chunks
+from eits.ondisk import NpyFile
 from eits.params import PipelineParams
 from eits.pipeline import Processed
+
+
+def _base(processed: Processed) -> Chunks:
+    """The run's calibrated head-frame recording with its rate before drift correction:
+    the chunked pipeline's recording (an ``eits.chunks.OnDisk``, never corrected) as it
+    is; a whole one (``keep_arrays``) with ``gyr_uncorrected`` as its rate, as one chunk
+    of views."""
+    rec = processed.recording
+    if isinstance(rec, Chunks):
+        return rec
+    if rec is None or processed.gyr_uncorrected is None:
+        raise ValueError("the comparison needs process(..., keep_arrays=True)")
+    return drift.as_chunks(rec.replace(gyr_dps=processed.gyr_uncorrected))
+
+
+def _chunk_samples(processed: Processed, src: Chunks) -> int:
+    """Samples a comparison holds at a time: the run's ``chunk`` setting, else the source's
+    own chunks (a whole recording: all of it)."""
+    return processed.run_params.chunk.samples(src.fs_hz) or src.chunk_samples
+
+
+class _Scratch:
+    """Where a comparison's orientations go: into memory for a whole recording (as
+    today), into ``.npy`` files of a temporary folder for a :class:`Chunks` (beside the
+    result's cache, else in the system's temporary folder; each file deleted when its
+    orientation is scored, the folder on exit)."""
+
+    def __init__(self, processed: Processed, src: Chunks):
+        self.n = src.n_samples
+        self.on_disk = isinstance(processed.recording, Chunks)
+        self._stack = contextlib.ExitStack()
+        self.folder = None
+        if self.on_disk:
+            where = processed.interim_dir if processed.interim_dir is not None and \
+                processed.interim_dir.exists() else None
+            self.folder = self._stack.enter_context(tempfile.TemporaryDirectory(
+                prefix=".compare-", dir=where))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._stack.close()
+
+    def new(self, name: str, dtype) -> np.ndarray | NpyFile:
+        """An (N, 4) orientation to write: an array, or a new file."""
+        if not self.on_disk:
+            return np.empty((self.n, 4), dtype)
+        safe = "".join(c if c.isalnum() else "_" for c in name)
+        return NpyFile.create(f"{self.folder}/{safe}.npy", (self.n, 4), dtype)
+
+    @staticmethod
+    def done(q) -> None:
+        """An orientation scored: its file deleted (memory: nothing to do)."""
+        if isinstance(q, NpyFile):
+            os.remove(q.path)
 
 
 def _heading_window(processed: Processed) -> tuple[int, int] | None:
@@ -17,7 +83,8 @@ def _heading_window(processed: Processed) -> tuple[int, int] | None:
 def _with_arrays(processed: Processed, registry=None) -> Processed:
     """``processed`` with its full-rate arrays: itself, or the same result computed again
     (``process(..., keep_arrays=True)``; an error if its inputs changed since)."""
-    if processed.recording is not None and processed.gyr_uncorrected is not None:
+    if isinstance(processed.recording, Chunks) or (
+            processed.recording is not None and processed.gyr_uncorrected is not None):
         return processed
     from eits.pipeline import process
 

@@ -4,11 +4,20 @@ Both return scalar-first quaternions rotating body coordinates into a z-up refer
 frame, like :func:`eits.orientation.madgwick`; the heading origin is each filter's own
 (all three start with zero heading when the first sample is level). Rates are taken from
 the data (the effective rate of the recording), never the nominal rate.
+
+Both are causal filters whose object carries its state from one sample to the next, so
+:func:`vqf_chunked` and :func:`fusion_chunked` run them over a recording a chunk at a
+time (``read(k0, k1)``, as :func:`eits.orientation.offline.offline_chunked` reads) into
+an ``(N, 4)`` array or :class:`eits.ondisk.NpyFile`: the same quaternions as one call on
+the whole arrays, which is how the whole-array functions run them (one chunk). VQF's
+offline (forward-backward) batch needs the whole arrays.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from eits.ondisk import chunk_bounds, windowed
 
 G_MS2 = 9.80665
 DEG = np.pi / 180.0
@@ -17,6 +26,11 @@ DEG = np.pi / 180.0
 def _fs(t_s: np.ndarray) -> float:
     span = float(t_s[-1] - t_s[0])
     return (len(t_s) - 1) / span if span > 0 else 1.0
+
+
+def _whole(acc_g, gyr_dps, t_s):
+    """``read(k0, k1)`` of whole arrays."""
+    return lambda k0, k1: (acc_g[k0:k1], gyr_dps[k0:k1], t_s[k0:k1])
 
 
 def vqf_orientation(acc_g, gyr_dps, t_s, *, offline: bool = False, **params) -> np.ndarray:
@@ -31,15 +45,36 @@ def vqf_orientation(acc_g, gyr_dps, t_s, *, offline: bool = False, **params) -> 
     """
     import vqf
 
-    gyr = np.ascontiguousarray(np.asarray(gyr_dps, np.float64) * DEG)
-    acc = np.ascontiguousarray(np.asarray(acc_g, np.float64) * G_MS2)
-    ts = 1.0 / _fs(t_s)
     if offline:
-        out = vqf.offlineVQF(gyr, acc, None, ts, params or None)
-    else:
-        f = vqf.VQF(ts, **params)
-        out = f.updateBatch(gyr, acc)
-    return np.asarray(out["quat6D"], dtype=np.float64)
+        gyr, acc = _vqf_units(acc_g, gyr_dps)
+        out = vqf.offlineVQF(gyr, acc, None, 1.0 / _fs(t_s), params or None)
+        return np.asarray(out["quat6D"], dtype=np.float64)
+    q = np.empty((len(t_s), 4))
+    vqf_chunked(_whole(acc_g, gyr_dps, t_s), len(t_s), q, _fs(t_s), **params)
+    return q
+
+
+def _vqf_units(acc_g, gyr_dps) -> tuple[np.ndarray, np.ndarray]:
+    """VQF's units: rad/s and m/s^2, float64, C order."""
+    return (np.ascontiguousarray(np.asarray(gyr_dps, np.float64) * DEG),
+            np.ascontiguousarray(np.asarray(acc_g, np.float64) * G_MS2))
+
+
+def vqf_chunked(read, n: int, out, fs_hz: float, chunk_samples: int | None = None,
+                **params) -> None:
+    """The causal VQF (``VQF.updateBatch``) over chunks of samples into ``out`` ((n, 4)
+    array or :class:`eits.ondisk.NpyFile`, float64 for the whole call's values): one
+    filter object carries its state across the chunks, so the result is one call's.
+    ``fs_hz``: the recording's effective rate (:func:`_fs` of all its times)."""
+    import vqf
+
+    f = vqf.VQF(1.0 / fs_hz, **params)
+    out = windowed(out)
+    for k0, k1 in chunk_bounds(0, n, chunk_samples):
+        acc, gyr, _ = read(k0, k1)
+        q = f.updateBatch(*_vqf_units(acc, gyr))["quat6D"]
+        with out.window(k0, k1) as o:
+            o[...] = q
 
 
 def fusion_orientation(acc_g, gyr_dps, t_s, *, gain: float = 0.5,
@@ -50,11 +85,20 @@ def fusion_orientation(acc_g, gyr_dps, t_s, *, gain: float = 0.5,
     ``offset_correction`` the gyroscope passes through Fusion's bias (offset) tracker
     first. Each update uses the sample's own time step.
     """
+    q = np.empty((len(t_s), 4))
+    fusion_chunked(_whole(acc_g, gyr_dps, t_s), len(t_s), q, _fs(t_s), gain=gain,
+                   offset_correction=offset_correction)
+    return q
+
+
+def fusion_chunked(read, n: int, out, fs_hz: float, chunk_samples: int | None = None, *,
+                   gain: float = 0.5, offset_correction: bool = True) -> None:
+    """:func:`fusion_orientation` over chunks of samples into ``out`` (as
+    :func:`vqf_chunked`): the filter and bias tracker objects carry their state, and the
+    first time step of a chunk is from the previous chunk's last sample."""
     import imufusion
 
-    fs = _fs(t_s)
-    acc = np.asarray(acc_g, np.float64)
-    gyr = np.asarray(gyr_dps, np.float64)
+    fs = fs_hz
     ahrs = imufusion.Ahrs()
     ahrs.set_settings(imufusion.AhrsSettings(sample_rate=fs, convention=imufusion.CONVENTION_ENU,
                                              gain=gain, gyroscope_range=2000.0,
@@ -64,11 +108,18 @@ def fusion_orientation(acc_g, gyr_dps, t_s, *, gain: float = 0.5,
     bias = imufusion.Bias()
     bias.set_settings(imufusion.BiasSettings(sample_rate=fs, stationary_threshold=3.0,
                                              stationary_period=3.0))
-    dts = np.diff(t_s, prepend=t_s[0] - 1.0 / fs)
-    q = np.empty((len(t_s), 4))
-    for k in range(len(t_s)):  # Fusion has no batch API: a loop, as its users write it
-        g = bias.update(gyr[k]) if offset_correction else gyr[k]
-        ahrs.set_sample_period(float(dts[k]) if dts[k] > 0 else 1.0 / fs)
-        ahrs.update_no_magnetometer(g, acc[k])
-        q[k] = ahrs.get_quaternion()
-    return q
+    out = windowed(out)
+    t_prev = None
+    for k0, k1 in chunk_bounds(0, n, chunk_samples):
+        acc, gyr, t_s = read(k0, k1)
+        acc, gyr = np.asarray(acc, np.float64), np.asarray(gyr, np.float64)
+        dts = np.diff(t_s, prepend=t_s[0] - 1.0 / fs if t_prev is None else t_prev)
+        t_prev = t_s[-1]
+        q = np.empty((k1 - k0, 4))
+        for k in range(k1 - k0):  # Fusion has no batch API: a loop, as its users write it
+            g = bias.update(gyr[k]) if offset_correction else gyr[k]
+            ahrs.set_sample_period(float(dts[k]) if dts[k] > 0 else 1.0 / fs)
+            ahrs.update_no_magnetometer(g, acc[k])
+            q[k] = ahrs.get_quaternion()
+        with out.window(k0, k1) as o:
+            o[...] = q

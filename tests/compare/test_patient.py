@@ -1,0 +1,112 @@
+"""The model comparison in chunks (issue 24): the chunked pipeline's recording on disk,
+never drift-corrected, and its orientation in a file give the whole comparison's table,
+error series, bias series and epoch tables."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from eits.chunks import OnDisk
+from eits.compare.patient import _compare
+from eits.ondisk import NpyFile
+from eits.orientation.adapters import (
+    _fs,
+    fusion_chunked,
+    fusion_orientation,
+    vqf_chunked,
+    vqf_orientation,
+)
+from eits.pipeline import process
+
+
+@pytest.fixture(scope="module")
+def p01(project):
+    from eits.simulate import Truth
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = process("p01", keep_arrays=True, cache=False, progress=False)
+    return res, Truth.load(project / "data" / "raw" / "p01.truth.npz")
+
+
+def _on_disk(res, folder, chunk_samples):
+    """``res`` as the chunked pipeline hands it over: the head-frame recording on disk with
+    its rate before drift correction, the orientation in a file."""
+    src = OnDisk.from_recording(folder / "rec", res.recording.replace(
+        gyr_dps=res.gyr_uncorrected), chunk_samples)
+    q = NpyFile.create(folder / "q_head.npy", res.q_head.shape, np.float32)
+    with q.window(0, len(q)) as w:
+        w[...] = res.q_head
+    return dataclasses.replace(res, recording=src, gyr_uncorrected=None, q_head=q)
+
+
+@pytest.mark.parametrize("chunk_s", [47, 900])
+def test_the_comparison_in_chunks_is_the_whole_comparison(p01, tmp_path, chunk_s):
+    """Chunks of 47 s and 15 min on the 1 h test patient: every row of the table but the
+    run time (heading and tilt errors against the truth, yaw span, sector differences),
+    the error series, the bias series and the kept epoch tables equal the whole
+    comparison's to the last bit. Madgwick, with no chunked form, is left out (said); the
+    epoch tables' speed column is from the rate before correction (nothing reads it)."""
+    res, truth = p01
+    kw = {"truth": truth, "vqf": "batch", "keep_epochs": ("none", "linear_regression")}
+    whole = _compare(res, **kw)
+    chunked = _on_disk(res, tmp_path, int(chunk_s * res.recording.fs_hz))
+    with pytest.warns(UserWarning, match="leaves out Madgwick"):
+        table, series, biases, epochs, fits = _compare(chunked, **kw)
+    keep = ~whole[0]["method"].str.startswith("Madgwick")
+    pd.testing.assert_frame_equal(table.drop(columns="seconds"), whole[0][keep].drop(
+        columns="seconds").reset_index(drop=True))
+    assert "VQF (batch)" in set(table["method"])
+    assert set(series) == {k for k in whole[1] if not k.startswith("Madgwick")}
+    for k, v in series.items():
+        pd.testing.assert_frame_equal(v, whole[1][k])
+    assert biases.keys() == whole[2].keys()
+    for k, v in biases.items():
+        np.testing.assert_array_equal(v, whole[2][k], err_msg=k)
+    for k, v in epochs.items():
+        pd.testing.assert_frame_equal(v.drop(columns="speed_dps"),
+                                      whole[3][k].drop(columns="speed_dps"))
+    pd.testing.assert_frame_equal(fits, whole[4])
+    # the scratch orientations are gone, the recording on disk still uncorrected
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["q_head.npy", "rec"]
+    np.testing.assert_array_equal(np.load(tmp_path / "rec" / "gyr_dps.npy"),
+                                  res.gyr_uncorrected)
+
+
+def test_vqf_offline_asked_in_chunks_says_it_ran_the_causal_filter(p01, tmp_path):
+    res, _ = p01
+    chunked = _on_disk(res, tmp_path, 100_000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        table = _compare(chunked, models=["none"], vqf="offline")[0]
+    assert list(table["method"]) == ["calibrated only",
+                                     "VQF (batch: the offline batch needs the whole recording)"]
+
+
+@pytest.mark.parametrize("run", ["vqf", "fusion"])
+def test_causal_filters_chunk_by_chunk_are_one_call(p01, tmp_path, run):
+    """VQF's and Fusion's filter objects carry their state across chunks (777 samples,
+    into a file): the quaternions of one call on the whole arrays, to the last bit."""
+    r = p01[0].recording.select(0, 6000)
+    whole = (vqf_orientation if run == "vqf" else fusion_orientation)(r.acc_g, r.gyr_dps,
+                                                                     r.t_s)
+    out = NpyFile.create(tmp_path / "q.npy", (r.n_samples, 4), np.float64)
+    (vqf_chunked if run == "vqf" else fusion_chunked)(
+        lambda k0, k1: (r.acc_g[k0:k1], r.gyr_dps[k0:k1], r.t_s[k0:k1]), r.n_samples, out,
+        _fs(r.t_s), 777)
+    np.testing.assert_array_equal(out.read(0, r.n_samples), whole)
+
+
+def test_first_hours_in_chunks_are_the_whole_first_hours(p01, tmp_path):
+    """The thesis's first-hours table (every version's tilt and directions; the raw
+    version read as a bounded stretch) from the recording on disk, 15 min chunks."""
+    from eits.compare import first_hours_sectors
+
+    res = dataclasses.replace(p01[0], interim_dir=None)  # (computed, not cached)
+    chunked = _on_disk(res, tmp_path, int(900 * res.recording.fs_hz))
+    pd.testing.assert_frame_equal(first_hours_sectors(chunked), first_hours_sectors(res))
