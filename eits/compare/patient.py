@@ -53,9 +53,10 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
 
     The drift models run with the run's orientation estimator; the other estimator of the
     toolkit (Madgwick, or the offline one) runs once on the run's drift-corrected rate.
-    In chunks: VQF runs its causal filter chunk by chunk (its ``offline`` batch needs the
-    whole arrays: the table's label says which ran), Fusion likewise, and Madgwick, which
-    has no chunked form yet, is left out with a warning.
+    In chunks every filter runs chunk by chunk with its state carried: Madgwick
+    (:func:`eits.orientation.adapters.madgwick_chunked`, the run's correction applied on
+    the fly), VQF's causal filter (its ``offline`` batch needs the whole arrays: the
+    table's label says which ran) and Fusion.
 
     Returns
     -------
@@ -107,7 +108,13 @@ def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None =
 
 def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, vqf,
                 fusion, bias_step, workers, keep_epochs):
-    from eits.orientation.adapters import _fs, fusion_chunked, vqf_chunked, vqf_orientation
+    from eits.orientation.adapters import (
+        _fs,
+        fusion_chunked,
+        madgwick_chunked,
+        vqf_chunked,
+        vqf_orientation,
+    )
 
     p = processed.run_params
     meta = src.meta  # the whole recording (arrays: whole, or maps of the files)
@@ -199,10 +206,16 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
         rec = processed.recording
         jobs.append((filter_job, (other_label, lambda: chain.orientation(
             rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p.replace(orientation=other)))))
-    else:
-        warnings.warn(f"the model comparison in chunks leaves out {other_label}: the "
-                      "estimator has no chunked form (it holds the whole recording)",
-                      stacklevel=3)
+    elif other == "madgwick":  # the run's model's correction on the fly
+        run_model = drift.fit(p.drift_model, src, processed.periods, p.drift, fits=fits)
+
+        def madgwick():
+            q = scratch.new("madgwick", np.float32)
+            madgwick_chunked(drift.corrected_read(src, run_model), src.n_samples, q,
+                             meta.segments, p.beta, chunk)
+            return q
+
+        jobs.append((filter_job, (other_label, madgwick)))
     if vqf == "offline" and not scratch.on_disk:
         jobs.append((filter_job, ("VQF (offline)", lambda: vqf_orientation(
             meta.acc_g, meta.gyr_dps, meta.t_s, offline=True))))

@@ -123,3 +123,42 @@ def fusion_chunked(read, n: int, out, fs_hz: float, chunk_samples: int | None = 
             q[k] = ahrs.get_quaternion()
         with out.window(k0, k1) as o:
             o[...] = q
+
+
+def madgwick_chunked(read, n: int, out, segments=None, beta: float = 0.033,
+                     chunk_samples: int | None = None, *, still_s: float = 0.5) -> None:
+    """:func:`eits.orientation.madgwick.madgwick_recording` over chunks of samples into
+    ``out`` ((n, 4) float32 array or :class:`eits.ondisk.NpyFile`): each segment starts
+    as there (the tilt of its first ``still_s``, the heading the filter had at the end of
+    the previous segment); inside a segment each chunk is run from the previous chunk's
+    last sample with the filter's float64 state (the kernel keeps its first row as the
+    start), so every update is the whole run's, to the last bit."""
+    from eits.orientation.madgwick import _madgwick_kernel, acc_to_q, heading_of
+    from eits.orientation.quaternion import qmul
+
+    out = windowed(out)
+    starts, stops = ([0], [n]) if segments is None else (segments["start"], segments["stop"])
+    t_head = np.asarray(read(0, min(n, 2000))[2], np.float64)
+    fs = 1.0 / np.median(np.diff(t_head)) if n > 1 else 1.0
+    m = max(1, int(round(still_s * fs)))
+    prev = None
+    for s0, s1 in zip(starts, stops, strict=True):
+        s0, s1 = int(s0), int(s1)
+        a0 = np.nanmean(np.asarray(read(s0, min(s1, s0 + m))[0], np.float64), axis=0)
+        q = acc_to_q(a0) if np.all(np.isfinite(a0)) and np.linalg.norm(a0) > 0 else \
+            np.array([1.0, 0.0, 0.0, 0.0])
+        if prev is not None:  # the heading of the previous segment's end
+            yaw = heading_of(prev.astype(np.float64))
+            q = qmul(np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), q)
+        q = q / np.linalg.norm(q)  # (as madgwick normalises its start)
+        for k0, k1 in chunk_bounds(s0, s1, chunk_samples):
+            first = k0 == s0  # else from the previous chunk's last sample and state
+            acc, gyr, t = read(k0 if first else k0 - 1, k1)
+            buf = np.empty((len(t), 4))
+            _madgwick_kernel(np.ascontiguousarray(acc), np.ascontiguousarray(gyr),
+                             np.ascontiguousarray(t, np.float64), float(beta), q, buf, False)
+            q = buf[-1].copy()
+            with out.window(k0, k1) as o:
+                o[...] = buf if first else buf[1:]
+        with out.window(s1 - 1, s1, writable=False) as last:
+            prev = np.array(last[0])

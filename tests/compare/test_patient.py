@@ -18,9 +18,11 @@ from eits.orientation.adapters import (
     _fs,
     fusion_chunked,
     fusion_orientation,
+    madgwick_chunked,
     vqf_chunked,
     vqf_orientation,
 )
+from eits.orientation.madgwick import madgwick_recording
 from eits.pipeline import process
 
 
@@ -50,19 +52,17 @@ def test_the_comparison_in_chunks_is_the_whole_comparison(p01, tmp_path, chunk_s
     """Chunks of 47 s and 15 min on the 1 h test patient: every row of the table but the
     run time (heading and tilt errors against the truth, yaw span, sector differences),
     the error series, the bias series and the kept epoch tables equal the whole
-    comparison's to the last bit. Madgwick, with no chunked form, is left out (said); the
+    comparison's to the last bit (Madgwick's and VQF's filters run chunk by chunk); the
     epoch tables' speed column is from the rate before correction (nothing reads it)."""
     res, truth = p01
     kw = {"truth": truth, "vqf": "batch", "keep_epochs": ("none", "linear_regression")}
     whole = _compare(res, **kw)
     chunked = _on_disk(res, tmp_path, int(chunk_s * res.recording.fs_hz))
-    with pytest.warns(UserWarning, match="leaves out Madgwick"):
-        table, series, biases, epochs, fits = _compare(chunked, **kw)
-    keep = ~whole[0]["method"].str.startswith("Madgwick")
-    pd.testing.assert_frame_equal(table.drop(columns="seconds"), whole[0][keep].drop(
-        columns="seconds").reset_index(drop=True))
-    assert "VQF (batch)" in set(table["method"])
-    assert set(series) == {k for k in whole[1] if not k.startswith("Madgwick")}
+    table, series, biases, epochs, fits = _compare(chunked, **kw)
+    pd.testing.assert_frame_equal(table.drop(columns="seconds"),
+                                  whole[0].drop(columns="seconds"))
+    assert {"VQF (batch)", "Madgwick (beta 0.033), temperature_interp"} <= set(table["method"])
+    assert series.keys() == whole[1].keys()
     for k, v in series.items():
         pd.testing.assert_frame_equal(v, whole[1][k])
     assert biases.keys() == whole[2].keys()
@@ -84,8 +84,8 @@ def test_vqf_offline_asked_in_chunks_says_it_ran_the_causal_filter(p01, tmp_path
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         table = _compare(chunked, models=["none"], vqf="offline")[0]
-    assert list(table["method"]) == ["calibrated only",
-                                     "VQF (batch: the offline batch needs the whole recording)"]
+    assert list(table["method"])[-1] == \
+        "VQF (batch: the offline batch needs the whole recording)"
 
 
 @pytest.mark.parametrize("run", ["vqf", "fusion"])
@@ -110,3 +110,16 @@ def test_first_hours_in_chunks_are_the_whole_first_hours(p01, tmp_path):
     res = dataclasses.replace(p01[0], interim_dir=None)  # (computed, not cached)
     chunked = _on_disk(res, tmp_path, int(900 * res.recording.fs_hz))
     pd.testing.assert_frame_equal(first_hours_sectors(chunked), first_hours_sectors(res))
+
+
+def test_madgwick_chunk_by_chunk_is_the_whole_run(p01, tmp_path):
+    """Madgwick over chunks of 777 samples, three segments (restarts inside and at a
+    chunk's edge): the float64 state carried from each chunk's last sample gives
+    madgwick_recording's quaternions to the last bit."""
+    r = p01[0].recording.select(0, 9000)
+    seg = pd.DataFrame({"start": [0, 3108, 5000], "stop": [3108, 5000, 9000]})
+    whole = madgwick_recording(r.acc_g, r.gyr_dps, r.t_s, seg, 0.033)
+    out = NpyFile.create(tmp_path / "q.npy", (r.n_samples, 4), np.float32)
+    madgwick_chunked(lambda k0, k1: (r.acc_g[k0:k1], r.gyr_dps[k0:k1], r.t_s[k0:k1]),
+                     r.n_samples, out, seg, 0.033, 777)
+    np.testing.assert_array_equal(out.read(0, r.n_samples), whole)
