@@ -342,3 +342,7 @@ def test_chunked_on_disk_drift_equals_the_whole_on_the_test_patient(p01, tmp_pat
         assert np.array_equal(drift.bias_series(src, model, step=2000),
                               drift.bias_series(rec, model, step=2000)), name
     assert np.array_equal(np.load(src.files["gyr_dps"].path), rec.gyr_dps)
+    # corrected in place on disk, chunk by chunk (the run's model)
+    drift.correct(src, model, inplace=True)
+    assert np.array_equal(np.load(src.files["gyr_dps"].path), drift.corrected_rate(rec, model))
+    assert src.meta.history[-1] == f"drift: {model.name}"
