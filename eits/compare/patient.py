@@ -216,9 +216,9 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
             return q
 
         jobs.append((filter_job, (other_label, madgwick)))
-    if vqf == "offline" and not scratch.on_disk:
-        jobs.append((filter_job, ("VQF (offline)", lambda: vqf_orientation(
-            meta.acc_g, meta.gyr_dps, meta.t_s, offline=True))))
+    if vqf and not scratch.on_disk:  # whole arrays: one call (no copy of the output)
+        jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
+            meta.acc_g, meta.gyr_dps, meta.t_s, offline=vqf == "offline"))))
     elif vqf:
         # the causal batch; asked for the offline one in chunks: the causal one, said so
         label = "VQF (batch)" if vqf != "offline" else \
@@ -311,7 +311,7 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     series = {k: v.astype(dict.fromkeys(_SERIES_COLUMNS, np.float32))
               for k, v in series.items()}  # as the cache keeps them
     out = {"table": table, "series": series, "biases": biases,
-           "bias_t_s": np.concatenate([c.t_s[::bias_step] for _, c in
+           "bias_t_s": np.concatenate([np.array(c.t_s[::bias_step]) for _, c in
                                        src.chunks(align=bias_step)]),
            "alpha": alpha, "beta": beta}
     if base is not None:

@@ -9,8 +9,9 @@ Both are causal filters whose object carries its state from one sample to the ne
 :func:`vqf_chunked` and :func:`fusion_chunked` run them over a recording a chunk at a
 time (``read(k0, k1)``, as :func:`eits.orientation.offline.offline_chunked` reads) into
 an ``(N, 4)`` array or :class:`eits.ondisk.NpyFile`: the same quaternions as one call on
-the whole arrays, which is how the whole-array functions run them (one chunk). VQF's
-offline (forward-backward) batch needs the whole arrays.
+the whole arrays (:func:`fusion_orientation` is one chunk; :func:`vqf_orientation` one
+``updateBatch`` call, without a copy). VQF's offline (forward-backward) batch needs the
+whole arrays.
 """
 
 from __future__ import annotations
@@ -45,13 +46,12 @@ def vqf_orientation(acc_g, gyr_dps, t_s, *, offline: bool = False, **params) -> 
     """
     import vqf
 
+    gyr, acc = _vqf_units(acc_g, gyr_dps)
     if offline:
-        gyr, acc = _vqf_units(acc_g, gyr_dps)
         out = vqf.offlineVQF(gyr, acc, None, 1.0 / _fs(t_s), params or None)
-        return np.asarray(out["quat6D"], dtype=np.float64)
-    q = np.empty((len(t_s), 4))
-    vqf_chunked(_whole(acc_g, gyr_dps, t_s), len(t_s), q, _fs(t_s), **params)
-    return q
+    else:
+        out = vqf.VQF(1.0 / _fs(t_s), **params).updateBatch(gyr, acc)
+    return np.asarray(out["quat6D"], dtype=np.float64)
 
 
 def _vqf_units(acc_g, gyr_dps) -> tuple[np.ndarray, np.ndarray]:
@@ -64,8 +64,9 @@ def vqf_chunked(read, n: int, out, fs_hz: float, chunk_samples: int | None = Non
                 **params) -> None:
     """The causal VQF (``VQF.updateBatch``) over chunks of samples into ``out`` ((n, 4)
     array or :class:`eits.ondisk.NpyFile`, float64 for the whole call's values): one
-    filter object carries its state across the chunks, so the result is one call's.
-    ``fs_hz``: the recording's effective rate (:func:`_fs` of all its times)."""
+    filter object carries its state across the chunks, so the result is
+    :func:`vqf_orientation`'s (one call). ``fs_hz``: the recording's effective rate
+    (:func:`_fs` of all its times)."""
     import vqf
 
     f = vqf.VQF(1.0 / fs_hz, **params)
@@ -115,14 +116,12 @@ def fusion_chunked(read, n: int, out, fs_hz: float, chunk_samples: int | None = 
         acc, gyr = np.asarray(acc, np.float64), np.asarray(gyr, np.float64)
         dts = np.diff(t_s, prepend=t_s[0] - 1.0 / fs if t_prev is None else t_prev)
         t_prev = t_s[-1]
-        q = np.empty((k1 - k0, 4))
-        for k in range(k1 - k0):  # Fusion has no batch API: a loop, as its users write it
-            g = bias.update(gyr[k]) if offset_correction else gyr[k]
-            ahrs.set_sample_period(float(dts[k]) if dts[k] > 0 else 1.0 / fs)
-            ahrs.update_no_magnetometer(g, acc[k])
-            q[k] = ahrs.get_quaternion()
-        with out.window(k0, k1) as o:
-            o[...] = q
+        with out.window(k0, k1) as q:
+            for k in range(k1 - k0):  # Fusion has no batch API: a loop, as users write it
+                g = bias.update(gyr[k]) if offset_correction else gyr[k]
+                ahrs.set_sample_period(float(dts[k]) if dts[k] > 0 else 1.0 / fs)
+                ahrs.update_no_magnetometer(g, acc[k])
+                q[k] = ahrs.get_quaternion()
 
 
 def madgwick_chunked(read, n: int, out, segments=None, beta: float = 0.033,

@@ -102,14 +102,23 @@ def test_causal_filters_chunk_by_chunk_are_one_call(p01, tmp_path, run):
     np.testing.assert_array_equal(out.read(0, r.n_samples), whole)
 
 
-def test_first_hours_in_chunks_are_the_whole_first_hours(p01, tmp_path):
-    """The thesis's first-hours table (every version's tilt and directions; the raw
-    version read as a bounded stretch) from the recording on disk, 15 min chunks."""
-    from eits.compare import first_hours_sectors
+def test_comparison_and_first_hours_in_chunks_are_the_whole_ones(p01, tmp_path):
+    """What the report stores: the comparison (table, bias series and their times, the
+    thesis tables 1-2) and the first-hours table (every version's tilt and directions;
+    the raw version read as a bounded stretch) from the recording on disk, 15 min
+    chunks."""
+    from eits.compare import comparison, first_hours_sectors
 
     res = dataclasses.replace(p01[0], interim_dir=None)  # (computed, not cached)
     chunked = _on_disk(res, tmp_path, int(900 * res.recording.fs_hz))
     pd.testing.assert_frame_equal(first_hours_sectors(chunked), first_hours_sectors(res))
+    mine, theirs = comparison(chunked), comparison(res)
+    pd.testing.assert_frame_equal(mine["table"].drop(columns="seconds"),
+                                  theirs["table"].drop(columns="seconds"))
+    for k in ("alpha", "beta"):
+        pd.testing.assert_frame_equal(mine[k], theirs[k])
+    np.testing.assert_array_equal(mine["bias_t_s"], theirs["bias_t_s"])
+    assert mine["biases"].keys() == theirs["biases"].keys()
 
 
 def test_madgwick_chunk_by_chunk_is_the_whole_run(p01, tmp_path):
