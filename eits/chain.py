@@ -4,7 +4,10 @@
 (:func:`eits.pipeline.process`), the model comparison and the bench scores
 (:mod:`eits.compare`) and the benchmarks call it with the run's
 :class:`~eits.params.PipelineParams`, so a non-default drift, stationary or orientation
-parameter reaches every one of them.
+parameter reaches every one of them. A recording in chunks (:class:`eits.chunks.Chunks`,
+e.g. on disk) goes through the same chain a chunk at a time: the model fitted from its
+periods, each chunk's rate corrected as the estimator reads it, the orientation into a
+file.
 """
 
 from __future__ import annotations
@@ -28,8 +31,9 @@ class Oriented:
 
     Attributes
     ----------
-    q : ndarray float32 (N, 4)
-        Orientation, scalar first, rotating the recording's frame into the reference frame.
+    q : ndarray float32 (N, 4), or NpyFile
+        Orientation, scalar first, rotating the recording's frame into the reference frame
+        (the file ``out`` when :func:`orient` wrote it there).
     model : DriftModel
         The fitted bias model.
     gyr_dps : ndarray float32 (N, 3) or None

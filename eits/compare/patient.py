@@ -77,20 +77,23 @@ def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | 
 
 def _rows(q, every: int = 1, at: np.ndarray | None = None, chunk: int | None = None):
     """Rows of an orientation (array or :class:`eits.ondisk.NpyFile`): every ``every``-th,
-    or those at the sorted indices ``at``; a file read a chunk (aligned to ``every``) at a
-    time."""
+    or those at the indices ``at``; a file read a chunk (aligned to ``every``) at a time."""
     if not isinstance(q, NpyFile):
         return q[::every] if at is None else q[at]
+    if at is not None:  # the rows of each chunk, in the order of at
+        order = np.argsort(at, kind="stable")
+        rows = np.empty((len(at), 4), q.dtype)
+        sorted_at = at[order]
+        for k0, k1 in chunk_ranges(len(q), chunk or len(q)):
+            i0, i1 = np.searchsorted(sorted_at, [k0, k1])
+            if i1 > i0:
+                with q.window(k0, k1, writable=False) as w:
+                    rows[order[i0:i1]] = w[sorted_at[i0:i1] - k0]
+        return rows
     parts = []
     for k0, k1 in chunk_ranges(len(q), chunk or len(q), align=every):
-        if at is None:
-            with q.window(k0, k1, writable=False) as w:
-                parts.append(np.array(w[::every]))
-            continue
-        i0, i1 = np.searchsorted(at, [k0, k1])
-        if i1 > i0:
-            with q.window(k0, k1, writable=False) as w:
-                parts.append(np.array(w[at[i0:i1] - k0]))
+        with q.window(k0, k1, writable=False) as w:
+            parts.append(np.array(w[::every]))
     return np.concatenate(parts) if parts else np.zeros((0, 4), q.dtype)
 
 
