@@ -106,8 +106,8 @@ def speed(reg_path: Path, pid: str, ahrs_n: int) -> dict:
     stages = dict(child["t"])
     stages.pop("total", None)
     stages["posture"] = t_post
-    rec = res.recording
-    acc, gyr, t = rec.acc_g, res.gyr_uncorrected, rec.t_s
+    rec = res.recording.meta  # the head-frame recording, its rate before correction
+    acc, gyr, t = rec.acc_g, rec.gyr_dps, rec.t_s
     filt = {}
     buf = np.zeros((n, 4), np.float32)
     madgwick(acc[:100], gyr[:100], t[:100])  # compiled (cached)

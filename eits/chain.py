@@ -159,17 +159,20 @@ def orient(rec: Recording | Chunks, periods: pd.DataFrame,
 
 def _orient_chunked(src: Chunks, read, p: PipelineParams, out: NpyFile,
                     heading_window: tuple[int, int] | None) -> NpyFile:
-    """The offline orientation of ``src`` (its samples by ``read(k0, k1)``) into ``out``,
-    ``p.chunk`` (else ``src.chunk_samples``) at a time, referenced to ``heading_window``
-    (the same quaternions as :func:`orientation` and :func:`reference_heading` in memory)."""
-    from eits.orientation.offline import offline_chunked
-
-    if p.orientation != "offline":
-        raise ValueError(f"the orientation runs in chunks only with the offline estimator, "
-                         f"not {p.orientation}")
+    """The run's orientation (``p.orientation``) of ``src`` (its samples by ``read(k0,
+    k1)``) into ``out``, ``p.chunk`` (else ``src.chunk_samples``) at a time, its state
+    carried, referenced to ``heading_window`` (the same quaternions as
+    :func:`orientation` and :func:`reference_heading` in memory)."""
     n = src.n_samples
     if out.shape != (n, 4):
         raise ValueError(f"{out.path}: shape {out.shape}, expected ({n}, 4)")
     chunk = p.chunk.samples(src.fs_hz) or src.chunk_samples
-    offline_chunked(read, n, out, src.meta.segments, p.offline, chunk_samples=chunk)
+    if p.orientation == "offline":
+        from eits.orientation.offline import offline_chunked
+
+        offline_chunked(read, n, out, src.meta.segments, p.offline, chunk_samples=chunk)
+    else:
+        from eits.orientation.adapters import madgwick_chunked
+
+        madgwick_chunked(read, n, out, src.meta.segments, p.beta, chunk_samples=chunk)
     return reference_heading(out, heading_window, chunk)

@@ -54,7 +54,7 @@ from eits._numeric import (
     subtract_bias,
     subtract_temp_bias,
 )
-from eits.chunks import Chunks, InMemory
+from eits.chunks import Chunks, InMemory, Mapped
 from eits.io import Recording
 from eits.stationary import block_mean_temp, temperature_slope_gls
 
@@ -436,6 +436,14 @@ class Correction:
             out[...] = gyr
         _zero_periods(out, self.model, k0)
         return out
+
+
+def corrected_chunks(src: Chunks, model: DriftModel) -> Mapped:
+    """``src`` whose chunks carry their rate drift-corrected (:class:`Correction`, a copy
+    per chunk): what the epochs and the figures read after the chain, the source left
+    uncorrected for the model comparison."""
+    corr = Correction(src.meta, model)
+    return Mapped(src, lambda k0, c: c.replace(gyr_dps=corr.rows(k0, c.gyr_dps, c.t_s)))
 
 
 def corrected_read(src: Chunks, model: DriftModel):

@@ -25,20 +25,18 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ChunkParams:
-    """How much of a recording the steps that run in chunks hold at a time (issue 24).
+    """How much of a recording the pipeline holds at a time (issue 24).
 
     Attributes
     ----------
-    chunk_h : float, default 0.0
-        Hours of samples per chunk; 0: the whole recording at once (the reference). On,
-        the orientation is estimated chunk by chunk with its state carried
-        (:func:`eits.orientation.offline.offline_chunked`) into a ``.npy`` file beside the
-        cache, and the epochs and the figures' orientation are read from it a chunk at a
-        time: the same result, without the full-rate orientation in memory (16 bytes a
-        sample). Needs the ``offline`` estimator.
+    chunk_h : float, default 1.0
+        Hours of samples per chunk. The recording is read into ``.npy`` files beside the
+        cache and every step runs over it a chunk at a time (the orientation with its state
+        carried), so memory does not grow with the length of the wear: the same result as
+        the whole recording in memory (``0``, the reference; tested to the last bit).
     """
 
-    chunk_h: float = 0.0
+    chunk_h: float = 1.0
 
     def __post_init__(self):
         if not self.chunk_h >= 0:

@@ -45,7 +45,7 @@ class PipelineParams:
         periods, the drift models, the default orientation estimator
         (:class:`eits.orientation.offline.OfflineParams`), the micro-motion and the posture
         figures with the worn window (``posture.wear``), and the chunks of the steps that
-        run in chunks (:class:`eits.ondisk.ChunkParams`; off by default).
+        run in chunks (:class:`eits.ondisk.ChunkParams`; 0 h: the whole recording in memory).
     drift_model : str, default "temperature_interp"
         The bias model the report uses (see :mod:`eits.drift`; chosen on the simulated
         benchmarks, where it has the smallest heading error).
@@ -99,9 +99,6 @@ class PipelineParams:
                            f"{', '.join(ORIENTATION_METHODS)}")
         if not 0.1 <= self.epoch_s <= 3600:
             raise ValueError(f"epoch_s = {self.epoch_s!r}: an epoch is 0.1 to 3600 s")
-        if self.chunk.chunk_h > 0 and self.orientation != "offline":
-            raise ValueError(f"chunk.chunk_h = {self.chunk.chunk_h}: the orientation runs in "
-                             f"chunks only with orientation = offline, not {self.orientation}")
         if not 0 < self.array_rate_hz <= 1000:
             raise ValueError(f"array_rate_hz = {self.array_rate_hz!r}: must be > 0 and at most "
                              "1000 Hz")

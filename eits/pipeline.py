@@ -42,13 +42,14 @@ from eits import chain, drift, fsutil
 from eits._numeric import SinceStart, background
 from eits.calibration import SensorCalibration, apply, load_calibration
 from eits.calibration.freeliving import acc_uncalibrated, calibrate_from_recording, start_check
+from eits.chunks import Chunks, InMemory, read_on_disk
 from eits.config import ConfigError, PatientEntry, check_id, load_registry
 from eits.epochs import epoch_length, epoch_starts, epoch_table, gravity_table, sensor_table
 from eits.faults import FAULTS, Faults, find_faults
 from eits.frames import mount_stretches, stretch_starts, to_head_frame_stretches
 from eits.io import Recording, read_recording
-from eits.micromotion import micro_motion
-from eits.ondisk import NpyFile
+from eits.micromotion import micro_motion_chunks
+from eits.ondisk import NpyFile, windowed
 from eits.params import PipelineParams
 from eits.stationary import read_periods, still_periods, write_periods
 from eits.store import code_hash, stage_key
@@ -80,12 +81,11 @@ class Processed:
     patient : PatientEntry
     key : str
         The cache key of this result (every report page shows it).
-    recording : Recording or None
-        Head-frame, calibrated, drift-corrected recording (``keep_arrays`` only).
-    q_head : ndarray float32 (N, 4) or None
+    recording : eits.chunks.Chunks or None
+        The head-frame, calibrated recording, its rate before drift correction
+        (``keep_arrays`` only; on disk when the run is chunked).
+    q_head : ndarray float32 (N, 4), eits.ondisk.NpyFile or None
         Head-to-reference orientation (``keep_arrays`` only).
-    gyr_uncorrected : ndarray float32 (N, 3) or None
-        Head-frame calibrated rate before drift correction (``keep_arrays`` only).
     epochs : DataFrame
         One row per epoch: ``t_s`` (epoch start, device clock), ``up_x/y/z`` (unit upward
         direction in head coordinates, the gravity form), ``zref_x/y/z`` (head z axis in
@@ -126,12 +126,21 @@ class Processed:
     inputs: dict = field(default_factory=dict)
     params: dict = field(default_factory=dict)
     from_cache: bool = False
-    recording: Recording | None = None
-    q_head: np.ndarray | None = None
-    gyr_uncorrected: np.ndarray | None = None
+    recording: Chunks | None = None
+    q_head: np.ndarray | NpyFile | None = None
+    scratch: tempfile.TemporaryDirectory | None = field(default=None, repr=False,
+                                                        compare=False)
     interim_dir: Path | None = None
     registry: object = None  # the registry it was read with (:func:`result`), not stored
     _posture: object = field(default=None, repr=False, compare=False)  # posture(), once
+
+    def release_arrays(self) -> None:
+        """Let go of the full-rate recording and orientation (``keep_arrays``), and delete
+        their files on disk when the run was chunked."""
+        self.recording = self.q_head = None
+        if self.scratch is not None:
+            self.scratch.cleanup()
+            self.scratch = None
 
     @property
     def has_gyroscope(self) -> bool:
@@ -241,43 +250,59 @@ def _reduced(x: np.ndarray, step: int) -> np.ndarray:
     return out
 
 
-def _arrays_before(rec: Recording, rate_hz: float) -> dict:
-    """The figures' signals of the rate before drift correction (no full-rate copy)."""
-    step = max(1, int(round(rec.fs_hz / rate_hz)))
-    n = (rec.n_samples // step) * step
+def _reduced_chunks(src: Chunks, field: str, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """The sample times of every ``step``-th sample (each group's centre) and the means of
+    ``field`` over the groups (:func:`_reduced`), a chunk of whole groups at a time (the
+    same groups, so the same means)."""
+    n = (src.n_samples // step) * step
+    t_parts, x_parts = [], []
+    for _, c in src.chunks(align=step, stop=n):
+        t_parts.append(c.t_s[::step] + 0.5 * (step - 1) / src.fs_hz)
+        x_parts.append(_reduced(getattr(c, field), step))
+    if not t_parts:
+        return np.zeros(0), np.zeros((0, 3), np.float32)
+    return np.concatenate(t_parts), np.concatenate(x_parts)
+
+
+def _first_minutes(src: Chunks, field: str) -> tuple[np.ndarray, np.ndarray]:
+    """The first 10 minutes of ``field`` at the full rate, with their times."""
+    rec = src.meta
     first = int(np.searchsorted(rec.t_s, rec.t_s[0] + 600.0))
-    return {"t_s": rec.t_s[:n:step] + 0.5 * (step - 1) / rec.fs_hz,
-            "gyr_dps": _reduced(rec.gyr_dps, step),
-            "first_t_s": rec.t_s[:first].copy(), "first_gyr_dps": rec.gyr_dps[:first].copy(),
+    head = src.select(0, max(first, 1))
+    return np.array(head.t_s[:first]), np.array(getattr(head, field)[:first])
+
+
+def _arrays_before(src: Chunks, rate_hz: float) -> dict:
+    """The figures' signals of the rate before drift correction (no full-rate copy)."""
+    step = max(1, int(round(src.fs_hz / rate_hz)))
+    t, gyr = _reduced_chunks(src, "gyr_dps", step)
+    first_t, first_gyr = _first_minutes(src, "gyr_dps")
+    return {"t_s": t, "gyr_dps": gyr, "first_t_s": first_t, "first_gyr_dps": first_gyr,
             "_step": step}
 
 
-def _arrays_gravity(rec: Recording, rate_hz: float) -> dict:
+def _arrays_gravity(src: Chunks, rate_hz: float) -> dict:
     """The figures' signals of a recording without a gyroscope: the head-frame
     accelerometer (g) at the reduced rate and its first 10 minutes at the full rate."""
-    step = max(1, int(round(rec.fs_hz / rate_hz)))
-    n = (rec.n_samples // step) * step
-    first = int(np.searchsorted(rec.t_s, rec.t_s[0] + 600.0))
-    return {"t_s": rec.t_s[:n:step] + 0.5 * (step - 1) / rec.fs_hz,
-            "acc_g": _reduced(rec.acc_g, step),
-            "first_t_s": rec.t_s[:first].copy(), "first_acc_g": rec.acc_g[:first].copy()}
+    step = max(1, int(round(src.fs_hz / rate_hz)))
+    t, acc = _reduced_chunks(src, "acc_g", step)
+    first_t, first_acc = _first_minutes(src, "acc_g")
+    return {"t_s": t, "acc_g": acc, "first_t_s": first_t, "first_acc_g": first_acc}
 
 
-def _arrays_after(arrays: dict, rec: Recording, q, chunk_samples: int | None = None) -> dict:
-    """Add the model's bias (before - after, reduced) and the reduced orientation (``q`` in
-    memory, or an :class:`eits.ondisk.NpyFile` read ``chunk_samples`` rows at a time)."""
+def _arrays_after(arrays: dict, corrected: Chunks, q) -> dict:
+    """Add the model's bias (before - after, reduced; ``corrected``: the chunks with their
+    rate drift-corrected) and the reduced orientation (``q`` in memory, or an
+    :class:`eits.ondisk.NpyFile` read a chunk at a time)."""
     step = arrays.pop("_step")
     n = len(arrays["t_s"]) * step
-    arrays["bias_dps"] = arrays["gyr_dps"] - _reduced(rec.gyr_dps, step)
-    if isinstance(q, NpyFile):
-        rows = max(1, (chunk_samples or n) // step) * step  # whole steps per window
-        parts = []
-        for k0 in range(0, n, rows):
-            with q.window(k0, min(n, k0 + rows), writable=False) as w:
-                parts.append(np.array(w[::step], np.float32))
-        arrays["q_head"] = np.concatenate(parts) if parts else np.zeros((0, 4), np.float32)
-    else:
-        arrays["q_head"] = q[:n:step].astype(np.float32)
+    arrays["bias_dps"] = arrays["gyr_dps"] - _reduced_chunks(corrected, "gyr_dps", step)[1]
+    qw = windowed(q)
+    parts = []
+    for k0, k1 in corrected.ranges(align=step, stop=n):
+        with qw.window(k0, k1, writable=False) as w:
+            parts.append(np.array(w[::step], np.float32))
+    arrays["q_head"] = np.concatenate(parts) if parts else np.zeros((0, 4), np.float32)
     return arrays
 
 
@@ -369,7 +394,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         bar.update(1)
 
     cal_path = sensors_dir / f"{entry.sensor}.toml"
-    with warnings.catch_warnings(record=True) as caught, contextlib.ExitStack() as scratch:
+    scratch = None  # the recording's files on disk (chunked), kept with keep_arrays
+    with warnings.catch_warnings(record=True) as caught, contextlib.ExitStack() as stack:
         warnings.simplefilter("always")
         # a library's notices (an unclosed event loop of papermill's in this process, a
         # deprecation) are not the recording's: only the steps' own warnings are kept
@@ -378,12 +404,24 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
             warnings.simplefilter("ignore", noise)
         step("read")
         try:
-            rec = read_recording(entry.recording, params=p.read)
+            if p.chunk.chunk_h > 0:  # the samples in .npy files beside the cache
+                folder.mkdir(parents=True, exist_ok=True)
+                scratch = tempfile.TemporaryDirectory(prefix=".chunks-", dir=folder)
+                if not keep_arrays:
+                    stack.callback(scratch.cleanup)
+                src = read_on_disk(entry.recording, Path(scratch.name) / "recording",
+                                   params=p.read)
+                src.chunk_samples = p.chunk.samples(src.fs_hz)
+            else:  # the whole recording in memory, as one chunk
+                whole = read_recording(entry.recording, params=p.read)
+                src = InMemory(whole, max(1, whole.n_samples))
+                del whole
         finally:
             if wait_hash is not None:
                 t_wait = time.perf_counter()
                 rec_sha = wait_hash()
                 timings["hash"] += time.perf_counter() - t_wait
+        rec = src.meta  # the whole recording (its arrays: maps of the files when chunked)
         key = cache_key(entry, reg, p, sensors_dir=sensors_dir, recording_sha256=rec_sha)
         entry = entry.on_device_clock(float(rec.t_s[0]))  # the registry's times, device clock
         protocol = getattr(getattr(reg, "study", None), "protocol", None) or {}
@@ -395,24 +433,25 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
             if differ:
                 warnings.warn(f"{rec.source or 'recording'}: the recording's settings differ "
                               f"from the study's protocol: {'; '.join(differ)}", stacklevel=2)
-        faults = _find_faults(rec, p)
+        faults = _find_faults(src, p)
         done("read")
         step("calibrate")
-        gyro = rec.gyr_dps is not None
+        gyro = src.has_gyroscope
         if not gyro and not cal_path.exists():  # an AX3: its accelerometer from the recording
             cal = SensorCalibration(device_id=int(entry.sensor), notes=NO_GYRO_CALIBRATION)
         else:
             cal = load_calibration(entry.sensor, sensors_dir,
                                    allow_uncalibrated=p.allow_uncalibrated)
-        rec = apply(rec, cal, inplace=True)
+        src = apply(src, cal, inplace=True)
         # the accelerometer from the recording's own still windows when the cube gave no
         # values (thesis protocol); else the cube's values are checked against them, in a
         # second thread beside the next steps (joined after the still periods)
         finish_check = None
         if acc_uncalibrated(cal):
-            rec, cal, acc_fit = calibrate_from_recording(rec, cal, p.freeliving)
+            src, cal, acc_fit = calibrate_from_recording(src, cal, p.freeliving)
         else:
-            finish_check, n_warned = start_check(rec, cal, p.freeliving), len(caught)
+            finish_check, n_warned = start_check(src, cal, p.freeliving), len(caught)
+        rec = src.meta
         done("calibrate")
         step("align")
         w = entry.bed_calibration_s
@@ -432,19 +471,19 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                           f"recording starts ({_clock(rec, 0.0)}, device clock): that time "
                           "after surgery was not recorded; check surgery_end and the device "
                           "clock", stacklevel=2)
-        listed = stretch_starts(rec, getattr(entry, "remounts", ()))
-        stretches = mount_stretches(rec, listed, p.frames, surgery_s, bed_calibration_s=w,
+        listed = stretch_starts(src, getattr(entry, "remounts", ()))
+        stretches = mount_stretches(src, listed, p.frames, surgery_s, bed_calibration_s=w,
                                     remount_params=p.remount)
         # micro-motion (rotation-invariant: the same in sensor and head coordinates) and
         # the off-head spells it shows: one that ends on the head starts a new mount
-        micro = micro_motion(rec.t_s, rec.gyr_dps, rec.acc_g, rec.fs_hz,
-                             epoch_starts(rec, p.epoch_s), p.micromotion)
-        found, removal_s = _remounts_after_spells(rec, entry, p, stretches, micro)
+        micro = micro_motion_chunks(src, epoch_starts(src, p.epoch_s), p.micromotion)
+        found, removal_s = _remounts_after_spells(src, entry, p, stretches, micro)
         if found or removal_s is not None:
-            stretches = mount_stretches(rec, sorted(listed + found), p.frames, surgery_s,
+            stretches = mount_stretches(src, sorted(listed + found), p.frames, surgery_s,
                                         bed_calibration_s=w, worn_end_s=removal_s,
                                         remount_params=p.remount)
-        rec = to_head_frame_stretches(rec, stretches, inplace=True)
+        src = to_head_frame_stretches(src, stretches, inplace=True)
+        rec = src.meta
         q_mount, align = stretches[0].q_mount, dict(stretches[0].info)
         align["method"] = stretches[0].info.get("method", stretches[0].method)
         align["mounts"] = [m.as_dict() for m in stretches]
@@ -460,15 +499,15 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         done("align")
         step("periods")
         # the figures' rate before drift correction, beside the still periods (both only read)
-        wait_before = background(_arrays_before, rec, p.array_rate_hz) if gyro else \
-            (lambda: _arrays_gravity(rec, p.array_rate_hz))
+        wait_before = background(_arrays_before, src, p.array_rate_hz) if gyro else \
+            (lambda: _arrays_gravity(src, p.array_rate_hz))
         reviewed = getattr(entry, "periods_file", None)
         if reviewed:
-            periods = read_periods(reviewed, rec)  # the reviewer's choice, taken as given
+            periods = read_periods(reviewed, src)  # the reviewer's choice, taken as given
             period_info = {"detected": None, "reviewed_file": reg.relative(reviewed),
                            "used": int(len(periods))}
         else:
-            periods, period_info = still_periods(rec, p.stationary)
+            periods, period_info = still_periods(src, p.stationary)
         if len(periods) and len(faults.stretches):  # a stuck gyroscope looks still
             bad = faults.overlaps(periods["start"].to_numpy(), periods["stop"].to_numpy())
             periods = periods[~bad].reset_index(drop=True)
@@ -480,27 +519,25 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         arrays = wait_before()
         done("periods")
         step("chain")
-        gyr_raw = rec.gyr_dps.copy() if keep_arrays and gyro else None  # the comparison's
         if gyro:
             window = tuple(int(i) for i in SinceStart(rec.t_s).searchsorted(
                 align["still_window_s"]))
             align["heading_window"] = window
-            # chunked (not for the comparison, which needs the full-rate orientation): the
-            # orientation in a .npy file beside the cache, deleted when the steps are done
-            chunk = None if keep_arrays else p.chunk.samples(rec.fs_hz)
-            out = None
-            if chunk:
-                folder.mkdir(parents=True, exist_ok=True)
-                tmp = Path(scratch.enter_context(tempfile.TemporaryDirectory(
-                    prefix=".chunks-", dir=folder)))
-                out = NpyFile.create(tmp / "q_head.npy", (rec.n_samples, 4), np.float32)
-            res_chain = chain.orient(rec, periods, p, inplace=True, heading_window=window,
-                                     out=out)
+            if scratch is not None:  # chunked: the orientation on disk too, the rate
+                # corrected on the fly wherever it is read (the source stays uncorrected)
+                out = NpyFile.create(Path(scratch.name) / "q_head.npy", (src.n_samples, 4),
+                                     np.float32)
+                res_chain = chain.orient(src, periods, p, heading_window=window, out=out)
+                corrected = drift.corrected_chunks(src, res_chain.model)
+            else:  # in memory: corrected in place, unless the comparison needs it as it was
+                res_chain = chain.orient(rec, periods, p, inplace=not keep_arrays,
+                                         heading_window=window)
+                corrected = src if not keep_arrays else \
+                    InMemory(rec.replace(gyr_dps=res_chain.gyr_dps), src.chunk_samples)
             q, model = res_chain.q, res_chain.model
         else:  # no rate to correct or integrate: the gravity form from the accelerometer
-            chunk = None
-            q, model = None, drift.DriftModel(name=NO_GYRO_MODEL, periods=periods,
-                                              table=pd.DataFrame())
+            q, model, corrected = None, drift.DriftModel(name=NO_GYRO_MODEL, periods=periods,
+                                                         table=pd.DataFrame()), src
             dflt = PipelineParams()
             unused = [f"{k}={getattr(p, k)}" for k in ("drift_model", "orientation", "beta")
                       if getattr(p, k) != getattr(dflt, k)]
@@ -510,11 +547,11 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
                               "made)", stacklevel=2)
         done("chain")
         step("epochs")
-        wait_arrays = background(_arrays_after, arrays, rec, q, chunk) if gyro else \
+        wait_arrays = background(_arrays_after, arrays, corrected, q) if gyro else \
             (lambda: arrays)
         try:
-            epochs = (epoch_table(rec, q, p.epoch_s, micro, chunk_samples=chunk) if gyro else
-                      gravity_table(rec, p.epoch_s, micro, step_s=p.gravity_step_s))
+            epochs = (epoch_table(corrected, q, p.epoch_s, micro) if gyro else
+                      gravity_table(src, p.epoch_s, micro, step_s=p.gravity_step_s))
             epochs["fault"] = faults.epoch_bits(rec.t_s, epochs["t_s"].to_numpy())
             epochs["valid"] &= epochs["fault"].to_numpy() == 0
         finally:
@@ -534,11 +571,9 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         skipped_blocks=rec.qc["skipped_blocks"], arrays=arrays,
         warnings=[_relative_message(str(c.message), reg) for c in caught],
         timings_s=timings, inputs=inputs, params=p.to_dict(), interim_dir=folder,
-        recording=rec if keep_arrays else None, q_head=q if keep_arrays else None,
-        gyr_uncorrected=gyr_raw if keep_arrays else None,
+        recording=src if keep_arrays else None, q_head=q if keep_arrays else None,
+        scratch=scratch if keep_arrays else None,
     )
-    if not keep_arrays:
-        del q
     res.qc.update(n_samples=rec.n_samples, fs_hz=rec.fs_hz, duration_s=rec.duration_s,
                   device_id=rec.device.device_id, firmware=rec.device.firmware,
                   drift_model=model.name, periods=period_info,
@@ -555,11 +590,12 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
     return res
 
 
-def _find_faults(rec: Recording, p: PipelineParams) -> Faults:
+def _find_faults(src: Chunks, p: PipelineParams) -> Faults:
     """The recording's sensor faults (:mod:`eits.faults`), each kind with a warning; an
     impossible block temperature is replaced by its valid neighbours' (the drift model and
     the off-head cues read temperature; the epochs that hold it are excluded anyway)."""
-    found = find_faults(rec, p.faults)
+    found = find_faults(src, p.faults)
+    rec = src.meta
     if not len(found.stretches):
         return found
     st = found.stretches
@@ -586,7 +622,7 @@ def _clock(rec: Recording, t_rel_s: float) -> str:
     return f"{pd.Timestamp(rec.t_s[0] + t_rel_s, unit='s'):%Y-%m-%d %H:%M:%S}"
 
 
-def _remounts_after_spells(rec: Recording, entry: PatientEntry, p: PipelineParams,
+def _remounts_after_spells(src: Chunks, entry: PatientEntry, p: PipelineParams,
                            stretches, micro: dict) -> tuple[list[float], float | None]:
     """Where the sensor came back on the head after an off-head spell (registry or
     detected on the calibrated recording, :func:`eits.wear.wear_status` on
@@ -594,7 +630,8 @@ def _remounts_after_spells(rec: Recording, entry: PatientEntry, p: PipelineParam
     of the recording, each the start of a new mount; and the removal (s from the start,
     None when it is after the recording) when a stretch after a re-taping must be
     estimated without the table time after it."""
-    cues = sensor_table(rec, p.epoch_s, [(m.start_s, m.q_mount) for m in stretches], micro)
+    cues = sensor_table(src, p.epoch_s, [(m.start_s, m.q_mount) for m in stretches], micro)
+    rec = src.meta
     wp = p.posture.wear
     with warnings.catch_warnings():  # the report's own detection warns (posture)
         warnings.simplefilter("ignore")
@@ -611,10 +648,10 @@ def _remounts_after_spells(rec: Recording, entry: PatientEntry, p: PipelineParam
         if any(abs((end - r).total_seconds()) <= wp.remount_tolerance_s for r in known):
             continue  # the registry's remount starts that mount
         out.append(end)
-    removal_s = stretch_starts(rec, [wr.removal])[0]
+    removal_s = stretch_starts(src, [wr.removal])[0]
     if not (out or len(stretches) > 1) or removal_s >= rec.duration_s:
         removal_s = None
-    return stretch_starts(rec, out), removal_s
+    return stretch_starts(src, out), removal_s
 
 
 def _relative_message(msg: str, reg) -> str:

@@ -51,7 +51,7 @@ def test_orient_on_disk_chunks_is_the_whole_chain(p01, tmp_path, chunk_s):
     from eits.chunks import OnDisk
     from eits.ondisk import NpyFile
 
-    rec = p01.recording.replace(gyr_dps=p01.gyr_uncorrected)
+    rec = p01.recording.meta
     hw = tuple(p01.alignment["heading_window"])
     src = OnDisk.from_recording(tmp_path / "rec", rec, int(chunk_s * rec.fs_hz))
     for name in ("temperature_interp", "nmni", "linear_regression"):

@@ -321,7 +321,7 @@ def p01(project):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = process("p01", keep_arrays=True, cache=False, progress=False)
-    return res.recording.replace(gyr_dps=res.gyr_uncorrected), res.periods
+    return res.recording.meta, res.periods
 
 
 @pytest.mark.parametrize("chunk_s", [47, 900])

@@ -1,4 +1,4 @@
-"""The pipeline with its orientation and epochs in chunks (``chunk.chunk_h``, issue 24)
+"""The pipeline with its recording, orientation and epochs in chunks (``chunk.chunk_h``,
 gives the whole run's result: the epoch table, the figures' arrays and the summary."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ def _run(params=None):
 
 @pytest.fixture(scope="module")
 def whole(project):
-    return _run()
+    return _run(PipelineParams.from_dict({"chunk.chunk_h": 0.0}))
 
 
 @pytest.mark.parametrize("chunk_h", [0.013, 0.25])
@@ -38,14 +38,22 @@ def test_chunked_orientation_and_epochs_equal_the_whole_run(project, whole, chun
     assert not list((project / "data" / "interim" / "p01").glob(".chunks-*"))
 
 
-def test_chunks_need_the_offline_estimator():
-    with pytest.raises(ValueError, match="orientation = offline"):
-        PipelineParams.from_dict({"chunk.chunk_h": 1.0, "orientation": "madgwick"})
+def test_madgwick_in_chunks_is_the_whole_run(project):
+    """Madgwick's filter too runs chunk by chunk with its state carried: the same epochs."""
+    mk = {"orientation": "madgwick"}
+    whole = _run(PipelineParams.from_dict({**mk, "chunk.chunk_h": 0.0}))
+    res = _run(PipelineParams.from_dict({**mk, "chunk.chunk_h": 0.013}))
+    pd.testing.assert_frame_equal(res.epochs, whole.epochs)
+    np.testing.assert_array_equal(res.arrays["q_head"], whole.arrays["q_head"])
 
 
-def test_the_chunked_path_keeps_the_orientation_on_disk(project, monkeypatch):
-    """The setting takes the chunked path: the orientation goes to a .npy file (and not to
-    memory), which the epochs read."""
+def test_chunked_is_the_default(project):
+    assert PipelineParams().chunk.chunk_h > 0
+
+
+def test_the_chunked_path_keeps_the_recording_and_orientation_on_disk(project, monkeypatch):
+    """The setting takes the chunked path: the samples and the orientation go to .npy
+    files (and not to memory), which the steps read a chunk at a time."""
     from eits import ondisk
 
     made = []
@@ -57,4 +65,7 @@ def test_the_chunked_path_keeps_the_orientation_on_disk(project, monkeypatch):
 
     monkeypatch.setattr(ondisk.NpyFile, "create", classmethod(spy))
     res = _run(PipelineParams.from_dict({"chunk.chunk_h": 0.1}))
-    assert len(made) == 1 and made[0][1] == (res.qc["n_samples"], 4)
+    n = res.qc["n_samples"]
+    assert sorted((p.name, shape) for p, shape in made) == [
+        ("acc_g.npy", (n, 3)), ("gyr_dps.npy", (n, 3)), ("q_head.npy", (n, 4)),
+        ("t_s.npy", (n,))]

@@ -137,7 +137,7 @@ def test_non_default_parameters_reach_every_page(project):
     full = process("p01", params=p, keep_arrays=True, progress=False)
     from eits import chain
 
-    o = chain.orient(full.recording.replace(gyr_dps=full.gyr_uncorrected), full.periods, p)
+    o = chain.orient(full.recording.meta, full.periods, p)
     np.testing.assert_allclose(o.q, full.q_head, atol=1e-6)  # the page's model = the run's
     theirs = compare.comparison(process("p01", keep_arrays=True, progress=False),
                                 truth=truth)["table"].set_index("method")

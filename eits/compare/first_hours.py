@@ -62,7 +62,8 @@ def first_hours_sectors(processed: Processed, *, hours: float | None = None) -> 
                                  model=model, heading_window=window,
                                  out=scratch.new(model, np.float32) if scratch.on_disk
                                  else None).q
-                epochs[label] = epoch_table(src.meta, q, p.epoch_s, chunk_samples=chunk)
+                epochs[label] = epoch_table(src if scratch.on_disk else src.meta, q, p.epoch_s,
+                                            chunk_samples=chunk)
                 scratch.done(q)
     return _first_hours_cached(processed, epochs, hours)
 

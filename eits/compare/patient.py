@@ -145,7 +145,7 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
         if truth is not None or model in keep_epochs:
             # (the rate's speed column: of the rate before correction; nothing here reads it)
             ept = processed.epochs if model == p.drift_model else epoch_table(
-                meta, q, p.epoch_s, chunk_samples=chunk)
+                src if scratch.on_disk else meta, q, p.epoch_s, chunk_samples=chunk)
         if model in keep_epochs:
             epochs[model] = ept
         if truth is not None:

@@ -11,8 +11,7 @@ import tempfile
 
 import numpy as np
 
-from eits import drift
-from eits.chunks import Chunks
+from eits.chunks import Chunks, OnDisk
 from eits.ondisk import NpyFile
 from eits.params import PipelineParams
 from eits.pipeline import Processed
@@ -20,15 +19,12 @@ from eits.pipeline import Processed
 
 def _base(processed: Processed) -> Chunks:
     """The run's calibrated head-frame recording with its rate before drift correction:
-    the chunked pipeline's recording (an ``eits.chunks.OnDisk``, never corrected) as it
-    is; a whole one (``keep_arrays``) with ``gyr_uncorrected`` as its rate, as one chunk
-    of views."""
+    ``Processed.recording`` (``keep_arrays``): an ``eits.chunks.OnDisk`` when the run was
+    chunked, else the whole recording as one ``InMemory`` chunk; never corrected."""
     rec = processed.recording
-    if isinstance(rec, Chunks):
-        return rec
-    if rec is None or processed.gyr_uncorrected is None:
+    if not isinstance(rec, Chunks):
         raise ValueError("the comparison needs process(..., keep_arrays=True)")
-    return drift.as_chunks(rec.replace(gyr_dps=processed.gyr_uncorrected))
+    return rec
 
 
 def _chunk_samples(processed: Processed, src: Chunks) -> int:
@@ -45,7 +41,7 @@ class _Scratch:
 
     def __init__(self, processed: Processed, src: Chunks):
         self.n = src.n_samples
-        self.on_disk = isinstance(processed.recording, Chunks)
+        self.on_disk = isinstance(processed.recording, OnDisk)
         self._stack = contextlib.ExitStack()
         self.folder = None
         if self.on_disk:
@@ -83,8 +79,7 @@ def _heading_window(processed: Processed) -> tuple[int, int] | None:
 def _with_arrays(processed: Processed, registry=None) -> Processed:
     """``processed`` with its full-rate arrays: itself, or the same result computed again
     (``process(..., keep_arrays=True)``; an error if its inputs changed since)."""
-    if isinstance(processed.recording, Chunks) or (
-            processed.recording is not None and processed.gyr_uncorrected is not None):
+    if isinstance(processed.recording, Chunks):
         return processed
     from eits.pipeline import process
 

@@ -185,7 +185,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                     compare.comparison(res, truth=truth, registry=reg)
                     compare.first_hours_sectors(res)  # (and the first 3 h)
                 times["comparison"] = time.perf_counter() - t1
-                res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
+                res.release_arrays()  # the full-rate arrays, in memory or on disk
                 for name in shown:
                     if name != DRIFT_PAGE:
                         page(name)

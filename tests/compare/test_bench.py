@@ -111,7 +111,7 @@ def test_first_hours_versions_are_the_reports_own_orientations(project):
     t_start = res.recording.t_s[s0]
     window = tuple(res.alignment["heading_window"])
     p = res.run_params
-    base = res.recording.replace(gyr_dps=res.gyr_uncorrected)
+    base = res.recording.meta
     n = len(alone)
 
     def columns(rec, q):

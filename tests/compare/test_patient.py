@@ -39,12 +39,11 @@ def p01(project):
 def _on_disk(res, folder, chunk_samples):
     """``res`` as the chunked pipeline hands it over: the head-frame recording on disk with
     its rate before drift correction, the orientation in a file."""
-    src = OnDisk.from_recording(folder / "rec", res.recording.replace(
-        gyr_dps=res.gyr_uncorrected), chunk_samples)
+    src = OnDisk.from_recording(folder / "rec", res.recording.meta, chunk_samples)
     q = NpyFile.create(folder / "q_head.npy", res.q_head.shape, np.float32)
     with q.window(0, len(q)) as w:
         w[...] = res.q_head
-    return dataclasses.replace(res, recording=src, gyr_uncorrected=None, q_head=q)
+    return dataclasses.replace(res, recording=src, q_head=q)
 
 
 @pytest.mark.parametrize("chunk_s", [47, 900])
@@ -75,7 +74,7 @@ def test_the_comparison_in_chunks_is_the_whole_comparison(p01, tmp_path, chunk_s
     # the scratch orientations are gone, the recording on disk still uncorrected
     assert sorted(p.name for p in tmp_path.iterdir()) == ["q_head.npy", "rec"]
     np.testing.assert_array_equal(np.load(tmp_path / "rec" / "gyr_dps.npy"),
-                                  res.gyr_uncorrected)
+                                  res.recording.meta.gyr_dps)
 
 
 def test_vqf_offline_asked_in_chunks_says_it_ran_the_causal_filter(p01, tmp_path):
