@@ -38,6 +38,7 @@ from eits.config import load_registry
 from eits.io import read_cwa
 from eits.orientation.adapters import fusion_orientation, vqf_orientation
 from eits.orientation.madgwick import madgwick
+from eits.params import PipelineParams
 from eits.pipeline import process
 from eits.reporting import git_commit
 from eits.simulate import (
@@ -79,6 +80,10 @@ def make_project(root: Path, seeds: list[int], hours: float, bench_hours: int) -
     path = root / "data" / "patients.toml"
     path.write_text("\n".join(lines))
     return path
+
+
+#: The model comparison with the arrays whole in memory: VQF's offline batch needs them.
+WHOLE = PipelineParams.from_dict({"chunk.chunk_h": 0.0})
 
 
 def speed(reg_path: Path, pid: str, ahrs_n: int) -> dict:
@@ -151,7 +156,8 @@ def accuracy(reg_path: Path, seeds: list[int], fusion: bool) -> tuple[pd.DataFra
     for s in seeds:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = process(f"p{s}", registry=reg, keep_arrays=True, cache=False, progress=False)
+            res = process(f"p{s}", registry=reg, keep_arrays=True, cache=False, progress=False,
+                          params=WHOLE)
             truth = Truth.load(res.patient.truth)
             table, _, _ = compare_models(res, vqf="offline", fusion=fusion, truth=truth,
                                          workers=1)

@@ -17,6 +17,7 @@ from eits.compare import compare_models, score_models
 from eits.config import load_registry
 from eits.evaluation import reference_table
 from eits.io import read_cwa
+from eits.params import PipelineParams
 from eits.pipeline import process
 from eits.simulate import Truth
 from eits.stationary import still_periods
@@ -45,7 +46,9 @@ def bench(bid: str = "demo-bench") -> None:
 def patient(pid: str = "demo") -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = process(pid, keep_arrays=True, cache=False, progress=False)
+        # the arrays whole in memory: VQF's offline batch needs them
+        res = process(pid, keep_arrays=True, cache=False, progress=False,
+                      params=PipelineParams.from_dict({"chunk.chunk_h": 0.0}))
         truth = Truth.load(res.patient.truth)
         table, _, _ = compare_models(res, vqf="offline", truth=truth)
     print(f"\npatient {pid}: 24 h heading and tilt error against the simulated truth (deg)")

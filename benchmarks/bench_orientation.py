@@ -151,13 +151,15 @@ def sim_load(reg_path: Path, seeds: list[int]) -> dict:
 
     reg = load_registry(reg_path)
     out = {}
-    madgwick = PipelineParams(orientation="madgwick")  # the default is the offline estimator
+    # the default is the offline estimator; the arrays in memory (no chunks)
+    madgwick = PipelineParams.from_dict({"orientation": "madgwick", "chunk.chunk_h": 0.0})
     for s in seeds:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = process(f"p{s}", registry=reg, params=madgwick, keep_arrays=True,
                           cache=False, progress=False)
-        out[s] = (res.recording, res.q_head, Truth.load(res.patient.truth))
+        whole = res.corrected()
+        out[s] = (whole.select(0, whole.n_samples), res.q_head, Truth.load(res.patient.truth))
     return out
 
 

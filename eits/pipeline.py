@@ -86,6 +86,8 @@ class Processed:
         (``keep_arrays`` only; on disk when the run is chunked).
     q_head : ndarray float32 (N, 4), eits.ondisk.NpyFile or None
         Head-to-reference orientation (``keep_arrays`` only).
+    drift_model : eits.drift.DriftModel or None
+        The fitted bias model (``keep_arrays`` only; :meth:`corrected`).
     epochs : DataFrame
         One row per epoch: ``t_s`` (epoch start, device clock), ``up_x/y/z`` (unit upward
         direction in head coordinates, the gravity form), ``zref_x/y/z`` (head z axis in
@@ -128,16 +130,24 @@ class Processed:
     from_cache: bool = False
     recording: Chunks | None = None
     q_head: np.ndarray | NpyFile | None = None
+    drift_model: drift.DriftModel | None = None
     scratch: tempfile.TemporaryDirectory | None = field(default=None, repr=False,
                                                         compare=False)
     interim_dir: Path | None = None
     registry: object = None  # the registry it was read with (:func:`result`), not stored
     _posture: object = field(default=None, repr=False, compare=False)  # posture(), once
 
+    def corrected(self) -> Chunks:
+        """The head-frame recording with its rate drift-corrected by the run's model, a
+        chunk at a time (``keep_arrays`` only; ``.select(0, n)`` for it whole in memory)."""
+        if self.recording is None or self.drift_model is None:
+            raise ValueError("corrected() needs process(..., keep_arrays=True)")
+        return drift.corrected_chunks(self.recording, self.drift_model)
+
     def release_arrays(self) -> None:
         """Let go of the full-rate recording and orientation (``keep_arrays``), and delete
         their files on disk when the run was chunked."""
-        self.recording = self.q_head = None
+        self.recording = self.q_head = self.drift_model = None
         if self.scratch is not None:
             self.scratch.cleanup()
             self.scratch = None
@@ -572,6 +582,7 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         warnings=[_relative_message(str(c.message), reg) for c in caught],
         timings_s=timings, inputs=inputs, params=p.to_dict(), interim_dir=folder,
         recording=src if keep_arrays else None, q_head=q if keep_arrays else None,
+        drift_model=model if keep_arrays and gyro else None,
         scratch=scratch if keep_arrays else None,
     )
     res.qc.update(n_samples=rec.n_samples, fs_hz=rec.fs_hz, duration_s=rec.duration_s,

@@ -27,11 +27,13 @@ def oriented(project):
     """p01 processed with its full-rate head-frame recording and orientation."""
     import warnings
 
+    from eits.params import PipelineParams
     from eits.pipeline import process
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return process("p01", cache=False, keep_arrays=True, progress=False)
+        return process("p01", cache=False, keep_arrays=True, progress=False,
+                       params=PipelineParams.from_dict({"chunk.chunk_h": 0.0}))
 
 
 @pytest.mark.parametrize("chunk_samples", [9_400, 180_000])
@@ -44,7 +46,8 @@ def test_epoch_tables_in_chunks_are_the_whole_ones(oriented, tmp_path, chunk_sam
     from eits.epochs import epoch_table, gravity_table, sensor_table
     from eits.ondisk import NpyFile
 
-    rec, q = oriented.recording, oriented.q_head
+    whole = oriented.corrected()
+    rec, q = whole.select(0, whole.n_samples), oriented.q_head
     src = OnDisk.from_recording(tmp_path / "r", rec, chunk_samples)
     qf = NpyFile.create(tmp_path / "q.npy", q.shape, q.dtype)
     with qf.window(0, len(q)) as w:

@@ -344,7 +344,8 @@ def test_memory_error_is_one_line_naming_the_recording(project, monkeypatch, cap
     def short(*a, **k):
         raise _ArrayMemoryError((200_000_000, 3), np.dtype(np.float32))
 
-    monkeypatch.setattr(pipeline, "read_recording", short)
+    monkeypatch.setattr(pipeline, "read_recording", short)  # the whole read
+    monkeypatch.setattr(pipeline, "read_on_disk", short)  # and the chunked one
     monkeypatch.setattr(pipeline, "is_cached", lambda *a, **k: False)  # computed now
     assert main(["report", "p01", "--out", str(project / "reports-mem")]) == 2
     err = capsys.readouterr().err

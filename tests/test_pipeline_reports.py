@@ -138,7 +138,8 @@ def test_non_default_parameters_reach_every_page(project):
     from eits import chain
 
     o = chain.orient(full.recording.meta, full.periods, p)
-    np.testing.assert_allclose(o.q, full.q_head, atol=1e-6)  # the page's model = the run's
+    np.testing.assert_allclose(o.q, full.q_head.read(0, len(full.q_head)), atol=1e-6)
+    # (the page's model = the run's; its orientation on disk: the run is chunked)
     theirs = compare.comparison(process("p01", keep_arrays=True, progress=False),
                                 truth=truth)["table"].set_index("method")
     cols = ["heading_rms_deg", "tilt_rms_deg"]

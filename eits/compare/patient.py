@@ -118,6 +118,7 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
         vqf_chunked,
         vqf_orientation,
     )
+    from eits.orientation.offline import offline_chunked
 
     p = processed.run_params
     meta = src.meta  # the whole recording (arrays: whole, or maps of the files)
@@ -204,21 +205,24 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
     other = "madgwick" if p.orientation != "madgwick" else "offline"
     other_label = (f"Madgwick (beta {p.beta:g}), {p.drift_model}" if other == "madgwick"
                    else f"offline estimator, {p.drift_model}")
-    if not scratch.on_disk:
-        # on the run's own corrected rate (the pipeline corrected processed.recording)
-        rec = processed.recording
+    run_model = drift.fit(p.drift_model, src, processed.periods, p.drift, fits=fits)
+    if not scratch.on_disk:  # the whole rate corrected by the run's model (one copy)
         jobs.append((filter_job, (other_label, lambda: chain.orientation(
-            rec.acc_g, rec.gyr_dps, rec.t_s, rec.segments, p.replace(orientation=other)))))
-    elif other == "madgwick":  # the run's model's correction on the fly
-        run_model = drift.fit(p.drift_model, src, processed.periods, p.drift, fits=fits)
+            meta.acc_g, drift.corrected_rate(meta, run_model), meta.t_s, meta.segments,
+            p.replace(orientation=other)))))
+    else:  # the run's model's correction on the fly, the state carried over the chunks
 
-        def madgwick():
-            q = scratch.new("madgwick", np.float32)
-            madgwick_chunked(drift.corrected_read(src, run_model), src.n_samples, q,
-                             meta.segments, p.beta, chunk)
+        def other_chunked():
+            q = scratch.new(other, np.float32)
+            read = drift.corrected_read(src, run_model)
+            if other == "madgwick":
+                madgwick_chunked(read, src.n_samples, q, meta.segments, p.beta, chunk)
+            else:
+                offline_chunked(read, src.n_samples, q, meta.segments, p.offline,
+                                chunk_samples=chunk)
             return q
 
-        jobs.append((filter_job, (other_label, madgwick)))
+        jobs.append((filter_job, (other_label, other_chunked)))
     if vqf and not scratch.on_disk:  # whole arrays: one call (no copy of the output)
         jobs.append((filter_job, (f"VQF ({vqf})", lambda: vqf_orientation(
             meta.acc_g, meta.gyr_dps, meta.t_s, offline=vqf == "offline"))))

@@ -107,8 +107,8 @@ def test_first_hours_versions_are_the_reports_own_orientations(project):
     from eits.io import read_cwa
 
     t0 = (pd.Timestamp(res.patient.surgery_end) - pd.Timestamp(0)).total_seconds()
-    s0 = int(np.searchsorted(res.recording.t_s, t0))
-    t_start = res.recording.t_s[s0]
+    s0 = int(np.searchsorted(res.recording.meta.t_s, t0))
+    t_start = res.recording.meta.t_s[s0]
     window = tuple(res.alignment["heading_window"])
     p = res.run_params
     base = res.recording.meta

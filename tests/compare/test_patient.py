@@ -23,6 +23,7 @@ from eits.orientation.adapters import (
     vqf_orientation,
 )
 from eits.orientation.madgwick import madgwick_recording
+from eits.params import PipelineParams
 from eits.pipeline import process
 
 
@@ -32,7 +33,8 @@ def p01(project):
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = process("p01", keep_arrays=True, cache=False, progress=False)
+        res = process("p01", keep_arrays=True, cache=False, progress=False,
+                      params=PipelineParams.from_dict({"chunk.chunk_h": 0.0}))  # whole
     return res, Truth.load(project / "data" / "raw" / "p01.truth.npz")
 
 
@@ -131,3 +133,21 @@ def test_madgwick_chunk_by_chunk_is_the_whole_run(p01, tmp_path):
     madgwick_chunked(lambda k0, k1: (r.acc_g[k0:k1], r.gyr_dps[k0:k1], r.t_s[k0:k1]),
                      r.n_samples, out, seg, 0.033, 777)
     np.testing.assert_array_equal(out.read(0, r.n_samples), whole)
+
+
+def test_a_madgwick_run_in_chunks_compares_the_offline_estimator_too(project, tmp_path):
+    """A run oriented by Madgwick: the comparison's other estimator is the offline one,
+    on disk as in memory, the same rows."""
+    mk = {"orientation": "madgwick"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        whole = process("p01", keep_arrays=True, cache=False, progress=False,
+                        params=PipelineParams.from_dict({**mk, "chunk.chunk_h": 0.0}))
+        chunked = process("p01", keep_arrays=True, cache=False, progress=False,
+                          params=PipelineParams.from_dict({**mk, "chunk.chunk_h": 0.05}))
+        a = _compare(whole, vqf=None)[0]
+        b = _compare(chunked, vqf=None)[0]
+    assert "offline estimator, temperature_interp" in set(a["method"])
+    pd.testing.assert_frame_equal(b.drop(columns="seconds"), a.drop(columns="seconds"))
+    chunked.release_arrays()
+    assert not list(chunked.interim_dir.glob(".chunks-*"))
