@@ -14,7 +14,8 @@ export PATIENT SENSOR SET
 SETS := set -f; sets=(); for s in $$SET; do sets+=(--set "$$s"); done
 
 .DEFAULT_GOAL := help
-.PHONY: help setup test lint lab clean lock bench bench-parts bench-clinical demo-data calibration \
+.PHONY: help setup test lint lab clean lock bench bench-parts bench-clinical bench-memory \
+  demo-data calibration \
   report reports \
   study demo-study demo-days
 
@@ -58,6 +59,11 @@ bench-parts: $(STAMP) demo-data data/sensors/5963777.toml ## The single benchmar
 	$(PY) benchmarks/bench_calibration.py
 	$(PY) benchmarks/bench_drift.py
 	$(PY) benchmarks/bench_memory.py
+
+bench-memory: $(STAMP) ## Peak memory of the whole process tree of `eits report PATIENT` (demo), from an empty cache: RESULTS.md
+	@if [ "$$PATIENT" = "demo" ] && [ -z "$$EITS_REGISTRY" ]; then $(MAKE) --no-print-directory \
+	  demo-data data/sensors/5963777.toml; fi
+	@$(SETS); $(PY) benchmarks/bench_memory.py --report "$$PATIENT" "$${sets[@]}"
 
 
 calibration: $(STAMP) ## Calibrate a sensor from its cube recording: make calibration SENSOR=<device id or .cwa>

@@ -11,11 +11,18 @@ recording of the AX6's capacity (issue 24, bounded memory).
    AX6's capacity: 4.6 days at 200 Hz), made by tiling the demo's blocks one copy after
    the other (sequence ids continued, timestamps shifted by whole seconds, checksums
    rewritten): the content repeats, the size and the work are a real file's.
+3. ``--report PATIENT``: one whole ``eits report PATIENT`` (processing, comparison, the
+   bench worker, every page's kernel) from an empty cache, in a copy of the study folder
+   (its raw files linked, not copied), while this process walks the report's process
+   tree from its root every 0.15 s and sums each process's proportional set size (PSS,
+   ``/proc/PID/smaps_rollup``: a page shared by n processes counts 1/n in each, so the
+   sum is what the tree holds) and its RSS; the peak, and what made it up, printed.
 
 Prints Markdown and writes it between the ``memory`` markers of benchmarks/RESULTS.md.
 
     .venv/bin/python benchmarks/bench_memory.py [--registry R --patient P | --hours H]
         [--no-capacity] [--no-write]
+    .venv/bin/python benchmarks/bench_memory.py --report demo [--registry R] [--set K=V]
 """
 
 from __future__ import annotations
@@ -35,6 +42,9 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "out"
 RESULTS = ROOT / "benchmarks" / "RESULTS.md"
 MARKERS = ("<!-- memory: benchmarks/bench_memory.py -->", "<!-- /memory -->")
+#: The section of ``--report`` (after the one above).
+REPORT_MARKERS = ("<!-- memory-report: benchmarks/bench_memory.py --report -->",
+                  "<!-- /memory-report -->")
 #: The AX6's capacity in samples (issue 24: 4.6 days at 200 Hz).
 CAPACITY_SAMPLES = 79_400_000
 
@@ -174,9 +184,172 @@ def capacity_table(src: Path, chunk_samples: int, n_samples: int = CAPACITY_SAMP
     return "\n".join(rows)
 
 
+#: How often :func:`tree_peak` samples the process tree (s).
+TREE_PERIOD_S = 0.15
+
+
+def _children() -> dict[int, list[int]]:
+    """Every process's children, from the parent id in each ``/proc/PID/stat``."""
+    kids: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    ppid = int(f.read().rpartition(")")[2].split()[1])
+            except (OSError, ValueError, IndexError):  # ended meanwhile
+                continue
+            kids.setdefault(ppid, []).append(int(d))
+    return kids
+
+
+def _tree(root: int) -> list[int]:
+    """``root`` and every process below it."""
+    kids, out, todo = _children(), [], [root]
+    while todo:
+        out.append(pid := todo.pop())
+        todo += kids.get(pid, [])
+    return out
+
+
+def _rollup(pid: int) -> dict | None:
+    """A process's ``Pss``, ``Pss_Anon``, ``Pss_File`` and ``Rss`` in MB (``smaps_rollup``),
+    or None once it has ended."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            lines = f.read().splitlines()[1:]
+    except OSError:
+        return None
+    d = {}
+    for line in lines:
+        k, _, v = line.partition(":")
+        if k in ("Rss", "Pss", "Pss_Anon", "Pss_File"):
+            d[k] = int(v.split()[0]) / 1024
+    return d if "Pss" in d else None
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline") as f:
+            return f.read().replace("\0", " ").strip()
+    except OSError:
+        return ""
+
+
+def _role(pid: int, root: int, root_cmd: str) -> str:
+    """What a process of the report's tree is: the report itself, a page's kernel (named
+    by its ``--EitsPage.name``, :func:`eits.reporting.runner.run_notebook`), a forked
+    worker of the report (same command line: the bench recordings), or its program."""
+    cmd = _cmdline(pid)
+    if pid == root:
+        return "eits report"
+    if "ipykernel_launcher" in cmd:
+        page = [a.partition("=")[2] for a in cmd.split() if a.startswith("--EitsPage.name=")]
+        return f"kernel {page[0] if page else pid}"
+    if cmd == root_cmd:
+        return "worker (forked)"
+    return Path(cmd.split()[0]).name if cmd else f"pid {pid}"
+
+
+def tree_peak(cmd: list[str], env: dict, period_s: float = TREE_PERIOD_S) -> dict:
+    """Run ``cmd`` and sample its process tree every ``period_s`` until it ends: the peak of
+    the summed PSS (the processes and their shares at that moment), the peak of the summed
+    RSS, each role's own peak PSS and a timeline (``t_s``, summed PSS, PSS by role)."""
+    log = tempfile.TemporaryFile("w+")
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    root_cmd = _cmdline(proc.pid)
+    roles: dict[int, str] = {}
+    peak = {"pss_mb": 0.0}
+    rss_peak, role_peak, timeline = 0.0, {}, []
+    while proc.poll() is None:
+        t = time.perf_counter() - t0
+        if not root_cmd.endswith(" ".join(cmd[1:])):  # (not yet exec'd)
+            root_cmd = _cmdline(proc.pid)
+        now = {}
+        for pid in _tree(proc.pid):
+            r = _rollup(pid)
+            if r is not None:
+                if pid not in roles:
+                    roles[pid] = _role(pid, proc.pid, root_cmd)
+                now[pid] = r
+        pss = sum(r["Pss"] for r in now.values())
+        by_role: dict[str, float] = {}
+        for pid, r in now.items():
+            by_role[roles[pid]] = by_role.get(roles[pid], 0.0) + r["Pss"]
+        for k, v in by_role.items():
+            role_peak[k] = max(role_peak.get(k, 0.0), v)
+        rss_peak = max(rss_peak, sum(r["Rss"] for r in now.values()))
+        timeline.append((t, pss, by_role))
+        if pss > peak["pss_mb"]:
+            peak = {"pss_mb": pss, "t_s": t, "rss_mb": sum(r["Rss"] for r in now.values()),
+                    "processes": sorted(((roles[p], p, r) for p, r in now.items()),
+                                        key=lambda x: -x[2]["Pss"])}
+        time.sleep(period_s)
+    log.seek(0)
+    out = log.read()
+    if proc.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{out[-3000:]}")
+    return {"peak": peak, "rss_peak_mb": rss_peak, "role_peak_mb": role_peak,
+            "timeline": timeline, "wall_s": time.perf_counter() - t0, "output": out,
+            "samples": len(timeline)}
+
+
+def study_copy(registry: Path, into: Path) -> Path:
+    """A study folder at ``into`` with ``registry``'s raw files linked (never written) and
+    its sensors and registry copied, no cache and no reports: its registry path."""
+    import shutil
+
+    src = registry.resolve().parent
+    (into / "raw").mkdir(parents=True)
+    for f in (src / "raw").iterdir():
+        if f.is_file() and not f.name.startswith("."):
+            os.symlink(f.resolve(), into / "raw" / f.name)
+    shutil.copytree(src / "sensors", into / "sensors")
+    shutil.copy(registry, into / registry.name)
+    return into / registry.name
+
+
+def report_tree(registry: Path, patient: str, sets: list[str], workdir: Path,
+                every_s: float = 20.0) -> str:
+    """Markdown of one ``eits report`` from an empty cache (module docstring, 3.)."""
+    reg = study_copy(registry, workdir / "data")
+    env = {**os.environ, "EITS_REGISTRY": str(reg)}
+    eits = str(Path(sys.executable).with_name("eits"))
+    cmd = [eits, "report", patient] + [a for s in sets for a in ("--set", s)]
+    res = tree_peak(cmd, env)
+    p = res["peak"]
+    rows = [f"`eits report {patient}` from an empty cache: {res['wall_s']:.0f} s, "
+            f"{res['samples']} samples of the process tree every {TREE_PERIOD_S} s. Peak "
+            f"**{p['pss_mb']:.0f} MB PSS** (summed RSS then {p['rss_mb']:.0f} MB; the "
+            f"summed RSS's own peak {res['rss_peak_mb']:.0f} MB) at {p['t_s']:.0f} s, made "
+            "of:", "", "| process | pid | PSS (MB) | of it anonymous | file | RSS (MB) | "
+            "its own peak PSS (MB) |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for role, pid, r in p["processes"]:
+        rows.append(f"| {role} | {pid} | {r['Pss']:.0f} | {r['Pss_Anon']:.0f} | "
+                    f"{r['Pss_File']:.0f} | {r['Rss']:.0f} | {res['role_peak_mb'][role]:.0f} |")
+    others = sorted(set(res["role_peak_mb"]) - {r for r, _, _ in p["processes"]})
+    if others:
+        rows.append("\nNot running at the peak (their own peak PSS): " + ", ".join(
+            f"{k} {res['role_peak_mb'][k]:.0f} MB" for k in others))
+    names = sorted(res["role_peak_mb"], key=lambda k: (k != "eits report", k))
+    rows += ["", "Timeline (PSS in MB, the sample nearest each time):", "",
+             "| s | total | " + " | ".join(names) + " |",
+             "|---:|---:|" + "---:|" * len(names)]
+    last = -every_s
+    for t, pss, by in res["timeline"]:
+        if t - last >= every_s:
+            last = t
+            rows.append(f"| {t:.0f} | {pss:.0f} | " + " | ".join(
+                f"{by[k]:.0f}" if k in by else "" for k in names) + " |")
+    tail = [line for line in res["output"].splitlines() if line.strip()][-1:]
+    rows += ["", f"The report said: `{tail[0] if tail else ''}`"]
+    return "\n".join(rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--registry", default=str(ROOT / "data" / "patients.toml"))
+    ap.add_argument("--registry", default=os.environ.get(
+        "EITS_REGISTRY", str(ROOT / "data" / "patients.toml")))
     ap.add_argument("--patient", default="demo")
     ap.add_argument("--hours", type=float, default=None,
                     help="a simulated patient of this length instead (a temporary project)")
@@ -188,9 +361,33 @@ def main(argv=None) -> int:
                          "disk while it runs)")
     ap.add_argument("--no-capacity", action="store_true", help="skip the tiled file")
     ap.add_argument("--no-write", action="store_true", help="print only, leave RESULTS.md")
+    ap.add_argument("--report", metavar="PATIENT", default=None,
+                    help="instead: the whole process tree of `eits report PATIENT` from an "
+                         "empty cache, in a copy of the registry's study folder")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a setting for --report (as `eits report --set`)")
+    ap.add_argument("--workdir", type=Path, default=None,
+                    help="the study folder copy of --report (default: a temporary one, "
+                         "deleted); must not exist")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from eits.config import load_registry
+    from eits.reporting import git_commit
+
+    if args.report:
+        with tempfile.TemporaryDirectory() as tmp:
+            work = args.workdir or Path(tmp) / "study"
+            text = "\n".join([
+                f"### The process tree of `eits report {args.report}`", "",
+                f"Commit {git_commit()}, {time.strftime('%Y-%m-%d')}"
+                + (f", settings {' '.join(args.set)}" if args.set else "") + ".", "",
+                report_tree(Path(args.registry), args.report, args.set, work)])
+        print(text)
+        if not args.no_write:
+            import bench_clinical
+
+            bench_clinical.write_results(RESULTS, text, REPORT_MARKERS)
+        return 0
 
     with tempfile.TemporaryDirectory() as tmp:
         registry, patient = args.registry, args.patient
@@ -198,7 +395,6 @@ def main(argv=None) -> int:
             import bench
 
             registry, patient = bench.make_project(Path(tmp), [0], args.hours, 1), "p0"
-        from eits.reporting import git_commit
 
         md = ["## Memory (`benchmarks/bench_memory.py`, issue 24)", "",
               f"Commit {git_commit()}, {time.strftime('%Y-%m-%d')}; wall-clock times on a "

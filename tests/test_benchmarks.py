@@ -88,3 +88,23 @@ def test_make_bench_keeps_every_other_scripts_section(tmp_path):
     assert bench.other_sections(tmp_path) == ["", kept]
     (tmp_path / "RESULTS.md").write_text("# Benchmark results\n\nno sections\n")
     assert bench.other_sections(tmp_path) == []
+
+
+def test_tree_peak_sums_every_process_of_the_tree():
+    """The report's sampler walks the tree from its root: a grandchild's memory (here
+    200 MB touched by a process two levels down) is in the peak, and each process is named
+    by its role."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_memory", BENCH / "bench_memory.py")
+    bm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bm)
+    grandchild = ("import time, numpy as np; a = np.ones(200 * 2**20, np.uint8); "
+                  "time.sleep(1.5)")
+    child = f"import subprocess, sys; subprocess.run([sys.executable, '-c', {grandchild!r}])"
+    res = bm.tree_peak([sys.executable, "-c", child], env=None, period_s=0.05)
+    peak = res["peak"]
+    assert peak["pss_mb"] >= 200 and peak["rss_mb"] >= peak["pss_mb"] * 0.9
+    roles = {role: r["Pss"] for role, _, r in peak["processes"]}
+    assert set(roles) == {"eits report", Path(sys.executable).name}  # root and grandchild
+    assert roles[Path(sys.executable).name] >= 200 > roles["eits report"]

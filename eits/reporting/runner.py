@@ -238,6 +238,11 @@ def run_notebook(name: str, parameters: dict, out_html: str | os.PathLike, *,
                                        # reader; a failing cell or a dead kernel is
                                        # raised here all the same
                                        extra_arguments=["--IPKernelApp.log_level=CRITICAL",
+                                                        # the page, in the kernel's
+                                                        # command line (ps, the memory
+                                                        # benchmark); an unknown
+                                                        # class's setting, ignored
+                                                        f"--EitsPage.name={name}",
                                                         # tables and figures as every
                                                         # page shows them
                                                         "--IPKernelApp.exec_lines="
