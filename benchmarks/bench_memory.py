@@ -238,7 +238,8 @@ def _cmdline(pid: int) -> str:
 def _role(pid: int, root: int, root_cmd: str) -> str:
     """What a process of the report's tree is: the report itself, a page's kernel (named
     by its ``--EitsPage.name``, :func:`eits.reporting.runner.run_notebook`), a forked
-    worker of the report (same command line: the bench recordings), or its program."""
+    worker of the report (same command line; numbered in order of start by
+    :func:`tree_peak`), or its program."""
     cmd = _cmdline(pid)
     if pid == root:
         return "eits report"
@@ -246,21 +247,23 @@ def _role(pid: int, root: int, root_cmd: str) -> str:
         page = [a.partition("=")[2] for a in cmd.split() if a.startswith("--EitsPage.name=")]
         return f"kernel {page[0] if page else pid}"
     if cmd == root_cmd:
-        return "worker (forked)"
+        return "worker"
     return Path(cmd.split()[0]).name if cmd else f"pid {pid}"
 
 
 def tree_peak(cmd: list[str], env: dict, period_s: float = TREE_PERIOD_S) -> dict:
     """Run ``cmd`` and sample its process tree every ``period_s`` until it ends: the peak of
     the summed PSS (the processes and their shares at that moment), the peak of the summed
-    RSS, each role's own peak PSS and a timeline (``t_s``, summed PSS, PSS by role)."""
+    RSS, each role's own peak PSS and the times it was first and last seen (``span_s``),
+    and a timeline (``t_s``, summed PSS, PSS by role)."""
     log = tempfile.TemporaryFile("w+")
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     root_cmd = _cmdline(proc.pid)
     roles: dict[int, str] = {}
+    n_workers = 0
     peak = {"pss_mb": 0.0}
-    rss_peak, role_peak, timeline = 0.0, {}, []
+    rss_peak, role_peak, span, timeline = 0.0, {}, {}, []
     while proc.poll() is None:
         t = time.perf_counter() - t0
         if not root_cmd.endswith(" ".join(cmd[1:])):  # (not yet exec'd)
@@ -271,6 +274,9 @@ def tree_peak(cmd: list[str], env: dict, period_s: float = TREE_PERIOD_S) -> dic
             if r is not None:
                 if pid not in roles:
                     roles[pid] = _role(pid, proc.pid, root_cmd)
+                    if roles[pid] == "worker":
+                        n_workers += 1
+                        roles[pid] = f"worker {n_workers}"
                 now[pid] = r
         pss = sum(r["Pss"] for r in now.values())
         by_role: dict[str, float] = {}
@@ -278,6 +284,7 @@ def tree_peak(cmd: list[str], env: dict, period_s: float = TREE_PERIOD_S) -> dic
             by_role[roles[pid]] = by_role.get(roles[pid], 0.0) + r["Pss"]
         for k, v in by_role.items():
             role_peak[k] = max(role_peak.get(k, 0.0), v)
+            span.setdefault(k, [t, t])[1] = t
         rss_peak = max(rss_peak, sum(r["Rss"] for r in now.values()))
         timeline.append((t, pss, by_role))
         if pss > peak["pss_mb"]:
@@ -289,7 +296,7 @@ def tree_peak(cmd: list[str], env: dict, period_s: float = TREE_PERIOD_S) -> dic
     out = log.read()
     if proc.returncode:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{out[-3000:]}")
-    return {"peak": peak, "rss_peak_mb": rss_peak, "role_peak_mb": role_peak,
+    return {"peak": peak, "rss_peak_mb": rss_peak, "role_peak_mb": role_peak, "span_s": span,
             "timeline": timeline, "wall_s": time.perf_counter() - t0, "output": out,
             "samples": len(timeline)}
 
@@ -327,11 +334,11 @@ def report_tree(registry: Path, patient: str, sets: list[str], workdir: Path,
     for role, pid, r in p["processes"]:
         rows.append(f"| {role} | {pid} | {r['Pss']:.0f} | {r['Pss_Anon']:.0f} | "
                     f"{r['Pss_File']:.0f} | {r['Rss']:.0f} | {res['role_peak_mb'][role]:.0f} |")
-    others = sorted(set(res["role_peak_mb"]) - {r for r, _, _ in p["processes"]})
-    if others:
-        rows.append("\nNot running at the peak (their own peak PSS): " + ", ".join(
-            f"{k} {res['role_peak_mb'][k]:.0f} MB" for k in others))
-    names = sorted(res["role_peak_mb"], key=lambda k: (k != "eits report", k))
+    names = sorted(res["role_peak_mb"], key=lambda k: res["span_s"][k][0])
+    rows += ["", "Each process, in order of start:", "",
+             "| process | from s | to s | its own peak PSS (MB) |", "|---|---:|---:|---:|"]
+    rows += [f"| {k} | {res['span_s'][k][0]:.0f} | {res['span_s'][k][1]:.0f} | "
+             f"{res['role_peak_mb'][k]:.0f} |" for k in names]
     rows += ["", "Timeline (PSS in MB, the sample nearest each time):", "",
              "| s | total | " + " | ".join(names) + " |",
              "|---:|---:|" + "---:|" * len(names)]

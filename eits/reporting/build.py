@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from eits.reporting.index import DRIFT_PAGE, PATIENT_NOTEBOOKS, TITLES, build_index, report_pages
+from eits.reporting.index import PATIENT_NOTEBOOKS, TITLES, build_index, report_pages
 from eits.reporting.publish import (
     MARKER,
     OWNED,
@@ -76,6 +76,34 @@ def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
     return times
 
 
+def _in_worker(fn, *args):
+    """``fn(*args)`` in a worker process of its own (:func:`eits.workers.process_pool`),
+    which ends when it returns: the memory it took goes with it."""
+    from eits import workers
+
+    with workers.process_pool(1) as pool:
+        return pool.submit(fn, *args).result()
+
+
+def _compute(patient_id: str, registry, params, truth, sha: str) -> dict[str, float]:
+    """The patient's processing and its model comparison, stored (what the pages read);
+    their times. Runs in a worker process of the report (:func:`_in_worker`): the result
+    at full rate (``keep_arrays``: the comparison runs every model on it) never reaches
+    the report's own process."""
+    from eits import compare, pipeline
+
+    t0 = time.perf_counter()
+    res = pipeline.process(patient_id, registry=registry, params=params, keep_arrays=True,
+                           recording_sha256=sha)
+    times = {"processing": time.perf_counter() - t0}
+    t0 = time.perf_counter()
+    if res.has_gyroscope:
+        compare.comparison(res, truth=truth, registry=registry)
+        compare.first_hours_sectors(res)  # (and the first 3 h)
+    times["comparison"] = time.perf_counter() - t0
+    return times
+
+
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
                          *, registry=None, params=None,
                          force: bool = False, timings: dict | None = None) -> Path:
@@ -98,7 +126,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
     import json
     from concurrent.futures import ThreadPoolExecutor
 
-    from eits import compare, exports, fsutil, pipeline, workers
+    from eits import compare, exports, fsutil, pipeline
     from eits.config import check_id, load_registry
 
     t0, cpu0 = time.perf_counter(), _cpu_s()
@@ -153,49 +181,29 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 times["report is current"] = 0.0
                 return final
             _import_page_libraries()  # before the page threads (no import race)
-            parts: dict[str, dict] = {n: {} for n in PATIENT_NOTEBOOKS}
-            futures = {}
-            # compute, then render. The processing, then the comparison, then page 03 are
-            # the longest chain: each waits for the one before, so nothing else starts
-            # beside them that could start later. The sensor's bench recordings, which do
-            # not depend on the patient, are computed in a worker process from the start
-            # (page 03 shows them); pages 02 and 04 (the processed result only) start once
-            # the comparison is done, beside the end of the bench and page 03, so the
-            # three pages share the two cores at the end instead of page 03 alone
-            with workers.process_pool(1) as bench_pool, \
-                    ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pages:
-                bench = (bench_pool.submit(_bench_all, todo, str(reg.path), run_params)
-                         if todo else None)
-                if res is None or (res.has_gyroscope  # else nothing to compare
-                                   and not compare.is_cached(res, truth=truth)):
-                    res = pipeline.process(patient_id, registry=reg, params=params,
-                                           keep_arrays=True, recording_sha256=sha)
+            # compute, then render, one heavy process at a time: each stage that holds
+            # a recording at full rate runs alone in a worker process that ends with it
+            # (its arrays, and what its allocator keeps of them, leave with it; this
+            # process holds only the stored results the pages and the index read). The
+            # sensor's bench recordings first (page 03 shows them), then the processing
+            # and the comparison, then the three pages at once
+            if todo:
+                times.update(_in_worker(_bench_all, todo, str(reg.path), run_params))
+            if res is None or (res.has_gyroscope  # else nothing to compare
+                               and not compare.is_cached(res, truth=truth)):
+                times.update(_in_worker(_compute, patient_id, reg, params, truth, sha))
+                res = pipeline.process(patient_id, registry=reg, params=params,
+                                       recording_sha256=sha)  # (stored: read)
+            else:
                 times["processing"] = time.perf_counter() - t0
-                nb_params = {"patient": patient_id, "key": res.key,
-                             "registry": str(reg.path)}
-                shown = report_pages(res)  # without a gyroscope: no pages 02 and 03
-
-                def page(name):
-                    futures[name] = pages.submit(run_notebook, name, nb_params,
-                                                 partial / f"{name}.html",
-                                                 timings=parts[name], owned=OWNED)
-
-                t1 = time.perf_counter()
-                if DRIFT_PAGE in shown:
-                    compare.comparison(res, truth=truth, registry=reg)
-                    compare.first_hours_sectors(res)  # (and the first 3 h)
-                times["comparison"] = time.perf_counter() - t1
-                res.recording = res.q_head = res.gyr_uncorrected = None  # free 24 h
-                for name in shown:
-                    if name != DRIFT_PAGE:
-                        page(name)
-                if bench is not None:
-                    t1 = time.perf_counter()
-                    times.update(bench.result())
-                    times["bench, waited for after the comparison"] = \
-                        time.perf_counter() - t1
-                if DRIFT_PAGE in shown:
-                    page(DRIFT_PAGE)
+            nb_params = {"patient": patient_id, "key": res.key, "registry": str(reg.path)}
+            shown = report_pages(res)  # without a gyroscope: no pages 02 and 03
+            parts: dict[str, dict] = {n: {} for n in shown}
+            with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pages:
+                futures = {name: pages.submit(run_notebook, name, nb_params,
+                                              partial / f"{name}.html",
+                                              timings=parts[name], owned=OWNED)
+                           for name in shown}
                 ep = res.posture()  # the index and the exports, while the pages run
                 summary = res.summary()  # (of ep: posture() is computed once)
                 exports.write_exports(res, partial, ep=ep, owned=OWNED)  # R, SPSS
