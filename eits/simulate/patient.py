@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -30,8 +32,8 @@ from eits.simulate.day import (
 )
 from eits.simulate.errors import DEG, SensorErrors, TemperatureModel
 from eits.simulate.physio import Physiology
-from eits.simulate.scene import Trajectory, _merge, _render, _rot, _Scene
-from eits.simulate.truth import POSTURES, Simulation
+from eits.simulate.scene import Trajectory, _device, _merge, _render, _rot, _Scene
+from eits.simulate.truth import POSTURES, Simulation, truth_path_for
 
 #: Where a sensor lies during an off-head spell (:attr:`PatientParams.off_head_spells`).
 OFF_HEAD_PLACES = ("pillow", "warm pillow", "table")
@@ -486,6 +488,17 @@ def _patient_scene(p: PatientParams, rng: np.random.Generator, device_id: int,
     return scene
 
 
+def _patient_setup(params: PatientParams | None, errors: SensorErrors | None, seed: int,
+                   device_id: int) -> tuple[np.random.Generator, SensorErrors, _Scene]:
+    """The generator, the sensor's errors and the scene of a patient (its draws, in order)."""
+    rng = np.random.default_rng(seed)
+    params = params or PatientParams()
+    params.check()
+    errors = errors or SensorErrors.random(rng)
+    return rng, errors, _patient_scene(params, rng, device_id,
+                                       np.random.default_rng([seed, 1]), seed)
+
+
 def simulate_patient(
     params: PatientParams | None = None,
     errors: SensorErrors | None = None,
@@ -516,14 +529,34 @@ def simulate_patient(
         False: an AX6 with its gyroscope off (the same head, only the accelerometer
         recorded; written as a 3-axis file).
     """
-    rng = np.random.default_rng(seed)
-    params = params or PatientParams()
-    params.check()
-    errors = errors or SensorErrors.random(rng)
-    scene = _patient_scene(params, rng, device_id, np.random.default_rng([seed, 1]), seed)
+    rng, errors, scene = _patient_setup(params, errors, seed, device_id)
     sim = _render(scene, errors, rng, keep_full, truth_fs_hz)
     if not gyroscope:
         rec = sim.recording
         sim.recording = rec.replace(gyr_dps=None, device=dataclasses.replace(
             rec.device, gyr_range_dps=None))
     return sim
+
+
+def write_patient(path: str | os.PathLike, params: PatientParams | None = None,
+                  errors: SensorErrors | None = None, *, seed: int = 0,
+                  device_id: int = 0x5B0001, truth_fs_hz: float = 10.0,
+                  owned: str | None = None) -> tuple[Path, Path]:
+    """:func:`simulate_patient` written straight to ``path`` (.cwa) and its truth beside
+    it, a chunk of samples at a time: byte for byte the files of
+    ``write_simulation(simulate_patient(...), path)``, without the recording in memory (33
+    bytes a sample: 2.6 GB for the AX6's 79.4 M samples). Written atomically, as
+    :func:`eits.simulate.write_simulation` writes (``owned``: its manifest group); the
+    caller checks first that both files may be written. Returns their paths."""
+    from eits import fsutil
+    from eits.io.cwa_write import CwaWriter
+
+    rng, errors, scene = _patient_setup(params, errors, seed, device_id)
+    path = Path(path)
+    with fsutil.atomic_path(path, suffix=".cwa.tmp", owned=owned) as tmp, \
+            CwaWriter(tmp, _device(scene, 0)) as writer:
+        sim = _render(scene, errors, rng, False, truth_fs_hz, writer=writer)
+    truth = truth_path_for(path)
+    with fsutil.atomic_path(truth, suffix=".tmp", owned=owned) as tmp:
+        sim.truth.save(tmp)
+    return path, truth

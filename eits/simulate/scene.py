@@ -167,27 +167,43 @@ def _step_lookup(times, values, t):
     return np.asarray(values)[k]
 
 
-def _sample_times(n: int, fs: float, err: SensorErrors, t0: float) -> np.ndarray:
-    """Sample times at the true rate, slightly off nominal and drifting slowly (in chunks:
-    one float64 array of n, not five)."""
+def _chunk_times(c0: int, c1: int, fs: float, err: SensorErrors, t0: float) -> np.ndarray:
+    """Times of samples ``c0:c1`` at the true rate, slightly off nominal and drifting
+    slowly. :func:`_render` asks for each chunk of ``_CHUNK`` samples from sample 0 alone,
+    so the times are the same whether the recording is held whole or written a chunk at
+    a time."""
     fe = fs * (1 + err.fs_rel_error)
     a = err.fs_drift_rel * err.fs_drift_period_s / (2 * np.pi)
-    out = np.empty(n, dtype=np.float64)
-    for c0 in range(0, n, _CHUNK):
-        k = np.arange(c0, min(n, c0 + _CHUNK), dtype=np.float64)
-        out[c0 : c0 + k.size] = t0 + k / fe + a * (1 - np.cos(2 * np.pi * k
-                                                              / (fe * err.fs_drift_period_s)))
-    return out
+    k = np.arange(c0, c1, dtype=np.float64)
+    return t0 + k / fe + a * (1 - np.cos(2 * np.pi * k / (fe * err.fs_drift_period_s)))
+
+
+def _device(scene: _Scene, session_id: int) -> DeviceInfo:
+    return DeviceInfo(device_id=scene.device_id, session_id=session_id, hardware_type=0x64,
+                      hardware="AX6", firmware=56, fs_nominal_hz=scene.fs_hz,
+                      acc_range_g=8.0, gyr_range_dps=1000.0,
+                      annotations={"_c": "EITS simulation", "_sn": scene.kind})
 
 
 def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_full: bool,
-            truth_fs_hz: float) -> Simulation:
+            truth_fs_hz: float, writer=None) -> Simulation:
+    """Sample ``scene`` a chunk of ``_CHUNK`` samples at a time. ``writer``: a
+    :class:`eits.io.cwa_write.CwaWriter` (on ``_device(scene, 0)``) that each chunk goes
+    to as it is made, closed here with the session drawn at the end; the recording is
+    then never held (the returned simulation's ``recording`` is None) and the file is
+    the one :func:`write_simulation` writes of the whole recording."""
     fs = scene.fs_hz
     n = int(round(scene.duration_s * fs * (1 + err.fs_rel_error)))
-    t_abs = _sample_times(n, fs, err, scene.t0_epoch)  # (times from the start: per chunk)
+    whole = writer is None
+    if not whole and keep_full:
+        raise ValueError("_render: keep_full holds the whole recording; not with a writer")
 
+    def times(c0):
+        return _chunk_times(c0, min(n, c0 + _CHUNK), fs, err, scene.t0_epoch)
+
+    t_last = times((n - 1) // _CHUNK * _CHUNK)[-1]
     # temperature and bias on a 1 s grid
-    grid = np.arange(0.0, t_abs[-1] - scene.t0_epoch + 2.0, 1.0)
+    grid = np.arange(0.0, t_last - scene.t0_epoch + 2.0, 1.0)
     target = _step_lookup(*scene.temp_target, grid)
     tau = (np.full(grid.size, scene.temp_model.tau_s) if scene.temp_tau is None
            else _step_lookup(*scene.temp_tau, grid).astype(np.float64))
@@ -196,17 +212,23 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
     bias = (np.asarray(err.gyr_bias_dps) + np.outer(temp - err.temp_ref_c,
                                                    err.gyr_temp_coeff_dps_per_c) + rw)
 
-    acc = np.empty((n, 3), dtype=np.float32)
-    gyr = np.empty((n, 3), dtype=np.float32)
+    t_abs = np.empty(n) if whole else None
+    acc = np.empty((n, 3), dtype=np.float32) if whole else None
+    gyr = np.empty((n, 3), dtype=np.float32) if whole else None
     full_q = np.empty((n, 4)) if keep_full else None
     full_w = np.empty((n, 3), dtype=np.float64) if keep_full else None
     full_f = np.empty((n, 3), dtype=np.float64) if keep_full else None
-    still = np.empty(n, dtype=bool)
     g_mat = err.gyr_matrix()
     sd_g = err.gyr_noise_dps_per_sqrt_hz * np.sqrt(fs)
     stride = max(1, int(round(fs / truth_fs_hz)))
     truth_idx = np.arange(0, n, stride)
     q_truth = np.empty((truth_idx.size, 4), dtype=np.float32)
+    t_truth = np.empty(truth_idx.size)
+    nb = -(-n // 40)
+    temp_block = np.empty(nb, dtype=np.float32)
+    # still runs: their edges (a sample that starts or ends one) and the times of their
+    # first and last samples, collected chunk by chunk
+    edges, edge_t, prev_still, prev_t = [], [], False, np.nan
     # static poses: one quaternion and one gravity vector per trajectory segment
     t0s, q0s = scene.traj[0], scene.traj[2]
     m_times, m_index, mounts = scene.mount_table()
@@ -222,10 +244,12 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
     vib = np.asarray(sorted(scene.vibration_bouts)) if scene.vibration_bouts else None
     fs_static = rotate(qconj(qs_static), np.array([0.0, 0.0, 1.0]))
     up = np.array([0.0, 0.0, 1.0])
+    t_next = times(0)
     for c0 in range(0, n, _CHUNK):  # chunks of samples, for memory
         c1 = min(n, c0 + _CHUNK)
         m = c1 - c0
-        tr = t_abs[c0 : min(n, c1 + 1)] - scene.t0_epoch
+        t_c, t_next = t_next, (times(c1) if c1 < n else None)
+        tr = (t_c if t_next is None else np.concatenate([t_c, t_next[:1]])) - scene.t0_epoch
         seg = np.clip(np.searchsorted(t0s, tr, side="right") - 1, 0, t0s.size - 1)
         dyn = _dynamic(scene, tr, seg)
         q_s = qs_static[seg]
@@ -261,15 +285,32 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
         b = np.stack([np.interp(tm, grid, bias[:, i]) for i in range(3)], axis=1)
         noise_g = rng.normal(0, sd_g, (m, 3))
         noise_a = rng.normal(0, err.acc_noise_g, (m, 3))
+        acc_c = acc[c0:c1] if whole else np.empty((m, 3), dtype=np.float32)
+        gyr_c = gyr[c0:c1] if whole else np.empty((m, 3), dtype=np.float32)
         assemble(w, g_mat, b, noise_g, f_s, np.asarray(err.acc_scale, np.float64),
-                 np.asarray(err.acc_offset_g, np.float64), noise_a, gyr[c0:c1], acc[c0:c1])
+                 np.asarray(err.acc_offset_g, np.float64), noise_a, gyr_c, acc_c)
         if vib is not None:  # a sensor on a table: tiny vibration, no rotation
             k = np.searchsorted(vib[:, 0], tm, side="right") - 1
             on = (k >= 0) & (tm < vib[np.clip(k, 0, None), 1])
             if on.any():
-                acc[c0:c1][on] += rng.normal(0, scene.vibration_g, (int(on.sum()), 3))
-        still[c0:c1] = ~dyn & ~turn
+                acc_c[on] += rng.normal(0, scene.vibration_g, (int(on.sum()), 3))
+        still_c = ~dyn & ~turn
+        change = np.flatnonzero(np.diff(np.concatenate([[prev_still], still_c]).view(np.int8)))
+        # a run starts at sample c0 + i (its time), or the one before ends there (the time
+        # of sample c0 + i - 1, in the chunk before for i = 0)
+        t_edge = np.where(still_c[change], t_c[change], t_c[np.maximum(change - 1, 0)])
+        t_edge[(change == 0) & ~still_c[change]] = prev_t
+        edges.append(c0 + change)
+        edge_t.append(t_edge)
+        prev_still, prev_t = bool(still_c[-1]), t_c[-1]
+        bs = np.arange(-(-c0 // 40) * 40, c1, 40)  # the blocks that start in the chunk
+        temp_block[bs // 40] = np.interp(t_c[bs - c0] - scene.t0_epoch, grid, temp)
+        if whole:
+            t_abs[c0:c1] = t_c
+        else:
+            writer.write(t_c, acc_c, gyr_c, temp_block[bs // 40])
         sel = truth_idx[(truth_idx >= c0) & (truth_idx < c1)]
+        t_truth[np.searchsorted(truth_idx, sel)] = t_c[sel - c0]
         if scene.mount_times is None:
             q_truth[np.searchsorted(truth_idx, sel)] = qmul(q_s[sel - c0], qconj(scene.q_mount))
         else:  # no head orientation while the sensor is off the head: NaN
@@ -280,26 +321,28 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
         if keep_full:
             full_q[c0:c1], full_w[c0:c1], full_f[c0:c1] = q_s, w / DEG, f_s
 
-    nb = -(-n // 40)
-    starts = np.arange(nb) * 40
-    temp_block = np.interp(t_abs[starts] - scene.t0_epoch, grid, temp).astype(np.float32)
-    blocks = pd.DataFrame({"sample_start": starts, "sample_count": np.minimum(40, n - starts),
-                           "temp_c": temp_block, "light": 0})
-    device = DeviceInfo(device_id=scene.device_id, session_id=int(rng.integers(1, 2**31)),
-                        hardware_type=0x64, hardware="AX6", firmware=56, fs_nominal_hz=fs,
-                        acc_range_g=8.0, gyr_range_dps=1000.0,
-                        annotations={"_c": "EITS simulation", "_sn": scene.kind})
-    segments = pd.DataFrame({"start": [0], "stop": [n], "t_start_s": [t_abs[0]],
-                             "t_end_s": [t_abs[-1]], "n_samples": [n],
-                             "fs_hz": [(n - 1) / (t_abs[-1] - t_abs[0])]})
-    qc = {"simulated": True, "gaps": pd.DataFrame(columns=["t_start_s", "duration_s",
-                                                           "after_sample", "reason"])}
-    rec = Recording(t_abs, acc, gyr, blocks, segments, device, qc=qc, source="")
-    # still runs, with one byte a sample (not eight)
-    edges = np.flatnonzero(np.diff(np.concatenate([[False], still, [False]]).view(np.int8)))
-    s_start, s_stop = edges[::2], edges[1::2]
-    still_df = pd.DataFrame({"start": s_start, "stop": s_stop, "t_start_s": t_abs[s_start],
-                             "t_end_s": t_abs[s_stop - 1]})
+    if prev_still:  # the last run ends with the recording
+        edges.append(np.array([n]))
+        edge_t.append(np.array([prev_t]))
+    device = _device(scene, int(rng.integers(1, 2**31)))
+    rec = None
+    if whole:
+        starts = np.arange(nb) * 40
+        blocks = pd.DataFrame({"sample_start": starts,
+                               "sample_count": np.minimum(40, n - starts),
+                               "temp_c": temp_block, "light": 0})
+        segments = pd.DataFrame({"start": [0], "stop": [n], "t_start_s": [t_abs[0]],
+                                 "t_end_s": [t_abs[-1]], "n_samples": [n],
+                                 "fs_hz": [(n - 1) / (t_abs[-1] - t_abs[0])]})
+        qc = {"simulated": True, "gaps": pd.DataFrame(columns=["t_start_s", "duration_s",
+                                                               "after_sample", "reason"])}
+        rec = Recording(t_abs, acc, gyr, blocks, segments, device, qc=qc, source="")
+    else:
+        writer.close(session_id=device.session_id)
+    edges = np.concatenate(edges).astype(np.int64)
+    edge_t = np.concatenate(edge_t).astype(np.float64)
+    still_df = pd.DataFrame({"start": edges[::2], "stop": edges[1::2],
+                             "t_start_s": edge_t[::2], "t_end_s": edge_t[1::2]})
     posture = _step_lookup(*scene.posture_times, grid).astype(np.int8)
     if scene.status_times is None:
         status = np.full(grid.size, STATUSES.index("worn"), dtype=np.int8)
@@ -307,7 +350,7 @@ def _render(scene: _Scene, err: SensorErrors, rng: np.random.Generator, keep_ful
         status = _step_lookup(*scene.status_times, grid).astype(np.int8)
     mount_index = _step_lookup(m_times, m_index, grid).astype(np.int8)
     truth = Truth(
-        t_s=t_abs[truth_idx], q_head=q_truth, q_mount=scene.q_mount, bias_t_s=grid + scene.t0_epoch,
+        t_s=t_truth, q_head=q_truth, q_mount=scene.q_mount, bias_t_s=grid + scene.t0_epoch,
         bias_dps=bias, temp_c=temp, still=still_df, posture=posture, events=scene.events,
         errors=err, params=scene.params, kind=scene.kind, status=status,
         mount_index=mount_index, mounts=mounts[:-1], t0_epoch_s=scene.t0_epoch,

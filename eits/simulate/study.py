@@ -43,12 +43,13 @@ from eits.simulate.demo import (
     DEMO_DEVICE_ID,
     DEMO_GROUP,
     DEMO_SEED,
+    MULTI_DAY_FS_HZ,
     MULTI_DAY_REGIMEN,
     demo_file_ok,
     multi_day_params,
 )
 from eits.simulate.errors import SensorErrors
-from eits.simulate.patient import PatientParams, simulate_patient
+from eits.simulate.patient import PatientParams, simulate_patient, write_patient
 from eits.simulate.truth import Simulation, check_cwa_rate, write_simulation
 
 
@@ -242,6 +243,12 @@ def _sensor_lines(rel, cube: Path) -> list[str]:
             'notes = "Demo sensor (simulated AX6): every study patient wears it."', ""]
 
 
+def _toml_key(pid: str) -> str:
+    """An id as a TOML key: bare, or quoted when it holds a dot (``demo-4.6d``), which a
+    bare key would split into tables."""
+    return pid if "." not in pid else f'"{pid}"'
+
+
 def _entry_lines(pid: str, p: PatientParams, cwa: Path, truth: Path, rel, eye: str,
                  noted: list, regimen: dict | None = None) -> list[str]:
     """A simulated patient's registry entry: its files, surgery and removal, the bed
@@ -250,7 +257,8 @@ def _entry_lines(pid: str, p: PatientParams, cwa: Path, truth: Path, rel, eye: s
     surgery_end = pd.Timestamp(p.start)
     t_pre = p.pre_surgery_h * 3600.0
     lines = [
-        f"[patients.{pid}]", f'recording = "{rel(cwa)}"', f"sensor = {DEMO_DEVICE_ID}",
+        f"[patients.{_toml_key(pid)}]", f'recording = "{rel(cwa)}"',
+        f"sensor = {DEMO_DEVICE_ID}",
         f'surgery_end = "{_iso(surgery_end)}"',
         f'sensor_removed = "{_iso(surgery_end + pd.Timedelta(hours=p.removal_h))}"',
         f'operated_eye = "{eye}"',
@@ -421,20 +429,26 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     return registry
 
 
-def make_days_demo(raw_dir: str | os.PathLike, days: int, *,
-                   registry: str | os.PathLike | None = None, force: bool = False) -> Path:
+def make_days_demo(raw_dir: str | os.PathLike, days: float, *,
+                   registry: str | os.PathLike | None = None, force: bool = False,
+                   fs_hz: float = MULTI_DAY_FS_HZ, supine_days: float | None = None) -> Path:
     """The multi-day demo patient (``eits demo --days N``) and its registry.
 
-    ``demo-<days>d``: :func:`eits.simulate.demo.multi_day_params` on the demo sensor (100 Hz,
-    re-taped on day 3 when there is one, the re-taping noted in the registry), with the
-    regimen of ``days`` days of SUPER-DMEK positioning (:data:`MULTI_DAY_REGIMEN`) in its
-    entry. Files: ``<raw_dir>/days/demo_<days>d.cwa`` with its truth, the demo cube if
+    ``demo-<days>d``: :func:`eits.simulate.demo.multi_day_params` on the demo sensor
+    (``fs_hz``, 100 Hz; re-taped on day 3 when there is one, the re-taping noted in the
+    registry), with the regimen of ``supine_days`` (default ``days``) days of SUPER-DMEK
+    positioning (:data:`MULTI_DAY_REGIMEN`) in its entry. ``days`` may hold a part day
+    (4.6 days at 200 Hz: the AX6's capacity, 79.4 M samples). The recording is written a
+    chunk at a time (:func:`eits.simulate.patient.write_patient`: bounded memory, however
+    many days). Files: ``<raw_dir>/days/demo_<days>d.cwa`` with its truth, the demo cube if
     absent, and the registry (default ``raw_dir/../days/patients.toml``; paths relative to
     the folder above its folder), written as :func:`make_study` writes its own: checked
     first, atomically, never over another registry. Returns the registry's path."""
-    if isinstance(days, bool) or not isinstance(days, (int, np.integer)) or days < 2:
-        raise ValueError(f"make_days_demo: days = {days!r}: a whole number of days >= 2 (one "
-                         "day is the demo patient of make_demo)")
+    if isinstance(days, bool) or not isinstance(days, (int, float, np.number)) or not (
+            2 <= days <= 10):
+        raise ValueError(f"make_days_demo: days = {days!r}: 2 to 10 days (one day is the "
+                         "demo patient of make_demo; an AX6 holds about 10 days)")
+    check_cwa_rate(fs_hz, "make_days_demo: fs_hz")
     from eits import fsutil
     from eits.config import output_rules
 
@@ -447,24 +461,23 @@ def make_days_demo(raw_dir: str | os.PathLike, days: int, *,
     def rel(path: Path) -> str:
         return Path(os.path.relpath(path.resolve(), root)).as_posix()
 
-    p = multi_day_params(int(days), retape_day=3 if days >= 3 else None)
-    target = raw_dir / "days" / f"demo_{days}d.cwa"
+    p = multi_day_params(days, retape_day=3 if days >= 3 else None, fs_hz=fs_hz)
+    target = raw_dir / "days" / f"demo_{days:g}d.cwa"
     _registry_target(registry, "make_days_demo", force, output_rules())
     demo_file_ok(target, force=force)
     errors, cube = _demo_sensor(raw_dir, force)
-    sim = simulate_patient(p, errors, seed=DEMO_SEED + 5, device_id=DEMO_DEVICE_ID)
-    cwa, truth = write_simulation(sim, target, owned=DEMO_GROUP)
-    del sim
-    pid = f"demo-{days}d"
+    cwa, truth = write_patient(target, p, errors, seed=DEMO_SEED + 5,
+                               device_id=DEMO_DEVICE_ID, owned=DEMO_GROUP)
+    pid = f"demo-{days:g}d"
     lines = [f"# The multi-day demo patient (eits.simulate.study.make_days_demo, {days} days): "
              "not patient data.",
              "# Paths are relative to the folder above this file's folder (eits.config).", "",
              *_sensor_lines(rel, cube),
              *_entry_lines(pid, p, cwa, truth, rel, "right", list(p.off_head_spells),
-                           {"supine_days": float(days), **MULTI_DAY_REGIMEN}),
-             f'notes = "Simulated patient, not patient data: {days} days at '
+                           {"supine_days": float(supine_days or days), **MULTI_DAY_REGIMEN}),
+             f'notes = "Simulated patient, not patient data: {days:g} days at '
              f'{p.fs_hz:g} Hz, re-taped on day 3 (noted)."' if p.off_head_spells else
-             f'notes = "Simulated patient, not patient data: {days} days at {p.fs_hz:g} Hz."',
+             f'notes = "Simulated patient, not patient data: {days:g} days at {p.fs_hz:g} Hz."',
              ""]
     fsutil.write_text(registry, "\n".join(lines), owned=STUDY_REGISTRY_GROUP)
     return registry

@@ -54,6 +54,27 @@ def test_write_read_round_trip(tmp_path):
     assert back.fs_hz == pytest.approx(200 * 1.013, rel=1e-3)
 
 
+def test_writer_in_uneven_pieces_writes_the_whole_recordings_file(tmp_path):
+    """CwaWriter (a recording written as it is made, issue 24): samples in pieces that end
+    inside blocks, each with the temperature of the blocks that start in it, and the
+    session given only at the end, make write_cwa's file of the whole recording byte for
+    byte (header and every block's session and checksum rewritten)."""
+    import dataclasses
+
+    from eits.io.cwa_write import CwaWriter
+
+    rec = make_recording(n=4037)
+    write_cwa(rec, tmp_path / "whole.cwa")
+    temp = rec.blocks["temp_c"].to_numpy()
+    dev0 = dataclasses.replace(rec.device, session_id=0)
+    with CwaWriter(tmp_path / "pieces.cwa", dev0) as w:
+        for k0, k1 in [(0, 37), (37, 1000), (1000, 1003), (1003, 4037)]:
+            w.write(rec.t_s[k0:k1], rec.acc_g[k0:k1], rec.gyr_dps[k0:k1],
+                    temp[-(-k0 // 40):-(-k1 // 40)])
+        w.close(session_id=rec.device.session_id)
+    assert (tmp_path / "pieces.cwa").read_bytes() == (tmp_path / "whole.cwa").read_bytes()
+
+
 def test_accelerometer_only_round_trip(tmp_path):
     """An AX6 with its gyroscope off: 3-axis blocks (0x32) of 80 samples, read back with no
     gyroscope, the same counts and times."""

@@ -258,7 +258,8 @@ def test_days_demo_writes_the_patient_and_its_registry(tmp_path, monkeypatch):
     from eits.config import load_registry
 
     real = study.multi_day_params
-    monkeypatch.setattr(study, "multi_day_params", lambda days, **kw: real(days, fs_hz=12.5, **kw))
+    monkeypatch.setattr(study, "multi_day_params",
+                        lambda days, **kw: real(days, **{**kw, "fs_hz": 12.5}))
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("EITS_REGISTRY", str(tmp_path / "none.toml"))
     raw = tmp_path / "data" / "raw"
@@ -275,3 +276,34 @@ def test_days_demo_writes_the_patient_and_its_registry(tmp_path, monkeypatch):
     assert main(["demo", "--days", "3", "--raw-dir", str(raw)]) == 2
     assert path.read_text() == "# a person's registry\n"
     assert fsutil.file_sha256(raw / "days" / "demo_3d.cwa") == cwa_sha  # refused first
+
+
+def test_a_patient_written_a_chunk_at_a_time_is_its_whole_simulation(tmp_path):
+    """write_patient (days in bounded memory, issue 24) sends each chunk of samples to the
+    file as it is made: the .cwa and the truth (still runs, times) are those of
+    write_simulation of the whole simulation, byte for byte, over 2 chunks of 2^20
+    samples."""
+    from eits.simulate import SensorErrors
+    from eits.simulate.patient import write_patient
+
+    p, e = _two_days(12.5), SensorErrors.random(np.random.default_rng(3))
+    whole = write_simulation(simulate_patient(p, e, seed=4), tmp_path / "whole.cwa")
+    parts = write_patient(tmp_path / "parts.cwa", p, e, seed=4)
+    assert Truth.load(parts[1]).t_s.size > 2**20  # (at 12.5 Hz the truth has every sample)
+    for a, b in zip(whole, parts, strict=True):
+        assert a.read_bytes() == b.read_bytes(), b.name
+
+
+def test_days_demo_of_a_part_day_at_200_hz(tmp_path):
+    """The AX6's capacity is 4.6 days at 200 Hz: make_days_demo takes part days and a rate
+    (here 2.5 days at 6.25 Hz) and the regimen's days apart from them."""
+    from eits.config import load_registry
+    from eits.simulate.study import make_days_demo
+
+    reg = make_days_demo(tmp_path / "data" / "raw", 2.5, fs_hz=6.25, supine_days=5,
+                         registry=tmp_path / "data" / "patients.toml")
+    e = load_registry(reg).patient("demo-2.5d")
+    assert e.regimen["supine_days"] == 5.0 and Path(e.recording).name == "demo_2.5d.cwa"
+    assert (e.sensor_removed - e.surgery_end) == pd.Timedelta(days=2.5)
+    t = Truth.load(e.truth)
+    assert t.params["fs_hz"] == 6.25
