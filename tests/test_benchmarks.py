@@ -108,3 +108,17 @@ def test_tree_peak_sums_every_process_of_the_tree():
     roles = {role: r["Pss"] for role, _, r in peak["processes"]}
     assert set(roles) == {"eits report", Path(sys.executable).name}  # root and grandchild
     assert roles[Path(sys.executable).name] >= 200 > roles["eits report"]
+
+
+def test_capacity_files_make_a_study_folder_a_report_runs_on(tmp_path):
+    """benchmarks/capacity_files.py (here 2 days at 6.25 Hz instead of the AX6's capacity):
+    the recording, its calibrated sensor and a registry whose patient has the 5-day
+    regimen."""
+    from eits.config import load_registry
+
+    out = run(BENCH / "capacity_files.py", "--out", tmp_path, "--days", "2", "--fs", "6.25")
+    assert "| 2 | 6.25 |" in out
+    reg = load_registry(tmp_path / "2d-6.25hz" / "data" / "patients.toml")
+    entry = reg.patient("demo-2d")
+    assert entry.regimen["supine_days"] == 5.0 and Path(entry.recording).is_file()
+    assert (reg.sensors_dir / "5963777.toml").is_file()
