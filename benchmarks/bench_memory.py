@@ -349,7 +349,8 @@ def report_tree(registry: Path, patient: str, sets: list[str], workdir: Path,
             rows.append(f"| {t:.0f} | {pss:.0f} | " + " | ".join(
                 f"{by[k]:.0f}" if k in by else "" for k in names) + " |")
     tail = [line for line in res["output"].splitlines() if line.strip()][-1:]
-    rows += ["", f"The report said: `{tail[0] if tail else ''}`"]
+    said = tail[0].replace(str(workdir), "COPY") if tail else ""
+    rows += ["", f"The report said: `{said}`"]
     return "\n".join(rows)
 
 
