@@ -168,3 +168,56 @@ def test_no_usable_still_period_still_makes_every_page_and_export(project):
         assert (out / name).stat().st_size > 0, name
     assert json.loads((out / "quality.json").read_text())["drift_model"].endswith(
         "(fallback: none)")
+
+
+def _killed():
+    import os
+    import signal
+
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_a_killed_worker_of_the_report_is_one_clear_error():
+    """A stage of the report runs in a worker process of its own; one killed there (the
+    system out of memory) is a ReportError that says so, not a pool's traceback."""
+    from eits.reporting import ReportError
+    from eits.reporting.build import _in_worker
+
+    with pytest.raises(ReportError, match="killed"):
+        _in_worker(_killed)
+
+
+def test_the_report_processes_and_compares_in_a_worker_process(project, monkeypatch, tmp_path):
+    """One heavy process at a time (issue 24): the processing at full rate and the model
+    comparison run in a worker process that ends with them; the report's own process only
+    reads the stored result (it held 630-750 MB of a 24 h result's leftovers before)."""
+    import os
+
+    from eits import compare, pipeline
+    from eits.params import PipelineParams
+    from eits.reporting import build_patient_report
+
+    log = tmp_path / "pids.txt"
+    real_process, real_comparison = pipeline.process, compare.comparison
+
+    def note(what):
+        with open(log, "a") as f:
+            f.write(f"{what} {os.getpid()}\n")
+
+    def process(*args, **kw):
+        note(f"process-{bool(kw.get('keep_arrays'))}")
+        return real_process(*args, **kw)
+
+    def comparison(*args, **kw):
+        note("comparison")
+        return real_comparison(*args, **kw)
+
+    monkeypatch.setattr(pipeline, "process", process)
+    monkeypatch.setattr(compare, "comparison", comparison)
+    build_patient_report("p01", project / "reports-worker",
+                         params=PipelineParams(array_rate_hz=4.0))  # (not cached)
+    seen = [line.split() for line in log.read_text().splitlines()]
+    me = str(os.getpid())
+    full = {pid for what, pid in seen if what in ("process-True", "comparison")}
+    assert len(full) == 1 and me not in full  # one worker, not this process
+    assert ["process-False", me] in seen  # the stored result, read here

@@ -78,11 +78,18 @@ def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
 
 def _in_worker(fn, *args):
     """``fn(*args)`` in a worker process of its own (:func:`eits.workers.process_pool`),
-    which ends when it returns: the memory it took goes with it."""
+    which ends when it returns: the memory it took goes with it. Its errors are raised
+    here; a worker killed (the system out of memory) is one line that says so."""
+    from concurrent.futures.process import BrokenProcessPool
+
     from eits import workers
 
     with workers.process_pool(1) as pool:
-        return pool.submit(fn, *args).result()
+        try:
+            return pool.submit(fn, *args).result()
+        except BrokenProcessPool:
+            raise ReportError(f"the worker process of the report's {fn.__name__.strip('_')} "
+                              "was killed (out of memory?); no report written") from None
 
 
 def _compute(patient_id: str, registry, params, truth, sha: str) -> dict[str, float]:
