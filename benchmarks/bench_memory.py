@@ -308,9 +308,11 @@ def study_copy(registry: Path, into: Path) -> Path:
 
     src = registry.resolve().parent
     (into / "raw").mkdir(parents=True)
-    for f in (src / "raw").iterdir():
+    for f in sorted((src / "raw").rglob("*")):  # (raw/days/, raw/study/ too)
         if f.is_file() and not f.name.startswith("."):
-            os.symlink(f.resolve(), into / "raw" / f.name)
+            link = into / "raw" / f.relative_to(src / "raw")
+            link.parent.mkdir(parents=True, exist_ok=True)
+            os.symlink(f.resolve(), link)
     shutil.copytree(src / "sensors", into / "sensors")
     shutil.copy(registry, into / registry.name)
     return into / registry.name
@@ -334,6 +336,13 @@ def report_tree(registry: Path, patient: str, sets: list[str], workdir: Path,
     for role, pid, r in p["processes"]:
         rows.append(f"| {role} | {pid} | {r['Pss']:.0f} | {r['Pss_Anon']:.0f} | "
                     f"{r['Pss_File']:.0f} | {r['Rss']:.0f} | {res['role_peak_mb'][role]:.0f} |")
+    pages = [(t, pss, by) for t, pss, by in res["timeline"]
+             if any(k.startswith("kernel") for k in by)]
+    if pages:  # the pages' phase: what stays when the processing is bounded
+        t, pss, by = max(pages, key=lambda x: x[1])
+        rows += ["", f"While the pages run, the peak is {pss:.0f} MB PSS at {t:.0f} s: "
+                 + ", ".join(f"{k} {v:.0f}" for k, v in sorted(by.items(),
+                                                                key=lambda x: -x[1])) + "."]
     names = sorted(res["role_peak_mb"], key=lambda k: res["span_s"][k][0])
     rows += ["", "Each process, in order of start:", "",
              "| process | from s | to s | its own peak PSS (MB) |", "|---|---:|---:|---:|"]
