@@ -548,6 +548,13 @@ def write_patient(path: str | os.PathLike, params: PatientParams | None = None,
     bytes a sample: 2.6 GB for the AX6's 79.4 M samples). Written atomically, as
     :func:`eits.simulate.write_simulation` writes (``owned``: its manifest group); the
     caller checks first that both files may be written. Returns their paths."""
+    return _write_patient(path, params, errors, seed=seed, device_id=device_id,
+                          truth_fs_hz=truth_fs_hz, owned=owned)[:2]
+
+
+def _write_patient(path, params, errors, *, seed, device_id, truth_fs_hz=10.0,
+                   owned=None) -> tuple[Path, Path, Simulation]:
+    """:func:`write_patient`, and the simulation written (its truth; no recording)."""
     from eits import fsutil
     from eits.io.cwa_write import CwaWriter
 
@@ -559,4 +566,4 @@ def write_patient(path: str | os.PathLike, params: PatientParams | None = None,
     truth = truth_path_for(path)
     with fsutil.atomic_path(truth, suffix=".tmp", owned=owned) as tmp:
         sim.truth.save(tmp)
-    return path, truth
+    return path, truth, sim

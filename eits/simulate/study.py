@@ -49,7 +49,7 @@ from eits.simulate.demo import (
     multi_day_params,
 )
 from eits.simulate.errors import SensorErrors
-from eits.simulate.patient import PatientParams, simulate_patient, write_patient
+from eits.simulate.patient import PatientParams, _write_patient, simulate_patient, write_patient
 from eits.simulate.truth import Simulation, check_cwa_rate, write_simulation
 
 
@@ -361,10 +361,11 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
     ]
     rows = []
 
-    def add(pid, p, c, unlisted, sim, rng, damage=None, bad="", regimen=None):
-        """Write one patient, draw its outcome and add its entry and truth row."""
-        cwa, truth = write_simulation(sim, folder / f"{pid}.cwa", damage=damage,
-                                      owned=DEMO_GROUP)
+    def add(pid, p, c, unlisted, sim, rng, damage=None, bad="", regimen=None, written=None):
+        """Write one patient (unless ``written``: its files), draw its outcome and add its
+        entry and truth row."""
+        cwa, truth = written or write_simulation(sim, folder / f"{pid}.cwa", damage=damage,
+                                                 owned=DEMO_GROUP)
         ec = early_compliance(sim, p, sp.compliant_tilt_deg)
         prob = 1 / (1 + np.exp(-(sp.detach_logit0 + sp.detach_logit_slope
                                  * (1 - (ec if np.isfinite(ec) else c)))))
@@ -419,8 +420,11 @@ def make_study(raw_dir: str | os.PathLike, n: int, seed: int = 0, *, hours: floa
         end = pd.Timestamp(sp.first_surgery).normalize() + pd.Timedelta(days=n + j) + \
             pd.Timedelta(minutes=round(mrng.uniform(*sp.surgery_clock_h) * 60))
         p = multi_day_params(MULTI_DAY_DAYS, start=end.isoformat(sep=" "), **kw)
-        sim = simulate_patient(p, errors, seed=seed * 1000 + 900 + j, device_id=DEMO_DEVICE_ID)
-        add(pid, p, float("nan"), False, sim, mrng,
+        # days: written a chunk at a time (the truth kept, the recording never held)
+        cwa, truth, sim = _write_patient(folder / f"{pid}.cwa", p, errors,
+                                         seed=seed * 1000 + 900 + j,
+                                         device_id=DEMO_DEVICE_ID, owned=DEMO_GROUP)
+        add(pid, p, float("nan"), False, sim, mrng, written=(cwa, truth),
             regimen={"supine_days": float(MULTI_DAY_DAYS), **MULTI_DAY_REGIMEN})
         del sim
     fsutil.write_text(folder / "study_truth.csv", pd.DataFrame(rows).to_csv(index=False),
