@@ -122,6 +122,21 @@ class Chunks:
             return w.replace(t_s=np.array(w.t_s), acc_g=np.array(w.acc_g),
                              gyr_dps=None if w.gyr_dps is None else np.array(w.gyr_dps))
 
+    def searchsorted(self, t_s) -> np.ndarray:
+        """``np.searchsorted(meta.t_s, t_s)`` for sorted times ``t_s``, the sample times
+        read a chunk at a time (one search of many times in the whole map of a file would
+        touch all of its pages)."""
+        t_s = np.asarray(t_s, np.float64)
+        first = np.full(len(t_s), self.n_samples, np.int64)
+        lo = 0  # times up to t[k0 - 1] are answered in earlier chunks
+        for k0, k1 in self.ranges():
+            with self.window(k0, k1) as c:
+                hi = int(np.searchsorted(t_s, c.t_s[-1], side="right"))
+                if hi > lo:
+                    first[lo:hi] = np.searchsorted(c.t_s, t_s[lo:hi]) + k0
+                lo = max(lo, hi)
+        return first
+
     def read(self, k0: int, k1: int):
         """``(acc_g, gyr_dps, t_s)`` of samples ``k0:k1`` in memory (the estimator's
         ``read``, :func:`eits.orientation.offline.offline_chunked`)."""

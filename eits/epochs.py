@@ -132,7 +132,7 @@ def gravity_table(rec, epoch_s: float = 1.0, micro: dict | None = None, *,
     src = _as_chunks(rec)
     t_ep = epoch_starts(src, epoch_s)
     n_ep = len(t_ep)
-    start = _first_samples(src, t_ep)
+    start = src.searchsorted(t_ep)
     stop = np.append(start[1:], src.n_samples).astype(np.int64)
     up = _segment_means_chunks(src, "acc_g", start, stop, _edges_at(src, start))
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
@@ -149,7 +149,7 @@ def gravity_speed_dps(rec, epoch_s: float, n_ep: int, step_s: float = 0.25) -> n
     src = _as_chunks(rec)
     t0, t1 = float(src.meta.t_s[0]), float(src.meta.t_s[-1])
     t_step = t0 + np.arange(int((t1 - t0) // step_s) + 1) * step_s
-    s0 = _first_samples(src, t_step)
+    s0 = src.searchsorted(t_step)
     s1 = np.append(s0[1:], src.n_samples).astype(np.int64)
     filled = s1 > s0
     g = _segment_means_chunks(src, "acc_g", s0, s1, _edges_at(src, s0))[filled]
@@ -178,7 +178,7 @@ def sensor_table(rec, epoch_s: float, mounts, micro: dict | None = None) -> pd.D
     src = _as_chunks(rec)
     t0 = float(src.meta.t_s[0])
     t_ep = epoch_starts(src, epoch_s)
-    start = _first_samples(src, t_ep)
+    start = src.searchsorted(t_ep)
     stop = np.append(start[1:], src.n_samples).astype(np.int64)
     ranges = _edges_at(src, start)
     acc = _segment_means_chunks(src, "acc_g", start, stop, ranges)
@@ -268,22 +268,6 @@ def _epoch_sums_chunked(q, gyr, t, epoch_s: float, n_ep: int, chunk_samples=None
 
 
 # ------------------------------------------------------------- a recording in chunks
-def _first_samples(src: Chunks, t_grid: np.ndarray) -> np.ndarray:
-    """``np.searchsorted(t, t_grid)`` of the whole recording's sample times, a chunk of
-    times at a time (a search of every grid time in the whole map would touch all of
-    its pages)."""
-    n = src.n_samples
-    first = np.full(len(t_grid), n, np.int64)
-    lo = 0  # grid times up to t[k0 - 1] are answered in earlier chunks
-    for k0, k1 in src.ranges():
-        with src.window(k0, k1) as c:
-            hi = int(np.searchsorted(t_grid, c.t_s[-1], side="right"))
-            if hi > lo:
-                first[lo:hi] = np.searchsorted(c.t_s, t_grid[lo:hi]) + k0
-            lo = max(lo, hi)
-    return first
-
-
 def _edges_at(src: Chunks, starts: np.ndarray) -> list[tuple[int, int]]:
     """The chunks' ranges, each inner edge moved on to the next of ``starts`` (sorted
     sample indices: where an epoch or step starts), so every epoch lies in one chunk."""
@@ -347,7 +331,7 @@ def _epoch_table_chunks(src: Chunks, q_head, epoch_s: float, micro, chunk_sample
     up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
     zr /= np.maximum(np.linalg.norm(zr, axis=1, keepdims=True), 1e-12)
     t_ep = t00 + np.arange(n_ep) * epoch_s
-    return _posture_frame(meta, t_ep, _first_samples(src, t_ep), up, zr,
+    return _posture_frame(meta, t_ep, src.searchsorted(t_ep), up, zr,
                           speed / np.maximum(counts, 1), counts >= 0.5 * epoch_s * src.fs_hz,
                           epoch_s, micro, "epoch_table")
 

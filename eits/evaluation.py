@@ -131,11 +131,17 @@ def _twist_swing_of_product(q_est, k, conj):  # pragma: no cover - compiled
     return heading, tilt
 
 
-def truth_grid(t_est: np.ndarray, truth) -> tuple[np.ndarray, np.ndarray]:
+def truth_grid(t_est, truth) -> tuple[np.ndarray, np.ndarray]:
     """The estimate's sample nearest each truth time and the truth's conjugate (float64):
     what :func:`errors_against_truth` needs of the truth, computed once for many estimates
-    of the same recording."""
-    k = np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
+    of the same recording. ``t_est``: the sample times, or the recording in chunks
+    (:class:`eits.chunks.Chunks`: its times searched a chunk at a time)."""
+    from eits.chunks import Chunks
+
+    if isinstance(t_est, Chunks):
+        k = np.clip(t_est.searchsorted(truth.t_s), 0, t_est.n_samples - 1)
+    else:
+        k = np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
     return k, qconj(np.asarray(truth.q_head, np.float64))
 
 

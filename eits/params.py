@@ -64,6 +64,10 @@ class PipelineParams:
     array_rate_hz : float, default 10.0
         Rate of the signals kept in the cache for the report's figures, Hz (the figures
         span hours; 10 Hz is finer than any plot shows).
+    array_max_rows : int, default 1728000
+        At most this many rows of those signals (48 h at 10 Hz): a longer recording keeps
+        them at a lower rate, so what a page loads does not grow with the wear (a figure
+        of days is a few thousand pixels wide).
     gravity_step_s : float, default 0.25
         Without a gyroscope (an AX3): an epoch's angular speed is how fast gravity's
         direction turns between consecutive means over this long, s
@@ -88,6 +92,7 @@ class PipelineParams:
     epoch_s: float = 1.0
     allow_uncalibrated: bool = False
     array_rate_hz: float = 10.0
+    array_max_rows: int = 1_728_000
     gravity_step_s: float = 0.25
 
     def __post_init__(self):
@@ -99,6 +104,8 @@ class PipelineParams:
                            f"{', '.join(ORIENTATION_METHODS)}")
         if not 0.1 <= self.epoch_s <= 3600:
             raise ValueError(f"epoch_s = {self.epoch_s!r}: an epoch is 0.1 to 3600 s")
+        if not self.array_max_rows >= 1000:
+            raise ValueError(f"array_max_rows = {self.array_max_rows!r}: must be at least 1000")
         if not 0 < self.array_rate_hz <= 1000:
             raise ValueError(f"array_rate_hz = {self.array_rate_hz!r}: must be > 0 and at most "
                              "1000 Hz")

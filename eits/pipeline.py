@@ -32,6 +32,7 @@ import sys
 import tempfile
 import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -282,19 +283,24 @@ def _first_minutes(src: Chunks, field: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(head.t_s[:first]), np.array(getattr(head, field)[:first])
 
 
-def _arrays_before(src: Chunks, rate_hz: float) -> dict:
+def _array_step(src: Chunks, p: PipelineParams) -> int:
+    """Samples per row of the figures' signals: ``p.array_rate_hz``, lowered so that there
+    are at most ``p.array_max_rows`` rows."""
+    step = max(1, int(round(src.fs_hz / p.array_rate_hz)))
+    return max(step, -(-src.n_samples // int(p.array_max_rows)))
+
+
+def _arrays_before(src: Chunks, step: int) -> dict:
     """The figures' signals of the rate before drift correction (no full-rate copy)."""
-    step = max(1, int(round(src.fs_hz / rate_hz)))
     t, gyr = _reduced_chunks(src, "gyr_dps", step)
     first_t, first_gyr = _first_minutes(src, "gyr_dps")
     return {"t_s": t, "gyr_dps": gyr, "first_t_s": first_t, "first_gyr_dps": first_gyr,
             "_step": step}
 
 
-def _arrays_gravity(src: Chunks, rate_hz: float) -> dict:
+def _arrays_gravity(src: Chunks, step: int) -> dict:
     """The figures' signals of a recording without a gyroscope: the head-frame
     accelerometer (g) at the reduced rate and its first 10 minutes at the full rate."""
-    step = max(1, int(round(src.fs_hz / rate_hz)))
     t, acc = _reduced_chunks(src, "acc_g", step)
     first_t, first_acc = _first_minutes(src, "acc_g")
     return {"t_s": t, "acc_g": acc, "first_t_s": first_t, "first_acc_g": first_acc}
@@ -509,8 +515,9 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         done("align")
         step("periods")
         # the figures' rate before drift correction, beside the still periods (both only read)
-        wait_before = background(_arrays_before, src, p.array_rate_hz) if gyro else \
-            (lambda: _arrays_gravity(src, p.array_rate_hz))
+        step_rows = _array_step(src, p)
+        wait_before = background(_arrays_before, src, step_rows) if gyro else \
+            (lambda: _arrays_gravity(src, step_rows))
         reviewed = getattr(entry, "periods_file", None)
         if reviewed:
             periods = read_periods(reviewed, src)  # the reviewer's choice, taken as given
@@ -794,10 +801,35 @@ def _json_default(x):
     return str(x)
 
 
+class StoredArrays(Mapping):
+    """A stored result's reduced arrays (``<key>.arrays.npz``), each read from the file when
+    first asked for: a page that draws none of them (posture, the drift page but for the
+    first sample's time) holds none (their size grows with the hours recorded)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        with np.load(self.path) as z:
+            self._names = list(z.files)
+        self._read: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._read:
+            if name not in self._names:
+                raise KeyError(name)
+            with np.load(self.path) as z:
+                self._read[name] = z[name]
+        return self._read[name]
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+
 def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
     meta = json.loads((folder / f"{key}.json").read_text())
-    with np.load(folder / f"{key}.arrays.npz") as z:
-        arrays = {k: z[k] for k in z.files}
+    arrays = StoredArrays(folder / f"{key}.arrays.npz")
     epochs = pd.read_parquet(folder / f"{key}.epochs.parquet")
     epochs.attrs["epoch_s"] = float(meta["epoch_s"])  # written with every result
     return Processed(

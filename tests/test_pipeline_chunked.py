@@ -69,3 +69,22 @@ def test_the_chunked_path_keeps_the_recording_and_orientation_on_disk(project, m
     assert sorted((p.name, shape) for p, shape in made) == [
         ("acc_g.npy", (n, 3)), ("gyr_dps.npy", (n, 3)), ("q_head.npy", (n, 4)),
         ("t_s.npy", (n,))]
+
+
+def test_the_figures_signals_have_at_most_array_max_rows(project):
+    """A recording longer than the rows allow keeps its figures' signals at a lower rate
+    (the reduced rows still each the mean of consecutive samples); a stored result reads
+    each array only when a page asks for it."""
+    from eits.pipeline import StoredArrays, load
+
+    res = _run(PipelineParams.from_dict({"array_max_rows": 5000}))
+    rows = len(res.arrays["t_s"])
+    assert 4000 < rows <= 5000
+    assert len(res.arrays["gyr_dps"]) == len(res.arrays["q_head"]) == rows
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        saved = process("p01", progress=False)
+    stored = load("p01", saved.key)
+    assert isinstance(stored.arrays, StoredArrays) and not stored.arrays._read
+    np.testing.assert_array_equal(stored.arrays["t_s"], saved.arrays["t_s"])
+    assert set(stored.arrays._read) == {"t_s"}

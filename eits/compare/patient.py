@@ -130,7 +130,7 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
         from eits.posture import windows as posture_windows
 
         tru_ep = truth_epochs(truth, meta.t_s[0], n_ep, p.epoch_s)
-        k_truth, conj = truth_grid(meta.t_s, truth)  # once for every method
+        k_truth, conj = truth_grid(src, truth)  # once for every method
         ep = processed.posture()  # the report's own windows, from the end of surgery
         windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
     epochs: dict[str, pd.DataFrame] = {}
@@ -315,8 +315,12 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     lr = drift.fit("linear_regression", src, processed.periods, processed.run_params.drift,
                    fits=fits)  # (the periods' lines of _compare, not fitted again)
     alpha, beta = lr.alpha_beta()
-    series = {k: v.astype(dict.fromkeys(_SERIES_COLUMNS, np.float32))
-              for k, v in series.items()}  # as the cache keeps them
+    # as the cache keeps them: float32, and every k-th row of a wear longer than the
+    # figures' rows allow (``array_max_rows``: what page 03 loads does not grow with it)
+    every = max(1, -(-max((len(v) for v in series.values()), default=0)
+                     // int(p.array_max_rows)))
+    series = {k: v.iloc[::every].reset_index(drop=True).astype(
+        dict.fromkeys(_SERIES_COLUMNS, np.float32)) for k, v in series.items()}
     out = {"table": table, "series": series, "biases": biases,
            "bias_t_s": np.concatenate([np.array(c.t_s[::bias_step]) for _, c in
                                        src.chunks(align=bias_step)]),

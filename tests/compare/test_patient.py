@@ -151,3 +151,23 @@ def test_a_madgwick_run_in_chunks_compares_the_offline_estimator_too(project, tm
     pd.testing.assert_frame_equal(b.drop(columns="seconds"), a.drop(columns="seconds"))
     chunked.release_arrays()
     assert not list(chunked.interim_dir.glob(".chunks-*"))
+
+
+def test_the_stored_error_series_have_at_most_array_max_rows(p01):
+    """What page 03 loads does not grow with the wear: the stored series keep every k-th
+    row past ``array_max_rows``; the scores are of every row."""
+    from eits.compare import comparison
+
+    res, truth = p01
+    capped = dataclasses.replace(res, params={**res.params, "array_max_rows": 5000},
+                                 interim_dir=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = comparison(capped, truth=truth)
+        full = _compare(res, truth=truth, vqf=None)
+    for name, s in out["series"].items():
+        assert 2500 < len(s) <= 5000
+        every = -(-len(full[1][name]) // 5000)
+        np.testing.assert_array_equal(s["t_s"], full[1][name]["t_s"].to_numpy()[::every])
+    pd.testing.assert_frame_equal(out["table"].drop(columns="seconds"),
+                                  full[0].drop(columns="seconds"))
