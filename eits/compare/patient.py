@@ -99,18 +99,20 @@ def _rows(q, every: int = 1, at: np.ndarray | None = None, chunk: int | None = N
 
 def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
              fusion: bool = False, bias_step: int = 2000, workers: int = 2,
-             keep_epochs: tuple[str, ...] = ()):
+             keep_epochs: tuple[str, ...] = (), series_rows: int | None = None):
     """:func:`compare_models`, plus the epoch tables of the models in ``keep_epochs`` and
-    the still periods' fits every model started from (:func:`eits.drift.period_fits`)."""
+    the still periods' fits every model started from (:func:`eits.drift.period_fits`).
+    ``series_rows``: keep every k-th row of each error series, at most this many, float32
+    (as the cache stores them; the scores are of every row)."""
     src = _base(processed)
     with _Scratch(processed, src) as scratch:
         return _compare_in(processed, src, scratch, models, truth=truth, vqf=vqf,
                            fusion=fusion, bias_step=bias_step, workers=workers,
-                           keep_epochs=keep_epochs)
+                           keep_epochs=keep_epochs, series_rows=series_rows)
 
 
 def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, vqf,
-                fusion, bias_step, workers, keep_epochs):
+                fusion, bias_step, workers, keep_epochs, series_rows=None):
     from eits.orientation.adapters import (
         _fs,
         fusion_chunked,
@@ -158,6 +160,10 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
             diffs = sector_differences(ept, tru_ep, windows)
             for (w, form), v in diffs.items():
                 row[f"sector_diff_{form}_{w}_pct"] = v
+            if series_rows:  # only what is kept: 8 methods x days of 10 Hz add up
+                every = max(1, -(-len(err) // int(series_rows)))
+                err = err.iloc[::every].reset_index(drop=True).astype(
+                    dict.fromkeys(_SERIES_COLUMNS, np.float32))
         return name, row, err
 
     def model_job(name):
@@ -308,19 +314,14 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     versions = _versions(p)
     table, series, biases, epochs, fits = _compare(
         processed, truth=truth, vqf=vqf, bias_step=bias_step,
-        keep_epochs=tuple(m for m in versions.values() if m is not None))
+        keep_epochs=tuple(m for m in versions.values() if m is not None),
+        series_rows=p.array_max_rows)  # what page 03 loads does not grow with the wear
     _first_hours_cached(processed, {label: epochs[m] for label, m in versions.items()
                                     if m is not None})
     src = _base(processed)
     lr = drift.fit("linear_regression", src, processed.periods, processed.run_params.drift,
                    fits=fits)  # (the periods' lines of _compare, not fitted again)
     alpha, beta = lr.alpha_beta()
-    # as the cache keeps them: float32, and every k-th row of a wear longer than the
-    # figures' rows allow (``array_max_rows``: what page 03 loads does not grow with it)
-    every = max(1, -(-max((len(v) for v in series.values()), default=0)
-                     // int(p.array_max_rows)))
-    series = {k: v.iloc[::every].reset_index(drop=True).astype(
-        dict.fromkeys(_SERIES_COLUMNS, np.float32)) for k, v in series.items()}
     out = {"table": table, "series": series, "biases": biases,
            "bias_t_s": np.concatenate([np.array(c.t_s[::bias_step]) for _, c in
                                        src.chunks(align=bias_step)]),
