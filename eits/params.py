@@ -64,10 +64,11 @@ class PipelineParams:
     array_rate_hz : float, default 10.0
         Rate of the signals kept in the cache for the report's figures, Hz (the figures
         span hours; 10 Hz is finer than any plot shows).
-    array_max_rows : int, default 1728000
-        At most this many rows of those signals (48 h at 10 Hz): a longer recording keeps
-        them at a lower rate, so what a page loads does not grow with the wear (a figure
-        of days is a few thousand pixels wide).
+    array_max_rows : int, default 1000000
+        At most this many rows of those signals (27.8 h at 10 Hz), and of the model
+        comparison's stored error series: a longer recording keeps them at a lower rate,
+        so what a page loads does not grow with the wear (a figure of days is a few
+        thousand pixels wide).
     gravity_step_s : float, default 0.25
         Without a gyroscope (an AX3): an epoch's angular speed is how fast gravity's
         direction turns between consecutive means over this long, s
@@ -92,7 +93,7 @@ class PipelineParams:
     epoch_s: float = 1.0
     allow_uncalibrated: bool = False
     array_rate_hz: float = 10.0
-    array_max_rows: int = 1_728_000
+    array_max_rows: int = 1_000_000
     gravity_step_s: float = 0.25
 
     def __post_init__(self):

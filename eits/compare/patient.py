@@ -162,8 +162,10 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
                 row[f"sector_diff_{form}_{w}_pct"] = v
             if series_rows:  # only what is kept: 8 methods x days of 10 Hz add up
                 every = max(1, -(-len(err) // int(series_rows)))
-                err = err.iloc[::every].reset_index(drop=True).astype(
-                    dict.fromkeys(_SERIES_COLUMNS, np.float32))
+                # new arrays (a slice of the frame would keep all of its rows alive)
+                err = pd.DataFrame({"t_s": err["t_s"].to_numpy()[::every].copy(), **{
+                    c: err[c].to_numpy()[::every].astype(np.float32)
+                    for c in _SERIES_COLUMNS}})
         return name, row, err
 
     def model_job(name):

@@ -112,6 +112,19 @@ def _compute(patient_id: str, registry, params, truth, sha: str) -> dict[str, fl
     return times
 
 
+#: Hours of wear up to which a report's pages render all at once; past it one at a time.
+#: A page's kernel holds the epochs and posture of the whole wear (each 300-600 MB at the
+#: AX6's 4.6 days, measured), so three at once would pass the report's 1.5 GB; on two
+#: cores the pages of a 24 h report share the cores at the end (parallel pays).
+PAGES_AT_ONCE_H = 48.0
+
+
+def _page_kernels(res, shown) -> int:
+    """How many pages render at once (:data:`PAGES_AT_ONCE_H`)."""
+    hours = float(res.qc.get("duration_s", 0.0)) / 3600.0
+    return max(1, len(shown)) if hours <= PAGES_AT_ONCE_H else 1
+
+
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
                          *, registry=None, params=None,
                          force: bool = False, timings: dict | None = None) -> Path:
@@ -207,7 +220,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             nb_params = {"patient": patient_id, "key": res.key, "registry": str(reg.path)}
             shown = report_pages(res)  # without a gyroscope: no pages 02 and 03
             parts: dict[str, dict] = {n: {} for n in shown}
-            with ThreadPoolExecutor(max_workers=len(PATIENT_NOTEBOOKS)) as pages:
+            with ThreadPoolExecutor(max_workers=_page_kernels(res, shown)) as pages:
                 futures = {name: pages.submit(run_notebook, name, nb_params,
                                               partial / f"{name}.html",
                                               timings=parts[name], owned=OWNED)
