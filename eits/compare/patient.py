@@ -314,10 +314,14 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     processed = _with_arrays(processed, registry)
     p = processed.run_params
     versions = _versions(p)
+    # two models at once, but one at a time past two days of wear: each holds its
+    # orientation's rows on the truth grid and their errors (1-2 GB at the AX6's 4.6 days)
+    long_wear = float(processed.qc.get("duration_s", 0.0)) > 48 * 3600.0
     table, series, biases, epochs, fits = _compare(
         processed, truth=truth, vqf=vqf, bias_step=bias_step,
         keep_epochs=tuple(m for m in versions.values() if m is not None),
-        series_rows=p.array_max_rows)  # what page 03 loads does not grow with the wear
+        series_rows=p.array_max_rows,  # what page 03 loads does not grow with the wear
+        workers=1 if long_wear else 2)
     _first_hours_cached(processed, {label: epochs[m] for label, m in versions.items()
                                     if m is not None})
     src = _base(processed)
