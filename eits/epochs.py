@@ -336,6 +336,22 @@ def _epoch_table_chunks(src: Chunks, q_head, epoch_s: float, micro, chunk_sample
                           epoch_s, micro, "epoch_table")
 
 
+#: Rows of a truth read at a time by :func:`truth_epochs`.
+TRUTH_ROWS = 1 << 20
+
+
+def _epoch_slices(e: np.ndarray, rows: int) -> list[tuple[int, int]]:
+    """``[0, len(e))`` in slices of about ``rows``, each ending where ``e`` changes."""
+    n, out, a = len(e), [], 0
+    while a < n:
+        b = min(n, a + rows)
+        while b < n and e[b] == e[b - 1]:
+            b += 1
+        out.append((a, b))
+        a = b
+    return out
+
+
 def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.DataFrame:
     """Per-epoch posture inputs from the ground truth of a simulated recording.
 
@@ -349,28 +365,40 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
     """
     if not epoch_s > 0:
         raise ValueError(f"epoch_s must be positive, found {epoch_s!r}")
-    q = np.asarray(truth.q_head, np.float64)
     t = np.asarray(truth.t_s, np.float64)
     e_all = np.floor((t - t0_s) / epoch_s).astype(np.int64)
-    finite = np.isfinite(q).all(axis=1)  # NaN while the sensor is off the head
-    ok = (e_all >= 0) & (e_all < n_epochs) & finite
-    e, qk = e_all[ok], q[ok]
-    up = rotate(qconj(qk), np.array([0.0, 0.0, 1.0]))
-    zr = rotate(qk, np.array([0.0, 0.0, 1.0]))
     cols = {"t_s": t0_s + np.arange(n_epochs) * epoch_s}
-    for name, v in (("up", up), ("zref", zr)):
-        s = np.stack([np.bincount(e, v[:, i], minlength=n_epochs) for i in range(3)], axis=1)
+    sums = {"up": np.zeros((n_epochs, 3)), "zref": np.zeros((n_epochs, 3))}
+    counts = np.zeros(n_epochs, np.int64)
+    speed, pairs = np.zeros(n_epochs), np.zeros(n_epochs)
+    # the truth's rows a slice at a time (days at 10 Hz: float64 copies of 1 GB), each
+    # slice ending where an epoch does, so each epoch's sums come from one slice (the
+    # same sums, in the same order, as one pass over all the rows)
+    for a, b in _epoch_slices(e_all, TRUTH_ROWS):
+        q = np.asarray(truth.q_head[a:min(b + 1, len(t))], np.float64)  # and the next row
+        e = e_all[a:b]
+        ok = (e >= 0) & (e < n_epochs) & np.isfinite(q[:b - a]).all(axis=1)
+        qk = q[:b - a][ok]
+        for name, v in (("up", rotate(qconj(qk), np.array([0.0, 0.0, 1.0]))),
+                        ("zref", rotate(qk, np.array([0.0, 0.0, 1.0])))):
+            for i in range(3):
+                sums[name][:, i] += np.bincount(e[ok], v[:, i], minlength=n_epochs)
+        counts += np.bincount(e[ok], minlength=n_epochs)
+        m = len(q) - 1  # the pairs (i, i + 1) that start in this slice
+        if m > 0:
+            okq = np.isfinite(q).all(axis=1)
+            ok_all = (e_all[a:a + m + 1] >= 0) & (e_all[a:a + m + 1] < n_epochs) & okq
+            dot = np.abs(np.sum(q[1:] * q[:-1], axis=1))
+            rate = np.degrees(2 * np.arccos(np.clip(dot, 0.0, 1.0))) / \
+                np.maximum(np.diff(t[a:a + m + 1]), 1e-9)
+            ok2 = ok_all[:-1] & ok_all[1:]
+            speed += np.bincount(e_all[a:a + m][ok2], rate[ok2], minlength=n_epochs)
+            pairs += np.bincount(e_all[a:a + m][ok2], minlength=n_epochs)
+    for name, s in sums.items():
         s /= np.maximum(np.linalg.norm(s, axis=1, keepdims=True), 1e-12)
         for i, ax in enumerate("xyz"):
             cols[f"{name}_{ax}"] = s[:, i]
-    counts = np.bincount(e, minlength=n_epochs)
-    speed = np.zeros(n_epochs)
-    if len(t) > 1:
-        dot = np.abs(np.sum(q[1:] * q[:-1], axis=1))
-        rate = np.degrees(2 * np.arccos(np.clip(dot, 0.0, 1.0))) / np.maximum(np.diff(t), 1e-9)
-        ok2 = ok[:-1] & ok[1:]
-        speed = np.bincount(e_all[:-1][ok2], rate[ok2], minlength=n_epochs)
-        speed /= np.maximum(np.bincount(e_all[:-1][ok2], minlength=n_epochs), 1)
+    speed /= np.maximum(pairs, 1)
     cols["speed_dps"] = speed
     cols["valid"] = counts > 0
     grid = np.asarray(getattr(truth, "bias_t_s", []), np.float64)

@@ -3,6 +3,7 @@ a guessed 1 s (issue 23: silent 1.0 fallbacks)."""
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -61,3 +62,16 @@ def test_epoch_tables_in_chunks_are_the_whole_ones(oriented, tmp_path, chunk_sam
     pd.testing.assert_frame_equal(gravity_table(src3, 1.0), gravity_table(acc_only, 1.0))
     pd.testing.assert_frame_equal(sensor_table(src3, 5.0, mounts[:1]),
                                   sensor_table(acc_only, 5.0, mounts[:1]))
+
+
+def test_truth_epochs_a_slice_of_rows_at_a_time_are_the_one_pass_ones(project, monkeypatch):
+    """Slices of 997 rows (each ending where an epoch does): the same table as one slice."""
+    from eits import epochs
+    from eits.simulate import Truth
+
+    truth = Truth.load(project / "data" / "raw" / "p01.truth.npz")
+    t0, n = float(truth.t_s[0]) - 7.3, int((truth.t_s[-1] - truth.t_s[0]) // 1.0) + 3
+    whole = epochs.truth_epochs(truth, t0, n, 1.0)
+    monkeypatch.setattr(epochs, "TRUTH_ROWS", 997)
+    assert len(epochs._epoch_slices(np.floor(truth.t_s - t0).astype(np.int64), 997)) > 20
+    pd.testing.assert_frame_equal(epochs.truth_epochs(truth, t0, n, 1.0), whole)
