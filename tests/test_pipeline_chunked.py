@@ -28,14 +28,16 @@ def whole(project):
 def test_chunked_orientation_and_epochs_equal_the_whole_run(project, whole, chunk_h):
     """Chunks of 47 s (boundaries inside movements, the bed calibration's heading window
     across them) and of 15 min, on the 1 h simulated patient."""
+    folder = project / "data" / "interim" / "p01"
+    before = set(folder.glob(".chunks-*"))  # (a result kept with its arrays elsewhere)
     res = _run(PipelineParams.from_dict({"chunk.chunk_h": chunk_h}))
     pd.testing.assert_frame_equal(res.epochs, whole.epochs)
     assert set(res.arrays) == set(whole.arrays)
     for k, v in whole.arrays.items():
         np.testing.assert_array_equal(res.arrays[k], v, err_msg=k)
     assert res.summary() == whole.summary()
-    # the orientation's scratch file is gone from the cache folder
-    assert not list((project / "data" / "interim" / "p01").glob(".chunks-*"))
+    # the recording's and orientation's scratch files are gone from the cache folder
+    assert set(folder.glob(".chunks-*")) <= before
 
 
 def test_madgwick_in_chunks_is_the_whole_run(project):
