@@ -115,10 +115,8 @@ class Chunks:
         return self._window(max(0, int(k0)), min(self.n_samples, int(k1)), writable)
 
     def select(self, k0: int, k1: int) -> Recording:
-        """Samples ``k0:k1`` in memory (a copy for :class:`OnDisk`)."""
+        """Samples ``k0:k1`` in memory (a copy of rows that are not in memory)."""
         with self.window(k0, k1) as w:
-            if isinstance(self, InMemory):
-                return w
             return w.replace(t_s=np.array(w.t_s), acc_g=np.array(w.acc_g),
                              gyr_dps=None if w.gyr_dps is None else np.array(w.gyr_dps))
 
@@ -174,6 +172,11 @@ class InMemory(Chunks):
     def __init__(self, recording: Recording, chunk_samples: int = CHUNK_SAMPLES):
         self.meta = recording
         self.chunk_samples = int(chunk_samples)
+
+    def select(self, k0: int, k1: int) -> Recording:
+        """Samples ``k0:k1``: views of the recording held in memory."""
+        with self.window(k0, k1) as w:
+            return w
 
     @contextlib.contextmanager
     def _window(self, k0: int, k1: int, writable: bool):

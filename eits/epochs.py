@@ -315,7 +315,7 @@ def _epoch_table_chunks(src: Chunks, q_head, epoch_s: float, micro, chunk_sample
     sums = [np.zeros((n_ep, 3)), np.zeros((n_ep, 3)), np.zeros(n_ep), np.zeros(n_ep, np.int64)]
     last, n = 0, src.n_samples
     k0 = 0
-    for _, e in src.ranges(chunk_samples=chunk_samples)[:-1] + [(0, n)]:
+    for _, e in src.ranges(chunk_samples=chunk_samples):  # each edge moved to an epoch's start
         k1 = n if e >= n else next_epoch_start(meta.t_s, max(e, k0 + 1), epoch_s, n_ep)
         if k1 <= k0:
             continue
