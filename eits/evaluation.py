@@ -131,18 +131,22 @@ def _twist_swing_of_product(q_est, k, conj):  # pragma: no cover - compiled
     return heading, tilt
 
 
-def truth_grid(t_est, truth) -> tuple[np.ndarray, np.ndarray]:
-    """The estimate's sample nearest each truth time and the truth's conjugate (float64):
-    what :func:`errors_against_truth` needs of the truth, computed once for many estimates
-    of the same recording. ``t_est``: the sample times, or the recording in chunks
-    (:class:`eits.chunks.Chunks`: its times searched a chunk at a time)."""
+def truth_samples(t_est, truth) -> np.ndarray:
+    """The estimate's sample nearest each truth time (the first at or after it, clipped):
+    ``t_est`` the sample times, or the recording in chunks (:class:`eits.chunks.Chunks`:
+    its times searched a chunk at a time)."""
     from eits.chunks import Chunks
 
     if isinstance(t_est, Chunks):
-        k = np.clip(t_est.searchsorted(truth.t_s), 0, t_est.n_samples - 1)
-    else:
-        k = np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
-    return k, qconj(np.asarray(truth.q_head, np.float64))
+        return np.clip(t_est.searchsorted(truth.t_s), 0, t_est.n_samples - 1)
+    return np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
+
+
+def truth_grid(t_est, truth) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`truth_samples` and the truth's conjugate (float64): what
+    :func:`errors_against_truth` needs of the truth, computed once for many estimates of
+    the same recording."""
+    return truth_samples(t_est, truth), qconj(np.asarray(truth.q_head, np.float64))
 
 
 def errors_against_truth(q_est: np.ndarray, t_est: np.ndarray, truth,
@@ -166,6 +170,68 @@ def errors_against_truth(q_est: np.ndarray, t_est: np.ndarray, truth,
         if first.any() else 0.0
     heading = (heading - off + 180.0) % 360.0 - 180.0
     return pd.DataFrame({"t_s": truth.t_s, "heading_err_deg": heading, "tilt_err_deg": tilt})
+
+
+def scores_against_truth(rows_at, k: np.ndarray, truth, align_s: float = 30.0, *,
+                         keep_every: int = 1, rows: int | None = None
+                         ) -> tuple[dict[str, float], pd.DataFrame]:
+    """:func:`errors_against_truth` and the :func:`rms` of its two columns, in bounded
+    memory: the truth is taken ``rows`` rows at a time (default
+    :data:`eits.epochs.TRUTH_ROWS`, 29 h at 10 Hz), so an estimate of days is scored
+    without the whole grid's copies (its rows, their conjugates, the errors: 1 GB at the
+    AX6's 4.6 days).
+
+    ``rows_at(idx)`` gives the estimate's rows at the sorted sample indices ``idx`` (an
+    array's ``q[idx]``, or a file read a chunk at a time); ``k`` is :func:`truth_grid`'s.
+    Returns the RMS (``heading_rms_deg``, ``tilt_rms_deg``) and every ``keep_every``-th
+    row of the error series (``t_s`` and the two errors, float64), the rows
+    ``errors_against_truth(...)[::keep_every]``. The heading offset is the same (the first
+    ``align_s`` s of the worn truth, gathered over slices in order). The RMS is
+    ``sqrt(sum x^2 / n)`` with the sums of the slices added: in one slice (a day at
+    10 Hz) the value of ``rms(errors_against_truth(...))`` to the last bit, in several
+    within rounding (1e-15 relative).
+    """
+    from eits.epochs import TRUTH_ROWS
+
+    n, every = len(k), max(1, int(keep_every))
+    step = max(every, (int(rows or TRUTH_ROWS) // every) * every)  # kept rows: global
+    slices = [(a, min(n, a + step)) for a in range(0, n, step)]
+    t = np.asarray(truth.t_s, np.float64)
+
+    def errors(a, b):
+        conj = qconj(np.asarray(truth.q_head[a:b], np.float64))
+        return _twist_swing_of_product(rows_at(k[a:b]), np.arange(b - a), conj)
+
+    # the heading offset: the first align_s seconds of the worn truth, in order
+    first_h, t_first = [], None
+    for a, b in slices:
+        heading, _ = errors(a, b)
+        ok = np.isfinite(heading)
+        if t_first is None and ok.any():
+            t_first = t[a:b][ok][0]
+        if t_first is not None:
+            first_h.append(heading[ok & (t[a:b] - t_first < align_s)])
+            if t[b - 1] - t_first >= align_s:
+                break
+    first = np.concatenate(first_h) if first_h else np.zeros(0)
+    off = np.degrees(np.angle(np.mean(np.exp(1j * np.radians(first))))) \
+        if len(first) else 0.0
+    sums = {"heading_err_deg": [0.0, 0], "tilt_err_deg": [0.0, 0]}
+    kept = {"t_s": [], "heading_err_deg": [], "tilt_err_deg": []}
+    for a, b in slices:
+        heading, tilt = errors(a, b)
+        heading = (heading - off + 180.0) % 360.0 - 180.0
+        for name, x in (("heading_err_deg", heading), ("tilt_err_deg", tilt)):
+            ok = np.isfinite(x)
+            sums[name][0] += np.sum(x[ok] ** 2)
+            sums[name][1] += int(ok.sum())
+            kept[name].append(x[::every].copy())  # (a view would keep the slice's)
+        kept["t_s"].append(t[a:b:every])
+    scores = {f"{name[:-8]}_rms_deg": float(np.sqrt(s / c)) if c else float("nan")
+              for name, (s, c) in sums.items()}
+    series = pd.DataFrame({c: np.concatenate(v) if v else np.zeros(0)
+                           for c, v in kept.items()}, copy=False)
+    return scores, series
 
 
 def rms(x) -> float:

@@ -151,6 +151,37 @@ def test_errors_against_truth_heading_and_tilt():
     assert e.heading_err_deg.iloc[-1] == pytest.approx(20 - 4, abs=0.2)  # offset at 20 s
 
 
+def test_scores_against_truth_in_slices_equal_the_whole_grid():
+    """The bounded-memory scoring gives errors_against_truth's rows and RMS: to the last
+    bit in one slice, within rounding in slices (the heading offset gathered across them:
+    the worn truth starts mid-slice and its 30 s window spans slices)."""
+    from eits.evaluation import scores_against_truth, truth_grid
+
+    rng = np.random.default_rng(5)
+    t_est = np.arange(0, 600.0, 0.01)  # a 100 Hz estimate, a 10 Hz truth
+
+    class T:
+        t_s = np.arange(0.05, 600.0, 0.1)
+        q_head = from_rotvec(rng.normal(0, 0.3, (len(t_s), 3))).astype(np.float32)
+
+    T.q_head[:1234] = np.nan  # no head on the sensor yet
+    q = from_rotvec(rng.normal(0, 0.3, (len(t_est), 3)))
+    k, conj = truth_grid(t_est, T)
+    whole = errors_against_truth(q, t_est, T, grid=(k, conj))
+    ref = {"heading_rms_deg": rms(whole.heading_err_deg), "tilt_rms_deg": rms(whole.tilt_err_deg)}
+    one, s1 = scores_against_truth(lambda at: q[at], k, T, keep_every=3)
+    assert one == ref  # one slice: the same sums
+    pd.testing.assert_frame_equal(s1, whole.iloc[::3].reset_index(drop=True))
+    for rows in (7, 100, 250):  # 25 s slices: the 30 s heading window spans two
+        part, s = scores_against_truth(lambda at: q[at], k, T, keep_every=3, rows=rows)
+        assert part.keys() == ref.keys()
+        for name, v in ref.items():
+            assert part[name] == pytest.approx(v, rel=1e-13)
+        pd.testing.assert_frame_equal(s, s1)
+    none = scores_against_truth(lambda at: q[at], k[:0], T)[0]
+    assert np.isnan(none["heading_rms_deg"]) and np.isnan(none["tilt_rms_deg"])
+
+
 def test_models_beat_calibrated_only_out_of_sample():
     sim = simulate_bench(hours=2, seed=3)
     from eits.calibration import SensorCalibration, apply

@@ -116,6 +116,21 @@ def _raw_head(processed: Processed, stop: int):
     return rec.replace(acc_g=acc, gyr_dps=gyr, history=rec.history + ("calibration undone",))
 
 
+def first_hours_epochs(processed: Processed, ept: pd.DataFrame, hours: float | None = None
+                       ) -> pd.DataFrame:
+    """The rows of an epoch table in the first ``hours`` after the end of surgery, and the
+    columns :func:`first_hours_sectors` draws (``t_s``, ``up_*``, ``zref_*``): what the
+    comparison keeps of each version's table of the whole wear (days of epochs)."""
+    if hours is None:
+        hours = processed.run_params.posture.first_hours
+    s0, _ = _window_samples(processed, hours)
+    meta = _base(processed).meta
+    t_start = meta.t_s[min(s0, meta.n_samples - 1)]
+    t = ept["t_s"].to_numpy()
+    keep = (t >= t_start) & (t < t_start + hours * 3600)
+    return ept.loc[keep, ["t_s", "up_x", "up_y", "up_z", "zref_x", "zref_y", "zref_z"]]
+
+
 def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None = None
                         ) -> pd.DataFrame:
     """The :func:`first_hours_sectors` table from the model versions' epoch tables (label
@@ -130,9 +145,6 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None 
         return pd.read_parquet(path)  # as written (an edited file is computed again)
     p = processed.run_params
     s0, s1 = _window_samples(processed, hours)
-    meta = _base(processed).meta
-    t_start = meta.t_s[min(s0, meta.n_samples - 1)]
-    t_stop = t_start + hours * 3600
     cols = {}
     for label in _versions(p):
         if label in epochs:
@@ -146,10 +158,9 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None 
                 chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p), hw)
             ept = epoch_table(raw, q, p.epoch_s)
             del raw, q
-        t = ept["t_s"].to_numpy()
-        keep = (t >= t_start) & (t < t_stop)
-        up = ept.loc[keep, ["up_x", "up_y", "up_z"]].to_numpy(np.float64)
-        zr = ept.loc[keep, ["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
+        ept = first_hours_epochs(processed, ept, hours)
+        up = ept[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
+        zr = ept[["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
         cols[f"{label}|tilt_deg"] = tilt_deg(up)
         cols[f"{label}|thesis_direction_deg"] = thesis_direction_deg(zr)
         cols[f"{label}|direction_deg"] = direction_deg(up)

@@ -16,7 +16,7 @@ import pandas as pd
 
 from eits import chain, drift, fsutil
 from eits.chunks import chunk_ranges
-from eits.compare.first_hours import _first_hours_cached
+from eits.compare.first_hours import _first_hours_cached, first_hours_epochs
 from eits.compare.versions import (
     _base,
     _chunk_samples,
@@ -26,12 +26,7 @@ from eits.compare.versions import (
     _with_arrays,
 )
 from eits.epochs import epoch_table, truth_epochs
-from eits.evaluation import (
-    errors_against_truth,
-    rms,
-    sector_differences,
-    truth_grid,
-)
+from eits.evaluation import scores_against_truth, sector_differences, truth_samples
 from eits.ondisk import NpyFile
 from eits.pipeline import Processed
 from eits.store import stage_key
@@ -100,7 +95,8 @@ def _rows(q, every: int = 1, at: np.ndarray | None = None, chunk: int | None = N
 def _compare(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
              fusion: bool = False, bias_step: int = 2000, workers: int = 2,
              keep_epochs: tuple[str, ...] = (), series_rows: int | None = None):
-    """:func:`compare_models`, plus the epoch tables of the models in ``keep_epochs`` and
+    """:func:`compare_models`, plus the first hours of the epoch tables of the models in
+    ``keep_epochs`` (:func:`~eits.compare.first_hours.first_hours_epochs`) and
     the still periods' fits every model started from (:func:`eits.drift.period_fits`).
     ``series_rows``: keep every k-th row of each error series, at most this many, float32
     (as the cache stores them; the scores are of every row)."""
@@ -132,7 +128,9 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
         from eits.posture import windows as posture_windows
 
         tru_ep = truth_epochs(truth, meta.t_s[0], n_ep, p.epoch_s)
-        k_truth, conj = truth_grid(src, truth)  # once for every method
+        k_truth = truth_samples(src, truth)  # once for every method
+        every = max(1, -(-len(k_truth) // int(series_rows))) if series_rows else 1
+        series_t_s = np.array(truth.t_s[::every], np.float64)  # (kept: the series' times)
         ep = processed.posture()  # the report's own windows, from the end of surgery
         windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
     epochs: dict[str, pd.DataFrame] = {}
@@ -149,23 +147,20 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
             # (the rate's speed column: of the rate before correction; nothing here reads it)
             ept = processed.epochs if model == p.drift_model else epoch_table(
                 src if scratch.on_disk else meta, q, p.epoch_s, chunk_samples=chunk)
-        if model in keep_epochs:
-            epochs[model] = ept
-        if truth is not None:
-            q_at = _rows(q, at=k_truth, chunk=chunk)  # the rows on the truth grid
-            err = errors_against_truth(q_at, meta.t_s, truth,
-                                       grid=(np.arange(len(k_truth)), conj))
-            row.update(heading_rms_deg=rms(err.heading_err_deg),
-                       tilt_rms_deg=rms(err.tilt_err_deg))
+        if model in keep_epochs:  # (what the first hours' figures draw of it)
+            epochs[model] = first_hours_epochs(processed, ept)
+        if truth is not None:  # on the truth grid, a slice of the truth at a time
+            scores, err = scores_against_truth(
+                lambda at: _rows(q, at=at, chunk=chunk), k_truth, truth, keep_every=every)
+            row.update(scores)
             diffs = sector_differences(ept, tru_ep, windows)
             for (w, form), v in diffs.items():
                 row[f"sector_diff_{form}_{w}_pct"] = v
             if series_rows:  # only what is kept: 8 methods x days of 10 Hz add up
-                every = max(1, -(-len(err) // int(series_rows)))
-                # new arrays (a slice of the frame would keep all of its rows alive)
-                err = pd.DataFrame({"t_s": err["t_s"].to_numpy()[::every].copy(), **{
-                    c: err[c].to_numpy()[::every].astype(np.float32)
-                    for c in _SERIES_COLUMNS}})
+                # (the times: one array for every method, as the cache stores them)
+                err = pd.DataFrame({"t_s": series_t_s, **{
+                    c: err[c].to_numpy().astype(np.float32) for c in _SERIES_COLUMNS}},
+                    copy=False)
         return name, row, err
 
     def model_job(name):
@@ -242,10 +237,15 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
     if fusion:
         jobs.append((filter_job, ("Fusion", causal(fusion_chunked))))
     # two at a time: the compiled kernels and numpy release the GIL (rows keep their order;
-    # the "seconds" of each are then wall-clock under that sharing)
-    with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=workers) as pool:
+    # the "seconds" of each are then wall-clock under that sharing); one at a time in this
+    # thread (a thread of its own would take its own heap of what it frees)
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore", drift.DriftWarning)
-        results = [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
+        if workers > 1:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                results = [f.result() for f in [pool.submit(fn, *a) for fn, a in jobs]]
+        else:
+            results = [fn(*a) for fn, a in jobs]
     rows, series, biases = [], {}, {}
     for label, row, err, name, dec in results:
         rows.append(row)

@@ -52,9 +52,9 @@ def _on_disk(res, folder, chunk_samples):
 def test_the_comparison_in_chunks_is_the_whole_comparison(p01, tmp_path, chunk_s):
     """Chunks of 47 s and 15 min on the 1 h test patient: every row of the table but the
     run time (heading and tilt errors against the truth, yaw span, sector differences),
-    the error series, the bias series and the kept epoch tables equal the whole
-    comparison's to the last bit (Madgwick's and VQF's filters run chunk by chunk); the
-    epoch tables' speed column is from the rate before correction (nothing reads it)."""
+    the error series, the bias series and the kept epoch tables (their first hours) equal
+    the whole comparison's to the last bit (Madgwick's and VQF's filters run chunk by
+    chunk)."""
     res, truth = p01
     kw = {"truth": truth, "vqf": "batch", "keep_epochs": ("none", "linear_regression")}
     whole = _compare(res, **kw)
@@ -69,9 +69,9 @@ def test_the_comparison_in_chunks_is_the_whole_comparison(p01, tmp_path, chunk_s
     assert biases.keys() == whole[2].keys()
     for k, v in biases.items():
         np.testing.assert_array_equal(v, whole[2][k], err_msg=k)
-    for k, v in epochs.items():
-        pd.testing.assert_frame_equal(v.drop(columns="speed_dps"),
-                                      whole[3][k].drop(columns="speed_dps"))
+    for k, v in epochs.items():  # (their first hours: the figures' columns)
+        assert len(v) and "speed_dps" not in v and "t_s" in v
+        pd.testing.assert_frame_equal(v, whole[3][k])
     pd.testing.assert_frame_equal(fits, whole[4])
     # the scratch orientations are gone, the recording on disk still uncorrected
     assert sorted(p.name for p in tmp_path.iterdir()) == ["q_head.npy", "rec"]
