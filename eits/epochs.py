@@ -366,24 +366,34 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
     if not epoch_s > 0:
         raise ValueError(f"epoch_s must be positive, found {epoch_s!r}")
     t = np.asarray(truth.t_s, np.float64)
-    e_all = np.floor((t - t0_s) / epoch_s).astype(np.int64)
+    e_all = np.empty(len(t), np.int64)  # each truth row's epoch (floats a slice at a time)
+    for a in range(0, len(t), TRUTH_ROWS):
+        e_all[a:a + TRUTH_ROWS] = np.floor((t[a:a + TRUTH_ROWS] - t0_s) / epoch_s)
     cols = {"t_s": t0_s + np.arange(n_epochs) * epoch_s}
     sums = {"up": np.zeros((n_epochs, 3)), "zref": np.zeros((n_epochs, 3))}
     counts = np.zeros(n_epochs, np.int64)
     speed, pairs = np.zeros(n_epochs), np.zeros(n_epochs)
-    # the truth's rows a slice at a time (days at 10 Hz: float64 copies of 1 GB), each
-    # slice ending where an epoch does, so each epoch's sums come from one slice (the
-    # same sums, in the same order, as one pass over all the rows)
-    for a, b in _epoch_slices(e_all, TRUTH_ROWS):
+
+    def add(into, e, weights=None):  # bincount over the slice's own epochs only
+        if e.size:
+            lo = int(e.min())
+            into[lo:int(e.max()) + 1] += np.bincount(e - lo, weights)
+
+    # the truth's rows a slice at a time (an eighth of TRUTH_ROWS: each slice's float64
+    # copies and rotations, 300 MB at a million rows), each slice ending where an epoch
+    # does, so each epoch's sums come from one slice (the same sums, in the same order,
+    # as one pass over all the rows)
+    for a, b in _epoch_slices(e_all, TRUTH_ROWS // 8):
         q = np.asarray(truth.q_head[a:min(b + 1, len(t))], np.float64)  # and the next row
         e = e_all[a:b]
         ok = (e >= 0) & (e < n_epochs) & np.isfinite(q[:b - a]).all(axis=1)
         qk = q[:b - a][ok]
+        ek = e[ok]
         for name, v in (("up", rotate(qconj(qk), np.array([0.0, 0.0, 1.0]))),
                         ("zref", rotate(qk, np.array([0.0, 0.0, 1.0])))):
             for i in range(3):
-                sums[name][:, i] += np.bincount(e[ok], v[:, i], minlength=n_epochs)
-        counts += np.bincount(e[ok], minlength=n_epochs)
+                add(sums[name][:, i], ek, v[:, i])
+        add(counts, ek)
         m = len(q) - 1  # the pairs (i, i + 1) that start in this slice
         if m > 0:
             okq = np.isfinite(q).all(axis=1)
@@ -392,8 +402,8 @@ def truth_epochs(truth, t0_s: float, n_epochs: int, epoch_s: float = 1.0) -> pd.
             rate = np.degrees(2 * np.arccos(np.clip(dot, 0.0, 1.0))) / \
                 np.maximum(np.diff(t[a:a + m + 1]), 1e-9)
             ok2 = ok_all[:-1] & ok_all[1:]
-            speed += np.bincount(e_all[a:a + m][ok2], rate[ok2], minlength=n_epochs)
-            pairs += np.bincount(e_all[a:a + m][ok2], minlength=n_epochs)
+            add(speed, e_all[a:a + m][ok2], rate[ok2])
+            add(pairs, e_all[a:a + m][ok2])
     for name, s in sums.items():
         s /= np.maximum(np.linalg.norm(s, axis=1, keepdims=True), 1e-12)
         for i, ax in enumerate("xyz"):

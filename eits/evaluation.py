@@ -137,9 +137,10 @@ def truth_samples(t_est, truth) -> np.ndarray:
     its times searched a chunk at a time)."""
     from eits.chunks import Chunks
 
-    if isinstance(t_est, Chunks):
-        return np.clip(t_est.searchsorted(truth.t_s), 0, t_est.n_samples - 1)
-    return np.clip(np.searchsorted(t_est, truth.t_s), 0, len(t_est) - 1)
+    k = t_est.searchsorted(truth.t_s) if isinstance(t_est, Chunks) else \
+        np.searchsorted(t_est, truth.t_s)
+    n = t_est.n_samples if isinstance(t_est, Chunks) else len(t_est)
+    return np.clip(k, 0, n - 1, out=k)  # (in place: 62 MB at 9 days of a 10 Hz truth)
 
 
 def truth_grid(t_est, truth) -> tuple[np.ndarray, np.ndarray]:
@@ -270,18 +271,22 @@ def sector_differences(est: pd.DataFrame, truth_ep: pd.DataFrame, windows: dict 
     )
 
     n = min(len(est), len(truth_ep))
-    est, tru = est.iloc[:n], truth_ep.iloc[:n]
-    ok = est["valid"].to_numpy() & tru["valid"].to_numpy()
+    ok = est["valid"].to_numpy()[:n] & truth_ep["valid"].to_numpy()[:n]
     windows = windows or {"all": np.ones(n, dtype=bool)}
+    # each table's directions and tilt once (elementwise: the values of each window's rows;
+    # a frame's rows copied per window and form were 140 MB at 9 days of epochs)
+    forms = []
+    for df in (est, truth_ep):
+        up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)[:n]
+        zr = df[["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)[:n]
+        forms.append({"gravity": direction_deg(up), "thesis": thesis_direction_deg(zr),
+                      "tilt": tilt_deg(up)})
+        del up, zr
     out = {}
     for wname, mask in windows.items():
         m = ok & np.asarray(mask)[:n]
         for form in ("gravity", "thesis"):
-            hs = []
-            for df in (est[m], tru[m]):
-                up = df[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
-                zr = df[["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
-                d = direction_deg(up) if form == "gravity" else thesis_direction_deg(zr)
-                hs.append(sector_histogram(d, tilt_deg(up), sectors, rings_deg))
+            hs = [sector_histogram(f[form][m], f["tilt"][m], sectors, rings_deg)
+                  for f in forms]
             out[(wname, form)] = 100 * histogram_difference(*hs)
     return out

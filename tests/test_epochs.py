@@ -65,7 +65,8 @@ def test_epoch_tables_in_chunks_are_the_whole_ones(oriented, tmp_path, chunk_sam
 
 
 def test_truth_epochs_a_slice_of_rows_at_a_time_are_the_one_pass_ones(project, monkeypatch):
-    """Slices of 997 rows (each ending where an epoch does): the same table as one slice."""
+    """Slices of 124 rows (TRUTH_ROWS // 8, each ending where an epoch does; each slice's
+    sums added over its own epochs): the same table as one slice."""
     from eits import epochs
     from eits.simulate import Truth
 
@@ -73,5 +74,5 @@ def test_truth_epochs_a_slice_of_rows_at_a_time_are_the_one_pass_ones(project, m
     t0, n = float(truth.t_s[0]) - 7.3, int((truth.t_s[-1] - truth.t_s[0]) // 1.0) + 3
     whole = epochs.truth_epochs(truth, t0, n, 1.0)
     monkeypatch.setattr(epochs, "TRUTH_ROWS", 997)
-    assert len(epochs._epoch_slices(np.floor(truth.t_s - t0).astype(np.int64), 997)) > 20
+    assert len(epochs._epoch_slices(np.floor(truth.t_s - t0).astype(np.int64), 124)) > 200
     pd.testing.assert_frame_equal(epochs.truth_epochs(truth, t0, n, 1.0), whole)

@@ -112,17 +112,23 @@ def _compute(patient_id: str, registry, params, truth, sha: str) -> dict[str, fl
     return times
 
 
-#: Hours of wear up to which a report's pages render all at once; past it one at a time.
-#: A page's kernel holds the epochs and posture of the whole wear (each 300-600 MB at the
-#: AX6's 4.6 days, measured), so three at once would pass the report's 1.5 GB; on two
-#: cores the pages of a 24 h report share the cores at the end (parallel pays).
+#: Hours of wear up to which a report's pages render all at once, beside the index's
+#: figures and the exports; past it one at a time, the index's after them. A page's
+#: kernel holds the epochs and posture of the whole wear (300-1000 MB at 4.6-9 days,
+#: measured), as does the index's work in the report's process (500 MB at 9 days), so two
+#: at once would pass the report's 1.5 GB; on two cores the pages of a 24 h report share
+#: the cores at the end (parallel pays).
 PAGES_AT_ONCE_H = 48.0
+
+
+def _long_wear(res) -> bool:
+    """Whether the pages render one at a time (:data:`PAGES_AT_ONCE_H`)."""
+    return float(res.qc.get("duration_s", 0.0)) / 3600.0 > PAGES_AT_ONCE_H
 
 
 def _page_kernels(res, shown) -> int:
     """How many pages render at once (:data:`PAGES_AT_ONCE_H`)."""
-    hours = float(res.qc.get("duration_s", 0.0)) / 3600.0
-    return max(1, len(shown)) if hours <= PAGES_AT_ONCE_H else 1
+    return 1 if _long_wear(res) else max(1, len(shown))
 
 
 def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = None,
@@ -220,19 +226,27 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             nb_params = {"patient": patient_id, "key": res.key, "registry": str(reg.path)}
             shown = report_pages(res)  # without a gyroscope: no pages 02 and 03
             parts: dict[str, dict] = {n: {} for n in shown}
+
+            def index_inputs():  # the index's figures and the exports (R, SPSS)
+                ep = res.posture()
+                exports.write_exports(res, partial, ep=ep, owned=OWNED)
+                return res.summary()  # (of ep: posture() is computed once)
+
             with ThreadPoolExecutor(max_workers=_page_kernels(res, shown)) as pages:
                 futures = {name: pages.submit(run_notebook, name, nb_params,
                                               partial / f"{name}.html",
                                               timings=parts[name], owned=OWNED)
                            for name in shown}
-                ep = res.posture()  # the index and the exports, while the pages run
-                summary = res.summary()  # (of ep: posture() is computed once)
-                exports.write_exports(res, partial, ep=ep, owned=OWNED)  # R, SPSS
+                # while the pages run; past PAGES_AT_ONCE_H after them (the epochs of
+                # days in this process and a page's kernel at once: 1.6 GB at 9 days)
+                summary = None if _long_wear(res) else index_inputs()
                 links = {TITLES[n]: f"{n}.html" for n in shown}
                 for name in shown:
                     futures[name].result()
                     times[f"notebook {name} (cells)"] = parts[name]["execute_s"]
                     times[f"notebook {name} (HTML export)"] = parts[name]["html_s"]
+            if summary is None:
+                summary = index_inputs()
             rkey = report_key(res, bench_keys)
             # the report's run time, measured once: the index, summary.json and `eits
             # report` ("total") give this number (writing the index and publishing follow)
