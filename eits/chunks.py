@@ -120,6 +120,25 @@ class Chunks:
             return w.replace(t_s=np.array(w.t_s), acc_g=np.array(w.acc_g),
                              gyr_dps=None if w.gyr_dps is None else np.array(w.gyr_dps))
 
+    def times_at(self, idx) -> np.ndarray:
+        """``meta.t_s[idx]`` for indices ``0 <= idx < n_samples``, the times read a chunk at
+        a time: scattered reads of the whole map of a file keep every page they touched
+        mapped as long as the map lives, and the page cache's large folios make that up to
+        2 MB a read (180 MB for the still periods of 9 days, measured)."""
+        idx = np.asarray(idx, np.int64)
+        flat = idx.ravel()
+        if flat.size and (flat.min() < 0 or flat.max() >= self.n_samples):
+            raise IndexError(f"sample index out of range 0..{self.n_samples - 1}")
+        out = np.empty(flat.shape, np.float64)
+        order = np.argsort(flat, kind="stable")
+        at = flat[order]
+        for k0, k1 in self.ranges():
+            i0, i1 = np.searchsorted(at, [k0, k1])
+            if i1 > i0:
+                with self.window(k0, k1) as c:
+                    out[order[i0:i1]] = c.t_s[at[i0:i1] - k0]
+        return out.reshape(idx.shape)
+
     def searchsorted(self, t_s) -> np.ndarray:
         """``np.searchsorted(meta.t_s, t_s)`` for sorted times ``t_s``, the sample times
         read a chunk at a time (one search of many times in the whole map of a file would

@@ -277,8 +277,7 @@ def _consistent(src: Chunks, periods: pd.DataFrame, p: StationaryParams,
     if bias is None:
         bias = _range_means(src, start, stop, True)[1]
     temp = block_mean_temp(src.meta, start, stop, p.temp_smooth_s)
-    t = src.meta.t_s
-    mid = 0.5 * (t[start] + t[stop - 1])
+    mid = 0.5 * (src.times_at(start) + src.times_at(stop - 1))
     n = len(periods)
     keep = np.ones(n, dtype=bool)
     k = p.outlier_neighbours
@@ -409,7 +408,7 @@ def _periods_table(recording: Recording | Chunks, start: np.ndarray, stop: np.nd
     src = _source(recording)
     start = np.asarray(start, dtype=np.int64)
     stop = np.asarray(stop, dtype=np.int64)
-    t = src.meta.t_s
+    t0, t1 = src.times_at(start), src.times_at(stop - 1)
     if len(start):
         a, g = _range_means(src, start, stop, src.has_gyroscope)
         if g is None:
@@ -421,9 +420,8 @@ def _periods_table(recording: Recording | Chunks, start: np.ndarray, stop: np.nd
     a = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
     return pd.DataFrame(
         {
-            "start": start, "stop": stop, "t_start_s": t[start] if len(start) else [],
-            "t_end_s": t[stop - 1] if len(start) else [],
-            "duration_s": (t[stop - 1] - t[start]) if len(start) else [],
+            "start": start, "stop": stop, "t_start_s": t0, "t_end_s": t1,
+            "duration_s": t1 - t0,
             "gyr_x_dps": g[:, 0], "gyr_y_dps": g[:, 1], "gyr_z_dps": g[:, 2], "temp_c": temp,
             "grav_x": a[:, 0], "grav_y": a[:, 1], "grav_z": a[:, 2],
         },

@@ -50,3 +50,19 @@ def test_a_writable_chunk_on_disk_keeps_its_change(rec, tmp_path):
     np.testing.assert_array_equal(src.meta.acc_g, 2.0 * rec.acc_g)
     assert src._header.acc_g.size == 0  # the header holds no samples
 
+
+
+@pytest.mark.parametrize("kind", ["memory", "disk"])
+def test_times_at_scattered_samples_are_the_whole_arrays(rec, tmp_path, kind):
+    """Unsorted, repeated, in every chunk and 2-d: ``meta.t_s[idx]``, read chunk by chunk."""
+    src = InMemory(rec, 100_000) if kind == "memory" else \
+        OnDisk.from_recording(tmp_path / "r", rec, 100_000)
+    idx = np.random.default_rng(2).integers(0, rec.n_samples, 999)
+    idx[:3] = [rec.n_samples - 1, 0, idx[5]]
+    np.testing.assert_array_equal(src.times_at(idx), rec.t_s[idx])
+    np.testing.assert_array_equal(src.times_at(idx.reshape(27, 37)), rec.t_s[idx].reshape(27, 37))
+    assert src.times_at(np.zeros(0, np.int64)).shape == (0,)
+    with pytest.raises(IndexError, match="out of range"):
+        src.times_at([rec.n_samples])
+    with pytest.raises(IndexError, match="out of range"):
+        src.times_at([-1])
