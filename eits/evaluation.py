@@ -203,14 +203,16 @@ def scores_against_truth(rows_at, k: np.ndarray, truth, align_s: float = 30.0, *
         conj = qconj(np.asarray(truth.q_head[a:b], np.float64))
         return _twist_swing_of_product(rows_at(k[a:b]), np.arange(b - a), conj)
 
-    # the heading offset: the first align_s seconds of the worn truth, in order
-    first_h, t_first = [], None
+    # the heading offset: the first align_s seconds of the worn truth, in order (the
+    # slices from the worn start on are kept for the scores: one or two)
+    first_h, t_first, done = [], None, {}
     for a, b in slices:
-        heading, _ = errors(a, b)
+        heading, tilt = errors(a, b)
         ok = np.isfinite(heading)
         if t_first is None and ok.any():
             t_first = t[a:b][ok][0]
         if t_first is not None:
+            done[a] = heading, tilt
             first_h.append(heading[ok & (t[a:b] - t_first < align_s)])
             if t[b - 1] - t_first >= align_s:
                 break
@@ -220,7 +222,7 @@ def scores_against_truth(rows_at, k: np.ndarray, truth, align_s: float = 30.0, *
     sums = {"heading_err_deg": [0.0, 0], "tilt_err_deg": [0.0, 0]}
     kept = {"t_s": [], "heading_err_deg": [], "tilt_err_deg": []}
     for a, b in slices:
-        heading, tilt = errors(a, b)
+        heading, tilt = done.pop(a) if a in done else errors(a, b)
         heading = (heading - off + 180.0) % 360.0 - 180.0
         for name, x in (("heading_err_deg", heading), ("tilt_err_deg", tilt)):
             ok = np.isfinite(x)

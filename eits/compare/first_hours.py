@@ -116,18 +116,25 @@ def _raw_head(processed: Processed, stop: int):
     return rec.replace(acc_g=acc, gyr_dps=gyr, history=rec.history + ("calibration undone",))
 
 
-def first_hours_epochs(processed: Processed, ept: pd.DataFrame, hours: float | None = None
-                       ) -> pd.DataFrame:
-    """The rows of an epoch table in the first ``hours`` after the end of surgery, and the
-    columns :func:`first_hours_sectors` draws (``t_s``, ``up_*``, ``zref_*``): what the
-    comparison keeps of each version's table of the whole wear (days of epochs)."""
+def first_hours_times(processed: Processed, hours: float | None = None
+                      ) -> tuple[float, float]:
+    """Start and end (s, device clock) of the first ``hours`` (default: the run's
+    ``posture.first_hours``) after the end of surgery: from the first sample at or after
+    it, as :func:`first_hours_sectors` counts them."""
     if hours is None:
         hours = processed.run_params.posture.first_hours
     s0, _ = _window_samples(processed, hours)
     meta = _base(processed).meta
     t_start = meta.t_s[min(s0, meta.n_samples - 1)]
+    return t_start, t_start + hours * 3600
+
+
+def first_hours_epochs(ept: pd.DataFrame, window: tuple[float, float]) -> pd.DataFrame:
+    """The rows of an epoch table in ``window`` (:func:`first_hours_times`) and the
+    columns :func:`first_hours_sectors` draws (``t_s``, ``up_*``, ``zref_*``): what the
+    comparison keeps of each version's table of the whole wear (days of epochs)."""
     t = ept["t_s"].to_numpy()
-    keep = (t >= t_start) & (t < t_start + hours * 3600)
+    keep = (t >= window[0]) & (t < window[1])
     return ept.loc[keep, ["t_s", "up_x", "up_y", "up_z", "zref_x", "zref_y", "zref_z"]]
 
 
@@ -145,6 +152,7 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None 
         return pd.read_parquet(path)  # as written (an edited file is computed again)
     p = processed.run_params
     s0, s1 = _window_samples(processed, hours)
+    window = first_hours_times(processed, hours)
     cols = {}
     for label in _versions(p):
         if label in epochs:
@@ -158,7 +166,7 @@ def _first_hours_cached(processed: Processed, epochs: dict, hours: float | None 
                 chain.orientation(raw.acc_g, raw.gyr_dps, raw.t_s, raw.segments, p), hw)
             ept = epoch_table(raw, q, p.epoch_s)
             del raw, q
-        ept = first_hours_epochs(processed, ept, hours)
+        ept = first_hours_epochs(ept, window)
         up = ept[["up_x", "up_y", "up_z"]].to_numpy(np.float64)
         zr = ept[["zref_x", "zref_y", "zref_z"]].to_numpy(np.float64)
         cols[f"{label}|tilt_deg"] = tilt_deg(up)

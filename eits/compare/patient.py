@@ -16,7 +16,11 @@ import pandas as pd
 
 from eits import chain, drift, fsutil
 from eits.chunks import chunk_ranges
-from eits.compare.first_hours import _first_hours_cached, first_hours_epochs
+from eits.compare.first_hours import (
+    _first_hours_cached,
+    first_hours_epochs,
+    first_hours_times,
+)
 from eits.compare.versions import (
     _base,
     _chunk_samples,
@@ -130,10 +134,12 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
         tru_ep = truth_epochs(truth, meta.t_s[0], n_ep, p.epoch_s)
         k_truth = truth_samples(src, truth)  # once for every method
         every = max(1, -(-len(k_truth) // int(series_rows))) if series_rows else 1
-        series_t_s = np.array(truth.t_s[::every], np.float64)  # (kept: the series' times)
+        if series_rows:  # (kept: the series' times, one array for every method)
+            series_t_s = np.array(truth.t_s[::every], np.float64)
         ep = processed.posture()  # the report's own windows, from the end of surgery
         windows = {k: v for k, v in posture_windows(ep).items() if k in ep.windows[:3]}
     epochs: dict[str, pd.DataFrame] = {}
+    first_window = first_hours_times(processed) if keep_epochs else None
     fits = drift.period_fits(src, processed.periods, p.drift)  # once for every model
 
     def score(name, q, seconds, model=None):
@@ -148,7 +154,7 @@ def _compare_in(processed: Processed, src, scratch: _Scratch, models, *, truth, 
             ept = processed.epochs if model == p.drift_model else epoch_table(
                 src if scratch.on_disk else meta, q, p.epoch_s, chunk_samples=chunk)
         if model in keep_epochs:  # (what the first hours' figures draw of it)
-            epochs[model] = first_hours_epochs(processed, ept)
+            epochs[model] = first_hours_epochs(ept, first_window)
         if truth is not None:  # on the truth grid, a slice of the truth at a time
             scores, err = scores_against_truth(
                 lambda at: _rows(q, at=at, chunk=chunk), k_truth, truth, keep_every=every)
