@@ -157,7 +157,9 @@ def _period_fits(src: Recording | Chunks, periods: pd.DataFrame,
             out[i0:i1] = np.concatenate([h[i] for h in halves])
         del r
     temp = block_mean_temp(src.meta, start, stop, smooth_s)
-    cols = {"start": start, "stop": stop, "t_start_s": t[start], "t_end_s": t[stop - 1]}
+    # the periods' end times read a chunk at a time (``t[start]`` would read the whole map)
+    t_a, t_b = (src.times_at(k) - t.t0_s for k in (start, stop - 1))
+    cols = {"start": start, "stop": stop, "t_start_s": t_a, "t_end_s": t_b}
     for i, ax in enumerate("xyz"):
         cols[f"alpha_{ax}"] = alpha[:, i]
     for i, ax in enumerate("xyz"):
@@ -165,7 +167,7 @@ def _period_fits(src: Recording | Chunks, periods: pd.DataFrame,
     for i, ax in enumerate("xyz"):
         cols[f"bias_{ax}"] = mean[:, i]
     cols["temp_c"] = temp
-    cols["duration_s"] = t[stop - 1] - t[start]
+    cols["duration_s"] = t_b - t_a
     return pd.DataFrame(cols)
 
 

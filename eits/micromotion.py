@@ -28,6 +28,9 @@ import numpy as np
 from eits.chunks import Chunks, InMemory
 from eits.io import Recording
 
+#: Windows whose spectra are taken together (one FFT call; the streaming batch).
+WINDOW_BATCH = 256
+
 
 @dataclass(frozen=True)
 class MicroMotionParams:
@@ -97,7 +100,7 @@ def _window_stats(x: np.ndarray, fs_d: float, n_win: int, starts: np.ndarray,
     sel_floor = (f >= floor[0]) & (f <= floor[1])
     k = max(1, int(p.smooth_bins))
     out = np.full((len(starts), 2), np.nan)
-    step = 256
+    step = WINDOW_BATCH
     xs = np.ascontiguousarray(x, dtype=np.float32)
     for c0 in range(0, len(starts), step):  # windows in batches
         idx = starts[c0:c0 + step, None] + np.arange(n_win)[None, :]
@@ -141,9 +144,9 @@ def micro_motion_chunks(recording: Recording | Chunks, epoch_t_s: np.ndarray,
                         params: MicroMotionParams | None = None) -> dict[str, np.ndarray]:
     """:func:`micro_motion` of a recording or a :class:`~eits.chunks.Chunks` (what it
     returns, to the last bit): the block means of each chunk (edges on multiples of the
-    block width ``w``) fill the decimated series, then its windows are taken as from the
-    whole. Held: the decimated series, (N / w, 3) float32 for each sensor (N / w = 7.9 M
-    rows, 95 MB a sensor, for 79.4 M samples at 200 Hz and 20 Hz), and one chunk."""
+    block width ``w``) extend the decimated series, and each batch of windows is taken as
+    soon as it is complete. Held: one chunk and about an hour of the decimated series
+    (float32, 20 Hz), whatever the length of the recording."""
     p = params or MicroMotionParams()
     src = recording if isinstance(recording, Chunks) else \
         InMemory(recording, recording.n_samples)
@@ -165,7 +168,14 @@ def _block_width(fs_hz: float, p: MicroMotionParams) -> int:
 def _micro_motion(pieces: Iterable[tuple], n: int, fs_hz: float, gyro: bool,
                   epoch_t_s: np.ndarray, p: MicroMotionParams) -> dict[str, np.ndarray]:
     """:func:`micro_motion` of consecutive pieces ``(k0, t_s, gyr_dps, acc_g)`` of ``n``
-    samples whose starts ``k0`` are multiples of the block width."""
+    samples whose starts ``k0`` are multiples of the block width.
+
+    The windows' statistics are computed a batch of :data:`WINDOW_BATCH` windows at a
+    time as soon as the pieces have brought the batch's last sample, and the decimated
+    series is held only from the first window not yet computed: a chunk and a batch's
+    span (about an hour at the defaults), not the whole wear (183 MB a sensor for 9 days
+    at 100 Hz). The batches are those of the whole series, so the result is the same to
+    the last bit."""
     w = _block_width(fs_hz, p)
     fs_d = fs_hz / w
     n_win = int(round(p.window_s * fs_d))
@@ -179,18 +189,40 @@ def _micro_motion(pieces: Iterable[tuple], n: int, fs_hz: float, gyro: bool,
     starts = np.arange(0, n_d - n_win + 1, hop)
     mid_block = starts + n_win // 2
     centre = np.empty(len(starts))  # the windows' centres: the blocks' centres, s
-    # block means in float32 (what the spectra take), each block the whole run's
-    series = {"gyr": np.empty((n_d, 3), np.float32) if gyro else None,
-              "acc": np.empty((n_d, 3), np.float32)}
+    sensors = ("gyr", "acc") if gyro else ("acc",)
+    stats = {s: np.full((len(starts), 2), np.nan) for s in sensors}
+    # block means in float32 (what the spectra take): rows base:base + len of the series
+    held = {s: np.zeros((0, 3), np.float32) for s in sensors}
+    base, done = 0, 0  # first row held; windows computed
+
+    def windows(upto: int) -> None:  # every batch whose last window ends by row ``upto``
+        nonlocal base, done
+        while done < len(starts):
+            stop = min(done + WINDOW_BATCH, len(starts))
+            if starts[stop - 1] + n_win > upto:
+                break
+            for s in sensors:
+                stats[s][done:stop] = _window_stats(held[s], fs_d, n_win,
+                                                    starts[done:stop] - base, p)
+            done = stop
+        keep_from = int(starts[done]) if done < len(starts) else base
+        for s in sensors:
+            held[s] = held[s][keep_from - base:]
+        base = keep_from
+
     for k0, t, gyr, acc in pieces:
         b0 = k0 // w
         nb = min(len(t) // w, n_d - b0)
-        for name, x in (("gyr", gyr), ("acc", acc)):
-            if series[name] is not None and nb > 0:
-                series[name][b0:b0 + nb] = _block_means(x[:nb * w], w)
+        if nb > 0:
+            for s, x in (("gyr", gyr), ("acc", acc)):
+                if s in held:
+                    held[s] = np.concatenate([held[s], _block_means(x[:nb * w], w)
+                                              .astype(np.float32)])
+            del x
+            windows(b0 + nb)
         sel = (mid_block >= b0) & (mid_block < b0 + nb)
         centre[sel] = t[(mid_block[sel] - b0) * w] + 0.5 * (w - 1) / fs_hz
-        del t, gyr, acc, x  # a chunk's maps go before the next chunk's come
+        del t, gyr, acc  # a chunk's maps go before the next chunk's come
     # each epoch: the window whose centre is nearest its middle
     mid = np.asarray(epoch_t_s, np.float64) + 0.5 * (np.median(np.diff(epoch_t_s))
                                                      if m > 1 else 1.0)
@@ -200,12 +232,9 @@ def _micro_motion(pieces: Iterable[tuple], n: int, fs_hz: float, gyro: bool,
         j = np.where(np.abs(centre[j - 1] - mid) <= np.abs(centre[j] - mid), j - 1, j)
     half = 0.5 * p.window_s
     covered = (mid >= centre[0] - half) & (mid <= centre[-1] + half)
-    for name, x in series.items():
-        if x is None:
-            continue
-        stats = _window_stats(x, fs_d, n_win, starts, p)
+    for s in sensors:
         for c, band in enumerate(("breath", "pulse")):
-            v = stats[j, c].astype(np.float32)
+            v = stats[s][j, c].astype(np.float32)
             v[~covered] = np.nan
-            out[f"micro_{name}_{band}"] = v
+            out[f"micro_{s}_{band}"] = v
     return out

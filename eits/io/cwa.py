@@ -234,18 +234,50 @@ class ReadParams:
 
 @dataclass
 class _Screen:
-    """Result of the block screening stage: one entry per 512-byte block of the file."""
+    """Result of the block screening stage: per block of the file only what later stages
+    read of every block (its header fields, whether it passed, whether it was skipped);
+    the skipped blocks' reasons as a short table (30 bytes a block in all: 59 MB for
+    9 days at 100 Hz, where per-block reason strings and offsets took twice that)."""
 
     blk: np.ndarray  # HEAD_DTYPE: the header fields of every block (a compact copy)
-    offsets: np.ndarray  # byte offset of each block
     accept: np.ndarray  # passed its own checks
     skipped: np.ndarray  # an AX (or zeroed) block that failed them
-    reasons: np.ndarray  # object array of str
-    details: np.ndarray  # object array of str
-    erased: np.ndarray
-    other_nonzero: np.ndarray
-    ts_sec: np.ndarray
-    cap: np.ndarray
+    skip_pos: np.ndarray  # the skipped blocks (file block numbers, ascending)
+    skip_reason: np.ndarray  # object array of str, one per skipped block
+    skip_detail: np.ndarray  # object array of str
+    n_erased: int
+    n_other_nonzero: int
+    data_start: int  # byte offset of data block 0
+
+    def offsets(self, pos: np.ndarray) -> np.ndarray:
+        """Byte offsets of the file blocks ``pos``."""
+        return self.data_start + BLOCK_BYTES * np.asarray(pos, np.int64)
+
+    @classmethod
+    def concatenate(cls, parts: list[_Screen]) -> _Screen:
+        """The screens of consecutive ranges of blocks as one (each block copied once)."""
+        n = sum(q.blk.size for q in parts)
+        blk = np.empty(n, HEAD_DTYPE)
+        accept, skipped = np.empty(n, bool), np.empty(n, bool)
+        k = 0
+        for q in parts:
+            m = q.blk.size
+            blk[k:k + m], accept[k:k + m], skipped[k:k + m] = q.blk, q.accept, q.skipped
+            k += m
+        return cls(blk=blk, accept=accept, skipped=skipped,
+                   **{f: np.concatenate([getattr(q, f) for q in parts])
+                      for f in ("skip_pos", "skip_reason", "skip_detail")},
+                   n_erased=sum(q.n_erased for q in parts),
+                   n_other_nonzero=sum(q.n_other_nonzero for q in parts),
+                   data_start=parts[0].data_start if parts else 0)
+
+
+def _capacity(axes_bps: np.ndarray) -> np.ndarray:
+    """Samples a full block of each packing holds (0 for an unknown packing)."""
+    cap = np.zeros(axes_bps.shape, dtype=np.int64)
+    for packing, (_, _, c) in PACKINGS.items():  # four packings, not a loop over blocks
+        cap[axes_bps == packing] = c
+    return cap
 
 
 def content_hash(path: str | os.PathLike, algorithm: str = "sha256") -> str:
@@ -383,12 +415,11 @@ def _screen_blocks(path: str, buf: np.ndarray, data_start: int, first_block: int
     blk = np.ascontiguousarray(buf.reshape(n_blocks, BLOCK_BYTES)[:, :HEAD_BYTES])
     blk = blk.view(HEAD_DTYPE).reshape(n_blocks)
     words = buf.view("<u2").reshape(n_blocks, BLOCK_BYTES // 2)
-    offsets = data_start + BLOCK_BYTES * np.arange(n_blocks, dtype=np.int64)
     is_ax = blk["header"] == BLOCK_AX
     erased = blk["header"] == 0xFFFF
     other = ~is_ax & ~erased
     checksum_ok = (words.sum(axis=1, dtype=np.uint32) & 0xFFFF) == 0
-    ts_sec, ts_ok = unpack_timestamps(blk["timestamp"])
+    ts_ok = unpack_timestamps(blk["timestamp"])[1]
     axes_bps = blk["axes_bps"]
     length_ok = blk["length"] == 508
     good = is_ax & checksum_ok & length_ok
@@ -397,34 +428,34 @@ def _screen_blocks(path: str, buf: np.ndarray, data_start: int, first_block: int
     if unknown.any():
         k = int(np.flatnonzero(unknown)[0])
         raise CwaFormatError(
-            path, int(offsets[k]),
+            path, data_start + BLOCK_BYTES * k,
             f"data block {k + first_block} has an unknown sample packing "
             f"numAxesBPS=0x{int(axes_bps[k]):02X} "
             f"(known: {', '.join(f'0x{p:02X}' for p in PACKINGS)})",
         )
-    cap = np.zeros(n_blocks, dtype=np.int64)
-    for packing, (_, _, c) in PACKINGS.items():  # four packings, not a loop over blocks
-        cap[axes_bps == packing] = c
     count = blk["count"].astype(np.int64)
-    count_ok = count <= cap
+    count_ok = count <= _capacity(axes_bps)
     accept = good & ts_ok & count_ok & (count > 0)
-
-    reasons = np.full(n_blocks, "", dtype=object)
-    reasons[is_ax & ~checksum_ok] = "checksum"
-    reasons[is_ax & checksum_ok & ~length_ok] = "packet length"
-    reasons[good & ~ts_ok] = "invalid timestamp"
-    reasons[good & ts_ok & ~count_ok] = "sample count larger than the block holds"
-    reasons[good & ts_ok & count_ok & (count == 0)] = "no samples"
-    details = np.full(n_blocks, "", dtype=object)
-    bad_ts = np.flatnonzero(good & ~ts_ok)
-    details[bad_ts] = np.char.mod("packed timestamp 0x%08X", blk["timestamp"][bad_ts])
     other_nonzero = other & (blk["header"] != 0)
     zero_blocks = other & ~other_nonzero
-    reasons[zero_blocks] = "zeroed block"
     skipped = (is_ax & ~accept) | zero_blocks
-    return _Screen(blk=blk, offsets=offsets, accept=accept, skipped=skipped, reasons=reasons,
-                   details=details, erased=erased, other_nonzero=other_nonzero, ts_sec=ts_sec,
-                   cap=cap)
+
+    at = np.flatnonzero(skipped)  # the reasons of the skipped blocks only
+    reasons = np.full(at.size, "", dtype=object)
+    for cond, text in ((is_ax & ~checksum_ok, "checksum"),
+                       (is_ax & checksum_ok & ~length_ok, "packet length"),
+                       (good & ~ts_ok, "invalid timestamp"),
+                       (good & ts_ok & ~count_ok, "sample count larger than the block holds"),
+                       (good & ts_ok & count_ok & (count == 0), "no samples"),
+                       (zero_blocks, "zeroed block")):
+        reasons[cond[at]] = text
+    details = np.full(at.size, "", dtype=object)
+    bad_ts = (good & ~ts_ok)[at]
+    details[bad_ts] = np.char.mod("packed timestamp 0x%08X", blk["timestamp"][at[bad_ts]])
+    return _Screen(blk=blk, accept=accept, skipped=skipped, skip_pos=at + first_block,
+                   skip_reason=reasons, skip_detail=details, n_erased=int(erased.sum()),
+                   n_other_nonzero=int(other_nonzero.sum()),
+                   data_start=data_start - BLOCK_BYTES * first_block)
 
 
 # ------------------------------------------------------------------ stage: header vs blocks
@@ -497,28 +528,38 @@ def _reconcile_header(device: DeviceInfo, fields: dict, blk: np.ndarray, idx: np
 
 # --------------------------------------------------------------------------- stage: time
 def _segment_breaks(seq, session, pos, fs_block, anchor_idx, anchor_t):
-    """Segment starts and the reason of each break, between consecutive used blocks."""
+    """Segment starts (bool per used block) and the reason of each break (object array,
+    one per start), between consecutive used blocks (in slices of :data:`FIELD_SLICE`)."""
     n = seq.size
     brk = np.zeros(n, dtype=bool)
     brk[0] = True
-    why = np.full(n, "", dtype=object)
-    if n > 1:
-        dseq = np.diff(seq)
-        new_session = np.diff(session) != 0
-        da = np.diff(anchor_idx) / fs_block[1:]
-        dt = np.diff(anchor_t)
+    at, why = [np.zeros(1, np.int64)], [np.full(1, "", dtype=object)]
+    for i0 in range(1, n, FIELD_SLICE):  # blocks i0:i1 against the block before each
+        w = slice(i0 - 1, min(n, i0 + FIELD_SLICE))
+        sq, sn, ps, fs = seq[w], session[w], pos[w], fs_block[w]
+        dseq = np.diff(sq)
+        new_session = np.diff(sn) != 0
+        da = np.diff(anchor_idx[w]) / fs[1:]
+        dt = np.diff(anchor_t[w])
         conds = (
             ((dt > 1.1 * da + 0.25) | (dt < 0.9 * da - 0.25), "time jump"),
-            (np.diff(fs_block) != 0, "rate change"),
-            ((dseq > 1) & (np.diff(pos) == 1), "missing blocks"),
-            ((dseq > 1) & (np.diff(pos) != 1), "skipped blocks"),
-            (new_session & (dseq > 0) & (seq[1:] != 0), "time jump"),
-            ((dseq <= 0) | (new_session & (seq[1:] == 0)), "logging restarted"),
+            (np.diff(fs) != 0, "rate change"),
+            ((dseq > 1) & (np.diff(ps) == 1), "missing blocks"),
+            ((dseq > 1) & (np.diff(ps) != 1), "skipped blocks"),
+            (new_session & (dseq > 0) & (sq[1:] != 0), "time jump"),
+            ((dseq <= 0) | (new_session & (sq[1:] == 0)), "logging restarted"),
         )
-        for cond, reason in conds:
-            why[1:][cond] = reason
-            brk[1:] |= cond
-    return brk, why
+        part = brk[w.start + 1:w.stop]
+        for cond, _ in conds:
+            part |= cond
+        k = np.flatnonzero(part)
+        if k.size:
+            reason = np.full(k.size, "", dtype=object)
+            for cond, text in conds:  # the last condition that holds names the break
+                reason[cond[k]] = text
+            at.append(k + i0)
+            why.append(reason)
+    return brk, np.concatenate(why)
 
 
 def _sample_times(seq, session, pos, fs_block, anchor_rel, anchor_t, n_per, t=None):
@@ -543,7 +584,7 @@ def _sample_times(seq, session, pos, fs_block, anchor_rel, anchor_t, n_per, t=No
         rows, columns=["start", "stop", "t_start_s", "t_end_s", "n_samples", "fs_hz"]
     )
     ends = (clock.at(start), clock.at(start + n_per - 1))
-    return clock, start, seg_id, segments, why[seg_first], notes, ends
+    return clock, start, seg_id, segments, why, notes, ends
 
 
 def _overlapping_blocks(first_t, last_t, seg_id, segments):
@@ -634,7 +675,7 @@ def _decode_samples(buf, pos, start, n_per, packing, light_scale, rate, seq, swa
 # --------------------------------------------------------------------------- reader
 def _skip_table(rows_pos, offsets, reasons, details) -> pd.DataFrame:
     return pd.DataFrame({"file_block": rows_pos.astype(np.int64),
-                         "offset_bytes": offsets[rows_pos].astype(np.int64),
+                         "offset_bytes": np.asarray(offsets, np.int64),
                          "reason": np.asarray(reasons, dtype=object).astype(str),
                          "detail": np.asarray(details, dtype=object).astype(str)})
 
@@ -734,22 +775,35 @@ def read_cwa(path: str | os.PathLike, *, correct_ax6_swap: bool | None = None,
     return rec
 
 
+#: Blocks whose fields are derived at a time (elementwise work in slices: the temporaries
+#: of 2 M blocks would be ten arrays of 16 MB).
+FIELD_SLICE = 1 << 16
+
+
 def _block_meta(scr: _Screen, idx: np.ndarray, device: DeviceInfo) -> BlockMeta:
     """Rate, anchor sample and anchor time of the accepted blocks ``idx`` (§5, §8)."""
-    blk = scr.blk
-    rate = blk["rate"][idx]
-    raw_offset = blk["offset"][idx]
-    old_format = rate == 0  # @26 holds the rate in Hz and there is no offset
-    fs_block = np.where(old_format, raw_offset.astype(np.float64), rate_hz(rate))
-    fs_block = np.where(fs_block > 0, fs_block, device.fs_nominal_hz)
-    frac = blk["frac"][idx]
-    frac16 = np.where((frac & 0x8000) != 0, (frac.astype(np.int64) & 0x7FFF) << 1, 0)
-    anchor_rel = (np.where(old_format, 0, raw_offset).astype(np.int64)
-                  + ((frac16 * fs_block.astype(np.int64)) >> 16))
-    anchor_t = scr.ts_sec[idx].astype(np.float64) + frac16 / 65536.0
-    return BlockMeta(pos=idx, seq=blk["sequence"][idx].astype(np.int64), t=anchor_t,
-                     anchor=anchor_rel, fs=fs_block, cap=scr.cap[idx],
-                     key=(rate.astype(np.int64) << 8) | blk["axes_bps"][idx])
+    n = idx.size
+    meta = BlockMeta(pos=idx, seq=np.empty(n, np.int64), t=np.empty(n),
+                     anchor=np.empty(n, np.int64), fs=np.empty(n), cap=np.empty(n, np.int64),
+                     key=np.empty(n, np.int64))
+    for i0 in range(0, n, FIELD_SLICE):
+        at = slice(i0, i0 + FIELD_SLICE)
+        blk = scr.blk[idx[at]]
+        rate = blk["rate"]
+        raw_offset = blk["offset"]
+        old_format = rate == 0  # @26 holds the rate in Hz and there is no offset
+        fs_block = np.where(old_format, raw_offset.astype(np.float64), rate_hz(rate))
+        fs_block = np.where(fs_block > 0, fs_block, device.fs_nominal_hz)
+        frac = blk["frac"]
+        frac16 = np.where((frac & 0x8000) != 0, (frac.astype(np.int64) & 0x7FFF) << 1, 0)
+        meta.anchor[at] = (np.where(old_format, 0, raw_offset).astype(np.int64)
+                           + ((frac16 * fs_block.astype(np.int64)) >> 16))
+        meta.t[at] = unpack_timestamps(blk["timestamp"])[0].astype(np.float64) + frac16 / 65536.0
+        meta.seq[at] = blk["sequence"]
+        meta.fs[at] = fs_block
+        meta.cap[at] = _capacity(blk["axes_bps"])
+        meta.key[at] = (rate.astype(np.int64) << 8) | blk["axes_bps"]
+    return meta
 
 
 def _duplicate_details(buf: np.ndarray, meta: BlockMeta, chk: BlockChecks) -> np.ndarray:
@@ -772,9 +826,13 @@ def _ordered_times(path, data_start, meta: BlockMeta, count, order, session, dro
     order and :func:`_sample_times` of it (with ``t``: a float64 array of one time per
     sample, written with the times)."""
     for _ in range(10):  # converges in one or two rounds; bounded for safety
-        out = _sample_times(meta.seq[order], session, meta.pos[order], meta.fs[order],
-                            meta.anchor[order], meta.t[order], count[order],
-                            None if t is None else t(int(count[order].sum())))
+        same = order.size == meta.seq.size and bool(
+            order[0] == 0 and (np.diff(order) == 1).all())  # the usual file: no copies
+        seq, pos, fs, anchor, at, n = (x if same else x[order] for x in (
+            meta.seq, meta.pos, meta.fs, meta.anchor, meta.t, count))
+        out = _sample_times(seq, session, pos, fs, anchor, at, n,
+                            None if t is None else t(int(n.sum())))
+        del seq, pos, fs, anchor, at, n
         seg_id, segments, ends = out[2], out[3], out[6]
         fix = _overlapping_blocks(ends[0], ends[1], seg_id, segments)
         if fix is None:
@@ -790,19 +848,19 @@ def _ordered_times(path, data_start, meta: BlockMeta, count, order, session, dro
 
 def _block_tables(scr: _Screen, meta: BlockMeta, chk: BlockChecks, dup_detail, drops):
     """``skipped_blocks`` (every block not used, with its reason) and ``block_order``."""
-    parts = [(np.flatnonzero(scr.skipped), scr.reasons[scr.skipped], scr.details[scr.skipped]),
+    parts = [(scr.skip_pos, scr.skip_reason, scr.skip_detail),
              (meta.pos[chk.dropped], chk.dropped_reason, dup_detail)]
     parts += [(meta.pos[i], np.full(i.size, r, dtype=object), np.full(i.size, d, dtype=object))
               for i, r, d in drops]
     pos = np.concatenate([q[0] for q in parts])
     o = np.argsort(pos, kind="stable")
-    skipped = _skip_table(pos[o], scr.offsets, np.concatenate([q[1] for q in parts])[o],
+    skipped = _skip_table(pos[o], scr.offsets(pos[o]), np.concatenate([q[1] for q in parts])[o],
                           np.concatenate([q[2] for q in parts])[o])
     dup = np.flatnonzero(chk.duplicate_of >= 0)
     rows = np.r_[chk.dropped[dup], chk.reordered].astype(np.int64)
     order_df = pd.DataFrame({
         "file_block": meta.pos[rows].astype(np.int64),
-        "offset_bytes": scr.offsets[meta.pos[rows]].astype(np.int64),
+        "offset_bytes": scr.offsets(meta.pos[rows]),
         "sequence_id": meta.seq[rows].astype(np.int64),
         "action": ["dropped"] * dup.size + ["reordered"] * chk.reordered.size,
         "reason": np.r_[
@@ -902,7 +960,7 @@ def _plan(path: str, raw: np.ndarray, p: ReadParams, screen, times) -> _Plan:
         raise CwaFormatError(
             path, data_start,
             f"no readable data block: {n_blocks} blocks, {int(scr.skipped.sum())} failed their "
-            f"checks, {int(scr.erased.sum())} erased, {int(scr.other_nonzero.sum())} of another "
+            f"checks, {scr.n_erased} erased, {scr.n_other_nonzero} of another "
             "type",
         )
     device, n_session_other = _reconcile_header(device, fields, scr.blk, idx, msgs, conflicts)
@@ -962,7 +1020,7 @@ def _plan(path: str, raw: np.ndarray, p: ReadParams, screen, times) -> _Plan:
     blocks = pd.DataFrame(
         {
             "file_block": pos,
-            "offset_bytes": scr.offsets[pos],
+            "offset_bytes": scr.offsets(pos),
             "sequence_id": seq,
             "sample_start": start,
             "sample_count": n_per,
@@ -980,8 +1038,8 @@ def _plan(path: str, raw: np.ndarray, p: ReadParams, screen, times) -> _Plan:
         "n_blocks_read": int(pos.size),
         "n_blocks_skipped": int(len(skipped_df)),
         "skipped_blocks": skipped_df,
-        "n_blocks_erased": int(scr.erased.sum()),
-        "n_blocks_other_type": int(scr.other_nonzero.sum()),
+        "n_blocks_erased": scr.n_erased,
+        "n_blocks_other_type": scr.n_other_nonzero,
         "truncated_bytes": int(truncated),
         "gaps": gaps,
         "ax6_swap_corrected_samples": int(swapped),

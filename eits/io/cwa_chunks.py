@@ -96,8 +96,7 @@ class CwaChunks:
             del part
         if digest is not None:
             digest.update(memoryview(np.asarray(raw[data_start + n_blocks * BLOCK_BYTES:])))
-        return _Screen(**{f: np.concatenate([getattr(q, f) for q in parts])
-                          for f in _Screen.__dataclass_fields__})
+        return _Screen.concatenate(parts)
 
     def _blocks_of(self, k0: int, k1: int) -> tuple[int, int]:
         """The used blocks (indices in sample order) holding samples ``k0:k1``."""
