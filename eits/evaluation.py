@@ -199,9 +199,15 @@ def scores_against_truth(rows_at, k: np.ndarray, truth, align_s: float = 30.0, *
     slices = [(a, min(n, a + step)) for a in range(0, n, step)]
     t = np.asarray(truth.t_s, np.float64)
 
-    def errors(a, b):
-        conj = qconj(np.asarray(truth.q_head[a:b], np.float64))
-        return _twist_swing_of_product(rows_at(k[a:b]), np.arange(b - a), conj)
+    def errors(a, b):  # the slice's errors, its rows taken an eighth of a slice at a time
+        heading, tilt = np.empty(b - a), np.empty(b - a)
+        sub = max(1, step // 8)
+        for c in range(a, b, sub):
+            d = min(b, c + sub)
+            conj = qconj(np.asarray(truth.q_head[c:d], np.float64))
+            heading[c - a:d - a], tilt[c - a:d - a] = _twist_swing_of_product(
+                rows_at(k[c:d]), np.arange(d - c), conj)
+        return heading, tilt
 
     # the heading offset: the first align_s seconds of the worn truth, in order (the
     # slices from the worn start on are kept for the scores: one or two)
