@@ -313,16 +313,18 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
         raise RuntimeError(f"patient {processed.patient.id}: the comparison of result "
                            f"{processed.key} was not computed (the report computing it "
                            "failed or was stopped); run the report again")
-    if isinstance(truth, str | os.PathLike):
-        from eits.simulate import Truth  # (and scipy.signal) only to compute it
-
-        truth = Truth.load(truth)
-    processed = _with_arrays(processed, registry)
-    p = processed.run_params
-    versions = _versions(p)
     # two models at once, but one at a time past two days of wear: each holds its
     # orientation's rows on the truth grid and their errors (1-2 GB at the AX6's 4.6 days)
     long_wear = float(processed.qc.get("duration_s", 0.0)) > 48 * 3600.0
+    if isinstance(truth, str | os.PathLike):
+        from eits.simulate import Truth  # (and scipy.signal) only to compute it
+
+        # past two days the truth's orientation stays in its file, read a slice at a
+        # time (125 MB at 9 days on its 10 Hz grid); two models at once read it whole
+        truth = Truth.load(truth, rows_on_disk=long_wear)
+    processed = _with_arrays(processed, registry)
+    p = processed.run_params
+    versions = _versions(p)
     table, series, biases, epochs, fits = _compare(
         processed, truth=truth, vqf=vqf, bias_step=bias_step,
         keep_epochs=tuple(m for m in versions.values() if m is not None),

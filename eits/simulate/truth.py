@@ -9,6 +9,8 @@ from __future__ import annotations
 import io
 import json
 import os
+import threading
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -33,6 +35,71 @@ def check_cwa_rate(fs_hz: float, name: str) -> None:
     if fs_hz not in CWA_RATES_HZ:
         raise ValueError(f"{name} {fs_hz:g}: not a .cwa sample rate; use one of "
                          f"{', '.join(f'{r:g}' for r in reversed(CWA_RATES_HZ))} Hz")
+
+
+class NpzRows:
+    """Rows of one array of a ``.npz`` file read from the file when asked (``x[a:b]``),
+    never the whole array held: an orientation of days on a 10 Hz grid is 125 MB a
+    truth, and the model comparison reads it a slice at a time, in order.
+
+    A compressed member is inflated from the start of the slice's stream position
+    (forward reads continue, a read before the last one starts over), so reads in order
+    cost one pass. ``np.asarray(x)`` reads every row. Thread-safe (one lock)."""
+
+    def __init__(self, path: str | os.PathLike, name: str):
+        self.path, self.name = os.fspath(path), name
+        self._lock = threading.Lock()
+        self._zip = zipfile.ZipFile(self.path)
+        self._f = self._zip.open(f"{name}.npy")
+        fmt = np.lib.format
+        version = fmt.read_magic(self._f)
+        header = fmt.read_array_header_1_0 if version == (1, 0) else \
+            fmt.read_array_header_2_0
+        shape, fortran, dtype = header(self._f)
+        if fortran or not shape:
+            raise ValueError(f"{self.path}: {name} is not a C-ordered array of rows")
+        self.shape, self.dtype = tuple(shape), np.dtype(dtype)
+        self._data_at = self._f.tell()
+        self._row_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        self._last: tuple[int, bytes] = (0, b"")
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    def __getitem__(self, k):
+        if not isinstance(k, slice) or k.step not in (None, 1):
+            raise TypeError(f"{self.name}: only rows a:b can be read, not {k!r}")
+        a, b, _ = k.indices(len(self))
+        b = max(a, b)
+        rb = self._row_bytes
+        with self._lock:
+            lo, last = self._last  # the rows read last (a slice read next may overlap)
+            if lo <= a < lo + len(last) // rb:  # its overlap from them, the rest after
+                head = last[(a - lo) * rb:(b - lo) * rb]
+                start = lo + len(last) // rb
+            else:
+                head, start = b"", a
+            tail = b""
+            if b > start:
+                self._f.seek(self._data_at + start * rb)
+                tail = self._f.read((b - start) * rb)
+            raw = head + tail if head else tail
+            self._last = (a, raw)
+        if len(raw) != (b - a) * rb:
+            raise ValueError(f"{self.path}: {self.name} ends before row {b}")
+        return np.frombuffer(raw, self.dtype).reshape((b - a,) + self.shape[1:])
+
+    def __array__(self, dtype=None, copy=None):
+        x = self[:]
+        return x if dtype is None else x.astype(dtype)
+
+    def close(self) -> None:
+        self._f.close()
+        self._zip.close()
 
 
 @dataclass
@@ -118,9 +185,11 @@ class Truth:
             np.savez_compressed(path, **arrays)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Truth:
+    def load(cls, path: str | os.PathLike, rows_on_disk: bool = False) -> Truth:
         """Read a truth file written by :meth:`save` (files written before the day states
-        existed load with status "worn" and one mount throughout)."""
+        existed load with status "worn" and one mount throughout). ``rows_on_disk``:
+        ``q_head`` an :class:`NpzRows` (its rows read from the file when asked), for
+        a reader of slices in order (the model comparison of days of wear)."""
         with np.load(path, allow_pickle=False) as z:
             still = pd.DataFrame(z["still"], columns=["start", "stop", "t_start_s", "t_end_s"])
             still[["start", "stop"]] = still[["start", "stop"]].astype(np.int64)
@@ -129,7 +198,8 @@ class Truth:
             if "t0_epoch_s" in z.files:
                 extra["t0_epoch_s"] = float(z["t0_epoch_s"])
             return cls(
-                t_s=z["t_s"], q_head=z["q_head"], q_mount=z["q_mount"], bias_t_s=z["bias_t_s"],
+                t_s=z["t_s"], q_head=NpzRows(path, "q_head") if rows_on_disk else z["q_head"],
+                q_mount=z["q_mount"], bias_t_s=z["bias_t_s"],
                 bias_dps=z["bias_dps"], temp_c=z["temp_c"], still=still, posture=z["posture"],
                 events=pd.read_json(io.StringIO(str(z["events"])),
                                     orient="records"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from eits.io import read_cwa
@@ -217,3 +218,25 @@ def test_bench_reference_periods_every_hour():
     for r in ref.itertuples():
         q = sim.truth.q_head[(t > r.t0_s + 5) & (t < r.t1_s - 5)].astype(float)
         assert np.degrees(np.linalg.norm(rotvec(q), axis=1)).max() < 0.01
+
+
+def test_truth_rows_read_from_the_file_equal_the_loaded_array(sim, tmp_path):
+    """``Truth.load(rows_on_disk=True)``: ``q_head`` rows read from the .npz when asked
+    (slices in order, overlapping by a row as truth_epochs reads them, backwards, past
+    the end) are the loaded array's; anything but a row slice is refused."""
+    from eits.epochs import truth_epochs
+
+    _, truth_file = write_simulation(sim, tmp_path / "p.cwa")
+    whole, lazy = Truth.load(truth_file), Truth.load(truth_file, rows_on_disk=True)
+    q, rows = whole.q_head, lazy.q_head
+    assert len(rows) == len(q) and rows.shape == q.shape and rows.dtype == q.dtype
+    n = len(q)
+    for a, b in [(0, 7), (6, 500), (499, 501), (3, 4), (n - 5, n + 10), (10, 10), (0, n)]:
+        np.testing.assert_array_equal(rows[a:b], q[a:b])
+    np.testing.assert_array_equal(np.asarray(rows, np.float64), q.astype(np.float64))
+    with pytest.raises(TypeError, match="only rows"):
+        rows[::2]
+    t0 = float(whole.t_s[0])
+    n_ep = int((whole.t_s[-1] - t0) // 1.0) + 1
+    ea, eb = truth_epochs(whole, t0, n_ep), truth_epochs(lazy, t0, n_ep)
+    pd.testing.assert_frame_equal(ea, eb)
