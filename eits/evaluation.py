@@ -132,15 +132,16 @@ def _twist_swing_of_product(q_est, k, conj):  # pragma: no cover - compiled
 
 
 def truth_samples(t_est, truth) -> np.ndarray:
-    """The estimate's sample nearest each truth time (the first at or after it, clipped):
-    ``t_est`` the sample times, or the recording in chunks (:class:`eits.chunks.Chunks`:
-    its times searched a chunk at a time)."""
+    """The estimate's sample nearest each truth time (the first at or after it, clipped;
+    int32 below 2^31 samples): ``t_est`` the sample times, or the recording in chunks
+    (:class:`eits.chunks.Chunks`: its times searched a chunk at a time)."""
     from eits.chunks import Chunks
 
     k = t_est.searchsorted(truth.t_s) if isinstance(t_est, Chunks) else \
         np.searchsorted(t_est, truth.t_s)
     n = t_est.n_samples if isinstance(t_est, Chunks) else len(t_est)
-    return np.clip(k, 0, n - 1, out=k)  # (in place: 62 MB at 9 days of a 10 Hz truth)
+    np.clip(k, 0, n - 1, out=k)  # (in place: 62 MB at 9 days of a 10 Hz truth)
+    return k.astype(np.int32) if n <= np.iinfo(np.int32).max else k  # (half of that)
 
 
 def truth_grid(t_est, truth) -> tuple[np.ndarray, np.ndarray]:
