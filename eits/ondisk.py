@@ -102,8 +102,11 @@ class NpyFile:
 
     @contextlib.contextmanager
     def window(self, k0: int, k1: int, writable: bool = True) -> Iterator[np.ndarray]:
-        """Rows ``k0:k1`` as a memory map of the file (written back when the window
-        closes, if ``writable``)."""
+        """Rows ``k0:k1`` as a memory map of the file, unmapped when the window closes.
+        What is written stays in the page cache, which every later map and read of the
+        file sees; it is not flushed (``msync``): the files are scratch that no run reads
+        after a crash, and a synchronous write-back of every written window took 8 % of
+        a 24 h report's processing and comparison."""
         k0, k1 = max(0, int(k0)), min(self.shape[0], int(k1))
         shape = (max(0, k1 - k0),) + self.shape[1:]
         if shape[0] == 0:
@@ -113,8 +116,6 @@ class NpyFile:
                       offset=self.offset_bytes + k0 * self._row_bytes, shape=shape)
         try:
             yield m
-            if writable:
-                m.flush()
         finally:
             del m
 

@@ -166,18 +166,31 @@ class Recording:
 def clip_tables(blocks: pd.DataFrame, segments: pd.DataFrame, start: int,
                 stop: int) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The blocks and segments of samples ``start:stop``, their sample indices counted
-    from ``start`` (as :meth:`Recording.select` and the chunked reader cut them)."""
-    end = blocks["sample_start"] + blocks["sample_count"]
-    keep = (end > start) & (blocks["sample_start"] < stop)
-    b = blocks[keep].copy()
-    b["sample_start"] = np.maximum(b["sample_start"] - start, 0)
-    seg = segments
-    if len(seg):
-        seg = seg[(seg["stop"] > start) & (seg["start"] < stop)].copy()
-        seg["start"] = np.maximum(seg["start"] - start, 0)
-        seg["stop"] = np.minimum(seg["stop"] - start, stop - start)
-        seg["n_samples"] = seg["stop"] - seg["start"]
-    return b.reset_index(drop=True), seg.reset_index(drop=True)
+    from ``start`` (as :meth:`Recording.select` and the chunked reader cut them).
+
+    Cut with numpy and one row selection: the chunked passes cut a chunk's tables
+    hundreds of times per recording, and a mask, a copy and column assignments through
+    pandas took 3-4 ms a cut (3 s of a 24 h processing's 20 s)."""
+    first = blocks["sample_start"].to_numpy()
+    rows = np.flatnonzero((first + blocks["sample_count"].to_numpy() > start) & (first < stop))
+    b = blocks.iloc[_as_slice(rows)].reset_index(drop=True)
+    b["sample_start"] = np.maximum(b["sample_start"].to_numpy() - start, 0)
+    if not len(segments):
+        return b, segments.reset_index(drop=True)
+    s0, s1 = segments["start"].to_numpy(), segments["stop"].to_numpy()
+    keep = (s1 > start) & (s0 < stop)
+    cols = {c: segments[c].to_numpy()[keep] for c in segments.columns}
+    cols["start"] = np.maximum(cols["start"] - start, 0)
+    cols["stop"] = np.minimum(cols["stop"] - start, stop - start)
+    cols["n_samples"] = cols["stop"] - cols["start"]
+    return b, pd.DataFrame(cols)
+
+
+def _as_slice(rows: np.ndarray) -> slice | np.ndarray:
+    """Sorted row numbers as a slice when they are consecutive (a view, no gather)."""
+    if rows.size and int(rows[-1]) - int(rows[0]) + 1 == rows.size:
+        return slice(int(rows[0]), int(rows[-1]) + 1)
+    return rows
 
 
 def segments_from_time(t_s: np.ndarray, fs_nominal_hz: float, gap_factor: float = 2.0) -> tuple:
