@@ -76,17 +76,22 @@ def _bench_all(bench_ids, registry_path: str, params) -> dict[str, float]:
     return times
 
 
-def _in_worker(fn, *args):
+def _in_worker(fn, *args, meanwhile=None):
     """``fn(*args)`` in a worker process of its own (:func:`eits.workers.process_pool`),
     which ends when it returns: the memory it took goes with it. Its errors are raised
-    here; a worker killed (the system out of memory) is one line that says so."""
+    here; a worker killed (the system out of memory) is one line that says so.
+    ``meanwhile``: called here while the worker runs, once it has been forked (a fork
+    never copies an import half done by another thread)."""
     from concurrent.futures.process import BrokenProcessPool
 
     from eits import workers
 
     with workers.process_pool(1) as pool:
         try:
-            return pool.submit(fn, *args).result()
+            future = pool.submit(fn, *args)  # (the worker is forked here)
+            if meanwhile is not None:
+                meanwhile()
+            return future.result()
         except BrokenProcessPool:
             raise ReportError(f"the worker process of the report's {fn.__name__.strip('_')} "
                               "was killed (out of memory?); no report written") from None
@@ -207,7 +212,9 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 times["processing"] = times["total"] = time.perf_counter() - t0
                 times["report is current"] = 0.0
                 return final
-            _import_page_libraries()  # before the page threads (no import race)
+            # the page libraries (6 s of imports) while the first worker runs, before
+            # the page threads (two threads importing them at once race)
+            imports = [_import_page_libraries]
             # compute, then render, one heavy process at a time: each stage that holds
             # a recording at full rate runs alone in a worker process that ends with it
             # (its arrays, and what its allocator keeps of them, leave with it; this
@@ -215,14 +222,18 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             # sensor's bench recordings first (page 03 shows them), then the processing
             # and the comparison, then the three pages at once
             if todo:
-                times.update(_in_worker(_bench_all, todo, str(reg.path), run_params))
+                times.update(_in_worker(_bench_all, todo, str(reg.path), run_params,
+                                        meanwhile=imports.pop()))
             if res is None or (res.has_gyroscope  # else nothing to compare
                                and not compare.is_cached(res, truth=truth)):
-                times.update(_in_worker(_compute, patient_id, reg, params, truth, sha))
+                times.update(_in_worker(_compute, patient_id, reg, params, truth, sha,
+                                        meanwhile=imports.pop() if imports else None))
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        recording_sha256=sha)  # (stored: read)
             else:
                 times["processing"] = time.perf_counter() - t0
+            for imported in imports:  # (no worker ran)
+                imported()
             nb_params = {"patient": patient_id, "key": res.key, "registry": str(reg.path)}
             shown = report_pages(res)  # without a gyroscope: no pages 02 and 03
             parts: dict[str, dict] = {n: {} for n in shown}
