@@ -47,6 +47,21 @@ class ChunkParams:
         return max(1, int(round(self.chunk_h * 3600.0 * fs_hz))) if self.chunk_h > 0 else None
 
 
+#: Hours of wear past which what is held once per model or per page is done one at a time,
+#: so that a report stays within 1.5 GB: the model comparison's models (each holds its
+#: orientation's rows on the truth grid and their errors: 1-2 GB at the AX6's 4.6 days,
+#: two at once), the truth's orientation (then read from its file a slice at a time) and
+#: a report's pages (a kernel holds the epochs and posture of the whole wear, 300-1000 MB
+#: at 4.6-9 days, as does the index's work in the report's process). Up to it two share
+#: the two cores, which pays.
+LONG_WEAR_H = 48.0
+
+
+def long_wear(duration_s: float) -> bool:
+    """Whether ``duration_s`` of recording is past :data:`LONG_WEAR_H`."""
+    return float(duration_s) / 3600.0 > LONG_WEAR_H
+
+
 class InMemory:
     """An ndarray behind the window interface (the whole-recording path): a window is a
     view of its rows, written in place."""

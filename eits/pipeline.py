@@ -747,6 +747,18 @@ def load(patient_id: str, key: str, *, registry=None) -> Processed:
     return out
 
 
+def _check_code(key: str, patient_id: str, meta: dict) -> None:
+    """A result is read only by the code that computed it: its key holds that code, and
+    so does every stage keyed from it (the model comparison, the pages' reads). Changed
+    in between (a source file edited while a report ran), the reader's keys of the
+    comparison would not be the stored ones; this says so, in one line, instead."""
+    made_by, now = meta.get("code"), code_hash()
+    if made_by != now:
+        raise RuntimeError(f"the cached result {key} of patient {patient_id} was computed "
+                           f"by other code of the package ({made_by}, now {now}: a source "
+                           f"file changed since); run `eits report {patient_id}` again")
+
+
 # --------------------------------------------------------------------------- cache files
 def _save(folder: Path, interim_root: Path, key: str, res: Processed) -> None:
     folder.mkdir(parents=True, exist_ok=True)
@@ -759,7 +771,8 @@ def _save(folder: Path, interim_root: Path, key: str, res: Processed) -> None:
     with fsutil.atomic_path(folder / f"{key}.arrays.npz", owned=group) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **res.arrays)
-    meta = {"key": key, "calibration": res.calibration.to_toml(), "alignment": res.alignment,
+    meta = {"key": key, "code": code_hash(), "calibration": res.calibration.to_toml(),
+            "alignment": res.alignment,
             "qc": res.qc, "warnings": res.warnings, "timings_s": res.timings_s,
             "inputs": res.inputs, "params": res.params,
             "epoch_s": epoch_length(res.epochs)}
@@ -829,6 +842,7 @@ class StoredArrays(Mapping):
 
 def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
     meta = json.loads((folder / f"{key}.json").read_text())
+    _check_code(key, entry.id, meta)
     arrays = StoredArrays(folder / f"{key}.arrays.npz")
     epochs = pd.read_parquet(folder / f"{key}.epochs.parquet")
     epochs.attrs["epoch_s"] = float(meta["epoch_s"])  # written with every result

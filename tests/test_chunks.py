@@ -66,3 +66,20 @@ def test_times_at_scattered_samples_are_the_whole_arrays(rec, tmp_path, kind):
         src.times_at([rec.n_samples])
     with pytest.raises(IndexError, match="out of range"):
         src.times_at([-1])
+
+
+def test_long_wear_one_threshold_for_the_comparison_and_the_pages():
+    """Past LONG_WEAR_H the pages render one at a time (and the comparison runs its models
+    one at a time, the same function); up to it every page at once."""
+    from types import SimpleNamespace
+
+    from eits.ondisk import LONG_WEAR_H, long_wear
+    from eits.reporting.build import _page_kernels
+
+    def res(h):
+        return SimpleNamespace(qc={"duration_s": h * 3600.0})
+
+    assert not long_wear(LONG_WEAR_H * 3600.0) and long_wear(LONG_WEAR_H * 3600.0 + 1.0)
+    assert _page_kernels(res(24.0), ["02", "03", "04"]) == 3
+    assert _page_kernels(res(LONG_WEAR_H + 0.5), ["02", "03", "04"]) == 1
+    assert _page_kernels(res(1.0), []) == 1

@@ -222,3 +222,18 @@ def test_the_report_processes_and_compares_in_a_worker_process(project, monkeypa
     full = {pid for what, pid in seen if what in ("process-True", "comparison")}
     assert len(full) == 1 and me not in full  # one worker, not this process
     assert ["process-False", me] in seen  # the stored result, read here
+
+
+def test_a_result_read_by_other_code_is_one_line(project, monkeypatch):
+    """A page reading a result whose code changed since (a source file edited while a
+    report ran) is told so, not that the comparison was never computed."""
+    from eits import pipeline, store
+    from eits.pipeline import PipelineParams, process
+
+    res = process("p01", params=PipelineParams(array_rate_hz=3.0), progress=False)
+    assert pipeline.load("p01", res.key).key == res.key  # the same code: read
+    monkeypatch.setattr(store, "code_hash", lambda root=None: "0123456789abcdef")
+    monkeypatch.setattr(pipeline, "code_hash", store.code_hash)
+    with pytest.raises(RuntimeError, match=rf"result {res.key} of patient p01 was computed "
+                       r"by other code .*now 0123456789abcdef.*eits report p01` again"):
+        pipeline.load("p01", res.key)

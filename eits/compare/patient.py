@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from eits import chain, drift, fsutil
+from eits import chain, drift, fsutil, ondisk
 from eits.chunks import chunk_ranges
 from eits.compare.first_hours import (
     _first_hours_cached,
@@ -313,9 +313,8 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
         raise RuntimeError(f"patient {processed.patient.id}: the comparison of result "
                            f"{processed.key} was not computed (the report computing it "
                            "failed or was stopped); run the report again")
-    # two models at once, but one at a time past two days of wear: each holds its
-    # orientation's rows on the truth grid and their errors (1-2 GB at the AX6's 4.6 days)
-    long_wear = float(processed.qc.get("duration_s", 0.0)) > 48 * 3600.0
+    # two models at once, but one at a time past two days of wear (ondisk.LONG_WEAR_H)
+    long_wear = ondisk.long_wear(processed.qc.get("duration_s", 0.0))
     if isinstance(truth, str | os.PathLike):
         from eits.simulate import Truth  # (and scipy.signal) only to compute it
 

@@ -117,22 +117,16 @@ def _compute(patient_id: str, registry, params, truth, sha: str) -> dict[str, fl
     return times
 
 
-#: Hours of wear up to which a report's pages render all at once, beside the index's
-#: figures and the exports; past it one at a time, the index's after them. A page's
-#: kernel holds the epochs and posture of the whole wear (300-1000 MB at 4.6-9 days,
-#: measured), as does the index's work in the report's process (500 MB at 9 days), so two
-#: at once would pass the report's 1.5 GB; on two cores the pages of a 24 h report share
-#: the cores at the end (parallel pays).
-PAGES_AT_ONCE_H = 48.0
-
-
 def _long_wear(res) -> bool:
-    """Whether the pages render one at a time (:data:`PAGES_AT_ONCE_H`)."""
-    return float(res.qc.get("duration_s", 0.0)) / 3600.0 > PAGES_AT_ONCE_H
+    """Whether the pages render one at a time, the index's figures and the exports after
+    them (:data:`eits.ondisk.LONG_WEAR_H`)."""
+    from eits.ondisk import long_wear
+
+    return long_wear(res.qc.get("duration_s", 0.0))
 
 
 def _page_kernels(res, shown) -> int:
-    """How many pages render at once (:data:`PAGES_AT_ONCE_H`)."""
+    """How many pages render at once (:func:`_long_wear`)."""
     return 1 if _long_wear(res) else max(1, len(shown))
 
 
@@ -248,7 +242,7 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                                               partial / f"{name}.html",
                                               timings=parts[name], owned=OWNED)
                            for name in shown}
-                # while the pages run; past PAGES_AT_ONCE_H after them (the epochs of
+                # while the pages run; past LONG_WEAR_H after them (the epochs of
                 # days in this process and a page's kernel at once: 1.6 GB at 9 days)
                 summary = None if _long_wear(res) else index_inputs()
                 links = {TITLES[n]: f"{n}.html" for n in shown}
