@@ -14,7 +14,11 @@ What the toolkit promises about files (README, "What the toolkit promises"):
 - raw files are never written: :func:`refuse_raw` is called before every write whose
   destination a user chooses, and :func:`check_output` before every file a command creates
   (raw data, a registered recording, a registry, an existing file without ``--force``);
-- one run per patient at a time (:func:`exclusive`).
+- one run per patient at a time (:func:`exclusive`);
+- a run's scratch files (a recording's samples as ``.npy``, the comparison's
+  orientations: gigabytes at days of wear) live in a :class:`ScratchFolder` that the run
+  removes when it ends, and that the next run removes when a killed run left it
+  (:func:`sweep_scratch`).
 """
 
 from __future__ import annotations
@@ -24,8 +28,10 @@ import errno
 import hashlib
 import json
 import os
+import shutil
 import stat
 import tempfile
+import weakref
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -481,3 +487,120 @@ def close_inherited_locks() -> None:
         with contextlib.suppress(OSError):
             os.close(fd)
     _HELD_LOCKS.clear()
+
+
+#: The file in a :class:`ScratchFolder` whose lock says that the run that made it lives.
+SCRATCH_LOCK = ".alive"
+
+#: The prefixes of the scratch folders (:func:`sweep_scratch`): the recording's samples on
+#: disk (:func:`eits.pipeline.process`) and the comparison's orientations.
+SCRATCH_PREFIXES = (".chunks-", ".compare-")
+
+
+class ScratchFolder:
+    """A run's temporary folder in ``parent`` (``prefix`` + random), removed with its
+    contents by :meth:`cleanup`, on leaving a ``with`` block (which gives its path) or when
+    the object is collected, as :class:`tempfile.TemporaryDirectory`.
+
+    While it lives, this process holds an exclusive lock on its ``.alive`` file (made
+    under another name, locked, then renamed: a ``.alive`` is locked from the moment it
+    exists). The operating system releases the lock when the process ends however it
+    ends, so a folder whose lock is free was left by a killed run (SIGKILL, the system
+    out of memory) and :func:`sweep_scratch` removes it.
+    """
+
+    def __init__(self, parent: str | os.PathLike, prefix: str):
+        import fcntl
+
+        self.name = tempfile.mkdtemp(prefix=prefix, dir=parent)
+        tmp = os.path.join(self.name, ".alive-making")
+        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC,
+                     0o600)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        os.rename(tmp, os.path.join(self.name, SCRATCH_LOCK))
+        _HELD_LOCKS.add(fd)  # (a forked worker closes its copy: the lock stays ours)
+        self._finalizer = weakref.finalize(self, _remove_scratch, self.name, fd, os.getpid())
+
+    def cleanup(self) -> None:
+        """Remove the folder and release its lock (once; later calls do nothing)."""
+        self._finalizer()
+
+    def __enter__(self) -> str:
+        return self.name
+
+    def __exit__(self, *exc) -> None:
+        self.cleanup()
+
+
+def _remove_scratch(path: str, fd: int, pid: int) -> None:
+    if os.getpid() != pid:  # a forked child's copy: the folder is its parent's
+        return
+    try:
+        shutil.rmtree(path, ignore_errors=True)  # under the lock, then released
+    finally:
+        _HELD_LOCKS.discard(fd)
+        with contextlib.suppress(OSError):
+            os.close(fd)
+
+
+def sweep_scratch(parent: str | os.PathLike, prefixes: tuple[str, ...] = SCRATCH_PREFIXES
+                  ) -> list[Path]:
+    """Remove the :class:`ScratchFolder` s in ``parent`` that killed runs left: a real
+    folder (not a symlink) named with one of ``prefixes`` whose ``.alive`` file is a
+    regular file that nobody holds locked. A folder without one (not a scratch folder, or
+    one being made this instant) and a live run's folder are left alone. Returns the
+    folders removed."""
+    import fcntl
+
+    removed = []
+    try:
+        entries = list(Path(parent).iterdir())
+    except FileNotFoundError:
+        return removed
+    for d in entries:
+        if not d.name.startswith(prefixes) or d.is_symlink() or not d.is_dir():
+            continue
+        try:
+            fd = os.open(d / SCRATCH_LOCK, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
+        except OSError:  # none, or a symlink: not ours to remove
+            continue
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # held: its run is alive
+                continue
+            files = _scratch_files(d)
+            if files is None:  # something there the toolkit does not write: all kept
+                continue
+            for f in files:
+                f.unlink()
+            for sub in sorted({f.parent for f in files} - {d}, reverse=True):
+                sub.rmdir()
+            d.rmdir()
+            removed.append(d)
+        finally:
+            os.close(fd)
+    return removed
+
+
+def _scratch_files(folder: Path, inner: bool = False) -> list[Path] | None:
+    """The files of a scratch folder (``.npy`` files and the lock, in it or in a
+    ``recording`` folder in it: what its runs write), or None when it holds anything else
+    (a person's file is never deleted with it)."""
+    out = []
+    for f in folder.iterdir():
+        if f.is_symlink():
+            return None
+        if f.is_dir() and f.name == "recording" and not inner:
+            files = _scratch_files(f, inner=True)
+            if files is None:
+                return None
+            out.extend(files)
+        elif f.is_file() and (f.suffix == ".npy" or not inner and f.name in (
+                SCRATCH_LOCK, ".alive-making")):
+            out.append(f)
+        else:
+            return None
+    return out

@@ -29,7 +29,6 @@ import dataclasses
 import json
 import os
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Mapping
@@ -132,7 +131,7 @@ class Processed:
     recording: Chunks | None = None
     q_head: np.ndarray | NpyFile | None = None
     drift_model: drift.DriftModel | None = None
-    scratch: tempfile.TemporaryDirectory | None = field(default=None, repr=False,
+    scratch: fsutil.ScratchFolder | None = field(default=None, repr=False,
                                                         compare=False)
     interim_dir: Path | None = None
     registry: object = None  # the registry it was read with (:func:`result`), not stored
@@ -422,7 +421,8 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         try:
             if p.chunk.chunk_h > 0:  # the samples in .npy files beside the cache
                 folder.mkdir(parents=True, exist_ok=True)
-                scratch = tempfile.TemporaryDirectory(prefix=".chunks-", dir=folder)
+                fsutil.sweep_scratch(folder)  # what a killed run of this patient left
+                scratch = fsutil.ScratchFolder(folder, ".chunks-")
                 if not keep_arrays:
                     stack.callback(scratch.cleanup)
                 src = read_on_disk(entry.recording, Path(scratch.name) / "recording",

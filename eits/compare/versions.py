@@ -11,6 +11,7 @@ import tempfile
 
 import numpy as np
 
+from eits import fsutil
 from eits.chunks import Chunks, OnDisk
 from eits.ondisk import NpyFile
 from eits.params import PipelineParams
@@ -47,8 +48,8 @@ class _Scratch:
         if self.on_disk:
             where = processed.interim_dir if processed.interim_dir is not None and \
                 processed.interim_dir.exists() else None
-            self.folder = self._stack.enter_context(tempfile.TemporaryDirectory(
-                prefix=".compare-", dir=where))
+            self.folder = self._stack.enter_context(fsutil.ScratchFolder(
+                where or tempfile.gettempdir(), ".compare-"))
 
     def __enter__(self):
         return self
