@@ -492,8 +492,10 @@ def close_inherited_locks() -> None:
 #: The file in a :class:`ScratchFolder` whose lock says that the run that made it lives.
 SCRATCH_LOCK = ".alive"
 
-#: The prefixes of the scratch folders (:func:`sweep_scratch`): the recording's samples on
-#: disk (:func:`eits.pipeline.process`) and the comparison's orientations.
+#: The prefixes of the scratch folders (:func:`sweep_scratch`) in ``data/interim/<id>/``:
+#: the recording's samples on disk (:func:`eits.pipeline.process`) and the comparison's
+#: orientations (those it makes in the system's temporary folder, for a result without a
+#: cache folder, are not swept).
 SCRATCH_PREFIXES = (".chunks-", ".compare-")
 
 
@@ -514,10 +516,17 @@ class ScratchFolder:
 
         self.name = tempfile.mkdtemp(prefix=prefix, dir=parent)
         tmp = os.path.join(self.name, ".alive-making")
-        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC,
-                     0o600)
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        os.rename(tmp, os.path.join(self.name, SCRATCH_LOCK))
+        fd = None
+        try:
+            fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW
+                         | os.O_CLOEXEC, 0o600)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            os.rename(tmp, os.path.join(self.name, SCRATCH_LOCK))
+        except BaseException:  # (no lock: a file system without flock) nothing left behind
+            if fd is not None:
+                os.close(fd)
+            shutil.rmtree(self.name, ignore_errors=True)
+            raise
         _HELD_LOCKS.add(fd)  # (a forked worker closes its copy: the lock stays ours)
         self._finalizer = weakref.finalize(self, _remove_scratch, self.name, fd, os.getpid())
 
@@ -535,12 +544,24 @@ class ScratchFolder:
 def _remove_scratch(path: str, fd: int, pid: int) -> None:
     if os.getpid() != pid:  # a forked child's copy: the folder is its parent's
         return
-    try:
-        shutil.rmtree(path, ignore_errors=True)  # under the lock, then released
+    try:  # its files under the lock; the lock file once closed (NFS keeps an open one)
+        for f in os.scandir(path):
+            if f.name != SCRATCH_LOCK:
+                (shutil.rmtree if f.is_dir(follow_symlinks=False) else os.unlink)(f.path)
+    except OSError:
+        pass
     finally:
         _HELD_LOCKS.discard(fd)
         with contextlib.suppress(OSError):
             os.close(fd)
+    _remove_lock_and_folder(Path(path))
+
+
+def _remove_lock_and_folder(folder: Path) -> None:
+    with contextlib.suppress(OSError):
+        (folder / SCRATCH_LOCK).unlink()
+    with contextlib.suppress(OSError):
+        folder.rmdir()
 
 
 def sweep_scratch(parent: str | os.PathLike, prefixes: tuple[str, ...] = SCRATCH_PREFIXES
@@ -550,39 +571,49 @@ def sweep_scratch(parent: str | os.PathLike, prefixes: tuple[str, ...] = SCRATCH
     regular file that nobody holds locked. A folder without one (not a scratch folder, or
     one being made this instant) and a live run's folder are left alone. Returns the
     folders removed."""
-    import fcntl
 
     removed = []
     try:
         entries = list(Path(parent).iterdir())
-    except FileNotFoundError:
+    except OSError:
         return removed
     for d in entries:
-        if not d.name.startswith(prefixes) or d.is_symlink() or not d.is_dir():
-            continue
         try:
-            fd = os.open(d / SCRATCH_LOCK, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
-        except OSError:  # none, or a symlink: not ours to remove
+            if _sweep_one(d, prefixes):
+                removed.append(d)
+        except OSError:  # best effort (another run swept it first, NFS): nothing lost
             continue
-        try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                continue
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:  # held: its run is alive
-                continue
-            files = _scratch_files(d)
-            if files is None:  # something there the toolkit does not write: all kept
-                continue
-            for f in files:
-                f.unlink()
-            for sub in sorted({f.parent for f in files} - {d}, reverse=True):
-                sub.rmdir()
-            d.rmdir()
-            removed.append(d)
-        finally:
-            os.close(fd)
     return removed
+
+
+def _sweep_one(d: Path, prefixes: tuple[str, ...]) -> bool:
+    import fcntl
+
+    if not d.name.startswith(prefixes) or d.is_symlink() or not d.is_dir():
+        return False
+    try:
+        fd = os.open(d / SCRATCH_LOCK, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:  # none, or a symlink: not ours to remove
+        return False
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # held: its run is alive
+            return False
+        files = _scratch_files(d)
+        if files is None:  # something there the toolkit does not write: all kept
+            return False
+        for f in files:
+            if f.name != SCRATCH_LOCK:
+                f.unlink()
+        for sub in sorted({f.parent for f in files} - {d}, reverse=True):
+            sub.rmdir()
+    finally:
+        os.close(fd)
+    _remove_lock_and_folder(d)
+    return not d.exists()
 
 
 def _scratch_files(folder: Path, inner: bool = False) -> list[Path] | None:

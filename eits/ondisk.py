@@ -94,9 +94,26 @@ class NpyFile:
 
     @classmethod
     def create(cls, path: str | os.PathLike, shape: tuple, dtype) -> NpyFile:
-        """A new C-ordered ``.npy`` file (replaces one at ``path``)."""
+        """A new C-ordered ``.npy`` file (replaces one at ``path``), its disk space
+        reserved: a full disk is an error here, in one line, not a crash (SIGBUS) when a
+        window's page is first written, and the windows are never flushed
+        (:meth:`window`), so nothing later would report it."""
+        import errno
+
         m = np.lib.format.open_memmap(os.fspath(path), mode="w+", dtype=dtype, shape=shape)
         del m  # only the header and the file's length are written
+        fd = os.open(path, os.O_RDWR | os.O_CLOEXEC)
+        try:
+            size = os.fstat(fd).st_size
+            os.posix_fallocate(fd, 0, size)
+        except OSError as exc:
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+                raise OSError(exc.errno, f"no space on the disk for the scratch file {path} "
+                                         f"({size / 1e6:.0f} MB); free some and run again"
+                              ) from None
+            # (a file system without fallocate: the space is taken when written)
+        finally:
+            os.close(fd)
         return cls.open(path)
 
     @classmethod

@@ -134,6 +134,7 @@ class Processed:
     scratch: fsutil.ScratchFolder | None = field(default=None, repr=False,
                                                         compare=False)
     interim_dir: Path | None = None
+    code: str | None = None  # the package's code that computed it (store.code_hash)
     registry: object = None  # the registry it was read with (:func:`result`), not stored
     _posture: object = field(default=None, repr=False, compare=False)  # posture(), once
 
@@ -590,7 +591,7 @@ def _compute(patient_id: str, reg, entry: PatientEntry, p: PipelineParams, senso
         timings_s=timings, inputs=inputs, params=p.to_dict(), interim_dir=folder,
         recording=src if keep_arrays else None, q_head=q if keep_arrays else None,
         drift_model=model if keep_arrays and gyro else None,
-        scratch=scratch if keep_arrays else None,
+        scratch=scratch if keep_arrays else None, code=code_hash(),
     )
     res.qc.update(n_samples=rec.n_samples, fs_hz=rec.fs_hz, duration_s=rec.duration_s,
                   device_id=rec.device.device_id, firmware=rec.device.firmware,
@@ -747,18 +748,6 @@ def load(patient_id: str, key: str, *, registry=None) -> Processed:
     return out
 
 
-def _check_code(key: str, patient_id: str, meta: dict) -> None:
-    """A result is read only by the code that computed it: its key holds that code, and
-    so does every stage keyed from it (the model comparison, the pages' reads). Changed
-    in between (a source file edited while a report ran), the reader's keys of the
-    comparison would not be the stored ones; this says so, in one line, instead."""
-    made_by, now = meta.get("code"), code_hash()
-    if made_by != now:
-        raise RuntimeError(f"the cached result {key} of patient {patient_id} was computed "
-                           f"by other code of the package ({made_by}, now {now}: a source "
-                           f"file changed since); run `eits report {patient_id}` again")
-
-
 # --------------------------------------------------------------------------- cache files
 def _save(folder: Path, interim_root: Path, key: str, res: Processed) -> None:
     folder.mkdir(parents=True, exist_ok=True)
@@ -771,7 +760,7 @@ def _save(folder: Path, interim_root: Path, key: str, res: Processed) -> None:
     with fsutil.atomic_path(folder / f"{key}.arrays.npz", owned=group) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **res.arrays)
-    meta = {"key": key, "code": code_hash(), "calibration": res.calibration.to_toml(),
+    meta = {"key": key, "code": res.code, "calibration": res.calibration.to_toml(),
             "alignment": res.alignment,
             "qc": res.qc, "warnings": res.warnings, "timings_s": res.timings_s,
             "inputs": res.inputs, "params": res.params,
@@ -842,7 +831,6 @@ class StoredArrays(Mapping):
 
 def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
     meta = json.loads((folder / f"{key}.json").read_text())
-    _check_code(key, entry.id, meta)
     arrays = StoredArrays(folder / f"{key}.arrays.npz")
     epochs = pd.read_parquet(folder / f"{key}.epochs.parquet")
     epochs.attrs["epoch_s"] = float(meta["epoch_s"])  # written with every result
@@ -855,5 +843,5 @@ def _load(folder: Path, key: str, entry: PatientEntry) -> Processed:
         gaps=pd.read_parquet(folder / f"{key}.gaps.parquet"),
         skipped_blocks=pd.read_parquet(folder / f"{key}.skipped.parquet"), arrays=arrays,
         warnings=meta["warnings"], timings_s=meta["timings_s"], inputs=meta["inputs"],
-        params=meta["params"], from_cache=True,
+        params=meta["params"], from_cache=True, code=meta.get("code"),
     )

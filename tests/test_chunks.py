@@ -83,3 +83,23 @@ def test_long_wear_one_threshold_for_the_comparison_and_the_pages():
     assert _page_kernels(res(24.0), ["02", "03", "04"]) == 3
     assert _page_kernels(res(LONG_WEAR_H + 0.5), ["02", "03", "04"]) == 1
     assert _page_kernels(res(1.0), []) == 1
+
+
+def test_a_scratch_file_without_disk_space_is_one_line(tmp_path, monkeypatch):
+    """NpyFile.create reserves the file's space: a full disk is an error at creation that
+    names the file and its size, not a crash when a window is first written."""
+    import errno
+    import os
+
+    from eits.ondisk import NpyFile
+
+    f = NpyFile.create(tmp_path / "q.npy", (1000, 4), np.float32)
+    assert os.stat(f.path).st_blocks * 512 >= 16000  # reserved, not sparse
+
+    def full(fd, offset, length):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "posix_fallocate", full)
+    with pytest.raises(OSError, match=r"no space on the disk for the scratch file .*q2\.npy "
+                       r"\(0 MB\); free some"):
+        NpyFile.create(tmp_path / "q2.npy", (1000, 4), np.float32)

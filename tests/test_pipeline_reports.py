@@ -224,16 +224,21 @@ def test_the_report_processes_and_compares_in_a_worker_process(project, monkeypa
     assert ["process-False", me] in seen  # the stored result, read here
 
 
-def test_a_result_read_by_other_code_is_one_line(project, monkeypatch):
-    """A page reading a result whose code changed since (a source file edited while a
-    report ran) is told so, not that the comparison was never computed."""
-    from eits import pipeline, store
+def test_a_page_after_a_code_change_is_told_so(project, monkeypatch):
+    """A page that finds no stored comparison because the package's code changed after
+    its result was computed (a source file edited while a report ran) says so in one
+    line, not that the comparison failed; the result itself is still read."""
+    from eits import compare, pipeline
+    from eits.compare import patient as compare_patient
     from eits.pipeline import PipelineParams, process
 
     res = process("p01", params=PipelineParams(array_rate_hz=3.0), progress=False)
-    assert pipeline.load("p01", res.key).key == res.key  # the same code: read
-    monkeypatch.setattr(store, "code_hash", lambda root=None: "0123456789abcdef")
-    monkeypatch.setattr(pipeline, "code_hash", store.code_hash)
-    with pytest.raises(RuntimeError, match=rf"result {res.key} of patient p01 was computed "
-                       r"by other code .*now 0123456789abcdef.*eits report p01` again"):
-        pipeline.load("p01", res.key)
+    assert res.code == pipeline.code_hash()
+    stored = pipeline.load("p01", res.key)
+    assert stored.code == res.code
+    with pytest.raises(RuntimeError, match="was not computed"):  # same code: not computed
+        compare.comparison(stored, compute=False)
+    monkeypatch.setattr(compare_patient, "code_hash", lambda root=None: "0123456789abcdef")
+    with pytest.raises(RuntimeError, match=rf"result {res.key} was computed by other code "
+                       r".*now 0123456789abcdef.*run the report again"):
+        compare.comparison(stored, compute=False)

@@ -75,3 +75,37 @@ def test_the_next_process_sweeps_what_a_killed_one_left(project):
     process("p01", params=PipelineParams(array_rate_hz=2.5), progress=False)
     assert not os.path.exists(left)
     assert not [d for d in folder.iterdir() if d.name.startswith(fsutil.SCRATCH_PREFIXES)]
+
+
+def test_a_sweep_is_best_effort(tmp_path, monkeypatch):
+    """A folder that cannot be removed (another run swept it first, a file system that
+    refuses) is skipped, never an error of the run that sweeps."""
+    left = _killed_run_leaves(tmp_path)
+    real_unlink = os.unlink
+
+    def refuse(path, *a, **k):
+        if str(path).endswith(".npy"):
+            raise FileNotFoundError(path)
+        return real_unlink(path, *a, **k)
+
+    monkeypatch.setattr(os, "unlink", refuse)
+    monkeypatch.setattr(type(tmp_path), "unlink", lambda self, missing_ok=False: refuse(self))
+    assert fsutil.sweep_scratch(tmp_path) == []  # (no exception)
+    monkeypatch.undo()
+    assert fsutil.sweep_scratch(tmp_path) == [tmp_path / os.path.basename(left)]
+
+
+def test_a_scratch_folder_that_cannot_be_locked_leaves_nothing(tmp_path, monkeypatch):
+    import fcntl
+
+    def no_locks(fd, op):
+        raise OSError(37, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    try:
+        fsutil.ScratchFolder(tmp_path, ".chunks-")
+    except OSError as exc:
+        assert exc.errno == 37
+    else:
+        raise AssertionError("no error")
+    assert list(tmp_path.iterdir()) == []

@@ -33,7 +33,7 @@ from eits.epochs import epoch_table, truth_epochs
 from eits.evaluation import scores_against_truth, sector_differences, truth_samples
 from eits.ondisk import NpyFile
 from eits.pipeline import Processed
-from eits.store import stage_key
+from eits.store import code_hash, stage_key
 
 
 def compare_models(processed: Processed, models=None, *, truth=None, vqf: str | None = "batch",
@@ -293,6 +293,18 @@ def _comparison_intact(base: Path) -> bool:
     return False
 
 
+def _changed_code(processed: Processed) -> None:
+    """A page that finds no stored comparison of its result, because the package's code
+    changed after the result was computed (a source file edited while a report ran: the
+    comparison's key holds the code, so the page's key is not the report's), is told that,
+    in one line, not that the comparison failed."""
+    now = code_hash()
+    if processed.code is not None and processed.code != now:
+        raise RuntimeError(f"patient {processed.patient.id}: result {processed.key} was "
+                           f"computed by other code of the package ({processed.code}, now "
+                           f"{now}: a source file changed since); run the report again")
+
+
 def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | None = None,
                bias_step: int = 2000, compute: bool = True) -> dict:
     """The model comparison of a processed result, cached beside it (key + settings).
@@ -310,6 +322,7 @@ def comparison(processed: Processed, *, truth=None, registry=None, vqf: str | No
     if base is not None and _comparison_intact(base):
         return _load_comparison(base)
     if not compute:
+        _changed_code(processed)
         raise RuntimeError(f"patient {processed.patient.id}: the comparison of result "
                            f"{processed.key} was not computed (the report computing it "
                            "failed or was stopped); run the report again")
