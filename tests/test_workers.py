@@ -161,7 +161,7 @@ def test_a_page_that_only_reads_never_computes_the_comparison(tmp_path):
 
     from eits import compare
 
-    res = SimpleNamespace(interim_dir=tmp_path, key="0123456789abcdef",
+    res = SimpleNamespace(interim_dir=tmp_path, key="0123456789abcdef", code=None,
                           patient=SimpleNamespace(id="p01"))
     t0 = time.perf_counter()
     with pytest.raises(RuntimeError, match="was not computed"):
