@@ -571,7 +571,6 @@ def sweep_scratch(parent: str | os.PathLike, prefixes: tuple[str, ...] = SCRATCH
     regular file that nobody holds locked. A folder without one (not a scratch folder, or
     one being made this instant) and a live run's folder are left alone. Returns the
     folders removed."""
-
     removed = []
     try:
         entries = list(Path(parent).iterdir())
@@ -629,8 +628,7 @@ def _scratch_files(folder: Path, inner: bool = False) -> list[Path] | None:
             if files is None:
                 return None
             out.extend(files)
-        elif f.is_file() and (f.suffix == ".npy" or not inner and f.name in (
-                SCRATCH_LOCK, ".alive-making")):
+        elif f.is_file() and (f.suffix == ".npy" or not inner and f.name == SCRATCH_LOCK):
             out.append(f)
         else:
             return None

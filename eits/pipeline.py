@@ -131,8 +131,7 @@ class Processed:
     recording: Chunks | None = None
     q_head: np.ndarray | NpyFile | None = None
     drift_model: drift.DriftModel | None = None
-    scratch: fsutil.ScratchFolder | None = field(default=None, repr=False,
-                                                        compare=False)
+    scratch: fsutil.ScratchFolder | None = field(default=None, repr=False, compare=False)
     interim_dir: Path | None = None
     code: str | None = None  # the package's code that computed it (store.code_hash)
     registry: object = None  # the registry it was read with (:func:`result`), not stored

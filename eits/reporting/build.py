@@ -206,9 +206,6 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
                 times["processing"] = times["total"] = time.perf_counter() - t0
                 times["report is current"] = 0.0
                 return final
-            # the page libraries (6 s of imports) while the first worker runs, before
-            # the page threads (two threads importing them at once race)
-            imports = [_import_page_libraries]
             # compute, then render, one heavy process at a time: each stage that holds
             # a recording at full rate runs alone in a worker process that ends with it
             # (its arrays, and what its allocator keeps of them, leave with it; this
@@ -217,17 +214,19 @@ def build_patient_report(patient_id: str, out_root: str | os.PathLike | None = N
             # and the comparison, then the three pages at once
             if todo:
                 times.update(_in_worker(_bench_all, todo, str(reg.path), run_params,
-                                        meanwhile=imports.pop()))
+                                        meanwhile=_import_page_libraries))
             if res is None or (res.has_gyroscope  # else nothing to compare
                                and not compare.is_cached(res, truth=truth)):
                 times.update(_in_worker(_compute, patient_id, reg, params, truth, sha,
-                                        meanwhile=imports.pop() if imports else None))
+                                        meanwhile=_import_page_libraries))
                 res = pipeline.process(patient_id, registry=reg, params=params,
                                        recording_sha256=sha)  # (stored: read)
             else:
                 times["processing"] = time.perf_counter() - t0
-            for imported in imports:  # (no worker ran)
-                imported()
+            # the page libraries (6 s of imports) are imported while the first worker
+            # runs; here (no worker ran: a cached result) before the page threads, which
+            # would race importing them; a second call finds them imported
+            _import_page_libraries()
             nb_params = {"patient": patient_id, "key": res.key, "registry": str(reg.path)}
             shown = report_pages(res)  # without a gyroscope: no pages 02 and 03
             parts: dict[str, dict] = {n: {} for n in shown}
